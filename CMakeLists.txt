@@ -1,0 +1,44 @@
+# AV-ALOHA C++ stack: one target per top-level folder; target visibility encodes the layering
+# (protocol <- hal <- sim; host sees hal interfaces only; firmware-sim never sees host).
+cmake_minimum_required(VERSION 3.25)
+project(avaloha VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "" FORCE)
+endif()
+
+option(AVALOHA_WERROR "Treat warnings as errors (CI turns this on)" OFF)
+option(AVALOHA_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(AVALOHA_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
+option(AVALOHA_BENCH "Build the Google Benchmark programs" ON)
+option(AVALOHA_TOOLS "Build the avaloha command and firmware-sim executable" ON)
+
+add_library(avaloha_warnings INTERFACE)
+target_compile_options(avaloha_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow
+                       -Wnon-virtual-dtor -Wold-style-cast -Wcast-align -Wunused
+                       -Woverloaded-virtual -Wimplicit-fallthrough)
+if(AVALOHA_WERROR)
+  target_compile_options(avaloha_warnings INTERFACE -Werror)
+endif()
+
+if(AVALOHA_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(Threads REQUIRED)
+
+add_subdirectory(protocol)
+add_subdirectory(hal)
+add_subdirectory(firmware-sim)
+if(AVALOHA_TOOLS)
+  add_subdirectory(tools)
+endif()
+
+enable_testing()
+add_subdirectory(tests)
