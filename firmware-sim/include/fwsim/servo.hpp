@@ -1,0 +1,106 @@
+// One simulated X-series servo: its full control table, access rules and a motion model.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "protocol/control_table.hpp"
+
+namespace avaloha::fwsim {
+
+// Register values a layout sets in EEPROM on top of the model's factory defaults.
+struct ServoSetup {
+  std::uint8_t id = 1;
+  std::uint8_t baud_register = 3;  // 1 Mbps, as Interbotix arms ship
+  std::uint8_t return_delay = 0;
+  std::uint8_t drive_mode = 0;
+  std::uint8_t secondary_id = 255;
+  std::int32_t min_position = 0;
+  std::int32_t max_position = 4095;
+  std::int32_t velocity_limit = 131;
+  bool factory_default = false;  // ignore the fields above: ID 1, 57600, RDT 250
+};
+
+// An externally applied load (a hand, an end stop): extra current while the shaft is in range.
+struct ExternalLoad {
+  std::int32_t current_units = 0;  // 2.69 mA units added while in range
+  std::int32_t from_tick = 0;      // physical position range, pulses
+  std::int32_t to_tick = 4095;
+};
+
+class Servo {
+ public:
+  Servo(const protocol::ModelInfo& model, const ServoSetup& setup);
+
+  const protocol::ModelInfo& model() const noexcept { return *model_; }
+  std::uint8_t id() const noexcept { return mem_[protocol::reg::kId]; }
+  std::uint8_t secondary_id() const noexcept { return mem_[protocol::reg::kSecondaryId]; }
+  std::uint8_t baud_register() const noexcept { return mem_[protocol::reg::kBaudRate]; }
+  std::uint8_t status_return_level() const noexcept {
+    return mem_[protocol::reg::kStatusReturnLevel];
+  }
+  // Return Delay Time in microseconds.
+  std::uint32_t return_delay_us() const noexcept {
+    return 2U * mem_[protocol::reg::kReturnDelayTime];
+  }
+  bool torque_on() const noexcept { return mem_[protocol::reg::kTorqueEnable] != 0; }
+  std::uint8_t hardware_error() const noexcept {
+    return mem_[protocol::reg::kHardwareErrorStatus];
+  }
+  // The Error byte of this servo's status packets (alert bit while a hardware fault persists).
+  std::uint8_t status_error(std::uint8_t code) const noexcept;
+
+  // Each returns a protocol::StatusError code (0 = fine). Writes are all-or-nothing.
+  std::uint8_t read(std::uint16_t address, std::uint16_t length,
+                    std::span<std::uint8_t> out) const noexcept;
+  std::uint8_t write(std::uint16_t address, std::span<const std::uint8_t> data,
+                     bool via_secondary_id);
+  std::uint8_t reg_write(std::uint16_t address, std::span<const std::uint8_t> data);
+  std::uint8_t action();
+  void reboot();
+  std::uint8_t factory_reset(std::uint8_t option);
+  std::uint8_t backup(std::uint8_t option);
+
+  // Advances the motion model by dt seconds.
+  void step(double dt);
+  // Any instruction on the bus resets the Bus Watchdog timer.
+  void note_instruction() noexcept { watchdog_s_ = 0.0; }
+
+  // Faults and bench stand-ins.
+  void raise_hardware_error(std::uint8_t bits);
+  void set_external_load(const ExternalLoad& load) { load_ = load; }
+  // Moves the shaft by hand (torque off), in physical pulses.
+  void move_by_hand(std::int32_t physical_tick);
+
+  std::int32_t physical_position() const noexcept;
+  std::int32_t reported_position() const noexcept;
+  std::int32_t present_current() const noexcept;
+
+ private:
+  std::int32_t get(std::uint16_t address) const noexcept;
+  void set(std::uint16_t address, std::int32_t value) noexcept;
+  void load_factory_defaults(bool keep_id, bool keep_baud);
+  void load_ram_defaults();
+  std::uint8_t check_value(const protocol::RegisterInfo& reg, std::int64_t value) const;
+  void on_written(std::uint16_t address);
+  double goal_physical() const noexcept;
+  void update_present();
+
+  const protocol::ModelInfo* model_;
+  std::vector<std::uint8_t> mem_;
+  std::vector<std::uint8_t> backup_;
+  std::vector<std::uint8_t> pending_;  // Reg Write: address (2 bytes) + data
+  double pos_ = 2048.0;                // physical shaft angle, pulses
+  double vel_ = 0.0;                   // pulses/s
+  double time_based_vmax_ = 0.0;
+  double time_based_accel_ = 0.0;
+  double overload_s_ = 0.0;
+  double watchdog_s_ = 0.0;
+  double temperature_ = 30.0;
+  double tick_ms_ = 0.0;
+  ExternalLoad load_{};
+};
+
+}  // namespace avaloha::fwsim

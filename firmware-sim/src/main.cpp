@@ -1,0 +1,422 @@
+// firmware-sim: plays Dynamixel servo chains on pseudo-terminals so the real bus driver (or any
+// other program) can talk to them as to real servos. One thread per bus.
+#include <fcntl.h>
+#include <poll.h>
+#include <sys/stat.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+#include <atomic>
+#include <csignal>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <future>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <queue>
+#include <sstream>
+#include <thread>
+
+#include "fwsim/chain.hpp"
+#include "fwsim/commands.hpp"
+#include "hal/serial_port.hpp"
+#include "protocol/parser.hpp"
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using avaloha::fwsim::Chain;
+using avaloha::fwsim::Command;
+using avaloha::fwsim::PortAction;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+std::mutex g_out_mutex;
+
+void say(const std::string& line) {
+  std::lock_guard<std::mutex> lock(g_out_mutex);
+  std::cout << line << std::endl;
+}
+
+void on_signal(int) { g_stop = true; }
+
+// The Protocol 2.0 inter-byte limit: a longer gap drops a partial packet.
+constexpr auto kByteGap = std::chrono::microseconds(1500);
+
+struct Pending {
+  Command cmd;
+  std::promise<std::string> done;
+};
+
+class PtyBus {
+ public:
+  PtyBus(std::string name, std::unique_ptr<Chain> chain, std::string link, bool wire_timing)
+      : name_(std::move(name)), chain_(std::move(chain)), link_(std::move(link)),
+        wire_timing_(wire_timing) {}
+  ~PtyBus() { close_pty(); }
+
+  void open_pty() {
+    master_ = posix_openpt(O_RDWR | O_NOCTTY | O_CLOEXEC);
+    if (master_ < 0 || grantpt(master_) != 0 || unlockpt(master_) != 0) {
+      throw std::runtime_error("cannot create a pseudo-terminal: " + std::string(strerror(errno)));
+    }
+    path_ = ptsname(master_);
+    // Hold the slave open: keeps the pty alive between host sessions and lets us read its speed.
+    slave_ = ::open(path_.c_str(), O_RDWR | O_NOCTTY | O_CLOEXEC);
+    if (slave_ < 0) throw std::runtime_error("cannot open " + path_);
+    termios tio{};
+    tcgetattr(slave_, &tio);
+    cfmakeraw(&tio);  // the line discipline lives on the slave: no echo, no CR mangling
+    cfsetispeed(&tio, B1000000);
+    cfsetospeed(&tio, B1000000);
+    tcsetattr(slave_, TCSANOW, &tio);
+    fcntl(master_, F_SETFL, fcntl(master_, F_GETFL) | O_NONBLOCK);
+    if (!link_.empty()) {
+      std::error_code ec;
+      fs::remove(link_, ec);
+      fs::create_symlink(path_, link_, ec);
+      if (ec) throw std::runtime_error("cannot create link " + link_ + ": " + ec.message());
+    }
+  }
+
+  void close_pty() {
+    if (!link_.empty()) {
+      std::error_code ec;
+      if (fs::is_symlink(link_, ec)) fs::remove(link_, ec);
+    }
+    if (slave_ >= 0) ::close(slave_);
+    if (master_ >= 0) ::close(master_);
+    slave_ = master_ = -1;
+  }
+
+  json describe() const {
+    json servos = json::array();
+    for (const auto& s : chain_->servos()) {
+      servos.push_back({{"id", s.id()}, {"model", std::string(s.model().name)},
+                        {"baud_register", s.baud_register()}});
+    }
+    return {{"name", name_}, {"layout", std::string(chain_->layout().name)}, {"pty", path_},
+            {"link", link_}, {"servos", servos}};
+  }
+
+  json status() {
+    std::lock_guard<std::mutex> lock(chain_mutex_);
+    const auto& st = chain_->stats();
+    json servos = json::array();
+    for (const auto& s : chain_->servos()) {
+      servos.push_back({{"id", s.id()},
+                        {"position", s.reported_position()},
+                        {"physical", s.physical_position()},
+                        {"current", s.present_current()},
+                        {"torque", s.torque_on()},
+                        {"hardware_error", s.hardware_error()}});
+    }
+    return {{"name", name_},     {"pty", path_},
+            {"plugged", master_ >= 0},
+            {"instructions", st.instructions},
+            {"replies", st.replies}, {"dropped", st.dropped}, {"corrupted", st.corrupted},
+            {"garbage", st.garbage}, {"delayed", st.delayed}, {"wrong_baud", st.wrong_baud},
+            {"servos", servos}};
+  }
+
+  std::future<std::string> post(Command cmd) {
+    std::lock_guard<std::mutex> lock(queue_mutex_);
+    queue_.push(std::make_unique<Pending>(Pending{std::move(cmd), {}}));
+    return queue_.back()->done.get_future();
+  }
+
+  const std::string& name() const { return name_; }
+
+  void run() {
+    avaloha::protocol::PacketParser parser(avaloha::protocol::PacketParser::Mode::kInstruction);
+    std::vector<avaloha::fwsim::Reply> replies;
+    std::uint8_t buf[1024];
+    auto last_byte = Clock::now();
+    auto last_step = Clock::now();
+    while (!g_stop) {
+      apply_pending();
+      const auto now = Clock::now();
+      {
+        std::lock_guard<std::mutex> lock(chain_mutex_);
+        chain_->advance(std::chrono::duration<double>(now - last_step).count());
+      }
+      last_step = now;
+      if (master_ < 0) {
+        if (replug_at_ && now >= *replug_at_) {
+          replug_at_.reset();
+          open_pty();
+          say(json({{"event", "replugged"}, {"bus", name_}, {"pty", path_}}).dump());
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+        continue;
+      }
+      pollfd p{master_, POLLIN, 0};
+      if (poll(&p, 1, 10) <= 0) continue;
+      const ssize_t n = ::read(master_, buf, sizeof buf);
+      if (n <= 0) continue;
+      const auto t = Clock::now();
+      if (t - last_byte > kByteGap) parser.reset();
+      last_byte = t;
+      std::span<const std::uint8_t> in(buf, static_cast<std::size_t>(n));
+      for (;;) {
+        const auto ev = parser.next(in);
+        if (ev == avaloha::protocol::ParseEvent::kNone) break;
+        if (ev != avaloha::protocol::ParseEvent::kPacket) continue;
+        replies.clear();
+        const std::uint32_t baud = port_baud();
+        {
+          std::lock_guard<std::mutex> lock(chain_mutex_);
+          chain_->handle(parser.packet(), baud, replies);
+        }
+        const auto request_bytes = parser.packet().raw.size();
+        send(replies, request_bytes, baud);
+        last_byte = Clock::now();
+      }
+    }
+  }
+
+ private:
+  std::uint32_t port_baud() const {
+    std::uint32_t b = 0;
+    avaloha::hal::detail::get_baud_termios2(slave_, &b);
+    return b;
+  }
+
+  void send(const std::vector<avaloha::fwsim::Reply>& replies, std::size_t request_bytes,
+            std::uint32_t baud) {
+    auto at = Clock::now();
+    if (wire_timing_ && baud > 0) at += avaloha::hal::wire_time(request_bytes, baud);
+    for (const auto& r : replies) {
+      at += std::chrono::microseconds(r.delay_us);
+      std::this_thread::sleep_until(at);
+      if (wire_timing_ && baud > 0) at += avaloha::hal::wire_time(r.bytes.size(), baud);
+      std::size_t done = 0;
+      while (done < r.bytes.size() && master_ >= 0) {
+        const ssize_t w = ::write(master_, r.bytes.data() + done, r.bytes.size() - done);
+        if (w > 0) {
+          done += static_cast<std::size_t>(w);
+        } else if (errno == EAGAIN) {
+          pollfd p{master_, POLLOUT, 0};
+          poll(&p, 1, 10);
+        } else {
+          break;
+        }
+      }
+      if (wire_timing_) std::this_thread::sleep_until(at);
+    }
+  }
+
+  void apply_pending() {
+    for (;;) {
+      std::unique_ptr<Pending> item;
+      {
+        std::lock_guard<std::mutex> lock(queue_mutex_);
+        if (queue_.empty()) return;
+        item = std::move(queue_.front());
+        queue_.pop();
+      }
+      try {
+        PortAction act;
+        {
+          std::lock_guard<std::mutex> lock(chain_mutex_);
+          act = avaloha::fwsim::apply_command(item->cmd, *chain_);
+        }
+        if (act.unplug && master_ >= 0) {
+          close_pty();
+          if (act.replug_after_ms >= 0) {
+            replug_at_ = Clock::now() + std::chrono::milliseconds(act.replug_after_ms);
+          }
+        }
+        if (act.replug && master_ < 0) replug_at_ = Clock::now();
+        item->done.set_value("ok " + item->cmd.verb + " " + name_);
+      } catch (const std::exception& e) {
+        item->done.set_value(std::string("error ") + e.what());
+      }
+    }
+  }
+
+  std::string name_;
+  std::unique_ptr<Chain> chain_;
+  std::string link_;
+  bool wire_timing_;
+  std::string path_;
+  int master_ = -1;
+  int slave_ = -1;
+  std::optional<Clock::time_point> replug_at_;
+  std::mutex chain_mutex_;
+  std::mutex queue_mutex_;
+  std::queue<std::unique_ptr<Pending>> queue_;
+};
+
+// NAME=LAYOUT[,factory=ID][,baud=BPS][,rdt=N]
+std::unique_ptr<Chain> make_chain(const std::string& spec, std::string& name, std::uint64_t seed) {
+  const auto eq = spec.find('=');
+  if (eq == std::string::npos || eq == 0) {
+    throw std::invalid_argument("--bus '" + spec + "': expected NAME=LAYOUT, e.g. puppet_left=vx300s");
+  }
+  name = spec.substr(0, eq);
+  std::stringstream rest(spec.substr(eq + 1));
+  std::string layout_name;
+  std::getline(rest, layout_name, ',');
+  const auto* layout = avaloha::protocol::find_layout(layout_name);
+  if (layout == nullptr) {
+    std::string known;
+    for (const auto& l : avaloha::protocol::all_layouts()) known += " " + std::string(l.name);
+    throw std::invalid_argument("--bus '" + spec + "': unknown layout '" + layout_name +
+                                "'; known:" + known);
+  }
+  avaloha::fwsim::LayoutOptions opts;
+  for (std::string opt; std::getline(rest, opt, ',');) {
+    const auto e = opt.find('=');
+    const std::string key = opt.substr(0, e);
+    const std::string val = e == std::string::npos ? "" : opt.substr(e + 1);
+    if (key == "factory") {
+      opts.factory_ids.insert(static_cast<std::uint8_t>(std::stoi(val)));
+    } else if (key == "baud") {
+      const auto r = avaloha::protocol::register_from_baud(static_cast<std::uint32_t>(std::stoul(val)));
+      if (!r) throw std::invalid_argument("--bus '" + spec + "': baud " + val + " is not a Dynamixel rate");
+      opts.baud_register = *r;
+    } else if (key == "rdt") {
+      opts.return_delay = std::stoi(val);
+    } else {
+      throw std::invalid_argument("--bus '" + spec + "': unknown option '" + key +
+                                  "' (factory=ID, baud=BPS, rdt=N)");
+    }
+  }
+  return std::make_unique<Chain>(*layout, opts, seed);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"firmware-sim: Dynamixel servo chains on pseudo-terminals.\n" +
+               avaloha::fwsim::command_help()};
+  std::vector<std::string> bus_specs;
+  std::vector<std::string> faults;
+  std::string link_dir;
+  std::string preset;
+  std::uint64_t seed = 1;
+  bool wire_timing = false;
+  bool json_out = false;
+  double duration = 0;
+  app.add_option("--bus", bus_specs,
+                 "NAME=LAYOUT[,factory=ID][,baud=BPS][,rdt=N]; layouts: vx300s, wx250s, av7, "
+                 "three_arms");
+  app.add_option("--preset", preset, "avaloha: the five AV-ALOHA buses")->check(CLI::IsMember({"avaloha"}));
+  app.add_option("--link-dir", link_dir, "create DIR/ttyDXL_<NAME> symlinks to the ptys");
+  app.add_option("--fault", faults, "a command applied at start (see below), e.g. 'silence puppet_left 4'");
+  app.add_option("--seed", seed, "seed for random faults");
+  app.add_flag("--wire-timing", wire_timing, "hold replies for the wire time at the port's baud");
+  app.add_flag("--json", json_out, "print the bus list as one JSON line");
+  app.add_option("--duration", duration, "exit after this many seconds (0 = run until stopped)");
+  CLI11_PARSE(app, argc, argv);
+
+  if (preset == "avaloha") {
+    for (const char* s : {"master_left=wx250s", "master_right=wx250s", "puppet_left=vx300s",
+                          "puppet_right=vx300s", "puppet_middle=av7"}) {
+      bus_specs.emplace_back(s);
+    }
+  }
+  if (bus_specs.empty()) bus_specs.emplace_back("puppet_left=vx300s");
+
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  std::signal(SIGPIPE, SIG_IGN);
+
+  std::vector<std::unique_ptr<PtyBus>> buses;
+  std::map<std::string, PtyBus*> by_name;
+  try {
+    if (!link_dir.empty()) fs::create_directories(link_dir);
+    for (const auto& spec : bus_specs) {
+      std::string name;
+      auto chain = make_chain(spec, name, seed + buses.size());
+      if (by_name.count(name)) throw std::invalid_argument("bus name '" + name + "' given twice");
+      const std::string link = link_dir.empty() ? "" : (fs::path(link_dir) / ("ttyDXL_" + name)).string();
+      buses.push_back(std::make_unique<PtyBus>(name, std::move(chain), link, wire_timing));
+      buses.back()->open_pty();
+      by_name[name] = buses.back().get();
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "firmware-sim: " << e.what() << std::endl;
+    return 2;
+  }
+
+  auto run_command = [&](const std::string& line) -> std::string {
+    try {
+      const Command c = avaloha::fwsim::parse_command(line);
+      if (c.verb == "quit") {
+        g_stop = true;
+        return "ok quit";
+      }
+      if (c.verb == "help") return avaloha::fwsim::command_help();
+      if (c.verb == "status") {
+        json all = json::array();
+        for (auto& b : buses) all.push_back(b->status());
+        return json({{"status", all}}).dump();
+      }
+      auto it = by_name.find(c.bus);
+      if (it == by_name.end()) return "error no bus named '" + c.bus + "'";
+      auto fut = it->second->post(c);
+      if (fut.wait_for(std::chrono::seconds(5)) != std::future_status::ready) {
+        return "error bus " + c.bus + " did not answer";
+      }
+      return fut.get();
+    } catch (const std::exception& e) {
+      return std::string("error ") + e.what();
+    }
+  };
+
+  std::vector<std::thread> threads;
+  for (auto& b : buses) threads.emplace_back([&b] { b->run(); });
+  for (const auto& f : faults) {
+    const auto r = run_command(f);
+    if (r.rfind("error", 0) == 0) {
+      std::cerr << "firmware-sim: --fault '" << f << "': " << r << std::endl;
+      g_stop = true;
+      for (auto& t : threads) t.join();
+      return 2;
+    }
+  }
+
+  if (json_out) {
+    json all = json::array();
+    for (auto& b : buses) all.push_back(b->describe());
+    say(json({{"buses", all}}).dump());
+  } else {
+    for (auto& b : buses) {
+      const auto d = b->describe();
+      say("bus " + d["name"].get<std::string>() + " " + d["layout"].get<std::string>() + " " +
+          d["pty"].get<std::string>() +
+          (d["link"].get<std::string>().empty() ? "" : " -> " + d["link"].get<std::string>()));
+    }
+    say("ready");
+  }
+
+  // Commands on stdin; EOF (no stdin, as in CI) just stops listening.
+  std::thread input([&] {
+    std::string line;
+    while (!g_stop) {
+      pollfd p{STDIN_FILENO, POLLIN, 0};
+      const int r = poll(&p, 1, 100);
+      if (r <= 0) continue;
+      if (!std::getline(std::cin, line)) break;
+      if (line.empty() || line[0] == '#') continue;
+      say(run_command(line));
+    }
+  });
+  const auto start = Clock::now();
+  while (!g_stop) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    if (duration > 0 && Clock::now() - start > std::chrono::duration<double>(duration)) g_stop = true;
+  }
+  for (auto& t : threads) t.join();
+  input.join();
+  buses.clear();
+  return 0;
+}
