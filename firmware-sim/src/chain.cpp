@@ -287,6 +287,14 @@ void Chain::unicast(const p::PacketView& pk, std::uint32_t baud, std::vector<Rep
       if (prm.size() > 2) {
         code = ins == Instruction::kWrite ? s->write(u16(prm, 0), prm.subspan(2), false)
                                           : s->reg_write(u16(prm, 0), prm.subspan(2));
+        // Shadows listening on this ID as their Secondary ID execute it too, silently.
+        if (ins == Instruction::kWrite) {
+          for (auto& other : servos_) {
+            if (&other != s && other.secondary_id() == pk.id && hears(other, baud)) {
+              other.write(u16(prm, 0), prm.subspan(2), true);
+            }
+          }
+        }
       }
       if (answer_all) status(before, code, {}, out);
       return;

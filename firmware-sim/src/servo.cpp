@@ -23,6 +23,7 @@ constexpr double kMaxAccel = 200000.0;
 constexpr double kCurrentPerErrorTick = 0.6;
 constexpr double kCurrentPerTickPerSec = 0.01;
 constexpr double kOverloadSeconds = 1.0;
+constexpr double kFollowTau = 0.015;  // s, time constant of the shaft behind the profile
 
 bool is_goal(std::uint16_t a) {
   return a == reg::kGoalPwm || a == reg::kGoalCurrent || a == reg::kGoalVelocity ||
@@ -90,7 +91,8 @@ void Servo::load_ram_defaults() {
   if (model_->has_current_sensing) set(reg::kGoalCurrent, get(reg::kCurrentLimit));
   set(reg::kGoalPosition, reported_position());
   pending_.clear();
-  vel_ = 0.0;
+  traj_ = pos_;
+  vel_ = traj_vel_ = 0.0;
   overload_s_ = 0.0;
 }
 
@@ -168,7 +170,8 @@ void Servo::on_written(std::uint16_t address) {
     case reg::kTorqueEnable:
       if (torque_on()) {
         set(reg::kGoalPosition, reported_position());
-        vel_ = 0.0;
+        traj_ = pos_;
+        vel_ = traj_vel_ = 0.0;
       }
       break;
     case reg::kOperatingMode:
@@ -182,7 +185,7 @@ void Servo::on_written(std::uint16_t address) {
         // Time-based profile: Profile Velocity is the move's duration, Acceleration its ramp.
         const double total = std::max(1.0, static_cast<double>(get(reg::kProfileVelocity))) / 1e3;
         const double ramp = std::min(total / 2, get(reg::kProfileAcceleration) / 1e3);
-        const double dist = std::fabs(goal_physical() - pos_);
+        const double dist = std::fabs(goal_physical() - traj_);
         time_based_vmax_ = dist / std::max(total - ramp, 1e-3);
         time_based_accel_ = ramp > 0 ? time_based_vmax_ / ramp : kMaxAccel;
       }
@@ -266,8 +269,8 @@ void Servo::raise_hardware_error(std::uint8_t bits) {
 
 void Servo::move_by_hand(std::int32_t physical_tick) {
   if (torque_on()) return;  // a powered servo holds its position
-  pos_ = physical_tick;
-  vel_ = 0.0;
+  pos_ = traj_ = physical_tick;
+  vel_ = traj_vel_ = 0.0;
   update_present();
 }
 
@@ -276,6 +279,7 @@ void Servo::step(double dt) {
   const int mode = get(reg::kOperatingMode);
   const bool reverse = mem_[reg::kDriveMode] & 0x01;
   const double vlimit = std::max(1, get(reg::kVelocityLimit)) * kTicksPerSecPerUnit;
+  const double before = pos_;
   if (torque_on()) {
     if (mode == 3 || mode == 4 || mode == 5) {
       double goal = goal_physical();
@@ -290,32 +294,38 @@ void Servo::step(double dt) {
       }
       vmax = std::min(vmax, vlimit);
       if (mode == 3) goal = std::clamp(goal, 0.0, kTicksPerTurn - 1);
-      const double err = goal - pos_;
+      const double err = goal - traj_;
       // Trapezoid: brake in time, cap at vmax, change velocity by at most accel*dt.
       const double v_brake = std::copysign(std::sqrt(2.0 * accel * std::fabs(err)), err);
       const double v_des = std::clamp(v_brake, -vmax, vmax);
-      vel_ += std::clamp(v_des - vel_, -accel * dt, accel * dt);
-      const double next = pos_ + vel_ * dt;
+      traj_vel_ += std::clamp(v_des - traj_vel_, -accel * dt, accel * dt);
+      const double next = traj_ + traj_vel_ * dt;
       if ((goal - next) * err <= 0.0) {  // would overshoot: settle
-        pos_ = goal;
-        vel_ = 0.0;
+        traj_ = goal;
+        traj_vel_ = 0.0;
       } else {
-        pos_ = next;
+        traj_ = next;
       }
-    } else if (mode == 1) {
-      const double v_goal = get(reg::kGoalVelocity) * kTicksPerSecPerUnit * (reverse ? -1 : 1);
-      vel_ = std::clamp(v_goal, -vlimit, vlimit);
-      pos_ += vel_ * dt;
     } else {
-      // PWM / current: speed proportional to the command, enough for bench checks.
-      const double frac = mode == 16 ? get(reg::kGoalPwm) / 885.0
-                                     : get(reg::kGoalCurrent) / std::max(1, get(reg::kCurrentLimit)) * 1.0;
-      vel_ = frac * vlimit * (reverse ? -1 : 1);
-      pos_ += vel_ * dt;
+      double v = 0.0;
+      if (mode == 1) {
+        v = get(reg::kGoalVelocity) * kTicksPerSecPerUnit * (reverse ? -1 : 1);
+      } else {
+        // PWM / current: speed proportional to the command, enough for bench checks.
+        const double frac = mode == 16 ? get(reg::kGoalPwm) / 885.0
+                                       : get(reg::kGoalCurrent) / std::max(1.0, 1.0 * get(reg::kCurrentLimit));
+        v = frac * vlimit * (reverse ? -1 : 1);
+      }
+      traj_vel_ = std::clamp(v, -vlimit, vlimit);
+      traj_ += traj_vel_ * dt;
     }
+    // The shaft follows the profile through the position loop: a first-order lag.
+    pos_ += (traj_ - pos_) * std::min(1.0, dt / kFollowTau);
   } else {
-    vel_ = 0.0;
+    traj_ = pos_;
+    traj_vel_ = 0.0;
   }
+  vel_ = dt > 0 ? (pos_ - before) / dt : 0.0;
   // Bus watchdog: trips when instructions stop arriving while torque is on, then stops.
   const int watchdog = get(reg::kBusWatchdog);
   if (torque_on() && watchdog > 0) {
@@ -323,7 +333,8 @@ void Servo::step(double dt) {
     if (watchdog_s_ > watchdog * 0.020) {
       set(reg::kBusWatchdog, -1);
       set(reg::kGoalPosition, reported_position());
-      vel_ = 0.0;
+      traj_ = pos_;
+      traj_vel_ = 0.0;
     }
   }
   update_present();
@@ -345,7 +356,7 @@ void Servo::update_present() {
   const double sign = reverse ? -1.0 : 1.0;
   double current = 0.0;
   if (torque_on()) {
-    current = kCurrentPerErrorTick * (goal_physical() - pos_) + kCurrentPerTickPerSec * vel_;
+    current = kCurrentPerErrorTick * (traj_ - pos_) + kCurrentPerTickPerSec * vel_;
   }
   if (pos_ >= load_.from_tick && pos_ <= load_.to_tick) current += load_.current_units;
   const int limit = model_->has_current_sensing ? get(reg::kCurrentLimit) : 1000;
@@ -354,8 +365,9 @@ void Servo::update_present() {
   set(reg::kPresentPwm, static_cast<std::int32_t>(std::lround(current / std::max(1, limit) * 885)));
   set(reg::kPresentVelocity, static_cast<std::int32_t>(std::lround(sign * vel_ / kTicksPerSecPerUnit)));
   set(reg::kPresentPosition, reported_position());
-  set(136, static_cast<std::int32_t>(std::lround(sign * vel_ / kTicksPerSecPerUnit)));
-  set(140, get(reg::kGoalPosition));
+  set(136, static_cast<std::int32_t>(std::lround(sign * traj_vel_ / kTicksPerSecPerUnit)));
+  set(140, static_cast<std::int32_t>(std::lround(reverse ? kTicksPerTurn - traj_ : traj_)) +
+               get(reg::kHomingOffset));
   set(reg::kPresentInputVoltage, 120);
   set(reg::kPresentTemperature, static_cast<std::int32_t>(std::lround(temperature_)));
   set(reg::kRealtimeTick, static_cast<std::int32_t>(tick_ms_));

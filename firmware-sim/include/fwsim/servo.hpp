@@ -92,8 +92,10 @@ class Servo {
   std::vector<std::uint8_t> mem_;
   std::vector<std::uint8_t> backup_;
   std::vector<std::uint8_t> pending_;  // Reg Write: address (2 bytes) + data
-  double pos_ = 2048.0;                // physical shaft angle, pulses
-  double vel_ = 0.0;                   // pulses/s
+  double traj_ = 2048.0;               // profile (Position Trajectory), physical pulses
+  double traj_vel_ = 0.0;              // profile velocity, pulses/s
+  double pos_ = 2048.0;                // physical shaft angle, pulses; lags the profile
+  double vel_ = 0.0;                   // shaft velocity, pulses/s
   double time_based_vmax_ = 0.0;
   double time_based_accel_ = 0.0;
   double overload_s_ = 0.0;

@@ -1,0 +1,170 @@
+#include "common.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <iostream>
+#include <numeric>
+#include <sstream>
+
+namespace avaloha::cli {
+
+void add_bus_options(CLI::App& cmd, BusOptions& o, bool port_required) {
+  auto* p = cmd.add_option("--port", o.port, "serial device of the arm, e.g. /dev/ttyDXL_puppet_left");
+  if (port_required) p->required();
+  cmd.add_option("--baud", o.baud, "bus speed in bps")->capture_default_str();
+  cmd.add_option("--margin-ms", o.margin_ms, "slack added to every reply timeout")->capture_default_str();
+  cmd.add_option("--latency-ms", o.latency_ms,
+                 "USB adapter latency timer (FTDI: 1 ms with the udev rule, 16 ms without)")
+      ->capture_default_str();
+  cmd.add_flag("--json", o.json, "machine-readable output");
+}
+
+std::optional<hal::DxlBus> open_bus(const BusOptions& o) {
+  hal::BusConfig cfg;
+  cfg.path = o.port;
+  cfg.baud = o.baud;
+  cfg.timing.margin = std::chrono::microseconds(static_cast<long>(o.margin_ms * 1000));
+  cfg.timing.adapter_latency = std::chrono::microseconds(static_cast<long>(o.latency_ms * 1000));
+  cfg.timing.return_delay = std::chrono::microseconds(static_cast<long>(o.return_delay_us));
+  auto bus = hal::DxlBus::open(cfg);
+  if (!bus) {
+    std::cerr << "avaloha: " << bus.error().message << "\n";
+    return std::nullopt;
+  }
+  const int lt = bus->port().latency_timer_ms();
+  if (lt > 1) {
+    std::cerr << "warning: " << o.port << " has an FTDI latency timer of " << lt
+              << " ms; every reply waits that long. Install tools/udev/99-avaloha-dxl.rules "
+                 "(sets it to 1 ms).\n";
+  }
+  return std::move(bus.value());
+}
+
+namespace {
+long parse_number(const std::string& s, const std::string& what) {
+  try {
+    std::size_t used = 0;
+    const long v = std::stol(s, &used, 0);
+    if (used != s.size()) throw std::invalid_argument(s);
+    return v;
+  } catch (const std::exception&) {
+    throw CLI::ValidationError(what, "'" + s + "' is not a number");
+  }
+}
+}  // namespace
+
+std::vector<std::uint8_t> parse_ids(const std::string& spec) {
+  std::vector<std::uint8_t> ids;
+  std::stringstream in(spec);
+  for (std::string part; std::getline(in, part, ',');) {
+    const auto dash = part.find('-');
+    long lo = 0, hi = 0;
+    if (dash == std::string::npos) {
+      lo = hi = parse_number(part, "--ids");
+    } else {
+      lo = parse_number(part.substr(0, dash), "--ids");
+      hi = parse_number(part.substr(dash + 1), "--ids");
+    }
+    if (lo < 0 || hi > protocol::kMaxId || lo > hi) {
+      throw CLI::ValidationError("--ids", "'" + part + "': IDs run from 0 to 252");
+    }
+    for (long i = lo; i <= hi; ++i) ids.push_back(static_cast<std::uint8_t>(i));
+  }
+  if (ids.empty()) throw CLI::ValidationError("--ids", "no IDs given");
+  return ids;
+}
+
+std::vector<std::uint32_t> parse_bauds(const std::string& spec) {
+  std::vector<std::uint32_t> out;
+  if (spec == "all") {
+    for (std::uint8_t v = 0; v < 8; ++v) out.push_back(*protocol::baud_from_register(v));
+    return out;
+  }
+  std::stringstream in(spec);
+  for (std::string part; std::getline(in, part, ',');) {
+    const long b = parse_number(part, "--bauds");
+    if (!protocol::register_from_baud(static_cast<std::uint32_t>(b))) {
+      throw CLI::ValidationError("--bauds", part + " is not a Dynamixel baud rate (9600, 57600, "
+                                            "115200, 1000000, 2000000, 3000000, 4000000, 4500000)");
+    }
+    out.push_back(static_cast<std::uint32_t>(b));
+  }
+  return out;
+}
+
+std::string describe_failure(const hal::ServoReply& r, std::uint32_t baud) {
+  std::ostringstream s;
+  s << "ID " << int{r.id} << ": ";
+  switch (r.link) {
+    case hal::LinkStatus::kTimeout:
+      s << "no reply at " << baud << " bps; check power, the ID and the baud rate (avaloha dxl scan)";
+      break;
+    case hal::LinkStatus::kCorrupt: s << "garbled reply; check the cable and the baud rate"; break;
+    case hal::LinkStatus::kPortLost: s << "the adapter went away (USB unplugged?)"; break;
+    case hal::LinkStatus::kTxFail: s << "could not send the request"; break;
+    case hal::LinkStatus::kNotAttempted: s << "the bus is down"; break;
+    case hal::LinkStatus::kOk:
+      if (r.servo_error()) {
+        s << "the servo refused: " << protocol::status_error_name(r.error);
+        if ((r.error & 0x7F) == static_cast<std::uint8_t>(protocol::StatusError::kAccessError)) {
+          s << " (read-only register, or an EEPROM register while torque is on: write "
+               "torque_enable 0 first)";
+        }
+      }
+      if (r.alert()) {
+        s << (r.servo_error() ? "; " : "") << "hardware error flagged (read hardware_error_status; "
+                                               "only a reboot clears it)";
+      }
+      break;
+  }
+  return s.str();
+}
+
+const protocol::ModelInfo* probe_model(hal::DxlBus& bus, std::uint8_t id, bool quiet) {
+  const auto ping = bus.ping(id);
+  if (ping.link != hal::LinkStatus::kOk) {
+    if (!quiet) {
+      hal::ServoReply r;
+      r.id = id;
+      r.link = ping.link;
+      std::cerr << "avaloha: " << describe_failure(r, bus.baud()) << "\n";
+    }
+    return nullptr;
+  }
+  const auto* m = protocol::find_model(ping.model);
+  if (m == nullptr && !quiet) {
+    std::cerr << "avaloha: ID " << int{id} << " is model " << ping.model
+              << ", which has no control table here (known: XM540-W270, XM430-W350, XL430-W250)\n";
+  }
+  return m;
+}
+
+std::int64_t decode(const protocol::RegisterInfo& reg, std::span<const std::uint8_t> bytes) {
+  return reg.is_signed ? std::int64_t{protocol::get_le_signed(bytes)}
+                       : std::int64_t{protocol::get_le(bytes)};
+}
+
+std::string format_si(const protocol::RegisterInfo& reg, std::int64_t raw) {
+  if (reg.unit == protocol::Unit::kNone) return "";
+  std::ostringstream s;
+  s.precision(4);
+  s << std::fixed << protocol::to_si(reg.unit, raw) << " " << protocol::si_symbol(reg.unit);
+  return s.str();
+}
+
+Percentiles percentiles(std::vector<double> v) {
+  Percentiles p;
+  p.n = v.size();
+  if (v.empty()) return p;
+  std::sort(v.begin(), v.end());
+  auto at = [&](double q) { return v[std::min(v.size() - 1, static_cast<std::size_t>(q * (v.size() - 1) + 0.5))]; };
+  p.p50 = at(0.5);
+  p.p99 = at(0.99);
+  p.max = v.back();
+  p.mean = std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size());
+  return p;
+}
+
+void print_json(const nlohmann::json& j) { std::cout << j.dump(2) << std::endl; }
+
+}  // namespace avaloha::cli

@@ -1,0 +1,57 @@
+// Shared pieces of the avaloha subcommands: bus options, ID ranges, output and statistics.
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <cstdint>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "hal/dxl_bus.hpp"
+#include "protocol/control_table.hpp"
+
+namespace avaloha::cli {
+
+struct BusOptions {
+  std::string port;
+  std::uint32_t baud = 1000000;
+  double margin_ms = 5.0;
+  double latency_ms = 1.0;
+  double return_delay_us = 0.0;
+  bool json = false;
+};
+
+// Adds --port, --baud, --margin-ms, --latency-ms, --json to a subcommand.
+void add_bus_options(CLI::App& cmd, BusOptions& o, bool port_required = true);
+
+// Opens the bus or prints what is wrong and what to do; nullopt on failure.
+std::optional<hal::DxlBus> open_bus(const BusOptions& o);
+
+// "1-9", "1,2,4", "0-20,100" -> ids; throws CLI::ValidationError on bad input.
+std::vector<std::uint8_t> parse_ids(const std::string& spec);
+std::vector<std::uint32_t> parse_bauds(const std::string& spec);
+
+// Says why a servo did not answer, with the usual causes.
+std::string describe_failure(const hal::ServoReply& r, std::uint32_t baud);
+
+// Reads the model number of `id`; nullptr (with a message on stderr) if unknown or silent.
+const protocol::ModelInfo* probe_model(hal::DxlBus& bus, std::uint8_t id, bool quiet = false);
+
+std::string format_si(const protocol::RegisterInfo& reg, std::int64_t raw);
+std::int64_t decode(const protocol::RegisterInfo& reg, std::span<const std::uint8_t> bytes);
+
+// p50 / p99 / max of a sample set, in the samples' unit.
+struct Percentiles {
+  double p50 = 0, p99 = 0, max = 0, mean = 0;
+  std::size_t n = 0;
+};
+Percentiles percentiles(std::vector<double> v);
+
+void print_json(const nlohmann::json& j);
+
+// Register subcommands on the top-level app.
+void register_dxl(CLI::App& app);
+void register_demo(CLI::App& app);
+
+}  // namespace avaloha::cli

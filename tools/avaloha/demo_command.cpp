@@ -1,0 +1,183 @@
+// `avaloha demo`: the main job as it stands. Starts firmware-sim with the five AV-ALOHA buses,
+// scans them, then drives the three follower arms at 50 Hz through the real bus driver and
+// reports what the bus did and how long each exchange took against its wire time.
+#include <array>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <iostream>
+#include <thread>
+
+#include "common.hpp"
+#include "protocol/arm_layout.hpp"
+#include "tools/fwsim_process.hpp"
+
+namespace avaloha::cli {
+namespace {
+
+namespace p = avaloha::protocol;
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+struct DemoOptions {
+  double seconds = 4.0;
+  double rate = 50.0;
+  std::string out = "out/demo";
+  bool json = false;
+};
+
+struct Arm {
+  std::string bus;
+  const p::ArmLayout* layout;
+  std::unique_ptr<hal::DxlBus> dxl;
+  std::unique_ptr<hal::WriteGroup> goals;
+  std::unique_ptr<hal::ReadGroup> state;
+  std::vector<std::uint8_t> commanded;
+  std::array<std::int32_t, 256> goal_of{};  // last goal per ID (shadows: their master's)
+  std::vector<double> round_trip_ms;
+  std::size_t failures = 0;
+};
+
+int run_demo(const DemoOptions& d) {
+  auto sim = tools::FirmwareSimProcess::start(tools::FirmwareSimProcess::default_executable(),
+                                              {"--preset", "avaloha"});
+  if (!sim) {
+    std::cerr << "avaloha demo: " << sim.error() << "\n";
+    return 2;
+  }
+  fs::create_directories(d.out);
+  std::cout << "firmware-sim is playing the five AV-ALOHA buses on pseudo-terminals:\n";
+  for (const auto& [name, pty] : sim->ptys()) std::cout << "  " << std::left << std::setw(14) << name << pty << "\n";
+
+  // 1. Scan every bus as `avaloha dxl scan` would.
+  json report;
+  report["buses"] = json::array();
+  std::vector<Arm> arms;
+  for (const auto& [name, pty] : sim->ptys()) {
+    hal::BusConfig cfg;
+    cfg.path = pty;
+    cfg.timing.margin = std::chrono::milliseconds(20);
+    auto bus = hal::DxlBus::open(cfg);
+    if (!bus) {
+      std::cerr << "avaloha demo: " << bus.error().message << "\n";
+      return 2;
+    }
+    json jb = {{"bus", name}, {"pty", pty}, {"servos", json::array()}};
+    for (std::uint8_t id = 1; id <= 9; ++id) {
+      const auto ping = bus->ping(id);
+      if (ping.link == hal::LinkStatus::kOk) {
+        const auto* m = p::find_model(ping.model);
+        jb["servos"].push_back({{"id", id}, {"model", m ? std::string(m->name) : "?"}});
+      }
+    }
+    std::cout << "  scan " << std::setw(14) << name << jb["servos"].size() << " servos\n";
+    report["buses"].push_back(jb);
+    if (name.rfind("puppet", 0) == 0) {
+      Arm a;
+      a.bus = name;
+      a.layout = p::find_layout(name == "puppet_middle" ? "av7" : "vx300s");
+      for (const auto& s : a.layout->servos) {
+        if (s.commanded) a.commanded.push_back(s.id);
+      }
+      std::vector<std::uint8_t> all;
+      for (const auto& s : a.layout->servos) all.push_back(s.id);
+      a.dxl = std::make_unique<hal::DxlBus>(std::move(bus.value()));
+      a.goals = std::make_unique<hal::WriteGroup>(a.commanded, p::reg::kGoalPosition, 4);
+      // Every servo including the shadows, whose faults would otherwise go unseen.
+      a.state = std::make_unique<hal::ReadGroup>(all, p::reg::kPresentCurrent, 10, true);
+      arms.push_back(std::move(a));
+    }
+  }
+
+  // 2. Torque on and a slow wave on the followers, one sync write + one fast sync read per tick.
+  for (auto& a : arms) {
+    for (auto id : a.commanded) a.dxl->write_value(id, p::reg::kTorqueEnable, 1, 1);
+  }
+  const int ticks = static_cast<int>(d.seconds * d.rate);
+  std::ofstream csv(fs::path(d.out) / "trajectory.csv");
+  csv << "t,bus,id,goal,position,current_mA\n";
+  std::cout << "driving the three follower arms for " << d.seconds << " s at " << d.rate << " Hz...\n";
+  const auto period = std::chrono::duration<double>(1.0 / d.rate);
+  auto next = std::chrono::steady_clock::now();
+  for (int k = 0; k < ticks; ++k) {
+    const double t = k / d.rate;
+    for (auto& a : arms) {
+      for (std::size_t i = 0; i < a.commanded.size(); ++i) {
+        const auto* slot = p::find_slot(*a.layout, a.commanded[i]);
+        const double mid = (slot->min_position + slot->max_position) / 2.0;
+        const double amp = std::min(300.0, (slot->max_position - slot->min_position) / 4.0);
+        const auto goal = static_cast<std::int32_t>(mid + amp * std::sin(2 * p::kPi * 0.5 * t + i));
+        a.goals->set(i, goal);
+        a.goal_of[a.commanded[i]] = goal;
+      }
+      const auto s = a.dxl->transact(*a.goals, *a.state);
+      a.round_trip_ms.push_back(std::chrono::duration<double, std::milli>(s.elapsed).count());
+      if (!s.all_ok()) ++a.failures;
+      for (std::size_t i = 0; i < a.state->ids().size(); ++i) {
+        if (!a.state->reply(i).link_ok()) continue;
+        const auto id = a.state->ids()[i];
+        const auto* slot = p::find_slot(*a.layout, id);
+        const auto master = slot->secondary_id != 255 ? slot->secondary_id : id;
+        csv << t << "," << a.bus << "," << int{id} << "," << a.goal_of[master] << ","
+            << a.state->value(i, p::reg::kPresentPosition, 4) << ",
+            << p::current_to_ma(a.state->value(i, p::reg::kPresentCurrent, 2)) << "\n";
+      }
+    }
+    next += std::chrono::duration_cast<std::chrono::steady_clock::duration>(period);
+    std::this_thread::sleep_until(next);
+  }
+  for (auto& a : arms) {
+    for (auto id : a.commanded) a.dxl->write_value(id, p::reg::kTorqueEnable, 1, 0);
+  }
+
+  // 3. What happened, next to the wire-time limit of the same exchange.
+  report["followers"] = json::array();
+  std::cout << "\nbus            ticks  failed  round trip p50 / p99 / max (ms)   wire @1M  @4M (ms)\n";
+  for (auto& a : arms) {
+    const auto pc = percentiles(a.round_trip_ms);
+    const std::size_t bytes = a.goals->request_bytes() + a.state->request_bytes() + a.state->reply_bytes();
+    const double w1 = std::chrono::duration<double, std::milli>(hal::wire_time(bytes, 1000000)).count();
+    const double w4 = std::chrono::duration<double, std::milli>(hal::wire_time(bytes, 4000000)).count();
+    std::cout << std::left << std::setw(15) << a.bus << std::setw(7) << ticks << std::setw(8)
+              << a.failures << std::fixed << std::setprecision(3) << std::setw(7) << pc.p50 << " / "
+              << std::setw(7) << pc.p99 << " / " << std::setw(12) << pc.max << std::setw(10) << w1
+              << w4 << "\n";
+    json ja = {{"bus", a.bus}, {"ticks", ticks}, {"failed_ticks", a.failures},
+               {"round_trip_ms", {{"p50", pc.p50}, {"p99", pc.p99}, {"max", pc.max}}},
+               {"wire_ms_1M", w1}, {"wire_ms_4M", w4}, {"bytes_per_tick", bytes},
+               {"counters", {{"transactions", a.dxl->bus_counters().transactions},
+                             {"late_bytes", a.dxl->bus_counters().late_bytes},
+                             {"bad_crc", a.dxl->parser_stats().bad_crc}}}};
+    report["followers"].push_back(ja);
+  }
+  std::cout.unsetf(std::ios::fixed);
+  const auto report_path = fs::path(d.out) / "demo.json";
+  std::ofstream(report_path) << report.dump(2) << "\n";
+  std::cout << "\nwrote " << report_path.string() << " (scan and timing) and "
+            << (fs::path(d.out) / "trajectory.csv").string() << " (positions and currents per tick)\n"
+            << "The round trip runs over pseudo-terminals, so it is the host and kernel cost, not\n"
+               "the wire: firmware-sim answers at once unless started with --wire-timing.\n"
+               "The MuJoCo simulation, its six cameras and the recorded episode come with the\n"
+               "simulation issues; this demo exercises the bus path they will run on.\n";
+  if (d.json) print_json(report);
+  sim->stop();
+  std::size_t failed = 0;
+  for (const auto& a : arms) failed += a.failures;
+  return failed == 0 ? 0 : 1;
+}
+
+}  // namespace
+
+void register_demo(CLI::App& app) {
+  auto* demo = app.add_subcommand(
+      "demo", "the main job: firmware-sim's five buses, a scan, and the followers driven at 50 Hz");
+  auto d = std::make_shared<DemoOptions>();
+  demo->add_option("--seconds", d->seconds, "how long to drive the arms")->capture_default_str();
+  demo->add_option("--rate", d->rate, "control rate in Hz")->capture_default_str()->check(CLI::Range(1.0, 1000.0));
+  demo->add_option("--out", d->out, "output folder")->capture_default_str();
+  demo->add_flag("--json", d->json, "also print the report as JSON");
+  demo->callback([d] { throw CLI::RuntimeError(run_demo(*d)); });
+}
+
+}  // namespace avaloha::cli
