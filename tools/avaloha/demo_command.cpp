@@ -120,7 +120,7 @@ int run_demo(const DemoOptions& d) {
         const auto* slot = p::find_slot(*a.layout, id);
         const auto master = slot->secondary_id != 255 ? slot->secondary_id : id;
         csv << t << "," << a.bus << "," << int{id} << "," << a.goal_of[master] << ","
-            << a.state->value(i, p::reg::kPresentPosition, 4) << ",
+            << a.state->value(i, p::reg::kPresentPosition, 4) << ","
             << p::current_to_ma(a.state->value(i, p::reg::kPresentCurrent, 2)) << "\n";
       }
     }
