@@ -1,13 +1,45 @@
 # tests/: unit tests (protocol, hal, firmware-sim core), integration tests over real
 # pseudo-terminals against the firmware-sim executable, benchmarks and fuzz targets.
 find_package(GTest REQUIRED)
+find_package(nlohmann_json REQUIRED)
 include(GoogleTest)
 
 function(avaloha_test name)
   add_executable(${name} ${ARGN})
   target_link_libraries(${name} PRIVATE GTest::gtest_main GTest::gmock avaloha_warnings)
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
 endfunction()
 
 avaloha_test(test_protocol unit/test_codec.cpp unit/test_parser.cpp unit/test_control_table.cpp)
 target_link_libraries(test_protocol PRIVATE avaloha::protocol)
+
+avaloha_test(test_hal unit/test_serial_port.cpp)
+target_link_libraries(test_hal PRIVATE avaloha::hal)
+
+avaloha_test(test_fwsim_core unit/test_servo_model.cpp)
+target_link_libraries(test_fwsim_core PRIVATE avaloha::fwsim)
+
+if(AVALOHA_TOOLS)
+  set(fwsim_exe $<TARGET_FILE:avaloha-firmware-sim>)
+  avaloha_test(test_bus_fwsim integration/test_bus_fwsim.cpp)
+  avaloha_test(test_no_alloc integration/test_no_alloc.cpp)
+  avaloha_test(test_dxl_cli integration/test_dxl_cli.cpp)
+  foreach(t test_bus_fwsim test_no_alloc test_dxl_cli)
+    target_link_libraries(${t} PRIVATE avaloha::hal avaloha_tools_support nlohmann_json::nlohmann_json)
+    target_compile_definitions(${t} PRIVATE AVALOHA_FWSIM_EXE="${fwsim_exe}"
+                               AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
+    add_dependencies(${t} avaloha-firmware-sim avaloha)
+  endforeach()
+  add_test(NAME independent_client
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/integration/independent_client.py
+                   ${fwsim_exe})
+  set_tests_properties(independent_client PROPERTIES TIMEOUT 60)
+endif()
+
+if(AVALOHA_BENCH AND AVALOHA_TOOLS)
+  add_subdirectory(bench)
+endif()
+if(AVALOHA_FUZZ)
+  add_subdirectory(fuzz)
+endif()

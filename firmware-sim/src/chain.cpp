@@ -55,6 +55,14 @@ Chain::Chain(const p::ArmLayout& layout, const LayoutOptions& options, std::uint
   }
 }
 
+Servo* Chain::find_hearing(std::uint8_t id, std::uint32_t baud) noexcept {
+  // Two servos may share an ID at different speeds (a replacement at factory settings).
+  for (auto& s : servos_) {
+    if (s.id() == id && hears(s, baud)) return &s;
+  }
+  return nullptr;
+}
+
 Servo* Chain::find(std::uint8_t id) noexcept {
   for (auto& s : servos_) {
     if (s.id() == id) return &s;
@@ -141,7 +149,7 @@ void Chain::write_to(std::uint8_t id, std::uint16_t address, std::span<const std
     if (!hears(s, baud)) continue;
     if (s.id() == id) {
       s.write(address, data, false);
-    } else if (s.secondary_id() == id && find(id) != &s) {
+    } else if (s.secondary_id() == id) {
       s.write(address, data, true);  // RAM only, never answers
     }
   }
@@ -193,8 +201,8 @@ void Chain::sync_or_bulk_read(const p::PacketView& pk, std::uint32_t baud, bool 
   std::vector<std::uint8_t> data;
   if (!fast) {
     for (const auto& it : items) {
-      Servo* s = find(it.id);
-      if (s == nullptr || !hears(*s, baud) || s->status_return_level() < 1) continue;
+      Servo* s = find_hearing(it.id, baud);
+      if (s == nullptr || s->status_return_level() < 1) continue;
       data.assign(it.length, 0);
       const auto code = s->read(it.address, it.length, data);
       status(*s, code, code == kOk ? std::span<const std::uint8_t>(data) : std::span<const std::uint8_t>{}, out);
@@ -209,8 +217,8 @@ void Chain::sync_or_bulk_read(const p::PacketView& pk, std::uint32_t baud, bool 
   std::size_t used = p::begin_fast_reply(r.bytes, r.bytes.size());
   bool first = true;
   for (const auto& it : items) {
-    Servo* s = find(it.id);
-    if (s == nullptr || !hears(*s, baud)) break;
+    Servo* s = find_hearing(it.id, baud);
+    if (s == nullptr) break;
     if (first) r.delay_us = s->return_delay_us();
     first = false;
     data.assign(it.length, 0);
@@ -253,8 +261,8 @@ void Chain::unicast(const p::PacketView& pk, std::uint32_t baud, std::vector<Rep
     }
     return;
   }
-  Servo* s = find(pk.id);
-  if (s == nullptr || !hears(*s, baud)) {
+  Servo* s = find_hearing(pk.id, baud);
+  if (s == nullptr) {
     // Addressed through a Secondary ID: execute RAM writes silently.
     if (ins == Instruction::kWrite && prm.size() > 2) write_to(pk.id, u16(prm, 0), prm.subspan(2), baud);
     return;

@@ -65,6 +65,7 @@ class Chain {
 
   std::vector<Servo>& servos() noexcept { return servos_; }
   Servo* find(std::uint8_t id) noexcept;
+  Servo* find_hearing(std::uint8_t id, std::uint32_t baud) noexcept;
   Faults& faults() noexcept { return faults_; }
   const ChainStats& stats() const noexcept { return stats_; }
   const protocol::ArmLayout& layout() const noexcept { return *layout_; }

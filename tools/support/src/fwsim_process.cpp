@@ -118,7 +118,7 @@ std::string FirmwareSimProcess::command(const std::string& line,
         deadline - std::chrono::steady_clock::now());
     if (left.count() <= 0) return "error no answer from firmware-sim";
     std::string r = read_line(left);
-    if (r.rfind("{\"event\"", 0) == 0) continue;
+    if (r.rfind("{", 0) == 0 && r.find("\"event\":") != std::string::npos) continue;
     return r;
   }
 }

@@ -1,0 +1,227 @@
+// The bus driver against the firmware-sim executable over real pseudo-terminals.
+#include <gtest/gtest.h>
+
+#include <thread>
+
+#include "protocol/control_table.hpp"
+#include "support/fwsim_fixture.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+namespace p = avaloha::protocol;
+using hal::LinkStatus;
+using namespace std::chrono_literals;
+
+class BusOverPty : public ::testing::TestWithParam<bool> {
+ protected:
+  void SetUp() override {
+    sim = start_fwsim({"--bus", "arm=vx300s"});
+    ASSERT_TRUE(sim);
+    bus = open_bus(sim->pty("arm"));
+    ASSERT_TRUE(bus);
+  }
+  bool fast() const { return GetParam(); }
+  std::unique_ptr<tools::FirmwareSimProcess> sim;
+  std::optional<hal::DxlBus> bus;
+};
+
+TEST_P(BusOverPty, ReadsAndWritesANineServoArm) {
+  const auto all = id_range(1, 9);
+  hal::ReadGroup state(all, p::reg::kPresentPosition, 4, fast());
+  const std::vector<std::uint8_t> commanded = {1, 2, 4, 6, 7, 8, 9};
+  hal::WriteGroup goals(commanded, p::reg::kGoalPosition, 4);
+  for (auto id : commanded) ASSERT_TRUE(bus->write_value(id, p::reg::kTorqueEnable, 1, 1).ok());
+  const std::int32_t target[] = {2300, 2200, 2100, 2000, 1900, 2400, 2500};
+  for (std::size_t i = 0; i < commanded.size(); ++i) goals.set(i, target[i]);
+  hal::TransactionSummary s;
+  for (int k = 0; k < 50; ++k) {
+    s = bus->transact(goals, state);
+    std::this_thread::sleep_for(20ms);
+  }
+  ASSERT_TRUE(s.all_ok());
+  EXPECT_EQ(s.ok, 9u);
+  for (std::size_t i = 0; i < commanded.size(); ++i) {
+    const auto idx = std::find(all.begin(), all.end(), commanded[i]) - all.begin();
+    EXPECT_NEAR(state.value(static_cast<std::size_t>(idx), p::reg::kPresentPosition, 4), target[i], 2)
+        << "ID " << int{commanded[i]};
+  }
+  // Shadows 3 and 5 follow their masters 2 and 4 through the Secondary ID.
+  EXPECT_NEAR(state.value(2, p::reg::kPresentPosition, 4), target[1], 2);
+  EXPECT_NEAR(state.value(4, p::reg::kPresentPosition, 4), target[2], 2);
+  EXPECT_EQ(bus->counters(5).ok, 50u);
+}
+
+TEST_P(BusOverPty, SilentServoKeepsTheOthersReplies) {
+  hal::ReadGroup state(id_range(1, 9), p::reg::kPresentPosition, 4, fast());
+  ASSERT_EQ(sim->command("silence arm 4").rfind("ok", 0), 0u);
+  const auto s = bus->read(state);
+  EXPECT_EQ(state.reply(3).link, LinkStatus::kTimeout);
+  if (fast()) {
+    // The combined packet ends at the silent servo: the leading segments survive.
+    EXPECT_EQ(s.ok, 3u);
+    for (int i = 0; i < 3; ++i) EXPECT_TRUE(state.reply(i).ok());
+  } else {
+    EXPECT_EQ(s.ok, 8u);
+    EXPECT_TRUE(state.reply(8).ok());
+  }
+  EXPECT_EQ(bus->counters(4).timeout, 1u);
+  ASSERT_EQ(sim->command("unsilence arm 4").rfind("ok", 0), 0u);
+  EXPECT_TRUE(bus->read(state).all_ok());
+  EXPECT_EQ(bus->counters(4).ok, 1u);
+}
+
+TEST_P(BusOverPty, CorruptReplyIsCorruptAndTheNextIsFine) {
+  hal::ReadGroup state(id_range(1, 9), p::reg::kPresentPosition, 4, fast());
+  ASSERT_EQ(sim->command("corrupt arm 1").rfind("ok", 0), 0u);
+  const auto s = bus->read(state);
+  EXPECT_GE(s.link_errors, 1u);
+  std::size_t corrupt = 0;
+  for (const auto& r : state.replies()) corrupt += r.link == LinkStatus::kCorrupt;
+  EXPECT_GE(corrupt, 1u);
+  EXPECT_EQ(bus->parser_stats().bad_crc + (fast() ? 1u : 0u) >= 1u, true);
+  EXPECT_TRUE(bus->read(state).all_ok());
+}
+
+TEST_P(BusOverPty, DroppedReplyIsATimeoutAndTheNextIsFine) {
+  hal::ReadGroup state(id_range(1, 9), p::reg::kPresentPosition, 4, fast());
+  ASSERT_EQ(sim->command("drop arm 1").rfind("ok", 0), 0u);
+  const auto s = bus->read(state);
+  EXPECT_EQ(s.link_errors, fast() ? 9u : 1u);
+  EXPECT_EQ(state.reply(0).link, LinkStatus::kTimeout);
+  EXPECT_TRUE(bus->read(state).all_ok());
+}
+
+INSTANTIATE_TEST_SUITE_P(SyncAndFastSync, BusOverPty, ::testing::Values(false, true),
+                         [](const ::testing::TestParamInfo<bool>& tp) { return tp.param ? "fast" : "sync"; });
+
+class BusFaults : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    sim = start_fwsim({"--bus", "arm=vx300s"});
+    ASSERT_TRUE(sim);
+    bus = open_bus(sim->pty("arm"), 30);
+    ASSERT_TRUE(bus);
+  }
+  std::unique_ptr<tools::FirmwareSimProcess> sim;
+  std::optional<hal::DxlBus> bus;
+};
+
+TEST_F(BusFaults, GarbageBeforeRepliesIsSkipped) {
+  hal::ReadGroup state(id_range(1, 9), p::reg::kPresentPosition, 4, false);
+  ASSERT_EQ(sim->command("garbage arm all 7").rfind("ok", 0), 0u);
+  const auto s = bus->read(state);
+  EXPECT_TRUE(s.all_ok());
+  EXPECT_GE(bus->parser_stats().garbage_bytes, 9u * 7u - 9u);
+}
+
+TEST_F(BusFaults, DelayPastTheTimeoutIsATimeoutThenTheLateBytesAreDrained) {
+  hal::ReadGroup state(id_range(1, 3), p::reg::kPresentPosition, 4, false);
+  ASSERT_EQ(sim->command("delay arm 300 1").rfind("ok", 0), 0u);
+  const auto t0 = hal::MonoClock::now();
+  const auto s = bus->read(state);
+  EXPECT_LT(hal::MonoClock::now() - t0, 250ms) << "the driver must not wait for the late reply";
+  EXPECT_EQ(state.reply(0).link, LinkStatus::kTimeout);
+  EXPECT_GE(s.link_errors, 1u);
+  std::this_thread::sleep_for(400ms);
+  EXPECT_TRUE(bus->read(state).all_ok());
+  EXPECT_GT(bus->bus_counters().late_bytes, 0u);
+}
+
+TEST_F(BusFaults, HardwareErrorIsAServoErrorNotALinkError) {
+  hal::ReadGroup state(id_range(1, 9), p::reg::kPresentPosition, 4, true);
+  ASSERT_EQ(sim->command("hwerror arm 9 overload").rfind("ok", 0), 0u);
+  const auto s = bus->read(state);
+  EXPECT_EQ(s.link_errors, 0u);
+  EXPECT_EQ(s.servo_errors, 1u);
+  EXPECT_TRUE(state.reply(8).alert());
+  EXPECT_TRUE(state.reply(8).link_ok());
+  const auto hw = bus->read(9, p::reg::kHardwareErrorStatus, 1);
+  ASSERT_TRUE(hw.link_ok());
+  EXPECT_EQ(hw.data[0], p::hw_error::kOverload);
+  EXPECT_EQ(bus->counters(9).alert, 2u);
+  ASSERT_TRUE(bus->reboot(9).link_ok());
+  EXPECT_TRUE(bus->read(state).all_ok());
+}
+
+TEST_F(BusFaults, ServoRefusalIsReportedWithItsCode) {
+  ASSERT_TRUE(bus->write_value(1, p::reg::kTorqueEnable, 1, 1).ok());
+  const auto r = bus->write_value(1, p::reg::kReturnDelayTime, 1, 5);
+  EXPECT_TRUE(r.link_ok());
+  EXPECT_TRUE(r.servo_error());
+  EXPECT_EQ(r.error & 0x7F, static_cast<int>(p::StatusError::kAccessError));
+  EXPECT_EQ(bus->counters(1).servo_error, 1u);
+}
+
+TEST_F(BusFaults, UnpluggedPortIsPortLostThenReconnects) {
+  // Use a stable symlink, as udev gives the real adapters.
+  sim.reset();
+  const std::string dir = ::testing::TempDir() + "/fwsim_links_" + std::to_string(getpid());
+  sim = start_fwsim({"--bus", "arm=vx300s", "--link-dir", dir});
+  ASSERT_TRUE(sim);
+  bus = open_bus(dir + "/ttyDXL_arm", 30);
+  ASSERT_TRUE(bus);
+  hal::ReadGroup state(id_range(1, 9), p::reg::kPresentPosition, 4, false);
+  ASSERT_TRUE(bus->read(state).all_ok());
+  ASSERT_EQ(sim->command("unplug arm").rfind("ok", 0), 0u);
+  const auto s = bus->read(state);
+  EXPECT_TRUE(s.port_lost);
+  EXPECT_EQ(state.reply(0).link, LinkStatus::kPortLost);
+  EXPECT_TRUE(bus->port_lost());
+  EXPECT_EQ(bus->bus_counters().port_lost, 1u);
+  // While it is gone every transaction says so quickly.
+  const auto t0 = hal::MonoClock::now();
+  EXPECT_TRUE(bus->read(state).port_lost);
+  EXPECT_LT(hal::MonoClock::now() - t0, 200ms);
+  const auto replug = sim->command("replug arm");
+  ASSERT_EQ(replug.rfind("ok", 0), 0u) << replug;
+  bool back = false;
+  for (int i = 0; i < 50 && !back; ++i) {
+    std::this_thread::sleep_for(50ms);
+    back = bus->read(state).all_ok();
+  }
+  EXPECT_TRUE(back);
+  EXPECT_EQ(bus->bus_counters().reconnects, 1u);
+}
+
+TEST(ThreeArms, TwentyOneServosOnOneBus) {
+  auto sim = start_fwsim({"--bus", "trio=three_arms"});
+  ASSERT_TRUE(sim);
+  auto bus = open_bus(sim->pty("trio"));
+  ASSERT_TRUE(bus);
+  const auto ids = id_range(1, 21);
+  for (auto id : ids) ASSERT_TRUE(bus->write_value(id, p::reg::kTorqueEnable, 1, 1).ok());
+  hal::WriteGroup goals(ids, p::reg::kGoalPosition, 4);
+  for (std::size_t i = 0; i < ids.size(); ++i) goals.set(i, static_cast<std::int32_t>(1500 + 50 * i));
+  for (bool fast : {false, true}) {
+    hal::ReadGroup state(ids, p::reg::kPresentCurrent, 10, fast);
+    hal::TransactionSummary s;
+    for (int k = 0; k < 40; ++k) {
+      s = bus->transact(goals, state);
+      std::this_thread::sleep_for(20ms);
+    }
+    ASSERT_TRUE(s.all_ok());
+    EXPECT_EQ(s.ok, 21u);
+    for (std::size_t i = 0; i < ids.size(); ++i) {
+      EXPECT_NEAR(state.value(i, p::reg::kPresentPosition, 4), 1500 + 50 * static_cast<int>(i), 2);
+    }
+  }
+}
+
+TEST(Scan, FactoryDefaultServoAnswersOnlyAtFactorySettings) {
+  auto sim = start_fwsim({"--bus", "av=av7,factory=9"});
+  ASSERT_TRUE(sim);
+  auto bus = open_bus(sim->pty("av"), 20);
+  ASSERT_TRUE(bus);
+  EXPECT_EQ(bus->ping(9).link, LinkStatus::kTimeout);
+  ASSERT_EQ(bus->set_baud(57600), hal::PortErrorKind::kNone);
+  bus->timing().return_delay = 500us;
+  const auto r = bus->ping(1);
+  ASSERT_EQ(r.link, LinkStatus::kOk);
+  EXPECT_EQ(r.model, 1020);  // the XM430 that replaces the pan servo
+  std::array<hal::PingReply, 16> found{};
+  EXPECT_EQ(bus->broadcast_ping(found, 100ms), 1u);
+}
+
+}  // namespace
+}  // namespace avaloha::testing

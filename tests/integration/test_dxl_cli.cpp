@@ -1,0 +1,143 @@
+// `avaloha dxl` as a user runs it, against firmware-sim.
+#include <sys/wait.h>
+
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cstdio>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "support/fwsim_fixture.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+struct Run {
+  int code = -1;
+  std::string out;
+};
+
+// Runs the avaloha command with stderr folded into the output.
+Run avaloha(const std::string& args) {
+  Run r;
+  const std::string cmd = std::string(AVALOHA_CLI_EXE) + " " + args + " 2>&1";
+  FILE* f = popen(cmd.c_str(), "r");
+  if (!f) return r;
+  std::array<char, 4096> buf{};
+  while (fgets(buf.data(), buf.size(), f)) r.out += buf.data();
+  const int status = pclose(f);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+nlohmann::json json_of(const Run& r) {
+  const auto start = r.out.find('{');
+  return nlohmann::json::parse(r.out.substr(start == std::string::npos ? 0 : start));
+}
+
+TEST(DxlCli, ScanListsTheViperXLayout) {
+  auto sim = start_fwsim({"--bus", "arm=vx300s"});
+  ASSERT_TRUE(sim);
+  const auto r = avaloha("dxl scan --port " + sim->pty("arm") + " --ids 0-12 --bauds 1000000 --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = json_of(r);
+  ASSERT_EQ(j["servos"].size(), 9u);
+  const std::uint16_t want[] = {1120, 1120, 1120, 1120, 1120, 1120, 1120, 1020, 1020};
+  for (int i = 0; i < 9; ++i) {
+    EXPECT_EQ(j["servos"][i]["id"], i + 1);
+    EXPECT_EQ(j["servos"][i]["model"], want[i]);
+  }
+  EXPECT_EQ(j["servos"][2]["joint"], "shoulder_shadow");
+  EXPECT_EQ(j["servos"][2]["secondary_id"], 2);
+  EXPECT_EQ(j["servos"][1]["drive_mode"], 1);
+  bool vx = false;
+  for (const auto& l : j["layouts"]) vx = vx || l["layout"] == "vx300s";
+  EXPECT_TRUE(vx);
+  const auto human = avaloha("dxl scan --port " + sim->pty("arm") + " --ids 1-9 --bauds 1000000");
+  EXPECT_NE(human.out.find("XM540-W270"), std::string::npos);
+  EXPECT_NE(human.out.find("matches vx300s"), std::string::npos);
+}
+
+TEST(DxlCli, ScanFindsAFactoryDefaultReplacement) {
+  auto sim = start_fwsim({"--bus", "av=av7,factory=9"});
+  ASSERT_TRUE(sim);
+  const auto r = avaloha("dxl scan --port " + sim->pty("av") + " --ids 0-10 --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = json_of(r);
+  EXPECT_EQ(j["servos"].size(), 9u);  // 8 at 1 Mbps, 1 at 57600
+  bool factory = false;
+  for (const auto& s : j["servos"]) {
+    factory = factory || (s["id"] == 1 && s["baud"] == 57600 && s["return_delay"] == 250);
+  }
+  EXPECT_TRUE(factory);
+  EXPECT_NE(r.out.find("factory settings"), std::string::npos);
+}
+
+TEST(DxlCli, ReadWriteByNameAndEepromGuard) {
+  auto sim = start_fwsim({"--bus", "arm=vx300s"});
+  ASSERT_TRUE(sim);
+  const std::string port = " --port " + sim->pty("arm");
+  auto r = avaloha("dxl read" + port + " --id 2 drive_mode max_position_limit --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  auto j = json_of(r);
+  EXPECT_EQ(j["drive_mode"]["raw"], 1);
+  EXPECT_EQ(j["max_position_limit"]["raw"], 2867);
+  ASSERT_EQ(avaloha("dxl write" + port + " --id 1 torque_enable 1").code, 0);
+  r = avaloha("dxl write" + port + " --id 1 return_delay_time 5");
+  EXPECT_NE(r.code, 0);
+  EXPECT_NE(r.out.find("torque_enable 0"), std::string::npos) << r.out;
+  r = avaloha("dxl write" + port + " --id 1 goal_position 0.5 --si");
+  EXPECT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("-> 2374"), std::string::npos) << r.out;
+  r = avaloha("dxl read" + port + " --id 1 no_such_thing");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("no register 'no_such_thing'"), std::string::npos);
+}
+
+TEST(DxlCli, SetIdRefusesATakenIdAndMovesToAFreeOne) {
+  auto sim = start_fwsim({"--bus", "arm=vx300s"});
+  ASSERT_TRUE(sim);
+  const std::string port = " --port " + sim->pty("arm");
+  auto r = avaloha("dxl set-id" + port + " --id 9 --new-id 8");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.out.find("already taken"), std::string::npos);
+  r = avaloha("dxl set-id" + port + " --id 9 --new-id 12");
+  EXPECT_EQ(r.code, 0) << r.out;
+  EXPECT_EQ(avaloha("dxl ping" + port + " --id 12").code, 0);
+  EXPECT_EQ(avaloha("dxl ping" + port + " --id 9 --margin-ms 5").code, 1);
+}
+
+TEST(DxlCli, SetBaudAndMonitor) {
+  auto sim = start_fwsim({"--bus", "arm=vx300s"});
+  ASSERT_TRUE(sim);
+  const std::string port = " --port " + sim->pty("arm");
+  EXPECT_EQ(avaloha("dxl set-baud" + port + " --id 8 --new-baud 4000000").code, 0);
+  EXPECT_EQ(avaloha("dxl ping" + port + " --id 8 --baud 4000000").code, 0);
+  const auto m = avaloha("dxl monitor" + port + " --ids 1-3 --rate 20 --duration 0.2 --json");
+  ASSERT_EQ(m.code, 0) << m.out;
+  const auto first = nlohmann::json::parse(m.out.substr(0, m.out.find('\n')));
+  ASSERT_EQ(first["servos"].size(), 3u);
+  EXPECT_EQ(first["servos"][0]["link"], "ok");
+  EXPECT_EQ(first["servos"][0]["position"], 2048);
+}
+
+TEST(DxlCli, BadInputGivesClearErrors) {
+  auto r = avaloha("dxl scan --port /dev/ttyDXL_nope");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("/dev/ttyDXL_nope: no such device"), std::string::npos) << r.out;
+  r = avaloha("dxl scan --port /dev/null --ids 300");
+  EXPECT_NE(r.code, 0);
+  EXPECT_NE(r.out.find("0 to 252"), std::string::npos) << r.out;
+  r = avaloha("dxl scan --port /dev/null --bauds 12345");
+  EXPECT_NE(r.code, 0);
+  EXPECT_NE(r.out.find("not a Dynamixel baud rate"), std::string::npos) << r.out;
+  r = avaloha("dxl frobnicate");
+  EXPECT_NE(r.code, 0);
+  r = avaloha("dxl ping --id 1");
+  EXPECT_NE(r.code, 0);
+  EXPECT_NE(r.out.find("--port"), std::string::npos) << r.out;
+}
+
+}  // namespace
+}  // namespace avaloha::testing

@@ -1,0 +1,44 @@
+// Test fixture: a firmware-sim process per test and a bus driver on one of its ptys.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "hal/dxl_bus.hpp"
+#include "tools/fwsim_process.hpp"
+
+namespace avaloha::testing {
+
+inline std::unique_ptr<tools::FirmwareSimProcess> start_fwsim(const std::vector<std::string>& args) {
+  auto p = tools::FirmwareSimProcess::start(AVALOHA_FWSIM_EXE, args);
+  if (!p) {
+    ADD_FAILURE() << p.error();
+    return nullptr;
+  }
+  return std::make_unique<tools::FirmwareSimProcess>(std::move(p.value()));
+}
+
+// Generous margins: CI runs sanitized builds on two busy cores.
+inline std::optional<hal::DxlBus> open_bus(const std::string& pty, double margin_ms = 50) {
+  hal::BusConfig cfg;
+  cfg.path = pty;
+  cfg.timing.margin = std::chrono::microseconds(static_cast<long>(margin_ms * 1000));
+  auto bus = hal::DxlBus::open(cfg);
+  if (!bus) {
+    ADD_FAILURE() << bus.error().message;
+    return std::nullopt;
+  }
+  return std::move(bus.value());
+}
+
+inline std::vector<std::uint8_t> id_range(std::uint8_t first, std::uint8_t last) {
+  std::vector<std::uint8_t> ids;
+  for (unsigned i = first; i <= last; ++i) ids.push_back(static_cast<std::uint8_t>(i));
+  return ids;
+}
+
+}  // namespace avaloha::testing
