@@ -43,3 +43,13 @@ endif()
 if(AVALOHA_FUZZ)
   add_subdirectory(fuzz)
 endif()
+
+# The fuzz corpora as regression tests in every build.
+add_executable(replay_status_parser fuzz/fuzz_status_parser.cpp fuzz/corpus_replay.cpp)
+target_link_libraries(replay_status_parser PRIVATE avaloha::protocol)
+add_test(NAME fuzz_corpus_status_parser COMMAND replay_status_parser
+         ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/status_parser)
+add_executable(replay_fwsim_chain fuzz/fuzz_fwsim_chain.cpp fuzz/corpus_replay.cpp)
+target_link_libraries(replay_fwsim_chain PRIVATE avaloha::fwsim)
+add_test(NAME fuzz_corpus_fwsim_chain COMMAND replay_fwsim_chain
+         ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/fwsim_chain)

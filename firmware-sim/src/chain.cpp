@@ -212,6 +212,10 @@ void Chain::sync_or_bulk_read(const p::PacketView& pk, std::uint32_t baud, bool 
   // One packet that each servo extends with its segment; a missing servo ends it there.
   std::vector<p::FastSegmentSpec> specs;
   for (const auto& it : items) specs.push_back({it.id, it.length});
+  if (p::fast_reply_size(specs) > p::kMaxPacketSize) {
+    ++stats_.oversized;  // no servo buffers a reply that large
+    return;
+  }
   Reply r;
   r.bytes.resize(p::fast_reply_size(specs));
   std::size_t used = p::begin_fast_reply(r.bytes, r.bytes.size());

@@ -45,6 +45,7 @@ struct ChainStats {
   std::uint64_t garbage = 0;
   std::uint64_t delayed = 0;
   std::uint64_t wrong_baud = 0;  // packets no servo could hear at the port's speed
+  std::uint64_t oversized = 0;   // fast reads whose reply would exceed a packet
 };
 
 struct LayoutOptions {
