@@ -191,7 +191,11 @@ class PtyBus {
   void send(const std::vector<avaloha::fwsim::Reply>& replies, std::size_t request_bytes,
             std::uint32_t baud) {
     auto at = Clock::now();
-    if (wire_timing_ && baud > 0) at += avaloha::hal::wire_time(request_bytes, baud);
+    if (wire_timing_ && baud > 0) {
+      // The request occupied the wire too, even when nobody answers it (sync write).
+      at += avaloha::hal::wire_time(request_bytes, baud);
+      if (replies.empty()) std::this_thread::sleep_until(at);
+    }
     for (const auto& r : replies) {
       at += std::chrono::microseconds(r.delay_us);
       std::this_thread::sleep_until(at);
