@@ -13,7 +13,9 @@ using p::Instruction;
 
 namespace {
 constexpr std::uint8_t kOk = 0;
-std::uint8_t err(p::StatusError e) { return static_cast<std::uint8_t>(e); }
+std::uint8_t err(p::StatusError e) {
+  return static_cast<std::uint8_t>(e);
+}
 std::uint16_t u16(std::span<const std::uint8_t> b, std::size_t at) {
   return static_cast<std::uint16_t>(b[at] | (b[at + 1] << 8));
 }
@@ -37,8 +39,8 @@ Chain::Chain(const p::ArmLayout& layout, const LayoutOptions& options, std::uint
     setup.id = slot.id;
     setup.baud_register = static_cast<std::uint8_t>(
         options.baud_register >= 0 ? options.baud_register : layout.baud_register);
-    setup.return_delay = static_cast<std::uint8_t>(
-        options.return_delay >= 0 ? options.return_delay : layout.return_delay);
+    setup.return_delay = static_cast<std::uint8_t>(options.return_delay >= 0 ? options.return_delay
+                                                                             : layout.return_delay);
     setup.drive_mode = slot.drive_mode;
     setup.secondary_id = slot.secondary_id;
     setup.min_position = slot.min_position;
@@ -79,7 +81,8 @@ void Chain::advance(double dt) {
   // Integrate in steps of at most 1 ms so the profile stays smooth.
   while (dt > 0.0) {
     const double h = std::min(dt, 1e-3);
-    for (auto& s : servos_) s.step(h);
+    for (auto& s : servos_)
+      s.step(h);
     dt -= h;
   }
 }
@@ -95,7 +98,8 @@ void Chain::emit(Reply r, std::vector<Reply>& out) {
   }
   if (faults_.garbage.fire(rng_)) {
     std::vector<std::uint8_t> g(faults_.garbage_bytes);
-    for (auto& b : g) b = static_cast<std::uint8_t>(rng_() % 0xFD);
+    for (auto& b : g)
+      b = static_cast<std::uint8_t>(rng_() % 0xFD);
     r.bytes.insert(r.bytes.begin(), g.begin(), g.end());
     ++stats_.garbage;
   }
@@ -133,13 +137,27 @@ void Chain::handle(const p::PacketView& pk, std::uint32_t baud, std::vector<Repl
   if (pk.is_status()) return;  // another servo's status: nothing to do
   const auto ins = static_cast<Instruction>(pk.instruction);
   switch (ins) {
-    case Instruction::kSyncRead: sync_or_bulk_read(pk, baud, false, false, out); return;
-    case Instruction::kFastSyncRead: sync_or_bulk_read(pk, baud, false, true, out); return;
-    case Instruction::kBulkRead: sync_or_bulk_read(pk, baud, true, false, out); return;
-    case Instruction::kFastBulkRead: sync_or_bulk_read(pk, baud, true, true, out); return;
-    case Instruction::kSyncWrite: group_write(pk, baud, false); return;
-    case Instruction::kBulkWrite: group_write(pk, baud, true); return;
-    default: unicast(pk, baud, out); return;
+    case Instruction::kSyncRead:
+      sync_or_bulk_read(pk, baud, false, false, out);
+      return;
+    case Instruction::kFastSyncRead:
+      sync_or_bulk_read(pk, baud, false, true, out);
+      return;
+    case Instruction::kBulkRead:
+      sync_or_bulk_read(pk, baud, true, false, out);
+      return;
+    case Instruction::kFastBulkRead:
+      sync_or_bulk_read(pk, baud, true, true, out);
+      return;
+    case Instruction::kSyncWrite:
+      group_write(pk, baud, false);
+      return;
+    case Instruction::kBulkWrite:
+      group_write(pk, baud, true);
+      return;
+    default:
+      unicast(pk, baud, out);
+      return;
   }
 }
 
@@ -192,7 +210,8 @@ void Chain::sync_or_bulk_read(const p::PacketView& pk, std::uint32_t baud, bool 
     if (prm.size() < 5) return;
     const auto address = u16(prm, 0);
     const auto length = u16(prm, 2);
-    for (std::size_t i = 4; i < prm.size(); ++i) items.push_back({prm[i], address, length});
+    for (std::size_t i = 4; i < prm.size(); ++i)
+      items.push_back({prm[i], address, length});
   } else {
     for (std::size_t off = 0; off + 5 <= prm.size(); off += 5) {
       items.push_back({prm[off], u16(prm, off + 1), u16(prm, off + 3)});
@@ -205,13 +224,16 @@ void Chain::sync_or_bulk_read(const p::PacketView& pk, std::uint32_t baud, bool 
       if (s == nullptr || s->status_return_level() < 1) continue;
       data.assign(it.length, 0);
       const auto code = s->read(it.address, it.length, data);
-      status(*s, code, code == kOk ? std::span<const std::uint8_t>(data) : std::span<const std::uint8_t>{}, out);
+      status(*s, code,
+             code == kOk ? std::span<const std::uint8_t>(data) : std::span<const std::uint8_t>{},
+             out);
     }
     return;
   }
   // One packet that each servo extends with its segment; a missing servo ends it there.
   std::vector<p::FastSegmentSpec> specs;
-  for (const auto& it : items) specs.push_back({it.id, it.length});
+  for (const auto& it : items)
+    specs.push_back({it.id, it.length});
   if (p::fast_reply_size(specs) > p::kMaxPacketSize) {
     ++stats_.oversized;  // no servo buffers a reply that large
     return;
@@ -255,12 +277,17 @@ void Chain::unicast(const p::PacketView& pk, std::uint32_t baud, std::vector<Rep
         case Instruction::kWrite:
           if (prm.size() > 2) s->write(u16(prm, 0), prm.subspan(2), false);
           break;
-        case Instruction::kAction: s->action(); break;
-        case Instruction::kReboot: s->reboot(); break;
+        case Instruction::kAction:
+          s->action();
+          break;
+        case Instruction::kReboot:
+          s->reboot();
+          break;
         case Instruction::kFactoryReset:
           if (!prm.empty() && prm[0] != 0xFF) s->factory_reset(prm[0]);
           break;
-        default: break;
+        default:
+          break;
       }
     }
     return;
@@ -268,7 +295,8 @@ void Chain::unicast(const p::PacketView& pk, std::uint32_t baud, std::vector<Rep
   Servo* s = find_hearing(pk.id, baud);
   if (s == nullptr) {
     // Addressed through a Secondary ID: execute RAM writes silently.
-    if (ins == Instruction::kWrite && prm.size() > 2) write_to(pk.id, u16(prm, 0), prm.subspan(2), baud);
+    if (ins == Instruction::kWrite && prm.size() > 2)
+      write_to(pk.id, u16(prm, 0), prm.subspan(2), baud);
     return;
   }
   const bool answer_all = s->status_return_level() >= 2;
@@ -288,7 +316,9 @@ void Chain::unicast(const p::PacketView& pk, std::uint32_t baud, std::vector<Rep
       }
       data.assign(u16(prm, 2), 0);
       const auto code = s->read(u16(prm, 0), u16(prm, 2), data);
-      status(*s, code, code == kOk ? std::span<const std::uint8_t>(data) : std::span<const std::uint8_t>{}, out);
+      status(*s, code,
+             code == kOk ? std::span<const std::uint8_t>(data) : std::span<const std::uint8_t>{},
+             out);
       return;
     }
     case Instruction::kWrite:
@@ -322,8 +352,8 @@ void Chain::unicast(const p::PacketView& pk, std::uint32_t baud, std::vector<Rep
       return;
     case Instruction::kFactoryReset: {
       const Servo before = *s;
-      const auto code = prm.size() == 1 ? s->factory_reset(prm[0])
-                                        : err(p::StatusError::kDataLengthError);
+      const auto code =
+          prm.size() == 1 ? s->factory_reset(prm[0]) : err(p::StatusError::kDataLengthError);
       if (answer_all) status(before, code, {}, out);
       return;
     }
@@ -341,7 +371,8 @@ void Chain::unicast(const p::PacketView& pk, std::uint32_t baud, std::vector<Rep
     case Instruction::kControlTableBackup: {
       static constexpr std::uint8_t kCtrl[4] = {0x43, 0x54, 0x52, 0x4C};
       std::uint8_t code = err(p::StatusError::kInstructionError);
-      if (prm.size() == 5 && std::equal(prm.begin() + 1, prm.end(), kCtrl)) code = s->backup(prm[0]);
+      if (prm.size() == 5 && std::equal(prm.begin() + 1, prm.end(), kCtrl))
+        code = s->backup(prm[0]);
       if (answer_all) status(*s, code, {}, out);
       return;
     }

@@ -79,7 +79,8 @@ Command parse_command(const std::string& line) {
   if (c.verb.empty()) throw std::invalid_argument("empty command");
   if (c.verb == "status" || c.verb == "quit" || c.verb == "help") return c;
   if (!(in >> c.bus)) throw std::invalid_argument(c.verb + ": missing bus name");
-  for (std::string a; in >> a;) c.args.push_back(a);
+  for (std::string a; in >> a;)
+    c.args.push_back(a);
   return c;
 }
 
@@ -92,7 +93,8 @@ PortAction apply_command(const Command& c, Chain& chain) {
     f.corrupt = trigger(c.args, 0);
   } else if (c.verb == "garbage") {
     f.garbage = trigger(c.args, 0);
-    if (c.args.size() > 1) f.garbage_bytes = static_cast<std::uint32_t>(to_long(c.args[1], "byte count"));
+    if (c.args.size() > 1)
+      f.garbage_bytes = static_cast<std::uint32_t>(to_long(c.args[1], "byte count"));
   } else if (c.verb == "delay") {
     if (c.args.empty()) throw std::invalid_argument("delay: missing milliseconds");
     f.delay_ms = static_cast<std::uint32_t>(to_long(c.args[0], "milliseconds"));
@@ -110,7 +112,8 @@ PortAction apply_command(const Command& c, Chain& chain) {
   } else if (c.verb == "load") {
     const auto id = id_arg(c, 0);
     Servo* s = chain.find(id);
-    if (s == nullptr || c.args.size() < 2) throw std::invalid_argument("load: BUS ID CURRENT [FROM TO]");
+    if (s == nullptr || c.args.size() < 2)
+      throw std::invalid_argument("load: BUS ID CURRENT [FROM TO]");
     ExternalLoad l;
     l.current_units = static_cast<std::int32_t>(to_long(c.args[1], "current"));
     if (c.args.size() >= 4) {
@@ -122,7 +125,8 @@ PortAction apply_command(const Command& c, Chain& chain) {
     const auto id = id_arg(c, 0);
     Servo* s = chain.find(id);
     if (s == nullptr || c.args.size() < 2) throw std::invalid_argument("hand: BUS ID TICKS");
-    if (s->torque_on()) throw std::invalid_argument("hand: servo " + std::to_string(id) + " holds (torque on)");
+    if (s->torque_on())
+      throw std::invalid_argument("hand: servo " + std::to_string(id) + " holds (torque on)");
     s->move_by_hand(static_cast<std::int32_t>(to_long(c.args[1], "ticks")));
   } else if (c.verb == "unplug") {
     act.unplug = true;

@@ -44,7 +44,9 @@ void say(const std::string& line) {
   std::cout << line << std::endl;
 }
 
-void on_signal(int) { g_stop = true; }
+void on_signal(int) {
+  g_stop = true;
+}
 
 // The Protocol 2.0 inter-byte limit: a longer gap drops a partial packet.
 constexpr auto kByteGap = std::chrono::microseconds(1500);
@@ -57,7 +59,9 @@ struct Pending {
 class PtyBus {
  public:
   PtyBus(std::string name, std::unique_ptr<Chain> chain, std::string link, bool wire_timing)
-      : name_(std::move(name)), chain_(std::move(chain)), link_(std::move(link)),
+      : name_(std::move(name)),
+        chain_(std::move(chain)),
+        link_(std::move(link)),
         wire_timing_(wire_timing) {}
   ~PtyBus() { close_pty(); }
 
@@ -98,11 +102,15 @@ class PtyBus {
   json describe() const {
     json servos = json::array();
     for (const auto& s : chain_->servos()) {
-      servos.push_back({{"id", s.id()}, {"model", std::string(s.model().name)},
+      servos.push_back({{"id", s.id()},
+                        {"model", std::string(s.model().name)},
                         {"baud_register", s.baud_register()}});
     }
-    return {{"name", name_}, {"layout", std::string(chain_->layout().name)}, {"pty", path_},
-            {"link", link_}, {"servos", servos}};
+    return {{"name", name_},
+            {"layout", std::string(chain_->layout().name)},
+            {"pty", path_},
+            {"link", link_},
+            {"servos", servos}};
   }
 
   json status() {
@@ -117,11 +125,16 @@ class PtyBus {
                         {"torque", s.torque_on()},
                         {"hardware_error", s.hardware_error()}});
     }
-    return {{"name", name_},     {"pty", path_},
+    return {{"name", name_},
+            {"pty", path_},
             {"plugged", master_ >= 0},
             {"instructions", st.instructions},
-            {"replies", st.replies}, {"dropped", st.dropped}, {"corrupted", st.corrupted},
-            {"garbage", st.garbage}, {"delayed", st.delayed}, {"wrong_baud", st.wrong_baud},
+            {"replies", st.replies},
+            {"dropped", st.dropped},
+            {"corrupted", st.corrupted},
+            {"garbage", st.garbage},
+            {"delayed", st.delayed},
+            {"wrong_baud", st.wrong_baud},
             {"servos", servos}};
   }
 
@@ -262,7 +275,8 @@ class PtyBus {
 std::unique_ptr<Chain> make_chain(const std::string& spec, std::string& name, std::uint64_t seed) {
   const auto eq = spec.find('=');
   if (eq == std::string::npos || eq == 0) {
-    throw std::invalid_argument("--bus '" + spec + "': expected NAME=LAYOUT, e.g. puppet_left=vx300s");
+    throw std::invalid_argument("--bus '" + spec +
+                                "': expected NAME=LAYOUT, e.g. puppet_left=vx300s");
   }
   name = spec.substr(0, eq);
   std::stringstream rest(spec.substr(eq + 1));
@@ -271,7 +285,8 @@ std::unique_ptr<Chain> make_chain(const std::string& spec, std::string& name, st
   const auto* layout = avaloha::protocol::find_layout(layout_name);
   if (layout == nullptr) {
     std::string known;
-    for (const auto& l : avaloha::protocol::all_layouts()) known += " " + std::string(l.name);
+    for (const auto& l : avaloha::protocol::all_layouts())
+      known += " " + std::string(l.name);
     throw std::invalid_argument("--bus '" + spec + "': unknown layout '" + layout_name +
                                 "'; known:" + known);
   }
@@ -283,8 +298,11 @@ std::unique_ptr<Chain> make_chain(const std::string& spec, std::string& name, st
     if (key == "factory") {
       opts.factory_ids.insert(static_cast<std::uint8_t>(std::stoi(val)));
     } else if (key == "baud") {
-      const auto r = avaloha::protocol::register_from_baud(static_cast<std::uint32_t>(std::stoul(val)));
-      if (!r) throw std::invalid_argument("--bus '" + spec + "': baud " + val + " is not a Dynamixel rate");
+      const auto r =
+          avaloha::protocol::register_from_baud(static_cast<std::uint32_t>(std::stoul(val)));
+      if (!r)
+        throw std::invalid_argument("--bus '" + spec + "': baud " + val +
+                                    " is not a Dynamixel rate");
       opts.baud_register = *r;
     } else if (key == "rdt") {
       opts.return_delay = std::stoi(val);
@@ -312,9 +330,11 @@ int main(int argc, char** argv) {
   app.add_option("--bus", bus_specs,
                  "NAME=LAYOUT[,factory=ID][,baud=BPS][,rdt=N]; layouts: vx300s, wx250s, av7, "
                  "three_arms");
-  app.add_option("--preset", preset, "avaloha: the five AV-ALOHA buses")->check(CLI::IsMember({"avaloha"}));
+  app.add_option("--preset", preset, "avaloha: the five AV-ALOHA buses")
+      ->check(CLI::IsMember({"avaloha"}));
   app.add_option("--link-dir", link_dir, "create DIR/ttyDXL_<NAME> symlinks to the ptys");
-  app.add_option("--fault", faults, "a command applied at start (see below), e.g. 'silence puppet_left 4'");
+  app.add_option("--fault", faults,
+                 "a command applied at start (see below), e.g. 'silence puppet_left 4'");
   app.add_option("--seed", seed, "seed for random faults");
   app.add_flag("--wire-timing", wire_timing, "hold replies for the wire time at the port's baud");
   app.add_flag("--json", json_out, "print the bus list as one JSON line");
@@ -341,7 +361,8 @@ int main(int argc, char** argv) {
       std::string name;
       auto chain = make_chain(spec, name, seed + buses.size());
       if (by_name.count(name)) throw std::invalid_argument("bus name '" + name + "' given twice");
-      const std::string link = link_dir.empty() ? "" : (fs::path(link_dir) / ("ttyDXL_" + name)).string();
+      const std::string link =
+          link_dir.empty() ? "" : (fs::path(link_dir) / ("ttyDXL_" + name)).string();
       buses.push_back(std::make_unique<PtyBus>(name, std::move(chain), link, wire_timing));
       buses.back()->open_pty();
       by_name[name] = buses.back().get();
@@ -361,7 +382,8 @@ int main(int argc, char** argv) {
       if (c.verb == "help") return avaloha::fwsim::command_help();
       if (c.verb == "status") {
         json all = json::array();
-        for (auto& b : buses) all.push_back(b->status());
+        for (auto& b : buses)
+          all.push_back(b->status());
         return json({{"status", all}}).dump();
       }
       auto it = by_name.find(c.bus);
@@ -377,20 +399,23 @@ int main(int argc, char** argv) {
   };
 
   std::vector<std::thread> threads;
-  for (auto& b : buses) threads.emplace_back([&b] { b->run(); });
+  for (auto& b : buses)
+    threads.emplace_back([&b] { b->run(); });
   for (const auto& f : faults) {
     const auto r = run_command(f);
     if (r.rfind("error", 0) == 0) {
       std::cerr << "firmware-sim: --fault '" << f << "': " << r << std::endl;
       g_stop = true;
-      for (auto& t : threads) t.join();
+      for (auto& t : threads)
+        t.join();
       return 2;
     }
   }
 
   if (json_out) {
     json all = json::array();
-    for (auto& b : buses) all.push_back(b->describe());
+    for (auto& b : buses)
+      all.push_back(b->describe());
     say(json({{"buses", all}}).dump());
   } else {
     for (auto& b : buses) {
@@ -417,9 +442,11 @@ int main(int argc, char** argv) {
   const auto start = Clock::now();
   while (!g_stop) {
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    if (duration > 0 && Clock::now() - start > std::chrono::duration<double>(duration)) g_stop = true;
+    if (duration > 0 && Clock::now() - start > std::chrono::duration<double>(duration))
+      g_stop = true;
   }
-  for (auto& t : threads) t.join();
+  for (auto& t : threads)
+    t.join();
   input.join();
   buses.clear();
   return 0;

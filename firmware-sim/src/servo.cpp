@@ -125,10 +125,14 @@ std::uint8_t Servo::check_value(const p::RegisterInfo& r, std::int64_t v) const 
         return static_cast<std::uint8_t>(E::kDataLimitError);
       }
       return 0;
-    case reg::kGoalVelocity: return limit(get(reg::kVelocityLimit));
-    case reg::kGoalCurrent: return limit(get(reg::kCurrentLimit));
-    case reg::kGoalPwm: return limit(get(36));
-    default: return 0;
+    case reg::kGoalVelocity:
+      return limit(get(reg::kVelocityLimit));
+    case reg::kGoalCurrent:
+      return limit(get(reg::kCurrentLimit));
+    case reg::kGoalPwm:
+      return limit(get(36));
+    default:
+      return 0;
   }
 }
 
@@ -190,7 +194,8 @@ void Servo::on_written(std::uint16_t address) {
         time_based_accel_ = ramp > 0 ? time_based_vmax_ / ramp : kMaxAccel;
       }
       break;
-    default: break;
+    default:
+      break;
   }
 }
 
@@ -200,7 +205,8 @@ std::uint8_t Servo::reg_write(std::uint16_t address, std::span<const std::uint8_
   const auto e = write(address, data, false);
   mem_.swap(saved);
   if (e != 0) return e;
-  pending_.assign({static_cast<std::uint8_t>(address & 0xFF), static_cast<std::uint8_t>(address >> 8)});
+  pending_.assign(
+      {static_cast<std::uint8_t>(address & 0xFF), static_cast<std::uint8_t>(address >> 8)});
   pending_.insert(pending_.end(), data.begin(), data.end());
   mem_[reg::kRegisteredInstruction] = 1;
   return 0;
@@ -215,14 +221,23 @@ std::uint8_t Servo::action() {
   return write(address, data, false);
 }
 
-void Servo::reboot() { load_ram_defaults(); }
+void Servo::reboot() {
+  load_ram_defaults();
+}
 
 std::uint8_t Servo::factory_reset(std::uint8_t option) {
   switch (option) {
-    case 0xFF: load_factory_defaults(false, false); break;
-    case 0x01: load_factory_defaults(true, false); break;
-    case 0x02: load_factory_defaults(true, true); break;
-    default: return static_cast<std::uint8_t>(p::StatusError::kDataRangeError);
+    case 0xFF:
+      load_factory_defaults(false, false);
+      break;
+    case 0x01:
+      load_factory_defaults(true, false);
+      break;
+    case 0x02:
+      load_factory_defaults(true, true);
+      break;
+    default:
+      return static_cast<std::uint8_t>(p::StatusError::kDataRangeError);
   }
   load_ram_defaults();
   return 0;
@@ -260,10 +275,13 @@ std::int32_t Servo::reported_position() const noexcept {
   return static_cast<std::int32_t>(std::lround(phys)) + get(reg::kHomingOffset);
 }
 
-std::int32_t Servo::present_current() const noexcept { return get(reg::kPresentCurrent); }
+std::int32_t Servo::present_current() const noexcept {
+  return get(reg::kPresentCurrent);
+}
 
 void Servo::raise_hardware_error(std::uint8_t bits) {
-  mem_[reg::kHardwareErrorStatus] = static_cast<std::uint8_t>(mem_[reg::kHardwareErrorStatus] | bits);
+  mem_[reg::kHardwareErrorStatus] =
+      static_cast<std::uint8_t>(mem_[reg::kHardwareErrorStatus] | bits);
   if (bits & mem_[reg::kShutdown]) mem_[reg::kTorqueEnable] = 0;
 }
 
@@ -283,8 +301,9 @@ void Servo::step(double dt) {
   if (torque_on()) {
     if (mode == 3 || mode == 4 || mode == 5) {
       double goal = goal_physical();
-      double vmax = get(reg::kProfileVelocity) > 0 ? get(reg::kProfileVelocity) * kTicksPerSecPerUnit
-                                                   : vlimit;
+      double vmax = get(reg::kProfileVelocity) > 0
+                        ? get(reg::kProfileVelocity) * kTicksPerSecPerUnit
+                        : vlimit;
       double accel = get(reg::kProfileAcceleration) > 0
                          ? get(reg::kProfileAcceleration) * kTicksPerSec2PerUnit
                          : kMaxAccel;
@@ -312,8 +331,9 @@ void Servo::step(double dt) {
         v = get(reg::kGoalVelocity) * kTicksPerSecPerUnit * (reverse ? -1 : 1);
       } else {
         // PWM / current: speed proportional to the command, enough for bench checks.
-        const double frac = mode == 16 ? get(reg::kGoalPwm) / 885.0
-                                       : get(reg::kGoalCurrent) / std::max(1.0, 1.0 * get(reg::kCurrentLimit));
+        const double frac =
+            mode == 16 ? get(reg::kGoalPwm) / 885.0
+                       : get(reg::kGoalCurrent) / std::max(1.0, 1.0 * get(reg::kCurrentLimit));
         v = frac * vlimit * (reverse ? -1 : 1);
       }
       traj_vel_ = std::clamp(v, -vlimit, vlimit);
@@ -363,7 +383,8 @@ void Servo::update_present() {
   current = std::clamp(sign * current, -1.0 * limit, 1.0 * limit);
   set(reg::kPresentCurrent, static_cast<std::int32_t>(std::lround(current)));
   set(reg::kPresentPwm, static_cast<std::int32_t>(std::lround(current / std::max(1, limit) * 885)));
-  set(reg::kPresentVelocity, static_cast<std::int32_t>(std::lround(sign * vel_ / kTicksPerSecPerUnit)));
+  set(reg::kPresentVelocity,
+      static_cast<std::int32_t>(std::lround(sign * vel_ / kTicksPerSecPerUnit)));
   set(reg::kPresentPosition, reported_position());
   set(136, static_cast<std::int32_t>(std::lround(sign * traj_vel_ / kTicksPerSecPerUnit)));
   set(140, static_cast<std::int32_t>(std::lround(reverse ? kTicksPerTurn - traj_ : traj_)) +

@@ -11,12 +11,18 @@ namespace p = avaloha::protocol;
 
 const char* link_status_name(LinkStatus s) noexcept {
   switch (s) {
-    case LinkStatus::kOk: return "ok";
-    case LinkStatus::kTimeout: return "timeout";
-    case LinkStatus::kCorrupt: return "corrupt";
-    case LinkStatus::kPortLost: return "port lost";
-    case LinkStatus::kTxFail: return "tx fail";
-    case LinkStatus::kNotAttempted: return "not attempted";
+    case LinkStatus::kOk:
+      return "ok";
+    case LinkStatus::kTimeout:
+      return "timeout";
+    case LinkStatus::kCorrupt:
+      return "corrupt";
+    case LinkStatus::kPortLost:
+      return "port lost";
+    case LinkStatus::kTxFail:
+      return "tx fail";
+    case LinkStatus::kNotAttempted:
+      return "not attempted";
   }
   return "?";
 }
@@ -47,8 +53,7 @@ std::int32_t ReadGroup::value(std::size_t i, std::uint16_t address,
 }
 
 std::size_t ReadGroup::reply_bytes() const noexcept {
-  return fast_ ? p::fast_reply_bytes(ids_.size(), length_)
-               : ids_.size() * p::status_bytes(length_);
+  return fast_ ? p::fast_reply_bytes(ids_.size(), length_) : ids_.size() * p::status_bytes(length_);
 }
 
 WriteGroup::WriteGroup(std::vector<std::uint8_t> ids, std::uint16_t address, std::uint16_t length)
@@ -150,10 +155,17 @@ void DxlBus::account(const ServoReply& r, TransactionSummary& s) noexcept {
         ++c.ok;
       }
       return;
-    case LinkStatus::kTimeout: ++c.timeout; break;
-    case LinkStatus::kCorrupt: ++c.corrupt; break;
-    case LinkStatus::kPortLost: ++c.port_lost; break;
-    default: break;
+    case LinkStatus::kTimeout:
+      ++c.timeout;
+      break;
+    case LinkStatus::kCorrupt:
+      ++c.corrupt;
+      break;
+    case LinkStatus::kPortLost:
+      ++c.port_lost;
+      break;
+    default:
+      break;
   }
   ++s.link_errors;
 }
@@ -182,7 +194,7 @@ TransactionSummary DxlBus::read(ReadGroup& g) noexcept {
   }
   const bool up = begin_request();
   if (!up || g.tx_size_ == 0 || !send_request({g.tx_.data(), g.tx_size_}, s)) {
-    const LinkStatus why = g.tx_size_ == 0 ? LinkStatus::kTxFail
+    const LinkStatus why = g.tx_size_ == 0       ? LinkStatus::kTxFail
                            : (!up || port_lost_) ? LinkStatus::kPortLost
                                                  : LinkStatus::kTxFail;
     for (auto& r : g.replies_) {
@@ -193,14 +205,14 @@ TransactionSummary DxlBus::read(ReadGroup& g) noexcept {
     s.elapsed = MonoClock::now() - t0;
     return s;
   }
-  const auto deadline =
-      MonoClock::now() + timeout_for(g.tx_size_, g.reply_bytes(), g.ids_.size());
+  const auto deadline = MonoClock::now() + timeout_for(g.tx_size_, g.reply_bytes(), g.ids_.size());
   if (g.fast_) {
     receive_fast(g, deadline, s);
   } else {
     receive_statuses(g, deadline, s);
   }
-  for (const auto& r : g.replies_) account(r, s);
+  for (const auto& r : g.replies_)
+    account(r, s);
   s.elapsed = MonoClock::now() - t0;
   return s;
 }
@@ -219,7 +231,8 @@ void DxlBus::receive_statuses(ReadGroup& g, MonoTime deadline, TransactionSummar
   const std::size_t n = g.ids_.size();
   std::size_t answered = 0;
   std::size_t rejected = 0;
-  for (auto& r : g.replies_) r.link = LinkStatus::kTimeout;
+  for (auto& r : g.replies_)
+    r.link = LinkStatus::kTimeout;
   // Stop early once every servo is accounted for, good or bad: no need to sit out the timeout.
   while (answered + rejected < n) {
     const auto rr = port_.read_some(rx_, deadline);
@@ -240,7 +253,8 @@ void DxlBus::receive_statuses(ReadGroup& g, MonoTime deadline, TransactionSummar
       }
       const auto& pk = parser_.packet();
       std::size_t i = 0;
-      while (i < n && g.ids_[i] != pk.id) ++i;
+      while (i < n && g.ids_[i] != pk.id)
+        ++i;
       if (i == n || g.replies_[i].link != LinkStatus::kTimeout) {
         ++counters_.stray_packets;
         continue;
@@ -300,7 +314,8 @@ void DxlBus::receive_fast(ReadGroup& g, MonoTime deadline, TransactionSummary& s
   for (std::size_t i = 0; i < g.ids_.size(); ++i) {
     auto& r = g.replies_[i];
     const auto& seg = g.segments_[i];
-    if (res.error != p::FastReplyError::kNone && res.error != p::FastReplyError::kIncompleteHeader) {
+    if (res.error != p::FastReplyError::kNone &&
+        res.error != p::FastReplyError::kIncompleteHeader) {
       r.link = LinkStatus::kCorrupt;
       continue;
     }
@@ -317,7 +332,9 @@ void DxlBus::receive_fast(ReadGroup& g, MonoTime deadline, TransactionSummary& s
         r.link = s.port_lost ? LinkStatus::kPortLost : LinkStatus::kTimeout;
         break;
       case p::SegmentStatus::kBadCrc:
-      case p::SegmentStatus::kWrongId: r.link = LinkStatus::kCorrupt; break;
+      case p::SegmentStatus::kWrongId:
+        r.link = LinkStatus::kCorrupt;
+        break;
     }
   }
 }

@@ -18,49 +18,81 @@ namespace {
 
 speed_t standard_speed(std::uint32_t baud) {
   switch (baud) {
-    case 9600: return B9600;
-    case 19200: return B19200;
-    case 38400: return B38400;
-    case 57600: return B57600;
-    case 115200: return B115200;
-    case 230400: return B230400;
-    case 460800: return B460800;
-    case 500000: return B500000;
-    case 576000: return B576000;
-    case 921600: return B921600;
-    case 1000000: return B1000000;
-    case 1152000: return B1152000;
-    case 1500000: return B1500000;
-    case 2000000: return B2000000;
-    case 2500000: return B2500000;
-    case 3000000: return B3000000;
-    case 3500000: return B3500000;
-    case 4000000: return B4000000;
-    default: return B0;
+    case 9600:
+      return B9600;
+    case 19200:
+      return B19200;
+    case 38400:
+      return B38400;
+    case 57600:
+      return B57600;
+    case 115200:
+      return B115200;
+    case 230400:
+      return B230400;
+    case 460800:
+      return B460800;
+    case 500000:
+      return B500000;
+    case 576000:
+      return B576000;
+    case 921600:
+      return B921600;
+    case 1000000:
+      return B1000000;
+    case 1152000:
+      return B1152000;
+    case 1500000:
+      return B1500000;
+    case 2000000:
+      return B2000000;
+    case 2500000:
+      return B2500000;
+    case 3000000:
+      return B3000000;
+    case 3500000:
+      return B3500000;
+    case 4000000:
+      return B4000000;
+    default:
+      return B0;
   }
 }
 
-bool is_vanished_errno(int e) { return e == EIO || e == ENXIO || e == ENODEV || e == EBADF; }
+bool is_vanished_errno(int e) {
+  return e == EIO || e == ENXIO || e == ENODEV || e == EBADF;
+}
 
 PortError make_error(PortErrorKind kind, int err, const std::string& path) {
   std::string what;
   switch (kind) {
     case PortErrorKind::kNotFound:
-      what = "no such device; is the U2D2 plugged in and the udev rule installed "
-             "(tools/udev/99-avaloha-dxl.rules)? For firmware-sim, check the path it printed";
+      what =
+          "no such device; is the U2D2 plugged in and the udev rule installed "
+          "(tools/udev/99-avaloha-dxl.rules)? For firmware-sim, check the path it printed";
       break;
     case PortErrorKind::kBusy:
-      what = "the port is in use by another program (close Dynamixel Wizard or the other "
-             "avaloha process)";
+      what =
+          "the port is in use by another program (close Dynamixel Wizard or the other "
+          "avaloha process)";
       break;
     case PortErrorKind::kPermissionDenied:
-      what = "permission denied; add your user to the 'dialout' group (sudo usermod -aG dialout "
-             "$USER, then log in again) or install the udev rule";
+      what =
+          "permission denied; add your user to the 'dialout' group (sudo usermod -aG dialout "
+          "$USER, then log in again) or install the udev rule";
       break;
-    case PortErrorKind::kNotATty: what = "not a serial device"; break;
-    case PortErrorKind::kBadBaud: what = "the driver refused the baud rate"; break;
-    case PortErrorKind::kVanished: what = "the device went away (USB unplugged?)"; break;
-    default: what = "cannot open"; break;
+    case PortErrorKind::kNotATty:
+      what = "not a serial device";
+      break;
+    case PortErrorKind::kBadBaud:
+      what = "the driver refused the baud rate";
+      break;
+    case PortErrorKind::kVanished:
+      what = "the device went away (USB unplugged?)";
+      break;
+    default:
+      what = "cannot open";
+      break;
   }
   std::string msg = path + ": " + what;
   if (err != 0) msg += " (" + std::string(std::strerror(err)) + ")";
@@ -71,13 +103,18 @@ PortErrorKind kind_from_open_errno(int e) {
   switch (e) {
     case ENOENT:
     case ENODEV:
-    case ENXIO: return PortErrorKind::kNotFound;
+    case ENXIO:
+      return PortErrorKind::kNotFound;
     case EACCES:
-    case EPERM: return PortErrorKind::kPermissionDenied;
+    case EPERM:
+      return PortErrorKind::kPermissionDenied;
     case EBUSY:
-    case EWOULDBLOCK: return PortErrorKind::kBusy;
-    case ENOTTY: return PortErrorKind::kNotATty;
-    default: return PortErrorKind::kIo;
+    case EWOULDBLOCK:
+      return PortErrorKind::kBusy;
+    case ENOTTY:
+      return PortErrorKind::kNotATty;
+    default:
+      return PortErrorKind::kIo;
   }
 }
 
@@ -92,15 +129,24 @@ timespec remaining(MonoTime deadline) {
 
 const char* port_error_name(PortErrorKind k) noexcept {
   switch (k) {
-    case PortErrorKind::kNone: return "ok";
-    case PortErrorKind::kNotFound: return "not found";
-    case PortErrorKind::kBusy: return "busy";
-    case PortErrorKind::kPermissionDenied: return "permission denied";
-    case PortErrorKind::kNotATty: return "not a tty";
-    case PortErrorKind::kBadBaud: return "bad baud rate";
-    case PortErrorKind::kVanished: return "device vanished";
-    case PortErrorKind::kTimeout: return "timeout";
-    case PortErrorKind::kIo: return "I/O error";
+    case PortErrorKind::kNone:
+      return "ok";
+    case PortErrorKind::kNotFound:
+      return "not found";
+    case PortErrorKind::kBusy:
+      return "busy";
+    case PortErrorKind::kPermissionDenied:
+      return "permission denied";
+    case PortErrorKind::kNotATty:
+      return "not a tty";
+    case PortErrorKind::kBadBaud:
+      return "bad baud rate";
+    case PortErrorKind::kVanished:
+      return "device vanished";
+    case PortErrorKind::kTimeout:
+      return "timeout";
+    case PortErrorKind::kIo:
+      return "I/O error";
   }
   return "?";
 }
@@ -174,7 +220,9 @@ SerialPort& SerialPort::operator=(SerialPort&& o) noexcept {
   return *this;
 }
 
-SerialPort::~SerialPort() { close(); }
+SerialPort::~SerialPort() {
+  close();
+}
 
 void SerialPort::close() noexcept {
   if (fd_ >= 0) {
@@ -217,7 +265,8 @@ PortErrorKind SerialPort::write_all(std::span<const std::uint8_t> data,
     }
     const int e = errno;
     if (n < 0 && e == EINTR) continue;
-    if (n < 0 && e != EAGAIN) return is_vanished_errno(e) ? PortErrorKind::kVanished : PortErrorKind::kIo;
+    if (n < 0 && e != EAGAIN)
+      return is_vanished_errno(e) ? PortErrorKind::kVanished : PortErrorKind::kIo;
     pollfd p{fd_, POLLOUT, 0};
     const timespec ts = remaining(deadline);
     if (ts.tv_sec == 0 && ts.tv_nsec == 0) return PortErrorKind::kTimeout;

@@ -53,13 +53,20 @@ constexpr std::array<ServoSlot, 9> kAv7 = {{
 constexpr ServoSlot slot3(std::uint8_t arm, std::uint8_t j) {
   constexpr std::string_view names[7] = {"waist",       "shoulder",     "elbow",  "forearm_roll",
                                          "wrist_angle", "wrist_rotate", "gripper"};
-  return {static_cast<std::uint8_t>(arm * 7 + j + 1), names[j], j < 5 ? kXm540 : kXm430, 0, 255,
-          0, 4095, true};
+  return {static_cast<std::uint8_t>(arm * 7 + j + 1),
+          names[j],
+          j < 5 ? kXm540 : kXm430,
+          0,
+          255,
+          0,
+          4095,
+          true};
 }
 constexpr std::array<ServoSlot, 21> make_three() {
   std::array<ServoSlot, 21> a{};
   for (std::uint8_t arm = 0; arm < 3; ++arm) {
-    for (std::uint8_t j = 0; j < 7; ++j) a[arm * 7 + j] = slot3(arm, j);
+    for (std::uint8_t j = 0; j < 7; ++j)
+      a[arm * 7 + j] = slot3(arm, j);
   }
   return a;
 }
@@ -72,13 +79,15 @@ constexpr std::array<ArmLayout, 4> kLayouts = {{
      131},
     {"av7", "7-DoF AV arm: ViperX-300s with the gripper servo as camera pan (wrist_3)", kAv7, 3, 0,
      131},
-    {"three_arms", "three 7-servo followers on one bus, IDs 1-21 (benchmark layout)", kThree, 3,
-     0, 131},
+    {"three_arms", "three 7-servo followers on one bus, IDs 1-21 (benchmark layout)", kThree, 3, 0,
+     131},
 }};
 
 }  // namespace
 
-std::span<const ArmLayout> all_layouts() noexcept { return kLayouts; }
+std::span<const ArmLayout> all_layouts() noexcept {
+  return kLayouts;
+}
 
 const ArmLayout* find_layout(std::string_view name) noexcept {
   for (const auto& l : kLayouts) {

@@ -48,8 +48,7 @@ constexpr Table build(Kind k) {
        xl ? 60 : 95});
   add({"pwm_limit", 36, 2, RW, EE, Unit::kPwm, false, 0, 885, 885});
   if (!xl) {
-    add({"current_limit", 38, 2, RW, EE, Unit::kCurrent, false, 0, current_limit,
-         current_limit});
+    add({"current_limit", 38, 2, RW, EE, Unit::kCurrent, false, 0, current_limit, current_limit});
   }
   add({"velocity_limit", 44, 4, RW, EE, Unit::kVelocity, false, 0, 1023, velocity_limit});
   add({"max_position_limit", 48, 4, RW, EE, Unit::kPosition, false, 0, 4095, 4095});
@@ -75,8 +74,7 @@ constexpr Table build(Kind k) {
   add({"bus_watchdog", 98, 1, RW, RAM, Unit::kWatchdog, true, -1, 127, 0});
   add({"goal_pwm", 100, 2, RW, RAM, Unit::kPwm, true, -885, 885, 0});
   if (!xl) {
-    add({"goal_current", 102, 2, RW, RAM, Unit::kCurrent, true, -current_limit, current_limit,
-         0});
+    add({"goal_current", 102, 2, RW, RAM, Unit::kCurrent, true, -current_limit, current_limit, 0});
   }
   add({"goal_velocity", 104, 4, RW, RAM, Unit::kVelocity, true, -1023, 1023, 0});
   add({"profile_acceleration", 108, 4, RW, RAM, Unit::kAcceleration, false, 0, 32767, 0});
@@ -95,8 +93,7 @@ constexpr Table build(Kind k) {
   add({"present_velocity", 128, 4, R, RAM, Unit::kVelocity, true, -1023, 1023, 0});
   add({"present_position", 132, 4, R, RAM, Unit::kPosition, true, -2147483647, 2147483647, 0});
   add({"velocity_trajectory", 136, 4, R, RAM, Unit::kVelocity, true, -1023, 1023, 0});
-  add({"position_trajectory", 140, 4, R, RAM, Unit::kPosition, true, -2147483647, 2147483647,
-       0});
+  add({"position_trajectory", 140, 4, R, RAM, Unit::kPosition, true, -2147483647, 2147483647, 0});
   add({"present_input_voltage", 144, 2, R, RAM, Unit::kVoltage, false, 0, 255, 120});
   add({"present_temperature", 146, 1, R, RAM, Unit::kTemperature, false, 0, 255, 30});
   if (!(k == Kind::kXm430)) {
@@ -147,7 +144,9 @@ std::uint8_t first_index(const ModelInfo& model, const RegisterInfo& r) {
 
 }  // namespace
 
-std::span<const ModelInfo> all_models() noexcept { return kModels; }
+std::span<const ModelInfo> all_models() noexcept {
+  return kModels;
+}
 
 const ModelInfo* find_model(std::uint16_t model_number) noexcept {
   for (const auto& m : kModels) {

@@ -41,7 +41,8 @@ class Writer {
     byte(static_cast<std::uint8_t>(v >> 8));
   }
   void bytes(std::span<const std::uint8_t> data) {
-    for (auto b : data) byte(b);
+    for (auto b : data)
+      byte(b);
   }
 
   Encoded finish() {
@@ -78,8 +79,12 @@ class Writer {
   EncodeError error_ = EncodeError::kNone;
 };
 
-bool valid_unicast(std::uint8_t id) { return id <= kMaxId; }
-bool valid_target(std::uint8_t id) { return id <= kMaxId || id == kBroadcastId; }
+bool valid_unicast(std::uint8_t id) {
+  return id <= kMaxId;
+}
+bool valid_target(std::uint8_t id) {
+  return id <= kMaxId || id == kBroadcastId;
+}
 
 Encoded encode_simple(std::span<std::uint8_t> out, std::uint8_t id, Instruction ins,
                       std::span<const std::uint8_t> params, bool broadcast_ok) {
@@ -130,36 +135,60 @@ Encoded encode_bulk_read_impl(std::span<std::uint8_t> out, Instruction ins,
 
 std::string_view instruction_name(std::uint8_t code) noexcept {
   switch (static_cast<Instruction>(code)) {
-    case Instruction::kPing: return "ping";
-    case Instruction::kRead: return "read";
-    case Instruction::kWrite: return "write";
-    case Instruction::kRegWrite: return "reg_write";
-    case Instruction::kAction: return "action";
-    case Instruction::kFactoryReset: return "factory_reset";
-    case Instruction::kReboot: return "reboot";
-    case Instruction::kClear: return "clear";
-    case Instruction::kControlTableBackup: return "control_table_backup";
-    case Instruction::kStatus: return "status";
-    case Instruction::kSyncRead: return "sync_read";
-    case Instruction::kSyncWrite: return "sync_write";
-    case Instruction::kFastSyncRead: return "fast_sync_read";
-    case Instruction::kBulkRead: return "bulk_read";
-    case Instruction::kBulkWrite: return "bulk_write";
-    case Instruction::kFastBulkRead: return "fast_bulk_read";
+    case Instruction::kPing:
+      return "ping";
+    case Instruction::kRead:
+      return "read";
+    case Instruction::kWrite:
+      return "write";
+    case Instruction::kRegWrite:
+      return "reg_write";
+    case Instruction::kAction:
+      return "action";
+    case Instruction::kFactoryReset:
+      return "factory_reset";
+    case Instruction::kReboot:
+      return "reboot";
+    case Instruction::kClear:
+      return "clear";
+    case Instruction::kControlTableBackup:
+      return "control_table_backup";
+    case Instruction::kStatus:
+      return "status";
+    case Instruction::kSyncRead:
+      return "sync_read";
+    case Instruction::kSyncWrite:
+      return "sync_write";
+    case Instruction::kFastSyncRead:
+      return "fast_sync_read";
+    case Instruction::kBulkRead:
+      return "bulk_read";
+    case Instruction::kBulkWrite:
+      return "bulk_write";
+    case Instruction::kFastBulkRead:
+      return "fast_bulk_read";
   }
   return "unknown";
 }
 
 std::string_view status_error_name(std::uint8_t error_byte) noexcept {
   switch (static_cast<StatusError>(error_byte & 0x7FU)) {
-    case StatusError::kNone: return "none";
-    case StatusError::kResultFail: return "result fail";
-    case StatusError::kInstructionError: return "instruction error";
-    case StatusError::kCrcError: return "CRC error";
-    case StatusError::kDataRangeError: return "data range error";
-    case StatusError::kDataLengthError: return "data length error";
-    case StatusError::kDataLimitError: return "data limit error";
-    case StatusError::kAccessError: return "access error";
+    case StatusError::kNone:
+      return "none";
+    case StatusError::kResultFail:
+      return "result fail";
+    case StatusError::kInstructionError:
+      return "instruction error";
+    case StatusError::kCrcError:
+      return "CRC error";
+    case StatusError::kDataRangeError:
+      return "data range error";
+    case StatusError::kDataLengthError:
+      return "data length error";
+    case StatusError::kDataLimitError:
+      return "data limit error";
+    case StatusError::kAccessError:
+      return "access error";
   }
   return "unknown error";
 }
@@ -176,10 +205,9 @@ Encoded encode_ping(std::span<std::uint8_t> out, std::uint8_t id) noexcept {
 Encoded encode_read(std::span<std::uint8_t> out, std::uint8_t id, std::uint16_t address,
                     std::uint16_t length) noexcept {
   if (length == 0) return {0, EncodeError::kBadArgument};
-  const std::uint8_t p[4] = {static_cast<std::uint8_t>(address & 0xFFU),
-                             static_cast<std::uint8_t>(address >> 8),
-                             static_cast<std::uint8_t>(length & 0xFFU),
-                             static_cast<std::uint8_t>(length >> 8)};
+  const std::uint8_t p[4] = {
+      static_cast<std::uint8_t>(address & 0xFFU), static_cast<std::uint8_t>(address >> 8),
+      static_cast<std::uint8_t>(length & 0xFFU), static_cast<std::uint8_t>(length >> 8)};
   return encode_simple(out, id, Instruction::kRead, p, false);
 }
 
@@ -283,16 +311,20 @@ void put_le(std::span<std::uint8_t> out, std::uint32_t value) noexcept {
 
 std::uint32_t get_le(std::span<const std::uint8_t> in) noexcept {
   std::uint32_t v = 0;
-  for (std::size_t i = 0; i < in.size() && i < 4; ++i) v |= std::uint32_t{in[i]} << (8 * i);
+  for (std::size_t i = 0; i < in.size() && i < 4; ++i)
+    v |= std::uint32_t{in[i]} << (8 * i);
   return v;
 }
 
 std::int32_t get_le_signed(std::span<const std::uint8_t> in) noexcept {
   const std::uint32_t v = get_le(in);
   switch (in.size()) {
-    case 1: return static_cast<std::int8_t>(v);
-    case 2: return static_cast<std::int16_t>(v);
-    default: return static_cast<std::int32_t>(v);
+    case 1:
+      return static_cast<std::int8_t>(v);
+    case 2:
+      return static_cast<std::int16_t>(v);
+    default:
+      return static_cast<std::int32_t>(v);
   }
 }
 

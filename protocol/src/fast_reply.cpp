@@ -9,7 +9,8 @@ namespace avaloha::protocol {
 
 std::size_t fast_reply_size(std::span<const FastSegmentSpec> specs) noexcept {
   std::size_t n = 8;
-  for (const auto& s : specs) n += std::size_t{s.length} + 4;
+  for (const auto& s : specs)
+    n += std::size_t{s.length} + 4;
   return n;
 }
 
@@ -17,7 +18,8 @@ FastReplyResult decode_fast_reply(std::span<const std::uint8_t> raw,
                                   std::span<const FastSegmentSpec> specs,
                                   std::span<FastSegment> out) noexcept {
   FastReplyResult r;
-  for (std::size_t i = 0; i < out.size(); ++i) out[i] = FastSegment{};
+  for (std::size_t i = 0; i < out.size(); ++i)
+    out[i] = FastSegment{};
   if (raw.size() < 8) {
     r.error = FastReplyError::kIncompleteHeader;
     return r;
@@ -63,9 +65,14 @@ FastReplyResult decode_fast_reply(std::span<const std::uint8_t> raw,
 std::size_t begin_fast_reply(std::span<std::uint8_t> buf, std::size_t total_length) noexcept {
   if (buf.size() < 8 || total_length < 8) return 0;
   const std::size_t length = total_length - kHeaderSize;
-  const std::uint8_t h[8] = {0xFF, 0xFF, 0xFD, 0x00, kBroadcastId,
+  const std::uint8_t h[8] = {0xFF,
+                             0xFF,
+                             0xFD,
+                             0x00,
+                             kBroadcastId,
                              static_cast<std::uint8_t>(length & 0xFFU),
-                             static_cast<std::uint8_t>(length >> 8), 0x55};
+                             static_cast<std::uint8_t>(length >> 8),
+                             0x55};
   std::memcpy(buf.data(), h, 8);
   return 8;
 }

@@ -12,12 +12,18 @@ constexpr std::uint8_t kHeader[4] = {0xFF, 0xFF, 0xFD, 0x00};
 
 const char* parse_event_name(ParseEvent e) noexcept {
   switch (e) {
-    case ParseEvent::kNone: return "none";
-    case ParseEvent::kPacket: return "packet";
-    case ParseEvent::kBadLength: return "bad length";
-    case ParseEvent::kBadCrc: return "bad CRC";
-    case ParseEvent::kBadStuffing: return "bad byte stuffing";
-    case ParseEvent::kUnexpectedInstruction: return "unexpected instruction";
+    case ParseEvent::kNone:
+      return "none";
+    case ParseEvent::kPacket:
+      return "packet";
+    case ParseEvent::kBadLength:
+      return "bad length";
+    case ParseEvent::kBadCrc:
+      return "bad CRC";
+    case ParseEvent::kBadStuffing:
+      return "bad byte stuffing";
+    case ParseEvent::kUnexpectedInstruction:
+      return "unexpected instruction";
   }
   return "?";
 }
@@ -34,10 +40,17 @@ ParseEvent PacketParser::fail(ParseEvent e) noexcept {
   garbage_before_ = garbage_run_;
   garbage_run_ = 0;
   switch (e) {
-    case ParseEvent::kBadLength: ++stats_.bad_length; break;
-    case ParseEvent::kBadCrc: ++stats_.bad_crc; break;
-    case ParseEvent::kUnexpectedInstruction: ++stats_.unexpected_instruction; break;
-    default: break;
+    case ParseEvent::kBadLength:
+      ++stats_.bad_length;
+      break;
+    case ParseEvent::kBadCrc:
+      ++stats_.bad_crc;
+      break;
+    case ParseEvent::kUnexpectedInstruction:
+      ++stats_.unexpected_instruction;
+      break;
+    default:
+      break;
   }
   return e;
 }

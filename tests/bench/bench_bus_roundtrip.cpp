@@ -50,7 +50,8 @@ void BM_SyncRoundTrip(benchmark::State& state) {
     return;
   }
   std::vector<std::uint8_t> ids;
-  for (int i = 1; i <= n; ++i) ids.push_back(static_cast<std::uint8_t>(i));
+  for (int i = 1; i <= n; ++i)
+    ids.push_back(static_cast<std::uint8_t>(i));
   avaloha::hal::WriteGroup goals(ids, p::reg::kGoalPosition, 4);
   avaloha::hal::ReadGroup state_read(ids, p::reg::kPresentCurrent, 10, fast);
   std::size_t failures = 0;
@@ -63,8 +64,10 @@ void BM_SyncRoundTrip(benchmark::State& state) {
       goals.request_bytes() + state_read.request_bytes() + state_read.reply_bytes();
   state.counters["bytes"] = static_cast<double>(bytes);
   state.counters["failures"] = static_cast<double>(failures);
-  state.counters["ref_wire_1M_ns"] = static_cast<double>(avaloha::hal::wire_time(bytes, 1000000).count());
-  state.counters["ref_wire_4M_ns"] = static_cast<double>(avaloha::hal::wire_time(bytes, 4000000).count());
+  state.counters["ref_wire_1M_ns"] =
+      static_cast<double>(avaloha::hal::wire_time(bytes, 1000000).count());
+  state.counters["ref_wire_4M_ns"] =
+      static_cast<double>(avaloha::hal::wire_time(bytes, 4000000).count());
   state.SetLabel(std::string(fast ? "fast sync read" : "sync read") +
                  (wire_timing ? ", firmware-sim paces the wire at 1 Mbps" : ""));
 }

@@ -20,7 +20,8 @@ double wire_ns(std::size_t bytes, std::uint32_t baud) {
 
 std::vector<std::uint8_t> ids_of(std::size_t n) {
   std::vector<std::uint8_t> ids(n);
-  for (std::size_t i = 0; i < n; ++i) ids[i] = static_cast<std::uint8_t>(i + 1);
+  for (std::size_t i = 0; i < n; ++i)
+    ids[i] = static_cast<std::uint8_t>(i + 1);
   return ids;
 }
 
@@ -67,11 +68,13 @@ void BM_ParseStatus(benchmark::State& state) {
 void BM_DecodeFastReply(benchmark::State& state) {
   const auto n = static_cast<std::size_t>(state.range(0));
   std::vector<p::FastSegmentSpec> specs;
-  for (std::size_t i = 0; i < n; ++i) specs.push_back({static_cast<std::uint8_t>(i + 1), 10});
+  for (std::size_t i = 0; i < n; ++i)
+    specs.push_back({static_cast<std::uint8_t>(i + 1), 10});
   std::vector<std::uint8_t> raw(p::fast_reply_size(specs));
   std::size_t used = p::begin_fast_reply(raw, raw.size());
   const std::uint8_t d[10] = {1, 2, 3, 4, 5, 6, 7, 8, 9, 10};
-  for (const auto& s : specs) used = p::append_fast_segment(raw, used, 0, s.id, d);
+  for (const auto& s : specs)
+    used = p::append_fast_segment(raw, used, 0, s.id, d);
   std::vector<p::FastSegment> segs(n);
   for (auto _ : state) {
     auto r = p::decode_fast_reply(raw, specs, segs);

@@ -38,10 +38,14 @@ class RatioReporter : public benchmark::ConsoleReporter {
  private:
   static double to_ns(benchmark::TimeUnit u) {
     switch (u) {
-      case benchmark::kNanosecond: return 1.0;
-      case benchmark::kMicrosecond: return 1e3;
-      case benchmark::kMillisecond: return 1e6;
-      case benchmark::kSecond: return 1e9;
+      case benchmark::kNanosecond:
+        return 1.0;
+      case benchmark::kMicrosecond:
+        return 1e3;
+      case benchmark::kMillisecond:
+        return 1e6;
+      case benchmark::kSecond:
+        return 1e9;
     }
     return 1.0;
   }
@@ -54,12 +58,12 @@ class RatioReporter : public benchmark::ConsoleReporter {
 
 }  // namespace avaloha::bench
 
-#define AVALOHA_BENCHMARK_MAIN()                                   \
-  int main(int argc, char** argv) {                                \
-    benchmark::Initialize(&argc, argv);                            \
+#define AVALOHA_BENCHMARK_MAIN()                                      \
+  int main(int argc, char** argv) {                                   \
+    benchmark::Initialize(&argc, argv);                               \
     if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1; \
-    avaloha::bench::RatioReporter reporter;                        \
-    benchmark::RunSpecifiedBenchmarks(&reporter);                  \
-    benchmark::Shutdown();                                         \
-    return 0;                                                      \
+    avaloha::bench::RatioReporter reporter;                           \
+    benchmark::RunSpecifiedBenchmarks(&reporter);                     \
+    benchmark::Shutdown();                                            \
+    return 0;                                                         \
   }

@@ -26,7 +26,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     f.push_back(0);
     f.push_back(kInstructions[byte() % sizeof kInstructions]);
     const std::size_t n = byte() % 64;
-    for (std::size_t k = 0; k < n; ++k) f.push_back(byte());
+    for (std::size_t k = 0; k < n; ++k)
+      f.push_back(byte());
     const std::size_t length = f.size() - 7 + 2;
     f[5] = static_cast<std::uint8_t>(length & 0xFF);
     f[6] = static_cast<std::uint8_t>(length >> 8);

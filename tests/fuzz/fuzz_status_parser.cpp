@@ -14,8 +14,8 @@ namespace p = avaloha::protocol;
 
 namespace {
 
-#define FUZZ_CHECK(cond) \
-  do {                   \
+#define FUZZ_CHECK(cond)       \
+  do {                         \
     if (!(cond)) std::abort(); \
   } while (0)
 
@@ -33,7 +33,8 @@ std::vector<std::uint8_t> make_stream(Reader& r) {
   while (r.more() && s.size() < 4096) {
     const std::uint8_t c = r.byte();
     if ((c & 3) == 0) {
-      for (int k = 0, m = c >> 2; k < m && r.more(); ++k) s.push_back(r.byte());
+      for (int k = 0, m = c >> 2; k < m && r.more(); ++k)
+        s.push_back(r.byte());
       continue;
     }
     const std::size_t start = s.size();
@@ -41,7 +42,8 @@ std::vector<std::uint8_t> make_stream(Reader& r) {
     const std::uint8_t instruction = (c & 3) == 1 ? 0x55 : r.byte();
     const std::size_t n = r.byte() % 96;
     s.insert(s.end(), {0xFF, 0xFF, 0xFD, 0x00, id, 0, 0, instruction});
-    for (std::size_t k = 0; k < n; ++k) s.push_back(r.byte());
+    for (std::size_t k = 0; k < n; ++k)
+      s.push_back(r.byte());
     const std::size_t length = s.size() - start - 7 + 2;
     s[start + 5] = static_cast<std::uint8_t>(length & 0xFF);
     s[start + 6] = static_cast<std::uint8_t>(length >> 8);
@@ -84,7 +86,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         if (pk.is_fast_reply()) {
           p::FastSegmentSpec specs[4];
           p::FastSegment segs[4];
-          for (auto& sp : specs) sp = {r.byte(), static_cast<std::uint16_t>(r.byte() % 16)};
+          for (auto& sp : specs)
+            sp = {r.byte(), static_cast<std::uint16_t>(r.byte() % 16)};
           const auto res = p::decode_fast_reply(pk.raw, specs, segs);
           FUZZ_CHECK(res.segments_ok <= 4);
           for (const auto& sg : segs) {

@@ -31,9 +31,11 @@ TEST_P(BusOverPty, ReadsAndWritesANineServoArm) {
   hal::ReadGroup state(all, p::reg::kPresentPosition, 4, fast());
   const std::vector<std::uint8_t> commanded = {1, 2, 4, 6, 7, 8, 9};
   hal::WriteGroup goals(commanded, p::reg::kGoalPosition, 4);
-  for (auto id : commanded) ASSERT_TRUE(bus->write_value(id, p::reg::kTorqueEnable, 1, 1).ok());
+  for (auto id : commanded)
+    ASSERT_TRUE(bus->write_value(id, p::reg::kTorqueEnable, 1, 1).ok());
   const std::int32_t target[] = {2300, 2200, 2100, 2000, 1900, 2400, 2500};
-  for (std::size_t i = 0; i < commanded.size(); ++i) goals.set(i, target[i]);
+  for (std::size_t i = 0; i < commanded.size(); ++i)
+    goals.set(i, target[i]);
   hal::TransactionSummary s;
   for (int k = 0; k < 50; ++k) {
     s = bus->transact(goals, state);
@@ -43,7 +45,8 @@ TEST_P(BusOverPty, ReadsAndWritesANineServoArm) {
   EXPECT_EQ(s.ok, 9u);
   for (std::size_t i = 0; i < commanded.size(); ++i) {
     const auto idx = std::find(all.begin(), all.end(), commanded[i]) - all.begin();
-    EXPECT_NEAR(state.value(static_cast<std::size_t>(idx), p::reg::kPresentPosition, 4), target[i], 2)
+    EXPECT_NEAR(state.value(static_cast<std::size_t>(idx), p::reg::kPresentPosition, 4), target[i],
+                2)
         << "ID " << int{commanded[i]};
   }
   // Shadows 3 and 5 follow their masters 2 and 4 through the Secondary ID.
@@ -60,7 +63,8 @@ TEST_P(BusOverPty, SilentServoKeepsTheOthersReplies) {
   if (fast()) {
     // The combined packet ends at the silent servo: the leading segments survive.
     EXPECT_EQ(s.ok, 3u);
-    for (int i = 0; i < 3; ++i) EXPECT_TRUE(state.reply(i).ok());
+    for (int i = 0; i < 3; ++i)
+      EXPECT_TRUE(state.reply(i).ok());
   } else {
     EXPECT_EQ(s.ok, 8u);
     EXPECT_TRUE(state.reply(8).ok());
@@ -77,7 +81,8 @@ TEST_P(BusOverPty, CorruptReplyIsCorruptAndTheNextIsFine) {
   const auto s = bus->read(state);
   EXPECT_GE(s.link_errors, 1u);
   std::size_t corrupt = 0;
-  for (const auto& r : state.replies()) corrupt += r.link == LinkStatus::kCorrupt;
+  for (const auto& r : state.replies())
+    corrupt += r.link == LinkStatus::kCorrupt;
   EXPECT_GE(corrupt, 1u);
   EXPECT_EQ(bus->parser_stats().bad_crc + (fast() ? 1u : 0u) >= 1u, true);
   EXPECT_TRUE(bus->read(state).all_ok());
@@ -93,7 +98,9 @@ TEST_P(BusOverPty, DroppedReplyIsATimeoutAndTheNextIsFine) {
 }
 
 INSTANTIATE_TEST_SUITE_P(SyncAndFastSync, BusOverPty, ::testing::Values(false, true),
-                         [](const ::testing::TestParamInfo<bool>& tp) { return tp.param ? "fast" : "sync"; });
+                         [](const ::testing::TestParamInfo<bool>& tp) {
+                           return tp.param ? "fast" : "sync";
+                         });
 
 class BusFaults : public ::testing::Test {
  protected:
@@ -190,9 +197,11 @@ TEST(ThreeArms, TwentyOneServosOnOneBus) {
   auto bus = open_bus(sim->pty("trio"));
   ASSERT_TRUE(bus);
   const auto ids = id_range(1, 21);
-  for (auto id : ids) ASSERT_TRUE(bus->write_value(id, p::reg::kTorqueEnable, 1, 1).ok());
+  for (auto id : ids)
+    ASSERT_TRUE(bus->write_value(id, p::reg::kTorqueEnable, 1, 1).ok());
   hal::WriteGroup goals(ids, p::reg::kGoalPosition, 4);
-  for (std::size_t i = 0; i < ids.size(); ++i) goals.set(i, static_cast<std::int32_t>(1500 + 50 * i));
+  for (std::size_t i = 0; i < ids.size(); ++i)
+    goals.set(i, static_cast<std::int32_t>(1500 + 50 * i));
   for (bool fast : {false, true}) {
     hal::ReadGroup state(ids, p::reg::kPresentCurrent, 10, fast);
     hal::TransactionSummary s;

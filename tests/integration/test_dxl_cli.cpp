@@ -25,7 +25,8 @@ Run avaloha(const std::string& args) {
   FILE* f = popen(cmd.c_str(), "r");
   if (!f) return r;
   std::array<char, 4096> buf{};
-  while (fgets(buf.data(), buf.size(), f)) r.out += buf.data();
+  while (fgets(buf.data(), buf.size(), f))
+    r.out += buf.data();
   const int status = pclose(f);
   r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
   return r;
@@ -39,7 +40,8 @@ nlohmann::json json_of(const Run& r) {
 TEST(DxlCli, ScanListsTheViperXLayout) {
   auto sim = start_fwsim({"--bus", "arm=vx300s"});
   ASSERT_TRUE(sim);
-  const auto r = avaloha("dxl scan --port " + sim->pty("arm") + " --ids 0-12 --bauds 1000000 --json");
+  const auto r =
+      avaloha("dxl scan --port " + sim->pty("arm") + " --ids 0-12 --bauds 1000000 --json");
   ASSERT_EQ(r.code, 0) << r.out;
   const auto j = json_of(r);
   ASSERT_EQ(j["servos"].size(), 9u);
@@ -52,7 +54,8 @@ TEST(DxlCli, ScanListsTheViperXLayout) {
   EXPECT_EQ(j["servos"][2]["secondary_id"], 2);
   EXPECT_EQ(j["servos"][1]["drive_mode"], 1);
   bool vx = false;
-  for (const auto& l : j["layouts"]) vx = vx || l["layout"] == "vx300s";
+  for (const auto& l : j["layouts"])
+    vx = vx || l["layout"] == "vx300s";
   EXPECT_TRUE(vx);
   const auto human = avaloha("dxl scan --port " + sim->pty("arm") + " --ids 1-9 --bauds 1000000");
   EXPECT_NE(human.out.find("XM540-W270"), std::string::npos);

@@ -13,7 +13,8 @@
 
 namespace avaloha::testing {
 
-inline std::unique_ptr<tools::FirmwareSimProcess> start_fwsim(const std::vector<std::string>& args) {
+inline std::unique_ptr<tools::FirmwareSimProcess> start_fwsim(
+    const std::vector<std::string>& args) {
   auto p = tools::FirmwareSimProcess::start(AVALOHA_FWSIM_EXE, args);
   if (!p) {
     ADD_FAILURE() << p.error();
@@ -37,7 +38,8 @@ inline std::optional<hal::DxlBus> open_bus(const std::string& pty, double margin
 
 inline std::vector<std::uint8_t> id_range(std::uint8_t first, std::uint8_t last) {
   std::vector<std::uint8_t> ids;
-  for (unsigned i = first; i <= last; ++i) ids.push_back(static_cast<std::uint8_t>(i));
+  for (unsigned i = first; i <= last; ++i)
+    ids.push_back(static_cast<std::uint8_t>(i));
   return ids;
 }
 

@@ -18,7 +18,8 @@ std::vector<std::uint8_t> hex(const std::string& s) {
   std::vector<std::uint8_t> out;
   std::istringstream in(s);
   std::string byte;
-  while (in >> byte) out.push_back(static_cast<std::uint8_t>(std::stoul(byte, nullptr, 16)));
+  while (in >> byte)
+    out.push_back(static_cast<std::uint8_t>(std::stoul(byte, nullptr, 16)));
   return out;
 }
 
@@ -147,8 +148,7 @@ TEST_F(Codec, StuffingGrowsLengthAndRoundTrips) {
   std::span<const std::uint8_t> in(enc);
   ASSERT_EQ(p.next(in), ParseEvent::kPacket);
   const auto params = p.packet().params;
-  EXPECT_EQ(std::vector<std::uint8_t>(params.begin(), params.end()),
-            hex("74 00 FF FF FD 00"));
+  EXPECT_EQ(std::vector<std::uint8_t>(params.begin(), params.end()), hex("74 00 FF FF FD 00"));
 }
 
 TEST_F(Codec, StatusPackets) {

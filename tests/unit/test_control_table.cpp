@@ -90,7 +90,8 @@ TEST(Units, PositionCentreAndRoundTrip) {
   EXPECT_DOUBLE_EQ(position_to_rad(2048), 0.0);
   EXPECT_NEAR(position_to_rad(3072), kPi / 2, 1e-12);
   EXPECT_EQ(rad_to_position(-kPi / 2), 1024);
-  for (int t = 0; t < 4096; t += 97) EXPECT_EQ(rad_to_position(position_to_rad(t)), t);
+  for (int t = 0; t < 4096; t += 97)
+    EXPECT_EQ(rad_to_position(position_to_rad(t)), t);
   EXPECT_DOUBLE_EQ(to_si(Unit::kPosition, 2048), 0.0);
   EXPECT_EQ(from_si(Unit::kPosition, 0.0), 2048);
   EXPECT_DOUBLE_EQ(to_si(Unit::kPositionDelta, 0), 0.0);

@@ -46,13 +46,14 @@ Collected feed_all(PacketParser& p, const Bytes& stream, std::size_t chunk) {
 
 Bytes concat(std::initializer_list<Bytes> parts) {
   Bytes out;
-  for (const auto& p : parts) out.insert(out.end(), p.begin(), p.end());
+  for (const auto& p : parts)
+    out.insert(out.end(), p.begin(), p.end());
   return out;
 }
 
 TEST(Parser, ByteByByteAndChunksGiveTheSamePackets) {
-  const Bytes stream = concat({status(1, 0, {1, 2, 3, 4}), status(2, 0, {5}),
-                               status(3, 0x80, {}), status(4, 0, {0xFF, 0xFF, 0xFD, 0x01})});
+  const Bytes stream = concat({status(1, 0, {1, 2, 3, 4}), status(2, 0, {5}), status(3, 0x80, {}),
+                               status(4, 0, {0xFF, 0xFF, 0xFD, 0x01})});
   for (std::size_t chunk : {std::size_t{1}, std::size_t{3}, std::size_t{7}, stream.size()}) {
     PacketParser p;
     const auto c = feed_all(p, stream, chunk);
@@ -177,14 +178,15 @@ TEST(FastReply, EManualExampleDecodes) {
   // The builder reproduces the servo chain byte for byte.
   std::array<std::uint8_t, 64> buf{};
   std::size_t n = begin_fast_reply(buf, fast_reply_size(specs));
-  for (int i = 0; i < 3; ++i) n = append_fast_segment(buf, n, 0, specs[i].id, seg[i].data);
+  for (int i = 0; i < 3; ++i)
+    n = append_fast_segment(buf, n, 0, specs[i].id, seg[i].data);
   EXPECT_EQ(Bytes(buf.begin(), buf.begin() + static_cast<std::ptrdiff_t>(n)), raw);
 }
 
 TEST(FastReply, FastBulkReadExampleDecodes) {
-  const Bytes raw = {0xFF, 0xFF, 0xFD, 0x00, 0xFE, 0x14, 0x00, 0x55, 0x00, 0x03, 0xA6,
-                     0x00, 0x00, 0x00, 0x67, 0xA4, 0x00, 0x07, 0xA5, 0x01, 0x24, 0x74,
-                     0x00, 0x04, 0x1F, 0xD9, 0xC1};
+  const Bytes raw = {0xFF, 0xFF, 0xFD, 0x00, 0xFE, 0x14, 0x00, 0x55, 0x00,
+                     0x03, 0xA6, 0x00, 0x00, 0x00, 0x67, 0xA4, 0x00, 0x07,
+                     0xA5, 0x01, 0x24, 0x74, 0x00, 0x04, 0x1F, 0xD9, 0xC1};
   const FastSegmentSpec specs[] = {{3, 4}, {7, 2}, {4, 1}};
   std::array<FastSegment, 3> seg{};
   const auto r = decode_fast_reply(raw, specs, seg);
@@ -242,9 +244,11 @@ TEST(Parser, RandomStreamsRecoverEveryPacket) {
     const int packets = 1 + static_cast<int>(rng() % 8);
     for (int i = 0; i < packets; ++i) {
       const auto garbage = rng() % 6;
-      for (unsigned g = 0; g < garbage; ++g) stream.push_back(static_cast<std::uint8_t>(rng() % 0xF0));
+      for (unsigned g = 0; g < garbage; ++g)
+        stream.push_back(static_cast<std::uint8_t>(rng() % 0xF0));
       Bytes data(rng() % 20);
-      for (auto& b : data) b = static_cast<std::uint8_t>(rng() % 4 == 0 ? 0xFF : (rng() % 2 ? 0xFD : rng()));
+      for (auto& b : data)
+        b = static_cast<std::uint8_t>(rng() % 4 == 0 ? 0xFF : (rng() % 2 ? 0xFD : rng()));
       const auto id = static_cast<std::uint8_t>(rng() % 253);
       const Bytes pk = status(id, 0, data);
       stream.insert(stream.end(), pk.begin(), pk.end());

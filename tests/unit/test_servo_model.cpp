@@ -28,9 +28,11 @@ class ChainTest : public ::testing::Test {
     std::vector<Reply> replies;
     chain.handle(in.packet(), baud, replies);
     std::vector<Bytes> out;
-    for (auto& r : replies) out.push_back(r.bytes);
+    for (auto& r : replies)
+      out.push_back(r.bytes);
     last_delays.clear();
-    for (auto& r : replies) last_delays.push_back(r.delay_us);
+    for (auto& r : replies)
+      last_delays.push_back(r.delay_us);
     return out;
   }
   // The error byte and data of a single status.

@@ -9,10 +9,12 @@
 namespace avaloha::cli {
 
 void add_bus_options(CLI::App& cmd, BusOptions& o, bool port_required) {
-  auto* p = cmd.add_option("--port", o.port, "serial device of the arm, e.g. /dev/ttyDXL_puppet_left");
+  auto* p =
+      cmd.add_option("--port", o.port, "serial device of the arm, e.g. /dev/ttyDXL_puppet_left");
   if (port_required) p->required();
   cmd.add_option("--baud", o.baud, "bus speed in bps")->capture_default_str();
-  cmd.add_option("--margin-ms", o.margin_ms, "slack added to every reply timeout")->capture_default_str();
+  cmd.add_option("--margin-ms", o.margin_ms, "slack added to every reply timeout")
+      ->capture_default_str();
   cmd.add_option("--latency-ms", o.latency_ms,
                  "USB adapter latency timer (FTDI: 1 ms with the udev rule, 16 ms without)")
       ->capture_default_str();
@@ -68,7 +70,8 @@ std::vector<std::uint8_t> parse_ids(const std::string& spec) {
     if (lo < 0 || hi > protocol::kMaxId || lo > hi) {
       throw CLI::ValidationError("--ids", "'" + part + "': IDs run from 0 to 252");
     }
-    for (long i = lo; i <= hi; ++i) ids.push_back(static_cast<std::uint8_t>(i));
+    for (long i = lo; i <= hi; ++i)
+      ids.push_back(static_cast<std::uint8_t>(i));
   }
   if (ids.empty()) throw CLI::ValidationError("--ids", "no IDs given");
   return ids;
@@ -77,15 +80,18 @@ std::vector<std::uint8_t> parse_ids(const std::string& spec) {
 std::vector<std::uint32_t> parse_bauds(const std::string& spec) {
   std::vector<std::uint32_t> out;
   if (spec == "all") {
-    for (std::uint8_t v = 0; v < 8; ++v) out.push_back(*protocol::baud_from_register(v));
+    for (std::uint8_t v = 0; v < 8; ++v)
+      out.push_back(*protocol::baud_from_register(v));
     return out;
   }
   std::stringstream in(spec);
   for (std::string part; std::getline(in, part, ',');) {
     const long b = parse_number(part, "--bauds");
     if (!protocol::register_from_baud(static_cast<std::uint32_t>(b))) {
-      throw CLI::ValidationError("--bauds", part + " is not a Dynamixel baud rate (9600, 57600, "
-                                            "115200, 1000000, 2000000, 3000000, 4000000, 4500000)");
+      throw CLI::ValidationError("--bauds",
+                                 part +
+                                     " is not a Dynamixel baud rate (9600, 57600, "
+                                     "115200, 1000000, 2000000, 3000000, 4000000, 4500000)");
     }
     out.push_back(static_cast<std::uint32_t>(b));
   }
@@ -97,12 +103,21 @@ std::string describe_failure(const hal::ServoReply& r, std::uint32_t baud) {
   s << "ID " << int{r.id} << ": ";
   switch (r.link) {
     case hal::LinkStatus::kTimeout:
-      s << "no reply at " << baud << " bps; check power, the ID and the baud rate (avaloha dxl scan)";
+      s << "no reply at " << baud
+        << " bps; check power, the ID and the baud rate (avaloha dxl scan)";
       break;
-    case hal::LinkStatus::kCorrupt: s << "garbled reply; check the cable and the baud rate"; break;
-    case hal::LinkStatus::kPortLost: s << "the adapter went away (USB unplugged?)"; break;
-    case hal::LinkStatus::kTxFail: s << "could not send the request"; break;
-    case hal::LinkStatus::kNotAttempted: s << "the bus is down"; break;
+    case hal::LinkStatus::kCorrupt:
+      s << "garbled reply; check the cable and the baud rate";
+      break;
+    case hal::LinkStatus::kPortLost:
+      s << "the adapter went away (USB unplugged?)";
+      break;
+    case hal::LinkStatus::kTxFail:
+      s << "could not send the request";
+      break;
+    case hal::LinkStatus::kNotAttempted:
+      s << "the bus is down";
+      break;
     case hal::LinkStatus::kOk:
       if (r.servo_error()) {
         s << "the servo refused: " << protocol::status_error_name(r.error);
@@ -112,8 +127,9 @@ std::string describe_failure(const hal::ServoReply& r, std::uint32_t baud) {
         }
       }
       if (r.alert()) {
-        s << (r.servo_error() ? "; " : "") << "hardware error flagged (read hardware_error_status; "
-                                               "only a reboot clears it)";
+        s << (r.servo_error() ? "; " : "")
+          << "hardware error flagged (read hardware_error_status; "
+             "only a reboot clears it)";
       }
       break;
   }
@@ -157,7 +173,9 @@ Percentiles percentiles(std::vector<double> v) {
   p.n = v.size();
   if (v.empty()) return p;
   std::sort(v.begin(), v.end());
-  auto at = [&](double q) { return v[std::min(v.size() - 1, static_cast<std::size_t>(q * (v.size() - 1) + 0.5))]; };
+  auto at = [&](double q) {
+    return v[std::min(v.size() - 1, static_cast<std::size_t>(q * (v.size() - 1) + 0.5))];
+  };
   p.p50 = at(0.5);
   p.p99 = at(0.99);
   p.max = v.back();
@@ -165,6 +183,8 @@ Percentiles percentiles(std::vector<double> v) {
   return p;
 }
 
-void print_json(const nlohmann::json& j) { std::cout << j.dump(2) << std::endl; }
+void print_json(const nlohmann::json& j) {
+  std::cout << j.dump(2) << std::endl;
+}
 
 }  // namespace avaloha::cli

@@ -48,7 +48,8 @@ int run_demo(const DemoOptions& d) {
   }
   fs::create_directories(d.out);
   std::cout << "firmware-sim is playing the five AV-ALOHA buses on pseudo-terminals:\n";
-  for (const auto& [name, pty] : sim->ptys()) std::cout << "  " << std::left << std::setw(14) << name << pty << "\n";
+  for (const auto& [name, pty] : sim->ptys())
+    std::cout << "  " << std::left << std::setw(14) << name << pty << "\n";
 
   // 1. Scan every bus as `avaloha dxl scan` would.
   json report;
@@ -81,7 +82,8 @@ int run_demo(const DemoOptions& d) {
         if (s.commanded) a.commanded.push_back(s.id);
       }
       std::vector<std::uint8_t> all;
-      for (const auto& s : a.layout->servos) all.push_back(s.id);
+      for (const auto& s : a.layout->servos)
+        all.push_back(s.id);
       a.dxl = std::make_unique<hal::DxlBus>(std::move(bus.value()));
       a.goals = std::make_unique<hal::WriteGroup>(a.commanded, p::reg::kGoalPosition, 4);
       // Every servo including the shadows, whose faults would otherwise go unseen.
@@ -92,12 +94,14 @@ int run_demo(const DemoOptions& d) {
 
   // 2. Torque on and a slow wave on the followers, one sync write + one fast sync read per tick.
   for (auto& a : arms) {
-    for (auto id : a.commanded) a.dxl->write_value(id, p::reg::kTorqueEnable, 1, 1);
+    for (auto id : a.commanded)
+      a.dxl->write_value(id, p::reg::kTorqueEnable, 1, 1);
   }
   const int ticks = static_cast<int>(d.seconds * d.rate);
   std::ofstream csv(fs::path(d.out) / "trajectory.csv");
   csv << "t,bus,id,goal,position,current_mA\n";
-  std::cout << "driving the three follower arms for " << d.seconds << " s at " << d.rate << " Hz...\n";
+  std::cout << "driving the three follower arms for " << d.seconds << " s at " << d.rate
+            << " Hz...\n";
   const auto period = std::chrono::duration<double>(1.0 / d.rate);
   auto next = std::chrono::steady_clock::now();
   for (int k = 0; k < ticks; ++k) {
@@ -128,34 +132,45 @@ int run_demo(const DemoOptions& d) {
     std::this_thread::sleep_until(next);
   }
   for (auto& a : arms) {
-    for (auto id : a.commanded) a.dxl->write_value(id, p::reg::kTorqueEnable, 1, 0);
+    for (auto id : a.commanded)
+      a.dxl->write_value(id, p::reg::kTorqueEnable, 1, 0);
   }
 
   // 3. What happened, next to the wire-time limit of the same exchange.
   report["followers"] = json::array();
-  std::cout << "\nbus            ticks  failed  round trip p50 / p99 / max (ms)   wire @1M  @4M (ms)\n";
+  std::cout
+      << "\nbus            ticks  failed  round trip p50 / p99 / max (ms)   wire @1M  @4M (ms)\n";
   for (auto& a : arms) {
     const auto pc = percentiles(a.round_trip_ms);
-    const std::size_t bytes = a.goals->request_bytes() + a.state->request_bytes() + a.state->reply_bytes();
-    const double w1 = std::chrono::duration<double, std::milli>(hal::wire_time(bytes, 1000000)).count();
-    const double w4 = std::chrono::duration<double, std::milli>(hal::wire_time(bytes, 4000000)).count();
+    const std::size_t bytes =
+        a.goals->request_bytes() + a.state->request_bytes() + a.state->reply_bytes();
+    const double w1 =
+        std::chrono::duration<double, std::milli>(hal::wire_time(bytes, 1000000)).count();
+    const double w4 =
+        std::chrono::duration<double, std::milli>(hal::wire_time(bytes, 4000000)).count();
     std::cout << std::left << std::setw(15) << a.bus << std::setw(7) << ticks << std::setw(8)
               << a.failures << std::fixed << std::setprecision(3) << std::setw(7) << pc.p50 << " / "
               << std::setw(7) << pc.p99 << " / " << std::setw(12) << pc.max << std::setw(10) << w1
               << w4 << "\n";
-    json ja = {{"bus", a.bus}, {"ticks", ticks}, {"failed_ticks", a.failures},
+    json ja = {{"bus", a.bus},
+               {"ticks", ticks},
+               {"failed_ticks", a.failures},
                {"round_trip_ms", {{"p50", pc.p50}, {"p99", pc.p99}, {"max", pc.max}}},
-               {"wire_ms_1M", w1}, {"wire_ms_4M", w4}, {"bytes_per_tick", bytes},
-               {"counters", {{"transactions", a.dxl->bus_counters().transactions},
-                             {"late_bytes", a.dxl->bus_counters().late_bytes},
-                             {"bad_crc", a.dxl->parser_stats().bad_crc}}}};
+               {"wire_ms_1M", w1},
+               {"wire_ms_4M", w4},
+               {"bytes_per_tick", bytes},
+               {"counters",
+                {{"transactions", a.dxl->bus_counters().transactions},
+                 {"late_bytes", a.dxl->bus_counters().late_bytes},
+                 {"bad_crc", a.dxl->parser_stats().bad_crc}}}};
     report["followers"].push_back(ja);
   }
   std::cout.unsetf(std::ios::fixed);
   const auto report_path = fs::path(d.out) / "demo.json";
   std::ofstream(report_path) << report.dump(2) << "\n";
   std::cout << "\nwrote " << report_path.string() << " (scan and timing) and "
-            << (fs::path(d.out) / "trajectory.csv").string() << " (positions and currents per tick)\n"
+            << (fs::path(d.out) / "trajectory.csv").string()
+            << " (positions and currents per tick)\n"
             << "The round trip runs over pseudo-terminals, so it is the host and kernel cost, not\n"
                "the wire: firmware-sim answers at once unless started with --wire-timing.\n"
                "The MuJoCo simulation, its six cameras and the recorded episode come with the\n"
@@ -163,7 +178,8 @@ int run_demo(const DemoOptions& d) {
   if (d.json) print_json(report);
   sim->stop();
   std::size_t failed = 0;
-  for (const auto& a : arms) failed += a.failures;
+  for (const auto& a : arms)
+    failed += a.failures;
   return failed == 0 ? 0 : 1;
 }
 
@@ -174,7 +190,9 @@ void register_demo(CLI::App& app) {
       "demo", "the main job: firmware-sim's five buses, a scan, and the followers driven at 50 Hz");
   auto d = std::make_shared<DemoOptions>();
   demo->add_option("--seconds", d->seconds, "how long to drive the arms")->capture_default_str();
-  demo->add_option("--rate", d->rate, "control rate in Hz")->capture_default_str()->check(CLI::Range(1.0, 1000.0));
+  demo->add_option("--rate", d->rate, "control rate in Hz")
+      ->capture_default_str()
+      ->check(CLI::Range(1.0, 1000.0));
   demo->add_option("--out", d->out, "output folder")->capture_default_str();
   demo->add_flag("--json", d->json, "also print the report as JSON");
   demo->callback([d] { throw CLI::RuntimeError(run_demo(*d)); });

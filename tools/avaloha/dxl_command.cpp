@@ -20,7 +20,9 @@ namespace p = avaloha::protocol;
 using json = nlohmann::json;
 
 volatile std::sig_atomic_t g_interrupted = 0;
-void on_sigint(int) { g_interrupted = 1; }
+void on_sigint(int) {
+  g_interrupted = 1;
+}
 
 struct Found {
   std::uint8_t id;
@@ -47,10 +49,11 @@ json match_layouts(const std::vector<Found>& found, std::uint32_t baud) {
       }
     }
     std::size_t at_baud = 0;
-    for (const auto& f : found) at_baud += f.baud == baud;
+    for (const auto& f : found)
+      at_baud += f.baud == baud;
     if (hit == layout.servos.size() && at_baud == hit) {
-      out.push_back({{"layout", std::string(layout.name)},
-                     {"description", std::string(layout.description)}});
+      out.push_back(
+          {{"layout", std::string(layout.name)}, {"description", std::string(layout.description)}});
     }
     (void)wrong_model;
   }
@@ -63,7 +66,8 @@ int cmd_scan(BusOptions& o, const std::string& ids_spec, const std::string& baud
   const auto bauds = parse_bauds(bauds_spec);
   const p::ArmLayout* label = layout_name.empty() ? nullptr : p::find_layout(layout_name);
   if (!layout_name.empty() && label == nullptr) {
-    std::cerr << "avaloha: unknown layout '" << layout_name << "' (vx300s, wx250s, av7, three_arms)\n";
+    std::cerr << "avaloha: unknown layout '" << layout_name
+              << "' (vx300s, wx250s, av7, three_arms)\n";
     return 2;
   }
   o.baud = bauds.front();
@@ -111,18 +115,26 @@ int cmd_scan(BusOptions& o, const std::string& ids_spec, const std::string& baud
     } else {
       for (const auto& l : p::all_layouts()) {
         const auto* s = p::find_slot(l, f.id);
-        if (s && s->model == f.model && l.name != "three_arms" && joint.empty()) joint = std::string(s->joint);
+        if (s && s->model == f.model && l.name != "three_arms" && joint.empty())
+          joint = std::string(s->joint);
       }
     }
-    j["servos"].push_back({{"id", f.id},           {"baud", f.baud},
-                           {"model", f.model},     {"model_name", model_name(f.model)},
-                           {"firmware", f.firmware}, {"joint", joint},
-                           {"drive_mode", f.drive_mode}, {"operating_mode", f.operating_mode},
-                           {"secondary_id", f.secondary_id}, {"return_delay", f.return_delay},
-                           {"torque", f.torque},   {"hardware_error", f.hardware_error}});
+    j["servos"].push_back({{"id", f.id},
+                           {"baud", f.baud},
+                           {"model", f.model},
+                           {"model_name", model_name(f.model)},
+                           {"firmware", f.firmware},
+                           {"joint", joint},
+                           {"drive_mode", f.drive_mode},
+                           {"operating_mode", f.operating_mode},
+                           {"secondary_id", f.secondary_id},
+                           {"return_delay", f.return_delay},
+                           {"torque", f.torque},
+                           {"hardware_error", f.hardware_error}});
     if (f.id == p::kFactoryId && f.baud == p::kFactoryBaud) {
-      warnings.push_back("ID 1 at 57600 bps looks like a replacement servo at factory settings; "
-                         "give it its ID and 1 Mbps (avaloha dxl set-id / set-baud)");
+      warnings.push_back(
+          "ID 1 at 57600 bps looks like a replacement servo at factory settings; "
+          "give it its ID and 1 Mbps (avaloha dxl set-id / set-baud)");
     }
     if (f.return_delay > 0) {
       warnings.push_back("ID " + std::to_string(f.id) + " has a Return Delay Time of " +
@@ -130,9 +142,11 @@ int cmd_scan(BusOptions& o, const std::string& ids_spec, const std::string& baud
                          " us; each sync read pays it per servo (avaloha dxl set-rdt --us 0)");
     }
     if (f.hardware_error > 0) {
-      warnings.push_back("ID " + std::to_string(f.id) + " reports hardware error 0x" +
-                         [&] { std::ostringstream s; s << std::hex << f.hardware_error; return s.str(); }() +
-                         "; reboot it (avaloha dxl reboot)");
+      warnings.push_back("ID " + std::to_string(f.id) + " reports hardware error 0x" + [&] {
+        std::ostringstream s;
+        s << std::hex << f.hardware_error;
+        return s.str();
+      }() + "; reboot it (avaloha dxl reboot)");
     }
   }
   json layouts = json::array();
@@ -147,7 +161,8 @@ int cmd_scan(BusOptions& o, const std::string& ids_spec, const std::string& baud
   if (o.json) {
     print_json(j);
   } else {
-    std::cout << "ID  baud     model        fw  joint             drive op  2nd-ID rdt  torque hw-err\n";
+    std::cout
+        << "ID  baud     model        fw  joint             drive op  2nd-ID rdt  torque hw-err\n";
     for (const auto& s : j["servos"]) {
       std::cout << std::left << std::setw(4) << s["id"].get<int>() << std::setw(9)
                 << s["baud"].get<std::uint32_t>() << std::setw(13)
@@ -160,13 +175,15 @@ int cmd_scan(BusOptions& o, const std::string& ids_spec, const std::string& baud
     }
     std::cout << found.size() << " servo(s) on " << o.port << "\n";
     for (const auto& l : layouts) {
-      std::cout << "matches " << l["layout"].get<std::string>() << " at " << l["baud"].get<std::uint32_t>()
-                << " bps: " << l["description"].get<std::string>() << "\n";
+      std::cout << "matches " << l["layout"].get<std::string>() << " at "
+                << l["baud"].get<std::uint32_t>() << " bps: " << l["description"].get<std::string>()
+                << "\n";
     }
     if (found.empty()) {
       std::cout << "no servo answered: check power (12 V), the cable, and try --bauds all\n";
     }
-    for (const auto& w : warnings) std::cout << "warning: " << w << "\n";
+    for (const auto& w : warnings)
+      std::cout << "warning: " << w << "\n";
   }
   return found.empty() ? 1 : 0;
 }
@@ -183,8 +200,11 @@ int cmd_ping(BusOptions& o, std::uint8_t id) {
     return 1;
   }
   if (o.json) {
-    print_json({{"id", id}, {"model", r.model}, {"model_name", model_name(r.model)},
-                {"firmware", r.firmware}, {"error", r.error}});
+    print_json({{"id", id},
+                {"model", r.model},
+                {"model_name", model_name(r.model)},
+                {"firmware", r.firmware},
+                {"error", r.error}});
   } else {
     std::cout << "ID " << int{id} << ": " << model_name(r.model) << " (model " << r.model
               << "), firmware " << int{r.firmware} << "\n";
@@ -211,7 +231,8 @@ int cmd_read(BusOptions& o, std::uint8_t id, const std::vector<std::string>& nam
       return 1;
     }
     const auto v = decode(*ref->info, r.data);
-    out[name] = {{"raw", v}, {"si", p::to_si(ref->info->unit, v)},
+    out[name] = {{"raw", v},
+                 {"si", p::to_si(ref->info->unit, v)},
                  {"unit", std::string(p::si_symbol(ref->info->unit))}};
     if (!o.json) {
       std::cout << name << " = " << v;
@@ -238,16 +259,16 @@ int write_register(hal::DxlBus& bus, const p::ModelInfo& model, std::uint8_t id,
     return 2;
   }
   if (!p::value_in_range(model, info, value)) {
-    std::cerr << "avaloha: " << value << " is out of range for " << name << " (" << info.min
-              << ".." << info.max << ")\n";
+    std::cerr << "avaloha: " << value << " is out of range for " << name << " (" << info.min << ".."
+              << info.max << ")\n";
     return 2;
   }
   if (info.area == p::Area::kEeprom) {
     const auto t = bus.read(id, p::reg::kTorqueEnable, 1);
     if (t.ok() && t.data[0] != 0) {
       std::cerr << "avaloha: " << name << " is in EEPROM and ID " << int{id}
-                << " has torque on; turn it off first: avaloha dxl write --port " << bus.port().path()
-                << " --id " << int{id} << " torque_enable 0\n";
+                << " has torque on; turn it off first: avaloha dxl write --port "
+                << bus.port().path() << " --id " << int{id} << " torque_enable 0\n";
       return 1;
     }
   }
@@ -304,10 +325,14 @@ int cmd_dump(BusOptions& o, std::uint8_t id) {
   for (const auto& r : model->registers) {
     if (r.address + r.size > mem.size() || r.count > 1) continue;
     const auto v = decode(r, std::span<const std::uint8_t>(mem).subspan(r.address, r.size));
-    out.push_back({{"name", std::string(r.name)}, {"address", r.address}, {"size", r.size},
+    out.push_back({{"name", std::string(r.name)},
+                   {"address", r.address},
+                   {"size", r.size},
                    {"area", r.area == p::Area::kEeprom ? "eeprom" : "ram"},
-                   {"access", r.writable() ? "rw" : "r"}, {"value", v},
-                   {"si", p::to_si(r.unit, v)}, {"unit", std::string(p::si_symbol(r.unit))}});
+                   {"access", r.writable() ? "rw" : "r"},
+                   {"value", v},
+                   {"si", p::to_si(r.unit, v)},
+                   {"unit", std::string(p::si_symbol(r.unit))}});
     if (!o.json) {
       std::cout << std::left << std::setw(5) << r.address << std::setw(5) << int{r.size}
                 << std::setw(7) << (r.area == p::Area::kEeprom ? "EEPROM" : "RAM") << std::setw(7)
@@ -330,7 +355,8 @@ int cmd_set_id(BusOptions& o, std::uint8_t id, int new_id) {
   if (!model) return 1;
   if (new_id == id) return 0;
   if (bus->ping(static_cast<std::uint8_t>(new_id)).link == hal::LinkStatus::kOk) {
-    std::cerr << "avaloha: ID " << new_id << " is already taken on this bus; two servos with one "
+    std::cerr << "avaloha: ID " << new_id
+              << " is already taken on this bus; two servos with one "
                  "ID garble every reply. Pick another or move that one first.\n";
     return 1;
   }
@@ -354,7 +380,8 @@ int cmd_set_baud(BusOptions& o, std::uint8_t id, std::uint32_t new_baud) {
   if (!bus) return 2;
   const auto* model = probe_model(*bus, id);
   if (!model) return 1;
-  if (const int rc = write_register(*bus, *model, id, "baud_rate", *reg_value, o.json); rc != 0) return rc;
+  if (const int rc = write_register(*bus, *model, id, "baud_rate", *reg_value, o.json); rc != 0)
+    return rc;
   if (bus->set_baud(new_baud) != hal::PortErrorKind::kNone) {
     std::cerr << "avaloha: the servo moved to " << new_baud << " bps but the port cannot follow\n";
     return 1;
@@ -414,8 +441,9 @@ int cmd_monitor(BusOptions& o, const std::string& ids_spec, double rate, double 
     bus->read(errors);
     ++cycles;
     if (o.json) {
-      json line = {{"t", std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count()},
-                   {"servos", json::array()}};
+      json line = {
+          {"t", std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count()},
+          {"servos", json::array()}};
       for (std::size_t i = 0; i < ids.size(); ++i) {
         const auto& r = state.reply(i);
         json js = {{"id", ids[i]}, {"link", hal::link_status_name(r.link)}};
@@ -443,9 +471,10 @@ int cmd_monitor(BusOptions& o, const std::string& ids_spec, double rate, double 
           std::cout << std::setw(10) << pos << std::setw(9) << std::setprecision(3) << std::fixed
                     << p::position_to_rad(pos) << std::setw(12)
                     << p::current_to_ma(state.value(i, p::reg::kPresentCurrent, 2)) << std::setw(11)
-                    << p::velocity_to_rad_s(state.value(i, p::reg::kPresentVelocity, 4)) << std::setw(6)
-                    << state.value(i, p::reg::kPresentTemperature, 1) << std::setw(8)
-                    << (errors.reply(i).link_ok() ? errors.value(i, 70, 1) : -1) << "ok\n";
+                    << p::velocity_to_rad_s(state.value(i, p::reg::kPresentVelocity, 4))
+                    << std::setw(6) << state.value(i, p::reg::kPresentTemperature, 1)
+                    << std::setw(8) << (errors.reply(i).link_ok() ? errors.value(i, 70, 1) : -1)
+                    << "ok\n";
         } else {
           std::cout << std::setw(56) << "" << hal::link_status_name(r.link) << "\n";
         }
@@ -453,7 +482,9 @@ int cmd_monitor(BusOptions& o, const std::string& ids_spec, double rate, double 
       }
       std::cout.flush();
     }
-    if (duration > 0 && std::chrono::steady_clock::now() - start >= std::chrono::duration<double>(duration)) break;
+    if (duration > 0 &&
+        std::chrono::steady_clock::now() - start >= std::chrono::duration<double>(duration))
+      break;
     next += std::chrono::duration_cast<std::chrono::steady_clock::duration>(period);
     std::this_thread::sleep_until(next);
   }
@@ -492,7 +523,8 @@ void register_dxl(CLI::App& app) {
   add_bus_options(*read, *o);
   add_id(read);
   read->add_option("registers", *names, "register names, e.g. present_position")->required();
-  read->callback([=] { throw CLI::RuntimeError(cmd_read(*o, static_cast<std::uint8_t>(*id), *names)); });
+  read->callback(
+      [=] { throw CLI::RuntimeError(cmd_read(*o, static_cast<std::uint8_t>(*id), *names)); });
 
   auto* write = dxl->add_subcommand("write", "write one register by name (shows old -> new)");
   auto reg = std::make_shared<std::string>();
@@ -503,7 +535,9 @@ void register_dxl(CLI::App& app) {
   write->add_option("register", *reg, "register name")->required();
   write->add_option("value", *value, "raw value (or SI with --si)")->required();
   write->add_flag("--si", *si, "value is in SI units (rad, rad/s, mA, ...)");
-  write->callback([=] { throw CLI::RuntimeError(cmd_write(*o, static_cast<std::uint8_t>(*id), *reg, *value, *si)); });
+  write->callback([=] {
+    throw CLI::RuntimeError(cmd_write(*o, static_cast<std::uint8_t>(*id), *reg, *value, *si));
+  });
 
   auto* dump = dxl->add_subcommand("dump", "print the control table of one servo");
   add_bus_options(*dump, *o);
@@ -515,26 +549,32 @@ void register_dxl(CLI::App& app) {
   add_bus_options(*set_id, *o);
   add_id(set_id);
   set_id->add_option("--new-id", *new_id, "the new ID")->required();
-  set_id->callback([=] { throw CLI::RuntimeError(cmd_set_id(*o, static_cast<std::uint8_t>(*id), *new_id)); });
+  set_id->callback(
+      [=] { throw CLI::RuntimeError(cmd_set_id(*o, static_cast<std::uint8_t>(*id), *new_id)); });
 
   auto* set_baud = dxl->add_subcommand("set-baud", "move a servo to another baud rate and verify");
   auto new_baud = std::make_shared<std::uint32_t>(0);
   add_bus_options(*set_baud, *o);
   add_id(set_baud);
   set_baud->add_option("--new-baud", *new_baud, "bps, e.g. 1000000")->required();
-  set_baud->callback([=] { throw CLI::RuntimeError(cmd_set_baud(*o, static_cast<std::uint8_t>(*id), *new_baud)); });
+  set_baud->callback([=] {
+    throw CLI::RuntimeError(cmd_set_baud(*o, static_cast<std::uint8_t>(*id), *new_baud));
+  });
 
   auto* set_rdt = dxl->add_subcommand("set-rdt", "set the Return Delay Time");
   auto us = std::make_shared<int>(0);
   add_bus_options(*set_rdt, *o);
   add_id(set_rdt);
-  set_rdt->add_option("--us", *us, "microseconds (even, 0..508; 0 is what the arms use)")->required();
-  set_rdt->callback([=] { throw CLI::RuntimeError(cmd_set_rdt(*o, static_cast<std::uint8_t>(*id), *us)); });
+  set_rdt->add_option("--us", *us, "microseconds (even, 0..508; 0 is what the arms use)")
+      ->required();
+  set_rdt->callback(
+      [=] { throw CLI::RuntimeError(cmd_set_rdt(*o, static_cast<std::uint8_t>(*id), *us)); });
 
   auto* reboot = dxl->add_subcommand("reboot", "reboot a servo (clears a hardware-error shutdown)");
   add_bus_options(*reboot, *o);
   add_id(reboot);
-  reboot->callback([=] { throw CLI::RuntimeError(cmd_reboot(*o, static_cast<std::uint8_t>(*id))); });
+  reboot->callback(
+      [=] { throw CLI::RuntimeError(cmd_reboot(*o, static_cast<std::uint8_t>(*id))); });
 
   auto* monitor = dxl->add_subcommand("monitor", "live positions, currents, temperatures, errors");
   auto mids = std::make_shared<std::string>("1-9");
@@ -546,7 +586,8 @@ void register_dxl(CLI::App& app) {
   monitor->add_option("--rate", *rate, "refresh rate in Hz")->capture_default_str();
   monitor->add_option("--duration", *duration, "stop after seconds (0 = until Ctrl-C)");
   monitor->add_flag("--fast", *fast, "use Fast Sync Read (firmware >= 45)");
-  monitor->callback([=] { throw CLI::RuntimeError(cmd_monitor(*o, *mids, *rate, *duration, *fast)); });
+  monitor->callback(
+      [=] { throw CLI::RuntimeError(cmd_monitor(*o, *mids, *rate, *duration, *fast)); });
 }
 
 }  // namespace avaloha::cli

@@ -4,7 +4,8 @@
 #include "common.hpp"
 
 int main(int argc, char** argv) {
-  CLI::App app{"avaloha: the AV-ALOHA robot stack (bus tools, simulation, teleoperation, learning)"};
+  CLI::App app{
+      "avaloha: the AV-ALOHA robot stack (bus tools, simulation, teleoperation, learning)"};
   app.set_version_flag("--version", "avaloha 0.1.0");
   app.require_subcommand(1);
   avaloha::cli::register_dxl(app);

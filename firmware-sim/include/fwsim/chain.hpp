@@ -28,10 +28,10 @@ struct FaultTrigger {
 };
 
 struct Faults {
-  FaultTrigger drop;      // swallow a reply
-  FaultTrigger corrupt;   // flip a CRC byte
-  FaultTrigger garbage;   // put random bytes before a reply
-  FaultTrigger delay;     // hold a reply back by delay_ms
+  FaultTrigger drop;     // swallow a reply
+  FaultTrigger corrupt;  // flip a CRC byte
+  FaultTrigger garbage;  // put random bytes before a reply
+  FaultTrigger delay;    // hold a reply back by delay_ms
   std::uint32_t delay_ms = 100;
   std::uint32_t garbage_bytes = 5;
   std::set<std::uint8_t> silent;  // servos that neither execute nor answer (unpowered, unplugged)

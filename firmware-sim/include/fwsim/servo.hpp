@@ -46,9 +46,7 @@ class Servo {
     return 2U * mem_[protocol::reg::kReturnDelayTime];
   }
   bool torque_on() const noexcept { return mem_[protocol::reg::kTorqueEnable] != 0; }
-  std::uint8_t hardware_error() const noexcept {
-    return mem_[protocol::reg::kHardwareErrorStatus];
-  }
+  std::uint8_t hardware_error() const noexcept { return mem_[protocol::reg::kHardwareErrorStatus]; }
   // The Error byte of this servo's status packets (alert bit while a hardware fault persists).
   std::uint8_t status_error(std::uint8_t code) const noexcept;
 

@@ -30,7 +30,7 @@ const char* link_status_name(LinkStatus s) noexcept;
 struct ServoReply {
   std::uint8_t id = 0;
   LinkStatus link = LinkStatus::kNotAttempted;
-  std::uint8_t error = 0;               // the status packet's Error byte
+  std::uint8_t error = 0;              // the status packet's Error byte
   std::span<const std::uint8_t> data;  // register bytes; valid until the next transaction
 
   bool link_ok() const noexcept { return link == LinkStatus::kOk; }
@@ -88,8 +88,7 @@ class DxlBus;
 // One (fast) sync read of `length` bytes at `address` from each id; buffers sized once.
 class ReadGroup {
  public:
-  ReadGroup(std::vector<std::uint8_t> ids, std::uint16_t address, std::uint16_t length,
-            bool fast);
+  ReadGroup(std::vector<std::uint8_t> ids, std::uint16_t address, std::uint16_t length, bool fast);
 
   std::span<const ServoReply> replies() const noexcept { return replies_; }
   const ServoReply& reply(std::size_t i) const noexcept { return replies_[i]; }

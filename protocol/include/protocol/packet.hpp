@@ -9,7 +9,7 @@
 namespace avaloha::protocol {
 
 inline constexpr std::uint8_t kBroadcastId = 0xFE;
-inline constexpr std::uint8_t kMaxId = 0xFC;  // 252
+inline constexpr std::uint8_t kMaxId = 0xFC;   // 252
 inline constexpr std::size_t kHeaderSize = 7;  // FF FF FD 00 ID LEN_L LEN_H
 // Largest packet we build or accept; DynamixelSDK uses the same 1024-byte limit.
 inline constexpr std::size_t kMaxPacketSize = 1024;
@@ -133,9 +133,15 @@ std::uint32_t get_le(std::span<const std::uint8_t> in) noexcept;
 std::int32_t get_le_signed(std::span<const std::uint8_t> in) noexcept;
 
 // Exact bytes on the wire of the common exchanges (before stuffing), for timeouts and limits.
-constexpr std::size_t sync_write_bytes(std::size_t n, std::size_t len) { return 14 + n * (1 + len); }
-constexpr std::size_t sync_read_bytes(std::size_t n) { return 14 + n; }
-constexpr std::size_t status_bytes(std::size_t len) { return 11 + len; }
+constexpr std::size_t sync_write_bytes(std::size_t n, std::size_t len) {
+  return 14 + n * (1 + len);
+}
+constexpr std::size_t sync_read_bytes(std::size_t n) {
+  return 14 + n;
+}
+constexpr std::size_t status_bytes(std::size_t len) {
+  return 11 + len;
+}
 constexpr std::size_t fast_reply_bytes(std::size_t n, std::size_t len) {
   return 8 + n * (len + 4);
 }

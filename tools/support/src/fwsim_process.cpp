@@ -36,7 +36,8 @@ Expected<FirmwareSimProcess, std::string> FirmwareSimProcess::start(
   std::vector<std::string> argv_s = {executable, "--json"};
   argv_s.insert(argv_s.end(), args.begin(), args.end());
   std::vector<char*> argv;
-  for (auto& a : argv_s) argv.push_back(a.data());
+  for (auto& a : argv_s)
+    argv.push_back(a.data());
   argv.push_back(nullptr);
   const pid_t parent = getpid();
   const pid_t pid = fork();
@@ -70,13 +71,18 @@ Expected<FirmwareSimProcess, std::string> FirmwareSimProcess::start(
 }
 
 FirmwareSimProcess::FirmwareSimProcess(FirmwareSimProcess&& o) noexcept
-    : pid_(o.pid_), in_fd_(o.in_fd_), out_fd_(o.out_fd_), pending_(std::move(o.pending_)),
+    : pid_(o.pid_),
+      in_fd_(o.in_fd_),
+      out_fd_(o.out_fd_),
+      pending_(std::move(o.pending_)),
       ptys_(std::move(o.ptys_)) {
   o.pid_ = -1;
   o.in_fd_ = o.out_fd_ = -1;
 }
 
-FirmwareSimProcess::~FirmwareSimProcess() { stop(); }
+FirmwareSimProcess::~FirmwareSimProcess() {
+  stop();
+}
 
 std::string FirmwareSimProcess::pty(const std::string& bus) const {
   const auto it = ptys_.find(bus);
