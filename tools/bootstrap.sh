@@ -1,0 +1,95 @@
+#!/usr/bin/env bash
+# Set-up and entry point for a fresh Debian 12 machine:
+#   bash tools/bootstrap.sh demo   install what is needed, build, run the main job
+#   bash tools/bootstrap.sh test   install what is needed, build, run every test (what CI runs)
+# Safe to re-run: it installs only missing packages and rebuilds incrementally.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+mode=${1:-}
+case "$mode" in
+  demo | test | deps) ;;
+  *)
+    echo "usage: bash tools/bootstrap.sh demo|test|deps" >&2
+    exit 2
+    ;;
+esac
+
+# Debian packages, and why each is here: docs/DEPENDENCIES.md.
+packages=(
+  cmake ninja-build g++ pkg-config
+  libcli11-dev nlohmann-json3-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  clang libclang-rt-14-dev clang-format
+  python3 python3-serial
+)
+
+install_packages() {
+  local missing=()
+  for p in "${packages[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+  [ ${#missing[@]} -eq 0 ] && return 0
+  echo "== installing: ${missing[*]}"
+  local sudo=""
+  [ "$(id -u)" -ne 0 ] && sudo="sudo"
+  $sudo apt-get update -q
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q --no-install-recommends "${missing[@]}"
+}
+
+jobs=$(nproc)
+configure() {  # dir, extra cmake args...
+  local dir=$1
+  shift
+  cmake -S . -B "$dir" -G Ninja -DAVALOHA_WERROR=ON "$@" >/dev/null
+}
+
+install_packages
+[ "$mode" = deps ] && exit 0
+
+if [ "$mode" = demo ]; then
+  configure build
+  ninja -C build -j "$jobs" avaloha avaloha-firmware-sim
+  exec build/bin/avaloha demo --out out/demo
+fi
+
+# test: formatting and layering, then the normal build, the sanitizer build and the fuzzers.
+start=$(date +%s)
+echo "== format and layering checks"
+mapfile -t sources < <(git ls-files '*.cpp' '*.hpp')
+clang-format --dry-run --Werror "${sources[@]}"
+bash tools/check_layering.sh
+
+echo "== build (RelWithDebInfo, warnings are errors)"
+configure build
+ninja -C build -j "$jobs"
+echo "== tests"
+ctest --test-dir build -j "$jobs" --output-on-failure --timeout 300 | tee build/ctest.log
+
+echo "== AddressSanitizer + UndefinedBehaviorSanitizer: protocol, hal, firmware-sim and the bus tests"
+configure build-asan -DAVALOHA_SANITIZE=ON -DAVALOHA_BENCH=OFF -DCMAKE_BUILD_TYPE=Debug
+ninja -C build-asan -j "$jobs"
+ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
+  ctest --test-dir build-asan -j "$jobs" --output-on-failure --timeout 300 | tee build-asan/ctest.log
+
+echo "== libFuzzer, ${AVALOHA_FUZZ_SECONDS:=60} s per target"
+CXX=clang++ configure build-fuzz -DAVALOHA_FUZZ=ON -DAVALOHA_TOOLS=OFF -DAVALOHA_BENCH=OFF
+ninja -C build-fuzz -j "$jobs" fuzz_status_parser fuzz_fwsim_chain
+for target in status_parser fwsim_chain; do
+  work=$(mktemp -d)
+  cp tests/fuzz/corpus/$target/* "$work"/
+  # New inputs go to a scratch copy; a crash fails the run and leaves its input in build-fuzz/.
+  log=build-fuzz/fuzz_$target.log
+  if ! build-fuzz/tests/fuzz/fuzz_$target -max_total_time="$AVALOHA_FUZZ_SECONDS" \
+    -print_final_stats=1 -artifact_prefix=build-fuzz/ "$work" >"$log" 2>&1; then
+    tail -n 40 "$log"
+    echo "fuzz_$target found a failure; the input is in build-fuzz/ (see $log)"
+    exit 1
+  fi
+  grep -E '^(Done |stat::number_of_executed_units)' "$log" | sed "s/^/fuzz_$target: /"
+  rm -rf "$work"
+done
+count() { grep -oE 'tests failed out of [0-9]+' "$1" | grep -oE '[0-9]+$'; }
+total=$(($(count build/ctest.log) + $(count build-asan/ctest.log) + 2))
+echo "== done in $(($(date +%s) - start)) s: tests, sanitizer tests and 2 fuzz targets"
+echo "all: $total passed, 0 failed"
