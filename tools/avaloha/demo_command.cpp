@@ -1,6 +1,7 @@
 // `avaloha demo`: the main job as it stands. Starts firmware-sim with the five AV-ALOHA buses,
 // scans them, then drives the three follower arms at 50 Hz through the real bus driver and
 // reports what the bus did and how long each exchange took against its wire time.
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <filesystem>
@@ -36,8 +37,64 @@ struct Arm {
   std::vector<std::uint8_t> commanded;
   std::array<std::int32_t, 256> goal_of{};  // last goal per ID (shadows: their master's)
   std::vector<double> round_trip_ms;
+  // Per tick, for the plot: goal, position, current of each commanded joint.
+  std::vector<std::vector<std::array<double, 3>>> samples;
   std::size_t failures = 0;
 };
+
+// One panel per follower arm and joint: goal (dashed) and measured position (solid) in radians,
+// current in mA on the panel's right scale.
+void write_plot(const fs::path& path, const std::vector<Arm>& arms, double rate) {
+  const int cols = 7, pw = 240, ph = 150, pad = 34;
+  const int rows = static_cast<int>(arms.size());
+  std::ofstream svg(path);
+  svg << "<svg xmlns='http://www.w3.org/2000/svg' width='" << cols * pw + pad << "' height='"
+      << rows * ph + pad << "' font-family='sans-serif' font-size='10'>\n"
+      << "<rect width='100%' height='100%' fill='white'/>\n"
+      << "<text x='6' y='14' font-size='12'>firmware-sim followers at " << rate
+      << " Hz: goal (dashed), position (blue, rad), current (red, mA)</text>\n";
+  for (int r = 0; r < rows; ++r) {
+    const auto& a = arms[static_cast<std::size_t>(r)];
+    for (int c = 0; c < cols && c < static_cast<int>(a.samples.size()); ++c) {
+      const auto& sm = a.samples[static_cast<std::size_t>(c)];
+      if (sm.empty()) continue;
+      const int x0 = pad / 2 + c * pw, y0 = pad + r * ph;
+      double lo = 1e9, hi = -1e9, imax = 1.0;
+      for (const auto& v : sm) {
+        lo = std::min({lo, v[0], v[1]});
+        hi = std::max({hi, v[0], v[1]});
+        imax = std::max(imax, std::abs(v[2]));
+      }
+      if (hi - lo < 1) hi = lo + 1;
+      auto px = [&](std::size_t k) {
+        return x0 + 4 +
+               (pw - 12) * static_cast<double>(k) / std::max<std::size_t>(1, sm.size() - 1);
+      };
+      auto py = [&](double t) { return y0 + 16 + (ph - 30) * (1 - (t - lo) / (hi - lo)); };
+      auto pi = [&](double ma) { return y0 + 16 + (ph - 30) * (0.5 - ma / (2 * imax)); };
+      svg << "<rect x='" << x0 << "' y='" << y0 << "' width='" << pw - 4 << "' height='" << ph - 6
+          << "' fill='none' stroke='#ccc'/>\n<text x='" << x0 + 4 << "' y='" << y0 + 11 << "'>"
+          << a.bus << " "
+          << p::find_slot(*a.layout, a.commanded[static_cast<std::size_t>(c)])->joint
+          << "</text>\n<text x='" << x0 + 4 << "' y='" << y0 + ph - 10 << "' fill='#666'>"
+          << std::fixed << std::setprecision(2) << p::position_to_rad(static_cast<std::int32_t>(lo))
+          << " .. " << p::position_to_rad(static_cast<std::int32_t>(hi)) << " rad, +-"
+          << std::setprecision(0) << imax << " mA</text>\n";
+      std::cout.unsetf(std::ios::fixed);
+      const char* style[3] = {"stroke='#444' stroke-dasharray='4 3'", "stroke='#1f5fbf'",
+                              "stroke='#c0392b'"};
+      for (int s = 0; s < 3; ++s) {
+        svg << "<polyline fill='none' stroke-width='1.2' " << style[s] << " points='";
+        for (std::size_t k = 0; k < sm.size(); ++k) {
+          svg << px(k) << "," << (s == 2 ? pi(sm[k][2]) : py(sm[k][static_cast<std::size_t>(s)]))
+              << " ";
+        }
+        svg << "'/>\n";
+      }
+    }
+  }
+  svg << "</svg>\n";
+}
 
 int run_demo(const DemoOptions& d) {
   auto sim = tools::FirmwareSimProcess::start(tools::FirmwareSimProcess::default_executable(),
@@ -118,6 +175,16 @@ int run_demo(const DemoOptions& d) {
       const auto s = a.dxl->transact(*a.goals, *a.state);
       a.round_trip_ms.push_back(std::chrono::duration<double, std::milli>(s.elapsed).count());
       if (!s.all_ok()) ++a.failures;
+      a.samples.resize(a.commanded.size());
+      for (std::size_t c = 0; c < a.commanded.size(); ++c) {
+        const auto idx = static_cast<std::size_t>(
+            std::find(a.state->ids().begin(), a.state->ids().end(), a.commanded[c]) -
+            a.state->ids().begin());
+        a.samples[c].push_back(
+            {static_cast<double>(a.goal_of[a.commanded[c]]),
+             static_cast<double>(a.state->value(idx, p::reg::kPresentPosition, 4)),
+             p::current_to_ma(a.state->value(idx, p::reg::kPresentCurrent, 2))});
+      }
       for (std::size_t i = 0; i < a.state->ids().size(); ++i) {
         if (!a.state->reply(i).link_ok()) continue;
         const auto id = a.state->ids()[i];
@@ -166,11 +233,14 @@ int run_demo(const DemoOptions& d) {
     report["followers"].push_back(ja);
   }
   std::cout.unsetf(std::ios::fixed);
+  write_plot(fs::path(d.out) / "trajectory.svg", arms, d.rate);
   const auto report_path = fs::path(d.out) / "demo.json";
   std::ofstream(report_path) << report.dump(2) << "\n";
   std::cout << "\nwrote " << report_path.string() << " (scan and timing) and "
             << (fs::path(d.out) / "trajectory.csv").string()
             << " (positions and currents per tick)\n"
+            << "and " << (fs::path(d.out) / "trajectory.svg").string()
+            << " (goal, position and current of every follower joint; open it in a browser)\n"
             << "The round trip runs over pseudo-terminals, so it is the host and kernel cost, not\n"
                "the wire: firmware-sim answers at once unless started with --wire-timing.\n"
                "The MuJoCo simulation, its six cameras and the recorded episode come with the\n"
