@@ -227,6 +227,23 @@ TransactionSummary DxlBus::transact(WriteGroup& w, ReadGroup& r) noexcept {
   return rs;
 }
 
+template <class OnEvent>
+bool DxlBus::pump(MonoTime deadline, OnEvent&& on_event) noexcept {
+  for (;;) {
+    const auto rr = port_.read_some(rx_, deadline);
+    if (rr.error == PortErrorKind::kVanished) {
+      lose_port();
+      return false;
+    }
+    if (rr.error != PortErrorKind::kNone) return true;  // deadline
+    counters_.rx_bytes += rr.bytes;
+    std::span<const std::uint8_t> in(rx_.data(), rr.bytes);
+    for (auto ev = parser_.next(in); ev != p::ParseEvent::kNone; ev = parser_.next(in)) {
+      if (on_event(ev, parser_.packet())) return true;
+    }
+  }
+}
+
 void DxlBus::receive_statuses(ReadGroup& g, MonoTime deadline, TransactionSummary& s) noexcept {
   const std::size_t n = g.ids_.size();
   std::size_t answered = 0;
@@ -234,30 +251,16 @@ void DxlBus::receive_statuses(ReadGroup& g, MonoTime deadline, TransactionSummar
   for (auto& r : g.replies_)
     r.link = LinkStatus::kTimeout;
   // Stop early once every servo is accounted for, good or bad: no need to sit out the timeout.
-  while (answered + rejected < n) {
-    const auto rr = port_.read_some(rx_, deadline);
-    if (rr.error == PortErrorKind::kVanished) {
-      lose_port();
-      s.port_lost = true;
-      break;
-    }
-    if (rr.error != PortErrorKind::kNone) break;
-    counters_.rx_bytes += rr.bytes;
-    std::span<const std::uint8_t> in(rx_.data(), rr.bytes);
-    for (;;) {
-      const auto ev = parser_.next(in);
-      if (ev == p::ParseEvent::kNone) break;
-      if (ev != p::ParseEvent::kPacket) {
-        ++rejected;
-        continue;
-      }
-      const auto& pk = parser_.packet();
+  s.port_lost = !pump(deadline, [&](p::ParseEvent ev, const p::PacketView& pk) {
+    if (ev != p::ParseEvent::kPacket) {
+      ++rejected;
+    } else {
       std::size_t i = 0;
       while (i < n && g.ids_[i] != pk.id)
         ++i;
       if (i == n || g.replies_[i].link != LinkStatus::kTimeout) {
         ++counters_.stray_packets;
-        continue;
+        return false;
       }
       auto& r = g.replies_[i];
       r.error = pk.error();
@@ -274,7 +277,8 @@ void DxlBus::receive_statuses(ReadGroup& g, MonoTime deadline, TransactionSummar
       }
       ++answered;
     }
-  }
+    return answered + rejected >= n;
+  });
   const bool garbled = rejected > 0 || parser_.pending() > 0;
   for (auto& r : g.replies_) {
     if (r.link == LinkStatus::kTimeout) {
@@ -357,39 +361,25 @@ ServoReply DxlBus::unicast(std::span<const std::uint8_t> packet, std::uint8_t id
       MonoClock::now() + timeout_for(packet.size(), p::status_bytes(expected_data), 1);
   r.link = LinkStatus::kTimeout;
   bool garbled = false;
-  while (r.link == LinkStatus::kTimeout) {
-    const auto rr = port_.read_some(rx_, deadline);
-    if (rr.error == PortErrorKind::kVanished) {
-      lose_port();
-      r.link = LinkStatus::kPortLost;
-      break;
+  const bool up = pump(deadline, [&](p::ParseEvent ev, const p::PacketView& pk) {
+    if (ev != p::ParseEvent::kPacket) {
+      garbled = true;
+      return false;
     }
-    if (rr.error != PortErrorKind::kNone) break;
-    counters_.rx_bytes += rr.bytes;
-    std::span<const std::uint8_t> in(rx_.data(), rr.bytes);
-    for (;;) {
-      const auto ev = parser_.next(in);
-      if (ev == p::ParseEvent::kNone) break;
-      if (ev != p::ParseEvent::kPacket) {
-        garbled = true;
-        continue;
-      }
-      const auto& pk = parser_.packet();
-      if (pk.id != id || r.link != LinkStatus::kTimeout) {
-        ++counters_.stray_packets;
-        continue;
-      }
-      const auto data = pk.data();
-      std::memcpy(single_data_.data(), data.data(), data.size());
-      r.data = {single_data_.data(), data.size()};
-      r.error = pk.error();
-      r.link = LinkStatus::kOk;
+    if (pk.id != id) {
+      ++counters_.stray_packets;
+      return false;
     }
-    if (garbled && r.link == LinkStatus::kTimeout) {
-      r.link = LinkStatus::kCorrupt;
-    }
-  }
-  if (r.link == LinkStatus::kTimeout && (garbled || parser_.pending() > 0)) {
+    const auto data = pk.data();
+    std::memcpy(single_data_.data(), data.data(), data.size());
+    r.data = {single_data_.data(), data.size()};
+    r.error = pk.error();
+    r.link = LinkStatus::kOk;
+    return true;
+  });
+  if (!up) {
+    r.link = LinkStatus::kPortLost;
+  } else if (r.link == LinkStatus::kTimeout && (garbled || parser_.pending() > 0)) {
     r.link = LinkStatus::kCorrupt;
   }
   account(r, s);
@@ -423,25 +413,15 @@ std::size_t DxlBus::broadcast_ping(std::span<PingReply> out,
   if (!e || !begin_request() || !send_request({tx_.data(), e.size}, s)) return 0;
   const auto deadline = MonoClock::now() + window;
   std::size_t n = 0;
-  while (n < out.size()) {
-    const auto rr = port_.read_some(rx_, deadline);
-    if (rr.error != PortErrorKind::kNone) {
-      if (rr.error == PortErrorKind::kVanished) lose_port();
-      break;
-    }
-    counters_.rx_bytes += rr.bytes;
-    std::span<const std::uint8_t> in(rx_.data(), rr.bytes);
-    for (;;) {
-      const auto ev = parser_.next(in);
-      if (ev == p::ParseEvent::kNone) break;
-      if (ev != p::ParseEvent::kPacket || n >= out.size()) continue;
-      const auto& pk = parser_.packet();
-      const auto d = pk.data();
-      if (d.size() != 3) continue;
+  if (out.empty()) return 0;
+  pump(deadline, [&](p::ParseEvent ev, const p::PacketView& pk) {
+    const auto d = pk.data();
+    if (ev == p::ParseEvent::kPacket && d.size() == 3) {
       out[n++] = PingReply{pk.id, LinkStatus::kOk, pk.error(),
                            static_cast<std::uint16_t>(d[0] | (d[1] << 8)), d[2]};
     }
-  }
+    return n >= out.size();
+  });
   return n;
 }
 

@@ -35,18 +35,16 @@ constexpr std::array<ServoSlot, 9> kWx250s = {{
     {9, "gripper", kXl430, 0, 255, 0, 4095, true},
 }};
 
-// vx300s_7dof.yaml: the former gripper servo (ID 9) is the camera pan joint wrist_3.
-constexpr std::array<ServoSlot, 9> kAv7 = {{
-    {1, "waist", kXm540, 0, 255, 0, 4095, true},
-    {2, "shoulder", kXm540, 1, 255, 841, 2867, true},
-    {3, "shoulder_shadow", kXm540, 0, 2, 841, 2867, false},
-    {4, "elbow", kXm540, 1, 255, 898, 3094, true},
-    {5, "elbow_shadow", kXm540, 0, 4, 898, 3094, false},
-    {6, "forearm_roll", kXm540, 0, 255, 0, 4095, true},
-    {7, "wrist_1", kXm540, 1, 255, 830, 3504, true},
-    {8, "wrist_2", kXm430, 0, 255, 0, 4095, true},
-    {9, "wrist_3", kXm430, 0, 255, 0, 4095, true},
-}};
+// vx300s_7dof.yaml: the ViperX-300s servos; the wrist joints are renamed and the former
+// gripper servo (ID 9) is the camera pan joint wrist_3.
+constexpr std::array<ServoSlot, 9> make_av7() {
+  auto a = kVx300s;
+  a[6].joint = "wrist_1";
+  a[7].joint = "wrist_2";
+  a[8].joint = "wrist_3";
+  return a;
+}
+constexpr auto kAv7 = make_av7();
 
 // Three 7-joint followers on one bus (IDs 1-21, no shadows): the "21 servos" case of the
 // timing tables, for benchmarks and load tests; the real robot has one bus per arm.

@@ -196,6 +196,10 @@ class DxlBus {
   bool send_request(std::span<const std::uint8_t> packet, TransactionSummary& s) noexcept;
   ServoReply unicast(std::span<const std::uint8_t> packet, std::uint8_t id,
                      std::size_t expected_data) noexcept;
+  // Reads and parses until `on_event(event, packet)` returns true or the deadline passes;
+  // false if the port vanished.
+  template <class OnEvent>
+  bool pump(MonoTime deadline, OnEvent&& on_event) noexcept;
   void receive_statuses(ReadGroup& g, MonoTime deadline, TransactionSummary& s) noexcept;
   void receive_fast(ReadGroup& g, MonoTime deadline, TransactionSummary& s) noexcept;
   void account(const ServoReply& r, TransactionSummary& s) noexcept;
