@@ -20,6 +20,11 @@ target_link_libraries(test_hal PRIVATE avaloha::hal)
 avaloha_test(test_fwsim_core unit/test_servo_model.cpp)
 target_link_libraries(test_fwsim_core PRIVATE avaloha::fwsim)
 
+if(AVALOHA_SIM)
+  avaloha_test(test_sim unit/test_sim.cpp)
+  target_link_libraries(test_sim PRIVATE avaloha::sim)
+endif()
+
 if(AVALOHA_TOOLS)
   set(fwsim_exe $<TARGET_FILE:avaloha-firmware-sim>)
   avaloha_test(test_bus_fwsim integration/test_bus_fwsim.cpp)

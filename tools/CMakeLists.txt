@@ -11,4 +11,11 @@ add_executable(avaloha avaloha/main.cpp avaloha/common.cpp avaloha/dxl_command.c
                avaloha/demo_command.cpp)
 target_link_libraries(avaloha PRIVATE avaloha::hal avaloha_tools_support CLI11::CLI11
                       nlohmann_json::nlohmann_json avaloha_warnings)
+if(TARGET avaloha_sim)
+  # OpenCV encodes what the simulation renders (PNG, MP4); sim/ itself hands out raw RGB.
+  find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+  target_sources(avaloha PRIVATE avaloha/sim_command.cpp)
+  target_link_libraries(avaloha PRIVATE avaloha::sim ${OpenCV_LIBS})
+  target_compile_definitions(avaloha PRIVATE AVALOHA_WITH_SIM=1)
+endif()
 set_target_properties(avaloha PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)

@@ -22,6 +22,9 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   clang libclang-rt-14-dev clang-format
   python3 python3-serial
+  libmujoco-dev libqhull-dev
+  libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri libosmesa6-dev
+  libopencv-dev
 )
 
 install_packages() {
@@ -67,13 +70,13 @@ echo "== tests"
 ctest --test-dir build -j "$jobs" --output-on-failure --timeout 300 | tee build/ctest.log
 
 echo "== AddressSanitizer + UndefinedBehaviorSanitizer: protocol, hal, firmware-sim and the bus tests"
-configure build-asan -DAVALOHA_SANITIZE=ON -DAVALOHA_BENCH=OFF -DCMAKE_BUILD_TYPE=Debug
+configure build-asan -DAVALOHA_SANITIZE=ON -DAVALOHA_BENCH=OFF -DAVALOHA_SIM=OFF -DCMAKE_BUILD_TYPE=Debug
 ninja -C build-asan -j "$jobs"
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
   ctest --test-dir build-asan -j "$jobs" --output-on-failure --timeout 300 | tee build-asan/ctest.log
 
 echo "== libFuzzer, ${AVALOHA_FUZZ_SECONDS:=60} s per target"
-CXX=clang++ configure build-fuzz -DAVALOHA_FUZZ=ON -DAVALOHA_TOOLS=OFF -DAVALOHA_BENCH=OFF
+CXX=clang++ configure build-fuzz -DAVALOHA_FUZZ=ON -DAVALOHA_TOOLS=OFF -DAVALOHA_BENCH=OFF -DAVALOHA_SIM=OFF
 ninja -C build-fuzz -j "$jobs" fuzz_status_parser fuzz_fwsim_chain
 for target in status_parser fwsim_chain; do
   work=$(mktemp -d)

@@ -16,6 +16,6 @@ check() {  # folder, forbidden include prefixes (regex)
 check protocol 'hal|sim|host|fwsim|tools'
 check hal 'sim|host|fwsim|tools'
 check firmware-sim 'host|tools'
-[ -d sim ] && check sim 'host|fwsim|tools'
+check sim 'host|fwsim|tools'
 [ -d host ] && check host 'sim|fwsim|tools'
 exit $fail

@@ -53,5 +53,6 @@ void print_json(const nlohmann::json& j);
 // Register subcommands on the top-level app.
 void register_dxl(CLI::App& app);
 void register_demo(CLI::App& app);
+void register_sim(CLI::App& app);
 
 }  // namespace avaloha::cli

@@ -10,6 +10,9 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   avaloha::cli::register_dxl(app);
   avaloha::cli::register_demo(app);
+#ifdef AVALOHA_WITH_SIM
+  avaloha::cli::register_sim(app);
+#endif
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

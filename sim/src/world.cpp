@@ -1,0 +1,406 @@
+#include "sim/world.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <random>
+#include <sstream>
+
+namespace avaloha::sim {
+namespace {
+
+// MuJoCo reports warnings through a global hook; keep the last text for our error message
+// instead of letting it print and carry on.
+thread_local char g_last_warning[256] = "";
+void capture_warning(const char* msg) {
+  std::snprintf(g_last_warning, sizeof g_last_warning, "%s", msg);
+}
+struct WarningHook {
+  WarningHook() { mju_user_warning = capture_warning; }
+};
+
+std::string read_file(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) {
+    throw SimError("model file " + path +
+                   " is missing; point --model-dir or AVALOHA_MODEL_DIR at "
+                   "the repository's sim/models folder");
+  }
+  std::ostringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+void replace_all(std::string& s, const std::string& from, const std::string& to) {
+  for (std::size_t at = s.find(from); at != std::string::npos; at = s.find(from, at + to.size())) {
+    s.replace(at, from.size(), to);
+  }
+}
+
+// Splits a fragment into its bodies and the part after the @TAIL marker.
+std::pair<std::string, std::string> split_tail(const std::string& frag) {
+  const std::string marker = "<!-- @TAIL -->";
+  const auto at = frag.find(marker);
+  if (at == std::string::npos) return {frag, ""};
+  return {frag.substr(0, at), frag.substr(at + marker.size())};
+}
+
+void insert_at(std::string& doc, const std::string& marker, const std::string& text) {
+  const auto at = doc.find(marker);
+  if (at == std::string::npos) throw SimError("scene.xml lacks the marker " + marker);
+  doc.insert(at, text);
+}
+
+constexpr const char* kArmJoints[] = {"waist",        "shoulder",    "elbow",
+                                      "forearm_roll", "wrist_angle", "wrist_rotate"};
+constexpr const char* kAvJoints[] = {
+    "middle_waist",         "middle_shoulder",      "middle_elbow",        "middle_forearm_roll",
+    "middle_wrist_1_joint", "middle_wrist_2_joint", "middle_wrist_3_joint"};
+
+}  // namespace
+
+const char* step_status_name(StepStatus s) noexcept {
+  switch (s) {
+    case StepStatus::kOk:
+      return "ok";
+    case StepStatus::kBadControlLength:
+      return "wrong number of controls";
+    case StepStatus::kNonFiniteControl:
+      return "non-finite control";
+    case StepStatus::kDiverged:
+      return "physics diverged";
+    case StepStatus::kBufferFull:
+      return "contact/constraint buffer full";
+    case StepStatus::kFaulted:
+      return "world faulted; reset first";
+  }
+  return "?";
+}
+
+std::string default_model_dir() {
+  if (const char* env = std::getenv("AVALOHA_MODEL_DIR"); env != nullptr && *env) return env;
+  return AVALOHA_SOURCE_MODEL_DIR;
+}
+
+std::string compose_model(const TaskInfo& task, bool av_arm, const std::string& model_dir) {
+  const std::string dir = model_dir.empty() ? default_model_dir() : model_dir;
+  std::string doc = read_file(dir + "/scene.xml");
+  const std::string arm = read_file(dir + "/arm.xml");
+  std::string bodies, tails;
+  struct Side {
+    const char* side;
+    const char* pos;
+    const char* quat;
+    const char* yaw;
+  };
+  for (const Side& s : {Side{"left", "-0.469 0.032 0.02", "1 0 0 0", "1.5708"},
+                        Side{"right", "0.469 0.032 0.02", "0 0 0 1", "-1.5708"}}) {
+    std::string a = arm;
+    replace_all(a, "${side}", s.side);
+    replace_all(a, "${pos}", s.pos);
+    replace_all(a, "${quat}", s.quat);
+    replace_all(a, "${ctrl_yaw}", s.yaw);
+    auto [b, t] = split_tail(a);
+    bodies += b;
+    tails += t;
+  }
+  if (av_arm) {
+    auto [b, t] = split_tail(read_file(dir + "/av_arm.xml"));
+    bodies += b;
+    tails += t;
+  }
+  insert_at(doc, "<!-- @ARMS -->", bodies);
+  insert_at(doc, "<!-- @TASK -->", read_file(dir + "/" + std::string(task.model_file)));
+  insert_at(doc, "<!-- @TAIL -->", tails);
+  return doc;
+}
+
+class World::Contacts : public ContactQuery {
+ public:
+  explicit Contacts(const World& w) : w_(w) {}
+  bool touching(int a, int b) const override {
+    const auto& ga = w_.groups_[static_cast<std::size_t>(a)];
+    const auto& gb = w_.groups_[static_cast<std::size_t>(b)];
+    for (int i = 0; i < w_.data_->ncon; ++i) {
+      const auto g1 = static_cast<std::size_t>(w_.data_->contact[i].geom1);
+      const auto g2 = static_cast<std::size_t>(w_.data_->contact[i].geom2);
+      if ((ga[g1] && gb[g2]) || (ga[g2] && gb[g1])) return true;
+    }
+    return false;
+  }
+
+ private:
+  const World& w_;
+};
+
+World::World(std::string_view task, const WorldOptions& options)
+    : task_(find_task(task)), av_arm_(options.av_arm), substeps_(options.substeps) {
+  static WarningHook hook;
+  if (task_ == nullptr) {
+    throw SimError("unknown task '" + std::string(task) + "'; tasks: " + std::string(task_names()));
+  }
+  if (substeps_ < 1) throw SimError("substeps must be at least 1");
+  const std::string xml = compose_model(*task_, av_arm_, options.model_dir);
+  auto vfs = std::make_unique<mjVFS>();  // about 2 MB: never on the stack
+  mj_defaultVFS(vfs.get());
+  const std::string name = std::string(task_->name) + ".xml";
+  if (mj_makeEmptyFileVFS(vfs.get(), name.c_str(), static_cast<int>(xml.size())) != 0) {
+    throw SimError("cannot stage the model in MuJoCo's virtual file system");
+  }
+  std::memcpy(vfs->filedata[mj_findFileVFS(vfs.get(), name.c_str())], xml.data(), xml.size());
+  char err[1024] = "";
+  model_ = mj_loadXML(name.c_str(), vfs.get(), err, sizeof err);
+  mj_deleteVFS(vfs.get());
+  if (model_ == nullptr) {
+    throw SimError("task " + std::string(task_->name) + ": MuJoCo rejected the model: " + err);
+  }
+  data_ = mj_makeData(model_);
+
+  // Control order -> actuators and state joints.
+  auto actuator = [&](const std::string& n) {
+    const int id = mj_name2id(model_, mjOBJ_ACTUATOR, n.c_str());
+    if (id < 0) throw SimError("model has no actuator " + n);
+    return id;
+  };
+  auto joint = [&](const std::string& n) {
+    const int id = mj_name2id(model_, mjOBJ_JOINT, n.c_str());
+    if (id < 0) throw SimError("model has no joint " + n);
+    joint_qpos_.push_back(model_->jnt_qposadr[id]);
+    joint_dof_.push_back(model_->jnt_dofadr[id]);
+  };
+  for (const std::string side : {"left", "right"}) {
+    for (const char* j : kArmJoints) {
+      ctrl_to_actuator_.push_back(actuator(side + "_" + j));
+      joint(side + "_" + j);
+    }
+    ctrl_to_actuator_.push_back(actuator(side + "_gripper"));
+    joint(side + "_" + side + "_finger");
+  }
+  if (av_arm_) {
+    for (const char* j : kAvJoints) {
+      ctrl_to_actuator_.push_back(actuator(j));
+      joint(j);
+    }
+  }
+  for (const auto& o : task_->objects) {
+    const int j = mj_name2id(model_, mjOBJ_JOINT, std::string(o.joint).c_str());
+    const int b = mj_name2id(model_, mjOBJ_BODY, std::string(o.body).c_str());
+    if (j < 0 || b < 0) throw SimError("task model lacks object " + std::string(o.body));
+    objects_.push_back({model_->jnt_qposadr[j], b});
+  }
+  for (const auto& g : task_->groups) {
+    std::vector<bool> member(static_cast<std::size_t>(model_->ngeom), false);
+    for (int i = 0; i < model_->ngeom; ++i) {
+      const char* n = mj_id2name(model_, mjOBJ_GEOM, i);
+      if (n == nullptr) continue;
+      const std::string_view geom(n);
+      member[static_cast<std::size_t>(i)] =
+          g.prefix ? geom.substr(0, g.pattern.size()) == g.pattern : geom == g.pattern;
+    }
+    groups_.push_back(std::move(member));
+  }
+  cameras_ = {"overhead_cam", "worms_eye_cam", "wrist_cam_left", "wrist_cam_right"};
+  if (av_arm_) {
+    cameras_.emplace_back("zed_cam_left");
+    cameras_.emplace_back("zed_cam_right");
+  }
+  reset(0);
+}
+
+World::~World() {
+  if (data_) mj_deleteData(data_);
+  if (model_) mj_deleteModel(model_);
+}
+
+void World::set_arm_qpos() {
+  const double open = kFingerClosed + kFingerSpan;
+  for (int side = 0; side < 2; ++side) {
+    for (int j = 0; j < 6; ++j) {
+      const auto c = static_cast<std::size_t>(side * 7 + j);
+      data_->qpos[joint_qpos_[c]] = kArmHome[static_cast<std::size_t>(j)];
+      data_->ctrl[ctrl_to_actuator_[c]] = kArmHome[static_cast<std::size_t>(j)];
+    }
+    const auto g = static_cast<std::size_t>(side * 7 + 6);
+    data_->ctrl[ctrl_to_actuator_[g]] = open;
+    // Both fingers of the gripper: the coupled partner follows the equality.
+    for (const std::string f : {"_left_finger", "_right_finger"}) {
+      const int id = mj_name2id(model_, mjOBJ_JOINT, ((side == 0 ? "left" : "right") + f).c_str());
+      data_->qpos[model_->jnt_qposadr[id]] = open;
+    }
+  }
+  if (av_arm_) {
+    for (std::size_t j = 0; j < 7; ++j) {
+      data_->qpos[joint_qpos_[14 + j]] = kAvHome[j];
+      data_->ctrl[ctrl_to_actuator_[14 + j]] = kAvHome[j];
+    }
+  }
+}
+
+void World::reset(std::uint64_t seed) {
+  mj_resetData(model_, data_);
+  set_arm_qpos();
+  std::mt19937_64 rng(seed);
+  auto draw = [&rng](double a, double b) {
+    return a == b ? a : std::uniform_real_distribution<double>(a, b)(rng);
+  };
+  for (std::size_t i = 0; i < objects_.size(); ++i) {
+    const auto& o = task_->objects[i];
+    double* q = data_->qpos + objects_[i].qpos_adr;
+    if (o.same_as >= 0) {
+      std::memcpy(q, data_->qpos + objects_[static_cast<std::size_t>(o.same_as)].qpos_adr,
+                  3 * sizeof(double));
+    } else {
+      q[0] = draw(o.x0, o.x1);
+      q[1] = draw(o.y0, o.y1);
+      q[2] = draw(o.z0, o.z1);
+    }
+    q[3] = 1;
+    q[4] = q[5] = q[6] = 0;
+  }
+  // Keep warnings from the previous episode from counting against this one.
+  for (auto& w : data_->warning)
+    w = mjWarningStat{};
+  mj_forward(model_, data_);
+  steps_ = 0;
+  latch_ = {};
+  faulted_ = false;
+  error_.clear();
+  stage_ = 0;
+  refresh_stage();
+}
+
+StepStatus World::fail(StepStatus s, const std::string& why) noexcept {
+  error_ = why;
+  if (s == StepStatus::kDiverged || s == StepStatus::kBufferFull) faulted_ = true;
+  return s;
+}
+
+StepStatus World::set_controls(std::span<const double> t) noexcept {
+  if (t.size() != joint_count()) {
+    return fail(StepStatus::kBadControlLength,
+                "expected " + std::to_string(joint_count()) +
+                    " joint targets (left arm 6 + gripper, right arm 6 + gripper" +
+                    (av_arm_ ? ", AV arm 7" : "") + "), got " + std::to_string(t.size()));
+  }
+  for (std::size_t i = 0; i < t.size(); ++i) {
+    if (!std::isfinite(t[i])) {
+      return fail(StepStatus::kNonFiniteControl,
+                  "control " + std::to_string(i) + " (" +
+                      mj_id2name(model_, mjOBJ_ACTUATOR, ctrl_to_actuator_[i]) +
+                      ") is not finite; the previous targets stay");
+    }
+  }
+  for (std::size_t i = 0; i < t.size(); ++i) {
+    const bool gripper = i == 6 || i == 13;
+    data_->ctrl[ctrl_to_actuator_[i]] = gripper ? kFingerClosed + kFingerSpan * t[i] : t[i];
+  }
+  return StepStatus::kOk;
+}
+
+StepStatus World::step() noexcept {
+  if (faulted_) return StepStatus::kFaulted;
+  for (int k = 0; k < substeps_; ++k) {
+    mj_step(model_, data_);
+    const auto& w = data_->warning;
+    const int diverged =
+        w[mjWARN_BADQACC].number + w[mjWARN_BADQVEL].number + w[mjWARN_BADQPOS].number;
+    const int full = w[mjWARN_CONTACTFULL].number + w[mjWARN_CNSTRFULL].number;
+    if (diverged > 0 || full > 0) {
+      return fail(diverged > 0 ? StepStatus::kDiverged : StepStatus::kBufferFull,
+                  "control step " + std::to_string(steps_) + ", physics substep " +
+                      std::to_string(k) + ": " + g_last_warning);
+    }
+  }
+  ++steps_;
+  refresh_stage();
+  return StepStatus::kOk;
+}
+
+int World::refresh_stage() noexcept {
+  Contacts c(*this);
+  stage_ = task_->stage(c, latch_);
+  return stage_;
+}
+
+void World::joint_positions(std::span<double> out) const noexcept {
+  for (std::size_t i = 0; i < joint_count() && i < out.size(); ++i) {
+    const double q = data_->qpos[joint_qpos_[i]];
+    out[i] = (i == 6 || i == 13) ? (q - kFingerClosed) / kFingerSpan : q;
+  }
+}
+
+void World::joint_velocities(std::span<double> out) const noexcept {
+  for (std::size_t i = 0; i < joint_count() && i < out.size(); ++i) {
+    const double v = data_->qvel[joint_dof_[i]];
+    out[i] = (i == 6 || i == 13) ? v / kFingerSpan : v;
+  }
+}
+
+Pose World::object_pose(std::size_t i) const noexcept {
+  Pose p;
+  const double* q = data_->qpos + objects_[i].qpos_adr;
+  std::memcpy(p.pos.data(), q, 3 * sizeof(double));
+  std::memcpy(p.quat.data(), q + 3, 4 * sizeof(double));
+  return p;
+}
+
+void World::set_object_pose(std::size_t i, const Pose& p) noexcept {
+  double* q = data_->qpos + objects_[i].qpos_adr;
+  std::memcpy(q, p.pos.data(), 3 * sizeof(double));
+  std::memcpy(q + 3, p.quat.data(), 4 * sizeof(double));
+  mj_forward(model_, data_);
+}
+
+void World::set_joint_positions(std::span<const double> q) noexcept {
+  for (std::size_t i = 0; i < joint_count() && i < q.size(); ++i) {
+    const bool gripper = i == 6 || i == 13;
+    const double v = gripper ? kFingerClosed + kFingerSpan * q[i] : q[i];
+    data_->qpos[joint_qpos_[i]] = v;
+    if (gripper) {
+      // The coupled partner finger, which the equality would pull along.
+      const std::string side = i == 6 ? "left" : "right";
+      const std::string other = side + (i == 6 ? "_right_finger" : "_left_finger");
+      const int id = mj_name2id(model_, mjOBJ_JOINT, other.c_str());
+      if (id >= 0) data_->qpos[model_->jnt_qposadr[id]] = v;
+    }
+  }
+  mj_forward(model_, data_);
+}
+
+Snapshot World::snapshot() const {
+  Snapshot s;
+  s.qpos.assign(data_->qpos, data_->qpos + model_->nq);
+  s.qvel.assign(data_->qvel, data_->qvel + model_->nv);
+  s.act.assign(data_->act, data_->act + model_->na);
+  s.ctrl.assign(data_->ctrl, data_->ctrl + model_->nu);
+  s.qacc_warmstart.assign(data_->qacc_warmstart, data_->qacc_warmstart + model_->nv);
+  s.time = data_->time;
+  s.steps = steps_;
+  s.stage = stage_;
+  s.latch = latch_;
+  return s;
+}
+
+void World::restore(const Snapshot& s) {
+  if (s.qpos.size() != static_cast<std::size_t>(model_->nq) ||
+      s.qvel.size() != static_cast<std::size_t>(model_->nv)) {
+    throw SimError("snapshot is from another model (nq " + std::to_string(s.qpos.size()) +
+                   ", this model " + std::to_string(model_->nq) + ")");
+  }
+  std::memcpy(data_->qpos, s.qpos.data(), s.qpos.size() * sizeof(double));
+  std::memcpy(data_->qvel, s.qvel.data(), s.qvel.size() * sizeof(double));
+  std::memcpy(data_->act, s.act.data(), s.act.size() * sizeof(double));
+  std::memcpy(data_->ctrl, s.ctrl.data(), s.ctrl.size() * sizeof(double));
+  std::memcpy(data_->qacc_warmstart, s.qacc_warmstart.data(),
+              s.qacc_warmstart.size() * sizeof(double));
+  data_->time = s.time;
+  steps_ = s.steps;
+  latch_ = s.latch;
+  faulted_ = false;
+  mj_forward(model_, data_);
+  stage_ = s.stage;
+}
+
+}  // namespace avaloha::sim

@@ -1,0 +1,255 @@
+// `avaloha sim`: look at the simulation. `render` writes every camera of a task at a seed as PNG,
+// a contact sheet, and optionally an episode as a video; `info` describes a task scene.
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+#include <sstream>
+
+#include "common.hpp"
+#include "sim/renderer.hpp"
+#include "sim/world.hpp"
+
+namespace avaloha::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+struct RenderOptions {
+  std::string task = "peg_insertion";
+  std::uint64_t seed = 0;
+  std::string out = "out/render";
+  int width = 640;
+  int height = 480;
+  std::string gl = "auto";
+  int steps = 0;
+  std::string actions;
+  bool two_arm = false;
+  std::string model_dir;
+  bool json = false;
+};
+
+// One 21- (or 14-) value row of joint targets per control step, comma separated.
+std::vector<std::vector<double>> read_actions(const std::string& path, std::size_t width) {
+  std::ifstream f(path);
+  if (!f) throw sim::SimError("cannot read actions file " + path);
+  std::vector<std::vector<double>> rows;
+  std::string line;
+  for (int n = 1; std::getline(f, line); ++n) {
+    if (line.empty() || line[0] == '#') continue;
+    std::vector<double> row;
+    std::stringstream s(line);
+    for (std::string v; std::getline(s, v, ',');) {
+      try {
+        row.push_back(std::stod(v));
+      } catch (const std::exception&) {
+        throw sim::SimError(path + ":" + std::to_string(n) + ": '" + v + "' is not a number");
+      }
+    }
+    if (row.size() != width) {
+      throw sim::SimError(path + ":" + std::to_string(n) + ": " + std::to_string(row.size()) +
+                          " values, expected " + std::to_string(width));
+    }
+    rows.push_back(std::move(row));
+  }
+  return rows;
+}
+
+// Tiles frames in a grid of `cols`, each labelled with its camera name.
+cv::Mat contact_sheet(const std::vector<cv::Mat>& frames, const std::vector<std::string>& names,
+                      int cols, const std::string& title) {
+  const int rows = (static_cast<int>(frames.size()) + cols - 1) / cols;
+  const int w = frames[0].cols, h = frames[0].rows, band = 28;
+  cv::Mat sheet(band + rows * h, cols * w, CV_8UC3, cv::Scalar(30, 30, 30));
+  cv::putText(sheet, title, {8, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.55, {240, 240, 240}, 1,
+              cv::LINE_AA);
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    const int r = static_cast<int>(i) / cols, c = static_cast<int>(i) % cols;
+    frames[i].copyTo(sheet(cv::Rect(c * w, band + r * h, w, h)));
+    cv::putText(sheet, names[i], {c * w + 6, band + r * h + 18}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
+                {255, 255, 255}, 2, cv::LINE_AA);
+    cv::putText(sheet, names[i], {c * w + 6, band + r * h + 18}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
+                {20, 20, 20}, 1, cv::LINE_AA);
+  }
+  return sheet;
+}
+
+int run_render(const RenderOptions& o) {
+  sim::WorldOptions wo;
+  wo.av_arm = !o.two_arm;
+  wo.model_dir = o.model_dir;
+  sim::World world(o.task, wo);
+  world.reset(o.seed);
+  sim::Renderer renderer(world.model(), o.width, o.height, sim::parse_gl_backend(o.gl));
+  fs::create_directories(o.out);
+  const auto& cams = world.camera_names();
+  std::vector<std::uint8_t> rgb(renderer.frame_bytes());
+  auto grab = [&](std::size_t c) {
+    renderer.render(world.data(), cams[c], rgb);
+    cv::Mat img(o.height, o.width, CV_8UC3, rgb.data());
+    cv::Mat bgr;
+    cv::cvtColor(img, bgr, cv::COLOR_RGB2BGR);
+    return bgr;
+  };
+  std::vector<cv::Mat> frames;
+  json files = json::array();
+  for (std::size_t c = 0; c < cams.size(); ++c) {
+    frames.push_back(grab(c));
+    const auto path = fs::path(o.out) / (cams[c] + ".png");
+    cv::imwrite(path.string(), frames.back());
+    files.push_back(path.string());
+  }
+  const std::string title = o.task + "  seed " + std::to_string(o.seed) + "  " +
+                            (o.two_arm ? "2-arm scene" : "AV-ALOHA") + "  (" +
+                            sim::gl_backend_name(renderer.backend()) + ")";
+  const auto sheet_path = fs::path(o.out) / "contact_sheet.png";
+  cv::imwrite(sheet_path.string(), contact_sheet(frames, cams, 2, title));
+  json report = {{"task", o.task},
+                 {"seed", o.seed},
+                 {"cameras", cams},
+                 {"files", files},
+                 {"contact_sheet", sheet_path.string()},
+                 {"gl", sim::gl_backend_name(renderer.backend())}};
+
+  if (o.steps > 0 || !o.actions.empty()) {
+    const auto actions = o.actions.empty() ? std::vector<std::vector<double>>{}
+                                           : read_actions(o.actions, world.joint_count());
+    const int steps = o.actions.empty() ? o.steps : static_cast<int>(actions.size());
+    // Hold: the start pose (arms home, grippers open), until actions are given.
+    std::vector<double> hold(world.joint_count());
+    world.joint_positions(hold);
+    hold[6] = hold[13] = 1.0;
+    const auto video_path = fs::path(o.out) / "episode.mp4";
+    const double fps = 1.0 / world.control_period();
+    cv::VideoWriter video(video_path.string(), cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps,
+                          cv::Size(2 * o.width, 28 + 3 * o.height));
+    if (!video.isOpened())
+      throw sim::SimError("cannot open " + video_path.string() + " for writing");
+    int max_stage = 0;
+    for (int k = 0; k < steps; ++k) {
+      const auto& a = actions.empty() ? hold : actions[static_cast<std::size_t>(k)];
+      if (world.set_controls(a) != sim::StepStatus::kOk || world.step() != sim::StepStatus::kOk) {
+        std::cerr << "avaloha sim render: step " << k << ": " << world.last_error() << "\n";
+        return 1;
+      }
+      max_stage = std::max(max_stage, world.stage());
+      std::vector<cv::Mat> f;
+      for (std::size_t c = 0; c < cams.size(); ++c)
+        f.push_back(grab(c));
+      video.write(contact_sheet(f, cams, 2,
+                                o.task + "  step " + std::to_string(k + 1) + "/" +
+                                    std::to_string(steps) + "  stage " +
+                                    std::to_string(world.stage())));
+      if (!o.json && (k + 1) % 25 == 0) {
+        std::cerr << "\rrendering step " << k + 1 << "/" << steps << std::flush;
+      }
+    }
+    if (!o.json) std::cerr << "\n";
+    report["video"] = video_path.string();
+    report["steps"] = steps;
+    report["max_stage"] = max_stage;
+  }
+  if (o.json) {
+    print_json(report);
+  } else {
+    std::cout << "wrote " << cams.size() << " camera images and " << sheet_path.string();
+    if (report.contains("video")) std::cout << " and " << report["video"].get<std::string>();
+    std::cout << " (" << o.height << "x" << o.width << ", "
+              << sim::gl_backend_name(renderer.backend()) << ")\n";
+  }
+  return 0;
+}
+
+int run_info(const std::string& task, bool two_arm, bool as_json) {
+  sim::WorldOptions wo;
+  wo.av_arm = !two_arm;
+  sim::World w(task, wo);
+  const auto& t = w.task();
+  json j = {{"task", std::string(t.name)},
+            {"description", std::string(t.description)},
+            {"episode_length", t.episode_length},
+            {"control_period_s", w.control_period()},
+            {"max_stage", t.max_stage},
+            {"joints", w.joint_count()},
+            {"cameras", w.camera_names()},
+            {"nq", w.model()->nq},
+            {"nv", w.model()->nv},
+            {"ngeom", w.model()->ngeom}};
+  json stages = json::array();
+  for (const auto s : t.stage_names)
+    stages.push_back(std::string(s));
+  j["stages"] = stages;
+  if (as_json) {
+    print_json(j);
+  } else {
+    std::cout << t.name << ": " << t.description << "\n  " << t.episode_length << " steps of "
+              << w.control_period() << " s, stages:";
+    for (std::size_t i = 0; i < t.stage_names.size(); ++i)
+      std::cout << " " << i + 1 << "=" << t.stage_names[i];
+    std::cout << "\n  " << w.joint_count() << " joints, cameras:";
+    for (const auto& c : w.camera_names())
+      std::cout << " " << c;
+    std::cout << "\n";
+  }
+  return 0;
+}
+
+}  // namespace
+
+void register_sim(CLI::App& app) {
+  auto* simc = app.add_subcommand("sim", "the MuJoCo simulation: render cameras, describe tasks");
+  simc->require_subcommand(1);
+  auto o = std::make_shared<RenderOptions>();
+  auto* render = simc->add_subcommand("render", "render every camera of a task at a seed");
+  std::vector<std::string> names;
+  for (const auto& t : sim::all_tasks())
+    names.emplace_back(t.name);
+  render->add_option("--task", o->task, "task")->check(CLI::IsMember(names))->capture_default_str();
+  render->add_option("--seed", o->seed, "seed of the randomised start")->capture_default_str();
+  render->add_option("--out", o->out, "output folder")->capture_default_str();
+  render->add_option("--width", o->width, "image width")
+      ->check(CLI::Range(16, 1280))
+      ->capture_default_str();
+  render->add_option("--height", o->height, "image height")
+      ->check(CLI::Range(16, 960))
+      ->capture_default_str();
+  render->add_option("--gl", o->gl, "GL backend")
+      ->check(CLI::IsMember({"auto", "egl", "osmesa"}))
+      ->capture_default_str();
+  render->add_option("--steps", o->steps,
+                     "also render this many control steps (holding the start pose) as episode.mp4");
+  render->add_option("--actions", o->actions,
+                     "CSV of joint targets, one control step per line, rendered as episode.mp4");
+  render->add_flag("--two-arm", o->two_arm, "the 2-arm scene without the AV arm");
+  render->add_option("--model-dir", o->model_dir, "folder with the MJCF files (default: built-in)");
+  render->add_flag("--json", o->json, "print what was written as JSON");
+  render->callback([o] {
+    try {
+      throw CLI::RuntimeError(run_render(*o));
+    } catch (const sim::SimError& e) {
+      std::cerr << "avaloha sim render: " << e.what() << "\n";
+      throw CLI::RuntimeError(2);
+    }
+  });
+  auto* info = simc->add_subcommand("info", "describe a task scene");
+  auto task = std::make_shared<std::string>("peg_insertion");
+  auto two = std::make_shared<bool>(false);
+  auto js = std::make_shared<bool>(false);
+  info->add_option("--task", *task, "task")->check(CLI::IsMember(names));
+  info->add_flag("--two-arm", *two, "the 2-arm scene");
+  info->add_flag("--json", *js, "JSON output");
+  info->callback([=] {
+    try {
+      throw CLI::RuntimeError(run_info(*task, *two, *js));
+    } catch (const sim::SimError& e) {
+      std::cerr << "avaloha sim info: " << e.what() << "\n";
+      throw CLI::RuntimeError(2);
+    }
+  });
+}
+
+}  // namespace avaloha::cli
