@@ -36,6 +36,12 @@ if(AVALOHA_TOOLS)
                                AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
     add_dependencies(${t} avaloha-firmware-sim avaloha)
   endforeach()
+  if(TARGET avaloha_sim)
+    avaloha_test(test_sim_cli integration/test_sim_cli.cpp)
+    target_link_libraries(test_sim_cli PRIVATE nlohmann_json::nlohmann_json)
+    target_compile_definitions(test_sim_cli PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
+    add_dependencies(test_sim_cli avaloha)
+  endif()
   add_test(NAME independent_client
            COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/integration/independent_client.py
                    ${fwsim_exe})

@@ -9,3 +9,8 @@ target_link_libraries(bench_bus_roundtrip PRIVATE avaloha::hal avaloha_tools_sup
 target_compile_definitions(bench_bus_roundtrip PRIVATE
                            AVALOHA_FWSIM_EXE="$<TARGET_FILE:avaloha-firmware-sim>")
 add_dependencies(bench_bus_roundtrip avaloha-firmware-sim)
+
+if(TARGET avaloha_sim)
+  add_executable(bench_sim bench_sim.cpp)
+  target_link_libraries(bench_sim PRIVATE avaloha::sim benchmark::benchmark avaloha_warnings)
+endif()

@@ -31,6 +31,7 @@ struct RenderOptions {
   bool two_arm = false;
   std::string model_dir;
   bool json = false;
+  std::string format = "png";
 };
 
 // One 21- (or 14-) value row of joint targets per control step, comma separated.
@@ -99,14 +100,14 @@ int run_render(const RenderOptions& o) {
   json files = json::array();
   for (std::size_t c = 0; c < cams.size(); ++c) {
     frames.push_back(grab(c));
-    const auto path = fs::path(o.out) / (cams[c] + ".png");
+    const auto path = fs::path(o.out) / (cams[c] + "." + o.format);
     cv::imwrite(path.string(), frames.back());
     files.push_back(path.string());
   }
   const std::string title = o.task + "  seed " + std::to_string(o.seed) + "  " +
                             (o.two_arm ? "2-arm scene" : "AV-ALOHA") + "  (" +
                             sim::gl_backend_name(renderer.backend()) + ")";
-  const auto sheet_path = fs::path(o.out) / "contact_sheet.png";
+  const auto sheet_path = fs::path(o.out) / ("contact_sheet." + o.format);
   cv::imwrite(sheet_path.string(), contact_sheet(frames, cams, 2, title));
   json report = {{"task", o.task},
                  {"seed", o.seed},
@@ -227,6 +228,9 @@ void register_sim(CLI::App& app) {
   render->add_flag("--two-arm", o->two_arm, "the 2-arm scene without the AV arm");
   render->add_option("--model-dir", o->model_dir, "folder with the MJCF files (default: built-in)");
   render->add_flag("--json", o->json, "print what was written as JSON");
+  render->add_option("--format", o->format, "image format")
+      ->check(CLI::IsMember({"png", "jpg"}))
+      ->capture_default_str();
   render->callback([o] {
     try {
       throw CLI::RuntimeError(run_render(*o));

@@ -1,0 +1,100 @@
+// `avaloha sim render` and `avaloha sim info` as a user runs them.
+#include <sys/wait.h>
+
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+
+namespace {
+
+namespace fs = std::filesystem;
+
+struct Run {
+  int code = -1;
+  std::string out;
+};
+
+Run avaloha(const std::string& args) {
+  Run r;
+  FILE* f = popen((std::string(AVALOHA_CLI_EXE) + " " + args + " 2>&1").c_str(), "r");
+  if (!f) return r;
+  std::array<char, 4096> buf{};
+  while (fgets(buf.data(), buf.size(), f))
+    r.out += buf.data();
+  const int status = pclose(f);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+fs::path scratch(const std::string& name) {
+  const auto p =
+      fs::path(::testing::TempDir()) / ("avaloha_sim_cli_" + name + std::to_string(getpid()));
+  fs::remove_all(p);
+  return p;
+}
+
+TEST(SimCli, RenderWritesEveryCameraAContactSheetAndAVideo) {
+  const auto out = scratch("render");
+  const auto r = avaloha(
+      "sim render --task thread_needle --seed 3 --width 80 --height 60 --steps 3 --json --out " +
+      out.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = nlohmann::json::parse(r.out.substr(r.out.find('{')));
+  EXPECT_EQ(j["cameras"].size(), 6u);
+  for (const auto& f : j["files"])
+    EXPECT_GT(fs::file_size(f.get<std::string>()), 100u) << f;
+  EXPECT_GT(fs::file_size(out / "contact_sheet.png"), 1000u);
+  EXPECT_GT(fs::file_size(out / "episode.mp4"), 1000u);
+  EXPECT_EQ(j["steps"], 3);
+  const auto two =
+      avaloha("sim render --task thread_needle --two-arm --width 80 --height 60 --json --out " +
+              (out / "two").string());
+  ASSERT_EQ(two.code, 0) << two.out;
+  EXPECT_EQ(nlohmann::json::parse(two.out.substr(two.out.find('{')))["cameras"].size(), 4u);
+}
+
+TEST(SimCli, ActionsFileIsReplayedAndCheckedLineByLine) {
+  const auto out = scratch("actions");
+  fs::create_directories(out);
+  {
+    std::ofstream a(out / "ok.csv");
+    for (int k = 0; k < 3; ++k) {
+      a << "0,-0.082,1.06,0,-0.953,0,1,0,-0.082,1.06,0,-0.953,0,1,0,-0.8,0.8,0,0.5,0,0\n";
+    }
+    std::ofstream b(out / "bad.csv");
+    b << "0,1,2\n";
+  }
+  auto r = avaloha("sim render --task peg_insertion --width 64 --height 48 --out " + out.string() +
+                   " --actions " + (out / "ok.csv").string());
+  EXPECT_EQ(r.code, 0) << r.out;
+  r = avaloha("sim render --task peg_insertion --width 64 --height 48 --out " + out.string() +
+              " --actions " + (out / "bad.csv").string());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("bad.csv:1: 3 values, expected 21"), std::string::npos) << r.out;
+}
+
+TEST(SimCli, BadInputGivesClearErrors) {
+  auto r = avaloha("sim render --task make_coffee");
+  EXPECT_NE(r.code, 0);
+  EXPECT_NE(r.out.find("make_coffee"), std::string::npos) << r.out;
+  r = avaloha("sim render --task peg_insertion --width 5000");
+  EXPECT_NE(r.code, 0);
+  r = avaloha("sim render --task peg_insertion --gl vulkan");
+  EXPECT_NE(r.code, 0);
+  r = avaloha("sim render --task peg_insertion --model-dir /nonexistent --out " +
+              scratch("bad").string());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("/nonexistent/scene.xml"), std::string::npos) << r.out;
+  r = avaloha("sim info --task hook_package --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["max_stage"], 4);
+  EXPECT_EQ(j["episode_length"], 300);
+}
+
+}  // namespace
