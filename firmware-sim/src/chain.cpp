@@ -78,13 +78,18 @@ bool Chain::hears(const Servo& s, std::uint32_t baud) const {
 }
 
 void Chain::advance(double dt) {
-  // Integrate in steps of at most 1 ms so the profile stays smooth.
+  // Substeps of 1 ms keep the profile smooth; at most 200 per call so that a slow host (or a
+  // sanitizer build) cannot make the model cost more than the time it simulates.
+  if (dt <= 0.0) return;
+  const double h = std::max(1e-3, dt / 200.0);
   while (dt > 0.0) {
-    const double h = std::min(dt, 1e-3);
+    const double step = std::min(dt, h);
     for (auto& s : servos_)
-      s.step(h);
-    dt -= h;
+      s.step(step);
+    dt -= step;
   }
+  for (auto& s : servos_)
+    s.update_present();
 }
 
 void Chain::emit(Reply r, std::vector<Reply>& out) {

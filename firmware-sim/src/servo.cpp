@@ -33,6 +33,14 @@ bool is_goal(std::uint16_t a) {
 
 Servo::Servo(const p::ModelInfo& model, const ServoSetup& setup) : model_(&model) {
   mem_.assign(p::table_end(model), 0);
+  size_at_.assign(mem_.size(), 0);
+  signed_at_.assign(mem_.size(), false);
+  for (const auto& r : model.registers) {
+    for (unsigned i = 0; i < r.count; ++i) {
+      size_at_[r.address + i * r.size] = r.size;
+      signed_at_[r.address + i * r.size] = r.is_signed;
+    }
+  }
   load_factory_defaults(false, false);
   load_ram_defaults();
   if (!setup.factory_default) {
@@ -357,30 +365,34 @@ void Servo::step(double dt) {
       traj_vel_ = 0.0;
     }
   }
-  update_present();
   // Overload shutdown: a current pinned at the limit for too long.
+  const double current = model_current();
   if (model_->has_current_sensing) {
     const int limit = std::max(1, get(reg::kCurrentLimit));
-    if (std::abs(get(reg::kPresentCurrent)) >= limit * 95 / 100 && torque_on()) {
+    if (std::fabs(current) >= limit * 0.95 && torque_on()) {
       overload_s_ += dt;
       if (overload_s_ > kOverloadSeconds) raise_hardware_error(p::hw_error::kOverload);
     } else {
       overload_s_ = 0.0;
     }
   }
-  temperature_ += (std::fabs(get(reg::kPresentCurrent)) * 2e-4 - (temperature_ - 30.0) * 0.01) * dt;
+  temperature_ += (std::fabs(current) * 2e-4 - (temperature_ - 30.0) * 0.01) * dt;
+  if (temperature_ > get(31)) raise_hardware_error(p::hw_error::kOverheating);
+}
+
+double Servo::model_current() const noexcept {
+  double current = 0.0;
+  if (torque_on()) current = kCurrentPerErrorTick * (traj_ - pos_) + kCurrentPerTickPerSec * vel_;
+  if (pos_ >= load_.from_tick && pos_ <= load_.to_tick) current += load_.current_units;
+  const double limit = model_->has_current_sensing ? get(reg::kCurrentLimit) : 1000;
+  return std::clamp(current, -limit, limit);
 }
 
 void Servo::update_present() {
   const bool reverse = mem_[reg::kDriveMode] & 0x01;
   const double sign = reverse ? -1.0 : 1.0;
-  double current = 0.0;
-  if (torque_on()) {
-    current = kCurrentPerErrorTick * (traj_ - pos_) + kCurrentPerTickPerSec * vel_;
-  }
-  if (pos_ >= load_.from_tick && pos_ <= load_.to_tick) current += load_.current_units;
+  const double current = sign * model_current();
   const int limit = model_->has_current_sensing ? get(reg::kCurrentLimit) : 1000;
-  current = std::clamp(sign * current, -1.0 * limit, 1.0 * limit);
   set(reg::kPresentCurrent, static_cast<std::int32_t>(std::lround(current)));
   set(reg::kPresentPwm, static_cast<std::int32_t>(std::lround(current / std::max(1, limit) * 885)));
   set(reg::kPresentVelocity,
@@ -395,7 +407,6 @@ void Servo::update_present() {
   const bool moving = std::fabs(vel_) / kTicksPerSecPerUnit > get(24);
   mem_[reg::kMoving] = moving ? 1 : 0;
   mem_[reg::kMovingStatus] = static_cast<std::uint8_t>((moving ? 0x02 : 0x01));
-  if (temperature_ > get(31)) raise_hardware_error(p::hw_error::kOverheating);
 }
 
 }  // namespace avaloha::fwsim

@@ -209,7 +209,12 @@ TEST(ThreeArms, TwentyOneServosOnOneBus) {
       s = bus->transact(goals, state);
       std::this_thread::sleep_for(20ms);
     }
-    ASSERT_TRUE(s.all_ok());
+    std::string why;
+    for (const auto& r : state.replies()) {
+      if (!r.ok()) why += " ID " + std::to_string(r.id) + ": " + hal::link_status_name(r.link) +
+                          " error " + std::to_string(r.error) + ";";
+    }
+    ASSERT_TRUE(s.all_ok()) << (fast ? "fast" : "sync") << why;
     EXPECT_EQ(s.ok, 21u);
     for (std::size_t i = 0; i < ids.size(); ++i) {
       EXPECT_NEAR(state.value(i, p::reg::kPresentPosition, 4), 1500 + 50 * static_cast<int>(i), 2);

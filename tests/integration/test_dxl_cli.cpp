@@ -19,9 +19,13 @@ struct Run {
 };
 
 // Runs the avaloha command with stderr folded into the output.
+// Bus commands get a margin fit for sanitized builds on two busy cores, unless the test sets one.
 Run avaloha(const std::string& args) {
   Run r;
-  const std::string cmd = std::string(AVALOHA_CLI_EXE) + " " + args + " 2>&1";
+  const bool bus = args.rfind("dxl ", 0) == 0 && args.find("--port") != std::string::npos;
+  const std::string margin =
+      bus && args.find("--margin-ms") == std::string::npos ? " --margin-ms 50" : "";
+  const std::string cmd = std::string(AVALOHA_CLI_EXE) + " " + args + margin + " 2>&1";
   FILE* f = popen(cmd.c_str(), "r");
   if (!f) return r;
   std::array<char, 4096> buf{};

@@ -61,8 +61,10 @@ class Servo {
   std::uint8_t factory_reset(std::uint8_t option);
   std::uint8_t backup(std::uint8_t option);
 
-  // Advances the motion model by dt seconds.
+  // Advances the motion model by dt seconds (motion only; cheap enough for 1 ms substeps).
   void step(double dt);
+  // Writes the present-value registers (position, velocity, current, ...) from the model state.
+  void update_present();
   // Any instruction on the bus resets the Bus Watchdog timer.
   void note_instruction() noexcept { watchdog_s_ = 0.0; }
 
@@ -84,10 +86,14 @@ class Servo {
   std::uint8_t check_value(const protocol::RegisterInfo& reg, std::int64_t value) const;
   void on_written(std::uint16_t address);
   double goal_physical() const noexcept;
-  void update_present();
+  double model_current() const noexcept;  // 2.69 mA units, before the drive-mode sign
 
   const protocol::ModelInfo* model_;
   std::vector<std::uint8_t> mem_;
+  // Per address: size of the register that starts there (0 = none) and whether it is signed,
+  // so the motion model's many register accesses cost no table search.
+  std::vector<std::uint8_t> size_at_;
+  std::vector<bool> signed_at_;
   std::vector<std::uint8_t> backup_;
   std::vector<std::uint8_t> pending_;  // Reg Write: address (2 bytes) + data
   double traj_ = 2048.0;               // profile (Position Trajectory), physical pulses
