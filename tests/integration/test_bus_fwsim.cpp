@@ -211,8 +211,9 @@ TEST(ThreeArms, TwentyOneServosOnOneBus) {
     }
     std::string why;
     for (const auto& r : state.replies()) {
-      if (!r.ok()) why += " ID " + std::to_string(r.id) + ": " + hal::link_status_name(r.link) +
-                          " error " + std::to_string(r.error) + ";";
+      if (!r.ok())
+        why += " ID " + std::to_string(r.id) + ": " + hal::link_status_name(r.link) + " error " +
+               std::to_string(r.error) + ";";
     }
     ASSERT_TRUE(s.all_ok()) << (fast ? "fast" : "sync") << why;
     EXPECT_EQ(s.ok, 21u);
