@@ -9,31 +9,16 @@
 #include <string>
 
 #include "support/fwsim_fixture.hpp"
+#include "support/run_cli.hpp"
 
 namespace avaloha::testing {
 namespace {
 
-struct Run {
-  int code = -1;
-  std::string out;
-};
-
-// Runs the avaloha command with stderr folded into the output.
 // Bus commands get a margin fit for sanitized builds on two busy cores, unless the test sets one.
 Run avaloha(const std::string& args) {
-  Run r;
   const bool bus = args.rfind("dxl ", 0) == 0 && args.find("--port") != std::string::npos;
-  const std::string margin =
-      bus && args.find("--margin-ms") == std::string::npos ? " --margin-ms 50" : "";
-  const std::string cmd = std::string(AVALOHA_CLI_EXE) + " " + args + margin + " 2>&1";
-  FILE* f = popen(cmd.c_str(), "r");
-  if (!f) return r;
-  std::array<char, 4096> buf{};
-  while (fgets(buf.data(), buf.size(), f))
-    r.out += buf.data();
-  const int status = pclose(f);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
+  const bool margin = bus && args.find("--margin-ms") == std::string::npos;
+  return run_avaloha(args + (margin ? " --margin-ms 50" : ""));
 }
 
 nlohmann::json json_of(const Run& r) {

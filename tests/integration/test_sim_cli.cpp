@@ -10,25 +10,15 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "support/run_cli.hpp"
+
 namespace {
 
 namespace fs = std::filesystem;
 
-struct Run {
-  int code = -1;
-  std::string out;
-};
-
+using avaloha::testing::Run;
 Run avaloha(const std::string& args) {
-  Run r;
-  FILE* f = popen((std::string(AVALOHA_CLI_EXE) + " " + args + " 2>&1").c_str(), "r");
-  if (!f) return r;
-  std::array<char, 4096> buf{};
-  while (fgets(buf.data(), buf.size(), f))
-    r.out += buf.data();
-  const int status = pclose(f);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
+  return avaloha::testing::run_avaloha(args);
 }
 
 fs::path scratch(const std::string& name) {

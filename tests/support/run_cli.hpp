@@ -1,0 +1,29 @@
+// Test helper: runs the avaloha command as a user would and captures exit code and output.
+#pragma once
+
+#include <sys/wait.h>
+
+#include <array>
+#include <cstdio>
+#include <string>
+
+namespace avaloha::testing {
+
+struct Run {
+  int code = -1;
+  std::string out;  // stdout and stderr together
+};
+
+inline Run run_avaloha(const std::string& args) {
+  Run r;
+  FILE* f = popen((std::string(AVALOHA_CLI_EXE) + " " + args + " 2>&1").c_str(), "r");
+  if (!f) return r;
+  std::array<char, 4096> buf{};
+  while (fgets(buf.data(), buf.size(), f))
+    r.out += buf.data();
+  const int status = pclose(f);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+}  // namespace avaloha::testing
