@@ -162,6 +162,7 @@ Renderer::Renderer(const mjModel* model, int width, int height, GlBackend backen
   }
   if (!why.empty()) throw SimError("no offscreen OpenGL: " + why);
 
+  install_mujoco_handlers();
   mjv_defaultScene(&scene_);
   mjr_defaultContext(&context_);
   mjv_defaultOption(&option_);

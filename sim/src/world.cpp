@@ -17,8 +17,18 @@ thread_local char g_last_warning[256] = "";
 void capture_warning(const char* msg) {
   std::snprintf(g_last_warning, sizeof g_last_warning, "%s", msg);
 }
+// MuJoCo's default error handler waits for Enter before exiting, which hangs a terminal and
+// wedges a script; an error there is fatal to the process either way, so say what and exit.
+[[noreturn]] void report_error(const char* msg) {
+  std::fprintf(stderr, "avaloha: MuJoCo error: %s\n", msg);
+  std::fflush(stderr);
+  std::_Exit(3);
+}
 struct WarningHook {
-  WarningHook() { mju_user_warning = capture_warning; }
+  WarningHook() {
+    mju_user_warning = capture_warning;
+    mju_user_error = report_error;
+  }
 };
 
 std::string read_file(const std::string& path) {
@@ -79,6 +89,10 @@ const char* step_status_name(StepStatus s) noexcept {
   return "?";
 }
 
+void install_mujoco_handlers() {
+  static WarningHook hook;
+}
+
 std::string default_model_dir() {
   if (const char* env = std::getenv("AVALOHA_MODEL_DIR"); env != nullptr && *env) return env;
   return AVALOHA_SOURCE_MODEL_DIR;
@@ -137,7 +151,7 @@ class World::Contacts : public ContactQuery {
 
 World::World(std::string_view task, const WorldOptions& options)
     : task_(find_task(task)), av_arm_(options.av_arm), substeps_(options.substeps) {
-  static WarningHook hook;
+  install_mujoco_handlers();
   if (task_ == nullptr) {
     throw SimError("unknown task '" + std::string(task) + "'; tasks: " + std::string(task_names()));
   }

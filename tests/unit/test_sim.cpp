@@ -409,3 +409,14 @@ TEST(Render, RenderingDoesNotTouchThePhysics) {
 
 }  // namespace
 }  // namespace avaloha::sim
+
+namespace avaloha::sim {
+namespace {
+
+TEST(MujocoErrors, AreReportedAndExitInsteadOfWaitingForEnter) {
+  install_mujoco_handlers();
+  EXPECT_EXIT(mju_error("boom"), ::testing::ExitedWithCode(3), "MuJoCo error: boom");
+}
+
+}  // namespace
+}  // namespace avaloha::sim

@@ -135,5 +135,7 @@ class World {
 // The MJCF text of a task scene, composed from sim/models (throws SimError).
 std::string compose_model(const TaskInfo& task, bool av_arm, const std::string& model_dir);
 std::string default_model_dir();
+// Routes MuJoCo's warnings into World::last_error and its fatal errors to stderr + exit(3).
+void install_mujoco_handlers();
 
 }  // namespace avaloha::sim
