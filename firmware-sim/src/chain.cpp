@@ -117,11 +117,17 @@ void Chain::emit(Reply r, std::vector<Reply>& out) {
 }
 
 void Chain::status(const Servo& s, std::uint8_t code, std::span<const std::uint8_t> data,
-                   std::vector<Reply>& out, std::uint32_t extra_delay_us) {
+                   std::vector<Reply>& out) {
+  status_as({s.id(), s.return_delay_us(), s.status_error(0)}, code, data, out);
+}
+
+void Chain::status_as(const ReplyFrom& from, std::uint8_t code, std::span<const std::uint8_t> data,
+                      std::vector<Reply>& out) {
   Reply r;
-  r.delay_us = s.return_delay_us() + extra_delay_us;
+  r.delay_us = from.delay_us;
   r.bytes.resize(p::kMaxPacketSize);
-  const auto e = p::encode_status(r.bytes, s.id(), s.status_error(code), data);
+  const auto e =
+      p::encode_status(r.bytes, from.id, static_cast<std::uint8_t>(from.alert | code), data);
   r.bytes.resize(e.size);
   emit(std::move(r), out);
 }
@@ -329,8 +335,8 @@ void Chain::unicast(const p::PacketView& pk, std::uint32_t baud, std::vector<Rep
     case Instruction::kWrite:
     case Instruction::kRegWrite: {
       std::uint8_t code = err(p::StatusError::kDataLengthError);
-      // The reply names the ID the host addressed, even when the write changes it.
-      const Servo before = *s;
+      // The reply comes from the servo as addressed, even when the write changes its ID.
+      const ReplyFrom from{s->id(), s->return_delay_us(), s->status_error(0)};
       if (prm.size() > 2) {
         code = ins == Instruction::kWrite ? s->write(u16(prm, 0), prm.subspan(2), false)
                                           : s->reg_write(u16(prm, 0), prm.subspan(2));
@@ -343,7 +349,7 @@ void Chain::unicast(const p::PacketView& pk, std::uint32_t baud, std::vector<Rep
           }
         }
       }
-      if (answer_all) status(before, code, {}, out);
+      if (answer_all) status_as(from, code, {}, out);
       return;
     }
     case Instruction::kAction: {
@@ -356,10 +362,10 @@ void Chain::unicast(const p::PacketView& pk, std::uint32_t baud, std::vector<Rep
       s->reboot();
       return;
     case Instruction::kFactoryReset: {
-      const Servo before = *s;
+      const ReplyFrom from{s->id(), s->return_delay_us(), s->status_error(0)};
       const auto code =
           prm.size() == 1 ? s->factory_reset(prm[0]) : err(p::StatusError::kDataLengthError);
-      if (answer_all) status(before, code, {}, out);
+      if (answer_all) status_as(from, code, {}, out);
       return;
     }
     case Instruction::kClear: {

@@ -3,8 +3,6 @@
 #include <algorithm>
 #include <cstring>
 
-#include "protocol/control_table.hpp"
-
 namespace avaloha::hal {
 
 namespace p = avaloha::protocol;

@@ -66,8 +66,7 @@ ParseEvent PacketParser::next(std::span<const std::uint8_t>& in) noexcept {
       end_ -= start_;
       start_ = 0;
     }
-    const std::size_t n = std::min(in.size(), buf_.size() - end_);
-    const std::size_t take = n;
+    const std::size_t take = std::min(in.size(), buf_.size() - end_);
     std::memcpy(buf_.data() + end_, in.data(), take);
     end_ += take;
     in = in.subspan(take);

@@ -42,10 +42,10 @@ std::string model_name(std::uint16_t number) {
 json match_layouts(const std::vector<Found>& found, std::uint32_t baud) {
   json out = json::array();
   for (const auto& layout : p::all_layouts()) {
-    std::size_t hit = 0, wrong_model = 0;
+    std::size_t hit = 0;
     for (const auto& slot : layout.servos) {
       for (const auto& f : found) {
-        if (f.baud == baud && f.id == slot.id) (f.model == slot.model ? hit : wrong_model)++;
+        if (f.baud == baud && f.id == slot.id && f.model == slot.model) ++hit;
       }
     }
     std::size_t at_baud = 0;
@@ -55,7 +55,6 @@ json match_layouts(const std::vector<Found>& found, std::uint32_t baud) {
       out.push_back(
           {{"layout", std::string(layout.name)}, {"description", std::string(layout.description)}});
     }
-    (void)wrong_model;
   }
   return out;
 }

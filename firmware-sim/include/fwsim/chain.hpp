@@ -73,8 +73,16 @@ class Chain {
 
  private:
   bool hears(const Servo& s, std::uint32_t baud) const;
+  // Who a status packet comes from: the servo as it was when the instruction arrived.
+  struct ReplyFrom {
+    std::uint8_t id;
+    std::uint32_t delay_us;
+    std::uint8_t alert;  // the Alert bit, or 0
+  };
   void status(const Servo& s, std::uint8_t code, std::span<const std::uint8_t> data,
-              std::vector<Reply>& out, std::uint32_t extra_delay_us = 0);
+              std::vector<Reply>& out);
+  void status_as(const ReplyFrom& from, std::uint8_t code, std::span<const std::uint8_t> data,
+                 std::vector<Reply>& out);
   void emit(Reply r, std::vector<Reply>& out);
   void unicast(const protocol::PacketView& pk, std::uint32_t baud, std::vector<Reply>& out);
   void sync_or_bulk_read(const protocol::PacketView& pk, std::uint32_t baud, bool bulk, bool fast,
