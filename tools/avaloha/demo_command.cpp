@@ -236,16 +236,18 @@ int run_demo(const DemoOptions& d) {
   write_plot(fs::path(d.out) / "trajectory.svg", arms, d.rate);
   const auto report_path = fs::path(d.out) / "demo.json";
   std::ofstream(report_path) << report.dump(2) << "\n";
-  std::cout << "\nwrote " << report_path.string() << " (scan and timing) and "
-            << (fs::path(d.out) / "trajectory.csv").string()
-            << " (positions and currents per tick)\n"
-            << "and " << (fs::path(d.out) / "trajectory.svg").string()
-            << " (goal, position and current of every follower joint; open it in a browser)\n"
-            << "The round trip runs over pseudo-terminals, so it is the host and kernel cost, not\n"
-               "the wire: firmware-sim answers at once unless started with --wire-timing.\n"
-               "The MuJoCo simulation, its six cameras and the recorded episode come with the\n"
-               "simulation issues; this demo exercises the bus path they will run on.\n";
-  if (d.json) print_json(report);
+  std::cout
+      << "\nwrote " << report_path.string() << " (scan and timing) and "
+      << (fs::path(d.out) / "trajectory.csv").string() << " (positions and currents per tick)\n"
+      << "and " << (fs::path(d.out) / "trajectory.svg").string()
+      << " (goal, position and current of every follower joint; open it in a browser)\n"
+      << "The round trip runs over pseudo-terminals, so it is the host and kernel cost, not\n"
+         "the wire: firmware-sim answers at once unless started with --wire-timing.\n"
+         "The simulated AV-ALOHA is there to look at (avaloha sim render --task thread_needle);\n"
+         "the scripted episode with active vision, recorded and filmed, replaces this demo\n"
+         "with the demonstration issue.";
+  this demo exercises the bus path they will run on.\n ";
+      if (d.json) print_json(report);
   sim->stop();
   std::size_t failed = 0;
   for (const auto& a : arms)
