@@ -245,9 +245,8 @@ int run_demo(const DemoOptions& d) {
          "the wire: firmware-sim answers at once unless started with --wire-timing.\n"
          "The simulated AV-ALOHA is there to look at (avaloha sim render --task thread_needle);\n"
          "the scripted episode with active vision, recorded and filmed, replaces this demo\n"
-         "with the demonstration issue.";
-  this demo exercises the bus path they will run on.\n ";
-      if (d.json) print_json(report);
+         "with the demonstration issue.\n";
+  if (d.json) print_json(report);
   sim->stop();
   std::size_t failed = 0;
   for (const auto& a : arms)
