@@ -13,3 +13,8 @@ target_include_directories(avaloha_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/includ
 target_link_libraries(avaloha_sim PUBLIC mujoco::mujoco PRIVATE ${CMAKE_DL_LIBS} avaloha_warnings)
 target_compile_definitions(avaloha_sim PRIVATE
                            AVALOHA_SOURCE_MODEL_DIR="${CMAKE_CURRENT_SOURCE_DIR}/models")
+
+# Writes the arms' kinematic chains, read off this model, as C++ data for host/kin (built and run
+# by the build whenever a model file changes).
+add_executable(avaloha-kin-gen tools/kin_gen.cpp)
+target_link_libraries(avaloha-kin-gen PRIVATE avaloha::sim avaloha_warnings)
