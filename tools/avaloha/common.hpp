@@ -54,5 +54,6 @@ void print_json(const nlohmann::json& j);
 void register_dxl(CLI::App& app);
 void register_demo(CLI::App& app);
 void register_sim(CLI::App& app);
+void register_kin(CLI::App& app);
 
 }  // namespace avaloha::cli

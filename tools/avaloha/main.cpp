@@ -13,6 +13,9 @@ int main(int argc, char** argv) {
 #ifdef AVALOHA_WITH_SIM
   avaloha::cli::register_sim(app);
 #endif
+#ifdef AVALOHA_WITH_KIN
+  avaloha::cli::register_kin(app);
+#endif
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,0 +1,365 @@
+// `avaloha kin`: forward kinematics and IK of one arm for bring-up and scripts: `fk` prints the
+// world pose of the arm's frames for a joint vector, `ik` solves for a pose or a look-at point,
+// `chains` lists joints, limits and frames of the built-in chains.
+#include <cmath>
+#include <iomanip>
+#include <iostream>
+#include <memory>
+#include <sstream>
+
+#include "common.hpp"
+#include "host/kin/chain.hpp"
+#include "host/kin/ik.hpp"
+
+namespace avaloha::cli {
+namespace {
+
+using json = nlohmann::json;
+using namespace avaloha::kin;
+
+// A usage error: says what is wrong and what to do, exits 2.
+struct KinError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+std::vector<double> parse_list(const std::string& flag, const std::string& text) {
+  std::vector<double> v;
+  std::stringstream s(text);
+  for (std::string item; std::getline(s, item, ',');) {
+    std::size_t used = 0;
+    double x = 0;
+    try {
+      x = std::stod(item, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used == 0 || used != item.size() || !std::isfinite(x))
+      throw KinError(flag + ": '" + item + "' is not a finite number");
+    v.push_back(x);
+  }
+  return v;
+}
+
+Eigen::Vector3d parse_vec3(const std::string& flag, const std::string& text) {
+  const auto v = parse_list(flag, text);
+  if (v.size() != 3)
+    throw KinError(flag + " takes 3 values x,y,z; got " + std::to_string(v.size()));
+  return {v[0], v[1], v[2]};
+}
+
+std::string joint_names(const Chain& c) {
+  std::string s;
+  for (int j = 0; j < c.dof(); ++j)
+    s += (j ? "," : "") + std::string(c.joint_name(j));
+  return s;
+}
+
+JointVector parse_q(const Chain& c, const std::string& flag, const std::string& text,
+                    bool degrees) {
+  const auto v = parse_list(flag, text);
+  if (static_cast<int>(v.size()) != c.dof())
+    throw KinError(flag + ": arm " + std::string(c.name()) + " has " + std::to_string(c.dof()) +
+                   " joints (" + joint_names(c) + "); got " + std::to_string(v.size()) + " values");
+  JointVector q(c.dof());
+  for (int j = 0; j < c.dof(); ++j) {
+    q[j] = degrees ? v[j] * M_PI / 180.0 : v[j];
+    if (q[j] < c.lower()[j] - 1e-9 || q[j] > c.upper()[j] + 1e-9) {
+      std::ostringstream m;
+      m << flag << ": " << c.joint_name(j) << " = " << q[j] << " rad is outside its range ["
+        << c.lower()[j] << ", " << c.upper()[j] << "] rad";
+      throw KinError(m.str());
+    }
+  }
+  return q;
+}
+
+JointVector rest_pose(const Chain& c) {
+  return home_pose(*parse_arm(c.name()));
+}
+
+json pose_json(const Pose& p) {
+  const Eigen::Quaterniond q = quaternion(p);
+  json rot = json::array();
+  for (int r = 0; r < 3; ++r)
+    rot.push_back({p.rot(r, 0), p.rot(r, 1), p.rot(r, 2)});
+  return {{"pos", {p.pos.x(), p.pos.y(), p.pos.z()}},
+          {"quat", {q.w(), q.x(), q.y(), q.z()}},
+          {"rot", rot}};
+}
+
+std::string fixed(double v, int w = 9, int prec = 5) {
+  std::ostringstream s;
+  s << std::fixed << std::setprecision(prec) << std::setw(w) << v;
+  return s.str();
+}
+
+void print_pose_row(const std::string& name, const Pose& p, std::size_t width) {
+  const Eigen::Quaterniond q = quaternion(p);
+  std::cout << std::left << std::setw(static_cast<int>(width)) << name << std::right
+            << fixed(p.pos.x()) << fixed(p.pos.y()) << fixed(p.pos.z()) << fixed(q.w(), 10)
+            << fixed(q.x()) << fixed(q.y()) << fixed(q.z()) << "\n";
+}
+
+Chain chain_for(const std::string& arm) {
+  const auto id = parse_arm(arm);
+  if (!id) throw KinError("--arm " + arm + ": use left, right or middle");
+  return Chain::builtin(*id);
+}
+
+struct FkOptions {
+  std::string arm = "middle", q;
+  bool degrees = false, json = false;
+};
+
+int run_fk(const FkOptions& o) {
+  const Chain c = chain_for(o.arm);
+  const JointVector q = o.q.empty() ? rest_pose(c) : parse_q(c, "--q", o.q, o.degrees);
+  if (o.json) {
+    json frames = json::array();
+    for (int f = 0; f < c.frame_count(); ++f) {
+      json fr = pose_json(c.fk(q, f));
+      fr["name"] = std::string(c.frame_name(f));
+      fr["kind"] = c.frame_kind(f) == FrameKind::kCamera ? "camera" : "site";
+      fr["ik_frame"] = f == c.ee_frame();
+      frames.push_back(fr);
+    }
+    print_json({{"arm", std::string(c.name())},
+                {"joints", joint_names(c)},
+                {"q", std::vector<double>(q.data(), q.data() + q.size())},
+                {"base", pose_json(c.base())},
+                {"frames", frames},
+                {"chains_from", std::string(builtin_chain_origin())}});
+    return 0;
+  }
+  std::cout << "arm " << c.name() << ", q [rad] =";
+  for (int j = 0; j < c.dof(); ++j)
+    std::cout << " " << c.joint_name(j) << "=" << q[j];
+  std::cout << "\nworld frame (table centre, z up); cameras look along -z\n";
+  std::size_t width = 6;
+  for (int f = 0; f < c.frame_count(); ++f)
+    width = std::max(width, c.frame_name(f).size() + 3);
+  std::cout << std::left << std::setw(static_cast<int>(width)) << "frame" << std::right
+            << std::setw(9) << "x" << std::setw(9) << "y" << std::setw(9) << "z" << std::setw(10)
+            << "qw" << std::setw(9) << "qx" << std::setw(9) << "qy" << std::setw(9) << "qz"
+            << "\n";
+  print_pose_row("base", c.base(), width);
+  for (int f = 0; f < c.frame_count(); ++f)
+    print_pose_row(std::string(c.frame_name(f)) + (f == c.ee_frame() ? " *" : ""), c.fk(q, f),
+                   width);
+  std::cout << "(* = the frame the IK drives)\n";
+  return 0;
+}
+
+struct IkOptions {
+  std::string arm = "middle", pos, quat, rpy, look_at, start, frame, solver = "auto";
+  double distance = 0.35;
+  int ticks = 100, restarts = 20;
+  std::uint64_t rng_seed = 1;
+  bool degrees = false, json = false;
+};
+
+int run_ik(const IkOptions& o) {
+  const Chain c = chain_for(o.arm);
+  int frame = c.ee_frame();
+  if (!o.frame.empty()) {
+    frame = c.frame_index(o.frame);
+    if (frame < 0) {
+      std::string names;
+      for (int f = 0; f < c.frame_count(); ++f)
+        names += (f ? ", " : "") + std::string(c.frame_name(f));
+      throw KinError("--frame " + o.frame + ": arm " + std::string(c.name()) + " has " + names);
+    }
+  }
+  const JointVector start =
+      o.start.empty() ? rest_pose(c) : parse_q(c, "--start", o.start, o.degrees);
+  const Pose now = c.fk(start, frame);
+  Pose target = now;
+  if (!o.look_at.empty()) {
+    if (!o.pos.empty() || !o.quat.empty() || !o.rpy.empty())
+      throw KinError("--look-at replaces --pos/--quat/--rpy; give one or the other");
+    const auto goal = look_at(now, parse_vec3("--look-at", o.look_at), o.distance);
+    if (!goal) throw KinError("--distance must be a finite number > 0");
+    target = *goal;
+  } else {
+    if (o.pos.empty())
+      throw KinError(
+          "give a target: --pos x,y,z [--quat w,x,y,z | --rpy r,p,y] or --look-at x,y,z");
+    target.pos = parse_vec3("--pos", o.pos);
+    if (!o.quat.empty() && !o.rpy.empty()) throw KinError("--quat and --rpy both given; use one");
+    if (!o.quat.empty()) {
+      const auto v = parse_list("--quat", o.quat);
+      if (v.size() != 4) throw KinError("--quat takes 4 values w,x,y,z");
+      const Eigen::Quaterniond q(v[0], v[1], v[2], v[3]);
+      if (q.norm() < 1e-9) throw KinError("--quat has zero length");
+      target.rot = q.normalized().toRotationMatrix();
+    } else if (!o.rpy.empty()) {
+      Eigen::Vector3d r = parse_vec3("--rpy", o.rpy);
+      if (o.degrees) r *= M_PI / 180.0;
+      target.rot = (Eigen::AngleAxisd(r.z(), Eigen::Vector3d::UnitZ()) *
+                    Eigen::AngleAxisd(r.y(), Eigen::Vector3d::UnitY()) *
+                    Eigen::AngleAxisd(r.x(), Eigen::Vector3d::UnitX()))
+                       .toRotationMatrix();
+    }
+  }
+  std::string solver = o.solver;
+  if (solver == "auto") solver = c.dof() == 7 ? "dls" : "grad";
+  if (solver == "grad" && c.dof() != 6)
+    throw KinError("--solver grad is the manipulators' IK; the AV arm uses dls");
+  if (o.ticks < 1 || o.restarts < 0) throw KinError("--ticks must be >= 1 and --restarts >= 0");
+
+  std::mt19937_64 rng(o.rng_seed);
+  JointVector q(c.dof());
+  IkStatus st;
+  if (solver == "dls") {
+    DlsParams p;
+    if (c.dof() == 6) p.k_null.fill(0);
+    st = solve_restarts(DlsIk(c, p, frame), target, start, q, o.ticks, o.restarts, rng);
+  } else {
+    st = solve_restarts(GradIk(c, GradParams{}, frame), target, start, q, o.ticks, o.restarts, rng);
+  }
+  const Pose got = c.fk(q, frame);
+  std::vector<std::string> limited;
+  for (int j = 0; j < c.dof(); ++j)
+    if (st.limit_mask & (1u << j)) limited.emplace_back(c.joint_name(j));
+  if (o.json) {
+    print_json({{"arm", std::string(c.name())},
+                {"frame", std::string(c.frame_name(frame))},
+                {"solver", solver},
+                {"target", pose_json(target)},
+                {"start", std::vector<double>(start.data(), start.data() + start.size())},
+                {"q", std::vector<double>(q.data(), q.data() + q.size())},
+                {"reached", pose_json(got)},
+                {"status",
+                 {{"outcome", ik_outcome_name(st.outcome)},
+                  {"converged", st.converged()},
+                  {"iterations", st.iterations},
+                  {"pos_residual_m", st.pos_residual},
+                  {"rot_residual_rad", st.rot_residual},
+                  {"limit_hits", st.limit_hits},
+                  {"limited_joints", limited},
+                  {"velocity_clipped", st.velocity_clipped},
+                  {"target_clamped", st.target_clamped},
+                  {"singular", st.singular},
+                  {"min_singular_value", st.min_singular_value}}}});
+  } else {
+    std::cout << "arm " << c.name() << ", frame " << c.frame_name(frame) << ", solver " << solver
+              << "\n";
+    std::cout << "target  pos " << target.pos.transpose() << "\n";
+    std::cout << "q [rad]";
+    for (int j = 0; j < c.dof(); ++j)
+      std::cout << " " << c.joint_name(j) << "=" << fixed(q[j], 0, 6);
+    std::cout << "\nstatus  " << ik_outcome_name(st.outcome) << " after " << st.iterations
+              << " iterations; residual " << fixed(st.pos_residual * 1000, 0, 3) << " mm, "
+              << fixed(st.rot_residual, 0, 5) << " rad";
+    if (!limited.empty()) {
+      std::cout << "; held by limits:";
+      for (const auto& n : limited)
+        std::cout << " " << n;
+    }
+    if (st.singular) std::cout << "; near a singularity";
+    std::cout << "\n";
+    if (!st.converged())
+      std::cout << "not reached: the target may be out of reach or blocked by joint limits; the "
+                   "joints above "
+                   "are the closest found\n";
+  }
+  return st.converged() ? 0 : 1;
+}
+
+int run_chains(bool as_json) {
+  json arms = json::array();
+  for (ArmId a : {ArmId::kLeft, ArmId::kRight, ArmId::kMiddle}) {
+    const Chain c = Chain::builtin(a);
+    json joints = json::array(), frames = json::array();
+    for (int j = 0; j < c.dof(); ++j)
+      joints.push_back({{"name", std::string(c.joint_name(j))},
+                        {"lower", c.lower()[j]},
+                        {"upper", c.upper()[j]}});
+    for (int f = 0; f < c.frame_count(); ++f)
+      frames.push_back(std::string(c.frame_name(f)));
+    arms.push_back({{"arm", std::string(c.name())},
+                    {"joints", joints},
+                    {"frames", frames},
+                    {"ik_frame", std::string(c.frame_name(c.ee_frame()))}});
+    if (!as_json) {
+      std::cout << c.name() << ": " << c.dof() << " joints, IK frame " << c.frame_name(c.ee_frame())
+                << "\n";
+      for (int j = 0; j < c.dof(); ++j)
+        std::cout << "  " << std::left << std::setw(22) << c.joint_name(j) << std::right
+                  << fixed(c.lower()[j]) << " .. " << fixed(c.upper()[j]) << " rad\n";
+      std::cout << "  frames:";
+      for (int f = 0; f < c.frame_count(); ++f)
+        std::cout << " " << c.frame_name(f);
+      std::cout << "\n";
+    }
+  }
+  if (as_json)
+    print_json({{"chains_from", std::string(builtin_chain_origin())}, {"arms", arms}});
+  else
+    std::cout << "chains generated from " << builtin_chain_origin() << "\n";
+  return 0;
+}
+
+template <class F>
+void guarded(CLI::App* cmd, const char* name, F f) {
+  cmd->callback([name, f] {
+    int rc = 0;
+    try {
+      rc = f();
+    } catch (const KinError& e) {
+      std::cerr << "avaloha kin " << name << ": " << e.what() << "\n";
+      rc = 2;
+    }
+    throw CLI::RuntimeError(rc);
+  });
+}
+
+}  // namespace
+
+void register_kin(CLI::App& app) {
+  auto* kin = app.add_subcommand("kin", "forward kinematics and IK of one arm (bring-up, scripts)");
+  kin->require_subcommand(1);
+  const std::vector<std::string> arms = {"left", "right", "middle"};
+
+  auto fo = std::make_shared<FkOptions>();
+  auto* fk = kin->add_subcommand("fk", "world pose of the arm's frames for a joint vector");
+  fk->add_option("--arm", fo->arm, "arm")->check(CLI::IsMember(arms))->capture_default_str();
+  fk->add_option("--q", fo->q,
+                 "joint values, comma separated, in the arm's joint order (default: rest pose)");
+  fk->add_flag("--deg", fo->degrees, "joint values in degrees");
+  fk->add_flag("--json", fo->json, "JSON output");
+  guarded(fk, "fk", [fo] { return run_fk(*fo); });
+
+  auto io = std::make_shared<IkOptions>();
+  auto* ik = kin->add_subcommand(
+      "ik",
+      "joints for a target pose or a look-at point (exit 0 reached, 1 not reached, 2 bad input)");
+  ik->add_option("--arm", io->arm, "arm")->check(CLI::IsMember(arms))->capture_default_str();
+  ik->add_option("--pos", io->pos, "target position x,y,z [m], world frame");
+  ik->add_option("--quat", io->quat, "target orientation w,x,y,z (default: the start pose's)");
+  ik->add_option("--rpy", io->rpy, "target orientation roll,pitch,yaw (R = Rz Ry Rx)");
+  ik->add_option("--look-at", io->look_at, "point x,y,z for the frame to watch (gaze mode)");
+  ik->add_option("--distance", io->distance, "viewing distance for --look-at [m]")
+      ->capture_default_str();
+  ik->add_option("--start", io->start, "start joints (default: rest pose)");
+  ik->add_option("--frame", io->frame, "frame to place (default: the arm's IK frame)");
+  ik->add_option("--solver", io->solver,
+                 "auto = the arm's teleop IK (middle: dls, left/right: grad)")
+      ->check(CLI::IsMember({"auto", "dls", "grad"}))
+      ->capture_default_str();
+  ik->add_option("--ticks", io->ticks, "control ticks per attempt")->capture_default_str();
+  ik->add_option("--restarts", io->restarts, "seeded restarts when an attempt fails")
+      ->capture_default_str();
+  ik->add_option("--rng-seed", io->rng_seed, "seed of the restart generator")
+      ->capture_default_str();
+  ik->add_flag("--deg", io->degrees, "--start and --rpy in degrees");
+  ik->add_flag("--json", io->json, "JSON output");
+  guarded(ik, "ik", [io] { return run_ik(*io); });
+
+  auto js = std::make_shared<bool>(false);
+  auto* ch = kin->add_subcommand("chains", "joints, limits and frames of the built-in chains");
+  ch->add_flag("--json", *js, "JSON output");
+  guarded(ch, "chains", [js] { return run_chains(*js); });
+}
+
+}  // namespace avaloha::cli
