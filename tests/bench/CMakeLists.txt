@@ -14,3 +14,12 @@ if(TARGET avaloha_sim)
   add_executable(bench_sim bench_sim.cpp)
   target_link_libraries(bench_sim PRIVATE avaloha::sim benchmark::benchmark avaloha_warnings)
 endif()
+
+if(TARGET avaloha_kin)
+  # orocos KDL is the well-known solver our IK is measured against (liborocos-kdl-dev).
+  find_package(orocos_kdl REQUIRED)
+  add_executable(bench_ik bench_ik.cpp)
+  target_include_directories(bench_ik SYSTEM PRIVATE ${orocos_kdl_INCLUDE_DIRS})
+  target_link_libraries(bench_ik PRIVATE avaloha::kin ${orocos_kdl_LIBRARIES} benchmark::benchmark
+                        avaloha_warnings)
+endif()
