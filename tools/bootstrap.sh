@@ -25,6 +25,7 @@ packages=(
   libmujoco-dev libqhull-dev
   libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri libosmesa6-dev
   libopencv-dev
+  libeigen3-dev liborocos-kdl-dev
 )
 
 install_packages() {
@@ -69,8 +70,11 @@ ninja -C build -j "$jobs"
 echo "== tests"
 ctest --test-dir build -j "$jobs" --output-on-failure --timeout 300 | tee build/ctest.log
 
-echo "== AddressSanitizer + UndefinedBehaviorSanitizer: protocol, hal, firmware-sim and the bus tests"
-configure build-asan -DAVALOHA_SANITIZE=ON -DAVALOHA_BENCH=OFF -DAVALOHA_SIM=OFF -DCMAKE_BUILD_TYPE=Debug
+echo "== AddressSanitizer + UndefinedBehaviorSanitizer: protocol, hal, firmware-sim, kinematics, bus tests"
+# Optimised (-O2 -g): Eigen at -O0 under ASan runs the IK tests 100x slower. No MuJoCo here, so
+# the kinematic chains come from the build above.
+configure build-asan -DAVALOHA_SANITIZE=ON -DAVALOHA_BENCH=OFF -DAVALOHA_SIM=OFF \
+  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DAVALOHA_KIN_CHAINS="$PWD/build/host/generated/kin_chains.cpp"
 ninja -C build-asan -j "$jobs"
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
   ctest --test-dir build-asan -j "$jobs" --output-on-failure --timeout 300 | tee build-asan/ctest.log
