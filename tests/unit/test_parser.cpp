@@ -93,7 +93,7 @@ TEST(Parser, BadCrcIsReportedAndTheNextPacketSurvives) {
 TEST(Parser, TruncatedPacketFollowedByAFullOneResynchronises) {
   // A reply cut short (e.g. after a timeout) swallows part of the next one; the CRC catches it.
   Bytes first = status(1, 0, {1, 2, 3, 4});
-  first.resize(first.size() - 3);
+  first.erase(first.end() - 3, first.end());
   const Bytes stream = concat({first, status(2, 0, {7}), status(3, 0, {8})});
   PacketParser p;
   const auto c = feed_all(p, stream, 1);
