@@ -29,8 +29,14 @@ struct Case {
   Pose target;
 };
 
-// Teleoperation-like targets: a random start and a target up to 0.3 rad per joint away.
-std::vector<Case> make_cases(const Chain& c) {
+// near (teleoperation-like): a start around the working pose and a target up to 0.3 rad per joint
+// away. anywhere: the home pose and a target drawn over the whole joint range.
+enum CaseSet { kNear = 0, kAnywhere = 1 };
+const char* case_name(int set) {
+  return set == kNear ? "near" : "anywhere";
+}
+
+std::vector<Case> make_cases(const Chain& c, int set) {
   std::mt19937_64 rng(20261212);
   std::vector<Case> cases;
   const JointVector home = home_pose(*parse_arm(c.name()));
@@ -42,9 +48,11 @@ std::vector<Case> make_cases(const Chain& c) {
                                                std::min(c.upper()[j], home[j] + 0.6));
       s[j] = u(rng);
     }
+    if (set == kAnywhere) s = home;
+    const double span = set == kNear ? 0.3 : 10.0;
     for (int j = 0; j < c.dof(); ++j) {
-      std::uniform_real_distribution<double> u(std::max(c.lower()[j], s[j] - 0.3),
-                                               std::min(c.upper()[j], s[j] + 0.3));
+      std::uniform_real_distribution<double> u(std::max(c.lower()[j], s[j] - span),
+                                               std::min(c.upper()[j], s[j] + span));
       t[j] = u(rng);
     }
     cases.push_back({s, c.fk(t, c.ee_frame())});
@@ -118,12 +126,12 @@ struct Tally {
 };
 
 // KDL's mean time per solve on an arm's cases, measured once and shared as the reference.
-double kdl_ns(ArmId arm) {
-  static std::map<ArmId, double> cache;
-  if (auto it = cache.find(arm); it != cache.end()) return it->second;
+double kdl_ns(ArmId arm, int set) {
+  static std::map<std::pair<ArmId, int>, double> cache;
+  if (auto it = cache.find({arm, set}); it != cache.end()) return it->second;
   const Chain c = Chain::builtin(arm);
   Kdl k(c);
-  const auto cases = make_cases(c);
+  const auto cases = make_cases(c, set);
   KDL::JntArray q0(c.dof()), q(c.dof());
   double best = 1e300;
   for (int pass = 0; pass < 3; ++pass) {
@@ -136,14 +144,15 @@ double kdl_ns(ArmId arm) {
     const auto t1 = std::chrono::steady_clock::now();
     best = std::min(best, std::chrono::duration<double, std::nano>(t1 - t0).count() / kTargets);
   }
-  return cache[arm] = best;
+  return cache[{arm, set}] = best;
 }
 
 void BM_KdlWdlsNrJl(benchmark::State& state) {
   const auto arm = static_cast<ArmId>(state.range(0));
+  const int set = static_cast<int>(state.range(1));
   const Chain c = Chain::builtin(arm);
   Kdl k(c);
-  const auto cases = make_cases(c);
+  const auto cases = make_cases(c, set);
   KDL::JntArray q0(c.dof()), q(c.dof());
   // The KDL chain must be our chain: same pose at the same joints.
   {
@@ -172,14 +181,14 @@ void BM_KdlWdlsNrJl(benchmark::State& state) {
   }
   tally.report(state);
   state.counters["ref_control_period_ns"] = kTickNs;
-  state.SetLabel(arm_name(arm));
+  state.SetLabel(std::string(arm_name(arm)) + " " + case_name(set));
 }
 
 template <class MakeSolver>
-void run_ours(benchmark::State& state, ArmId arm, int ticks, MakeSolver make) {
+void run_ours(benchmark::State& state, ArmId arm, int set, int ticks, MakeSolver make) {
   const Chain c = Chain::builtin(arm);
   const auto solver = make(c);
-  const auto cases = make_cases(c);
+  const auto cases = make_cases(c, set);
   JointVector out(c.dof());
   Tally tally;
   std::size_t i = 0;
@@ -190,9 +199,9 @@ void run_ours(benchmark::State& state, ArmId arm, int ticks, MakeSolver make) {
     if (tally.n < kTargets) tally.add(cs.target, c.fk(out, c.ee_frame()));
   }
   tally.report(state);
-  state.counters["ref_kdl_wdls_nr_jl_ns"] = kdl_ns(arm);
+  state.counters["ref_kdl_wdls_nr_jl_ns"] = kdl_ns(arm, set);
   state.counters["ref_control_period_ns"] = kTickNs;
-  state.SetLabel(arm_name(arm));
+  state.SetLabel(std::string(arm_name(arm)) + " " + case_name(set));
 }
 
 DlsParams dls_for(const Chain& c) {
@@ -203,20 +212,20 @@ DlsParams dls_for(const Chain& c) {
 
 // To convergence: up to 30 ticks of 10 iterations.
 void BM_OursDls(benchmark::State& state) {
-  run_ours(state, static_cast<ArmId>(state.range(0)), 30,
+  run_ours(state, static_cast<ArmId>(state.range(0)), static_cast<int>(state.range(1)), 30,
            [](const Chain& c) { return DlsIk(c, dls_for(c)); });
 }
 void BM_OursGradIk(benchmark::State& state) {
-  run_ours(state, static_cast<ArmId>(state.range(0)), 100,
+  run_ours(state, static_cast<ArmId>(state.range(0)), static_cast<int>(state.range(1)), 100,
            [](const Chain& c) { return GradIk(c); });
 }
 
 // One control tick: what the loop pays per arm per period.
 void BM_OursDlsOneTick(benchmark::State& state) {
-  run_ours(state, ArmId::kMiddle, 1, [](const Chain& c) { return DlsIk(c); });
+  run_ours(state, ArmId::kMiddle, kNear, 1, [](const Chain& c) { return DlsIk(c); });
 }
 void BM_OursGradIkOneTick(benchmark::State& state) {
-  run_ours(state, ArmId::kLeft, 1, [](const Chain& c) { return GradIk(c); });
+  run_ours(state, ArmId::kLeft, kNear, 1, [](const Chain& c) { return GradIk(c); });
 }
 
 void BM_Fk(benchmark::State& state) {
@@ -233,9 +242,13 @@ void BM_Fk(benchmark::State& state) {
 
 constexpr int kLeft = static_cast<int>(ArmId::kLeft), kMiddle = static_cast<int>(ArmId::kMiddle);
 BENCHMARK(BM_Fk);
-BENCHMARK(BM_OursDls)->Arg(kMiddle)->Arg(kLeft)->Unit(benchmark::kMicrosecond);
-BENCHMARK(BM_OursGradIk)->Arg(kLeft)->Unit(benchmark::kMicrosecond);
-BENCHMARK(BM_KdlWdlsNrJl)->Arg(kMiddle)->Arg(kLeft)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_OursDls)
+    ->ArgsProduct({{kMiddle, kLeft}, {kNear, kAnywhere}})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_OursGradIk)->ArgsProduct({{kLeft}, {kNear, kAnywhere}})->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_KdlWdlsNrJl)
+    ->ArgsProduct({{kMiddle, kLeft}, {kNear, kAnywhere}})
+    ->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_OursDlsOneTick)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_OursGradIkOneTick)->Unit(benchmark::kMicrosecond);
 
