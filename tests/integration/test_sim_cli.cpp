@@ -87,4 +87,29 @@ TEST(SimCli, BadInputGivesClearErrors) {
   EXPECT_EQ(j["episode_length"], 300);
 }
 
+#ifdef AVALOHA_WITH_KIN
+// Closed loop through the physics: look-at + DLS each tick, position servos, gravity.
+TEST(SimCli, GazeTurnsTheZedOntoEachPoint) {
+  const auto out = scratch("gaze");
+  const auto r = avaloha(
+      "sim gaze --points '-0.15,0.05,0.05;0.15,0.05,0.05' --steps-per-point 40 "
+      "--width 64 --height 48 --json --out " +
+      out.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = nlohmann::json::parse(r.out.substr(r.out.find('{')));
+  ASSERT_EQ(j["points"].size(), 2u);
+  for (const auto& p : j["points"]) {
+    EXPECT_LT(p["commanded_gaze_error_rad"].get<double>(), 0.01) << p;
+    // What is left is servo sag under gravity with the authors' gains (docs/KINEMATICS.md).
+    EXPECT_LT(p["final_gaze_error_rad"].get<double>(), 0.1) << p;
+    EXPECT_NEAR(p["final_distance_m"].get<double>(), 0.35, 0.03) << p;
+  }
+  EXPECT_GT(fs::file_size(j["sheet"].get<std::string>()), 1000u);
+  EXPECT_GT(fs::file_size(j["video"].get<std::string>()), 1000u);
+  const auto bad = avaloha("sim gaze --points '1,2' --out " + out.string());
+  EXPECT_EQ(bad.code, 2) << bad.out;
+  EXPECT_NE(bad.out.find("--points"), std::string::npos) << bad.out;
+}
+#endif
+
 }  // namespace

@@ -239,6 +239,9 @@ void register_sim(CLI::App& app) {
       throw CLI::RuntimeError(2);
     }
   });
+#ifdef AVALOHA_WITH_KIN
+  register_gaze(simc);
+#endif
   auto* info = simc->add_subcommand("info", "describe a task scene");
   auto task = std::make_shared<std::string>("peg_insertion");
   auto two = std::make_shared<bool>(false);
