@@ -1,42 +1,12 @@
 // The IK solvers' promises: reach, limits, speed, bad input, no allocation, look-at.
 #include <gtest/gtest.h>
 
-#include <atomic>
 #include <cmath>
-#include <cstdlib>
-#include <new>
 #include <random>
 
 #include "host/kin/chain.hpp"
 #include "host/kin/ik.hpp"
-
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-
-namespace {
-std::atomic<std::size_t> g_allocations{0};
-std::atomic<bool> g_counting{false};
-}  // namespace
-
-void* operator new(std::size_t n) {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1);
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t n) {
-  return operator new(n);
-}
-void operator delete(void* p) noexcept {
-  std::free(p);
-}
-void operator delete[](void* p) noexcept {
-  std::free(p);
-}
-void operator delete(void* p, std::size_t) noexcept {
-  std::free(p);
-}
-void operator delete[](void* p, std::size_t) noexcept {
-  std::free(p);
-}
+#include "support/count_allocations.hpp"
 
 namespace avaloha::kin {
 namespace {
@@ -376,16 +346,18 @@ TEST(Ik, SolvesAllocateNothing) {
   JointVector out7(7), out6(6);
   Pose pose;
   Jacobian jac;
-  g_allocations = 0;
-  g_counting = true;
-  for (int i = 0; i < 100; ++i) {
-    dls.solve(t7, q7, out7);
-    grad.solve(t6, q6, out6);
-    middle.fk_jacobian(q7, 3, pose, jac);
-    (void)look_at(pose, t7.pos, 0.3);
+  std::size_t allocations = 0;
+  {
+    testing::CountAllocations count;
+    for (int i = 0; i < 100; ++i) {
+      dls.solve(t7, q7, out7);
+      grad.solve(t6, q6, out6);
+      middle.fk_jacobian(q7, 3, pose, jac);
+      (void)look_at(pose, t7.pos, 0.3);
+    }
+    allocations = count.allocations();
   }
-  g_counting = false;
-  EXPECT_EQ(g_allocations.load(), 0u);
+  EXPECT_EQ(allocations, 0u);
 }
 
 }  // namespace

@@ -55,6 +55,24 @@ long parse_number(const std::string& s, const std::string& what) {
 }
 }  // namespace
 
+std::vector<double> parse_numbers(const std::string& flag, const std::string& text) {
+  std::vector<double> v;
+  std::stringstream s(text);
+  for (std::string item; std::getline(s, item, ',');) {
+    std::size_t used = 0;
+    double x = 0;
+    try {
+      x = std::stod(item, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used == 0 || used != item.size() || !std::isfinite(x))
+      throw UsageError(flag + ": '" + item + "' is not a finite number");
+    v.push_back(x);
+  }
+  return v;
+}
+
 std::vector<std::uint8_t> parse_ids(const std::string& spec) {
   std::vector<std::uint8_t> ids;
   std::stringstream in(spec);

@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -27,6 +28,13 @@ void add_bus_options(CLI::App& cmd, BusOptions& o, bool port_required = true);
 
 // Opens the bus or prints what is wrong and what to do; nullopt on failure.
 std::optional<hal::DxlBus> open_bus(const BusOptions& o);
+
+// A bad flag value: says which flag and what to do; the subcommand prints it and exits 2.
+struct UsageError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+// "0.1,-2,3e-3" -> numbers; throws UsageError naming `flag` for anything not a finite number.
+std::vector<double> parse_numbers(const std::string& flag, const std::string& text);
 
 // "1-9", "1,2,4", "0-20,100" -> ids; throws CLI::ValidationError on bad input.
 std::vector<std::uint8_t> parse_ids(const std::string& spec);

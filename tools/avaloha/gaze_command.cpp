@@ -39,33 +39,18 @@ std::vector<Eigen::Vector3d> parse_points(const std::string& text) {
   std::vector<Eigen::Vector3d> pts;
   std::stringstream s(text);
   for (std::string item; std::getline(s, item, ';');) {
-    std::stringstream t(item);
-    std::vector<double> v;
-    for (std::string x; std::getline(t, x, ',');) {
-      std::size_t used = 0;
-      double d = 0;
-      try {
-        d = std::stod(x, &used);
-      } catch (const std::exception&) {
-        used = 0;
-      }
-      if (used == 0 || used != x.size() || !std::isfinite(d))
-        throw sim::SimError("--points: '" + x + "' is not a finite number");
-      v.push_back(d);
-    }
-    if (v.size() != 3) throw sim::SimError("--points: '" + item + "' is not x,y,z");
+    const std::vector<double> v = parse_numbers("--points", item);
+    if (v.size() != 3) throw UsageError("--points: '" + item + "' is not x,y,z");
     pts.emplace_back(v[0], v[1], v[2]);
   }
-  if (pts.empty())
-    throw sim::SimError("--points: give at least one x,y,z (points separated by ';')");
+  if (pts.empty()) throw UsageError("--points: give at least one x,y,z (points separated by ';')");
   return pts;
 }
 
 int run_gaze(const GazeOptions& o) {
   const auto points = parse_points(o.points);
-  if (!(o.distance > 0) || !std::isfinite(o.distance))
-    throw sim::SimError("--distance must be > 0");
-  if (o.steps_per_point < 1) throw sim::SimError("--steps-per-point must be >= 1");
+  if (!(o.distance > 0) || !std::isfinite(o.distance)) throw UsageError("--distance must be > 0");
+  if (o.steps_per_point < 1) throw UsageError("--steps-per-point must be >= 1");
   sim::World world(o.task);
   world.reset(o.seed);
   sim::Renderer renderer(world.model(), o.width, o.height, sim::parse_gl_backend(o.gl));
@@ -220,6 +205,9 @@ void register_gaze(CLI::App* simc) {
     try {
       throw CLI::RuntimeError(run_gaze(*o));
     } catch (const sim::SimError& e) {
+      std::cerr << "avaloha sim gaze: " << e.what() << "\n";
+      throw CLI::RuntimeError(2);
+    } catch (const UsageError& e) {
       std::cerr << "avaloha sim gaze: " << e.what() << "\n";
       throw CLI::RuntimeError(2);
     }

@@ -17,33 +17,10 @@ namespace {
 using json = nlohmann::json;
 using namespace avaloha::kin;
 
-// A usage error: says what is wrong and what to do, exits 2.
-struct KinError : std::runtime_error {
-  using std::runtime_error::runtime_error;
-};
-
-std::vector<double> parse_list(const std::string& flag, const std::string& text) {
-  std::vector<double> v;
-  std::stringstream s(text);
-  for (std::string item; std::getline(s, item, ',');) {
-    std::size_t used = 0;
-    double x = 0;
-    try {
-      x = std::stod(item, &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    if (used == 0 || used != item.size() || !std::isfinite(x))
-      throw KinError(flag + ": '" + item + "' is not a finite number");
-    v.push_back(x);
-  }
-  return v;
-}
-
 Eigen::Vector3d parse_vec3(const std::string& flag, const std::string& text) {
-  const auto v = parse_list(flag, text);
+  const auto v = parse_numbers(flag, text);
   if (v.size() != 3)
-    throw KinError(flag + " takes 3 values x,y,z; got " + std::to_string(v.size()));
+    throw UsageError(flag + " takes 3 values x,y,z; got " + std::to_string(v.size()));
   return {v[0], v[1], v[2]};
 }
 
@@ -56,10 +33,11 @@ std::string joint_names(const Chain& c) {
 
 JointVector parse_q(const Chain& c, const std::string& flag, const std::string& text,
                     bool degrees) {
-  const auto v = parse_list(flag, text);
+  const auto v = parse_numbers(flag, text);
   if (static_cast<int>(v.size()) != c.dof())
-    throw KinError(flag + ": arm " + std::string(c.name()) + " has " + std::to_string(c.dof()) +
-                   " joints (" + joint_names(c) + "); got " + std::to_string(v.size()) + " values");
+    throw UsageError(flag + ": arm " + std::string(c.name()) + " has " + std::to_string(c.dof()) +
+                     " joints (" + joint_names(c) + "); got " + std::to_string(v.size()) +
+                     " values");
   JointVector q(c.dof());
   for (int j = 0; j < c.dof(); ++j) {
     q[j] = degrees ? v[j] * M_PI / 180.0 : v[j];
@@ -67,7 +45,7 @@ JointVector parse_q(const Chain& c, const std::string& flag, const std::string& 
       std::ostringstream m;
       m << flag << ": " << c.joint_name(j) << " = " << q[j] << " rad is outside its range ["
         << c.lower()[j] << ", " << c.upper()[j] << "] rad";
-      throw KinError(m.str());
+      throw UsageError(m.str());
     }
   }
   return q;
@@ -102,7 +80,7 @@ void print_pose_row(const std::string& name, const Pose& p, std::size_t width) {
 
 Chain chain_for(const std::string& arm) {
   const auto id = parse_arm(arm);
-  if (!id) throw KinError("--arm " + arm + ": use left, right or middle");
+  if (!id) throw UsageError("--arm " + arm + ": use left, right or middle");
   return Chain::builtin(*id);
 }
 
@@ -167,7 +145,7 @@ int run_ik(const IkOptions& o) {
       std::string names;
       for (int f = 0; f < c.frame_count(); ++f)
         names += (f ? ", " : "") + std::string(c.frame_name(f));
-      throw KinError("--frame " + o.frame + ": arm " + std::string(c.name()) + " has " + names);
+      throw UsageError("--frame " + o.frame + ": arm " + std::string(c.name()) + " has " + names);
     }
   }
   const JointVector start =
@@ -176,21 +154,21 @@ int run_ik(const IkOptions& o) {
   Pose target = now;
   if (!o.look_at.empty()) {
     if (!o.pos.empty() || !o.quat.empty() || !o.rpy.empty())
-      throw KinError("--look-at replaces --pos/--quat/--rpy; give one or the other");
+      throw UsageError("--look-at replaces --pos/--quat/--rpy; give one or the other");
     const auto goal = look_at(now, parse_vec3("--look-at", o.look_at), o.distance);
-    if (!goal) throw KinError("--distance must be a finite number > 0");
+    if (!goal) throw UsageError("--distance must be a finite number > 0");
     target = *goal;
   } else {
     if (o.pos.empty())
-      throw KinError(
+      throw UsageError(
           "give a target: --pos x,y,z [--quat w,x,y,z | --rpy r,p,y] or --look-at x,y,z");
     target.pos = parse_vec3("--pos", o.pos);
-    if (!o.quat.empty() && !o.rpy.empty()) throw KinError("--quat and --rpy both given; use one");
+    if (!o.quat.empty() && !o.rpy.empty()) throw UsageError("--quat and --rpy both given; use one");
     if (!o.quat.empty()) {
-      const auto v = parse_list("--quat", o.quat);
-      if (v.size() != 4) throw KinError("--quat takes 4 values w,x,y,z");
+      const auto v = parse_numbers("--quat", o.quat);
+      if (v.size() != 4) throw UsageError("--quat takes 4 values w,x,y,z");
       const Eigen::Quaterniond q(v[0], v[1], v[2], v[3]);
-      if (q.norm() < 1e-9) throw KinError("--quat has zero length");
+      if (q.norm() < 1e-9) throw UsageError("--quat has zero length");
       target.rot = q.normalized().toRotationMatrix();
     } else if (!o.rpy.empty()) {
       Eigen::Vector3d r = parse_vec3("--rpy", o.rpy);
@@ -204,8 +182,8 @@ int run_ik(const IkOptions& o) {
   std::string solver = o.solver;
   if (solver == "auto") solver = c.dof() == 7 ? "dls" : "grad";
   if (solver == "grad" && c.dof() != 6)
-    throw KinError("--solver grad is the manipulators' IK; the AV arm uses dls");
-  if (o.ticks < 1 || o.restarts < 0) throw KinError("--ticks must be >= 1 and --restarts >= 0");
+    throw UsageError("--solver grad is the manipulators' IK; the AV arm uses dls");
+  if (o.ticks < 1 || o.restarts < 0) throw UsageError("--ticks must be >= 1 and --restarts >= 0");
 
   std::mt19937_64 rng(o.rng_seed);
   JointVector q(c.dof());
@@ -306,7 +284,7 @@ void guarded(CLI::App* cmd, const char* name, F f) {
     int rc = 0;
     try {
       rc = f();
-    } catch (const KinError& e) {
+    } catch (const UsageError& e) {
       std::cerr << "avaloha kin " << name << ": " << e.what() << "\n";
       rc = 2;
     }
