@@ -24,6 +24,8 @@ if(AVALOHA_SIM)
   avaloha_test(test_sim unit/test_sim.cpp)
   target_link_libraries(test_sim PRIVATE avaloha::sim)
   # host/kin against MuJoCo's kinematics of the same model.
+  avaloha_test(test_host_loop integration/test_host_loop.cpp)
+  target_link_libraries(test_host_loop PRIVATE avaloha::host avaloha::sim)
   avaloha_test(test_kin_vs_mujoco unit/test_kin_vs_mujoco.cpp)
   target_link_libraries(test_kin_vs_mujoco PRIVATE avaloha::kin avaloha::sim)
 endif()

@@ -112,4 +112,47 @@ TEST(SimCli, GazeTurnsTheZedOntoEachPoint) {
 }
 #endif
 
+TEST(RunCli, RunsTheLoopFromAConfigAndReportsItsTiming) {
+  const auto out = scratch("run");
+  fs::create_directories(out);
+  const auto cfg = out / "run.json";
+  std::ofstream(cfg) << "{\"task\": \"hook_package\", \"seed\": 2, \"ticks\": 30, \"out\": \""
+                     << out.string() << "\"}";
+  const auto r = avaloha("run --json --config " + cfg.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = nlohmann::json::parse(r.out.substr(r.out.find('{')));
+  EXPECT_EQ(j["ticks"], 30);
+  EXPECT_EQ(j["stop"], "ticks done");
+  EXPECT_GT(j["real_time_factor"].get<double>(), 1.0);
+  EXPECT_EQ(j["stages"]["tick_work"]["count"], 30);
+  std::ifstream csv(j["trajectory"].get<std::string>());
+  std::string line;
+  int lines = 0;
+  while (std::getline(csv, line))
+    ++lines;
+  EXPECT_EQ(lines, 31);  // header + one row per tick
+  EXPECT_TRUE(fs::exists(out / "timing.json"));
+}
+
+TEST(RunCli, BadConfigsNameWhatIsWrong) {
+  const auto out = scratch("run_bad");
+  fs::create_directories(out);
+  struct Case {
+    std::string text, says;
+  };
+  for (const Case& c :
+       {Case{"{\"backend\": \"hardware\"}", "backend 'hardware'"},
+        Case{"{\"ticks\": \"many\"}", "'ticks' has the wrong type"},
+        Case{"{\"ticks\": 5, \"controller\": {\"type\": \"dance\"}}", "controller.type 'dance'"},
+        Case{"{not json", "not valid JSON"},
+        Case{"{\"ticks\": 5, \"task\": \"juggling\"}", "juggling"}}) {
+    const auto cfg = out / "bad.json";
+    std::ofstream(cfg) << c.text;
+    const auto r = avaloha("run --config " + cfg.string());
+    EXPECT_EQ(r.code, 2) << c.text << "\n" << r.out;
+    EXPECT_NE(r.out.find(c.says), std::string::npos) << c.text << "\n" << r.out;
+  }
+  EXPECT_EQ(avaloha("run --config /nonexistent.json").code, 2);
+}
+
 }  // namespace

@@ -12,6 +12,7 @@ int main(int argc, char** argv) {
   avaloha::cli::register_demo(app);
 #ifdef AVALOHA_WITH_SIM
   avaloha::cli::register_sim(app);
+  avaloha::cli::register_run(app);
 #endif
 #ifdef AVALOHA_WITH_KIN
   avaloha::cli::register_kin(app);

@@ -1,0 +1,37 @@
+// The simple controllers of the host loop: hold the start pose, and replay recorded joint targets.
+#pragma once
+
+#include <vector>
+
+#include "host/loop.hpp"
+
+namespace avaloha::host {
+
+// Holds every arm at the positions it had when the loop started.
+class HoldController final : public Controller {
+ public:
+  const char* name() const noexcept override { return "hold"; }
+  void start(const TickInput& first) override;
+  bool decide(const TickInput& in, Command& out) noexcept override;
+
+ private:
+  Command hold_{};
+};
+
+// Plays rows of joint targets, one per tick, flattened over the arms in loop order; finished
+// after the last row. Rows are checked for width when the loop starts.
+class ReplayController final : public Controller {
+ public:
+  explicit ReplayController(std::vector<std::vector<double>> rows) : rows_(std::move(rows)) {}
+  const char* name() const noexcept override { return "replay"; }
+  void start(const TickInput& first) override;  // throws std::invalid_argument on a width mismatch
+  bool decide(const TickInput& in, Command& out) noexcept override;
+  bool finished() const noexcept override { return next_ >= rows_.size(); }
+
+ private:
+  std::vector<std::vector<double>> rows_;
+  std::vector<int> widths_;
+  std::size_t next_ = 0;
+};
+
+}  // namespace avaloha::host

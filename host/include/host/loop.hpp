@@ -1,0 +1,120 @@
+// The deterministic host loop: every tick reads all arms and cameras, runs the active controller,
+// applies the safety guard, writes all arms and hands the tick to a sink; timed against absolute
+// deadlines on the hal::Clock it is given (lockstep in simulation). Sees hal/ interfaces only.
+#pragma once
+
+#include <array>
+#include <atomic>
+#include <cstdint>
+#include <span>
+#include <string>
+
+#include "hal/robot.hpp"
+#include "host/timing.hpp"
+
+namespace avaloha::host {
+
+inline constexpr int kMaxArms = 4;
+inline constexpr int kMaxJoints = kMaxArms * hal::kMaxArmJoints;
+
+struct TickInput {
+  std::int64_t tick = 0;
+  std::int64_t now_ns = 0;
+  std::span<const hal::JointState> arms;
+  std::span<const hal::FrameView> frames;
+};
+
+// Joint targets per arm; an arm without `valid` holds its last target this tick.
+struct Command {
+  std::array<std::array<double, hal::kMaxArmJoints>, kMaxArms> q{};
+  std::array<bool, kMaxArms> valid{};
+};
+
+class Controller {
+ public:
+  virtual ~Controller() = default;
+  virtual const char* name() const noexcept = 0;
+  // Called once, after activation, with the first state (not in the tick).
+  virtual void start(const TickInput& first) { (void)first; }
+  // false: nothing new this tick (the watchdog counts it). Never throws, never allocates.
+  virtual bool decide(const TickInput& in, Command& out) noexcept = 0;
+  virtual bool finished() const noexcept { return false; }
+};
+
+// Everything of one tick that a recorder or telemetry wants, flattened over the arms in order.
+struct TickRecord {
+  std::int64_t tick = 0, now_ns = 0;
+  int joints = 0;
+  std::array<double, kMaxJoints> position{}, velocity{}, command{};
+  std::span<const hal::FrameView> frames;
+  std::int64_t work_ns = 0;
+};
+class TickSink {
+ public:
+  virtual ~TickSink() = default;
+  virtual void on_tick(const TickRecord& r) noexcept = 0;  // must not block
+};
+
+struct LoopConfig {
+  std::int64_t period_ns = 40'000'000;  // 25 Hz, the simulation's control period
+  std::int64_t max_ticks = 0;           // 0: until the controller finishes or a stop
+  double max_step = 0.25;               // rad (or normalised gripper) per tick
+  int watchdog_ticks = 5;               // ticks without a command before it says so
+};
+
+enum class StopReason : std::uint8_t {
+  kTicksDone,
+  kControllerFinished,
+  kStopRequested,  // Ctrl-C: the tick in flight finished
+  kArmFault,       // an arm reported a fault; all arms were deactivated
+  kClockFailed,    // the clock could not advance (simulation step failed)
+  kStartFailed,    // configure / activate failed (see why())
+};
+const char* stop_reason_name(StopReason r) noexcept;
+
+struct SafetyCounters {
+  std::int64_t non_finite_commands = 0;  // commands with NaN / inf, replaced by holding
+  std::int64_t limit_clips = 0;          // targets clipped into the joint range
+  std::int64_t step_clips = 0;           // targets limited to max_step from the last one
+  std::int64_t watchdog_holds = 0;       // ticks held because the controller went quiet
+  std::int64_t stale_reads = 0;          // arm reads without fresh data
+  std::int64_t stale_frames = 0;         // cameras without a new frame for the tick
+};
+
+class Loop {
+ public:
+  Loop(const LoopConfig& config, std::span<hal::Arm* const> arms,
+       std::span<hal::Camera* const> cameras, hal::Clock& clock, Controller& controller,
+       TickSink* sink = nullptr);
+
+  // Configures and activates every arm, runs ticks, deactivates every arm (also on error).
+  StopReason run(const std::atomic<bool>* stop = nullptr);
+
+  const LoopTiming& timing() const noexcept { return timing_; }
+  const SafetyCounters& safety() const noexcept { return safety_; }
+  const std::string& why() const noexcept { return why_; }
+  std::int64_t ticks() const noexcept { return timing_.ticks; }
+
+ private:
+  bool tick(std::int64_t index) noexcept;
+  void guard(const Command& proposed) noexcept;
+
+  LoopConfig config_;
+  std::span<hal::Arm* const> arms_;
+  std::span<hal::Camera* const> cameras_;
+  hal::Clock& clock_;
+  Controller& controller_;
+  TickSink* sink_;
+  std::array<hal::JointState, kMaxArms> state_{};
+  std::array<hal::FrameView, 8> frames_{};
+  std::array<std::array<double, hal::kMaxArmJoints>, kMaxArms> lower_{}, upper_{}, target_{};
+  Command command_{};
+  TickRecord record_{};
+  int quiet_ticks_ = 0;
+  LoopTiming timing_{};
+  SafetyCounters safety_{};
+  StopReason stop_ = StopReason::kTicksDone;
+  std::string why_;
+};
+
+}  // namespace avaloha::host

@@ -1,0 +1,268 @@
+// The host loop: read, decide, guard, write, record, wait; timed, bounded, allocation-free.
+#include "host/loop.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "host/controllers.hpp"
+
+namespace avaloha::host {
+
+const char* stop_reason_name(StopReason r) noexcept {
+  switch (r) {
+    case StopReason::kTicksDone:
+      return "ticks done";
+    case StopReason::kControllerFinished:
+      return "controller finished";
+    case StopReason::kStopRequested:
+      return "stop requested";
+    case StopReason::kArmFault:
+      return "arm fault";
+    case StopReason::kClockFailed:
+      return "clock failed";
+    case StopReason::kStartFailed:
+      return "start failed";
+  }
+  return "?";
+}
+
+namespace {
+// Stage durations are measured on the monotonic clock whatever the loop runs on: they are
+// instruments, never inputs, so the simulated loop stays deterministic.
+std::int64_t wall_ns() noexcept {
+  static const hal::MonotonicClock clock;
+  return clock.now_ns();
+}
+}  // namespace
+
+Loop::Loop(const LoopConfig& config, std::span<hal::Arm* const> arms,
+           std::span<hal::Camera* const> cameras, hal::Clock& clock, Controller& controller,
+           TickSink* sink)
+    : config_(config),
+      arms_(arms),
+      cameras_(cameras),
+      clock_(clock),
+      controller_(controller),
+      sink_(sink) {}
+
+StopReason Loop::run(const std::atomic<bool>* stop) {
+  if (arms_.size() > kMaxArms || cameras_.size() > frames_.size() || config_.period_ns <= 0) {
+    why_ = "the loop takes at most 4 arms and 8 cameras, and a period > 0";
+    return StopReason::kStartFailed;
+  }
+  std::size_t active = 0;
+  auto deactivate_all = [&] {
+    for (std::size_t a = 0; a < active; ++a)
+      arms_[a]->deactivate();
+  };
+  for (hal::Arm* arm : arms_) {
+    if (arm->joint_count() > hal::kMaxArmJoints || !arm->configure() || !arm->activate()) {
+      why_ = "arm " + std::string(arm->name()) + ": " + std::string(arm->why());
+      deactivate_all();
+      return StopReason::kStartFailed;
+    }
+    ++active;
+  }
+  int joints = 0;
+  for (std::size_t a = 0; a < arms_.size(); ++a) {
+    for (int j = 0; j < arms_[a]->joint_count(); ++j)
+      arms_[a]->limits(j, lower_[a][j], upper_[a][j]);
+    if (arms_[a]->read(state_[a]) == hal::IoStatus::kFault) {
+      why_ = "arm " + std::string(arms_[a]->name()) + " reports a fault at start";
+      deactivate_all();
+      return StopReason::kStartFailed;
+    }
+    target_[a] = state_[a].position;  // hold where it is
+    joints += arms_[a]->joint_count();
+  }
+  record_.joints = joints;
+  TickInput first{0, clock_.now_ns(), std::span(state_.data(), arms_.size()),
+                  std::span(frames_.data(), cameras_.size())};
+  try {
+    controller_.start(first);
+  } catch (const std::exception& e) {
+    why_ = std::string("controller ") + controller_.name() + ": " + e.what();
+    deactivate_all();
+    return StopReason::kStartFailed;
+  }
+
+  stop_ = StopReason::kTicksDone;
+  std::int64_t deadline = clock_.now_ns() + config_.period_ns;
+  std::int64_t last_start = -1;
+  for (std::int64_t i = 0; config_.max_ticks == 0 || i < config_.max_ticks; ++i) {
+    if (stop && stop->load(std::memory_order_relaxed)) {
+      stop_ = StopReason::kStopRequested;
+      break;
+    }
+    const std::int64_t start = wall_ns();
+    if (last_start >= 0) {
+      const std::int64_t interval = start - last_start;
+      timing_[Stage::kInterval].add(interval);
+      if (!clock_.simulated())
+        timing_[Stage::kJitter].add(std::llabs(interval - config_.period_ns));
+    }
+    last_start = start;
+    if (!tick(i)) break;
+    ++timing_.ticks;
+    if (controller_.finished()) {
+      stop_ = StopReason::kControllerFinished;
+      break;
+    }
+    const std::int64_t w0 = wall_ns();
+    const hal::WaitResult r = clock_.sleep_until(deadline);
+    timing_[Stage::kWait].add(wall_ns() - w0);
+    if (r == hal::WaitResult::kFailed) {
+      stop_ = StopReason::kClockFailed;
+      why_ = "the clock could not advance to tick " + std::to_string(i + 1);
+      break;
+    }
+    if (r == hal::WaitResult::kLate) {
+      // Late: count it, drop the periods already gone, and keep the grid (never burst).
+      ++timing_.overruns;
+      const std::int64_t now = clock_.now_ns();
+      const std::int64_t missed = (now - deadline) / config_.period_ns + 1;
+      timing_.skipped_ticks += missed - 1;
+      deadline += missed * config_.period_ns;
+      if (clock_.sleep_until(deadline) == hal::WaitResult::kFailed) {
+        stop_ = StopReason::kClockFailed;
+        why_ = "the clock could not advance after an overrun";
+        break;
+      }
+    }
+    deadline += config_.period_ns;
+  }
+  deactivate_all();
+  return stop_;
+}
+
+bool Loop::tick(std::int64_t index) noexcept {
+  const std::int64_t t0 = wall_ns();
+  for (std::size_t a = 0; a < arms_.size(); ++a) {
+    const hal::IoStatus s = arms_[a]->read(state_[a]);
+    if (s == hal::IoStatus::kStale) ++safety_.stale_reads;
+    if (s == hal::IoStatus::kFault || s == hal::IoStatus::kNotReady) {
+      stop_ = StopReason::kArmFault;
+      why_ = "tick " + std::to_string(index) + ": arm " + std::string(arms_[a]->name()) + " read " +
+             hal::io_status_name(s);
+      return false;
+    }
+  }
+  const std::int64_t t1 = wall_ns();
+  for (std::size_t c = 0; c < cameras_.size(); ++c)
+    if (cameras_[c]->latest(frames_[c]) != hal::IoStatus::kOk) ++safety_.stale_frames;
+  const std::int64_t t2 = wall_ns();
+  const TickInput in{index, clock_.now_ns(), std::span(state_.data(), arms_.size()),
+                     std::span(frames_.data(), cameras_.size())};
+  command_.valid.fill(false);
+  const bool decided = controller_.decide(in, command_);
+  if (!decided) command_.valid.fill(false);
+  const std::int64_t t3 = wall_ns();
+  if (decided) {
+    quiet_ticks_ = 0;
+  } else if (++quiet_ticks_ > config_.watchdog_ticks) {
+    ++safety_.watchdog_holds;
+  }
+  guard(command_);
+  const std::int64_t t4 = wall_ns();
+  for (std::size_t a = 0; a < arms_.size(); ++a) {
+    const hal::IoStatus s =
+        arms_[a]->write(std::span<const double>(target_[a].data(), arms_[a]->joint_count()));
+    if (s == hal::IoStatus::kFault || s == hal::IoStatus::kNotReady) {
+      stop_ = StopReason::kArmFault;
+      why_ = "tick " + std::to_string(index) + ": arm " + std::string(arms_[a]->name()) +
+             " write " + hal::io_status_name(s);
+      return false;
+    }
+  }
+  const std::int64_t t5 = wall_ns();
+  record_.tick = index;
+  record_.now_ns = in.now_ns;
+  int k = 0;
+  for (std::size_t a = 0; a < arms_.size(); ++a) {
+    for (int j = 0; j < arms_[a]->joint_count(); ++j, ++k) {
+      record_.position[k] = state_[a].position[j];
+      record_.velocity[k] = state_[a].velocity[j];
+      record_.command[k] = target_[a][j];
+    }
+  }
+  record_.frames = in.frames;
+  record_.work_ns = t5 - t0;
+  if (sink_) sink_->on_tick(record_);
+  const std::int64_t t6 = wall_ns();
+  timing_[Stage::kRead].add(t1 - t0);
+  timing_[Stage::kCameras].add(t2 - t1);
+  timing_[Stage::kDecide].add(t3 - t2);
+  timing_[Stage::kSafety].add(t4 - t3);
+  timing_[Stage::kWrite].add(t5 - t4);
+  timing_[Stage::kRecord].add(t6 - t5);
+  timing_[Stage::kWork].add(t6 - t0);
+  return true;
+}
+
+void Loop::guard(const Command& proposed) noexcept {
+  for (std::size_t a = 0; a < arms_.size(); ++a) {
+    if (!proposed.valid[a]) continue;  // hold the last target
+    const int n = arms_[a]->joint_count();
+    bool finite = true;
+    for (int j = 0; j < n; ++j)
+      finite = finite && std::isfinite(proposed.q[a][j]);
+    if (!finite) {
+      ++safety_.non_finite_commands;
+      continue;
+    }
+    for (int j = 0; j < n; ++j) {
+      double v = proposed.q[a][j];
+      if (v < lower_[a][j] || v > upper_[a][j]) {
+        v = std::clamp(v, lower_[a][j], upper_[a][j]);
+        ++safety_.limit_clips;
+      }
+      const double last = target_[a][j];
+      if (std::abs(v - last) > config_.max_step) {
+        v = last + std::copysign(config_.max_step, v - last);
+        ++safety_.step_clips;
+      }
+      target_[a][j] = v;
+    }
+  }
+}
+
+void HoldController::start(const TickInput& first) {
+  for (std::size_t a = 0; a < first.arms.size(); ++a) {
+    hold_.q[a] = first.arms[a].position;
+    hold_.valid[a] = true;
+  }
+}
+
+bool HoldController::decide(const TickInput&, Command& out) noexcept {
+  out = hold_;
+  return true;
+}
+
+void ReplayController::start(const TickInput& first) {
+  int width = 0;
+  widths_.clear();
+  for (const auto& arm : first.arms) {
+    widths_.push_back(arm.count);
+    width += arm.count;
+  }
+  for (std::size_t r = 0; r < rows_.size(); ++r)
+    if (static_cast<int>(rows_[r].size()) != width)
+      throw std::invalid_argument("replay row " + std::to_string(r + 1) + " has " +
+                                  std::to_string(rows_[r].size()) + " values; the arms take " +
+                                  std::to_string(width));
+  next_ = 0;
+}
+
+bool ReplayController::decide(const TickInput&, Command& out) noexcept {
+  if (next_ >= rows_.size()) return false;
+  const auto& row = rows_[next_++];
+  std::size_t k = 0;
+  for (std::size_t a = 0; a < widths_.size(); ++a) {
+    for (int j = 0; j < widths_[a]; ++j)
+      out.q[a][j] = row[k++];
+    out.valid[a] = true;
+  }
+  return true;
+}
+
+}  // namespace avaloha::host
