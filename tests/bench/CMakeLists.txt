@@ -23,3 +23,6 @@ if(TARGET avaloha_kin)
   target_link_libraries(bench_ik PRIVATE avaloha::kin ${orocos_kdl_LIBRARIES} benchmark::benchmark
                         avaloha_warnings)
 endif()
+
+add_executable(bench_loop_jitter bench_loop_jitter.cpp)
+target_link_libraries(bench_loop_jitter PRIVATE avaloha::host avaloha_warnings)
