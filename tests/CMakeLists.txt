@@ -17,6 +17,9 @@ target_link_libraries(test_protocol PRIVATE avaloha::protocol)
 avaloha_test(test_hal unit/test_serial_port.cpp)
 target_link_libraries(test_hal PRIVATE avaloha::hal)
 
+avaloha_test(test_host_loop unit/test_host_loop.cpp)
+target_link_libraries(test_host_loop PRIVATE avaloha::host)
+
 avaloha_test(test_fwsim_core unit/test_servo_model.cpp)
 target_link_libraries(test_fwsim_core PRIVATE avaloha::fwsim)
 
@@ -24,8 +27,8 @@ if(AVALOHA_SIM)
   avaloha_test(test_sim unit/test_sim.cpp)
   target_link_libraries(test_sim PRIVATE avaloha::sim)
   # host/kin against MuJoCo's kinematics of the same model.
-  avaloha_test(test_host_loop integration/test_host_loop.cpp)
-  target_link_libraries(test_host_loop PRIVATE avaloha::host avaloha::sim)
+  avaloha_test(test_host_loop_sim integration/test_host_loop_sim.cpp)
+  target_link_libraries(test_host_loop_sim PRIVATE avaloha::host avaloha::sim)
   avaloha_test(test_kin_vs_mujoco unit/test_kin_vs_mujoco.cpp)
   target_link_libraries(test_kin_vs_mujoco PRIVATE avaloha::kin avaloha::sim)
 endif()
