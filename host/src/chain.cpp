@@ -59,6 +59,11 @@ bool is_finite(const Pose& p) noexcept {
   return p.rot.allFinite() && p.pos.allFinite();
 }
 
+bool is_rotation(const Eigen::Matrix3d& r, double tolerance) noexcept {
+  return (r * r.transpose() - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() < tolerance &&
+         r.determinant() > 0;
+}
+
 Eigen::Vector3d rotation_error(const Eigen::Matrix3d& target,
                                const Eigen::Matrix3d& current) noexcept {
   const Eigen::Matrix3d delta = target * current.transpose();
@@ -96,10 +101,6 @@ Eigen::Matrix3d mat3(const std::array<double, 9>& r) {
 [[noreturn]] void bad(const ChainSpec& spec, const std::string& what) {
   throw std::invalid_argument(std::string("kinematic chain '") + (spec.name ? spec.name : "?") +
                               "': " + what + " (regenerate it with avaloha-kin-gen)");
-}
-
-bool is_rotation(const Eigen::Matrix3d& r) {
-  return (r * r.transpose() - Eigen::Matrix3d::Identity()).norm() < 1e-9 && r.determinant() > 0;
 }
 
 }  // namespace
@@ -165,16 +166,17 @@ int Chain::frame_index(std::string_view name) const noexcept {
   return -1;
 }
 
+Pose Chain::joint_motion(int j, double q) const noexcept {
+  Pose step;
+  step.rot = Eigen::AngleAxisd(q, axis_[j]).toRotationMatrix();
+  step.pos.noalias() = anchor_[j] - step.rot * anchor_[j];
+  return step;
+}
+
 Pose Chain::fk(const JointVector& q, int frame) const noexcept {
   Pose t;
-  for (int j = 0; j < dof_; ++j) {
-    // Rotation by q_j about the axis through the anchor: (R, a - R a).
-    const Eigen::Matrix3d r = Eigen::AngleAxisd(q[j], axis_[j]).toRotationMatrix();
-    Pose step;
-    step.rot = r;
-    step.pos.noalias() = anchor_[j] - r * anchor_[j];
-    t = t * step;
-  }
+  for (int j = 0; j < dof_; ++j)
+    t = t * joint_motion(j, q[j]);
   return t * home_[frame];
 }
 
@@ -186,11 +188,7 @@ void Chain::fk_jacobian(const JointVector& q, int frame, Pose& pose, Jacobian& j
     w[j].noalias() = t.rot * axis_[j];
     a[j].noalias() = t.rot * anchor_[j];
     a[j] += t.pos;
-    const Eigen::Matrix3d r = Eigen::AngleAxisd(q[j], axis_[j]).toRotationMatrix();
-    Pose step;
-    step.rot = r;
-    step.pos.noalias() = anchor_[j] - r * anchor_[j];
-    t = t * step;
+    t = t * joint_motion(j, q[j]);
   }
   pose = t * home_[frame];
   jac.resize(6, dof_);

@@ -31,8 +31,6 @@ const char* ik_input_error_name(IkInputError e) noexcept {
       return "joint vector holds NaN or infinity";
     case IkInputError::kNonFiniteTarget:
       return "target pose holds NaN or infinity";
-    case IkInputError::kBadParameters:
-      return "solver parameters are invalid";
   }
   return "?";
 }
@@ -45,11 +43,6 @@ int resolve_frame(const Chain& chain, int frame) {
     throw std::invalid_argument("IK frame " + std::to_string(frame) + " is not a frame of chain " +
                                 std::string(chain.name()));
   return frame;
-}
-
-bool rotation_ok(const Eigen::Matrix3d& r) noexcept {
-  return (r * r.transpose() - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() < 1e-6 &&
-         r.determinant() > 0;
 }
 
 // Checks the inputs every solver shares; on success q holds q_start clamped to the limits.
@@ -66,7 +59,7 @@ IkStatus check_inputs(const Chain& chain, const Pose& target, const JointVector&
     return st;
   }
   q = q_start.cwiseMax(chain.lower()).cwiseMin(chain.upper());
-  if (!is_finite(target) || !rotation_ok(target.rot)) {
+  if (!is_finite(target) || !is_rotation(target.rot, 1e-6)) {
     q_out = q;
     st.error = IkInputError::kNonFiniteTarget;
     return st;
@@ -244,8 +237,7 @@ double GradIk::cost_scaled(const Pose& target, const JointVector& q, const Joint
 }
 
 void GradIk::gradient(const Pose& target, const JointVector& q, const JointVector& q_start,
-                      double regulariser, JointVector& g) const noexcept {
-  Pose p;
+                      double regulariser, JointVector& g, Pose& p) const noexcept {
   Jacobian jac;
   chain_.fk_jacobian(q, frame_, p, jac);
   const double wp = params_.position_weight, wr = params_.rotation_weight;
@@ -267,19 +259,19 @@ bool GradIk::descend(const Pose& goal, const JointVector& q0, double regulariser
                      IkStatus& st) const noexcept {
   const int n = chain_.dof();
   const double h = params_.step;
-  auto within = [&](const JointVector& x) {
-    const Pose p = chain_.fk(x, frame_);
-    return (goal.pos - p.pos).norm() < params_.pos_tolerance &&
-           rotation_error(goal.rot, p.rot).norm() < params_.rot_tolerance;
-  };
   JointVector best = q, g(n), probe(n);
+  Pose at_q;
   double best_cost = cost_scaled(goal, q, q0, regulariser), previous = best_cost;
   bool flat = false;
-  for (int it = 0; it < params_.max_iterations && !within(q); ++it) {
+  for (int it = 0; it < params_.max_iterations; ++it) {
+    // The gradient's FK also answers whether q already meets the goal.
+    gradient(goal, q, q0, regulariser, g, at_q);
+    if ((goal.pos - at_q.pos).norm() < params_.pos_tolerance &&
+        rotation_error(goal.rot, at_q.rot).norm() < params_.rot_tolerance)
+      break;
     ++st.iterations;
     // The paper's g_j = C(q + h e_j) - C(q - h e_j) is 2 h dC/dq_j (to O(h^3)); the gradient
     // comes from one Jacobian instead of 2n FK evaluations.
-    gradient(goal, q, q0, regulariser, g);
     g *= 2 * h;
     const double l1 = g.cwiseAbs().sum();
     g *= h / (l1 + h);

@@ -57,6 +57,8 @@ Pose inverse(const Pose& p) noexcept;
 Eigen::Quaterniond quaternion(const Pose& p) noexcept;  // normalised, w >= 0
 Pose pose_from(const Eigen::Vector3d& pos, const Eigen::Quaterniond& q) noexcept;
 bool is_finite(const Pose& p) noexcept;
+// Orthonormal with determinant +1, each entry of R R^T - I within `tolerance`.
+bool is_rotation(const Eigen::Matrix3d& r, double tolerance = 1e-9) noexcept;
 // The rotation taking `current` to `target`, as a world-frame rotation vector (axis * angle,
 // angle in [0, pi]). Exact at every angle, unlike the sin-based error of the original code.
 Eigen::Vector3d rotation_error(const Eigen::Matrix3d& target,
@@ -97,6 +99,9 @@ class Chain {
   void fk_jacobian(const JointVector& q, int frame, Pose& pose, Jacobian& jac) const noexcept;
 
  private:
+  // exp(S_j q_j): the rotation by q_j about joint j's axis through its anchor, (R, a - R a).
+  Pose joint_motion(int j, double q) const noexcept;
+
   std::string_view name_;
   int dof_ = 0;
   std::array<Eigen::Vector3d, kMaxDof> axis_{}, anchor_{};

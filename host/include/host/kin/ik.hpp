@@ -22,8 +22,7 @@ enum class IkInputError : std::uint8_t {
   kNone,
   kWrongJointCount,
   kNonFiniteJoints,
-  kNonFiniteTarget,
-  kBadParameters,
+  kNonFiniteTarget,  // or a matrix that is not a rotation
 };
 const char* ik_outcome_name(IkOutcome o) noexcept;
 const char* ik_input_error_name(IkInputError e) noexcept;
@@ -39,7 +38,7 @@ struct IkStatus {
   bool velocity_clipped = false;  // a joint step was limited to max_joint_velocity
   bool target_clamped = false;    // the cost IK shortened the step to the target
   bool singular = false;          // smallest singular value below singular_threshold
-  double min_singular_value = 0;
+  double min_singular_value = 0;  // of the Jacobians met; 0 when the start already met the target
   bool converged() const noexcept { return outcome == IkOutcome::kConverged; }
 };
 
@@ -111,7 +110,8 @@ class GradIk {
   double cost(const Pose& target, const JointVector& q, const JointVector& q_start) const noexcept;
   void cost_gradient(const Pose& target, const JointVector& q, const JointVector& q_start,
                      JointVector& g) const noexcept {
-    gradient(target, q, q_start, 1.0, g);
+    Pose at_q;
+    gradient(target, q, q_start, 1.0, g, at_q);
   }
   const Chain& chain() const noexcept { return chain_; }
   const GradParams& params() const noexcept { return params_; }
@@ -119,8 +119,9 @@ class GradIk {
  private:
   double cost_scaled(const Pose& target, const JointVector& q, const JointVector& q_start,
                      double regulariser) const noexcept;
+  // Also returns the pose at q it computed on the way.
   void gradient(const Pose& target, const JointVector& q, const JointVector& q_start,
-                double regulariser, JointVector& g) const noexcept;
+                double regulariser, JointVector& g, Pose& at_q) const noexcept;
   bool descend(const Pose& goal, const JointVector& q0, double regulariser, JointVector& q,
                IkStatus& st) const noexcept;
 
