@@ -7,20 +7,14 @@
 #include "host/kin/chain.hpp"
 #include "host/kin/ik.hpp"
 #include "support/count_allocations.hpp"
+#include "support/random_joints.hpp"
 
 namespace avaloha::kin {
 namespace {
 
 constexpr ArmId kArms[] = {ArmId::kLeft, ArmId::kRight, ArmId::kMiddle};
 
-JointVector random_q(const Chain& c, std::mt19937_64& rng, double margin = 0) {
-  JointVector q(c.dof());
-  for (int j = 0; j < c.dof(); ++j) {
-    std::uniform_real_distribution<double> u(c.lower()[j] + margin, c.upper()[j] - margin);
-    q[j] = u(rng);
-  }
-  return q;
-}
+using testing::random_q;
 
 JointVector rest(const Chain& c) {
   return home_pose(*parse_arm(c.name()));

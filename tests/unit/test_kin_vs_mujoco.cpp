@@ -7,20 +7,14 @@
 #include "host/kin/chain.hpp"
 #include "host/kin/ik.hpp"
 #include "sim/world.hpp"
+#include "support/random_joints.hpp"
 
 namespace avaloha::kin {
 namespace {
 
 constexpr ArmId kArms[] = {ArmId::kLeft, ArmId::kRight, ArmId::kMiddle};
 
-JointVector random_q(const Chain& c, std::mt19937_64& rng) {
-  JointVector q(c.dof());
-  for (int j = 0; j < c.dof(); ++j) {
-    std::uniform_real_distribution<double> u(c.lower()[j], c.upper()[j]);
-    q[j] = u(rng);
-  }
-  return q;
-}
+using testing::random_q;
 
 TEST(HomePose, IsTheSimulationsHome) {
   const JointVector arm = home_pose(ArmId::kLeft), av = home_pose(ArmId::kMiddle);

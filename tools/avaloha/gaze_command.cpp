@@ -12,6 +12,7 @@
 #include <sstream>
 
 #include "common.hpp"
+#include "frames.hpp"
 #include "host/kin/chain.hpp"
 #include "host/kin/ik.hpp"
 #include "sim/renderer.hpp"
@@ -64,13 +65,8 @@ int run_gaze(const GazeOptions& o) {
   controls = joints;
   controls[6] = controls[13] = 1.0;  // grippers open, arms hold their start
 
-  std::vector<std::uint8_t> rgb(renderer.frame_bytes());
-  auto grab = [&](const std::string& cam) {
-    renderer.render(world.data(), cam, rgb);
-    cv::Mat img(o.height, o.width, CV_8UC3, rgb.data()), bgr;
-    cv::cvtColor(img, bgr, cv::COLOR_RGB2BGR);
-    return bgr;
-  };
+  std::vector<std::uint8_t> rgb;
+  auto grab = [&](std::string_view cam) { return render_bgr(renderer, world.data(), cam, rgb); };
   // The physical gaze: the camera pose at the joints the physics reached (our FK equals MuJoCo's
   // to 1e-9, test_kin_vs_mujoco; MuJoCo's own site pose is one substep stale after mj_step).
   auto measured = [&] {

@@ -5,7 +5,6 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
-#include <sstream>
 
 #include "common.hpp"
 #include "host/controllers.hpp"
@@ -49,18 +48,6 @@ T get(const json& j, const char* key, T fallback, const std::string& where) {
   } catch (const json::exception&) {
     throw UsageError(where + ": '" + key + "' has the wrong type (" + j.at(key).dump() + ")");
   }
-}
-
-std::vector<std::vector<double>> read_rows(const std::string& path) {
-  std::ifstream f(path);
-  if (!f) throw UsageError("controller.actions: cannot read " + path);
-  std::vector<std::vector<double>> rows;
-  std::string line;
-  for (int n = 1; std::getline(f, line); ++n) {
-    if (line.empty() || line[0] == '#') continue;
-    rows.push_back(parse_numbers(path + ":" + std::to_string(n), line));
-  }
-  return rows;
 }
 
 json histogram_json(const host::Histogram& h) {
@@ -107,7 +94,7 @@ int run(const std::string& config_path, bool as_json) {
     controller = std::make_unique<host::HoldController>();
   } else if (type == "replay") {
     controller = std::make_unique<host::ReplayController>(
-        read_rows(get<std::string>(ctl, "actions", "", where + " controller")));
+        read_number_rows(get<std::string>(ctl, "actions", "", where + " controller")));
   } else {
     throw UsageError(where + ": controller.type '" + type + "': use hold or replay");
   }
@@ -121,7 +108,10 @@ int run(const std::string& config_path, bool as_json) {
   host::Loop loop(lc, robot.arms(), robot.cameras(), robot.clock(), *controller, &recorder);
   g_stop = false;
   auto previous = std::signal(SIGINT, on_sigint);
+  const hal::MonotonicClock wall;
+  const std::int64_t started = wall.now_ns();
   const host::StopReason reason = loop.run(&g_stop);
+  const double wall_s = static_cast<double>(wall.now_ns() - started) / 1e9;
   std::signal(SIGINT, previous);
 
   fs::create_directories(out);
@@ -157,9 +147,6 @@ int run(const std::string& config_path, bool as_json) {
           histogram_json(t.stages[s]);
   const auto& sc = loop.safety();
   const double sim_s = static_cast<double>(t.ticks) * robot.control_period();
-  const double wall_s =
-      static_cast<double>(t[host::Stage::kWork].mean() + t[host::Stage::kWait].mean()) *
-      static_cast<double>(t.ticks) / 1e9;
   const json report = {{"backend", backend},
                        {"task", so.task},
                        {"seed", so.seed},

@@ -1,15 +1,14 @@
 // `avaloha sim`: look at the simulation. `render` writes every camera of a task at a seed as PNG,
 // a contact sheet, and optionally an episode as a video; `info` describes a task scene.
 #include <filesystem>
-#include <fstream>
 #include <iostream>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
-#include <sstream>
 
 #include "common.hpp"
+#include "frames.hpp"
 #include "sim/renderer.hpp"
 #include "sim/world.hpp"
 
@@ -33,32 +32,6 @@ struct RenderOptions {
   bool json = false;
   std::string format = "png";
 };
-
-// One 21- (or 14-) value row of joint targets per control step, comma separated.
-std::vector<std::vector<double>> read_actions(const std::string& path, std::size_t width) {
-  std::ifstream f(path);
-  if (!f) throw sim::SimError("cannot read actions file " + path);
-  std::vector<std::vector<double>> rows;
-  std::string line;
-  for (int n = 1; std::getline(f, line); ++n) {
-    if (line.empty() || line[0] == '#') continue;
-    std::vector<double> row;
-    std::stringstream s(line);
-    for (std::string v; std::getline(s, v, ',');) {
-      try {
-        row.push_back(std::stod(v));
-      } catch (const std::exception&) {
-        throw sim::SimError(path + ":" + std::to_string(n) + ": '" + v + "' is not a number");
-      }
-    }
-    if (row.size() != width) {
-      throw sim::SimError(path + ":" + std::to_string(n) + ": " + std::to_string(row.size()) +
-                          " values, expected " + std::to_string(width));
-    }
-    rows.push_back(std::move(row));
-  }
-  return rows;
-}
 
 // Tiles frames in a grid of `cols`, each labelled with its camera name.
 cv::Mat contact_sheet(const std::vector<cv::Mat>& frames, const std::vector<std::string>& names,
@@ -88,14 +61,8 @@ int run_render(const RenderOptions& o) {
   sim::Renderer renderer(world.model(), o.width, o.height, sim::parse_gl_backend(o.gl));
   fs::create_directories(o.out);
   const auto& cams = world.camera_names();
-  std::vector<std::uint8_t> rgb(renderer.frame_bytes());
-  auto grab = [&](std::size_t c) {
-    renderer.render(world.data(), cams[c], rgb);
-    cv::Mat img(o.height, o.width, CV_8UC3, rgb.data());
-    cv::Mat bgr;
-    cv::cvtColor(img, bgr, cv::COLOR_RGB2BGR);
-    return bgr;
-  };
+  std::vector<std::uint8_t> rgb;
+  auto grab = [&](std::size_t c) { return render_bgr(renderer, world.data(), cams[c], rgb); };
   std::vector<cv::Mat> frames;
   json files = json::array();
   for (std::size_t c = 0; c < cams.size(); ++c) {
@@ -118,7 +85,7 @@ int run_render(const RenderOptions& o) {
 
   if (o.steps > 0 || !o.actions.empty()) {
     const auto actions = o.actions.empty() ? std::vector<std::vector<double>>{}
-                                           : read_actions(o.actions, world.joint_count());
+                                           : read_number_rows(o.actions, world.joint_count());
     const int steps = o.actions.empty() ? o.steps : static_cast<int>(actions.size());
     // Hold: the start pose (arms home, grippers open), until actions are given.
     std::vector<double> hold(world.joint_count());
@@ -236,6 +203,9 @@ void register_sim(CLI::App& app) {
       throw CLI::RuntimeError(run_render(*o));
     } catch (const sim::SimError& e) {
       std::cerr << "avaloha sim render: " << e.what() << "\n";
+      throw CLI::RuntimeError(2);
+    } catch (const UsageError& e) {
+      std::cerr << "avaloha sim render: --actions " << e.what() << "\n";
       throw CLI::RuntimeError(2);
     }
   });
