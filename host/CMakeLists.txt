@@ -1,6 +1,6 @@
 # host/: the deterministic loop (avaloha::host: hal/ interfaces only, never a backend) and what it
 # computes with (avaloha::kin: the arms' kinematics and IK, Eigen only; sees no MuJoCo).
-add_library(avaloha_host STATIC src/loop.cpp src/timing.cpp)
+add_library(avaloha_host STATIC src/loop.cpp src/controllers.cpp src/timing.cpp)
 add_library(avaloha::host ALIAS avaloha_host)
 target_include_directories(avaloha_host PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(avaloha_host PUBLIC avaloha::hal PRIVATE avaloha_warnings)

@@ -3,7 +3,6 @@
 #include "sim/robot.hpp"
 
 #include <cmath>
-#include <cstring>
 
 namespace avaloha::sim {
 

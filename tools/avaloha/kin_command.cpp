@@ -230,7 +230,7 @@ int run_ik(const IkOptions& o) {
               << " iterations; residual " << fixed(st.pos_residual * 1000, 0, 3) << " mm, "
               << fixed(st.rot_residual, 0, 5) << " rad";
     if (!limited.empty()) {
-      std::cout << "; held by limits:";
+      std::cout << (st.converged() ? "; touched limits on the way:" : "; held by limits:");
       for (const auto& n : limited)
         std::cout << " " << n;
     }

@@ -47,7 +47,6 @@ struct TickRecord {
   int joints = 0;
   std::array<double, kMaxJoints> position{}, velocity{}, command{};
   std::span<const hal::FrameView> frames;
-  std::int64_t work_ns = 0;
 };
 class TickSink {
  public:

@@ -41,8 +41,6 @@ class SimRobot {
   class ArmImpl;
   class CameraImpl;
   class ClockImpl;
-  friend class ArmImpl;
-  friend class ClockImpl;
   bool step_and_render() noexcept;
 
   World world_;
