@@ -1,7 +1,7 @@
 # AV-ALOHA C++ stack: one target per top-level folder; target visibility encodes the layering
 # (protocol <- hal <- sim; host sees hal interfaces only; firmware-sim never sees host).
 cmake_minimum_required(VERSION 3.25)
-project(avaloha VERSION 0.1.0 LANGUAGES CXX)
+project(avaloha VERSION 0.1.0 LANGUAGES C CXX)  # C: FindHDF5 probes with the C compiler
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -35,8 +35,8 @@ find_package(Threads REQUIRED)
 
 add_subdirectory(protocol)
 add_subdirectory(hal)
-add_subdirectory(firmware-sim)
 option(AVALOHA_SIM "Build the MuJoCo simulation (needs libmujoco-dev)" ON)
+add_subdirectory(firmware-sim)
 if(AVALOHA_SIM)
   add_subdirectory(sim)
 endif()

@@ -12,5 +12,14 @@ if(AVALOHA_TOOLS)
   add_executable(avaloha-firmware-sim src/main.cpp)
   target_link_libraries(avaloha-firmware-sim PRIVATE avaloha::fwsim avaloha::hal CLI11::CLI11
                         nlohmann_json::nlohmann_json Threads::Threads avaloha_warnings)
+  if(AVALOHA_SIM)
+    # --physics: the servos' shafts moved by the MuJoCo world (lockstep HIL).
+    add_library(avaloha_fwsim_physics STATIC src/physics.cpp)
+    target_include_directories(avaloha_fwsim_physics PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+    target_link_libraries(avaloha_fwsim_physics PUBLIC avaloha::fwsim avaloha::hal
+                          PRIVATE avaloha::sim avaloha_warnings)
+    target_link_libraries(avaloha-firmware-sim PRIVATE avaloha_fwsim_physics)
+    target_compile_definitions(avaloha-firmware-sim PRIVATE AVALOHA_FWSIM_PHYSICS)
+  endif()
   set_target_properties(avaloha-firmware-sim PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 endif()

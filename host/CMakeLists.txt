@@ -1,9 +1,23 @@
 # host/: the deterministic loop (avaloha::host: hal/ interfaces only, never a backend) and what it
 # computes with (avaloha::kin: the arms' kinematics and IK, Eigen only; sees no MuJoCo).
-add_library(avaloha_host STATIC src/loop.cpp src/controllers.cpp src/timing.cpp)
+add_library(avaloha_host STATIC src/loop.cpp src/controllers.cpp src/timing.cpp src/realtime.cpp)
 add_library(avaloha::host ALIAS avaloha_host)
 target_include_directories(avaloha_host PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(avaloha_host PUBLIC avaloha::hal PRIVATE avaloha_warnings)
+
+# The episode recorder: a TickSink that writes HDF5 on its own thread.
+find_package(HDF5 REQUIRED COMPONENTS C)
+execute_process(COMMAND git describe --always --dirty --tags WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+                OUTPUT_VARIABLE avaloha_git OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(NOT avaloha_git)
+  set(avaloha_git "unknown")
+endif()
+add_library(avaloha_record STATIC src/episode_recorder.cpp)
+add_library(avaloha::record ALIAS avaloha_record)
+target_link_libraries(avaloha_record PUBLIC avaloha::host Threads::Threads
+                      PRIVATE HDF5::HDF5 avaloha_warnings)
+target_compile_definitions(avaloha_record PRIVATE
+                           AVALOHA_CODE_VERSION="${PROJECT_VERSION}+${avaloha_git}")
 
 
 # The chains come from the simulation's model, generated at build time by sim/'s avaloha-kin-gen;

@@ -24,6 +24,9 @@
 
 #include "fwsim/chain.hpp"
 #include "fwsim/commands.hpp"
+#ifdef AVALOHA_FWSIM_PHYSICS
+#include "fwsim/physics.hpp"
+#endif
 #include "hal/serial_port.hpp"
 #include "protocol/parser.hpp"
 
@@ -145,6 +148,16 @@ class PtyBus {
   }
 
   const std::string& name() const { return name_; }
+  Chain& chain() { return *chain_; }
+  std::mutex& chain_mutex() { return chain_mutex_; }
+#ifdef AVALOHA_FWSIM_PHYSICS
+  void couple(avaloha::fwsim::PhysicsCoupler* coupler, int binding,
+              std::chrono::milliseconds bound) {
+    coupler_ = coupler;
+    binding_ = binding;
+    lockstep_bound_ = bound;
+  }
+#endif
 
   void run() {
     avaloha::protocol::PacketParser parser(avaloha::protocol::PacketParser::Mode::kInstruction);
@@ -183,10 +196,17 @@ class PtyBus {
         if (ev != avaloha::protocol::ParseEvent::kPacket) continue;
         replies.clear();
         const std::uint32_t baud = port_baud();
+#ifdef AVALOHA_FWSIM_PHYSICS
+        if (coupler_ && avaloha::fwsim::PhysicsCoupler::reads(parser.packet()))
+          coupler_->before_read(binding_, lockstep_bound_);
+#endif
         {
           std::lock_guard<std::mutex> lock(chain_mutex_);
           chain_->handle(parser.packet(), baud, replies);
         }
+#ifdef AVALOHA_FWSIM_PHYSICS
+        if (coupler_) coupler_->after_packet(binding_, parser.packet());
+#endif
         const auto request_bytes = parser.packet().raw.size();
         send(replies, request_bytes, baud);
         last_byte = Clock::now();
@@ -269,6 +289,11 @@ class PtyBus {
   std::mutex chain_mutex_;
   std::mutex queue_mutex_;
   std::queue<std::unique_ptr<Pending>> queue_;
+#ifdef AVALOHA_FWSIM_PHYSICS
+  avaloha::fwsim::PhysicsCoupler* coupler_ = nullptr;
+  int binding_ = 0;
+  std::chrono::milliseconds lockstep_bound_{2000};
+#endif
 };
 
 // NAME=LAYOUT[,factory=ID][,baud=BPS][,rdt=N]
@@ -339,6 +364,23 @@ int main(int argc, char** argv) {
   app.add_flag("--wire-timing", wire_timing, "hold replies for the wire time at the port's baud");
   app.add_flag("--json", json_out, "print the bus list as one JSON line");
   app.add_option("--duration", duration, "exit after this many seconds (0 = run until stopped)");
+  std::string physics_task;
+  std::uint64_t physics_seed = 0;
+  std::vector<std::string> calibrations;
+  int lockstep_ms = 2000;
+#ifdef AVALOHA_FWSIM_PHYSICS
+  app.add_option("--physics", physics_task,
+                 "move the puppet_left/right/middle servos with a MuJoCo world of this task "
+                 "(peg_insertion, ...): it steps once per tick, when every puppet bus has had its "
+                 "Goal Position sync write, and reads wait for that step");
+  app.add_option("--physics-seed", physics_seed, "seed of the world's randomised start");
+  app.add_option("--calibration", calibrations,
+                 "BUS=FILE: the arm's calibration file (the host's); default: the original "
+                 "system's constants");
+  app.add_option("--lockstep-timeout-ms", lockstep_ms,
+                 "how long a read waits for its tick's physics step before answering anyway")
+      ->check(CLI::Range(1, 60000));
+#endif
   CLI11_PARSE(app, argc, argv);
 
   if (preset == "avaloha") {
@@ -371,6 +413,45 @@ int main(int argc, char** argv) {
     std::cerr << "firmware-sim: " << e.what() << std::endl;
     return 2;
   }
+#ifdef AVALOHA_FWSIM_PHYSICS
+  std::unique_ptr<avaloha::fwsim::PhysicsCoupler> coupler;
+  if (!physics_task.empty()) {
+    try {
+      std::map<std::string, std::string> cal_files;
+      for (const auto& c : calibrations) {
+        const auto eq = c.find('=');
+        if (eq == std::string::npos || !by_name.count(c.substr(0, eq)))
+          throw std::invalid_argument("--calibration '" + c +
+                                      "': expected BUS=FILE with a bus "
+                                      "given by --bus or --preset");
+        cal_files[c.substr(0, eq)] = c.substr(eq + 1);
+      }
+      coupler = std::make_unique<avaloha::fwsim::PhysicsCoupler>(physics_task, physics_seed);
+      int bound = 0;
+      for (auto& b : buses) {
+        const std::string& n = b->name();
+        const std::string arm = n == "puppet_left" || n == "left"       ? "left"
+                                : n == "puppet_right" || n == "right"   ? "right"
+                                : n == "puppet_middle" || n == "middle" ? "middle"
+                                                                        : "";
+        if (arm.empty()) continue;
+        const auto cal = cal_files.count(n) ? avaloha::hal::load_calibration(cal_files[n])
+                                            : *avaloha::hal::default_calibration(n);
+        const int index = coupler->bind(arm, b->chain(), b->chain_mutex(), cal);
+        b->couple(coupler.get(), index, std::chrono::milliseconds(lockstep_ms));
+        ++bound;
+      }
+      if (bound == 0)
+        throw std::invalid_argument(
+            "--physics needs a bus named puppet_left, puppet_right or "
+            "puppet_middle (or left, right, middle)");
+      coupler->start();
+    } catch (const std::exception& e) {
+      std::cerr << "firmware-sim: --physics " << physics_task << ": " << e.what() << std::endl;
+      return 2;
+    }
+  }
+#endif
 
   auto run_command = [&](const std::string& line) -> std::string {
     try {
@@ -384,7 +465,18 @@ int main(int argc, char** argv) {
         json all = json::array();
         for (auto& b : buses)
           all.push_back(b->status());
-        return json({{"status", all}}).dump();
+        json out = {{"status", all}};
+#ifdef AVALOHA_FWSIM_PHYSICS
+        if (coupler) {
+          const auto st = coupler->stats();
+          out["physics"] = {{"steps", st.steps},
+                            {"read_waits_missed", st.read_waits_missed},
+                            {"step_failures", st.step_failures},
+                            {"stage", st.stage},
+                            {"last_error", coupler->last_error()}};
+        }
+#endif
+        return out.dump();
       }
       auto it = by_name.find(c.bus);
       if (it == by_name.end()) return "error no bus named '" + c.bus + "'";

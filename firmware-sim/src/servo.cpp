@@ -274,6 +274,20 @@ double Servo::goal_physical() const noexcept {
   return g;
 }
 
+std::int32_t Servo::goal_position() const noexcept {
+  return get(reg::kGoalPosition);
+}
+
+void Servo::set_shaft(double reported_ticks, double reported_ticks_per_s) noexcept {
+  const bool reverse = mem_[reg::kDriveMode] & 0x01;
+  const double phys = reported_ticks - get(reg::kHomingOffset);
+  pos_ = reverse ? kTicksPerTurn - phys : phys;
+  vel_ = reverse ? -reported_ticks_per_s : reported_ticks_per_s;
+  traj_ = torque_on() ? goal_physical() : pos_;
+  traj_vel_ = 0.0;
+  update_present();
+}
+
 std::int32_t Servo::physical_position() const noexcept {
   return static_cast<std::int32_t>(std::lround(pos_));
 }
@@ -302,6 +316,7 @@ void Servo::move_by_hand(std::int32_t physical_tick) {
 
 void Servo::step(double dt) {
   tick_ms_ = std::fmod(tick_ms_ + dt * 1e3, 32768.0);
+  if (external_) return;  // the physics moves the shaft (set_shaft)
   const int mode = get(reg::kOperatingMode);
   const bool reverse = mem_[reg::kDriveMode] & 0x01;
   const double vlimit = std::max(1, get(reg::kVelocityLimit)) * kTicksPerSecPerUnit;

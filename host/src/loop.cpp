@@ -41,7 +41,17 @@ Loop::Loop(const LoopConfig& config, std::span<hal::Arm* const> arms,
       cameras_(cameras),
       clock_(clock),
       controller_(controller),
-      sink_(sink) {}
+      sink_(sink) {
+  black_box_.resize(static_cast<std::size_t>(std::max(1, config.black_box_ticks)));
+}
+
+std::vector<BlackBoxEntry> Loop::black_box() const {
+  std::vector<BlackBoxEntry> out;
+  const std::size_t n = black_box_.size();
+  for (std::size_t i = 0; i < black_box_count_; ++i)
+    out.push_back(black_box_[(black_box_next_ + n - black_box_count_ + i) % n]);
+  return out;
+}
 
 StopReason Loop::run(const std::atomic<bool>* stop) {
   if (arms_.size() > kMaxArms || cameras_.size() > frames_.size() || config_.period_ns <= 0) {
@@ -137,11 +147,25 @@ bool Loop::tick(std::int64_t index) noexcept {
   const std::int64_t t0 = wall_ns();
   for (std::size_t a = 0; a < arms_.size(); ++a) {
     const hal::IoStatus s = arms_[a]->read(state_[a]);
-    if (s == hal::IoStatus::kStale) ++safety_.stale_reads;
+    read_status_[a] = s;
+    if (s == hal::IoStatus::kStale) {
+      ++safety_.stale_reads;
+      if (++stale_ticks_[a] > config_.max_stale_ticks) {
+        stop_ = StopReason::kArmFault;
+        why_ = "tick " + std::to_string(index) + ": arm " + std::string(arms_[a]->name()) +
+               ": no fresh joint state for " + std::to_string(stale_ticks_[a]) +
+               " ticks (a servo or the link stopped answering)";
+        note_black_box(index, t0);
+        return false;
+      }
+    } else {
+      stale_ticks_[a] = 0;
+    }
     if (s == hal::IoStatus::kFault || s == hal::IoStatus::kNotReady) {
       stop_ = StopReason::kArmFault;
       why_ = "tick " + std::to_string(index) + ": arm " + std::string(arms_[a]->name()) + " read " +
-             hal::io_status_name(s);
+             hal::io_status_name(s) + ": " + std::string(arms_[a]->why());
+      note_black_box(index, t0);
       return false;
     }
   }
@@ -154,6 +178,9 @@ bool Loop::tick(std::int64_t index) noexcept {
   command_.valid.fill(false);
   const bool decided = controller_.decide(in, command_);
   if (!decided) command_.valid.fill(false);
+  // An arm whose state is stale holds: nobody should act on data that did not arrive.
+  for (std::size_t a = 0; a < arms_.size(); ++a)
+    if (read_status_[a] != hal::IoStatus::kOk) command_.valid[a] = false;
   const std::int64_t t3 = wall_ns();
   if (decided) {
     quiet_ticks_ = 0;
@@ -168,7 +195,8 @@ bool Loop::tick(std::int64_t index) noexcept {
     if (s == hal::IoStatus::kFault || s == hal::IoStatus::kNotReady) {
       stop_ = StopReason::kArmFault;
       why_ = "tick " + std::to_string(index) + ": arm " + std::string(arms_[a]->name()) +
-             " write " + hal::io_status_name(s);
+             " write " + hal::io_status_name(s) + ": " + std::string(arms_[a]->why());
+      note_black_box(index, t0);
       return false;
     }
   }
@@ -186,6 +214,7 @@ bool Loop::tick(std::int64_t index) noexcept {
   record_.frames = in.frames;
   if (sink_) sink_->on_tick(record_);
   const std::int64_t t6 = wall_ns();
+  note_black_box(index, t0);
   timing_[Stage::kRead].add(t1 - t0);
   timing_[Stage::kCameras].add(t2 - t1);
   timing_[Stage::kDecide].add(t3 - t2);
@@ -194,6 +223,24 @@ bool Loop::tick(std::int64_t index) noexcept {
   timing_[Stage::kRecord].add(t6 - t5);
   timing_[Stage::kWork].add(t6 - t0);
   return true;
+}
+
+void Loop::note_black_box(std::int64_t index, std::int64_t t0) noexcept {
+  BlackBoxEntry& e = black_box_[black_box_next_];
+  e.tick = index;
+  e.now_ns = clock_.now_ns();
+  e.work_ns = wall_ns() - t0;
+  int k = 0;
+  for (std::size_t a = 0; a < arms_.size(); ++a) {
+    e.read_status[a] = read_status_[a];
+    for (int j = 0; j < arms_[a]->joint_count(); ++j, ++k) {
+      e.position[k] = state_[a].position[j];
+      e.command[k] = target_[a][j];
+    }
+  }
+  e.joints = k;
+  black_box_next_ = (black_box_next_ + 1) % black_box_.size();
+  black_box_count_ = std::min(black_box_count_ + 1, black_box_.size());
 }
 
 void Loop::guard(const Command& proposed) noexcept {

@@ -74,6 +74,15 @@ class Servo {
   // Moves the shaft by hand (torque off), in physical pulses.
   void move_by_hand(std::int32_t physical_tick);
 
+  // Physics drive: an outside model (the MuJoCo world) moves the shaft; the motion model stops.
+  void drive_externally(bool on) noexcept { external_ = on; }
+  bool driven_externally() const noexcept { return external_; }
+  // Goal Position as written (the reported frame, homing offset included).
+  std::int32_t goal_position() const noexcept;
+  // Puts the shaft at a reported position / velocity (pulses, pulses/s) and updates the present
+  // registers; the goal becomes the profile, so Present Current shows the tracking error.
+  void set_shaft(double reported_ticks, double reported_ticks_per_s) noexcept;
+
   std::int32_t physical_position() const noexcept;
   std::int32_t reported_position() const noexcept;
   std::int32_t present_current() const noexcept;
@@ -107,6 +116,7 @@ class Servo {
   double temperature_ = 30.0;
   double tick_ms_ = 0.0;
   ExternalLoad load_{};
+  bool external_ = false;
 };
 
 }  // namespace avaloha::fwsim

@@ -89,4 +89,20 @@ class MonotonicClock final : public Clock {
   bool simulated() const noexcept override { return false; }
 };
 
+// Virtual time for lockstep over a bus (firmware-sim --physics): sleeping to a deadline moves
+// time there at once, because the far side steps when the tick's writes arrive.
+class SteppedClock final : public Clock {
+ public:
+  std::int64_t now_ns() const noexcept override { return now_ns_; }
+  WaitResult sleep_until(std::int64_t deadline_ns) noexcept override {
+    if (now_ns_ >= deadline_ns) return WaitResult::kLate;
+    now_ns_ = deadline_ns;
+    return WaitResult::kOnTime;
+  }
+  bool simulated() const noexcept override { return true; }
+
+ private:
+  std::int64_t now_ns_ = 0;
+};
+
 }  // namespace avaloha::hal

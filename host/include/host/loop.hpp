@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <span>
 #include <string>
+#include <vector>
 
 #include "hal/robot.hpp"
 #include "host/timing.hpp"
@@ -59,13 +60,23 @@ struct LoopConfig {
   std::int64_t max_ticks = 0;           // 0: until the controller finishes or a stop
   double max_step = 0.25;               // rad (or normalised gripper) per tick
   int watchdog_ticks = 5;               // ticks without a command before it says so
+  int max_stale_ticks = 10;             // consecutive reads without fresh data before a safe stop
+  int black_box_ticks = 250;            // the last ticks kept for the black box
+};
+
+// One tick as the black box keeps it: what was read, what was commanded, how long it took.
+struct BlackBoxEntry {
+  std::int64_t tick = 0, now_ns = 0, work_ns = 0;
+  int joints = 0;
+  std::array<double, kMaxJoints> position{}, command{};
+  std::array<hal::IoStatus, kMaxArms> read_status{};
 };
 
 enum class StopReason : std::uint8_t {
   kTicksDone,
   kControllerFinished,
   kStopRequested,  // Ctrl-C: the tick in flight finished
-  kArmFault,       // an arm reported a fault; all arms were deactivated
+  kArmFault,       // an arm reported a fault or went stale too long; all arms deactivated
   kClockFailed,    // the clock could not advance (simulation step failed)
   kStartFailed,    // configure / activate failed (see why())
 };
@@ -93,10 +104,13 @@ class Loop {
   const SafetyCounters& safety() const noexcept { return safety_; }
   const std::string& why() const noexcept { return why_; }
   std::int64_t ticks() const noexcept { return timing_.ticks; }
+  // The last black_box_ticks ticks, oldest first (a copy: call it after run()).
+  std::vector<BlackBoxEntry> black_box() const;
 
  private:
   bool tick(std::int64_t index) noexcept;
   void guard(const Command& proposed) noexcept;
+  void note_black_box(std::int64_t index, std::int64_t t0) noexcept;
 
   LoopConfig config_;
   std::span<hal::Arm* const> arms_;
@@ -110,6 +124,10 @@ class Loop {
   Command command_{};
   TickRecord record_{};
   int quiet_ticks_ = 0;
+  std::array<int, kMaxArms> stale_ticks_{};
+  std::array<hal::IoStatus, kMaxArms> read_status_{};
+  std::vector<BlackBoxEntry> black_box_;  // ring, sized once
+  std::size_t black_box_next_ = 0, black_box_count_ = 0;
   LoopTiming timing_{};
   SafetyCounters safety_{};
   StopReason stop_ = StopReason::kTicksDone;

@@ -1,0 +1,123 @@
+// The Dynamixel backend of hal::Arm: one arm on one bus, joints <-> servos (shadows, calibration
+// offsets and directions, gripper normalised 0 closed .. 1 open, the AV arm's pan joint).
+#pragma once
+
+#include <array>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "hal/dxl_bus.hpp"
+#include "hal/robot.hpp"
+#include "protocol/arm_layout.hpp"
+
+namespace avaloha::hal {
+
+// joint = direction * servo_angle + offset, servo_angle = (ticks - 2048) * 2 pi / 4096.
+struct JointCalibration {
+  double offset = 0.0;  // rad
+  int direction = 1;    // +1 or -1
+};
+
+// The gripper servo's angles (rad) at fully open and fully closed; g = (x - close)/(open - close).
+struct GripperCalibration {
+  double open = 0.0;
+  double close = 0.0;
+};
+
+struct ArmCalibration {
+  std::string layout;                                            // vx300s, wx250s, av7
+  std::vector<std::pair<std::string, JointCalibration>> joints;  // by joint name; others: identity
+  std::optional<GripperCalibration> gripper;                     // the joint named "gripper"
+};
+
+// The calibration the original system uses for a bus name (puppet_left, puppet_right,
+// puppet_middle, master_left, master_right): identity joints, the facts' gripper constants.
+std::optional<ArmCalibration> default_calibration(std::string_view bus_name);
+// Reads a calibration JSON file; throws std::runtime_error naming the file and the field.
+ArmCalibration load_calibration(const std::string& path);
+std::string calibration_json(const ArmCalibration& c);
+
+// Joint values <-> servo ticks for the commanded servos of a layout, in control order.
+class JointMap {
+ public:
+  // Throws std::invalid_argument for an unknown layout, joint name or a gripper without constants.
+  explicit JointMap(const ArmCalibration& calibration);
+  int size() const noexcept { return static_cast<int>(ids_.size()); }
+  std::uint8_t id(int j) const noexcept { return ids_[j]; }
+  std::string_view joint_name(int j) const noexcept { return slots_[j]->joint; }
+  bool is_gripper(int j) const noexcept { return gripper_index_ == j; }
+  const protocol::ArmLayout& layout() const noexcept { return *layout_; }
+  const protocol::ServoSlot& slot(int j) const noexcept { return *slots_[j]; }
+  double to_joint(int j, std::int32_t ticks) const noexcept;
+  double velocity_to_joint(int j, std::int32_t units) const noexcept;
+  // Nearest tick, clamped to the servo's position limits.
+  std::int32_t to_ticks(int j, double value) const noexcept;
+  // Unrounded, unclamped: where a model of the servo (firmware-sim's physics) puts the shaft.
+  double to_ticks_exact(int j, double value) const noexcept;
+  double velocity_to_ticks(int j, double joint_velocity) const noexcept;  // pulses/s
+  // The joint range the servo limits allow (gripper: 0..1).
+  void limits(int j, double& lower, double& upper) const noexcept;
+
+ private:
+  double servo_angle(int j, double value) const noexcept;
+  const protocol::ArmLayout* layout_ = nullptr;
+  std::vector<std::uint8_t> ids_;
+  std::vector<const protocol::ServoSlot*> slots_;
+  std::vector<JointCalibration> cal_;
+  GripperCalibration gripper_{};
+  int gripper_index_ = -1;
+};
+
+struct DxlArmConfig {
+  std::string name;  // as the loop and the recorder call it: left, right, middle
+  BusConfig bus;
+  ArmCalibration calibration;
+  bool commanded = true;            // false: a leader arm, read only, torque stays off
+  int ping_rounds = 3;              // configure: tries per servo before it is declared missing
+  int shadow_tolerance_ticks = 20;  // configure: a shadow further than this from its master
+};
+
+class DxlArm final : public Arm {
+ public:
+  explicit DxlArm(DxlArmConfig config);  // throws std::invalid_argument (see JointMap)
+  std::string_view name() const noexcept override { return config_.name; }
+  int joint_count() const noexcept override { return map_.size(); }
+  std::string_view joint_name(int j) const noexcept override { return map_.joint_name(j); }
+  void limits(int j, double& lower, double& upper) const noexcept override {
+    map_.limits(j, lower, upper);
+  }
+  // Opens the port, pings every servo of the layout (shadows too), checks models and that each
+  // shadow sits with its master, sets the operating modes (torque off).
+  bool configure() override;
+  // Goal = present position for every joint, then torque on: activation never moves the arm.
+  bool activate() override;
+  bool deactivate() override;  // torque off; safe to call in any state
+  ArmState state() const noexcept override { return state_; }
+  std::string_view why() const noexcept override;
+
+  // One fast sync read; a servo that misses keeps its last value and makes the read kStale.
+  IoStatus read(JointState& out) noexcept override;
+  // One sync write of Goal Position (no reply).
+  IoStatus write(std::span<const double> targets) noexcept override;
+
+  const DxlBus* bus() const noexcept { return bus_ ? &*bus_ : nullptr; }
+  const JointMap& map() const noexcept { return map_; }
+
+ private:
+  bool fail(std::string why);
+  bool write_all(std::uint16_t address, std::uint8_t size, std::int32_t value);
+
+  DxlArmConfig config_;
+  JointMap map_;
+  std::optional<DxlBus> bus_;
+  std::optional<ReadGroup> read_group_;
+  std::optional<WriteGroup> write_group_;
+  std::array<std::int32_t, kMaxArmJoints> ticks_{}, velocity_{}, current_{};
+  std::array<bool, kMaxArmJoints> seen_{};
+  ArmState state_ = ArmState::kUnconfigured;
+  std::string why_;
+  std::array<char, 192> tick_why_{};  // set inside the tick without allocating
+};
+
+}  // namespace avaloha::hal

@@ -1,0 +1,405 @@
+// The Dynamixel arm: calibration files, the joint <-> tick map and the per-tick bus transactions.
+#include "hal/dxl_arm.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+
+#include "protocol/control_table.hpp"
+#include "protocol/units.hpp"
+
+namespace avaloha::hal {
+
+namespace p = avaloha::protocol;
+using json = nlohmann::json;
+
+namespace {
+// Present Current (or Load) 126, Present Velocity 128, Present Position 132: one 10-byte block.
+constexpr std::uint16_t kReadAddress = p::reg::kPresentCurrent;
+constexpr std::uint16_t kReadLength = 10;
+
+std::string slot_label(const p::ServoSlot& s) {
+  return "ID " + std::to_string(s.id) + " (" + std::string(s.joint) + ")";
+}
+}  // namespace
+
+std::optional<ArmCalibration> default_calibration(std::string_view bus_name) {
+  // Soltanilara/av-aloha data_collection_scripts/constants.py (avaloha_facts 1.7).
+  struct Default {
+    std::string_view name, alias, layout;
+    std::optional<GripperCalibration> gripper;
+  };
+  static const Default kDefaults[] = {
+      {"puppet_left", "left", "vx300s",
+       GripperCalibration{0.05982525274157524, -0.99055535531044006}},
+      {"puppet_right", "right", "vx300s",
+       GripperCalibration{0.11044661700725555, -1.0139613151550293}},
+      {"puppet_middle", "middle", "av7", std::nullopt},
+      {"master_left", "leader_left", "wx250s",
+       GripperCalibration{0.6596117615699768, -0.1672039031982422}},
+      {"master_right", "leader_right", "wx250s",
+       GripperCalibration{0.7240389585494995, -0.07976700365543365}},
+  };
+  for (const auto& d : kDefaults) {
+    if (bus_name == d.name || bus_name == d.alias) {
+      ArmCalibration c;
+      c.layout = d.layout;
+      c.gripper = d.gripper;
+      return c;
+    }
+  }
+  return std::nullopt;
+}
+
+ArmCalibration load_calibration(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error("calibration file " + path + " cannot be read");
+  json j;
+  try {
+    in >> j;
+  } catch (const json::exception& e) {
+    throw std::runtime_error("calibration file " + path + " is not valid JSON: " + e.what());
+  }
+  auto bad = [&](const std::string& what) {
+    return std::runtime_error("calibration file " + path + ": " + what);
+  };
+  if (!j.is_object() || !j.contains("layout") || !j["layout"].is_string())
+    throw bad("needs \"layout\": one of vx300s, wx250s, av7");
+  ArmCalibration c;
+  c.layout = j["layout"].get<std::string>();
+  for (const auto& [key, _] : j.items()) {
+    if (key != "layout" && key != "joints" && key != "gripper" && key != "arm")
+      throw bad("unknown field \"" + key + "\" (layout, arm, joints, gripper)");
+  }
+  if (j.contains("joints")) {
+    if (!j["joints"].is_object())
+      throw bad("\"joints\" must map joint names to {offset, direction}");
+    for (const auto& [name, v] : j["joints"].items()) {
+      JointCalibration jc;
+      if (!v.is_object())
+        throw bad("joint \"" + name + "\" must be {\"offset\": rad, \"direction\": 1|-1}");
+      if (v.contains("offset")) {
+        if (!v["offset"].is_number() || !std::isfinite(v["offset"].get<double>()))
+          throw bad("joint \"" + name + "\": offset must be a finite number of radians");
+        jc.offset = v["offset"].get<double>();
+      }
+      if (v.contains("direction")) {
+        if (!v["direction"].is_number_integer() ||
+            (v["direction"].get<int>() != 1 && v["direction"].get<int>() != -1))
+          throw bad("joint \"" + name + "\": direction must be 1 or -1");
+        jc.direction = v["direction"].get<int>();
+      }
+      c.joints.emplace_back(name, jc);
+    }
+  }
+  if (j.contains("gripper")) {
+    const auto& g = j["gripper"];
+    if (!g.is_object() || !g.contains("open") || !g.contains("close") || !g["open"].is_number() ||
+        !g["close"].is_number())
+      throw bad("\"gripper\" must be {\"open\": rad, \"close\": rad} (servo angles)");
+    c.gripper = GripperCalibration{g["open"].get<double>(), g["close"].get<double>()};
+  }
+  try {
+    JointMap check(c);
+  } catch (const std::invalid_argument& e) {
+    throw bad(e.what());
+  }
+  return c;
+}
+
+std::string calibration_json(const ArmCalibration& c) {
+  json j;
+  j["layout"] = c.layout;
+  j["joints"] = json::object();
+  for (const auto& [name, jc] : c.joints)
+    j["joints"][name] = {{"offset", jc.offset}, {"direction", jc.direction}};
+  if (c.gripper) j["gripper"] = {{"open", c.gripper->open}, {"close", c.gripper->close}};
+  return j.dump(2);
+}
+
+// ---- JointMap --------------------------------------------------------------------------------
+
+JointMap::JointMap(const ArmCalibration& c) {
+  layout_ = p::find_layout(c.layout);
+  if (layout_ == nullptr || c.layout == "three_arms")
+    throw std::invalid_argument("unknown arm layout '" + c.layout + "' (vx300s, wx250s, av7)");
+  for (const auto& s : layout_->servos) {
+    if (!s.commanded) continue;
+    ids_.push_back(s.id);
+    slots_.push_back(&s);
+    cal_.push_back({});
+    if (s.joint == "gripper") gripper_index_ = static_cast<int>(ids_.size()) - 1;
+  }
+  for (const auto& [name, jc] : c.joints) {
+    auto it = std::find_if(slots_.begin(), slots_.end(),
+                           [&](const p::ServoSlot* s) { return s->joint == name; });
+    if (it == slots_.end()) {
+      std::string known;
+      for (const auto* s : slots_)
+        known += " " + std::string(s->joint);
+      throw std::invalid_argument("no joint '" + name + "' in layout " + c.layout +
+                                  "; joints:" + known);
+    }
+    cal_[it - slots_.begin()] = jc;
+  }
+  if (gripper_index_ >= 0) {
+    if (!c.gripper)
+      throw std::invalid_argument("layout " + c.layout +
+                                  " has a gripper: give its open and close angles");
+    if (!(std::fabs(c.gripper->open - c.gripper->close) > 1e-3))
+      throw std::invalid_argument("gripper open and close angles must differ");
+    gripper_ = *c.gripper;
+  }
+}
+
+double JointMap::to_joint(int j, std::int32_t ticks) const noexcept {
+  const double angle = p::position_to_rad(ticks);
+  if (j == gripper_index_) return (angle - gripper_.close) / (gripper_.open - gripper_.close);
+  return cal_[j].direction * angle + cal_[j].offset;
+}
+
+double JointMap::velocity_to_joint(int j, std::int32_t units) const noexcept {
+  const double w = p::velocity_to_rad_s(units);
+  if (j == gripper_index_) return w / (gripper_.open - gripper_.close);
+  return cal_[j].direction * w;
+}
+
+double JointMap::servo_angle(int j, double value) const noexcept {
+  if (j == gripper_index_) return gripper_.close + value * (gripper_.open - gripper_.close);
+  return (value - cal_[j].offset) * cal_[j].direction;
+}
+
+double JointMap::to_ticks_exact(int j, double value) const noexcept {
+  return servo_angle(j, value) / p::kRadPerTick + p::kCenterTick;
+}
+
+double JointMap::velocity_to_ticks(int j, double joint_velocity) const noexcept {
+  const double w = j == gripper_index_ ? joint_velocity * (gripper_.open - gripper_.close)
+                                       : joint_velocity * cal_[j].direction;
+  return w / p::kRadPerTick;
+}
+
+std::int32_t JointMap::to_ticks(int j, double value) const noexcept {
+  const double t = std::round(servo_angle(j, value) / p::kRadPerTick) + p::kCenterTick;
+  return static_cast<std::int32_t>(
+      std::clamp<double>(t, slots_[j]->min_position, slots_[j]->max_position));
+}
+
+void JointMap::limits(int j, double& lower, double& upper) const noexcept {
+  if (j == gripper_index_) {
+    lower = 0.0;
+    upper = 1.0;
+    return;
+  }
+  const double a = to_joint(j, slots_[j]->min_position);
+  const double b = to_joint(j, slots_[j]->max_position);
+  lower = std::min(a, b);
+  upper = std::max(a, b);
+}
+
+// ---- DxlArm ----------------------------------------------------------------------------------
+
+DxlArm::DxlArm(DxlArmConfig config) : config_(std::move(config)), map_(config_.calibration) {}
+
+std::string_view DxlArm::why() const noexcept {
+  if (tick_why_[0] != '\0') return tick_why_.data();
+  return why_;
+}
+
+bool DxlArm::fail(std::string why) {
+  why_ = config_.name + " on " + config_.bus.path + ": " + std::move(why);
+  return false;
+}
+
+bool DxlArm::write_all(std::uint16_t address, std::uint8_t size, std::int32_t value) {
+  for (int j = 0; j < map_.size(); ++j) {
+    const auto r = bus_->write_value(map_.id(j), address, size, value);
+    if (!r.ok()) {
+      return fail("writing register " + std::to_string(address) + " of " +
+                  slot_label(map_.slot(j)) + " failed: " + link_status_name(r.link) +
+                  (r.servo_error() ? " (servo error " + std::to_string(r.error & 0x7F) + ")" : ""));
+    }
+  }
+  return true;
+}
+
+bool DxlArm::configure() {
+  tick_why_[0] = '\0';
+  if (!bus_) {
+    auto bus = DxlBus::open(config_.bus);
+    if (!bus) {
+      state_ = ArmState::kUnconfigured;
+      return fail(bus.error().message);
+    }
+    bus_.emplace(std::move(bus.value()));
+  }
+  // Every servo of the layout must answer, with the model the layout says.
+  std::string missing, wrong;
+  const auto& layout = map_.layout();
+  for (const auto& s : layout.servos) {
+    PingReply r{};
+    for (int round = 0; round < std::max(1, config_.ping_rounds); ++round) {
+      r = bus_->ping(s.id);
+      if (r.link == LinkStatus::kOk) break;
+    }
+    if (r.link != LinkStatus::kOk) {
+      missing += (missing.empty() ? "" : ", ") + slot_label(s);
+    } else if (r.model != s.model) {
+      const auto* got = p::find_model(r.model);
+      const auto* want = p::find_model(s.model);
+      wrong += (wrong.empty() ? "" : "; ") + slot_label(s) + " is model " +
+               std::to_string(r.model) + (got ? " (" + std::string(got->name) + ")" : "") +
+               ", the " + std::string(layout.name) + " layout expects " + std::to_string(s.model) +
+               (want ? " (" + std::string(want->name) + ")" : "");
+    }
+  }
+  if (!missing.empty()) {
+    state_ = ArmState::kUnconfigured;
+    return fail("servo " + missing +
+                " did not answer a ping: check its power, the daisy-chain cable into it and its "
+                "ID/baud (avaloha dxl scan)");
+  }
+  if (!wrong.empty()) {
+    state_ = ArmState::kUnconfigured;
+    return fail(wrong + ": is this the right bus for this arm?");
+  }
+  // A shadow that disagrees with its master fights it once torque is on.
+  for (const auto& s : layout.servos) {
+    if (s.commanded || s.secondary_id == 255) continue;
+    const auto* master = p::find_slot(layout, s.secondary_id);
+    const auto rs = bus_->read(s.id, p::reg::kPresentPosition, 4);
+    if (!rs.ok() || master == nullptr) continue;
+    const std::int32_t shadow_ticks = p::get_le_signed(rs.data.subspan(0, 4));
+    const auto rm = bus_->read(master->id, p::reg::kPresentPosition, 4);
+    if (!rm.ok()) continue;
+    const std::int32_t master_ticks = p::get_le_signed(rm.data.subspan(0, 4));
+    if (std::abs(shadow_ticks - master_ticks) > config_.shadow_tolerance_ticks) {
+      state_ = ArmState::kUnconfigured;
+      return fail("shadow " + slot_label(s) + " reads " + std::to_string(shadow_ticks) +
+                  " but its master " + slot_label(*master) + " reads " +
+                  std::to_string(master_ticks) +
+                  ": set the shadow's Homing Offset (register 20) to the difference, or check "
+                  "the horn screws");
+    }
+  }
+  if (config_.commanded) {
+    if (!write_all(p::reg::kTorqueEnable, 1, 0)) return false;
+    for (int j = 0; j < map_.size(); ++j) {
+      // Position mode; the gripper current-based position (ALOHA's choice) where it has current.
+      const auto* model = p::find_model(map_.slot(j).model);
+      const std::int32_t mode = map_.is_gripper(j) && model && model->has_current_sensing ? 5 : 3;
+      const auto r = bus_->write_value(map_.id(j), p::reg::kOperatingMode, 1, mode);
+      if (!r.ok())
+        return fail("setting the operating mode of " + slot_label(map_.slot(j)) +
+                    " failed: " + link_status_name(r.link));
+    }
+  }
+  std::vector<std::uint8_t> ids;
+  for (int j = 0; j < map_.size(); ++j)
+    ids.push_back(map_.id(j));
+  read_group_.emplace(ids, kReadAddress, kReadLength, true);
+  write_group_.emplace(ids, p::reg::kGoalPosition, 4);
+  seen_.fill(false);
+  state_ = ArmState::kInactive;
+  return true;
+}
+
+bool DxlArm::activate() {
+  if (state_ == ArmState::kUnconfigured || !bus_) return fail("activate before configure");
+  tick_why_[0] = '\0';
+  const auto s = bus_->read(*read_group_);
+  if (!s.all_ok()) {
+    for (const auto& r : read_group_->replies()) {
+      if (!r.ok()) {
+        const auto* slot = p::find_slot(map_.layout(), r.id);
+        return fail("cannot read the present position of " +
+                    (slot ? slot_label(*slot) : std::to_string(r.id)) + " (" +
+                    link_status_name(r.link) + "): not activating");
+      }
+    }
+  }
+  for (int j = 0; j < map_.size(); ++j) {
+    ticks_[j] = read_group_->value(j, p::reg::kPresentPosition, 4);
+    seen_[j] = true;
+  }
+  if (config_.commanded) {
+    // Unicast writes, not a sync write: a lockstep firmware-sim steps on sync writes only.
+    for (int j = 0; j < map_.size(); ++j) {
+      const auto r = bus_->write_value(map_.id(j), p::reg::kGoalPosition, 4, ticks_[j]);
+      if (!r.ok()) {
+        deactivate();
+        return fail("setting the goal of " + slot_label(map_.slot(j)) +
+                    " to its present position "
+                    "failed: " +
+                    link_status_name(r.link));
+      }
+    }
+    if (!write_all(p::reg::kTorqueEnable, 1, 1)) {
+      deactivate();
+      return false;
+    }
+  }
+  state_ = ArmState::kActive;
+  return true;
+}
+
+bool DxlArm::deactivate() {
+  if (!bus_) return true;
+  bool ok = true;
+  if (config_.commanded) {
+    for (int j = 0; j < map_.size(); ++j) {
+      // Twice: a torque-off lost on a noisy bus leaves an arm stiff that everyone thinks is limp.
+      auto r = bus_->write_value(map_.id(j), p::reg::kTorqueEnable, 1, 0);
+      if (!r.ok()) r = bus_->write_value(map_.id(j), p::reg::kTorqueEnable, 1, 0);
+      ok = ok && r.ok();
+    }
+  }
+  if (state_ != ArmState::kUnconfigured) state_ = ArmState::kInactive;
+  if (!ok) return fail("torque off was not confirmed by every servo: switch the arm's power off");
+  return true;
+}
+
+IoStatus DxlArm::read(JointState& out) noexcept {
+  if (state_ == ArmState::kUnconfigured || !read_group_) return out.status = IoStatus::kNotReady;
+  const auto s = bus_->read(*read_group_);
+  IoStatus status = s.all_ok() ? IoStatus::kOk : IoStatus::kStale;
+  for (int j = 0; j < map_.size(); ++j) {
+    const auto& r = read_group_->reply(j);
+    if (r.alert()) {
+      std::snprintf(tick_why_.data(), tick_why_.size(),
+                    "servo ID %u (%.*s) raised its alert (overload, overheating or voltage; "
+                    "register 70 says which): reboot it before going on",
+                    static_cast<unsigned>(r.id), static_cast<int>(map_.joint_name(j).size()),
+                    map_.joint_name(j).data());
+      status = IoStatus::kFault;
+    }
+    if (!r.link_ok()) continue;
+    current_[j] = read_group_->value(j, p::reg::kPresentCurrent, 2);
+    velocity_[j] = read_group_->value(j, p::reg::kPresentVelocity, 4);
+    ticks_[j] = read_group_->value(j, p::reg::kPresentPosition, 4);
+    seen_[j] = true;
+  }
+  out.count = map_.size();
+  for (int j = 0; j < map_.size(); ++j) {
+    if (!seen_[j] && status == IoStatus::kOk) status = IoStatus::kStale;
+    out.position[j] = map_.to_joint(j, ticks_[j]);
+    out.velocity[j] = map_.velocity_to_joint(j, velocity_[j]);
+    out.effort[j] = p::current_to_ma(current_[j]);
+  }
+  return out.status = status;
+}
+
+IoStatus DxlArm::write(std::span<const double> targets) noexcept {
+  if (state_ != ArmState::kActive) return IoStatus::kNotReady;
+  if (static_cast<int>(targets.size()) != map_.size()) return IoStatus::kFault;
+  if (!config_.commanded) return IoStatus::kOk;
+  for (int j = 0; j < map_.size(); ++j)
+    write_group_->set(j, map_.to_ticks(j, targets[j]));
+  const auto s = bus_->write(*write_group_);
+  return s.port_lost || s.link_errors ? IoStatus::kStale : IoStatus::kOk;
+}
+
+}  // namespace avaloha::hal

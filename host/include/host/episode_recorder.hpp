@@ -1,0 +1,83 @@
+// Records the loop's ticks as one HDF5 episode in the AV-ALOHA / ALOHA layout, on a writer
+// thread fed through a bounded queue of preallocated slots; the file gets its final name only
+// when complete, so a crash or Ctrl-C never leaves a half episode under an episode's name.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <thread>
+#include <utility>
+#include <vector>
+
+#include "host/loop.hpp"
+
+namespace avaloha::host {
+
+struct EpisodeInfo {
+  std::string path;  // final name, e.g. data/episode_0.hdf5; must not exist yet
+  std::string task;
+  std::uint64_t seed = 0;
+  double fps = 25.0;
+  bool sim = true;
+  std::string backend;
+  std::vector<std::string> joint_names;   // qpos / action column names
+  std::vector<std::string> camera_names;  // in the order of TickRecord::frames
+  int width = 0, height = 0;              // of every camera
+  int compression = 1;                    // gzip level for images (0 = none)
+  int queue_ticks = 16;                   // slots between the loop and the writer
+  // Simulation: the loop waits (bounded) for a free slot, since a dropped tick would break the
+  // episode; hardware: it never waits and counts the drop.
+  bool wait_when_full = true;
+  std::int64_t wait_bound_ns = 5'000'000'000;
+};
+
+class EpisodeRecorder final : public TickSink {
+ public:
+  // Creates <path>.partial and the datasets; throws std::runtime_error naming the file.
+  explicit EpisodeRecorder(EpisodeInfo info);
+  ~EpisodeRecorder() override;  // an unfinished episode stays .partial
+  EpisodeRecorder(const EpisodeRecorder&) = delete;
+  EpisodeRecorder& operator=(const EpisodeRecorder&) = delete;
+
+  void on_tick(const TickRecord& r) noexcept override;
+
+  // Extra root attributes, written at finish.
+  void set_attribute(const std::string& name, const std::string& value);
+  void set_attribute(const std::string& name, double value);
+  // Drains the queue, writes the attributes, closes and renames to the final path. Returns false
+  // (error() says why) if anything failed: the data then stays in <path>.partial.
+  bool finish();
+
+  std::int64_t recorded() const noexcept { return written_.load(); }
+  std::int64_t dropped() const noexcept { return dropped_.load(); }
+  const std::string& error() const noexcept { return error_; }
+  const std::string& partial_path() const noexcept { return partial_; }
+
+  // The version string stored in every episode (git describe at configure time).
+  static const char* code_version() noexcept;
+
+ private:
+  struct Slot;
+  struct File;
+  void writer_main();
+  void wake() noexcept;
+
+  EpisodeInfo info_;
+  std::string partial_;
+  std::unique_ptr<File> file_;
+  std::vector<std::unique_ptr<Slot>> slots_;
+  std::atomic<std::uint64_t> head_{0}, tail_{0};  // consumer / producer positions
+  std::atomic<bool> closing_{false};
+  std::atomic<std::uint32_t> wake_{0};  // bumped on every publish and at close
+  std::atomic<std::int64_t> written_{0}, dropped_{0};
+  std::atomic<bool> write_failed_{false};
+  std::thread writer_;
+  std::vector<std::pair<std::string, std::string>> text_attrs_;
+  std::vector<std::pair<std::string, double>> number_attrs_;
+  std::string error_;
+  bool finished_ = false;
+};
+
+}  // namespace avaloha::host

@@ -1,0 +1,329 @@
+// The HDF5 episode writer (HDF5 C API): extendible chunked datasets, one row per tick.
+#include "host/episode_recorder.hpp"
+
+#include <hdf5.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+#include <filesystem>
+#include <stdexcept>
+
+#ifndef AVALOHA_CODE_VERSION
+#define AVALOHA_CODE_VERSION "unknown"
+#endif
+
+namespace avaloha::host {
+
+namespace {
+
+hid_t vlen_string_type() {
+  const hid_t t = H5Tcopy(H5T_C_S1);
+  H5Tset_size(t, H5T_VARIABLE);
+  H5Tset_cset(t, H5T_CSET_UTF8);
+  return t;
+}
+
+bool write_string_attr(hid_t obj, const char* name, const std::string& value) {
+  const hid_t t = vlen_string_type();
+  const hid_t sp = H5Screate(H5S_SCALAR);
+  const hid_t a = H5Acreate2(obj, name, t, sp, H5P_DEFAULT, H5P_DEFAULT);
+  const char* p = value.c_str();
+  const bool ok = a >= 0 && H5Awrite(a, t, &p) >= 0;
+  if (a >= 0) H5Aclose(a);
+  H5Sclose(sp);
+  H5Tclose(t);
+  return ok;
+}
+
+bool write_strings_attr(hid_t obj, const char* name, const std::vector<std::string>& values) {
+  const hid_t t = vlen_string_type();
+  const hsize_t n = values.size();
+  const hid_t sp = H5Screate_simple(1, &n, nullptr);
+  const hid_t a = H5Acreate2(obj, name, t, sp, H5P_DEFAULT, H5P_DEFAULT);
+  std::vector<const char*> ptrs;
+  for (const auto& v : values)
+    ptrs.push_back(v.c_str());
+  const bool ok = a >= 0 && (values.empty() || H5Awrite(a, t, ptrs.data()) >= 0);
+  if (a >= 0) H5Aclose(a);
+  H5Sclose(sp);
+  H5Tclose(t);
+  return ok;
+}
+
+template <class T>
+bool write_number_attr(hid_t obj, const char* name, hid_t type, T value) {
+  const hid_t sp = H5Screate(H5S_SCALAR);
+  const hid_t a = H5Acreate2(obj, name, type, sp, H5P_DEFAULT, H5P_DEFAULT);
+  const bool ok = a >= 0 && H5Awrite(a, type, &value) >= 0;
+  if (a >= 0) H5Aclose(a);
+  H5Sclose(sp);
+  return ok;
+}
+
+// numpy's bool as h5py stores it: an int8 enum FALSE = 0, TRUE = 1.
+bool write_bool_attr(hid_t obj, const char* name, bool value) {
+  const hid_t t = H5Tenum_create(H5T_NATIVE_INT8);
+  std::int8_t f = 0, tr = 1;
+  H5Tenum_insert(t, "FALSE", &f);
+  H5Tenum_insert(t, "TRUE", &tr);
+  const std::int8_t v = value ? 1 : 0;
+  const bool ok = write_number_attr(obj, name, t, v);
+  H5Tclose(t);
+  return ok;
+}
+
+}  // namespace
+
+struct EpisodeRecorder::Slot {
+  TickRecord numbers;  // frames span left empty
+  std::vector<std::vector<std::uint8_t>> frames;
+};
+
+struct EpisodeRecorder::File {
+  hid_t file = -1, observations = -1, images = -1;
+  hid_t qpos = -1, qvel = -1, action = -1;
+  std::vector<hid_t> cameras;
+  hsize_t rows = 0;
+  int joints = 0;
+
+  ~File() { close(); }
+  void close() {
+    for (hid_t& c : cameras)
+      if (c >= 0) H5Dclose(std::exchange(c, -1));
+    for (hid_t* d : {&qpos, &qvel, &action})
+      if (*d >= 0) H5Dclose(std::exchange(*d, -1));
+    for (hid_t* g : {&images, &observations})
+      if (*g >= 0) H5Gclose(std::exchange(*g, -1));
+    if (file >= 0) H5Fclose(std::exchange(file, -1));
+  }
+
+  static hid_t create(hid_t parent, const char* name, hid_t file_type, int rank,
+                      const hsize_t* row_dims, const hsize_t* chunk, int gzip) {
+    hsize_t dims[4] = {0, 0, 0, 0}, maxdims[4] = {H5S_UNLIMITED, 0, 0, 0};
+    for (int i = 1; i < rank; ++i)
+      dims[i] = maxdims[i] = row_dims[i - 1];
+    const hid_t sp = H5Screate_simple(rank, dims, maxdims);
+    const hid_t plist = H5Pcreate(H5P_DATASET_CREATE);
+    H5Pset_chunk(plist, rank, chunk);
+    if (gzip > 0) H5Pset_deflate(plist, static_cast<unsigned>(gzip));
+    const hid_t d = H5Dcreate2(parent, name, file_type, sp, H5P_DEFAULT, plist, H5P_DEFAULT);
+    H5Pclose(plist);
+    H5Sclose(sp);
+    return d;
+  }
+
+  // Appends one row (all dims after the first) from `data` of memory type `mem_type`.
+  static bool append(hid_t d, hsize_t row, int rank, const hsize_t* row_dims, hid_t mem_type,
+                     const void* data) {
+    hsize_t size[4] = {row + 1, 0, 0, 0}, start[4] = {row, 0, 0, 0}, count[4] = {1, 0, 0, 0};
+    for (int i = 1; i < rank; ++i)
+      size[i] = count[i] = row_dims[i - 1];
+    if (H5Dset_extent(d, size) < 0) return false;
+    const hid_t fs = H5Dget_space(d);
+    H5Sselect_hyperslab(fs, H5S_SELECT_SET, start, nullptr, count, nullptr);
+    const hid_t ms = H5Screate_simple(rank, count, nullptr);
+    const bool ok = H5Dwrite(d, mem_type, ms, fs, H5P_DEFAULT, data) >= 0;
+    H5Sclose(ms);
+    H5Sclose(fs);
+    return ok;
+  }
+};
+
+const char* EpisodeRecorder::code_version() noexcept {
+  return AVALOHA_CODE_VERSION;
+}
+
+EpisodeRecorder::EpisodeRecorder(EpisodeInfo info) : info_(std::move(info)) {
+  namespace fs = std::filesystem;
+  auto fail = [&](const std::string& why) {
+    return std::runtime_error("episode " + info_.path + ": " + why);
+  };
+  if (info_.path.empty()) throw fail("no path given");
+  std::error_code ec;
+  if (fs::exists(info_.path, ec))
+    throw fail(
+        "already exists; a recorded episode is never overwritten: choose another name "
+        "or move it away");
+  if (info_.joint_names.empty()) throw fail("no joints to record");
+  if (info_.joint_names.size() > static_cast<std::size_t>(kMaxJoints))
+    throw fail("more joints than the loop carries");
+  if (!info_.camera_names.empty() && (info_.width <= 0 || info_.height <= 0))
+    throw fail("cameras need a width and a height");
+  if (info_.compression < 0 || info_.compression > 9) throw fail("compression must be 0..9");
+  const auto parent = fs::path(info_.path).parent_path();
+  if (!parent.empty()) fs::create_directories(parent, ec);
+  partial_ = info_.path + ".partial";
+
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // errors come back as return codes
+  file_ = std::make_unique<File>();
+  File& f = *file_;
+  f.joints = static_cast<int>(info_.joint_names.size());
+  f.file = H5Fcreate(partial_.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+  if (f.file < 0) throw fail("cannot create " + partial_ + " (is the folder writable?)");
+  f.observations = H5Gcreate2(f.file, "observations", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  f.images = H5Gcreate2(f.observations, "images", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  const hsize_t n = static_cast<hsize_t>(f.joints);
+  const hsize_t chunk[2] = {64, n};
+  f.qpos = File::create(f.observations, "qpos", H5T_IEEE_F32LE, 2, &n, chunk, 0);
+  f.qvel = File::create(f.observations, "qvel", H5T_IEEE_F32LE, 2, &n, chunk, 0);
+  f.action = File::create(f.file, "action", H5T_IEEE_F32LE, 2, &n, chunk, 0);
+  const hsize_t img[3] = {static_cast<hsize_t>(info_.height), static_cast<hsize_t>(info_.width), 3};
+  const hsize_t img_chunk[4] = {1, img[0], img[1], 3};
+  for (const auto& c : info_.camera_names)
+    f.cameras.push_back(
+        File::create(f.images, c.c_str(), H5T_STD_U8LE, 4, img, img_chunk, info_.compression));
+  bool ok = f.observations >= 0 && f.images >= 0 && f.qpos >= 0 && f.qvel >= 0 && f.action >= 0;
+  for (hid_t c : f.cameras)
+    ok = ok && c >= 0;
+  ok = ok && write_bool_attr(f.file, "sim", info_.sim) &&
+       write_number_attr(f.file, "fps", H5T_NATIVE_DOUBLE, info_.fps) &&
+       write_string_attr(f.file, "task", info_.task) &&
+       write_number_attr(f.file, "seed", H5T_NATIVE_UINT64, info_.seed) &&
+       write_string_attr(f.file, "backend", info_.backend) &&
+       write_string_attr(f.file, "code_version", code_version()) &&
+       write_strings_attr(f.file, "camera_names", info_.camera_names) &&
+       write_strings_attr(f.file, "joint_names", info_.joint_names);
+  if (!ok) {
+    file_.reset();
+    std::filesystem::remove(partial_, ec);
+    throw fail("cannot lay out the HDF5 file (disk full? camera name not a valid HDF5 name?)");
+  }
+
+  slots_.reserve(static_cast<std::size_t>(std::max(2, info_.queue_ticks)));
+  for (int i = 0; i < std::max(2, info_.queue_ticks); ++i) {
+    auto s = std::make_unique<Slot>();
+    s->frames.resize(info_.camera_names.size());
+    for (auto& fr : s->frames)
+      fr.assign(static_cast<std::size_t>(info_.width) * info_.height * 3, 0);
+    slots_.push_back(std::move(s));
+  }
+  writer_ = std::thread([this] { writer_main(); });
+}
+
+EpisodeRecorder::~EpisodeRecorder() {
+  closing_.store(true);
+  wake();
+  if (writer_.joinable()) writer_.join();
+  file_.reset();  // closes; an unfinished episode keeps its .partial name
+}
+
+void EpisodeRecorder::wake() noexcept {
+  wake_.fetch_add(1, std::memory_order_release);
+  wake_.notify_one();
+}
+
+void EpisodeRecorder::on_tick(const TickRecord& r) noexcept {
+  if (finished_ || closing_.load(std::memory_order_relaxed)) return;
+  const std::uint64_t t = tail_.load(std::memory_order_relaxed);
+  if (t - head_.load(std::memory_order_acquire) >= slots_.size()) {
+    bool freed = false;
+    if (info_.wait_when_full) {
+      const auto until =
+          std::chrono::steady_clock::now() + std::chrono::nanoseconds(info_.wait_bound_ns);
+      while (std::chrono::steady_clock::now() < until) {
+        if (t - head_.load(std::memory_order_acquire) < slots_.size()) {
+          freed = true;
+          break;
+        }
+        std::this_thread::sleep_for(std::chrono::microseconds(200));
+      }
+    }
+    if (!freed) {
+      dropped_.fetch_add(1, std::memory_order_relaxed);
+      return;
+    }
+  }
+  Slot& s = *slots_[t % slots_.size()];
+  s.numbers = r;
+  s.numbers.frames = {};
+  const std::size_t bytes = static_cast<std::size_t>(info_.width) * info_.height * 3;
+  for (std::size_t c = 0; c < s.frames.size(); ++c) {
+    const bool fits = c < r.frames.size() && r.frames[c].rgb != nullptr &&
+                      r.frames[c].width == info_.width && r.frames[c].height == info_.height;
+    if (fits)
+      std::memcpy(s.frames[c].data(), r.frames[c].rgb, bytes);
+    else
+      std::memset(s.frames[c].data(), 0, bytes);  // a camera that delivered nothing: black
+  }
+  tail_.store(t + 1, std::memory_order_release);
+  wake();
+}
+
+void EpisodeRecorder::writer_main() {
+  File& f = *file_;
+  const hsize_t n = static_cast<hsize_t>(f.joints);
+  const hsize_t img[3] = {static_cast<hsize_t>(info_.height), static_cast<hsize_t>(info_.width), 3};
+  for (;;) {
+    const std::uint32_t w = wake_.load(std::memory_order_acquire);
+    const std::uint64_t h = head_.load(std::memory_order_relaxed);
+    if (h == tail_.load(std::memory_order_acquire)) {
+      if (closing_.load()) return;
+      wake_.wait(w, std::memory_order_acquire);
+      continue;
+    }
+    Slot& s = *slots_[h % slots_.size()];
+    if (!write_failed_.load()) {
+      bool ok = s.numbers.joints == f.joints &&
+                File::append(f.qpos, f.rows, 2, &n, H5T_NATIVE_DOUBLE, s.numbers.position.data()) &&
+                File::append(f.qvel, f.rows, 2, &n, H5T_NATIVE_DOUBLE, s.numbers.velocity.data()) &&
+                File::append(f.action, f.rows, 2, &n, H5T_NATIVE_DOUBLE, s.numbers.command.data());
+      for (std::size_t c = 0; ok && c < f.cameras.size(); ++c)
+        ok = File::append(f.cameras[c], f.rows, 4, img, H5T_NATIVE_UINT8, s.frames[c].data());
+      if (ok) {
+        ++f.rows;
+        written_.fetch_add(1);
+      } else {
+        write_failed_.store(true);
+      }
+    }
+    head_.store(h + 1, std::memory_order_release);
+  }
+}
+
+void EpisodeRecorder::set_attribute(const std::string& name, const std::string& value) {
+  text_attrs_.emplace_back(name, value);
+}
+void EpisodeRecorder::set_attribute(const std::string& name, double value) {
+  number_attrs_.emplace_back(name, value);
+}
+
+bool EpisodeRecorder::finish() {
+  if (finished_) return error_.empty();
+  finished_ = true;
+  closing_.store(true);
+  wake();
+  if (writer_.joinable()) writer_.join();
+  File& f = *file_;
+  if (write_failed_.load()) {
+    error_ = "writing tick " + std::to_string(f.rows) + " to " + partial_ +
+             " failed (disk full?); the ticks before it are in " + partial_;
+    file_.reset();
+    return false;
+  }
+  bool ok =
+      write_number_attr(f.file, "num_ticks", H5T_NATIVE_INT64, static_cast<std::int64_t>(f.rows)) &&
+      write_number_attr(f.file, "dropped_ticks", H5T_NATIVE_INT64, dropped_.load());
+  for (const auto& [k, v] : text_attrs_)
+    ok = ok && write_string_attr(f.file, k.c_str(), v);
+  for (const auto& [k, v] : number_attrs_)
+    ok = ok && write_number_attr(f.file, k.c_str(), H5T_NATIVE_DOUBLE, v);
+  ok = ok && H5Fflush(f.file, H5F_SCOPE_GLOBAL) >= 0;
+  file_.reset();
+  if (!ok) {
+    error_ = "cannot finish " + partial_ + " (attributes or flush failed)";
+    return false;
+  }
+  // link() refuses to replace an existing file, unlike rename(): an episode is never overwritten.
+  if (::link(partial_.c_str(), info_.path.c_str()) != 0) {
+    error_ = "cannot name the episode " + info_.path + ": " + std::strerror(errno) +
+             "; it is complete in " + partial_;
+    return false;
+  }
+  ::unlink(partial_.c_str());
+  return true;
+}
+
+}  // namespace avaloha::host

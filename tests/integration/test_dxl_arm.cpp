@@ -1,0 +1,242 @@
+// The Dynamixel arm backend: the joint <-> tick map and calibration files, then a whole arm over
+// a firmware-sim pty: lifecycle, motion, faults (missing servo, wrong model, alert, corrupt reply,
+// vanished port) and no allocation in 1000 ticks.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <thread>
+
+#include "hal/dxl_arm.hpp"
+#include "protocol/units.hpp"
+#include "support/count_allocations.hpp"
+#include "support/fwsim_fixture.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+constexpr double kTick = 2 * protocol::kPi / 4096;
+
+hal::ArmCalibration puppet_left() {
+  return *hal::default_calibration("puppet_left");
+}
+
+TEST(JointMap, FollowsTheLayoutOrderWithShadowsLeftOut) {
+  const hal::JointMap vx(puppet_left());
+  ASSERT_EQ(vx.size(), 7);
+  const std::uint8_t ids[] = {1, 2, 4, 6, 7, 8, 9};
+  for (int j = 0; j < 7; ++j)
+    EXPECT_EQ(vx.id(j), ids[j]);
+  EXPECT_TRUE(vx.is_gripper(6));
+  const hal::JointMap av(*hal::default_calibration("puppet_middle"));
+  ASSERT_EQ(av.size(), 7);
+  EXPECT_EQ(av.joint_name(6), "wrist_3");  // the former gripper servo is the pan joint
+  EXPECT_EQ(av.id(6), 9);
+  for (int j = 0; j < 7; ++j)
+    EXPECT_FALSE(av.is_gripper(j));
+}
+
+TEST(JointMap, OffsetsDirectionsAndTheGripperRoundTrip) {
+  auto cal = puppet_left();
+  cal.joints.push_back({"elbow", {0.25, -1}});
+  const hal::JointMap m(cal);
+  // Centre tick = the offset; one tick up = one tick of angle the other way.
+  EXPECT_DOUBLE_EQ(m.to_joint(2, 2048), 0.25);
+  EXPECT_NEAR(m.to_joint(2, 2049), 0.25 - kTick, 1e-12);
+  EXPECT_EQ(m.to_ticks(2, 0.25 - 10 * kTick), 2058);
+  for (double q : {-0.5, 0.0, 0.3, 1.0})
+    EXPECT_NEAR(m.to_joint(2, m.to_ticks(2, q)), q, kTick / 2 + 1e-12);
+  // Gripper: the facts' constants, 0 closed .. 1 open.
+  const double open = 0.05982525274157524, close = -0.99055535531044006;
+  EXPECT_EQ(m.to_ticks(6, 1.0), protocol::rad_to_position(open));
+  EXPECT_EQ(m.to_ticks(6, 0.0), protocol::rad_to_position(close));
+  EXPECT_NEAR(m.to_joint(6, protocol::rad_to_position(open)), 1.0, kTick / (open - close));
+  double lo = 0, hi = 0;
+  m.limits(6, lo, hi);
+  EXPECT_EQ(lo, 0.0);
+  EXPECT_EQ(hi, 1.0);
+  // Shoulder: the servo limits 841..2867 become the joint range; beyond it the ticks clamp.
+  m.limits(1, lo, hi);
+  EXPECT_NEAR(lo, (841 - 2048) * kTick, 1e-12);
+  EXPECT_NEAR(hi, (2867 - 2048) * kTick, 1e-12);
+  EXPECT_EQ(m.to_ticks(1, 10.0), 2867);
+  EXPECT_EQ(m.to_ticks(1, -10.0), 841);
+}
+
+TEST(Calibration, FilesRoundTripAndBadOnesSayWhatIsWrong) {
+  const auto dir = fs::path(::testing::TempDir()) / ("avaloha_cal_" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  auto cal = puppet_left();
+  cal.joints.push_back({"waist", {0.1, -1}});
+  const auto good = dir / "good.json";
+  std::ofstream(good) << hal::calibration_json(cal);
+  const auto back = hal::load_calibration(good.string());
+  EXPECT_EQ(back.layout, "vx300s");
+  ASSERT_EQ(back.joints.size(), 1u);
+  EXPECT_EQ(back.joints[0].second.direction, -1);
+  ASSERT_TRUE(back.gripper);
+  EXPECT_DOUBLE_EQ(back.gripper->open, cal.gripper->open);
+
+  struct Case {
+    std::string text, says;
+  };
+  for (const Case& c : {
+           Case{"{not json", "not valid JSON"},
+           Case{"{}", "needs \"layout\""},
+           Case{R"({"layout": "vx301"})", "unknown arm layout 'vx301'"},
+           Case{R"({"layout": "vx300s"})", "give its open and close angles"},
+           Case{R"({"layout": "av7", "joints": {"elbw": {"offset": 0}}})", "no joint 'elbw'"},
+           Case{R"({"layout": "av7", "joints": {"elbow": {"direction": 2}}})",
+                "direction must be 1 or -1"},
+           Case{R"({"layout": "av7", "joints": {"elbow": {"offset": "x"}}})", "offset must be"},
+           Case{R"({"layout": "av7", "colour": 1})", "unknown field \"colour\""},
+       }) {
+    const auto f = dir / "bad.json";
+    std::ofstream(f) << c.text;
+    try {
+      hal::load_calibration(f.string());
+      ADD_FAILURE() << "accepted: " << c.text;
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(c.says), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("bad.json"), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_THROW(hal::load_calibration((dir / "missing.json").string()), std::runtime_error);
+  EXPECT_FALSE(hal::default_calibration("puppet_top"));
+}
+
+class ArmOverPty : public ::testing::Test {
+ protected:
+  void start(const std::vector<std::string>& extra = {}, const std::string& layout = "vx300s") {
+    std::vector<std::string> args = {"--bus", "arm=" + layout};
+    args.insert(args.end(), extra.begin(), extra.end());
+    sim = start_fwsim(args);
+    ASSERT_TRUE(sim);
+    hal::DxlArmConfig c;
+    c.name = "left";
+    c.bus.path = sim->pty("arm");
+    for (std::size_t i = 0; i + 1 < extra.size(); ++i)
+      if (extra[i] == "--link-dir") c.bus.path = extra[i + 1] + "/ttyDXL_arm";  // as udev names it
+    c.bus.timing.margin = 50ms;  // sanitized builds on two busy cores
+    c.calibration = puppet_left();
+    arm = std::make_unique<hal::DxlArm>(c);
+  }
+  nlohmann::json servo(int id) {
+    const auto st = nlohmann::json::parse(sim->command("status"));
+    for (const auto& s : st["status"][0]["servos"])
+      if (s["id"] == id) return s;
+    return {};
+  }
+  std::unique_ptr<tools::FirmwareSimProcess> sim;
+  std::unique_ptr<hal::DxlArm> arm;
+  hal::JointState state;
+};
+
+TEST_F(ArmOverPty, ActivatesWithoutMovingFollowsTargetsAndTorquesOff) {
+  start();
+  ASSERT_TRUE(arm->configure()) << arm->why();
+  EXPECT_EQ(arm->state(), hal::ArmState::kInactive);
+  EXPECT_FALSE(servo(2)["torque"].get<bool>());
+  ASSERT_TRUE(arm->activate()) << arm->why();
+  EXPECT_TRUE(servo(2)["torque"].get<bool>());
+  EXPECT_TRUE(servo(3)["torque"].get<bool>()) << "the shadow follows its master's torque";
+  ASSERT_EQ(arm->read(state), hal::IoStatus::kOk);
+  ASSERT_EQ(state.count, 7);
+  for (int j = 0; j < 6; ++j)
+    EXPECT_NEAR(state.position[j], 0.0, 2 * kTick) << j;  // firmware-sim servos start centred
+  const double g0 = state.position[6];
+  std::array<double, 7> target = {0.2, -0.3, 0.4, 0.1, -0.2, 0.5, 0.5};
+  for (int k = 0; k < 60; ++k) {
+    ASSERT_EQ(arm->write(target), hal::IoStatus::kOk);
+    std::this_thread::sleep_for(20ms);
+    ASSERT_NE(arm->read(state), hal::IoStatus::kFault);
+  }
+  for (int j = 0; j < 7; ++j)
+    EXPECT_NEAR(state.position[j], target[j], j == 6 ? 0.01 : 3 * kTick) << j;
+  EXPECT_NE(g0, state.position[6]);
+  // The shadow went with its master (mirrored shaft, same reported position).
+  EXPECT_NEAR(servo(3)["position"].get<int>(), servo(2)["position"].get<int>(), 3);
+  ASSERT_TRUE(arm->deactivate()) << arm->why();
+  for (int id : {1, 2, 3, 4, 5, 6, 7, 8, 9})
+    EXPECT_FALSE(servo(id)["torque"].get<bool>()) << id;
+  EXPECT_EQ(arm->write(target), hal::IoStatus::kNotReady);
+}
+
+TEST_F(ArmOverPty, AMissingServoIsNamedAtConfigure) {
+  start({"--fault", "silence arm 4", "--fault", "silence arm 5"});
+  EXPECT_FALSE(arm->configure());
+  const std::string why(arm->why());
+  EXPECT_NE(why.find("ID 4 (elbow), ID 5 (elbow_shadow)"), std::string::npos) << why;
+  EXPECT_NE(why.find("check its power"), std::string::npos) << why;
+  EXPECT_EQ(arm->state(), hal::ArmState::kUnconfigured);
+  EXPECT_EQ(arm->read(state), hal::IoStatus::kNotReady);
+}
+
+TEST_F(ArmOverPty, TheWrongArmOnTheBusIsRefused) {
+  start({}, "wx250s");  // a leader arm where the follower should be
+  EXPECT_FALSE(arm->configure());
+  const std::string why(arm->why());
+  EXPECT_NE(why.find("ID 1 (waist) is model 1020 (XM430-W350), the vx300s layout expects 1120"),
+            std::string::npos)
+      << why;
+}
+
+TEST_F(ArmOverPty, AnAlertIsAFaultACorruptReplyIsStaleAndRecovers) {
+  start();
+  ASSERT_TRUE(arm->configure() && arm->activate()) << arm->why();
+  ASSERT_EQ(arm->read(state), hal::IoStatus::kOk);
+  const auto before = state.position;
+  ASSERT_EQ(sim->command("corrupt arm 1").rfind("ok", 0), 0u);
+  EXPECT_EQ(arm->read(state), hal::IoStatus::kStale);
+  EXPECT_EQ(state.position, before) << "a missed reply keeps the last good values";
+  EXPECT_EQ(arm->read(state), hal::IoStatus::kOk) << "the next tick retries";
+  ASSERT_EQ(sim->command("hwerror arm 4 overload").rfind("ok", 0), 0u);
+  EXPECT_EQ(arm->read(state), hal::IoStatus::kFault);
+  const std::string why(arm->why());
+  EXPECT_NE(why.find("servo ID 4 (elbow) raised its alert"), std::string::npos) << why;
+}
+
+TEST_F(ArmOverPty, AVanishedPortIsStaleUntilItComesBack) {
+  start({"--link-dir", ::testing::TempDir() + "/avaloha_arm_links_" + std::to_string(getpid())});
+  ASSERT_TRUE(arm->configure() && arm->activate()) << arm->why();
+  ASSERT_EQ(sim->command("unplug arm 400").rfind("ok", 0), 0u);
+  EXPECT_EQ(arm->read(state), hal::IoStatus::kStale);
+  std::array<double, 7> hold{};
+  std::copy_n(state.position.begin(), 7, hold.begin());
+  EXPECT_EQ(arm->write(hold), hal::IoStatus::kStale);
+  hal::IoStatus s = hal::IoStatus::kStale;
+  for (int k = 0; k < 200 && s != hal::IoStatus::kOk; ++k) {
+    std::this_thread::sleep_for(20ms);
+    s = arm->read(state);
+  }
+  EXPECT_EQ(s, hal::IoStatus::kOk) << "the bus reconnects to the replugged adapter";
+  EXPECT_GE(arm->bus()->bus_counters().reconnects, 1u);
+}
+
+TEST_F(ArmOverPty, ReadAndWriteAllocateNothingOver1000Ticks) {
+  start();
+  ASSERT_TRUE(arm->configure() && arm->activate()) << arm->why();
+  std::array<double, 7> target{};
+  ASSERT_EQ(arm->read(state), hal::IoStatus::kOk);
+  std::copy_n(state.position.begin(), 7, target.begin());
+  std::size_t allocations = 0;
+  int ok = 0;
+  {
+    CountAllocations count;
+    for (int k = 0; k < 1000; ++k) {
+      target[0] = 0.3 * std::sin(k * 0.01);
+      ok += arm->read(state) == hal::IoStatus::kOk;
+      arm->write(target);
+    }
+    allocations = count.allocations();
+  }
+  EXPECT_EQ(allocations, 0u);
+  EXPECT_EQ(ok, 1000);
+}
+
+}  // namespace
+}  // namespace avaloha::testing
