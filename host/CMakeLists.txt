@@ -19,6 +19,12 @@ target_link_libraries(avaloha_record PUBLIC avaloha::host Threads::Threads
 target_compile_definitions(avaloha_record PRIVATE
                            AVALOHA_CODE_VERSION="${PROJECT_VERSION}+${avaloha_git}")
 
+# LCM telemetry: a TickSink that publishes protocol/lcm's messages on its own thread.
+add_library(avaloha_telemetry STATIC src/lcm_telemetry.cpp)
+add_library(avaloha::telemetry ALIAS avaloha_telemetry)
+target_link_libraries(avaloha_telemetry PUBLIC avaloha::host Threads::Threads
+                      PRIVATE avaloha::lcmtypes avaloha_warnings)
+
 
 # The chains come from the simulation's model, generated at build time by sim/'s avaloha-kin-gen;
 # a build without sim/ (the sanitizer build) takes the file another build generated.

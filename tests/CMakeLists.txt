@@ -20,6 +20,9 @@ target_link_libraries(test_hal PRIVATE avaloha::hal)
 avaloha_test(test_host_loop unit/test_host_loop.cpp)
 target_link_libraries(test_host_loop PRIVATE avaloha::host)
 
+avaloha_test(test_telemetry unit/test_telemetry.cpp)
+target_link_libraries(test_telemetry PRIVATE avaloha::telemetry avaloha::lcmtypes)
+
 avaloha_test(test_fwsim_core unit/test_servo_model.cpp)
 target_link_libraries(test_fwsim_core PRIVATE avaloha::fwsim)
 
@@ -55,6 +58,16 @@ if(AVALOHA_TOOLS)
     target_compile_definitions(test_sim_cli PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>"
                                $<$<TARGET_EXISTS:avaloha_kin>:AVALOHA_WITH_KIN=1>)
     add_dependencies(test_sim_cli avaloha)
+  endif()
+  if(TARGET avaloha_sim)
+    # HIL lockstep, recording and faults through `avaloha run` and the loop itself.
+    avaloha_test(test_hil integration/test_hil.cpp)
+    target_link_libraries(test_hil PRIVATE avaloha::hal avaloha::host avaloha::record
+                          avaloha_tools_support nlohmann_json::nlohmann_json)
+    target_compile_definitions(test_hil PRIVATE AVALOHA_FWSIM_EXE="${fwsim_exe}"
+                               AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>"
+                               AVALOHA_CHECK_EPISODE="${CMAKE_CURRENT_SOURCE_DIR}/integration/check_episode.py")
+    add_dependencies(test_hil avaloha-firmware-sim avaloha)
   endif()
   if(TARGET avaloha_kin)
     avaloha_test(test_kin_cli integration/test_kin_cli.cpp)

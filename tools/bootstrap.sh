@@ -26,6 +26,8 @@ packages=(
   libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri libosmesa6-dev
   libopencv-dev
   libeigen3-dev liborocos-kdl-dev
+  libhdf5-dev python3-h5py
+  liblcm-dev liblcm-bin
 )
 
 install_packages() {

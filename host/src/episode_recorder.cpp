@@ -289,6 +289,9 @@ void EpisodeRecorder::set_attribute(const std::string& name, const std::string& 
 void EpisodeRecorder::set_attribute(const std::string& name, double value) {
   number_attrs_.emplace_back(name, value);
 }
+void EpisodeRecorder::set_attribute(const std::string& name, std::int64_t value) {
+  int_attrs_.emplace_back(name, value);
+}
 
 bool EpisodeRecorder::finish() {
   if (finished_) return error_.empty();
@@ -310,6 +313,8 @@ bool EpisodeRecorder::finish() {
     ok = ok && write_string_attr(f.file, k.c_str(), v);
   for (const auto& [k, v] : number_attrs_)
     ok = ok && write_number_attr(f.file, k.c_str(), H5T_NATIVE_DOUBLE, v);
+  for (const auto& [k, v] : int_attrs_)
+    ok = ok && write_number_attr(f.file, k.c_str(), H5T_NATIVE_INT64, v);
   ok = ok && H5Fflush(f.file, H5F_SCOPE_GLOBAL) >= 0;
   file_.reset();
   if (!ok) {

@@ -212,6 +212,12 @@ bool Loop::tick(std::int64_t index) noexcept {
     }
   }
   record_.frames = in.frames;
+  record_.arms = static_cast<int>(arms_.size());
+  record_.read_status = read_status_;
+  record_.stage_ns = {t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4};
+  record_.overruns = timing_.overruns;
+  record_.skipped_ticks = timing_.skipped_ticks;
+  record_.stale_reads = safety_.stale_reads;
   if (sink_) sink_->on_tick(record_);
   const std::int64_t t6 = wall_ns();
   note_black_box(index, t0);

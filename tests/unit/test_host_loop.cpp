@@ -40,7 +40,9 @@ class TestArm final : public hal::Arm {
   hal::IoStatus read(hal::JointState& out) noexcept override {
     out.count = 2;
     out.position = {last[0], last[1]};
-    return ++reads == fault_at ? hal::IoStatus::kFault : hal::IoStatus::kOk;
+    ++reads;
+    if (reads == fault_at) return hal::IoStatus::kFault;
+    return reads >= stale_from && reads < stale_until ? hal::IoStatus::kStale : hal::IoStatus::kOk;
   }
   hal::IoStatus write(std::span<const double> t) noexcept override {
     last = {t[0], t[1]};
@@ -48,7 +50,7 @@ class TestArm final : public hal::Arm {
     return hal::IoStatus::kOk;
   }
   bool active = false;
-  int deactivations = 0, reads = 0, fault_at = -1;
+  int deactivations = 0, reads = 0, fault_at = -1, stale_from = 1 << 30, stale_until = 1 << 30;
   std::array<double, 2> last{0, 0};
   std::vector<std::array<double, 2>> written;
 };
@@ -125,6 +127,83 @@ TEST(HostLoopGuard, AnArmFaultStopsTheLoopAndDeactivatesEveryArm) {
   EXPECT_EQ(loop.ticks(), 4);
   EXPECT_EQ(a.deactivations, 1);
   EXPECT_EQ(b.deactivations, 1);
+}
+
+TEST(HostLoopGuard, AStaleArmHoldsThenStopsWithTheBlackBoxOfItsLastTicks) {
+  TestArm arm;
+  arm.stale_from = 4;   // tick 2 onwards (read 1 is the start read)
+  arm.stale_until = 7;  // three stale ticks: held, then it recovers
+  hal::Arm* arms[] = {&arm};
+  CountingClock clock;
+  Scripted ctl({{0.1, 0}, {0.2, 0}, {0.3, 0}, {0.4, 0}, {0.5, 0}, {0.6, 0}, {0.7, 0}, {0.8, 0}});
+  host::LoopConfig lc;
+  lc.period_ns = 1000;
+  lc.max_ticks = 8;
+  lc.max_stale_ticks = 3;
+  host::Loop loop(lc, arms, {}, clock, ctl);
+  ASSERT_EQ(loop.run(), host::StopReason::kTicksDone) << loop.why();
+  ASSERT_EQ(arm.written.size(), 8u);
+  EXPECT_DOUBLE_EQ(arm.written[1][0], 0.2);
+  for (int t = 2; t <= 4; ++t)
+    EXPECT_DOUBLE_EQ(arm.written[t][0], 0.2) << "stale tick " << t << " holds";
+  EXPECT_DOUBLE_EQ(arm.written[5][0], 0.45) << "then it moves on, one max step at a time";
+  EXPECT_EQ(loop.safety().stale_reads, 3);
+
+  // Stale for longer than allowed: a safe stop, and the black box has the ticks up to it.
+  TestArm gone;
+  gone.stale_from = 6;  // tick 4 onwards
+  hal::Arm* arms2[] = {&gone};
+  CountingClock clock2;
+  host::HoldController hold;
+  lc.max_ticks = 100;
+  lc.black_box_ticks = 5;
+  host::Loop loop2(lc, arms2, {}, clock2, hold);
+  EXPECT_EQ(loop2.run(), host::StopReason::kArmFault);
+  EXPECT_NE(loop2.why().find("arm test: no fresh joint state for 4 ticks"), std::string::npos)
+      << loop2.why();
+  EXPECT_EQ(gone.deactivations, 1);
+  const auto box = loop2.black_box();
+  ASSERT_EQ(box.size(), 5u);
+  EXPECT_EQ(box.back().tick, 7);
+  EXPECT_EQ(box.front().tick, 3);
+  EXPECT_EQ(box.front().read_status[0], hal::IoStatus::kOk);
+  EXPECT_EQ(box.back().read_status[0], hal::IoStatus::kStale);
+  EXPECT_EQ(box.back().joints, 2);
+}
+
+// A camera that delivers a few frames and then nothing.
+class StallingCamera final : public hal::Camera {
+ public:
+  std::string_view name() const noexcept override { return "cam"; }
+  int width() const noexcept override { return 2; }
+  int height() const noexcept override { return 1; }
+  hal::IoStatus latest(hal::FrameView& out) noexcept override {
+    out = {rgb_.data(), 2, 1, 0, seq_};
+    if (++calls_ > 3) return hal::IoStatus::kStale;
+    ++seq_;
+    return hal::IoStatus::kOk;
+  }
+
+ private:
+  std::array<std::uint8_t, 6> rgb_{};
+  std::uint64_t seq_ = 0;
+  int calls_ = 0;
+};
+
+TEST(HostLoopGuard, ACameraThatStopsDeliveringIsCountedAndTheArmsGoOn) {
+  TestArm arm;
+  hal::Arm* arms[] = {&arm};
+  StallingCamera cam;
+  hal::Camera* cams[] = {&cam};
+  CountingClock clock;
+  host::HoldController hold;
+  host::LoopConfig lc;
+  lc.period_ns = 1000;
+  lc.max_ticks = 10;
+  host::Loop loop(lc, arms, cams, clock, hold);
+  ASSERT_EQ(loop.run(), host::StopReason::kTicksDone) << loop.why();
+  EXPECT_EQ(loop.safety().stale_frames, 7);
+  EXPECT_EQ(arm.written.size(), 10u);
 }
 
 TEST(HostLoopGuard, AStopRequestFinishesTheTickAndDeactivates) {

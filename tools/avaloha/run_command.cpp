@@ -13,6 +13,7 @@
 #include "hal/dxl_arm.hpp"
 #include "host/controllers.hpp"
 #include "host/episode_recorder.hpp"
+#include "host/lcm_telemetry.hpp"
 #include "host/loop.hpp"
 #include "host/realtime.hpp"
 #include "sim/robot.hpp"
@@ -49,14 +50,14 @@ class MemoryRecorder final : public host::TickSink {
 
 class TeeSink final : public host::TickSink {
  public:
-  TeeSink(host::TickSink* a, host::TickSink* b) : a_(a), b_(b) {}
+  explicit TeeSink(std::vector<host::TickSink*> sinks) : sinks_(std::move(sinks)) {}
   void on_tick(const host::TickRecord& r) noexcept override {
-    if (a_) a_->on_tick(r);
-    if (b_) b_->on_tick(r);
+    for (host::TickSink* s : sinks_)
+      if (s) s->on_tick(r);
   }
 
  private:
-  host::TickSink *a_, *b_;
+  std::vector<host::TickSink*> sinks_;
 };
 
 template <class T>
@@ -275,7 +276,7 @@ int run(const std::string& config_path, bool as_json) {
   only_keys(cfg,
             {"backend", "task", "seed", "ticks", "period_ms", "controller", "cameras",
              "max_step_rad", "max_stale_ticks", "watchdog_ticks", "record", "realtime", "arms",
-             "firmware_sim", "bus_margin_ms", "out"},
+             "firmware_sim", "bus_margin_ms", "telemetry", "out"},
             where);
   const auto kind = get<std::string>(cfg, "backend", "sim", where);
   if (kind != "sim" && kind != "hil" && kind != "dxl")
@@ -346,8 +347,22 @@ int run(const std::string& config_path, bool as_json) {
       throw UsageError(where + ": record: " + e.what());
     }
   }
+  std::unique_ptr<host::LcmTelemetry> telemetry;
+  if (cfg.contains("telemetry")) {
+    const json tj = cfg["telemetry"];
+    only_keys(tj, {"url", "prefix", "log"}, where + " telemetry");
+    host::TelemetryConfig tc;
+    tc.url = get<std::string>(tj, "url", tc.url, where + " telemetry");
+    tc.prefix = get<std::string>(tj, "prefix", tc.prefix, where + " telemetry");
+    tc.log_path = get<std::string>(tj, "log", "", where + " telemetry");
+    try {
+      telemetry = std::make_unique<host::LcmTelemetry>(tc);
+    } catch (const std::runtime_error& e) {
+      throw UsageError(where + ": " + e.what());
+    }
+  }
   MemoryRecorder memory(ticks > 0 ? static_cast<std::size_t>(ticks) : 100000);
-  TeeSink sink(&memory, episode.get());
+  TeeSink sink({&memory, episode.get(), telemetry.get()});
 
   const host::RealtimeResult rt_result = host::apply_realtime(rt);
   for (const auto& r : rt_result.refused)
@@ -372,11 +387,12 @@ int run(const std::string& config_path, bool as_json) {
   const bool ok = reason == host::StopReason::kTicksDone ||
                   reason == host::StopReason::kControllerFinished ||
                   reason == host::StopReason::kStopRequested;
+  if (telemetry) telemetry->finish();
   const int stage = backend.stage();
   std::string episode_path, episode_error;
   if (episode) {
     episode->set_attribute("stop", host::stop_reason_name(reason));
-    if (stage >= 0) episode->set_attribute("stage", static_cast<double>(stage));
+    if (stage >= 0) episode->set_attribute("stage", static_cast<std::int64_t>(stage));
     if (episode->finish())
       episode_path = get<std::string>(rec, "episode", "", where);
     else
@@ -448,6 +464,9 @@ int run(const std::string& config_path, bool as_json) {
                          {"partial", episode_error.empty() ? "" : episode->partial_path()}};
   }
   if (!black_box.empty()) report["black_box"] = black_box;
+  if (telemetry)
+    report["telemetry"] = {{"published_ticks", telemetry->published()},
+                           {"dropped_ticks", telemetry->dropped()}};
   if (backend.fwsim) {
     try {
       const auto st = json::parse(backend.fwsim->command("status"));

@@ -46,6 +46,7 @@ class EpisodeRecorder final : public TickSink {
   // Extra root attributes, written at finish.
   void set_attribute(const std::string& name, const std::string& value);
   void set_attribute(const std::string& name, double value);
+  void set_attribute(const std::string& name, std::int64_t value);
   // Drains the queue, writes the attributes, closes and renames to the final path. Returns false
   // (error() says why) if anything failed: the data then stays in <path>.partial.
   bool finish();
@@ -76,6 +77,7 @@ class EpisodeRecorder final : public TickSink {
   std::thread writer_;
   std::vector<std::pair<std::string, std::string>> text_attrs_;
   std::vector<std::pair<std::string, double>> number_attrs_;
+  std::vector<std::pair<std::string, std::int64_t>> int_attrs_;
   std::string error_;
   bool finished_ = false;
 };

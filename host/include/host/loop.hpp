@@ -45,8 +45,12 @@ class Controller {
 // Everything of one tick that a recorder or telemetry wants, flattened over the arms in order.
 struct TickRecord {
   std::int64_t tick = 0, now_ns = 0;
-  int joints = 0;
+  int joints = 0, arms = 0;
   std::array<double, kMaxJoints> position{}, velocity{}, command{};
+  std::array<hal::IoStatus, kMaxArms> read_status{};
+  // This tick's stages so far (read, cameras, decide, safety, write), ns on the monotonic clock.
+  std::array<std::int64_t, 5> stage_ns{};
+  std::int64_t overruns = 0, skipped_ticks = 0, stale_reads = 0;
   std::span<const hal::FrameView> frames;
 };
 class TickSink {

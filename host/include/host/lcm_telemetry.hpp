@@ -1,0 +1,62 @@
+// Publishes every tick as LCM messages (joint state, joint command, tick timing) from its own
+// thread, fed through a bounded queue so the loop never waits on the network; optionally writes
+// the same events to an LCM event log that lcm-logplayer replays.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "host/loop.hpp"
+
+namespace lcm {
+class LCM;
+class LogFile;
+}  // namespace lcm
+
+namespace avaloha::host {
+
+struct TelemetryConfig {
+  // udpm://239.255.76.67:7667?ttl=0 keeps traffic on this machine; tests use memq://.
+  std::string url = "udpm://239.255.76.67:7667?ttl=0";
+  std::string prefix = "AVALOHA_";  // channels: <prefix>JOINT_STATE, _JOINT_COMMAND, _TICK_TIMING
+  std::string log_path;             // empty: no log
+  int queue_ticks = 256;
+};
+
+class LcmTelemetry final : public TickSink {
+ public:
+  // Throws std::runtime_error naming the URL or the log file when they cannot be opened.
+  explicit LcmTelemetry(TelemetryConfig config);
+  ~LcmTelemetry() override;
+  LcmTelemetry(const LcmTelemetry&) = delete;
+  LcmTelemetry& operator=(const LcmTelemetry&) = delete;
+
+  void on_tick(const TickRecord& r) noexcept override;  // never waits; a full queue drops
+  // Publishes what is queued and stops the thread (the destructor does it too).
+  void finish();
+
+  lcm::LCM& lcm() noexcept { return *lcm_; }  // for subscribers sharing a memq:// instance
+  std::string channel(const char* name) const { return config_.prefix + name; }
+  std::int64_t published() const noexcept { return published_.load(); }
+  std::int64_t dropped() const noexcept { return dropped_.load(); }
+
+ private:
+  void publisher_main();
+  void wake() noexcept;
+
+  TelemetryConfig config_;
+  std::unique_ptr<lcm::LCM> lcm_;
+  std::unique_ptr<lcm::LogFile> log_;
+  std::vector<TickRecord> ring_;
+  std::atomic<std::uint64_t> head_{0}, tail_{0};
+  std::atomic<std::uint32_t> wake_{0};
+  std::atomic<bool> closing_{false};
+  std::atomic<std::int64_t> published_{0}, dropped_{0};
+  std::thread publisher_;
+};
+
+}  // namespace avaloha::host

@@ -1,0 +1,119 @@
+// LCM telemetry: encode and publish on the publisher thread, log with lcm::LogFile.
+#include "host/lcm_telemetry.hpp"
+
+#include <algorithm>
+#include <avaloha_lcm/joint_command_t.hpp>
+#include <avaloha_lcm/joint_state_t.hpp>
+#include <avaloha_lcm/tick_timing_t.hpp>
+#include <lcm/lcm-cpp.hpp>
+#include <stdexcept>
+
+namespace avaloha::host {
+
+LcmTelemetry::LcmTelemetry(TelemetryConfig config) : config_(std::move(config)) {
+  lcm_ = std::make_unique<lcm::LCM>(config_.url);
+  if (!lcm_->good())
+    throw std::runtime_error("telemetry: LCM cannot open '" + config_.url +
+                             "' (udpm:// needs a multicast route, e.g. `ip route add 224.0.0.0/4 "
+                             "dev lo`; memq:// always works in-process)");
+  if (!config_.log_path.empty()) {
+    log_ = std::make_unique<lcm::LogFile>(config_.log_path, "w");
+    if (!log_->good())
+      throw std::runtime_error("telemetry: cannot write the LCM log " + config_.log_path);
+  }
+  ring_.resize(static_cast<std::size_t>(std::max(2, config_.queue_ticks)));
+  publisher_ = std::thread([this] { publisher_main(); });
+}
+
+LcmTelemetry::~LcmTelemetry() {
+  finish();
+}
+
+void LcmTelemetry::wake() noexcept {
+  wake_.fetch_add(1, std::memory_order_release);
+  wake_.notify_one();
+}
+
+void LcmTelemetry::on_tick(const TickRecord& r) noexcept {
+  const std::uint64_t t = tail_.load(std::memory_order_relaxed);
+  if (closing_.load(std::memory_order_relaxed) ||
+      t - head_.load(std::memory_order_acquire) >= ring_.size()) {
+    dropped_.fetch_add(1, std::memory_order_relaxed);
+    return;
+  }
+  ring_[t % ring_.size()] = r;
+  ring_[t % ring_.size()].frames = {};  // images are not telemetry
+  tail_.store(t + 1, std::memory_order_release);
+  wake();
+}
+
+void LcmTelemetry::finish() {
+  if (!publisher_.joinable()) return;
+  closing_.store(true);
+  wake();
+  publisher_.join();
+  if (log_) log_.reset();  // closes and flushes the log
+}
+
+void LcmTelemetry::publisher_main() {
+  avaloha_lcm::joint_state_t state{};
+  avaloha_lcm::joint_command_t command{};
+  avaloha_lcm::tick_timing_t timing{};
+  const std::string ch_state = channel("JOINT_STATE"), ch_command = channel("JOINT_COMMAND"),
+                    ch_timing = channel("TICK_TIMING");
+  std::vector<std::uint8_t> buf(8192);
+  std::int64_t event = 0;
+  auto send = [&](const std::string& ch, const auto& msg, std::int64_t utime) {
+    const int n = msg.getEncodedSize();
+    if (static_cast<std::size_t>(n) > buf.size()) buf.resize(static_cast<std::size_t>(n));
+    msg.encode(buf.data(), 0, n);
+    lcm_->publish(ch, buf.data(), static_cast<unsigned>(n));
+    if (log_) {
+      lcm::LogEvent e{};
+      e.eventnum = event++;
+      e.timestamp = utime;
+      e.channel = ch;
+      e.datalen = n;
+      e.data = buf.data();
+      log_->writeEvent(&e);
+    }
+  };
+  for (;;) {
+    const std::uint32_t w = wake_.load(std::memory_order_acquire);
+    const std::uint64_t h = head_.load(std::memory_order_relaxed);
+    if (h == tail_.load(std::memory_order_acquire)) {
+      if (closing_.load()) return;
+      wake_.wait(w, std::memory_order_acquire);
+      continue;
+    }
+    const TickRecord& r = ring_[h % ring_.size()];
+    const std::int64_t utime = r.now_ns / 1000;
+    state.utime = command.utime = timing.utime = utime;
+    state.tick = command.tick = timing.tick = r.tick;
+    state.num_joints = command.num_joints = r.joints;
+    for (int k = 0; k < kMaxJoints; ++k) {
+      const bool used = k < r.joints;
+      state.position[k] = used ? r.position[k] : 0.0;
+      state.velocity[k] = used ? r.velocity[k] : 0.0;
+      command.target[k] = used ? r.command[k] : 0.0;
+    }
+    state.num_arms = r.arms;
+    for (int a = 0; a < kMaxArms; ++a)
+      state.read_status[a] = static_cast<std::int8_t>(r.read_status[a]);
+    timing.read_ns = r.stage_ns[0];
+    timing.cameras_ns = r.stage_ns[1];
+    timing.decide_ns = r.stage_ns[2];
+    timing.safety_ns = r.stage_ns[3];
+    timing.write_ns = r.stage_ns[4];
+    timing.overruns = r.overruns;
+    timing.skipped_ticks = r.skipped_ticks;
+    timing.stale_reads = r.stale_reads;
+    head_.store(h + 1, std::memory_order_release);  // the record is copied out
+    send(ch_state, state, utime);
+    send(ch_command, command, utime);
+    send(ch_timing, timing, utime);
+    published_.fetch_add(1);
+  }
+}
+
+}  // namespace avaloha::host

@@ -1,0 +1,419 @@
+// The host loop over the three backends as a user runs them (`avaloha run`): the HIL path
+// (firmware-sim with MuJoCo behind the servos, over ptys) against the in-process simulation,
+// byte-identical episodes for the same seed, the HDF5 layout read back by h5py, Ctrl-C, and a
+// port that vanishes mid-run (safe stop, black box, the episode kept).
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <sstream>
+#include <thread>
+
+#include "hal/dxl_arm.hpp"
+#include "host/controllers.hpp"
+#include "host/episode_recorder.hpp"
+#include "host/loop.hpp"
+#include "support/count_allocations.hpp"
+#include "support/run_cli.hpp"
+#include "tools/fwsim_process.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+constexpr double kTick = 2 * 3.14159265358979323846 / 4096;
+
+fs::path scratch(const std::string& name) {
+  const auto p =
+      fs::path(::testing::TempDir()) / ("avaloha_hil_" + name + std::to_string(getpid()));
+  fs::remove_all(p);
+  fs::create_directories(p);
+  return p;
+}
+
+std::string run_output(const std::string& cmd, int* code = nullptr) {
+  std::string out;
+  FILE* f = popen((cmd + " 2>&1").c_str(), "r");
+  if (!f) return out;
+  char buf[4096];
+  while (fgets(buf, sizeof buf, f))
+    out += buf;
+  const int st = pclose(f);
+  if (code) *code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return out;
+}
+
+json episode(const fs::path& file) {
+  int code = 0;
+  const auto out = run_output("/usr/bin/python3 " AVALOHA_CHECK_EPISODE " " + file.string(), &code);
+  EXPECT_EQ(code, 0) << out;
+  return code == 0 ? json::parse(out) : json{};
+}
+
+std::vector<std::vector<double>> read_csv(const fs::path& p) {
+  std::ifstream in(p);
+  std::string line;
+  std::getline(in, line);  // header
+  std::vector<std::vector<double>> rows;
+  while (std::getline(in, line)) {
+    std::vector<double> row;
+    std::stringstream ss(line);
+    for (std::string cell; std::getline(ss, cell, ',');)
+      row.push_back(std::stod(cell));
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+// A run config; `extra` is spliced into the JSON object.
+fs::path config(const fs::path& dir, const std::string& name, const std::string& backend,
+                const std::string& extra) {
+  const auto p = dir / (name + ".json");
+  std::ofstream(p) << "{\"backend\": \"" << backend << "\", \"task\": \"peg_insertion\", "
+                   << "\"seed\": 4, \"out\": \"" << (dir / name).string() << "\"" << extra << "}";
+  return p;
+}
+
+// Targets that move every joint of all three arms from the start pose, one row per tick.
+fs::path actions(const fs::path& dir, const std::vector<double>& q0, int ticks) {
+  const auto p = dir / "actions.csv";
+  std::ofstream out(p);
+  out.precision(17);
+  for (int t = 0; t < ticks; ++t) {
+    for (std::size_t k = 0; k < q0.size(); ++k) {
+      const bool gripper = k == 6 || k == 13;
+      const double v = gripper ? 0.5 + 0.4 * std::cos(0.1 * t)
+                               : q0[k] + 0.15 * std::sin(0.08 * t + static_cast<double>(k));
+      out << (k ? "," : "") << v;
+    }
+    out << "\n";
+  }
+  return p;
+}
+
+TEST(Hil, MatchesTheInProcessPathWithinOneEncoderTick) {
+  const auto dir = scratch("match");
+  auto r = run_avaloha("run --config " + config(dir, "start", "sim", ", \"ticks\": 1").string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto first = read_csv(dir / "start" / "trajectory.csv").at(0);
+  const std::vector<double> q0(first.begin() + 2, first.begin() + 23);
+  const auto acts = actions(dir, q0, 60);
+  const std::string replay =
+      ", \"controller\": {\"type\": \"replay\", \"actions\": \"" + acts.string() + "\"}";
+  r = run_avaloha("run --config " + config(dir, "sim", "sim", replay).string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  r = run_avaloha("run --json --config " + config(dir, "hil", "hil", replay).string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto report = json::parse(r.out.substr(r.out.find('{')));
+  EXPECT_EQ(report["ticks"], 60);
+  EXPECT_EQ(report["safety"]["stale_reads"], 0);
+  EXPECT_EQ(report["firmware_sim"]["steps"], 60);
+  EXPECT_EQ(report["firmware_sim"]["read_waits_missed"], 0);
+  const auto a = read_csv(dir / "sim" / "trajectory.csv");
+  const auto b = read_csv(dir / "hil" / "trajectory.csv");
+  ASSERT_EQ(a.size(), 60u);
+  ASSERT_EQ(b.size(), 60u);
+  double worst = 0, moved = 0;
+  for (std::size_t t = 0; t < a.size(); ++t) {
+    for (int k = 0; k < 21; ++k) {
+      // One encoder tick in joint units (a gripper is normalised by its stroke, open - close).
+      const double tick = k == 6 ? kTick / 1.0504 : k == 13 ? kTick / 1.1244 : kTick;
+      const double d = std::abs(a[t][2 + k] - b[t][2 + k]) / tick;
+      worst = std::max(worst, d);
+      moved = std::max(moved, std::abs(a[t][2 + k] - q0[k]));
+      EXPECT_LE(d, 1.0) << "tick " << t << " joint " << k;
+    }
+  }
+  EXPECT_GT(moved, 0.1) << "the replay must move the arms for the comparison to mean anything";
+  std::cout << "HIL vs in-process: worst " << worst << " encoder ticks\n";
+}
+
+TEST(Hil, TheSameSeedGivesByteIdenticalEpisodes) {
+  const auto dir = scratch("det");
+  for (const char* name : {"a", "b"}) {
+    const auto r =
+        run_avaloha("run --config " + config(dir, name, "sim",
+                                             ", \"ticks\": 80, \"record\": {\"episode\": \"" +
+                                                 (dir / name / "ep.hdf5").string() + "\"}")
+                                          .string());
+    ASSERT_EQ(r.code, 0) << r.out;
+  }
+  const auto ea = episode(dir / "a" / "ep.hdf5"), eb = episode(dir / "b" / "ep.hdf5");
+  for (const char* key : {"observations/qpos", "observations/qvel", "action"}) {
+    ASSERT_TRUE(ea["sha256"].contains(key)) << key;
+    EXPECT_EQ(ea["sha256"][key], eb["sha256"][key]) << key;
+  }
+  // And the HIL path is as deterministic as the in-process one.
+  for (const char* name : {"hil_a", "hil_b"}) {
+    const auto r =
+        run_avaloha("run --config " + config(dir, name, "hil", ", \"ticks\": 40").string());
+    ASSERT_EQ(r.code, 0) << r.out;
+  }
+  std::ifstream ha(dir / "hil_a" / "trajectory.csv"), hb(dir / "hil_b" / "trajectory.csv");
+  const std::string ta((std::istreambuf_iterator<char>(ha)), {}),
+      tb((std::istreambuf_iterator<char>(hb)), {});
+  EXPECT_FALSE(ta.empty());
+  EXPECT_EQ(ta, tb);
+}
+
+TEST(Hil, EpisodesHaveTheAlohaLayoutInH5py) {
+  const auto dir = scratch("layout");
+  const auto file = dir / "episode_0.hdf5";
+  const auto cfg = config(dir, "rec", "sim",
+                          ", \"ticks\": 12, \"cameras\": {\"render\": true, \"width\": 64, "
+                          "\"height\": 48}, \"record\": {\"episode\": \"" +
+                              file.string() + "\", \"compression\": 4}");
+  auto r = run_avaloha("run --config " + cfg.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_FALSE(fs::exists(file.string() + ".partial"));
+  const auto e = episode(file);
+  for (const char* key : {"observations/qpos", "observations/qvel", "action"}) {
+    EXPECT_EQ(e["datasets"][key]["shape"], json::array({12, 21})) << key;
+    EXPECT_EQ(e["datasets"][key]["dtype"], "float32") << key;
+  }
+  const std::vector<std::string> cams = {"overhead_cam",    "worms_eye_cam", "wrist_cam_left",
+                                         "wrist_cam_right", "zed_cam_left",  "zed_cam_right"};
+  EXPECT_EQ(e["attrs"]["camera_names"], json(cams));
+  for (const auto& c : cams) {
+    const auto& d = e["datasets"]["observations/images/" + c];
+    EXPECT_EQ(d["shape"], json::array({12, 48, 64, 3})) << c;
+    EXPECT_EQ(d["dtype"], "uint8") << c;
+    EXPECT_EQ(d["chunks"], json::array({1, 48, 64, 3})) << c;
+    EXPECT_EQ(d["compression"], "gzip") << c;
+    EXPECT_GT(d["last_frame_mean"].get<double>(), 5.0) << c << ": a rendered frame, not black";
+  }
+  EXPECT_EQ(e["attrs"]["sim"], true);
+  EXPECT_EQ(e["attr_types"]["sim"], "bool_");
+  EXPECT_EQ(e["attrs"]["fps"], 25.0);
+  EXPECT_EQ(e["attrs"]["task"], "peg_insertion");
+  EXPECT_EQ(e["attrs"]["seed"], 4);
+  EXPECT_EQ(e["attrs"]["num_ticks"], 12);
+  EXPECT_EQ(e["attrs"]["joint_names"].size(), 21u);
+  EXPECT_NE(e["attrs"]["code_version"].get<std::string>().find("0.1.0"), std::string::npos);
+  // A second run with the same name never overwrites the first.
+  r = run_avaloha("run --config " + cfg.string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("never overwritten"), std::string::npos) << r.out;
+  EXPECT_EQ(episode(file)["attrs"]["num_ticks"], 12);
+}
+
+TEST(Hil, CtrlCFinishesTheTickSavesTheEpisodeAndStops) {
+  const auto dir = scratch("sigint");
+  const auto file = dir / "ep.hdf5";
+  const auto cfg =
+      config(dir, "run", "hil",
+             ", \"ticks\": 100000, \"record\": {\"episode\": \"" + file.string() + "\"}");
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    const std::string c = cfg.string();
+    execl(AVALOHA_CLI_EXE, AVALOHA_CLI_EXE, "run", "--config", c.c_str(),
+          static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(2500));
+  kill(pid, SIGINT);
+  int status = 0;
+  ASSERT_EQ(waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+  const auto e = episode(file);
+  EXPECT_EQ(e["attrs"]["stop"], "stop requested");
+  EXPECT_GT(e["attrs"]["num_ticks"].get<int>(), 10);
+  EXPECT_EQ(e["datasets"]["action"]["shape"][0], e["attrs"]["num_ticks"]);
+  EXPECT_FALSE(fs::exists(file.string() + ".partial"));
+}
+
+TEST(Hil, ABadServoOrConfigIsRefusedBeforeAnythingMoves) {
+  const auto dir = scratch("bad");
+  auto r = run_avaloha(
+      "run --config " +
+      config(dir, "silent", "hil",
+             ", \"ticks\": 5, \"firmware_sim\": {\"faults\": [\"silence puppet_right 7\"]}")
+          .string());
+  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_NE(r.out.find("right on "), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("ID 7 (wrist_angle)"), std::string::npos) << r.out;
+  EXPECT_FALSE(fs::exists(dir / "silent" / "black_box.json")) << "nothing ran";
+  r = run_avaloha(
+      "run --config " +
+      config(dir, "typo", "hil", ", \"ticks\": 5, \"firmware_sim\": {\"fault\": []}").string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("unknown key 'fault'"), std::string::npos) << r.out;
+  r = run_avaloha("run --config " + config(dir, "dxl", "dxl",
+                                           ", \"ticks\": 5, \"arms\": [{\"name\": \"left\", "
+                                           "\"port\": \"/dev/ttyDXL_nowhere\"}]")
+                                        .string());
+  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_NE(r.out.find("/dev/ttyDXL_nowhere"), std::string::npos) << r.out;
+  r = run_avaloha(
+      "run --config " +
+      config(dir, "rt", "sim", ", \"ticks\": 5, \"realtime\": {\"mode\": \"sometimes\"}").string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("realtime.mode"), std::string::npos) << r.out;
+}
+
+TEST(Hil, TelemetryIsPublishedEveryTickAndItsLogPlaysInLcmLogplayer) {
+  const auto dir = scratch("telemetry");
+  const auto log = dir / "run.lcmlog";
+  const auto r =
+      run_avaloha("run --json --config " +
+                  config(dir, "run", "hil",
+                         ", \"ticks\": 30, \"telemetry\": {\"url\": \"memq://\", \"log\": \"" +
+                             log.string() + "\"}")
+                      .string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto report = json::parse(r.out.substr(r.out.find('{')));
+  EXPECT_EQ(report["telemetry"]["published_ticks"], 30);
+  EXPECT_EQ(report["telemetry"]["dropped_ticks"], 0);
+  int code = 0;
+  const auto played =
+      run_output("lcm-logplayer -v --lcm-url=memq:// -s 1000 " + log.string(), &code);
+  EXPECT_EQ(code, 0) << played;
+  for (const char* ch : {"AVALOHA_JOINT_STATE", "AVALOHA_JOINT_COMMAND", "AVALOHA_TICK_TIMING"}) {
+    std::size_t n = 0;
+    for (std::size_t at = played.find(ch); at != std::string::npos; at = played.find(ch, at + 1))
+      ++n;
+    EXPECT_EQ(n, 30u) << ch << "\n" << played;
+  }
+}
+
+// Calls `action` once, at tick `at`, from inside the loop; holds otherwise.
+class ActAt final : public host::Controller {
+ public:
+  ActAt(std::int64_t at, std::function<void()> action) : at_(at), action_(std::move(action)) {}
+  const char* name() const noexcept override { return "act_at"; }
+  void start(const host::TickInput& first) override { hold_.start(first); }
+  bool decide(const host::TickInput& in, host::Command& out) noexcept override {
+    if (in.tick == at_) action_();
+    return hold_.decide(in, out);
+  }
+
+ private:
+  std::int64_t at_;
+  std::function<void()> action_;
+  host::HoldController hold_;
+};
+
+// firmware-sim with MuJoCo behind three arms' servos, and the host's Dynamixel arms on its ptys.
+struct HilRig {
+  explicit HilRig(const std::string& lockstep_ms) {
+    auto p = tools::FirmwareSimProcess::start(
+        AVALOHA_FWSIM_EXE,
+        {"--bus", "puppet_left=vx300s", "--bus", "puppet_right=vx300s", "--bus",
+         "puppet_middle=av7", "--physics", "peg_insertion", "--lockstep-timeout-ms", lockstep_ms});
+    if (!p) {
+      ADD_FAILURE() << p.error();
+      return;
+    }
+    fw.emplace(std::move(p.value()));
+    for (const auto& [arm, bus] :
+         {std::pair{"left", "puppet_left"}, std::pair{"right", "puppet_right"},
+          std::pair{"middle", "puppet_middle"}}) {
+      hal::DxlArmConfig c;
+      c.name = arm;
+      c.bus.path = fw->pty(bus);
+      c.bus.timing.margin = std::chrono::milliseconds(200);
+      c.calibration = *hal::default_calibration(bus);
+      arms.push_back(std::make_unique<hal::DxlArm>(c));
+      ptrs.push_back(arms.back().get());
+      for (int j = 0; j < arms.back()->joint_count(); ++j)
+        names.push_back(std::string(arm) + "_" + std::string(arms.back()->joint_name(j)));
+    }
+  }
+  std::optional<tools::FirmwareSimProcess> fw;
+  std::vector<std::unique_ptr<hal::DxlArm>> arms;
+  std::vector<hal::Arm*> ptrs;
+  std::vector<std::string> names;
+};
+
+// Counts allocations between two ticks (from the sink, so the loop's start and end are outside).
+class CountBetween final : public host::TickSink {
+ public:
+  CountBetween(std::int64_t from, std::int64_t to) : from_(from), to_(to) {}
+  void on_tick(const host::TickRecord& r) noexcept override {
+    if (r.tick == from_) counting_ = std::make_unique<CountAllocations>();
+    if (r.tick == to_ && counting_) {
+      allocations = counting_->allocations();
+      counting_.reset();
+      done = true;
+    }
+  }
+  std::size_t allocations = 0;
+  bool done = false;
+
+ private:
+  std::int64_t from_, to_;
+  std::unique_ptr<CountAllocations> counting_;
+};
+
+TEST(Hil, TheDynamixelBackendAllocatesNothingInAThousandTicks) {
+  HilRig rig("2000");
+  ASSERT_TRUE(rig.fw);
+  hal::SteppedClock clock;
+  host::HoldController hold;
+  host::LoopConfig lc;
+  lc.max_ticks = 1010;
+  CountBetween count(5, 1005);
+  host::Loop loop(lc, rig.ptrs, {}, clock, hold, &count);
+  ASSERT_EQ(loop.run(), host::StopReason::kTicksDone) << loop.why();
+  ASSERT_TRUE(count.done);
+  EXPECT_EQ(count.allocations, 0u) << "three Dynamixel arms, read + guard + write, 1000 ticks";
+  EXPECT_EQ(loop.safety().stale_reads, 0);
+}
+
+TEST(Hil, APortThatVanishesStopsSafelyWithTheBlackBoxAndTheEpisodeKept) {
+  const auto dir = scratch("vanish");
+  HilRig rig("50");
+  ASSERT_TRUE(rig.fw);
+  auto& fw = rig.fw;
+  auto& ptrs = rig.ptrs;
+  auto& names = rig.names;
+  host::EpisodeInfo info;
+  info.path = (dir / "ep.hdf5").string();
+  info.task = "peg_insertion";
+  info.backend = "hil";
+  info.joint_names = names;
+  host::EpisodeRecorder recorder(info);
+  hal::SteppedClock clock;
+  ActAt controller(20, [&] { fw->command("unplug puppet_left"); });
+  host::LoopConfig lc;
+  lc.max_ticks = 200;
+  lc.max_stale_ticks = 10;
+  lc.black_box_ticks = 16;
+  host::Loop loop(lc, ptrs, {}, clock, controller, &recorder);
+  EXPECT_EQ(loop.run(), host::StopReason::kArmFault);
+  EXPECT_NE(loop.why().find("arm left: no fresh joint state for 11 ticks"), std::string::npos)
+      << loop.why();
+  // Every arm was left with torque off; the other two buses still answer and say so.
+  for (const char* bus : {"puppet_right", "puppet_middle"}) {
+    const auto st = json::parse(fw->command("status"));
+    for (const auto& b : st["status"]) {
+      if (b["name"] != bus) continue;
+      for (const auto& s : b["servos"])
+        EXPECT_FALSE(s["torque"].get<bool>()) << bus << " ID " << s["id"];
+    }
+  }
+  const auto box = loop.black_box();
+  ASSERT_EQ(box.size(), 16u);
+  EXPECT_EQ(box.back().tick, 31);  // unplugged in tick 20; stale from 21; the 11th stops it
+  EXPECT_EQ(box.back().read_status[0], hal::IoStatus::kStale);
+  EXPECT_EQ(box.front().tick, 16);
+  EXPECT_EQ(box.front().read_status[0], hal::IoStatus::kOk);
+  EXPECT_EQ(box.back().read_status[1], hal::IoStatus::kOk);
+  ASSERT_TRUE(recorder.finish()) << recorder.error();
+  const auto e = episode(dir / "ep.hdf5");
+  EXPECT_EQ(e["attrs"]["num_ticks"], 31);  // ticks 0..30: the stopping tick is not recorded
+}
+
+}  // namespace
+}  // namespace avaloha::testing

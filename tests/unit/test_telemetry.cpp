@@ -1,0 +1,130 @@
+// LCM telemetry over memq:// (never the machine's network): every tick arrives on its three
+// channels with the loop's values, the event log holds the same events, and bad URLs say so.
+#include <gtest/gtest.h>
+
+#include <avaloha_lcm/joint_command_t.hpp>
+#include <avaloha_lcm/joint_state_t.hpp>
+#include <avaloha_lcm/tick_timing_t.hpp>
+#include <filesystem>
+#include <lcm/lcm-cpp.hpp>
+
+#include "host/lcm_telemetry.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+host::TickRecord record(std::int64_t tick) {
+  host::TickRecord r;
+  r.tick = tick;
+  r.now_ns = tick * 40'000'000;
+  r.joints = 21;
+  r.arms = 3;
+  for (int k = 0; k < 21; ++k) {
+    r.position[k] = 0.01 * k + tick;
+    r.velocity[k] = -0.5 * k;
+    r.command[k] = 0.02 * k - tick;
+  }
+  r.read_status[1] = hal::IoStatus::kStale;
+  r.stage_ns = {1000 + tick, 2, 3, 4, 5};
+  r.stale_reads = tick / 2;
+  return r;
+}
+
+struct Received {
+  std::vector<avaloha_lcm::joint_state_t> states;
+  std::vector<avaloha_lcm::joint_command_t> commands;
+  std::vector<avaloha_lcm::tick_timing_t> timings;
+  void state(const lcm::ReceiveBuffer*, const std::string&, const avaloha_lcm::joint_state_t* m) {
+    states.push_back(*m);
+  }
+  void command(const lcm::ReceiveBuffer*, const std::string&,
+               const avaloha_lcm::joint_command_t* m) {
+    commands.push_back(*m);
+  }
+  void timing(const lcm::ReceiveBuffer*, const std::string&, const avaloha_lcm::tick_timing_t* m) {
+    timings.push_back(*m);
+  }
+};
+
+TEST(Telemetry, EveryTickArrivesOnItsChannelsAndInTheLog) {
+  const auto log = std::filesystem::path(::testing::TempDir()) /
+                   ("avaloha_telemetry_" + std::to_string(getpid()) + ".lcmlog");
+  host::TelemetryConfig c;
+  c.url = "memq://";
+  c.prefix = "TEST_";
+  c.log_path = log.string();
+  host::LcmTelemetry tel(c);
+  Received got;
+  tel.lcm().subscribe("TEST_JOINT_STATE", &Received::state, &got);
+  tel.lcm().subscribe("TEST_JOINT_COMMAND", &Received::command, &got);
+  tel.lcm().subscribe("TEST_TICK_TIMING", &Received::timing, &got);
+  for (int t = 0; t < 50; ++t)
+    tel.on_tick(record(t));
+  tel.finish();
+  while (tel.lcm().handleTimeout(0) > 0) {
+  }
+  EXPECT_EQ(tel.published(), 50);
+  EXPECT_EQ(tel.dropped(), 0);
+  ASSERT_EQ(got.states.size(), 50u);
+  ASSERT_EQ(got.commands.size(), 50u);
+  ASSERT_EQ(got.timings.size(), 50u);
+  for (int t = 0; t < 50; ++t) {
+    const auto& s = got.states[t];
+    EXPECT_EQ(s.tick, t);
+    EXPECT_EQ(s.utime, t * 40'000);
+    EXPECT_EQ(s.num_joints, 21);
+    EXPECT_DOUBLE_EQ(s.position[20], 0.2 + t);
+    EXPECT_DOUBLE_EQ(s.velocity[3], -1.5);
+    EXPECT_EQ(s.position[21], 0.0);  // unused entries are zero
+    EXPECT_EQ(s.read_status[1], 1);  // stale
+    EXPECT_DOUBLE_EQ(got.commands[t].target[1], 0.02 - t);
+    EXPECT_EQ(got.timings[t].read_ns, 1000 + t);
+    EXPECT_EQ(got.timings[t].stale_reads, t / 2);
+  }
+  // The event log: lcm-logplayer's format, the same 150 events in order.
+  lcm::LogFile in(log.string(), "r");
+  ASSERT_TRUE(in.good());
+  int events = 0;
+  std::int64_t last_tick = -1;
+  while (const lcm::LogEvent* e = in.readNextEvent()) {
+    ++events;
+    if (e->channel != "TEST_JOINT_STATE") continue;
+    avaloha_lcm::joint_state_t s;
+    ASSERT_EQ(s.decode(e->data, 0, e->datalen), e->datalen);
+    EXPECT_EQ(s.tick, last_tick + 1);
+    EXPECT_EQ(e->timestamp, s.utime);
+    last_tick = s.tick;
+  }
+  EXPECT_EQ(events, 150);
+  EXPECT_EQ(last_tick, 49);
+}
+
+TEST(Telemetry, AFullQueueDropsInsteadOfWaiting) {
+  host::TelemetryConfig c;
+  c.url = "memq://";
+  c.queue_ticks = 4;
+  host::LcmTelemetry tel(c);
+  for (int t = 0; t < 5000; ++t)
+    tel.on_tick(record(t));
+  tel.finish();
+  EXPECT_EQ(tel.published() + tel.dropped(), 5000);
+  tel.on_tick(record(1));  // after finish: counted, never blocks
+  EXPECT_EQ(tel.published() + tel.dropped(), 5001);
+}
+
+TEST(Telemetry, ABadUrlOrLogPathSaysWhich) {
+  host::TelemetryConfig c;
+  c.url = "bogus://nowhere";
+  try {
+    host::LcmTelemetry tel(c);
+    ADD_FAILURE() << "accepted a bogus URL";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("bogus://nowhere"), std::string::npos) << e.what();
+  }
+  c.url = "memq://";
+  c.log_path = "/nonexistent/dir/x.lcmlog";
+  EXPECT_THROW(host::LcmTelemetry tel(c), std::runtime_error);
+}
+
+}  // namespace
+}  // namespace avaloha::testing
