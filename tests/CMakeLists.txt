@@ -20,6 +20,10 @@ target_link_libraries(test_hal PRIVATE avaloha::hal)
 avaloha_test(test_host_loop unit/test_host_loop.cpp)
 target_link_libraries(test_host_loop PRIVATE avaloha::host)
 
+avaloha_test(test_uvc_camera unit/test_uvc_camera.cpp)
+find_package(OpenCV 4 REQUIRED COMPONENTS core videoio)
+target_link_libraries(test_uvc_camera PRIVATE avaloha::hal_uvc ${OpenCV_LIBS})
+
 avaloha_test(test_telemetry unit/test_telemetry.cpp)
 target_link_libraries(test_telemetry PRIVATE avaloha::telemetry avaloha::lcmtypes)
 
@@ -63,7 +67,7 @@ if(AVALOHA_TOOLS)
     # HIL lockstep, recording and faults through `avaloha run` and the loop itself.
     avaloha_test(test_hil integration/test_hil.cpp)
     target_link_libraries(test_hil PRIVATE avaloha::hal avaloha::host avaloha::record
-                          avaloha_tools_support nlohmann_json::nlohmann_json)
+                          avaloha_tools_support nlohmann_json::nlohmann_json ${OpenCV_LIBS})
     target_compile_definitions(test_hil PRIVATE AVALOHA_FWSIM_EXE="${fwsim_exe}"
                                AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>"
                                AVALOHA_CHECK_EPISODE="${CMAKE_CURRENT_SOURCE_DIR}/integration/check_episode.py")

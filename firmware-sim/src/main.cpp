@@ -364,11 +364,11 @@ int main(int argc, char** argv) {
   app.add_flag("--wire-timing", wire_timing, "hold replies for the wire time at the port's baud");
   app.add_flag("--json", json_out, "print the bus list as one JSON line");
   app.add_option("--duration", duration, "exit after this many seconds (0 = run until stopped)");
+#ifdef AVALOHA_FWSIM_PHYSICS
   std::string physics_task;
   std::uint64_t physics_seed = 0;
   std::vector<std::string> calibrations;
   int lockstep_ms = 2000;
-#ifdef AVALOHA_FWSIM_PHYSICS
   app.add_option("--physics", physics_task,
                  "move the puppet_left/right/middle servos with a MuJoCo world of this task "
                  "(peg_insertion, ...): it steps once per tick, when every puppet bus has had its "

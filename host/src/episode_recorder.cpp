@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cerrno>
 #include <chrono>
 #include <cstring>
@@ -73,6 +74,10 @@ bool write_bool_attr(hid_t obj, const char* name, bool value) {
   const bool ok = write_number_attr(obj, name, t, v);
   H5Tclose(t);
   return ok;
+}
+
+std::int64_t MonotonicNow() noexcept {
+  return hal::MonotonicClock().now_ns();
 }
 
 }  // namespace
@@ -150,8 +155,12 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info) : info_(std::move(info)) {
   if (info_.joint_names.empty()) throw fail("no joints to record");
   if (info_.joint_names.size() > static_cast<std::size_t>(kMaxJoints))
     throw fail("more joints than the loop carries");
-  if (!info_.camera_names.empty() && (info_.width <= 0 || info_.height <= 0))
-    throw fail("cameras need a width and a height");
+  std::vector<std::string> camera_names;
+  for (const auto& c : info_.cameras) {
+    if (c.width <= 0 || c.height <= 0)
+      throw fail("camera " + c.name + " needs a width and a height");
+    camera_names.push_back(c.name);
+  }
   if (info_.compression < 0 || info_.compression > 9) throw fail("compression must be 0..9");
   const auto parent = fs::path(info_.path).parent_path();
   if (!parent.empty()) fs::create_directories(parent, ec);
@@ -170,11 +179,12 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info) : info_(std::move(info)) {
   f.qpos = File::create(f.observations, "qpos", H5T_IEEE_F32LE, 2, &n, chunk, 0);
   f.qvel = File::create(f.observations, "qvel", H5T_IEEE_F32LE, 2, &n, chunk, 0);
   f.action = File::create(f.file, "action", H5T_IEEE_F32LE, 2, &n, chunk, 0);
-  const hsize_t img[3] = {static_cast<hsize_t>(info_.height), static_cast<hsize_t>(info_.width), 3};
-  const hsize_t img_chunk[4] = {1, img[0], img[1], 3};
-  for (const auto& c : info_.camera_names)
+  for (const auto& c : info_.cameras) {
+    const hsize_t img[3] = {static_cast<hsize_t>(c.height), static_cast<hsize_t>(c.width), 3};
+    const hsize_t img_chunk[4] = {1, img[0], img[1], 3};
     f.cameras.push_back(
-        File::create(f.images, c.c_str(), H5T_STD_U8LE, 4, img, img_chunk, info_.compression));
+        File::create(f.images, c.name.c_str(), H5T_STD_U8LE, 4, img, img_chunk, info_.compression));
+  }
   bool ok = f.observations >= 0 && f.images >= 0 && f.qpos >= 0 && f.qvel >= 0 && f.action >= 0;
   for (hid_t c : f.cameras)
     ok = ok && c >= 0;
@@ -184,7 +194,7 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info) : info_(std::move(info)) {
        write_number_attr(f.file, "seed", H5T_NATIVE_UINT64, info_.seed) &&
        write_string_attr(f.file, "backend", info_.backend) &&
        write_string_attr(f.file, "code_version", code_version()) &&
-       write_strings_attr(f.file, "camera_names", info_.camera_names) &&
+       write_strings_attr(f.file, "camera_names", camera_names) &&
        write_strings_attr(f.file, "joint_names", info_.joint_names);
   if (!ok) {
     file_.reset();
@@ -195,9 +205,8 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info) : info_(std::move(info)) {
   slots_.reserve(static_cast<std::size_t>(std::max(2, info_.queue_ticks)));
   for (int i = 0; i < std::max(2, info_.queue_ticks); ++i) {
     auto s = std::make_unique<Slot>();
-    s->frames.resize(info_.camera_names.size());
-    for (auto& fr : s->frames)
-      fr.assign(static_cast<std::size_t>(info_.width) * info_.height * 3, 0);
+    for (const auto& c : info_.cameras)
+      s->frames.emplace_back(static_cast<std::size_t>(c.width) * c.height * 3, 0);
     slots_.push_back(std::move(s));
   }
   writer_ = std::thread([this] { writer_main(); });
@@ -236,18 +245,20 @@ void EpisodeRecorder::on_tick(const TickRecord& r) noexcept {
       return;
     }
   }
+  const std::int64_t c0 = MonotonicNow();
   Slot& s = *slots_[t % slots_.size()];
   s.numbers = r;
   s.numbers.frames = {};
-  const std::size_t bytes = static_cast<std::size_t>(info_.width) * info_.height * 3;
   for (std::size_t c = 0; c < s.frames.size(); ++c) {
+    const auto& want = info_.cameras[c];
     const bool fits = c < r.frames.size() && r.frames[c].rgb != nullptr &&
-                      r.frames[c].width == info_.width && r.frames[c].height == info_.height;
+                      r.frames[c].width == want.width && r.frames[c].height == want.height;
     if (fits)
-      std::memcpy(s.frames[c].data(), r.frames[c].rgb, bytes);
+      std::memcpy(s.frames[c].data(), r.frames[c].rgb, s.frames[c].size());
     else
-      std::memset(s.frames[c].data(), 0, bytes);  // a camera that delivered nothing: black
+      std::memset(s.frames[c].data(), 0, s.frames[c].size());  // nothing delivered: black
   }
+  copy_ns_.fetch_add(MonotonicNow() - c0, std::memory_order_relaxed);
   tail_.store(t + 1, std::memory_order_release);
   wake();
 }
@@ -255,7 +266,9 @@ void EpisodeRecorder::on_tick(const TickRecord& r) noexcept {
 void EpisodeRecorder::writer_main() {
   File& f = *file_;
   const hsize_t n = static_cast<hsize_t>(f.joints);
-  const hsize_t img[3] = {static_cast<hsize_t>(info_.height), static_cast<hsize_t>(info_.width), 3};
+  std::vector<std::array<hsize_t, 3>> img;
+  for (const auto& c : info_.cameras)
+    img.push_back({static_cast<hsize_t>(c.height), static_cast<hsize_t>(c.width), 3});
   for (;;) {
     const std::uint32_t w = wake_.load(std::memory_order_acquire);
     const std::uint64_t h = head_.load(std::memory_order_relaxed);
@@ -266,12 +279,15 @@ void EpisodeRecorder::writer_main() {
     }
     Slot& s = *slots_[h % slots_.size()];
     if (!write_failed_.load()) {
+      const std::int64_t w0 = MonotonicNow();
       bool ok = s.numbers.joints == f.joints &&
                 File::append(f.qpos, f.rows, 2, &n, H5T_NATIVE_DOUBLE, s.numbers.position.data()) &&
                 File::append(f.qvel, f.rows, 2, &n, H5T_NATIVE_DOUBLE, s.numbers.velocity.data()) &&
                 File::append(f.action, f.rows, 2, &n, H5T_NATIVE_DOUBLE, s.numbers.command.data());
       for (std::size_t c = 0; ok && c < f.cameras.size(); ++c)
-        ok = File::append(f.cameras[c], f.rows, 4, img, H5T_NATIVE_UINT8, s.frames[c].data());
+        ok = File::append(f.cameras[c], f.rows, 4, img[c].data(), H5T_NATIVE_UINT8,
+                          s.frames[c].data());
+      write_ns_.fetch_add(MonotonicNow() - w0, std::memory_order_relaxed);
       if (ok) {
         ++f.rows;
         written_.fetch_add(1);

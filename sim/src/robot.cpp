@@ -187,8 +187,13 @@ hal::Clock& SimRobot::clock() noexcept {
 }
 
 bool SimRobot::step_and_render() noexcept {
+  const hal::MonotonicClock wall;
+  const std::int64_t t0 = wall.now_ns();
   if (world_.set_controls(controls_) != StepStatus::kOk) return false;
   if (world_.step() != StepStatus::kOk) return false;
+  const std::int64_t t1 = wall.now_ns();
+  physics_ns_ += t1 - t0;
+  ++steps_;
   now_ns_ += static_cast<std::int64_t>(std::llround(world_.control_period() * 1e9));
   world_.joint_positions(positions_);
   world_.joint_velocities(velocities_);
@@ -198,6 +203,7 @@ bool SimRobot::step_and_render() noexcept {
       renderer_->render(world_.data(), c->id(), c->buffer());
       c->published(now_ns_, frame_sequence_);
     }
+    render_ns_ += wall.now_ns() - t1;
   }
   return true;
 }

@@ -13,6 +13,12 @@ add_dependencies(bench_bus_roundtrip avaloha-firmware-sim)
 if(TARGET avaloha_sim)
   add_executable(bench_sim bench_sim.cpp)
   target_link_libraries(bench_sim PRIVATE avaloha::sim benchmark::benchmark avaloha_warnings)
+  add_executable(bench_hil bench_hil.cpp)
+  target_link_libraries(bench_hil PRIVATE avaloha::sim avaloha::host avaloha::hal
+                        avaloha_tools_support avaloha_warnings)
+  target_compile_definitions(bench_hil PRIVATE
+                             AVALOHA_FWSIM_EXE="$<TARGET_FILE:avaloha-firmware-sim>")
+  add_dependencies(bench_hil avaloha-firmware-sim)
 endif()
 
 if(TARGET avaloha_kin)
@@ -26,3 +32,4 @@ endif()
 
 add_executable(bench_loop_jitter bench_loop_jitter.cpp)
 target_link_libraries(bench_loop_jitter PRIVATE avaloha::host avaloha_warnings)
+

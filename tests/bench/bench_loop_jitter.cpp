@@ -1,11 +1,14 @@
 // Tick jitter of the host loop on the monotonic clock (stock kernel, no SCHED_FIFO): 50, 200 and
-// 500 Hz with three 7-joint arms that answer at once, so what is measured is the loop and the
-// kernel's wake-up, not a bus. Prints p50 / p99 / max next to the period as ratios.
+// 500 Hz (optionally with SCHED_FIFO: `bench_loop_jitter SECONDS fifo`) with three 7-joint arms
+// that answer at once, so what is measured is the loop and the kernel's wake-up, not a bus. Prints
+// p50 / p99 / max next to the period as ratios.
 #include <cstdio>
 #include <cstdlib>
 
+#include <string>
 #include "host/controllers.hpp"
 #include "host/loop.hpp"
+#include "host/realtime.hpp"
 
 namespace {
 
@@ -36,6 +39,18 @@ class NullArm final : public hal::Arm {
 
 int main(int argc, char** argv) {
   const double seconds = argc > 1 ? std::atof(argv[1]) : 3.0;
+  // "fifo": SCHED_FIFO 80 + mlockall on the loop's thread (ignore mode: says what was refused).
+  if (argc > 2 && std::string(argv[2]) == "fifo") {
+    host::RealtimeConfig rt;
+    rt.mode = host::RealtimeMode::kIgnore;
+    rt.fifo_priority = 80;
+    rt.lock_memory = true;
+    const auto r = host::apply_realtime(rt);
+    for (const auto& g : r.granted)
+      std::printf("granted: %s\n", g.c_str());
+    for (const auto& g : r.refused)
+      std::printf("refused: %s\n", g.c_str());
+  }
   NullArm a, b, c;
   hal::Arm* arms[] = {&a, &b, &c};
   hal::MonotonicClock clock;

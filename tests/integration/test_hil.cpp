@@ -13,6 +13,7 @@
 #include <fstream>
 #include <functional>
 #include <nlohmann/json.hpp>
+#include <opencv2/videoio.hpp>
 #include <optional>
 #include <sstream>
 #include <thread>
@@ -285,6 +286,46 @@ TEST(Hil, TelemetryIsPublishedEveryTickAndItsLogPlaysInLcmLogplayer) {
       ++n;
     EXPECT_EQ(n, 30u) << ch << "\n" << played;
   }
+}
+
+TEST(Hil, UvcCamerasAreRecordedPerEyeAtTheirOwnSize) {
+  const auto dir = scratch("uvc");
+  const auto video = dir / "zed.avi";
+  {
+    cv::VideoWriter out(video.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 30,
+                        cv::Size(128, 36));
+    ASSERT_TRUE(out.isOpened());
+    for (int i = 0; i < 200; ++i)
+      out.write(cv::Mat(36, 128, CV_8UC3, cv::Scalar(40, 80, 160)));
+  }
+  const auto file = dir / "ep.hdf5";
+  const auto r = run_avaloha(
+      "run --config " +
+      config(dir, "run", "hil",
+             ", \"ticks\": 20, \"cameras\": {\"devices\": [{\"name\": \"zed_cam\", "
+             "\"device\": \"" +
+                 video.string() +
+                 "\", \"width\": 64, \"height\": 36, \"fps\": 200, \"stereo\": true}]}, "
+                 "\"record\": {\"episode\": \"" +
+                 file.string() + "\"}")
+          .string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto e = episode(file);
+  EXPECT_EQ(e["attrs"]["camera_names"], json::array({"zed_cam_left", "zed_cam_right"}));
+  for (const char* cam : {"zed_cam_left", "zed_cam_right"}) {
+    const auto& d = e["datasets"][std::string("observations/images/") + cam];
+    EXPECT_EQ(d["shape"], json::array({20, 36, 64, 3})) << cam;
+    EXPECT_GT(d["last_frame_mean"].get<double>(), 40) << cam << ": frames arrived";
+  }
+  const auto bad =
+      run_avaloha("run --config " +
+                  config(dir, "bad", "hil",
+                         ", \"ticks\": 2, \"cameras\": {\"devices\": [{\"name\": \"cam_high\", "
+                         "\"device\": \"/dev/video_avaloha_none\"}]}")
+                      .string());
+  EXPECT_EQ(bad.code, 2) << bad.out;
+  EXPECT_NE(bad.out.find("cam_high: cannot open /dev/video_avaloha_none"), std::string::npos)
+      << bad.out;
 }
 
 // Calls `action` once, at tick `at`, from inside the loop; holds otherwise.

@@ -7,6 +7,7 @@
 #include <avaloha_lcm/tick_timing_t.hpp>
 #include <filesystem>
 #include <lcm/lcm-cpp.hpp>
+#include <type_traits>
 
 #include "host/lcm_telemetry.hpp"
 
@@ -30,19 +31,20 @@ host::TickRecord record(std::int64_t tick) {
   return r;
 }
 
+// Subscribes through LCM's C API: the C++ wrapper's typed callbacks of Debian's 1.3.1 header
+// receive a wrong user pointer under AddressSanitizer (the C path gets it right).
 struct Received {
   std::vector<avaloha_lcm::joint_state_t> states;
   std::vector<avaloha_lcm::joint_command_t> commands;
   std::vector<avaloha_lcm::tick_timing_t> timings;
-  void state(const lcm::ReceiveBuffer*, const std::string&, const avaloha_lcm::joint_state_t* m) {
-    states.push_back(*m);
-  }
-  void command(const lcm::ReceiveBuffer*, const std::string&,
-               const avaloha_lcm::joint_command_t* m) {
-    commands.push_back(*m);
-  }
-  void timing(const lcm::ReceiveBuffer*, const std::string&, const avaloha_lcm::tick_timing_t* m) {
-    timings.push_back(*m);
+  template <class T>
+  static void on(const lcm_recv_buf_t* rbuf, const char*, void* user) {
+    T msg;
+    if (msg.decode(rbuf->data, 0, static_cast<int>(rbuf->data_size)) < 0) return;
+    auto* self = static_cast<Received*>(user);
+    if constexpr (std::is_same_v<T, avaloha_lcm::joint_state_t>) self->states.push_back(msg);
+    if constexpr (std::is_same_v<T, avaloha_lcm::joint_command_t>) self->commands.push_back(msg);
+    if constexpr (std::is_same_v<T, avaloha_lcm::tick_timing_t>) self->timings.push_back(msg);
   }
 };
 
@@ -55,9 +57,10 @@ TEST(Telemetry, EveryTickArrivesOnItsChannelsAndInTheLog) {
   c.log_path = log.string();
   host::LcmTelemetry tel(c);
   Received got;
-  tel.lcm().subscribe("TEST_JOINT_STATE", &Received::state, &got);
-  tel.lcm().subscribe("TEST_JOINT_COMMAND", &Received::command, &got);
-  tel.lcm().subscribe("TEST_TICK_TIMING", &Received::timing, &got);
+  lcm_t* c_lcm = tel.lcm().getUnderlyingLCM();
+  lcm_subscribe(c_lcm, "TEST_JOINT_STATE", &Received::on<avaloha_lcm::joint_state_t>, &got);
+  lcm_subscribe(c_lcm, "TEST_JOINT_COMMAND", &Received::on<avaloha_lcm::joint_command_t>, &got);
+  lcm_subscribe(c_lcm, "TEST_TICK_TIMING", &Received::on<avaloha_lcm::tick_timing_t>, &got);
   for (int t = 0; t < 50; ++t)
     tel.on_tick(record(t));
   tel.finish();

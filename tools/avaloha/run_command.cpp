@@ -11,6 +11,7 @@
 
 #include "common.hpp"
 #include "hal/dxl_arm.hpp"
+#include "hal/uvc_camera.hpp"
 #include "host/controllers.hpp"
 #include "host/episode_recorder.hpp"
 #include "host/lcm_telemetry.hpp"
@@ -95,12 +96,12 @@ struct Backend {
   std::unique_ptr<sim::SimRobot> sim;
   std::optional<tools::FirmwareSimProcess> fwsim;
   std::vector<std::unique_ptr<hal::DxlArm>> dxl_arms;
+  std::vector<std::unique_ptr<hal::UvcDevice>> uvc;
   std::unique_ptr<hal::Clock> own_clock;
   std::vector<hal::Arm*> arms;
   std::vector<hal::Camera*> cameras;
   hal::Clock* clock = nullptr;
   double period_s = 0.04;
-  int width = 0, height = 0;
 
   // The task's stage reached, when the backend knows it (-1 otherwise).
   int stage() {
@@ -148,7 +149,7 @@ Backend make_backend(const json& cfg, const std::string& where, const std::strin
   Backend b;
   b.kind = get<std::string>(cfg, "backend", "sim", where);
   const json cams = cfg.value("cameras", json::object());
-  only_keys(cams, {"render", "width", "height"}, where + " cameras");
+  only_keys(cams, {"render", "width", "height", "devices"}, where + " cameras");
   if (b.kind == "sim") {
     sim::SimRobotOptions so;
     so.task = task;
@@ -163,14 +164,37 @@ Backend make_backend(const json& cfg, const std::string& where, const std::strin
     b.cameras.assign(b.sim->cameras().begin(), b.sim->cameras().end());
     b.clock = &b.sim->clock();
     b.period_s = b.sim->control_period();
-    b.width = so.width;
-    b.height = so.height;
     return b;
   }
   if (get<bool>(cams, "render", false, where + " cameras"))
     throw UsageError(where +
-                     ": cameras.render is for the sim backend; V4L2 cameras are not in "
-                     "`avaloha run` yet");
+                     ": cameras.render is for the sim backend; hil and dxl take "
+                     "cameras.devices");
+  if (cams.contains("devices")) {
+    if (!cams["devices"].is_array())
+      throw UsageError(where +
+                       ": cameras.devices must be a list of {name, device, width, height, "
+                       "fps, stereo}");
+    for (std::size_t i = 0; i < cams["devices"].size(); ++i) {
+      const json& d = cams["devices"][i];
+      const std::string w = where + " cameras.devices[" + std::to_string(i) + "]";
+      only_keys(d, {"name", "device", "width", "height", "fps", "stereo"}, w);
+      hal::UvcConfig uc;
+      uc.name = get<std::string>(d, "name", "", w);
+      uc.device = get<std::string>(d, "device", "", w);
+      uc.width = get<int>(d, "width", 640, w);
+      uc.height = get<int>(d, "height", 480, w);
+      uc.fps = get<double>(d, "fps", 30.0, w);
+      uc.stereo = get<bool>(d, "stereo", false, w);
+      if (uc.name.empty() || uc.device.empty()) throw UsageError(w + ": needs name and device");
+      std::string why;
+      auto dev = hal::UvcDevice::open(uc, why);
+      if (!dev) throw UsageError(w + ": " + why);
+      for (int c = 0; c < dev->camera_count(); ++c)
+        b.cameras.push_back(&dev->camera(c));
+      b.uvc.push_back(std::move(dev));
+    }
+  }
   const double margin_ms = get<double>(cfg, "bus_margin_ms", b.kind == "hil" ? 200.0 : 2.0, where);
   if (b.kind == "hil") {
     const json fw = cfg.value("firmware_sim", json::object());
@@ -263,6 +287,19 @@ void write_black_box(const host::Loop& loop, const Backend& b, const fs::path& p
       << "\n";
 }
 
+// "data/episode_{n}.hdf5": the first n with neither the episode nor its .partial on disk, so
+// running a config again adds an episode instead of refusing to overwrite one.
+std::string episode_path_for(const std::string& pattern) {
+  const auto at = pattern.find("{n}");
+  if (at == std::string::npos) return pattern;
+  for (int n = 0;; ++n) {
+    std::string p = pattern;
+    p.replace(at, 3, std::to_string(n));
+    std::error_code ec;
+    if (!fs::exists(p, ec) && !fs::exists(p + ".partial", ec)) return p;
+  }
+}
+
 int run(const std::string& config_path, bool as_json) {
   std::ifstream f(config_path);
   if (!f) throw UsageError("--config: cannot read " + config_path);
@@ -327,7 +364,7 @@ int run(const std::string& config_path, bool as_json) {
   std::unique_ptr<host::EpisodeRecorder> episode;
   if (rec.contains("episode")) {
     host::EpisodeInfo info;
-    info.path = get<std::string>(rec, "episode", "", where + " record");
+    info.path = episode_path_for(get<std::string>(rec, "episode", "", where + " record"));
     info.task = task;
     info.seed = seed;
     info.fps = 1.0 / backend.period_s;
@@ -335,9 +372,7 @@ int run(const std::string& config_path, bool as_json) {
     info.backend = backend.kind;
     info.joint_names = joint_names(backend);
     for (hal::Camera* c : backend.cameras)
-      info.camera_names.emplace_back(c->name());
-    info.width = backend.width;
-    info.height = backend.height;
+      info.cameras.push_back({std::string(c->name()), c->width(), c->height()});
     info.compression = get<int>(rec, "compression", 1, where + " record");
     info.queue_ticks = get<int>(rec, "queue_ticks", 16, where + " record");
     info.wait_when_full = backend.clock->simulated();
@@ -394,7 +429,7 @@ int run(const std::string& config_path, bool as_json) {
     episode->set_attribute("stop", host::stop_reason_name(reason));
     if (stage >= 0) episode->set_attribute("stage", static_cast<std::int64_t>(stage));
     if (episode->finish())
-      episode_path = get<std::string>(rec, "episode", "", where);
+      episode_path = episode->path();
     else
       episode_error = episode->error();
   }
@@ -456,7 +491,15 @@ int run(const std::string& config_path, bool as_json) {
                  {"stages", stages},
                  {"trajectory", traj.string()},
                  {"dropped_records", memory.dropped()}};
+  if (backend.sim && backend.sim->steps() > 0) {
+    const double n = static_cast<double>(backend.sim->steps());
+    report["sim_ms_per_tick"] = {{"physics", backend.sim->physics_ns() / n / 1e6},
+                                 {"render", backend.sim->render_ns() / n / 1e6}};
+  }
   if (episode) {
+    const double n = std::max<double>(1.0, static_cast<double>(episode->recorded()));
+    report["episode_ms_per_tick"] = {{"copy_in_tick", episode->copy_ns() / n / 1e6},
+                                     {"hdf5_write_thread", episode->write_ns() / n / 1e6}};
     report["episode"] = {{"path", episode_path},
                          {"recorded_ticks", episode->recorded()},
                          {"dropped_ticks", episode->dropped()},

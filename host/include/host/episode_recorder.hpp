@@ -22,11 +22,14 @@ struct EpisodeInfo {
   double fps = 25.0;
   bool sim = true;
   std::string backend;
-  std::vector<std::string> joint_names;   // qpos / action column names
-  std::vector<std::string> camera_names;  // in the order of TickRecord::frames
-  int width = 0, height = 0;              // of every camera
-  int compression = 1;                    // gzip level for images (0 = none)
-  int queue_ticks = 16;                   // slots between the loop and the writer
+  std::vector<std::string> joint_names;  // qpos / action column names
+  struct Camera {
+    std::string name;
+    int width = 0, height = 0;
+  };
+  std::vector<Camera> cameras;  // in the order of TickRecord::frames
+  int compression = 1;          // gzip level for images (0 = none)
+  int queue_ticks = 16;         // slots between the loop and the writer
   // Simulation: the loop waits (bounded) for a free slot, since a dropped tick would break the
   // episode; hardware: it never waits and counts the drop.
   bool wait_when_full = true;
@@ -53,8 +56,12 @@ class EpisodeRecorder final : public TickSink {
 
   std::int64_t recorded() const noexcept { return written_.load(); }
   std::int64_t dropped() const noexcept { return dropped_.load(); }
+  // Writer-thread time spent in HDF5 (compression included), and the copy in on_tick.
+  std::int64_t write_ns() const noexcept { return write_ns_.load(); }
+  std::int64_t copy_ns() const noexcept { return copy_ns_.load(); }
   const std::string& error() const noexcept { return error_; }
   const std::string& partial_path() const noexcept { return partial_; }
+  const std::string& path() const noexcept { return info_.path; }
 
   // The version string stored in every episode (git describe at configure time).
   static const char* code_version() noexcept;
@@ -72,7 +79,7 @@ class EpisodeRecorder final : public TickSink {
   std::atomic<std::uint64_t> head_{0}, tail_{0};  // consumer / producer positions
   std::atomic<bool> closing_{false};
   std::atomic<std::uint32_t> wake_{0};  // bumped on every publish and at close
-  std::atomic<std::int64_t> written_{0}, dropped_{0};
+  std::atomic<std::int64_t> written_{0}, dropped_{0}, write_ns_{0}, copy_ns_{0};
   std::atomic<bool> write_failed_{false};
   std::thread writer_;
   std::vector<std::pair<std::string, std::string>> text_attrs_;

@@ -36,6 +36,10 @@ class SimRobot {
   double control_period() const noexcept { return world_.control_period(); }
   // Why the last step failed (empty when it did not).
   const std::string& last_error() const noexcept { return world_.last_error(); }
+  // Wall time spent stepping the physics and rendering the cameras (instruments, not inputs).
+  std::int64_t physics_ns() const noexcept { return physics_ns_; }
+  std::int64_t render_ns() const noexcept { return render_ns_; }
+  std::int64_t steps() const noexcept { return steps_; }
 
  private:
   class ArmImpl;
@@ -53,6 +57,7 @@ class SimRobot {
   std::unique_ptr<ClockImpl> clock_;
   std::int64_t now_ns_ = 0;
   std::uint64_t frame_sequence_ = 0;
+  std::int64_t physics_ns_ = 0, render_ns_ = 0, steps_ = 0;
 };
 
 }  // namespace avaloha::sim
