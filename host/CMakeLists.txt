@@ -50,3 +50,8 @@ add_library(avaloha_kin STATIC src/chain.cpp src/ik.cpp ${kin_chains})
 add_library(avaloha::kin ALIAS avaloha_kin)
 target_include_directories(avaloha_kin PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(avaloha_kin PUBLIC Eigen3::Eigen PRIVATE avaloha_warnings)
+
+# The loop's IK stage on the chains (a CartesianSolver for main() to hand to the loop).
+add_library(avaloha_ik_stage STATIC src/kin_solver.cpp)
+add_library(avaloha::ik_stage ALIAS avaloha_ik_stage)
+target_link_libraries(avaloha_ik_stage PUBLIC avaloha::host avaloha::kin PRIVATE avaloha_warnings)

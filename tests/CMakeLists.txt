@@ -35,7 +35,7 @@ if(AVALOHA_SIM)
   target_link_libraries(test_sim PRIVATE avaloha::sim)
   # host/kin against MuJoCo's kinematics of the same model.
   avaloha_test(test_host_loop_sim integration/test_host_loop_sim.cpp)
-  target_link_libraries(test_host_loop_sim PRIVATE avaloha::host avaloha::sim)
+  target_link_libraries(test_host_loop_sim PRIVATE avaloha::host avaloha::sim avaloha::ik_stage)
   avaloha_test(test_kin_vs_mujoco unit/test_kin_vs_mujoco.cpp)
   target_link_libraries(test_kin_vs_mujoco PRIVATE avaloha::kin avaloha::sim)
 endif()

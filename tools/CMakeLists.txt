@@ -16,6 +16,7 @@ if(TARGET avaloha_sim)
   find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
   target_sources(avaloha PRIVATE avaloha/sim_command.cpp avaloha/run_command.cpp)
   target_link_libraries(avaloha PRIVATE avaloha::sim avaloha::host avaloha::record avaloha::telemetry avaloha::hal_uvc
+                        avaloha::ik_stage
                         ${OpenCV_LIBS})
   target_compile_definitions(avaloha PRIVATE AVALOHA_WITH_SIM=1)
 endif()

@@ -1,6 +1,7 @@
-// Hold and replay: the controllers that need no model.
+// Hold, replay and gaze: controllers that need no model (gaze leaves its IK to the loop).
 #include "host/controllers.hpp"
 
+#include <cmath>
 #include <stdexcept>
 #include <string>
 
@@ -42,6 +43,39 @@ bool ReplayController::decide(const TickInput&, Command& out) noexcept {
       out.q[a][j] = row[k++];
     out.valid[a] = true;
   }
+  return true;
+}
+
+GazeController::GazeController(int arm, std::vector<std::array<double, 3>> points,
+                               int ticks_per_point, double distance)
+    : arm_(arm),
+      points_(std::move(points)),
+      ticks_per_point_(ticks_per_point),
+      distance_(distance) {}
+
+void GazeController::start(const TickInput& first) {
+  if (arm_ < 0 || arm_ >= static_cast<int>(first.arms.size()))
+    throw std::invalid_argument("look_at: no arm " + std::to_string(arm_) + " in the loop");
+  if (points_.empty() || ticks_per_point_ <= 0 || !(distance_ > 0))
+    throw std::invalid_argument("look_at: give points, ticks_per_point > 0 and distance > 0");
+  for (const auto& p : points_)
+    for (double v : p)
+      if (!std::isfinite(v)) throw std::invalid_argument("look_at: a point is not finite");
+  total_ = static_cast<std::int64_t>(points_.size()) * ticks_per_point_;
+  tick_ = 0;
+  hold_.start(first);
+}
+
+bool GazeController::decide(const TickInput& in, Command& out) noexcept {
+  hold_.decide(in, out);
+  if (tick_ >= total_) return false;
+  const auto& p = points_[static_cast<std::size_t>(tick_ / ticks_per_point_)];
+  out.valid[arm_] = false;  // the IK stage gives this arm its joints
+  CartesianTarget& c = out.cartesian[arm_];
+  c.kind = CartesianTarget::Kind::kLookAt;
+  c.point = p;
+  c.distance = distance_;
+  ++tick_;
   return true;
 }
 

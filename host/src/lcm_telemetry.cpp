@@ -103,8 +103,9 @@ void LcmTelemetry::publisher_main() {
     timing.read_ns = r.stage_ns[0];
     timing.cameras_ns = r.stage_ns[1];
     timing.decide_ns = r.stage_ns[2];
-    timing.safety_ns = r.stage_ns[3];
-    timing.write_ns = r.stage_ns[4];
+    timing.ik_ns = r.stage_ns[3];
+    timing.safety_ns = r.stage_ns[4];
+    timing.write_ns = r.stage_ns[5];
     timing.overruns = r.overruns;
     timing.skipped_ticks = r.skipped_ticks;
     timing.stale_reads = r.stale_reads;

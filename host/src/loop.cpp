@@ -176,12 +176,31 @@ bool Loop::tick(std::int64_t index) noexcept {
   const TickInput in{index, clock_.now_ns(), std::span(state_.data(), arms_.size()),
                      std::span(frames_.data(), cameras_.size())};
   command_.valid.fill(false);
+  for (auto& c : command_.cartesian)
+    c.kind = CartesianTarget::Kind::kNone;
   const bool decided = controller_.decide(in, command_);
   if (!decided) command_.valid.fill(false);
+  const std::int64_t t3 = wall_ns();
+  bool any_cartesian = false;
+  for (std::size_t a = 0; decided && a < arms_.size(); ++a) {
+    const CartesianTarget& c = command_.cartesian[a];
+    if (command_.valid[a] || c.kind == CartesianTarget::Kind::kNone) continue;
+    any_cartesian = true;
+    const int n = arms_[a]->joint_count();
+    if (solver_ && read_status_[a] == hal::IoStatus::kOk &&
+        solver_->solve(static_cast<int>(a), state_[a],
+                       std::span<const double>(target_[a].data(), n), c,
+                       std::span<double>(command_.q[a].data(), n))) {
+      command_.valid[a] = true;
+      ++safety_.ik_solves;
+    } else {
+      ++safety_.ik_failures;
+    }
+  }
   // An arm whose state is stale holds: nobody should act on data that did not arrive.
   for (std::size_t a = 0; a < arms_.size(); ++a)
     if (read_status_[a] != hal::IoStatus::kOk) command_.valid[a] = false;
-  const std::int64_t t3 = wall_ns();
+  const std::int64_t t3b = wall_ns();
   if (decided) {
     quiet_ticks_ = 0;
   } else if (++quiet_ticks_ > config_.watchdog_ticks) {
@@ -189,6 +208,7 @@ bool Loop::tick(std::int64_t index) noexcept {
   }
   guard(command_);
   const std::int64_t t4 = wall_ns();
+  if (any_cartesian) timing_[Stage::kIk].add(t3b - t3);
   for (std::size_t a = 0; a < arms_.size(); ++a) {
     const hal::IoStatus s =
         arms_[a]->write(std::span<const double>(target_[a].data(), arms_[a]->joint_count()));
@@ -214,7 +234,7 @@ bool Loop::tick(std::int64_t index) noexcept {
   record_.frames = in.frames;
   record_.arms = static_cast<int>(arms_.size());
   record_.read_status = read_status_;
-  record_.stage_ns = {t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4};
+  record_.stage_ns = {t1 - t0, t2 - t1, t3 - t2, t3b - t3, t4 - t3b, t5 - t4};
   record_.overruns = timing_.overruns;
   record_.skipped_ticks = timing_.skipped_ticks;
   record_.stale_reads = safety_.stale_reads;
@@ -224,7 +244,7 @@ bool Loop::tick(std::int64_t index) noexcept {
   timing_[Stage::kRead].add(t1 - t0);
   timing_[Stage::kCameras].add(t2 - t1);
   timing_[Stage::kDecide].add(t3 - t2);
-  timing_[Stage::kSafety].add(t4 - t3);
+  timing_[Stage::kSafety].add(t4 - t3b);
   timing_[Stage::kWrite].add(t5 - t4);
   timing_[Stage::kRecord].add(t6 - t5);
   timing_[Stage::kWork].add(t6 - t0);

@@ -49,6 +49,8 @@ std::string_view stage_name(Stage s) noexcept {
       return "cameras";
     case Stage::kDecide:
       return "decide";
+    case Stage::kIk:
+      return "ik";
     case Stage::kSafety:
       return "safety";
     case Stage::kWrite:

@@ -1,10 +1,13 @@
 // The host loop over the simulated backend (lockstep): determinism and no allocation per tick.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 
 #include "host/controllers.hpp"
+#include "host/kin_solver.hpp"
 #include "host/loop.hpp"
 #include "sim/robot.hpp"
 #include "support/count_allocations.hpp"
@@ -94,6 +97,43 @@ TEST(HostLoopSim, ThousandTicksAllocateNothing) {
     ASSERT_EQ(loop.run(), host::StopReason::kControllerFinished) << loop.why();
     EXPECT_EQ(keep.allocations, 0u) << (render ? "with six cameras rendered" : "physics only");
   }
+}
+
+TEST(HostLoopSim, LookAtTargetsAreSolvedInTheLoopAndTheZedWatchesEachPoint) {
+  sim::SimRobotOptions o;
+  o.render = false;
+  o.seed = 5;
+  sim::SimRobot robot(o);
+  const std::vector<std::array<double, 3>> points = {
+      {0.0, 0.1, 0.05}, {-0.15, 0.0, 0.05}, {0.15, 0.05, 0.1}};
+  const int per_point = 40;
+  host::GazeController gaze(2, points, per_point, 0.35);
+  host::KinSolver ik = host::KinSolver::for_arm_names({"left", "right", "middle"});
+  Keep keep(points.size() * per_point);
+  keep.count_from = 5;
+  keep.count_to = per_point * 3 - 2;
+  host::Loop loop(host::LoopConfig{}, robot.arms(), {}, robot.clock(), gaze, &keep);
+  loop.set_cartesian_solver(&ik);
+  ASSERT_EQ(loop.run(), host::StopReason::kControllerFinished) << loop.why();
+  EXPECT_EQ(loop.safety().ik_solves, 3 * per_point);
+  EXPECT_EQ(loop.safety().ik_failures, 0);
+  EXPECT_EQ(loop.timing()[host::Stage::kIk].count(), 3 * per_point);
+  EXPECT_EQ(keep.allocations, 0u) << "the IK stage allocates nothing";
+  // At the end of each point's ticks the ZED (FK of the measured joints) looks at the point.
+  const kin::Chain av = kin::Chain::builtin(kin::ArmId::kMiddle);
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    const auto& r = keep.rows[(i + 1) * per_point - 1];
+    kin::JointVector q(7);
+    for (int j = 0; j < 7; ++j)
+      q[j] = r.position[14 + j];
+    const kin::Pose cam = av.fk(q, av.ee_frame());
+    const Eigen::Vector3d to = Eigen::Vector3d(points[i][0], points[i][1], points[i][2]) - cam.pos;
+    const double angle = std::acos(std::clamp(cam.rot.col(0).dot(to.normalized()), -1.0, 1.0));
+    EXPECT_LT(angle, 0.1) << "point " << i;
+    EXPECT_NEAR(to.norm(), 0.35, 0.05) << "point " << i;
+  }
+  // The manipulators held their start.
+  EXPECT_NEAR(keep.rows.back().command[0], keep.rows.front().command[0], 1e-12);
 }
 
 }  // namespace

@@ -206,6 +206,55 @@ TEST(HostLoopGuard, ACameraThatStopsDeliveringIsCountedAndTheArmsGoOn) {
   EXPECT_EQ(arm.written.size(), 10u);
 }
 
+// Gives a Cartesian target every tick; the test solver answers on even ticks only.
+class Reaching final : public host::Controller {
+ public:
+  const char* name() const noexcept override { return "reaching"; }
+  bool decide(const host::TickInput&, host::Command& out) noexcept override {
+    out.cartesian[0].kind = host::CartesianTarget::Kind::kPose;
+    out.cartesian[0].position = {0.5, 0, 0};
+    return true;
+  }
+};
+class EvenSolver final : public host::CartesianSolver {
+ public:
+  bool solve(int, const hal::JointState&, std::span<const double>, const host::CartesianTarget& t,
+             std::span<double> q) noexcept override {
+    if (calls++ % 2) return false;
+    q[0] = t.position[0];
+    q[1] = std::nan("");  // the guard still checks what the IK gives
+    return true;
+  }
+  int calls = 0;
+};
+
+TEST(HostLoopGuard, CartesianTargetsGoThroughTheIkStageAndItsFailuresHold) {
+  TestArm arm;
+  hal::Arm* arms[] = {&arm};
+  CountingClock clock;
+  Reaching reach;
+  host::LoopConfig lc;
+  lc.period_ns = 1000;
+  lc.max_ticks = 4;
+  {
+    host::Loop loop(lc, arms, {}, clock, reach);  // no solver: every Cartesian target holds
+    ASSERT_EQ(loop.run(), host::StopReason::kTicksDone);
+    EXPECT_EQ(loop.safety().ik_failures, 4);
+    EXPECT_DOUBLE_EQ(arm.written.back()[0], 0.0);
+  }
+  arm.written.clear();
+  EvenSolver solver;
+  host::Loop loop(lc, arms, {}, clock, reach);
+  loop.set_cartesian_solver(&solver);
+  ASSERT_EQ(loop.run(), host::StopReason::kTicksDone);
+  EXPECT_EQ(loop.safety().ik_solves, 2);
+  EXPECT_EQ(loop.safety().ik_failures, 2);
+  EXPECT_EQ(loop.safety().non_finite_commands, 2) << "a NaN from the IK is held by the guard";
+  EXPECT_EQ(loop.timing()[host::Stage::kIk].count(), 4);
+  for (const auto& w : arm.written)
+    EXPECT_DOUBLE_EQ(w[0], 0.0);
+}
+
 TEST(HostLoopGuard, AStopRequestFinishesTheTickAndDeactivates) {
   TestArm a;
   hal::Arm* arms[] = {&a};

@@ -26,7 +26,7 @@ host::TickRecord record(std::int64_t tick) {
     r.command[k] = 0.02 * k - tick;
   }
   r.read_status[1] = hal::IoStatus::kStale;
-  r.stage_ns = {1000 + tick, 2, 3, 4, 5};
+  r.stage_ns = {1000 + tick, 2, 3, 4, 5, 6};
   r.stale_reads = tick / 2;
   return r;
 }
@@ -82,6 +82,8 @@ TEST(Telemetry, EveryTickArrivesOnItsChannelsAndInTheLog) {
     EXPECT_EQ(s.read_status[1], 1);  // stale
     EXPECT_DOUBLE_EQ(got.commands[t].target[1], 0.02 - t);
     EXPECT_EQ(got.timings[t].read_ns, 1000 + t);
+    EXPECT_EQ(got.timings[t].ik_ns, 4);
+    EXPECT_EQ(got.timings[t].write_ns, 6);
     EXPECT_EQ(got.timings[t].stale_reads, t / 2);
   }
   // The event log: lcm-logplayer's format, the same 150 events in order.

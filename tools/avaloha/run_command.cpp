@@ -3,6 +3,8 @@
 // pseudo-terminals), or Dynamixel arms on serial ports (hardware, absolute deadlines). Writes the
 // trajectory, the timing report, an HDF5 episode when asked, and the black box on an error stop.
 // Ctrl-C finishes the tick in flight, saves, and turns torque off.
+#include <algorithm>
+#include <array>
 #include <csignal>
 #include <filesystem>
 #include <fstream>
@@ -14,6 +16,7 @@
 #include "hal/uvc_camera.hpp"
 #include "host/controllers.hpp"
 #include "host/episode_recorder.hpp"
+#include "host/kin_solver.hpp"
 #include "host/lcm_telemetry.hpp"
 #include "host/loop.hpp"
 #include "host/realtime.hpp"
@@ -325,17 +328,34 @@ int run(const std::string& config_path, bool as_json) {
     throw UsageError(where + ": ticks must be >= 0 (0: until the controller finishes)");
   const std::string out = get<std::string>(cfg, "out", "out/run", where);
   const json ctl = cfg.value("controller", json::object({{"type", "hold"}}));
-  only_keys(ctl, {"type", "actions"}, where + " controller");
+  only_keys(ctl, {"type", "actions", "arm", "points", "ticks_per_point", "distance"},
+            where + " controller");
   const auto type = get<std::string>(ctl, "type", "hold", where + " controller");
   std::unique_ptr<host::Controller> controller;
+  std::string look_at_arm;
+  std::vector<std::array<double, 3>> look_at_points;
+  int look_at_ticks = 0;
+  double look_at_distance = 0;
   if (type == "hold") {
     if (ticks == 0) throw UsageError(where + ": a hold run needs ticks > 0");
     controller = std::make_unique<host::HoldController>();
   } else if (type == "replay") {
     controller = std::make_unique<host::ReplayController>(
         read_number_rows(get<std::string>(ctl, "actions", "", where + " controller")));
+  } else if (type == "look_at") {
+    look_at_arm = get<std::string>(ctl, "arm", "middle", where + " controller");
+    const auto points =
+        get<std::vector<std::array<double, 3>>>(ctl, "points", {}, where + " controller");
+    if (points.empty())
+      throw UsageError(where + ": controller.points: give [[x, y, z], ...] in metres (world)");
+    controller = std::make_unique<host::GazeController>(
+        -1, points, get<int>(ctl, "ticks_per_point", 25, where + " controller"),
+        get<double>(ctl, "distance", 0.3, where + " controller"));
+    look_at_points = points;
+    look_at_ticks = get<int>(ctl, "ticks_per_point", 25, where + " controller");
+    look_at_distance = get<double>(ctl, "distance", 0.3, where + " controller");
   } else {
-    throw UsageError(where + ": controller.type '" + type + "': use hold or replay");
+    throw UsageError(where + ": controller.type '" + type + "': use hold, replay or look_at");
   }
   host::RealtimeConfig rt;
   const json rtj = cfg.value("realtime", json::object());
@@ -408,7 +428,20 @@ int run(const std::string& config_path, bool as_json) {
     return 1;
   }
 
+  // The IK stage: every arm with a chain (left, right, middle) can take Cartesian targets.
+  std::vector<std::string_view> arm_names;
+  for (hal::Arm* a : backend.arms)
+    arm_names.push_back(a->name());
+  host::KinSolver ik = host::KinSolver::for_arm_names(arm_names);
+  if (!look_at_arm.empty()) {
+    const auto it = std::find(arm_names.begin(), arm_names.end(), look_at_arm);
+    if (it == arm_names.end())
+      throw UsageError(where + ": controller.arm '" + look_at_arm + "' is not an arm of this run");
+    controller = std::make_unique<host::GazeController>(
+        static_cast<int>(it - arm_names.begin()), look_at_points, look_at_ticks, look_at_distance);
+  }
   host::Loop loop(lc, backend.arms, backend.cameras, *backend.clock, *controller, &sink);
+  loop.set_cartesian_solver(&ik);
   g_stop = false;
   auto previous = std::signal(SIGINT, on_sigint);
   auto previous_term = std::signal(SIGTERM, on_sigint);
@@ -487,7 +520,9 @@ int run(const std::string& config_path, bool as_json) {
                    {"step_clips", sc.step_clips},
                    {"watchdog_holds", sc.watchdog_holds},
                    {"stale_reads", sc.stale_reads},
-                   {"stale_frames", sc.stale_frames}}},
+                   {"stale_frames", sc.stale_frames},
+                   {"ik_solves", sc.ik_solves},
+                   {"ik_failures", sc.ik_failures}}},
                  {"stages", stages},
                  {"trajectory", traj.string()},
                  {"dropped_records", memory.dropped()}};

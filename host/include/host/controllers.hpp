@@ -1,6 +1,7 @@
 // The simple controllers of the host loop: hold the start pose, and replay recorded joint targets.
 #pragma once
 
+#include <array>
 #include <vector>
 
 #include "host/loop.hpp"
@@ -32,6 +33,27 @@ class ReplayController final : public Controller {
   std::vector<std::vector<double>> rows_;
   std::vector<int> widths_;
   std::size_t next_ = 0;
+};
+
+// Gaze following: one arm (the AV arm) watches points in turn, `ticks_per_point` ticks each,
+// through look-at targets the IK stage solves; every other arm holds its start. Finished after
+// the last point.
+class GazeController final : public Controller {
+ public:
+  GazeController(int arm, std::vector<std::array<double, 3>> points, int ticks_per_point,
+                 double distance);
+  const char* name() const noexcept override { return "look_at"; }
+  void start(const TickInput& first) override;  // throws std::invalid_argument (bad arm, points)
+  bool decide(const TickInput& in, Command& out) noexcept override;
+  bool finished() const noexcept override { return tick_ >= total_; }
+
+ private:
+  int arm_;
+  std::vector<std::array<double, 3>> points_;
+  int ticks_per_point_;
+  double distance_;
+  std::int64_t tick_ = 0, total_ = 0;
+  HoldController hold_;
 };
 
 }  // namespace avaloha::host

@@ -25,10 +25,32 @@ struct TickInput {
   std::span<const hal::FrameView> frames;
 };
 
-// Joint targets per arm; an arm without `valid` holds its last target this tick.
+// A Cartesian goal for one arm, turned into joints by the loop's CartesianSolver (the IK stage).
+struct CartesianTarget {
+  enum class Kind : std::uint8_t { kNone, kPose, kLookAt };
+  Kind kind = Kind::kNone;
+  std::array<double, 3> position{};                 // kPose: the end effector's position, m
+  std::array<double, 4> orientation{1.0, 0, 0, 0};  // kPose: unit quaternion w, x, y, z
+  std::array<double, 3> point{};                    // kLookAt: the point the camera watches
+  double distance = 0.3;                            // kLookAt: from this far, m
+  double gripper = -1.0;                            // 0 closed .. 1 open; < 0 keeps the last
+};
+
+// Joint targets per arm; an arm without `valid` holds its last target this tick, unless it has a
+// Cartesian target, which the IK stage solves into joints.
 struct Command {
   std::array<std::array<double, hal::kMaxArmJoints>, kMaxArms> q{};
   std::array<bool, kMaxArms> valid{};
+  std::array<CartesianTarget, kMaxArms> cartesian{};
+};
+
+// The IK stage's solver, chosen by main() (host::KinSolver wraps avaloha::kin). Bounded, no
+// allocation; false when it has no answer this tick (the arm then holds).
+class CartesianSolver {
+ public:
+  virtual ~CartesianSolver() = default;
+  virtual bool solve(int arm, const hal::JointState& state, std::span<const double> last_target,
+                     const CartesianTarget& target, std::span<double> q_out) noexcept = 0;
 };
 
 class Controller {
@@ -48,8 +70,8 @@ struct TickRecord {
   int joints = 0, arms = 0;
   std::array<double, kMaxJoints> position{}, velocity{}, command{};
   std::array<hal::IoStatus, kMaxArms> read_status{};
-  // This tick's stages so far (read, cameras, decide, safety, write), ns on the monotonic clock.
-  std::array<std::int64_t, 5> stage_ns{};
+  // This tick's stages so far (read, cameras, decide, ik, safety, write), ns, monotonic clock.
+  std::array<std::int64_t, 6> stage_ns{};
   std::int64_t overruns = 0, skipped_ticks = 0, stale_reads = 0;
   std::span<const hal::FrameView> frames;
 };
@@ -93,6 +115,8 @@ struct SafetyCounters {
   std::int64_t watchdog_holds = 0;       // ticks held because the controller went quiet
   std::int64_t stale_reads = 0;          // arm reads without fresh data
   std::int64_t stale_frames = 0;         // cameras without a new frame for the tick
+  std::int64_t ik_solves = 0;            // Cartesian targets solved into joints
+  std::int64_t ik_failures = 0;          // ... that had no answer (or no solver): held
 };
 
 class Loop {
@@ -107,6 +131,8 @@ class Loop {
   const LoopTiming& timing() const noexcept { return timing_; }
   const SafetyCounters& safety() const noexcept { return safety_; }
   const std::string& why() const noexcept { return why_; }
+  // The IK stage for controllers that give Cartesian targets (call before run()).
+  void set_cartesian_solver(CartesianSolver* solver) noexcept { solver_ = solver; }
   std::int64_t ticks() const noexcept { return timing_.ticks; }
   // The last black_box_ticks ticks, oldest first (a copy: call it after run()).
   std::vector<BlackBoxEntry> black_box() const;
@@ -122,6 +148,7 @@ class Loop {
   hal::Clock& clock_;
   Controller& controller_;
   TickSink* sink_;
+  CartesianSolver* solver_ = nullptr;
   std::array<hal::JointState, kMaxArms> state_{};
   std::array<hal::FrameView, 8> frames_{};
   std::array<std::array<double, hal::kMaxArmJoints>, kMaxArms> lower_{}, upper_{}, target_{};

@@ -32,6 +32,7 @@ enum class Stage : std::uint8_t {
   kRead,      // all arms' joint state
   kCameras,   // latest frame of every camera
   kDecide,    // the controller
+  kIk,        // Cartesian targets solved into joints
   kSafety,    // limits, step clamp, watchdog, NaN check
   kWrite,     // all arms' targets
   kRecord,    // hand-off to the recorder / telemetry

@@ -1,0 +1,91 @@
+// The IK stage: Cartesian targets to joints with the arms' kinematic chains.
+#include "host/kin_solver.hpp"
+
+#include <cmath>
+
+namespace avaloha::host {
+
+struct KinSolver::PerArm {
+  explicit PerArm(kin::ArmId id)
+      : arm(id), chain(kin::Chain::builtin(id)), dls(chain), grad(chain) {}
+  kin::ArmId arm;
+  kin::Chain chain;
+  kin::DlsIk dls;
+  kin::GradIk grad;
+  // A look-at goal is placed once per point, from where the camera is when the point arrives
+  // (re-deriving it from the moving camera every tick lets it wander round the sphere).
+  bool have_goal = false;
+  std::array<double, 3> point{};
+  double distance = 0;
+  kin::Pose goal;
+  kin::IkStatus last;
+};
+
+KinSolver::KinSolver(const std::vector<std::optional<kin::ArmId>>& arms) {
+  for (const auto& a : arms)
+    arms_.push_back(a ? std::make_unique<PerArm>(*a) : nullptr);
+}
+
+KinSolver KinSolver::for_arm_names(const std::vector<std::string_view>& names) {
+  std::vector<std::optional<kin::ArmId>> ids;
+  for (auto n : names)
+    ids.push_back(kin::parse_arm(n));
+  return KinSolver(ids);
+}
+
+KinSolver::KinSolver(KinSolver&&) noexcept = default;
+KinSolver::~KinSolver() = default;
+
+const kin::IkStatus& KinSolver::last_status(int arm) const noexcept {
+  static const kin::IkStatus none{};
+  if (arm < 0 || arm >= static_cast<int>(arms_.size()) || !arms_[arm]) return none;
+  return arms_[arm]->last;
+}
+
+bool KinSolver::solve(int arm, const hal::JointState& state, std::span<const double> last_target,
+                      const CartesianTarget& target, std::span<double> q_out) noexcept {
+  if (arm < 0 || arm >= static_cast<int>(arms_.size()) || !arms_[arm]) return false;
+  PerArm& p = *arms_[arm];
+  const int dof = p.chain.dof();
+  if (state.count < dof || static_cast<int>(q_out.size()) < dof) return false;
+  kin::JointVector q(dof), q_cmd(dof);
+  for (int j = 0; j < dof; ++j)
+    q[j] = state.position[j];
+  kin::IkStatus st;
+  if (target.kind == CartesianTarget::Kind::kLookAt) {
+    if (!p.have_goal || target.point != p.point || target.distance != p.distance) {
+      const auto goal = kin::look_at(
+          p.chain.fk(q, p.chain.ee_frame()),
+          Eigen::Vector3d(target.point[0], target.point[1], target.point[2]), target.distance);
+      if (!goal) return false;
+      p.goal = *goal;
+      p.point = target.point;
+      p.distance = target.distance;
+      p.have_goal = true;
+    }
+    st = p.dls.solve(p.goal, q, q_cmd);
+  } else if (target.kind == CartesianTarget::Kind::kPose) {
+    const auto& o = target.orientation;
+    const double norm = std::sqrt(o[0] * o[0] + o[1] * o[1] + o[2] * o[2] + o[3] * o[3]);
+    if (!(norm > 0.5 && norm < 1.5)) return false;  // not a unit quaternion (or NaN)
+    const kin::Pose goal =
+        kin::pose_from(Eigen::Vector3d(target.position[0], target.position[1], target.position[2]),
+                       Eigen::Quaterniond(o[0] / norm, o[1] / norm, o[2] / norm, o[3] / norm));
+    p.have_goal = false;
+    st = p.arm == kin::ArmId::kMiddle ? p.dls.solve(goal, q, q_cmd) : p.grad.solve(goal, q, q_cmd);
+  } else {
+    return false;
+  }
+  p.last = st;
+  if (st.outcome == kin::IkOutcome::kRejected) return false;
+  for (int j = 0; j < dof; ++j)
+    q_out[j] = q_cmd[j];
+  // A manipulator's gripper is the loop arm's joint after the chain's.
+  for (int j = dof; j < static_cast<int>(q_out.size()); ++j)
+    q_out[j] = (j == dof && target.gripper >= 0)          ? target.gripper
+               : j < static_cast<int>(last_target.size()) ? last_target[j]
+                                                          : state.position[j];
+  return true;
+}
+
+}  // namespace avaloha::host
