@@ -7,7 +7,8 @@ if(NOT EXISTS /usr/include/libqhull_r)
   set_target_properties(mujoco::mujoco PROPERTIES INTERFACE_INCLUDE_DIRECTORIES /usr/include)
 endif()
 
-add_library(avaloha_sim STATIC src/task.cpp src/world.cpp src/renderer.cpp src/robot.cpp)
+add_library(avaloha_sim STATIC src/task.cpp src/world.cpp src/renderer.cpp src/robot.cpp
+            src/scripted.cpp)
 add_library(avaloha::sim ALIAS avaloha_sim)
 target_include_directories(avaloha_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(avaloha_sim PUBLIC mujoco::mujoco avaloha::hal PRIVATE ${CMAKE_DL_LIBS} avaloha_warnings)

@@ -1,6 +1,7 @@
 // Hold, replay and gaze: controllers that need no model (gaze leaves its IK to the loop).
 #include "host/controllers.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -76,6 +77,90 @@ bool GazeController::decide(const TickInput& in, Command& out) noexcept {
   c.point = p;
   c.distance = distance_;
   ++tick_;
+  return true;
+}
+
+WaypointController::WaypointController(std::vector<std::vector<Waypoint>> per_arm, double period_s,
+                                       double tail_s)
+    : per_arm_(std::move(per_arm)), period_s_(period_s), tail_s_(tail_s) {}
+
+void WaypointController::start(const TickInput& first) {
+  if (per_arm_.size() > first.arms.size())
+    throw std::invalid_argument("scripted: waypoints for " + std::to_string(per_arm_.size()) +
+                                " arms, the loop has " + std::to_string(first.arms.size()));
+  if (!(period_s_ > 0)) throw std::invalid_argument("scripted: the period must be > 0");
+  end_ = 0;
+  for (std::size_t a = 0; a < per_arm_.size(); ++a) {
+    const auto& w = per_arm_[a];
+    for (std::size_t i = 0; i < w.size(); ++i) {
+      if (!std::isfinite(w[i].t) || (i > 0 && w[i].t < w[i - 1].t))
+        throw std::invalid_argument("scripted: arm " + std::to_string(a) +
+                                    ": waypoint times must be finite and in order");
+      if (i > 0 && w[i].target.kind != w[0].target.kind)
+        throw std::invalid_argument("scripted: arm " + std::to_string(a) +
+                                    ": all waypoints of an arm must be of one kind");
+    }
+    if (!w.empty()) end_ = std::max(end_, w.back().t);
+  }
+  done_ = false;
+  hold_.start(first);
+}
+
+CartesianTarget WaypointController::at(int arm, double t) const noexcept {
+  const auto& w = per_arm_[static_cast<std::size_t>(arm)];
+  if (w.empty()) return {};
+  if (t <= w.front().t) return w.front().target;
+  if (t >= w.back().t) return w.back().target;
+  std::size_t i = 1;
+  while (w[i].t < t)
+    ++i;
+  const Waypoint& a = w[i - 1];
+  const Waypoint& b = w[i];
+  const double u = b.t > a.t ? (t - a.t) / (b.t - a.t) : 1.0;
+  CartesianTarget c = a.target;
+  for (int k = 0; k < 3; ++k) {
+    c.position[k] = a.target.position[k] + u * (b.target.position[k] - a.target.position[k]);
+    c.point[k] = a.target.point[k] + u * (b.target.point[k] - a.target.point[k]);
+  }
+  c.distance = a.target.distance + u * (b.target.distance - a.target.distance);
+  if (a.target.gripper >= 0 && b.target.gripper >= 0)
+    c.gripper = a.target.gripper + u * (b.target.gripper - a.target.gripper);
+  // Slerp on unit quaternions (w, x, y, z), the short way round.
+  std::array<double, 4> qa = a.target.orientation, qb = b.target.orientation;
+  double dot = 0;
+  for (int k = 0; k < 4; ++k)
+    dot += qa[k] * qb[k];
+  if (dot < 0) {
+    for (double& v : qb)
+      v = -v;
+    dot = -dot;
+  }
+  double wa = 1 - u, wb = u;
+  if (dot < 0.9995) {
+    const double theta = std::acos(std::min(1.0, dot));
+    wa = std::sin((1 - u) * theta) / std::sin(theta);
+    wb = std::sin(u * theta) / std::sin(theta);
+  }
+  double norm = 0;
+  for (int k = 0; k < 4; ++k) {
+    c.orientation[k] = wa * qa[k] + wb * qb[k];
+    norm += c.orientation[k] * c.orientation[k];
+  }
+  norm = std::sqrt(norm);
+  for (double& v : c.orientation)
+    v /= norm;
+  return c;
+}
+
+bool WaypointController::decide(const TickInput& in, Command& out) noexcept {
+  hold_.decide(in, out);
+  const double t = static_cast<double>(in.tick) * period_s_;
+  for (std::size_t a = 0; a < per_arm_.size(); ++a) {
+    if (per_arm_[a].empty()) continue;
+    out.valid[a] = false;
+    out.cartesian[a] = at(static_cast<int>(a), t);
+  }
+  done_ = t >= end_ + tail_s_;
   return true;
 }
 

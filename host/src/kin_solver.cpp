@@ -1,13 +1,17 @@
 // The IK stage: Cartesian targets to joints with the arms' kinematic chains.
 #include "host/kin_solver.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <stdexcept>
+#include <string>
 
 namespace avaloha::host {
 
 struct KinSolver::PerArm {
-  explicit PerArm(kin::ArmId id)
-      : arm(id), chain(kin::Chain::builtin(id)), dls(chain), grad(chain) {}
+  PerArm(kin::ArmId id, const kin::ChainSpec& spec)
+      : arm(id), chain(spec), dls(chain), grad(chain) {}
+  explicit PerArm(kin::ArmId id) : PerArm(id, kin::builtin_chain_spec(id)) {}
   kin::ArmId arm;
   kin::Chain chain;
   kin::DlsIk dls;
@@ -18,12 +22,27 @@ struct KinSolver::PerArm {
   std::array<double, 3> point{};
   double distance = 0;
   kin::Pose goal;
+  Eigen::Vector3d offset = Eigen::Vector3d::Zero();  // integral action (set_position_integral)
   kin::IkStatus last;
+  kin::ChainSpec narrowed = kin::builtin_chain_spec(arm);
 };
 
 KinSolver::KinSolver(const std::vector<std::optional<kin::ArmId>>& arms) {
   for (const auto& a : arms)
     arms_.push_back(a ? std::make_unique<PerArm>(*a) : nullptr);
+}
+
+void KinSolver::narrow_limits(int arm, int joint, double lower, double upper) {
+  if (arm < 0 || arm >= static_cast<int>(arms_.size()) || !arms_[arm])
+    throw std::invalid_argument("narrow_limits: loop arm " + std::to_string(arm) + " has no chain");
+  kin::ChainSpec spec = arms_[arm]->narrowed;
+  if (joint < 0 || joint >= spec.dof || !(lower < upper))
+    throw std::invalid_argument("narrow_limits: bad joint or range");
+  spec.joints[joint].lower = std::max(spec.joints[joint].lower, lower);
+  spec.joints[joint].upper = std::min(spec.joints[joint].upper, upper);
+  auto next = std::make_unique<PerArm>(arms_[arm]->arm, spec);
+  next->narrowed = spec;
+  arms_[arm] = std::move(next);
 }
 
 KinSolver KinSolver::for_arm_names(const std::vector<std::string_view>& names) {
@@ -68,11 +87,21 @@ bool KinSolver::solve(int arm, const hal::JointState& state, std::span<const dou
     const auto& o = target.orientation;
     const double norm = std::sqrt(o[0] * o[0] + o[1] * o[1] + o[2] * o[2] + o[3] * o[3]);
     if (!(norm > 0.5 && norm < 1.5)) return false;  // not a unit quaternion (or NaN)
-    const kin::Pose goal =
+    kin::Pose goal =
         kin::pose_from(Eigen::Vector3d(target.position[0], target.position[1], target.position[2]),
                        Eigen::Quaterniond(o[0] / norm, o[1] / norm, o[2] / norm, o[3] / norm));
     p.have_goal = false;
-    st = p.arm == kin::ArmId::kMiddle ? p.dls.solve(goal, q, q_cmd) : p.grad.solve(goal, q, q_cmd);
+    if (integral_gain_ > 0) {
+      const Eigen::Vector3d error = goal.pos - p.chain.fk(q, p.chain.ee_frame()).pos;
+      // Only a small error is sag; a large one is a hand blocked by contact (or a moving
+      // target's lag), which must not wind the integral up. It leaks, so an old offset fades.
+      p.offset *= 0.995;
+      if (error.norm() < 0.015) p.offset += integral_gain_ * error;
+      if (p.offset.norm() > 0.03) p.offset *= 0.03 / p.offset.norm();
+      goal.pos += p.offset;
+    }
+    st = p.arm == kin::ArmId::kMiddle || manipulator_dls_ ? p.dls.solve(goal, q, q_cmd)
+                                                          : p.grad.solve(goal, q, q_cmd);
   } else {
     return false;
   }

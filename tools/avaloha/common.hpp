@@ -67,6 +67,8 @@ void register_demo(CLI::App& app);
 void register_sim(CLI::App& app);
 void register_kin(CLI::App& app);
 void register_gaze(CLI::App* sim_command);
+void register_collect(CLI::App& app);
+void register_replay(CLI::App& app);
 void register_run(
     CLI::App& app);  // needs sim/ and host/  // `sim gaze`: needs both sim/ and host/kin
 

@@ -13,9 +13,13 @@ int main(int argc, char** argv) {
 #ifdef AVALOHA_WITH_SIM
   avaloha::cli::register_sim(app);
   avaloha::cli::register_run(app);
+  avaloha::cli::register_replay(app);
 #endif
 #ifdef AVALOHA_WITH_KIN
   avaloha::cli::register_kin(app);
+#ifdef AVALOHA_WITH_SIM
+  avaloha::cli::register_collect(app);
+#endif
 #endif
   try {
     app.parse(argc, argv);

@@ -56,4 +56,31 @@ class GazeController final : public Controller {
   HoldController hold_;
 };
 
+// A Cartesian goal at a time: the waypoints of a scripted demonstration.
+struct Waypoint {
+  double t = 0;  // s from the start
+  CartesianTarget target;
+};
+
+// Scripted motion: per arm, Cartesian waypoints interpolated in time (position and gripper
+// linearly, orientation by slerp, a look-at point linearly), solved by the loop's IK stage. An
+// arm without waypoints holds its start. Finished `tail_s` after the last waypoint.
+class WaypointController final : public Controller {
+ public:
+  WaypointController(std::vector<std::vector<Waypoint>> per_arm, double period_s, double tail_s);
+  const char* name() const noexcept override { return "scripted"; }
+  void start(const TickInput& first) override;  // throws std::invalid_argument (order, arms)
+  bool decide(const TickInput& in, Command& out) noexcept override;
+  bool finished() const noexcept override { return done_; }
+  double duration() const noexcept { return end_; }
+  // The target of `arm` at time t (what decide() gives), for planners and tests.
+  CartesianTarget at(int arm, double t) const noexcept;
+
+ private:
+  std::vector<std::vector<Waypoint>> per_arm_;
+  double period_s_, tail_s_, end_ = 0;
+  bool done_ = false;
+  HoldController hold_;
+};
+
 }  // namespace avaloha::host

@@ -24,12 +24,27 @@ class KinSolver final : public CartesianSolver {
 
   bool solve(int arm, const hal::JointState& state, std::span<const double> last_target,
              const CartesianTarget& target, std::span<double> q_out) noexcept override;
+  // Integral action on pose targets: position servos sag under gravity (and under a load held),
+  // so the measured end effector settles short of the goal the IK reached. Each tick the goal
+  // given to the IK moves by `gain` x the measured error (only while that error is below 1.5 cm,
+  // so a blocked hand or a moving target's lag does not wind it up; leaking 0.5 % a tick; at
+  // most 3 cm in all). 0 (default): off.
+  void set_position_integral(double gain) noexcept { integral_gain_ = gain; }
+  // Manipulators by DLS instead of the paper's cost-function IK (which trades pose accuracy for
+  // small joint moves: a scripted grasp needs the pose).
+  void set_manipulator_dls(bool on) noexcept { manipulator_dls_ = on; }
+  // Narrows one joint's range for the IK of a loop arm (the servo's own range is untouched): a
+  // scripted grasp keeps the forearm roll near 0, so the solver takes the wrist-pitch branch.
+  // Throws std::invalid_argument for an arm without a chain, a bad joint or range.
+  void narrow_limits(int arm, int joint, double lower, double upper);
   // The last solve's status for a loop arm (outcome, residuals, limits).
   const kin::IkStatus& last_status(int arm) const noexcept;
 
  private:
   struct PerArm;
   std::vector<std::unique_ptr<PerArm>> arms_;
+  double integral_gain_ = 0;
+  bool manipulator_dls_ = false;
 };
 
 }  // namespace avaloha::host

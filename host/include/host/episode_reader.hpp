@@ -1,0 +1,43 @@
+// Reads an episode the recorder wrote (or any file in the ALOHA layout): joint datasets, camera
+// frames one at a time, root attributes. Every problem is a std::runtime_error naming the file
+// and the dataset.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace avaloha::host {
+
+class EpisodeReader {
+ public:
+  explicit EpisodeReader(const std::string& path);
+  ~EpisodeReader();
+  EpisodeReader(const EpisodeReader&) = delete;
+  EpisodeReader& operator=(const EpisodeReader&) = delete;
+
+  std::int64_t ticks() const noexcept { return ticks_; }
+  int joints() const noexcept { return joints_; }
+  // (ticks x joints), row-major, as double.
+  const std::vector<double>& qpos() const noexcept { return qpos_; }
+  const std::vector<double>& action() const noexcept { return action_; }
+  const std::vector<std::string>& cameras() const noexcept { return cameras_; }
+  // One frame (RGB, rows top-down) of a camera; throws for an unknown camera or tick.
+  void frame(const std::string& camera, std::int64_t tick, std::vector<std::uint8_t>& rgb,
+             int& width, int& height) const;
+  std::string text_attribute(const std::string& name) const;  // "" when absent
+  double number_attribute(const std::string& name, double fallback) const;
+
+ private:
+  struct File;
+  std::string path_;
+  std::unique_ptr<File> file_;
+  std::int64_t ticks_ = 0;
+  int joints_ = 0;
+  std::vector<double> qpos_, action_;
+  std::vector<std::string> cameras_;
+};
+
+}  // namespace avaloha::host

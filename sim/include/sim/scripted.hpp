@@ -1,0 +1,47 @@
+// Scripted demonstrations: from a task's randomised start, timed end-effector waypoints for the
+// two manipulators (top-down grasps, lift, meet, insert) and a gaze plan for the AV arm that keeps
+// the task's point of interest in view, moving ahead of the hands. Data only: the host loop's
+// WaypointController and IK stage carry it out.
+#pragma once
+
+#include <array>
+#include <string>
+#include <vector>
+
+#include "sim/world.hpp"
+
+namespace avaloha::sim {
+
+struct PlanPoint {
+  double t = 0;  // s
+  bool look_at = false;
+  std::array<double, 3> pos{};               // gripper_control site (pose) or watched point
+  std::array<double, 4> quat{1.0, 0, 0, 0};  // w x y z (pose)
+  double gripper = 1.0;                      // 0 closed .. 1 open (pose)
+  double distance = 0.3;                     // look-at
+};
+
+// Closed-loop alignment, as an operator's eyes do it: between from_t and to_t the hand of `arm`
+// is shifted, on the axes in `mask`, until object `moved` sits at object `reference` + `offset`
+// (object poses as the simulation reports them).
+struct Alignment {
+  double from_t = 0, to_t = 0;
+  int arm = 0;
+  int moved = 0, reference = 1;
+  std::array<double, 3> offset{};
+  std::array<bool, 3> mask{false, true, true};
+  double gain = 0.3;  // of the remaining error per tick
+};
+
+struct DemoPlan {
+  std::array<std::vector<PlanPoint>, 3> arms;  // left, right, middle (loop order)
+  std::vector<Alignment> alignments;
+  double duration = 0;  // s, the last waypoint
+};
+
+// True for the tasks a demonstrator exists for.
+bool has_demonstrator(std::string_view task) noexcept;
+// The plan for the world's current (just reset) state; throws SimError for a task without one.
+DemoPlan plan_demo(const World& world);
+
+}  // namespace avaloha::sim

@@ -1,0 +1,127 @@
+// Scripted demonstrators. Frames: world, metres; the table top is z = 0. The manipulators'
+// gripper_control site at q = 0 has axes x -> +y, y -> -x, z -> +z (avaloha_facts 1.9); the left
+// gripper points along the site's -y, the right along its +y.
+#include "sim/scripted.hpp"
+
+#include <mujoco/mujoco.h>
+
+#include <cmath>
+
+namespace avaloha::sim {
+namespace {
+
+using Vec3 = std::array<double, 3>;
+
+std::array<double, 4> quat_of(const double (&m)[9]) {
+  mjtNum q[4];
+  mju_mat2Quat(q, m);
+  return {q[0], q[1], q[2], q[3]};
+}
+
+// Gripper pointing straight down, fingers closing along world y; `yaw` turns it about world z.
+std::array<double, 4> down(bool left, double yaw = 0) {
+  // Columns of the site frame: left x=(0,1,0) y=(0,0,1) z=(1,0,0); right x=(0,1,0) y=(0,0,-1)
+  // z=(-1,0,0): a quarter turn about world y from q = 0, down instead of forward.
+  const double c = std::cos(yaw), s = std::sin(yaw);
+  const Vec3 x = {-s, c, 0};
+  const Vec3 z = left ? Vec3{c, s, 0} : Vec3{-c, -s, 0};
+  const Vec3 y = left ? Vec3{0, 0, 1} : Vec3{0, 0, -1};
+  const double m[9] = {x[0], y[0], z[0], x[1], y[1], z[1], x[2], y[2], z[2]};  // row-major
+  return quat_of(m);
+}
+
+struct ArmScript {
+  std::vector<PlanPoint>* out;
+  bool left;
+  double t = 0;
+  void at(double dt, const Vec3& p, double gripper, double yaw = 0) {
+    t += dt;
+    PlanPoint w;
+    w.t = t;
+    w.pos = p;
+    w.quat = down(left, yaw);
+    w.gripper = gripper;
+    out->push_back(w);
+  }
+};
+
+void look(std::vector<PlanPoint>& out, double t, const Vec3& p, double distance) {
+  PlanPoint w;
+  w.t = t;
+  w.look_at = true;
+  w.pos = p;
+  w.distance = distance;
+  out.push_back(w);
+}
+
+Vec3 add(const Vec3& a, const Vec3& b) {
+  return {a[0] + b[0], a[1] + b[1], a[2] + b[2]};
+}
+
+// Distance from the gripper_control site to the middle of the finger pads, along the gripper.
+constexpr double kReach = 0.14;
+
+DemoPlan peg_insertion(const World& w) {
+  const Vec3 peg_p = w.object_pose(0).pos, hole_p = w.object_pose(1).pos;
+  DemoPlan plan;
+  ArmScript L{&plan.arms[0], true}, R{&plan.arms[1], false};
+  // Each object is taken near its outer end, so the hands stay apart when the two meet: the peg
+  // 3.5 cm from its +x end, the socket 3 cm from its -x end (both are 12 cm long, along x).
+  const Vec3 peg_grip = {0.025, 0, 0}, hole_grip = {-0.03, 0, 0};
+  const double lift = 0.1;
+  R.at(1.0, add(add(peg_p, peg_grip), {0, 0, kReach + 0.08}), 1.0);
+  L.at(1.0, add(add(hole_p, hole_grip), {0, 0, kReach + 0.10}), 1.0);
+  R.at(0.8, add(add(peg_p, peg_grip), {0, 0, kReach}), 1.0);
+  L.at(0.8, add(add(hole_p, hole_grip), {0, 0, kReach}), 1.0);
+  R.at(0.6, add(add(peg_p, peg_grip), {0, 0, kReach}), 0.0);
+  L.at(0.6, add(add(hole_p, hole_grip), {0, 0, kReach}), 0.0);
+  R.at(0.8, add(add(peg_p, peg_grip), {0, 0, kReach + lift}), 0.0);
+  L.at(0.8, add(add(hole_p, hole_grip), {0, 0, kReach + lift}), 0.0);
+  // Meet: the socket's centre at `socket`, the peg on its axis, 6 cm clear of the mouth.
+  const Vec3 socket = {-0.06, 0.0, lift + 0.02};
+  const Vec3 left_site = add(add(socket, hole_grip), {0, 0, kReach});
+  auto right_site = [&](double peg_centre_dx) {
+    return add(add(socket, {peg_centre_dx, 0, 0}), add(peg_grip, {0, 0, kReach}));
+  };
+  L.at(1.2, left_site, 0.0);
+  R.at(1.2, right_site(0.18), 0.0);
+  L.at(0.6, left_site, 0.0);
+  R.at(0.6, right_site(0.17), 0.0);
+  // From the meeting on, the right hand lines the peg up with the socket's axis (y and z).
+  Alignment align;
+  align.from_t = R.t - 0.6;
+  align.arm = 1;
+  align.moved = 0;
+  align.reference = 1;
+  plan.alignments.push_back(align);
+  // Insert: the peg's near end 2.5 cm into the socket reaches the pin (2 cm in).
+  L.at(1.4, left_site, 0.0);
+  R.at(1.4, right_site(0.095), 0.0);
+  L.at(0.8, left_site, 0.0);
+  R.at(0.8, right_site(0.095), 0.0);
+  // Gaze: the peg while the right hand takes it, the socket while the left does, then the mouth
+  // of the socket, where the insertion happens; each look starts before the hands get there.
+  auto& M = plan.arms[2];
+  look(M, 0.0, peg_p, 0.35);
+  look(M, 1.2, peg_p, 0.35);
+  look(M, 2.0, hole_p, 0.35);
+  look(M, 3.0, add(socket, {0.06, 0, 0}), 0.3);
+  look(M, 5.5, add(socket, {0.06, 0, 0}), 0.25);
+  plan.duration = std::max(L.t, R.t);
+  plan.alignments.back().to_t = plan.duration;
+  return plan;
+}
+
+}  // namespace
+
+bool has_demonstrator(std::string_view task) noexcept {
+  return task == "peg_insertion";
+}
+
+DemoPlan plan_demo(const World& world) {
+  if (world.task().name == "peg_insertion") return peg_insertion(world);
+  throw SimError("no scripted demonstrator for task '" + std::string(world.task().name) +
+                 "' yet (have: peg_insertion)");
+}
+
+}  // namespace avaloha::sim

@@ -1,0 +1,154 @@
+// Scripted demonstrations, `avaloha collect` and `avaloha replay` as a user runs them: the
+// demonstrator reaches full success on fixed seeds, an interrupted collection resumes without
+// losing or repeating an episode, replay reproduces the recorded stage, the dataset reads back in
+// h5py, and bad input says what is wrong.
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <set>
+
+#include "support/run_cli.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+fs::path scratch(const std::string& name) {
+  const auto p =
+      fs::path(::testing::TempDir()) / ("avaloha_collect_" + name + std::to_string(getpid()));
+  fs::remove_all(p);
+  return p;
+}
+
+json read_json(const fs::path& p) {
+  std::ifstream f(p);
+  return json::parse(f);
+}
+
+std::string bytes(const fs::path& p) {
+  std::ifstream f(p, std::ios::binary);
+  return {std::istreambuf_iterator<char>(f), {}};
+}
+
+json h5(const fs::path& file) {
+  std::string out;
+  FILE* f =
+      popen(("/usr/bin/python3 " AVALOHA_CHECK_EPISODE " " + file.string() + " 2>&1").c_str(), "r");
+  char buf[4096];
+  while (f && fgets(buf, sizeof buf, f))
+    out += buf;
+  const int st = f ? pclose(f) : -1;
+  EXPECT_EQ(WEXITSTATUS(st), 0) << out;
+  return json::parse(out);
+}
+
+TEST(Collect, PegInsertionReachesFullSuccessOnFixedSeeds) {
+  const auto dir = scratch("peg");
+  const auto r = run_avaloha(
+      "collect --task peg_insertion --episodes 3 --first-seed 20 "
+      "--max-attempts 3 --cameras none --json --out " +
+      dir.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto index = read_json(dir / "index.json");
+  ASSERT_EQ(index["attempts"].size(), 3u);
+  for (const auto& a : index["attempts"]) {
+    EXPECT_TRUE(a["success"].get<bool>()) << a.dump();
+    EXPECT_EQ(a["final_stage"], 4) << a.dump();
+    EXPECT_TRUE(fs::exists(dir / a["file"].get<std::string>()));
+  }
+}
+
+TEST(Collect, AnInterruptedCollectionResumesWithoutLosingOrRepeatingEpisodes) {
+  const auto dir = scratch("resume");
+  const std::string common = "collect --task peg_insertion --cameras 48x64 --out " + dir.string();
+  auto r = run_avaloha(common + " --episodes 2");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto first = read_json(dir / "index.json");
+  ASSERT_EQ(first["attempts"].size(), 2u);
+  const std::string ep0 = bytes(dir / "episode_0.hdf5"), ep1 = bytes(dir / "episode_1.hdf5");
+  // What a crash leaves: a half-written episode (.partial) and a half-written index (.tmp).
+  std::ofstream(dir / "episode_2.hdf5.partial") << "half an episode";
+  std::ofstream(dir / "index.json.tmp") << "{\"attem";
+  r = run_avaloha(common + " --episodes 4");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("resuming"), std::string::npos) << r.out;
+  const auto index = read_json(dir / "index.json");
+  ASSERT_EQ(index["attempts"].size(), 4u);
+  std::set<std::uint64_t> seeds;
+  std::set<std::string> files;
+  for (const auto& a : index["attempts"]) {
+    seeds.insert(a["seed"].get<std::uint64_t>());
+    files.insert(a["file"].get<std::string>());
+  }
+  EXPECT_EQ(seeds.size(), 4u) << "no seed twice";
+  EXPECT_EQ(files.size(), 4u) << "no file twice";
+  EXPECT_EQ(bytes(dir / "episode_0.hdf5"), ep0) << "a finished episode is never touched again";
+  EXPECT_EQ(bytes(dir / "episode_1.hdf5"), ep1);
+  EXPECT_FALSE(fs::exists(dir / "episode_2.hdf5.partial"));
+  // Asking for what is already there does nothing.
+  r = run_avaloha(common + " --episodes 4");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_EQ(read_json(dir / "index.json")["attempts"].size(), 4u);
+
+  // The dataset in an independent reader: keys, shapes, dtypes, and the attributes.
+  const auto e = h5(dir / "episode_3.hdf5");
+  const int ticks = e["attrs"]["num_ticks"].get<int>();
+  EXPECT_GT(ticks, 100);
+  EXPECT_EQ(e["datasets"]["observations/qpos"]["shape"], json::array({ticks, 21}));
+  EXPECT_EQ(e["datasets"]["action"]["dtype"], "float32");
+  EXPECT_EQ(e["datasets"]["observations/images/zed_cam_left"]["shape"],
+            json::array({ticks, 48, 64, 3}));
+  EXPECT_EQ(e["attrs"]["task"], "peg_insertion");
+  EXPECT_EQ(e["attrs"]["stage"], 4);
+  EXPECT_EQ(e["attrs"]["success"], 1);
+}
+
+TEST(Collect, ReplayReproducesTheRecordedStageAndExportsTheCameras) {
+  const auto dir = scratch("replay");
+  auto r = run_avaloha(
+      "collect --task peg_insertion --episodes 1 --first-seed 7 --cameras 48x64 "
+      "--out " +
+      dir.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto ep = dir / "episode_0.hdf5";
+  r = run_avaloha("replay --check --json --episode " + ep.string() + " --video " +
+                  (dir / "v.mp4").string() + " --sheet " + (dir / "s.png").string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = json::parse(r.out.substr(r.out.find('{')));
+  EXPECT_EQ(j["recorded_stage"], 4);
+  EXPECT_EQ(j["replay"]["final_stage"], 4);
+  EXPECT_TRUE(j["replay"]["matches"].get<bool>());
+  EXPECT_EQ(j["cameras"].size(), 6u);
+  EXPECT_GT(fs::file_size(dir / "v.mp4"), 1000u);
+  EXPECT_GT(fs::file_size(dir / "s.png"), 1000u);
+}
+
+TEST(Collect, BadInputIsNamed) {
+  const auto dir = scratch("bad");
+  auto r = run_avaloha("collect --task juggling --out " + dir.string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("juggling"), std::string::npos) << r.out;
+  r = run_avaloha("collect --cameras 480by640 --out " + dir.string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("--cameras '480by640'"), std::string::npos) << r.out;
+  fs::create_directories(dir);
+  std::ofstream(dir / "broken.hdf5") << "this is not an episode";
+  r = run_avaloha("replay --episode " + (dir / "broken.hdf5").string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("not an HDF5 file"), std::string::npos) << r.out;
+  std::ofstream(dir / "index.json") << "{\"task\": \"slot_insertion\", \"cameras\": \"none\", "
+                                       "\"attempts\": []}";
+  r = run_avaloha("collect --task peg_insertion --cameras none --out " + dir.string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("use another --out"), std::string::npos) << r.out;
+}
+
+}  // namespace
+}  // namespace avaloha::testing

@@ -1,0 +1,201 @@
+// `avaloha replay`: inspect an episode (length, stage, cameras), replay its actions in the
+// simulation and check it reaches the stage it recorded, export its cameras as a video and a
+// contact sheet.
+#include <filesystem>
+#include <iostream>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "common.hpp"
+#include "host/controllers.hpp"
+#include "host/episode_reader.hpp"
+#include "host/loop.hpp"
+#include "sim/robot.hpp"
+
+namespace avaloha::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+struct ReplayOptions {
+  std::string episode;
+  bool check = false;
+  std::string video, sheet;
+  int sheet_columns = 8;
+  bool json = false;
+};
+
+// The stage after every replayed tick.
+class StageLog final : public host::TickSink {
+ public:
+  StageLog(const sim::World& w, std::size_t n) : world_(w) { stages.reserve(n); }
+  void on_tick(const host::TickRecord&) noexcept override {
+    if (stages.size() < stages.capacity()) stages.push_back(world_.stage());
+  }
+  std::vector<int> stages;
+
+ private:
+  const sim::World& world_;
+};
+
+cv::Mat camera_mat(const host::EpisodeReader& ep, const std::string& cam, std::int64_t t) {
+  std::vector<std::uint8_t> rgb;
+  int w = 0, h = 0;
+  ep.frame(cam, t, rgb, w, h);
+  cv::Mat m(h, w, CV_8UC3, rgb.data());
+  cv::Mat bgr;
+  cv::cvtColor(m, bgr, cv::COLOR_RGB2BGR);
+  return bgr;
+}
+
+// All cameras of one tick in a grid of three columns, each labelled.
+cv::Mat tile(const host::EpisodeReader& ep, std::int64_t t, int cell_w, int cell_h) {
+  const int n = static_cast<int>(ep.cameras().size());
+  const int cols = std::min(3, n), rows = (n + cols - 1) / cols;
+  cv::Mat out(rows * cell_h, cols * cell_w, CV_8UC3, cv::Scalar(20, 20, 20));
+  for (int i = 0; i < n; ++i) {
+    cv::Mat f = camera_mat(ep, ep.cameras()[i], t);
+    cv::resize(f, f, cv::Size(cell_w, cell_h));
+    f.copyTo(out(cv::Rect((i % cols) * cell_w, (i / cols) * cell_h, cell_w, cell_h)));
+    cv::putText(out, ep.cameras()[i], cv::Point((i % cols) * cell_w + 4, (i / cols) * cell_h + 14),
+                cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(255, 255, 255), 1);
+  }
+  cv::putText(out, "t " + std::to_string(t), cv::Point(4, out.rows - 6), cv::FONT_HERSHEY_SIMPLEX,
+              0.4, cv::Scalar(255, 255, 0), 1);
+  return out;
+}
+
+int replay(const ReplayOptions& o) {
+  std::unique_ptr<host::EpisodeReader> ep;
+  try {
+    ep = std::make_unique<host::EpisodeReader>(o.episode);
+  } catch (const std::runtime_error& e) {
+    throw UsageError(std::string("--episode: ") + e.what());
+  }
+  const std::string task = ep->text_attribute("task");
+  const auto seed = static_cast<std::uint64_t>(ep->number_attribute("seed", 0));
+  const int recorded_stage = static_cast<int>(ep->number_attribute("stage", -1));
+  json report = {{"episode", o.episode},
+                 {"task", task},
+                 {"seed", seed},
+                 {"ticks", ep->ticks()},
+                 {"joints", ep->joints()},
+                 {"cameras", ep->cameras()},
+                 {"fps", ep->number_attribute("fps", 0)},
+                 {"recorded_stage", recorded_stage},
+                 {"success", ep->number_attribute("success", -1)}};
+  int rc = 0;
+  if (o.check) {
+    if (task.empty()) throw UsageError(o.episode + " has no task attribute: cannot replay it");
+    sim::SimRobotOptions so;
+    so.task = task;
+    so.seed = seed;
+    so.render = false;
+    sim::SimRobot robot(so);
+    if (static_cast<int>(robot.world().joint_count()) != ep->joints())
+      throw UsageError(o.episode + " has " + std::to_string(ep->joints()) + " joints; the " + task +
+                       " scene has " + std::to_string(robot.world().joint_count()));
+    std::vector<std::vector<double>> rows;
+    for (std::int64_t t = 0; t < ep->ticks(); ++t)
+      rows.emplace_back(ep->action().begin() + t * ep->joints(),
+                        ep->action().begin() + (t + 1) * ep->joints());
+    host::ReplayController ctl(rows);
+    StageLog log(robot.world(), rows.size());
+    host::LoopConfig lc;
+    lc.period_ns = static_cast<std::int64_t>(std::llround(robot.control_period() * 1e9));
+    host::Loop loop(lc, robot.arms(), {}, robot.clock(), ctl, &log);
+    const auto reason = loop.run();
+    const int stage = log.stages.empty() ? 0 : log.stages.back();
+    int best = 0;
+    for (int s : log.stages)
+      best = std::max(best, s);
+    report["replay"] = {{"stop", host::stop_reason_name(reason)},
+                        {"final_stage", stage},
+                        {"best_stage", best},
+                        {"matches", stage == recorded_stage}};
+    if (stage != recorded_stage) rc = 1;
+  }
+  if (!o.video.empty() || !o.sheet.empty()) {
+    if (ep->cameras().empty()) throw UsageError(o.episode + " has no camera images to export");
+    const int cell_w = 320, cell_h = 240;
+    if (!o.video.empty()) {
+      const cv::Mat first = tile(*ep, 0, cell_w, cell_h);
+      const double fps = ep->number_attribute("fps", 25);
+      cv::VideoWriter vw(o.video, cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps, first.size());
+      if (!vw.isOpened()) throw UsageError("--video: cannot write " + o.video);
+      for (std::int64_t t = 0; t < ep->ticks(); ++t)
+        vw.write(tile(*ep, t, cell_w, cell_h));
+      report["video"] = o.video;
+    }
+    if (!o.sheet.empty()) {
+      // Rows = cameras, columns = ticks evenly spread over the episode.
+      const int cols = std::max(2, o.sheet_columns);
+      const int w = 160, h = 120;
+      const int n = static_cast<int>(ep->cameras().size());
+      cv::Mat sheet(n * h, cols * w, CV_8UC3, cv::Scalar(20, 20, 20));
+      for (int c = 0; c < cols; ++c) {
+        const std::int64_t t = (ep->ticks() - 1) * c / (cols - 1);
+        for (int i = 0; i < n; ++i) {
+          cv::Mat f = camera_mat(*ep, ep->cameras()[i], t);
+          cv::resize(f, f, cv::Size(w, h));
+          f.copyTo(sheet(cv::Rect(c * w, i * h, w, h)));
+          if (i == 0)
+            cv::putText(sheet, "t " + std::to_string(t), cv::Point(c * w + 3, 12),
+                        cv::FONT_HERSHEY_SIMPLEX, 0.35, cv::Scalar(255, 255, 0), 1);
+          if (c == 0)
+            cv::putText(sheet, ep->cameras()[i], cv::Point(3, i * h + h - 5),
+                        cv::FONT_HERSHEY_SIMPLEX, 0.35, cv::Scalar(255, 255, 255), 1);
+        }
+      }
+      if (!cv::imwrite(o.sheet, sheet)) throw UsageError("--sheet: cannot write " + o.sheet);
+      report["sheet"] = o.sheet;
+    }
+  }
+  if (o.json) {
+    print_json(report);
+  } else {
+    std::cout << o.episode << ": " << task << " seed " << seed << ", " << ep->ticks() << " ticks, "
+              << ep->joints() << " joints, " << ep->cameras().size() << " cameras, recorded stage "
+              << recorded_stage << "\n";
+    if (report.contains("replay"))
+      std::cout << "  replayed: stage " << report["replay"]["final_stage"].get<int>()
+                << (rc == 0 ? " (matches)" : " (DIFFERS from the recording)") << "\n";
+    if (report.contains("video")) std::cout << "  video: " << o.video << "\n";
+    if (report.contains("sheet")) std::cout << "  contact sheet: " << o.sheet << "\n";
+  }
+  return rc;
+}
+
+}  // namespace
+
+void register_replay(CLI::App& app) {
+  auto o = std::make_shared<ReplayOptions>();
+  auto* c = app.add_subcommand("replay",
+                               "inspect an episode, replay its actions in the simulation "
+                               "(--check) and export its cameras (--video, --sheet)");
+  c->add_option("--episode", o->episode, "HDF5 episode")->required();
+  c->add_flag("--check", o->check,
+              "replay the actions and compare the final stage (exit 1 if not)");
+  c->add_option("--video", o->video, "write all cameras, tiled, as an MP4");
+  c->add_option("--sheet", o->sheet, "write a contact sheet PNG (cameras x moments)");
+  c->add_option("--sheet-columns", o->sheet_columns, "moments on the contact sheet")
+      ->check(CLI::Range(2, 40));
+  c->add_flag("--json", o->json, "print the report as JSON");
+  c->callback([o] {
+    int rc = 0;
+    try {
+      rc = replay(*o);
+    } catch (const UsageError& e) {
+      std::cerr << "avaloha replay: " << e.what() << "\n";
+      rc = 2;
+    } catch (const std::runtime_error& e) {
+      std::cerr << "avaloha replay: " << e.what() << "\n";
+      rc = 2;
+    }
+    throw CLI::RuntimeError(rc);
+  });
+}
+
+}  // namespace avaloha::cli
