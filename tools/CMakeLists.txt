@@ -15,7 +15,7 @@ if(TARGET avaloha_sim)
   # OpenCV encodes what the simulation renders (PNG, MP4); sim/ itself hands out raw RGB.
   find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
   target_sources(avaloha PRIVATE avaloha/sim_command.cpp avaloha/run_command.cpp
-                 avaloha/replay_command.cpp)
+                 avaloha/replay_command.cpp avaloha/export.cpp)
   target_link_libraries(avaloha PRIVATE avaloha::sim avaloha::host avaloha::record avaloha::telemetry avaloha::hal_uvc
                         avaloha::ik_stage
                         ${OpenCV_LIBS})
@@ -27,7 +27,8 @@ if(TARGET avaloha_kin)
   target_compile_definitions(avaloha PRIVATE AVALOHA_WITH_KIN=1)
   if(TARGET avaloha_sim)
     target_sources(avaloha PRIVATE avaloha/gaze_command.cpp avaloha/collect_command.cpp
-                   avaloha/scripted_episode.cpp)
+                   avaloha/scripted_episode.cpp avaloha/sim_demo.cpp)
+    target_compile_definitions(avaloha PRIVATE AVALOHA_WITH_SIM_DEMO=1)
   endif()
 endif()
 set_target_properties(avaloha PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)

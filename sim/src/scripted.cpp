@@ -112,16 +112,70 @@ DemoPlan peg_insertion(const World& w) {
   return plan;
 }
 
+// Both hands take the stick near its ends, lift it, carry it over the slot and lower it in; from
+// the carry on, both hands line the stick up with the slot (x and y) together.
+DemoPlan slot_insertion(const World& w) {
+  const Vec3 slot_p = w.object_pose(0).pos, stick_p = w.object_pose(1).pos;
+  DemoPlan plan;
+  ArmScript L{&plan.arms[0], true}, R{&plan.arms[1], false};
+  const double grip_dx = 0.13;  // from the stick's centre; it is 34 cm long
+  const double grip_z = 0.03;   // the pads on the stick's upper part (it is 4 cm tall)
+  const Vec3 lg = {-grip_dx, 0, grip_z}, rg = {grip_dx, 0, grip_z};
+  const double above = 0.1, carry = 0.1;
+  L.at(1.0, add(add(stick_p, lg), {0, 0, kReach + above}), 1.0);
+  R.at(1.0, add(add(stick_p, rg), {0, 0, kReach + above}), 1.0);
+  L.at(0.8, add(add(stick_p, lg), {0, 0, kReach}), 1.0);
+  R.at(0.8, add(add(stick_p, rg), {0, 0, kReach}), 1.0);
+  L.at(0.6, add(add(stick_p, lg), {0, 0, kReach}), 0.0);
+  R.at(0.6, add(add(stick_p, rg), {0, 0, kReach}), 0.0);
+  L.at(0.8, add(add(stick_p, lg), {0, 0, kReach + carry}), 0.0);
+  R.at(0.8, add(add(stick_p, rg), {0, 0, kReach + carry}), 0.0);
+  const double carry_from = L.t;
+  L.at(1.4, add(add(slot_p, lg), {0, 0, kReach + carry}), 0.0);
+  R.at(1.4, add(add(slot_p, rg), {0, 0, kReach + carry}), 0.0);
+  L.at(0.6, add(add(slot_p, lg), {0, 0, kReach + carry}), 0.0);
+  R.at(0.6, add(add(slot_p, rg), {0, 0, kReach + carry}), 0.0);
+  // Lower: the stick's bottom to the table, its pin onto the slot's.
+  L.at(1.4, add(add(slot_p, lg), {0, 0, kReach + 0.004}), 0.0);
+  R.at(1.4, add(add(slot_p, rg), {0, 0, kReach + 0.004}), 0.0);
+  L.at(0.6, add(add(slot_p, lg), {0, 0, kReach + 0.004}), 0.0);
+  R.at(0.6, add(add(slot_p, rg), {0, 0, kReach + 0.004}), 0.0);
+  const double release = L.t;
+  // Let go and step back: the stick settles on its pin in the slot.
+  L.at(0.6, add(add(slot_p, lg), {0, 0, kReach + 0.004}), 1.0);
+  R.at(0.6, add(add(slot_p, rg), {0, 0, kReach + 0.004}), 1.0);
+  L.at(0.8, add(add(slot_p, lg), {0, 0, kReach + 0.08}), 1.0);
+  R.at(0.8, add(add(slot_p, rg), {0, 0, kReach + 0.08}), 1.0);
+  for (int arm : {0, 1}) {
+    Alignment a;
+    a.from_t = carry_from + 1.0;
+    a.to_t = release;
+    a.arm = arm;
+    a.moved = 1;      // the stick
+    a.reference = 0;  // the slot
+    a.mask = {true, true, false};
+    plan.alignments.push_back(a);
+  }
+  auto& M = plan.arms[2];
+  look(M, 0.0, add(stick_p, {0, 0, 0.02}), 0.4);
+  look(M, 2.4, add(stick_p, {0, 0, 0.02}), 0.4);
+  look(M, 3.4, add(slot_p, {0, 0, 0.03}), 0.35);
+  look(M, 6.0, add(slot_p, {0, 0, 0.02}), 0.3);
+  plan.duration = std::max(L.t, R.t);
+  return plan;
+}
+
 }  // namespace
 
 bool has_demonstrator(std::string_view task) noexcept {
-  return task == "peg_insertion";
+  return task == "peg_insertion" || task == "slot_insertion";
 }
 
 DemoPlan plan_demo(const World& world) {
   if (world.task().name == "peg_insertion") return peg_insertion(world);
+  if (world.task().name == "slot_insertion") return slot_insertion(world);
   throw SimError("no scripted demonstrator for task '" + std::string(world.task().name) +
-                 "' yet (have: peg_insertion)");
+                 "' yet (have: peg_insertion, slot_insertion)");
 }
 
 }  // namespace avaloha::sim

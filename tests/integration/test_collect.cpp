@@ -65,6 +65,35 @@ TEST(Collect, PegInsertionReachesFullSuccessOnFixedSeeds) {
   }
 }
 
+TEST(Collect, SlotInsertionReachesFullSuccessOnFixedSeeds) {
+  const auto dir = scratch("slot");
+  const auto r = run_avaloha(
+      "collect --task slot_insertion --episodes 3 --first-seed 30 "
+      "--max-attempts 3 --cameras none --out " +
+      dir.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  for (const auto& a : read_json(dir / "index.json")["attempts"])
+    EXPECT_EQ(a["final_stage"], 4) << a.dump();
+}
+
+TEST(Collect, TheMainJobRunsAScriptedEpisodeAndSaysWhereItsOutputsAre) {
+  const auto dir = scratch("demo");
+  const auto r = run_avaloha("demo --width 64 --height 48 --out " + dir.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("stage reached: 4 of 4"), std::string::npos) << r.out;
+  for (const char* f : {"episode_0.hdf5", "episode_0_cameras.mp4", "episode_0_sheet.png",
+                        "episode_0_report.json"}) {
+    EXPECT_TRUE(fs::exists(dir / f)) << f;
+    EXPECT_NE(r.out.find((dir / f).string()), std::string::npos) << f << " is named";
+  }
+  const auto report = read_json(dir / "episode_0_report.json");
+  EXPECT_TRUE(report["success"].get<bool>());
+  EXPECT_GT(report["stages"]["ik"]["p50_us"].get<double>(), 0.0);
+  // A second run adds an episode instead of overwriting the first.
+  ASSERT_EQ(run_avaloha("demo --width 32 --height 24 --out " + dir.string()).code, 0);
+  EXPECT_TRUE(fs::exists(dir / "episode_1.hdf5"));
+}
+
 TEST(Collect, AnInterruptedCollectionResumesWithoutLosingOrRepeatingEpisodes) {
   const auto dir = scratch("resume");
   const std::string common = "collect --task peg_insertion --cameras 48x64 --out " + dir.string();

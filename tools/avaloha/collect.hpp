@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "host/controllers.hpp"
+#include "host/loop.hpp"
 #include "sim/scripted.hpp"
 
 namespace avaloha::cli {
@@ -39,7 +40,9 @@ struct EpisodeResult {
   std::vector<int> stages;  // per tick
   std::int64_t ik_failures = 0;
   std::vector<std::pair<std::string, std::array<double, 3>>> objects_end;  // where they ended
-  double physics_s = 0, render_s = 0, write_s = 0;
+  double physics_s = 0, render_s = 0, write_s = 0, wall_s = 0;
+  host::LoopTiming timing;
+  host::SafetyCounters safety;
 };
 
 std::vector<std::vector<host::Waypoint>> waypoints_of(const sim::DemoPlan& plan);

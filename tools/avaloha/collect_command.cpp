@@ -9,6 +9,7 @@
 
 #include "collect.hpp"
 #include "common.hpp"
+#include "host/timing.hpp"
 #include "sim/world.hpp"
 
 namespace avaloha::cli {
@@ -136,6 +137,13 @@ int collect(const CollectOptions& o) {
                                  {"max_stage", r.max_stage},
                                  {"ticks", r.ticks},
                                  {"ik_failures", r.ik_failures}});
+    const auto& ik = r.timing[host::Stage::kIk];
+    index["attempts"].back()["costs_s"] = {
+        {"wall", r.wall_s},
+        {"physics", r.physics_s},
+        {"render", r.render_s},
+        {"ik", ik.mean() * static_cast<double>(ik.count()) / 1e9},
+        {"hdf5_write_thread", r.write_s}};
     json ends = json::object();
     for (const auto& [name, p] : r.objects_end)
       ends[name] = p;

@@ -1,6 +1,7 @@
-// `avaloha demo`: the main job as it stands. Starts firmware-sim with the five AV-ALOHA buses,
-// scans them, then drives the three follower arms at 50 Hz through the real bus driver and
-// reports what the bus did and how long each exchange took against its wire time.
+// `avaloha demo`: the main job (sim_demo.cpp), and `avaloha demo --bus`: starts firmware-sim
+// with the five AV-ALOHA buses, scans them, then drives the three follower arms at 50 Hz through
+// the real bus driver and reports what the bus did and how long each exchange took against its
+// wire time.
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -13,6 +14,9 @@
 #include "common.hpp"
 #include "protocol/arm_layout.hpp"
 #include "tools/fwsim_process.hpp"
+#ifdef AVALOHA_WITH_SIM_DEMO
+#include "sim_demo.hpp"
+#endif
 
 namespace avaloha::cli {
 namespace {
@@ -22,6 +26,7 @@ namespace fs = std::filesystem;
 using json = nlohmann::json;
 
 struct DemoOptions {
+  bool bus = false;
   double seconds = 4.0;
   double rate = 50.0;
   std::string out = "out/demo";
@@ -258,15 +263,44 @@ int run_demo(const DemoOptions& d) {
 
 void register_demo(CLI::App& app) {
   auto* demo = app.add_subcommand(
-      "demo", "the main job: firmware-sim's five buses, a scan, and the followers driven at 50 Hz");
+      "demo",
+      "the main job: a scripted peg insertion with active vision on the simulation, recorded "
+      "with six cameras (--bus: firmware-sim's five buses driven at 50 Hz instead)");
   auto d = std::make_shared<DemoOptions>();
-  demo->add_option("--seconds", d->seconds, "how long to drive the arms")->capture_default_str();
-  demo->add_option("--rate", d->rate, "control rate in Hz")
+  demo->add_flag("--bus", d->bus, "the bus demo: scan firmware-sim's buses, drive the followers");
+  demo->add_option("--seconds", d->seconds, "--bus: how long to drive the arms")
+      ->capture_default_str();
+  demo->add_option("--rate", d->rate, "--bus: control rate in Hz")
       ->capture_default_str()
       ->check(CLI::Range(1.0, 1000.0));
   demo->add_option("--out", d->out, "output folder")->capture_default_str();
   demo->add_flag("--json", d->json, "also print the report as JSON");
+#ifdef AVALOHA_WITH_SIM_DEMO
+  auto s = std::make_shared<SimDemoOptions>();
+  demo->add_option("--task", s->task, "task of the scripted demonstration")->capture_default_str();
+  demo->add_option("--seed", s->seed, "seed of its randomised start")->capture_default_str();
+  demo->add_option("--width", s->width, "camera width")->check(CLI::Range(16, 1280));
+  demo->add_option("--height", s->height, "camera height")->check(CLI::Range(16, 960));
+  demo->callback([d, s] {
+    if (d->bus) throw CLI::RuntimeError(run_demo(*d));
+    s->out = d->out;
+    s->json = d->json;
+    int rc = 0;
+    try {
+      rc = run_sim_demo(*s);
+    } catch (const UsageError& e) {
+      std::cerr << "avaloha demo: " << e.what() << "\n";
+      rc = 2;
+    } catch (const std::runtime_error& e) {
+      std::cerr << "avaloha demo: " << e.what() << "\n";
+      rc = 2;
+    }
+    throw CLI::RuntimeError(rc);
+  });
+#else
+  d->bus = true;  // a build without the simulation has only the bus demo
   demo->callback([d] { throw CLI::RuntimeError(run_demo(*d)); });
+#endif
 }
 
 }  // namespace avaloha::cli

@@ -139,6 +139,8 @@ EpisodeResult run_scripted_episode(const EpisodeRequest& req) {
   AligningController aligned(script, robot.world(), plan.alignments, robot.control_period());
   host::Loop loop(lc, robot.arms(), robot.cameras(), robot.clock(), aligned, &stages);
   loop.set_cartesian_solver(&ik);
+  const hal::MonotonicClock wall;
+  const std::int64_t started = wall.now_ns();
   const host::StopReason reason = loop.run(req.stop);
 
   EpisodeResult r;
@@ -154,6 +156,9 @@ EpisodeResult run_scripted_episode(const EpisodeRequest& req) {
     r.best_stage = std::max(r.best_stage, s);
   r.success = r.final_stage == r.max_stage;
   r.ik_failures = loop.safety().ik_failures;
+  r.timing = loop.timing();
+  r.wall_s = static_cast<double>(wall.now_ns() - started) / 1e9;
+  r.safety = loop.safety();
   r.physics_s = robot.physics_ns() / 1e9;
   r.render_s = robot.render_ns() / 1e9;
   r.completed = reason == host::StopReason::kControllerFinished;
