@@ -62,6 +62,10 @@ int PhysicsCoupler::bind(const std::string& arm, Chain& chain, std::mutex& chain
 
 void PhysicsCoupler::start() {
   std::lock_guard<std::mutex> lock(mutex_);
+  place_shafts_locked();
+}
+
+void PhysicsCoupler::place_shafts_locked() {
   stats_.stage = world_->stage();
   world_->joint_positions(positions_);
   world_->joint_velocities(velocities_);
@@ -128,17 +132,7 @@ void PhysicsCoupler::step_locked() {
     error_ = world_->last_error();
     return;
   }
-  stats_.stage = world_->stage();
-  world_->joint_positions(positions_);
-  world_->joint_velocities(velocities_);
-  for (auto& b : bindings_) {
-    std::lock_guard<std::mutex> chain_lock(*b->chain_mutex);
-    for (int j = 0; j < b->map.size(); ++j) {
-      const double q = positions_[b->first + j], v = velocities_[b->first + j];
-      for (Servo* s : b->servos[j])
-        s->set_shaft(b->map.to_ticks_exact(j, q), b->map.velocity_to_ticks(j, v));
-    }
-  }
+  place_shafts_locked();
 }
 
 PhysicsStats PhysicsCoupler::stats() const {

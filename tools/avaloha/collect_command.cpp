@@ -207,19 +207,7 @@ void register_collect(CLI::App& app) {
   c->add_option("--compression", o->compression, "gzip level of the images")
       ->check(CLI::Range(0, 9));
   c->add_flag("--json", o->json, "print the summary as JSON");
-  c->callback([o] {
-    int rc = 0;
-    try {
-      rc = collect(*o);
-    } catch (const UsageError& e) {
-      std::cerr << "avaloha collect: " << e.what() << "\n";
-      rc = 2;
-    } catch (const sim::SimError& e) {
-      std::cerr << "avaloha collect: " << e.what() << "\n";
-      rc = 2;
-    }
-    throw CLI::RuntimeError(rc);
-  });
+  c->callback([o] { run_subcommand("collect", [&] { return collect(*o); }); });
 }
 
 }  // namespace avaloha::cli

@@ -3,6 +3,7 @@
 
 #include <CLI/CLI.hpp>
 #include <cstdint>
+#include <iostream>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <stdexcept>
@@ -33,6 +34,21 @@ std::optional<hal::DxlBus> open_bus(const BusOptions& o);
 struct UsageError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
+// Runs a subcommand's body and ends it: bad input of any kind (a UsageError, or a library's
+// std::runtime_error / std::invalid_argument, each naming what is wrong) prints "avaloha NAME:
+// what" and exits 2; otherwise the body's own exit code.
+template <class Body>
+[[noreturn]] void run_subcommand(const char* name, Body&& body) {
+  int rc = 0;
+  try {
+    rc = body();
+  } catch (const std::exception& e) {
+    std::cerr << "avaloha " << name << ": " << e.what() << "\n";
+    rc = 2;
+  }
+  throw CLI::RuntimeError(rc);
+}
+
 // "0.1,-2,3e-3" -> numbers; throws UsageError naming `flag` for anything not a finite number.
 std::vector<double> parse_numbers(const std::string& flag, const std::string& text);
 // A CSV of numbers, one row per line ('#' lines and blank lines skipped), e.g. joint targets per

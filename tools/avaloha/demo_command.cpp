@@ -285,17 +285,7 @@ void register_demo(CLI::App& app) {
     if (d->bus) throw CLI::RuntimeError(run_demo(*d));
     s->out = d->out;
     s->json = d->json;
-    int rc = 0;
-    try {
-      rc = run_sim_demo(*s);
-    } catch (const UsageError& e) {
-      std::cerr << "avaloha demo: " << e.what() << "\n";
-      rc = 2;
-    } catch (const std::runtime_error& e) {
-      std::cerr << "avaloha demo: " << e.what() << "\n";
-      rc = 2;
-    }
-    throw CLI::RuntimeError(rc);
+    run_subcommand("demo", [&] { return run_sim_demo(*s); });
   });
 #else
   d->bus = true;  // a build without the simulation has only the bus demo

@@ -130,19 +130,7 @@ void register_replay(CLI::App& app) {
   c->add_option("--sheet-columns", o->sheet_columns, "moments on the contact sheet")
       ->check(CLI::Range(2, 40));
   c->add_flag("--json", o->json, "print the report as JSON");
-  c->callback([o] {
-    int rc = 0;
-    try {
-      rc = replay(*o);
-    } catch (const UsageError& e) {
-      std::cerr << "avaloha replay: " << e.what() << "\n";
-      rc = 2;
-    } catch (const std::runtime_error& e) {
-      std::cerr << "avaloha replay: " << e.what() << "\n";
-      rc = 2;
-    }
-    throw CLI::RuntimeError(rc);
-  });
+  c->callback([o] { run_subcommand("replay", [&] { return replay(*o); }); });
 }
 
 }  // namespace avaloha::cli

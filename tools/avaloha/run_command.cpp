@@ -21,6 +21,7 @@
 #include "host/loop.hpp"
 #include "host/realtime.hpp"
 #include "sim/robot.hpp"
+#include "timing_report.hpp"
 #include "tools/fwsim_process.hpp"
 
 namespace avaloha::cli {
@@ -83,14 +84,6 @@ void only_keys(const json& j, const std::set<std::string>& known, const std::str
       list += " " + n;
     throw UsageError(where + ": unknown key '" + k + "'; known:" + list);
   }
-}
-
-json histogram_json(const host::Histogram& h) {
-  return {{"count", h.count()},
-          {"p50_us", h.percentile(0.5) / 1e3},
-          {"p99_us", h.percentile(0.99) / 1e3},
-          {"max_us", h.max() / 1e3},
-          {"mean_us", h.mean() / 1e3}};
 }
 
 // What the loop runs on; owns whichever backend the config chose.
@@ -493,11 +486,7 @@ int run(const std::string& config_path, bool as_json) {
     }
   }
   const auto& t = loop.timing();
-  json stages = json::object();
-  for (int s = 0; s < host::kStageCount; ++s)
-    if (t.stages[s].count())
-      stages[std::string(host::stage_name(static_cast<host::Stage>(s)))] =
-          histogram_json(t.stages[s]);
+  const json stages = stages_json(t);
   const auto& sc = loop.safety();
   const double sim_s = static_cast<double>(t.ticks) * backend.period_s;
   json report = {{"backend", backend.kind},
@@ -560,16 +549,7 @@ int run(const std::string& config_path, bool as_json) {
               << backend.kind << ", " << task << ", seed " << seed << ", " << controller->name()
               << "), stopped: " << host::stop_reason_name(reason)
               << (loop.why().empty() ? "" : " (" + loop.why() + ")") << "\n";
-    std::cout << "  stage           p50 us    p99 us    max us\n";
-    for (int s = 0; s < host::kStageCount; ++s) {
-      const auto& h = t.stages[s];
-      if (!h.count()) continue;
-      char line[96];
-      std::snprintf(line, sizeof line, "  %-12s %9.1f %9.1f %9.1f\n",
-                    std::string(host::stage_name(static_cast<host::Stage>(s))).c_str(),
-                    h.percentile(0.5) / 1e3, h.percentile(0.99) / 1e3, h.max() / 1e3);
-      std::cout << line;
-    }
+    print_stages(std::cout, t);
     std::cout << "  " << report["real_time_factor"].get<double>() << "x real time; wrote "
               << traj.string() << " and " << (fs::path(out) / "timing.json").string() << "\n";
     if (!episode_path.empty())
@@ -597,22 +577,7 @@ void register_run(CLI::App& app) {
                 "realtime, arms (dxl), firmware_sim (hil), out; see tools/configs/")
       ->required();
   r->add_flag("--json", *js, "print the run report as JSON");
-  r->callback([config, js] {
-    int rc = 0;
-    try {
-      rc = run(*config, *js);
-    } catch (const UsageError& e) {
-      std::cerr << "avaloha run: " << e.what() << "\n";
-      rc = 2;
-    } catch (const sim::SimError& e) {
-      std::cerr << "avaloha run: " << e.what() << "\n";
-      rc = 2;
-    } catch (const std::invalid_argument& e) {
-      std::cerr << "avaloha run: " << e.what() << "\n";
-      rc = 2;
-    }
-    throw CLI::RuntimeError(rc);
-  });
+  r->callback([config, js] { run_subcommand("run", [&] { return run(*config, *js); }); });
 }
 
 }  // namespace avaloha::cli

@@ -8,8 +8,8 @@
 #include "collect.hpp"
 #include "common.hpp"
 #include "export.hpp"
-#include "host/timing.hpp"
 #include "sim_demo.hpp"
+#include "timing_report.hpp"
 
 namespace avaloha::cli {
 
@@ -48,15 +48,7 @@ int run_sim_demo(const SimDemoOptions& o) {
   const bool video_ok = write_camera_video(reader, video.string());
   const bool sheet_ok = write_contact_sheet(reader, sheet.string(), 10);
 
-  json stages = json::object();
-  for (int s = 0; s < host::kStageCount; ++s) {
-    const auto& h = r.timing.stages[s];
-    if (!h.count()) continue;
-    stages[std::string(host::stage_name(static_cast<host::Stage>(s)))] = {
-        {"p50_us", h.percentile(0.5) / 1e3},
-        {"p99_us", h.percentile(0.99) / 1e3},
-        {"max_us", h.max() / 1e3}};
-  }
+  const json stages = stages_json(r.timing);
   const double sim_s = static_cast<double>(r.ticks) * 0.04;
   const json report = {{"task", o.task},
                        {"seed", o.seed},
@@ -81,16 +73,8 @@ int run_sim_demo(const SimDemoOptions& o) {
   }
   std::cout << "\nstage reached: " << r.final_stage << " of " << r.max_stage
             << (r.success ? " -- the peg is in the socket" : " -- not the full stage") << "\n";
-  std::cout << "loop timing (p50 / p99 / max, us):\n";
-  for (int s = 0; s < host::kStageCount; ++s) {
-    const auto& h = r.timing.stages[s];
-    if (!h.count()) continue;
-    char line[96];
-    std::snprintf(line, sizeof line, "  %-10s %9.1f %9.1f %9.1f\n",
-                  std::string(host::stage_name(static_cast<host::Stage>(s))).c_str(),
-                  h.percentile(0.5) / 1e3, h.percentile(0.99) / 1e3, h.max() / 1e3);
-    std::cout << line;
-  }
+  std::cout << "loop timing:\n";
+  print_stages(std::cout, r.timing);
   std::cout << "  (wait = the simulation stepping and rendering six cameras; physics "
             << r.physics_s << " s, rendering " << r.render_s << " s for " << sim_s
             << " s simulated)\n\n";

@@ -58,6 +58,8 @@ class PhysicsCoupler {
  private:
   struct Binding;
   void step_locked();
+  // Every bound shaft (shadows too) where the world's joints are; the stage the world is at.
+  void place_shafts_locked();
 
   std::unique_ptr<sim::World> world_;
   std::vector<std::unique_ptr<Binding>> bindings_;
