@@ -27,7 +27,7 @@ if(TARGET avaloha_kin)
   target_compile_definitions(avaloha PRIVATE AVALOHA_WITH_KIN=1)
   if(TARGET avaloha_sim)
     target_sources(avaloha PRIVATE avaloha/gaze_command.cpp avaloha/collect_command.cpp
-                   avaloha/scripted_episode.cpp avaloha/sim_demo.cpp)
+                   avaloha/scripted_episode.cpp avaloha/sim_demo.cpp avaloha/rerender.cpp)
     target_compile_definitions(avaloha PRIVATE AVALOHA_WITH_SIM_DEMO=1)
   endif()
 endif()

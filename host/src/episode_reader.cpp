@@ -75,6 +75,11 @@ EpisodeReader::EpisodeReader(const std::string& path)
 
 EpisodeReader::~EpisodeReader() = default;
 
+std::vector<double> EpisodeReader::matrix(const std::string& dataset, std::int64_t& rows,
+                                          int& cols) const {
+  return read_matrix(file_->file, dataset.c_str(), path_, rows, cols);
+}
+
 void EpisodeReader::frame(const std::string& camera, std::int64_t tick,
                           std::vector<std::uint8_t>& rgb, int& width, int& height) const {
   const std::string name = "observations/images/" + camera;

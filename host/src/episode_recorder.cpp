@@ -85,18 +85,22 @@ std::int64_t MonotonicNow() noexcept {
 struct EpisodeRecorder::Slot {
   TickRecord numbers;  // frames span left empty
   std::vector<std::vector<std::uint8_t>> frames;
+  std::vector<std::vector<double>> extras;
 };
 
 struct EpisodeRecorder::File {
   hid_t file = -1, observations = -1, images = -1;
   hid_t qpos = -1, qvel = -1, action = -1;
   std::vector<hid_t> cameras;
+  std::vector<hid_t> extras;
   hsize_t rows = 0;
   int joints = 0;
 
   ~File() { close(); }
   void close() {
     for (hid_t& c : cameras)
+      if (c >= 0) H5Dclose(std::exchange(c, -1));
+    for (hid_t& c : extras)
       if (c >= 0) H5Dclose(std::exchange(c, -1));
     for (hid_t* d : {&qpos, &qvel, &action})
       if (*d >= 0) H5Dclose(std::exchange(*d, -1));
@@ -185,8 +189,15 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info) : info_(std::move(info)) {
     f.cameras.push_back(
         File::create(f.images, c.name.c_str(), H5T_STD_U8LE, 4, img, img_chunk, info_.compression));
   }
+  for (const auto& [name, width] : info_.extras) {
+    const hsize_t w = static_cast<hsize_t>(std::max(1, width));
+    const hsize_t ch[2] = {64, w};
+    f.extras.push_back(File::create(f.observations, name.c_str(), H5T_IEEE_F32LE, 2, &w, ch, 0));
+  }
   bool ok = f.observations >= 0 && f.images >= 0 && f.qpos >= 0 && f.qvel >= 0 && f.action >= 0;
   for (hid_t c : f.cameras)
+    ok = ok && c >= 0;
+  for (hid_t c : f.extras)
     ok = ok && c >= 0;
   ok = ok && write_bool_attr(f.file, "sim", info_.sim) &&
        write_number_attr(f.file, "fps", H5T_NATIVE_DOUBLE, info_.fps) &&
@@ -207,9 +218,21 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info) : info_(std::move(info)) {
     auto s = std::make_unique<Slot>();
     for (const auto& c : info_.cameras)
       s->frames.emplace_back(static_cast<std::size_t>(c.width) * c.height * 3, 0);
+    for (const auto& e : info_.extras)
+      s->extras.emplace_back(static_cast<std::size_t>(std::max(1, e.second)), 0.0);
     slots_.push_back(std::move(s));
   }
+  for (const auto& e : info_.extras)
+    extra_staging_.emplace_back(static_cast<std::size_t>(std::max(1, e.second)), 0.0);
   writer_ = std::thread([this] { writer_main(); });
+}
+
+void EpisodeRecorder::stage_extra(std::size_t index, std::span<const double> row) noexcept {
+  if (index >= extra_staging_.size()) return;
+  auto& dst = extra_staging_[index];
+  const std::size_t n = std::min(dst.size(), row.size());
+  std::copy_n(row.begin(), n, dst.begin());
+  std::fill(dst.begin() + static_cast<std::ptrdiff_t>(n), dst.end(), 0.0);
 }
 
 EpisodeRecorder::~EpisodeRecorder() {
@@ -258,6 +281,8 @@ void EpisodeRecorder::on_tick(const TickRecord& r) noexcept {
     else
       std::memset(s.frames[c].data(), 0, s.frames[c].size());  // nothing delivered: black
   }
+  for (std::size_t e = 0; e < s.extras.size(); ++e)
+    std::copy(extra_staging_[e].begin(), extra_staging_[e].end(), s.extras[e].begin());
   copy_ns_.fetch_add(MonotonicNow() - c0, std::memory_order_relaxed);
   tail_.store(t + 1, std::memory_order_release);
   wake();
@@ -284,6 +309,10 @@ void EpisodeRecorder::writer_main() {
                 File::append(f.qpos, f.rows, 2, &n, H5T_NATIVE_DOUBLE, s.numbers.position.data()) &&
                 File::append(f.qvel, f.rows, 2, &n, H5T_NATIVE_DOUBLE, s.numbers.velocity.data()) &&
                 File::append(f.action, f.rows, 2, &n, H5T_NATIVE_DOUBLE, s.numbers.command.data());
+      for (std::size_t e = 0; ok && e < f.extras.size(); ++e) {
+        const hsize_t width = s.extras[e].size();
+        ok = File::append(f.extras[e], f.rows, 2, &width, H5T_NATIVE_DOUBLE, s.extras[e].data());
+      }
       for (std::size_t c = 0; ok && c < f.cameras.size(); ++c)
         ok = File::append(f.cameras[c], f.rows, 4, img[c].data(), H5T_NATIVE_UINT8,
                           s.frames[c].data());

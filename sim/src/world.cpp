@@ -383,6 +383,19 @@ void World::set_joint_positions(std::span<const double> q) noexcept {
   mj_forward(model_, data_);
 }
 
+int World::qpos_count() const noexcept {
+  return model_->nq;
+}
+
+bool World::set_qpos(std::span<const double> qpos) noexcept {
+  if (qpos.size() != static_cast<std::size_t>(model_->nq)) return false;
+  for (double v : qpos)
+    if (!std::isfinite(v)) return false;
+  std::memcpy(data_->qpos, qpos.data(), qpos.size() * sizeof(double));
+  mj_forward(model_, data_);
+  return true;
+}
+
 Snapshot World::snapshot() const {
   Snapshot s;
   s.qpos.assign(data_->qpos, data_->qpos + model_->nq);

@@ -159,6 +159,28 @@ TEST(Collect, ReplayReproducesTheRecordedStageAndExportsTheCameras) {
   EXPECT_GT(fs::file_size(dir / "s.png"), 1000u);
 }
 
+TEST(Collect, EpisodesKeepTheFullStateAndReRenderInTheTwoArmScene) {
+  const auto dir = scratch("two");
+  const auto r = run_avaloha(
+      "collect --task slot_insertion --episodes 1 --first-seed 3 "
+      "--cameras 48x64 --two-arm --out " +
+      dir.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto three = h5(dir / "episode_0.hdf5");
+  const int ticks = three["attrs"]["num_ticks"].get<int>();
+  EXPECT_EQ(three["datasets"]["observations/all_qpos"]["shape"], json::array({ticks, 37}))
+      << "23 arm and finger joints + 2 free objects";
+  const auto two = h5(fs::path(dir.string() + "_2arms") / "episode_0.hdf5");
+  EXPECT_EQ(two["attrs"]["num_ticks"], ticks);
+  EXPECT_EQ(two["datasets"]["observations/qpos"]["shape"], json::array({ticks, 14}));
+  EXPECT_EQ(two["datasets"]["action"]["shape"], json::array({ticks, 14}));
+  EXPECT_EQ(two["attrs"]["camera_names"],
+            json::array({"overhead_cam", "worms_eye_cam", "wrist_cam_left", "wrist_cam_right"}));
+  EXPECT_EQ(two["sha256"]["observations/qpos"].get<std::string>().size(), 64u);
+  EXPECT_EQ(two["attrs"]["stage"], 4);
+  fs::remove_all(dir.string() + "_2arms");
+}
+
 TEST(Collect, BadInputIsNamed) {
   const auto dir = scratch("bad");
   auto r = run_avaloha("collect --task juggling --out " + dir.string());

@@ -39,6 +39,7 @@ struct EpisodeResult {
   bool saved = false;       // the episode file got its final name
   std::vector<int> stages;  // per tick
   std::int64_t ik_failures = 0;
+  std::vector<std::string> joint_names;
   std::vector<std::pair<std::string, std::array<double, 3>>> objects_end;  // where they ended
   double physics_s = 0, render_s = 0, write_s = 0, wall_s = 0;
   host::LoopTiming timing;

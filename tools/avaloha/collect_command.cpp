@@ -10,6 +10,7 @@
 #include "collect.hpp"
 #include "common.hpp"
 #include "host/timing.hpp"
+#include "rerender.hpp"
 #include "sim/world.hpp"
 
 namespace avaloha::cli {
@@ -31,6 +32,7 @@ struct CollectOptions {
   std::string out = "data/peg_insertion";
   std::string cameras = "480x640";
   std::string failed = "drop";  // drop | mark
+  bool two_arm = false;  // also <out>_2arms: the kept episodes re-rendered in the 2-arm scene
   int compression = 1;
   bool json = false;
 };
@@ -94,6 +96,9 @@ int collect(const CollectOptions& o) {
   for (const auto& e : fs::directory_iterator(dir))
     if (e.path().extension() == ".partial") fs::remove(e.path());
 
+  const fs::path two_dir = fs::path(dir.string() + "_2arms");
+  if (o.two_arm && width == 0)
+    throw UsageError("--two-arm re-renders the cameras: it needs --cameras, not none");
   const int max_attempts = o.max_attempts > 0 ? o.max_attempts : 2 * o.episodes;
   g_stop = false;
   auto previous = std::signal(SIGINT, on_sigint);
@@ -128,6 +133,11 @@ int collect(const CollectOptions& o) {
     if (r.success) {
       ++kept;
       ++successes_now;
+      if (o.two_arm && keep_file) {
+        fs::create_directories(two_dir);
+        rerender_two_arm((dir / file).string(), (two_dir / file).string(), width, height,
+                         r.joint_names);
+      }
     }
     index["attempts"].push_back({{"seed", seed},
                                  {"file", keep_file ? json(file) : json(nullptr)},
@@ -206,6 +216,9 @@ void register_collect(CLI::App& app) {
       ->check(CLI::IsMember({"drop", "mark"}));
   c->add_option("--compression", o->compression, "gzip level of the images")
       ->check(CLI::Range(0, 9));
+  c->add_flag("--two-arm", o->two_arm,
+              "also write each kept episode re-rendered in the 2-arm scene (four cameras, 14 "
+              "joints) to <out>_2arms, for the non-AV camera configurations");
   c->add_flag("--json", o->json, "print the summary as JSON");
   c->callback([o] { run_subcommand("collect", [&] { return collect(*o); }); });
 }

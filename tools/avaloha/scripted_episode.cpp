@@ -18,19 +18,23 @@ namespace {
 // The stage of the in-process world after every tick (the loop's thread, no allocation).
 class StageSink final : public host::TickSink {
  public:
-  StageSink(const sim::World& world, std::size_t capacity, host::TickSink* next)
+  StageSink(const sim::World& world, std::size_t capacity, host::EpisodeRecorder* next)
       : world_(world), next_(next) {
     stages_.reserve(capacity);
   }
   void on_tick(const host::TickRecord& r) noexcept override {
     if (stages_.size() < stages_.capacity()) stages_.push_back(world_.stage());
-    if (next_) next_->on_tick(r);
+    if (!next_) return;
+    // all_qpos: the whole simulation state, so the episode can be re-rendered (2-arm scene).
+    next_->stage_extra(0, std::span<const double>(world_.data()->qpos,
+                                                  static_cast<std::size_t>(world_.qpos_count())));
+    next_->on_tick(r);
   }
   const std::vector<int>& stages() const { return stages_; }
 
  private:
   const sim::World& world_;
-  host::TickSink* next_;
+  host::EpisodeRecorder* next_;
   std::vector<int> stages_;
 };
 // The scripted waypoints, plus the plan's closed-loop alignments: the hand is shifted until the
@@ -128,6 +132,7 @@ EpisodeResult run_scripted_episode(const EpisodeRequest& req) {
     for (hal::Camera* c : robot.cameras())
       info.cameras.push_back({std::string(c->name()), c->width(), c->height()});
     info.compression = req.compression;
+    info.extras = {{"all_qpos", robot.world().qpos_count()}};
     recorder = std::make_unique<host::EpisodeRecorder>(info);
   }
   const std::size_t max_ticks =
@@ -162,6 +167,9 @@ EpisodeResult run_scripted_episode(const EpisodeRequest& req) {
   r.physics_s = robot.physics_ns() / 1e9;
   r.render_s = robot.render_ns() / 1e9;
   r.completed = reason == host::StopReason::kControllerFinished;
+  for (hal::Arm* a : robot.arms())
+    for (int j = 0; j < a->joint_count(); ++j)
+      r.joint_names.emplace_back(a->joint_name(j));
   for (std::size_t i = 0; i < robot.world().object_count(); ++i)
     r.objects_end.emplace_back(std::string(robot.world().object_name(i)),
                                robot.world().object_pose(i).pos);

@@ -23,6 +23,9 @@ class EpisodeReader {
   // (ticks x joints), row-major, as double.
   const std::vector<double>& qpos() const noexcept { return qpos_; }
   const std::vector<double>& action() const noexcept { return action_; }
+  // Any other 2-D dataset (e.g. "observations/qvel", "observations/all_qpos"), row-major;
+  // throws naming it when it is missing or not 2-D.
+  std::vector<double> matrix(const std::string& dataset, std::int64_t& rows, int& cols) const;
   const std::vector<std::string>& cameras() const noexcept { return cameras_; }
   // One frame (RGB, rows top-down) of a camera; throws for an unknown camera or tick.
   void frame(const std::string& camera, std::int64_t tick, std::vector<std::uint8_t>& rgb,

@@ -6,6 +6,7 @@
 #include <atomic>
 #include <cstdint>
 #include <memory>
+#include <span>
 #include <string>
 #include <thread>
 #include <utility>
@@ -29,7 +30,9 @@ struct EpisodeInfo {
   };
   std::vector<Camera> cameras;  // in the order of TickRecord::frames
   int compression = 1;          // gzip level for images (0 = none)
-  int queue_ticks = 16;         // slots between the loop and the writer
+  // Extra float32 rows per tick under /observations (e.g. all_qpos: the simulation's full state).
+  std::vector<std::pair<std::string, int>> extras;
+  int queue_ticks = 16;  // slots between the loop and the writer
   // Simulation: the loop waits (bounded) for a free slot, since a dropped tick would break the
   // episode; hardware: it never waits and counts the drop.
   bool wait_when_full = true;
@@ -45,6 +48,8 @@ class EpisodeRecorder final : public TickSink {
   EpisodeRecorder& operator=(const EpisodeRecorder&) = delete;
 
   void on_tick(const TickRecord& r) noexcept override;
+  // The next tick's row of extra dataset `index` (call before that tick's on_tick).
+  void stage_extra(std::size_t index, std::span<const double> row) noexcept;
 
   // Extra root attributes, written at finish.
   void set_attribute(const std::string& name, const std::string& value);
@@ -76,6 +81,7 @@ class EpisodeRecorder final : public TickSink {
   std::string partial_;
   std::unique_ptr<File> file_;
   std::vector<std::unique_ptr<Slot>> slots_;
+  std::vector<std::vector<double>> extra_staging_;
   std::atomic<std::uint64_t> head_{0}, tail_{0};  // consumer / producer positions
   std::atomic<bool> closing_{false};
   std::atomic<std::uint32_t> wake_{0};  // bumped on every publish and at close

@@ -86,6 +86,10 @@ class World {
   void set_object_pose(std::size_t i, const Pose& p) noexcept;  // for hand-placed test states
   // Places the arms (control order, grippers normalised) and recomputes kinematics and contacts.
   void set_joint_positions(std::span<const double> q) noexcept;
+  // The whole MuJoCo qpos (arms, fingers, objects), and setting it for re-rendering a recorded
+  // state; set_qpos returns false (and changes nothing) for a wrong length or a non-finite value.
+  int qpos_count() const noexcept;
+  bool set_qpos(std::span<const double> qpos) noexcept;
   // Recomputes contacts and the stage for the current state (after hand-placing).
   int refresh_stage() noexcept;
 
