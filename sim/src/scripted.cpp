@@ -30,16 +30,24 @@ std::array<double, 4> down(bool left, double yaw = 0) {
   return quat_of(m);
 }
 
+// Gripper level, pointing at the other arm (+x for the left, -x for the right), fingers closing
+// along world y: the orientation of q = 0.
+std::array<double, 4> level() {
+  const double m[9] = {0, -1, 0, 1, 0, 0, 0, 0, 1};  // columns x=(0,1,0) y=(-1,0,0) z=(0,0,1)
+  return quat_of(m);
+}
+
 struct ArmScript {
   std::vector<PlanPoint>* out;
   bool left;
   double t = 0;
+  bool side = false;  // level grasps (from the side) instead of top-down ones
   void at(double dt, const Vec3& p, double gripper, double yaw = 0) {
     t += dt;
     PlanPoint w;
     w.t = t;
     w.pos = p;
-    w.quat = down(left, yaw);
+    w.quat = side ? level() : down(left, yaw);
     w.gripper = gripper;
     out->push_back(w);
   }
@@ -165,17 +173,80 @@ DemoPlan slot_insertion(const World& w) {
   return plan;
 }
 
+// Both hands take the package by its two side edges (level, from the side), lift its handle loop
+// in front of the hook's tip, slide it along the hook toward the wall, lower it onto the hook and
+// let go. The hook rises toward the robots at 15.5 deg (axis (0, -0.964, 0.268) from the wall).
+DemoPlan hook_package(const World& w) {
+  const Vec3 hook_p = w.object_pose(0).pos, pkg_p = w.object_pose(1).pos;
+  DemoPlan plan;
+  ArmScript L{&plan.arms[0], true}, R{&plan.arms[1], false};
+  L.side = R.side = true;
+  // The pads 1.5 cm inside each side edge (the box is 10 cm wide), at its mid-height.
+  const double inset = 0.05 - 0.015 + kReach;
+  const Vec3 lg = {-inset, -0.01, 0.05}, rg = {inset, -0.01, 0.05};
+  const Vec3 loop = {0, -0.01, 0.11};  // the handle loop's centre, in the package's frame
+  auto along = [&](double s) {         // a point on the hook's axis, s from its centre
+    return Vec3{hook_p[0], hook_p[1] - 0.964 * s, hook_p[2] + 0.268 * s};
+  };
+  auto package_at = [&](const Vec3& p) {
+    return Vec3{p[0] - loop[0], p[1] - loop[1], p[2] - loop[2]};
+  };
+  auto hands = [&](double dt, const Vec3& package, double grip, double spread = 0) {
+    L.at(dt, add(add(package, lg), {-spread, 0, 0}), grip);
+    R.at(dt, add(add(package, rg), {spread, 0, 0}), grip);
+  };
+  hands(1.0, add(pkg_p, {0, 0, 0.1}), 1.0, 0.06);  // above its sides, 6 cm out
+  hands(0.6, pkg_p, 1.0, 0.06);                    // down beside it
+  hands(0.6, pkg_p, 1.0);
+  hands(0.6, pkg_p, 0.0);
+  hands(0.6, add(pkg_p, {0, 0, 0.05}), 0.0);
+  // In front of the tip, the loop 1 cm above the hook's line there.
+  const Vec3 tip = along(0.11);
+  const Vec3 front = add(tip, {0, -0.05, 0.01});
+  const double align_from = L.t;
+  hands(1.6, package_at(front), 0.0);
+  hands(0.4, package_at(front), 0.0);
+  // Along the hook toward the wall, still 1 cm above its line, then down onto it.
+  const Vec3 on = add(along(0.03), {0, 0, 0.01});
+  const Vec3 hung = add(on, {0, 0, -0.016});
+  hands(1.4, package_at(on), 0.0);
+  hands(0.6, package_at(hung), 0.0);
+  // Both hands keep the loop over the hook (x) until they let go.
+  for (int arm : {0, 1}) {
+    Alignment a;
+    a.from_t = align_from;
+    a.to_t = L.t;
+    a.arm = arm;
+    a.moved = 1;      // the package
+    a.reference = 0;  // the hook
+    a.mask = {true, false, false};
+    plan.alignments.push_back(a);
+  }
+  hands(0.6, package_at(hung), 1.0);
+  hands(0.8, package_at(hung), 1.0, 0.06);
+  // From further back than for the other tasks: the package sits under the AV arm's base, and a
+  // close look would put the arm in the hands' way.
+  auto& M = plan.arms[2];
+  look(M, 0.0, add(pkg_p, {0, 0, 0.12}), 0.6);
+  look(M, 3.0, add(pkg_p, {0, 0, 0.12}), 0.6);
+  look(M, 3.2, tip, 0.45);
+  look(M, 6.0, along(0.04), 0.4);
+  plan.duration = std::max(L.t, R.t);
+  return plan;
+}
+
 }  // namespace
 
 bool has_demonstrator(std::string_view task) noexcept {
-  return task == "peg_insertion" || task == "slot_insertion";
+  return task == "peg_insertion" || task == "slot_insertion" || task == "hook_package";
 }
 
 DemoPlan plan_demo(const World& world) {
   if (world.task().name == "peg_insertion") return peg_insertion(world);
   if (world.task().name == "slot_insertion") return slot_insertion(world);
+  if (world.task().name == "hook_package") return hook_package(world);
   throw SimError("no scripted demonstrator for task '" + std::string(world.task().name) +
-                 "' yet (have: peg_insertion, slot_insertion)");
+                 "' yet (have: peg_insertion, slot_insertion, hook_package)");
 }
 
 }  // namespace avaloha::sim

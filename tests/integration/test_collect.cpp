@@ -49,32 +49,34 @@ json h5(const fs::path& file) {
   return json::parse(out);
 }
 
-TEST(Collect, PegInsertionReachesFullSuccessOnFixedSeeds) {
-  const auto dir = scratch("peg");
-  const auto r = run_avaloha(
-      "collect --task peg_insertion --episodes 3 --first-seed 20 "
-      "--max-attempts 3 --cameras none --json --out " +
-      dir.string());
+// Each demonstrator reaches the full stage at the last step on a few fixed seeds (no cameras).
+struct DemoCase {
+  const char* task;
+  int first_seed;
+};
+class Demonstrator : public ::testing::TestWithParam<DemoCase> {};
+
+TEST_P(Demonstrator, ReachesFullSuccessOnFixedSeeds) {
+  const DemoCase c = GetParam();
+  const auto dir = scratch(c.task);
+  const auto r = run_avaloha(std::string("collect --task ") + c.task +
+                             " --episodes 3 --first-seed " + std::to_string(c.first_seed) +
+                             " --max-attempts 3 --cameras none " + "--out " + dir.string());
   ASSERT_EQ(r.code, 0) << r.out;
   const auto index = read_json(dir / "index.json");
   ASSERT_EQ(index["attempts"].size(), 3u);
   for (const auto& a : index["attempts"]) {
     EXPECT_TRUE(a["success"].get<bool>()) << a.dump();
-    EXPECT_EQ(a["final_stage"], 4) << a.dump();
+    EXPECT_EQ(a["final_stage"], a["max_stage"]) << a.dump();
     EXPECT_TRUE(fs::exists(dir / a["file"].get<std::string>()));
   }
 }
 
-TEST(Collect, SlotInsertionReachesFullSuccessOnFixedSeeds) {
-  const auto dir = scratch("slot");
-  const auto r = run_avaloha(
-      "collect --task slot_insertion --episodes 3 --first-seed 30 "
-      "--max-attempts 3 --cameras none --out " +
-      dir.string());
-  ASSERT_EQ(r.code, 0) << r.out;
-  for (const auto& a : read_json(dir / "index.json")["attempts"])
-    EXPECT_EQ(a["final_stage"], 4) << a.dump();
-}
+INSTANTIATE_TEST_SUITE_P(Tasks, Demonstrator,
+                         ::testing::Values(DemoCase{"peg_insertion", 20},
+                                           DemoCase{"slot_insertion", 30},
+                                           DemoCase{"hook_package", 1}),
+                         [](const auto& param_info) { return std::string(param_info.param.task); });
 
 TEST(Collect, TheMainJobRunsAScriptedEpisodeAndSaysWhereItsOutputsAre) {
   const auto dir = scratch("demo");
