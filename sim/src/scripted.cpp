@@ -37,17 +37,30 @@ std::array<double, 4> level() {
   return quat_of(m);
 }
 
+// Level, as level(), then rolled by `roll` about the gripper's own pointing axis.
+std::array<double, 4> level_rolled(bool left, double roll) {
+  const double c = std::cos(roll), sn = std::sin(roll);
+  // Site axes at q = 0: x=(0,1,0), y=(-1,0,0), z=(0,0,1); the pointing axis is -y (left) or +y
+  // (right) of the site, i.e. world +x / -x; rolling turns x and z about it.
+  const double sg = left ? 1.0 : -1.0;
+  const Vec3 x = {0, c, sg * sn}, z = {0, -sg * sn, c};
+  const Vec3 y = {-1, 0, 0};
+  const double m[9] = {x[0], y[0], z[0], x[1], y[1], z[1], x[2], y[2], z[2]};
+  return quat_of(m);
+}
+
 struct ArmScript {
   std::vector<PlanPoint>* out;
   bool left;
   double t = 0;
   bool side = false;  // level grasps (from the side) instead of top-down ones
+  double roll = 0;    // with `side`: the gripper rolled about its pointing axis
   void at(double dt, const Vec3& p, double gripper, double yaw = 0) {
     t += dt;
     PlanPoint w;
     w.t = t;
     w.pos = p;
-    w.quat = side ? level() : down(left, yaw);
+    w.quat = side ? (roll != 0 ? level_rolled(left, roll) : level()) : down(left, yaw);
     w.gripper = gripper;
     out->push_back(w);
   }
@@ -235,18 +248,62 @@ DemoPlan hook_package(const World& w) {
   return plan;
 }
 
+// Each hand takes its tube level from the side at mid-height; the left brings tube2 under the
+// right's tube1, beside it in y, and the right rolls tube1 about its own axis until its mouth
+// faces down over tube2's, so the ball drops in.
+DemoPlan pour_test_tube(const World& w) {
+  const Vec3 t1 = w.object_pose(0).pos, t2 = w.object_pose(2).pos;  // tube1, ball, tube2
+  DemoPlan plan;
+  ArmScript L{&plan.arms[0], true}, R{&plan.arms[1], false};
+  L.side = R.side = true;
+  const Vec3 lg = {-kReach, 0, 0.05}, rg = {kReach, 0, 0.05};  // pads at the tube's middle
+  const double out = 0.08;
+  L.at(1.0, add(add(t2, lg), {-out, 0, 0.12}), 1.0);
+  R.at(1.0, add(add(t1, rg), {out, 0, 0.12}), 1.0);
+  L.at(0.6, add(add(t2, lg), {-out, 0, 0}), 1.0);
+  R.at(0.6, add(add(t1, rg), {out, 0, 0}), 1.0);
+  L.at(0.6, add(t2, lg), 1.0);
+  R.at(0.6, add(t1, rg), 1.0);
+  L.at(0.6, add(t2, lg), 0.0);
+  R.at(0.6, add(t1, rg), 0.0);
+  L.at(0.8, add(add(t2, lg), {0, 0, 0.08}), 0.0);
+  R.at(0.8, add(add(t1, rg), {0, 0, 0.08}), 0.0);
+  // Tube1's centre at c1; tube2 under and beside it (its mouth where tube1's mouth will be).
+  const Vec3 c1 = {0.02, -0.02, 0.22};
+  const Vec3 c2 = {0.02, 0.03, 0.12};
+  R.at(1.4, add(add(c1, rg), {0, 0, -0.05}), 0.0);
+  L.at(1.4, add(add(c2, lg), {0, 0, -0.05}), 0.0);
+  R.at(0.4, add(add(c1, rg), {0, 0, -0.05}), 0.0);
+  L.at(0.4, add(add(c2, lg), {0, 0, -0.05}), 0.0);
+  // Roll tube1 (its top toward +y, over tube2), hold while the ball drops, roll back.
+  R.roll = 2.2;
+  R.at(1.6, add(add(c1, rg), {0, 0, -0.05}), 0.0);
+  L.at(1.6, add(add(c2, lg), {0, 0, -0.05}), 0.0);
+  R.at(1.2, add(add(c1, rg), {0, 0, -0.05}), 0.0);
+  L.at(1.2, add(add(c2, lg), {0, 0, -0.05}), 0.0);
+  auto& M = plan.arms[2];
+  look(M, 0.0, add(t1, {0, 0, 0.08}), 0.45);
+  look(M, 2.0, add(t2, {0, 0, 0.08}), 0.45);
+  look(M, 3.6, add(c2, {0, 0, 0.05}), 0.4);
+  look(M, 6.0, add(c2, {0, 0, 0.05}), 0.35);
+  plan.duration = std::max(L.t, R.t);
+  return plan;
+}
+
 }  // namespace
 
 bool has_demonstrator(std::string_view task) noexcept {
-  return task == "peg_insertion" || task == "slot_insertion" || task == "hook_package";
+  return task == "peg_insertion" || task == "slot_insertion" || task == "hook_package" ||
+         task == "pour_test_tube";
 }
 
 DemoPlan plan_demo(const World& world) {
   if (world.task().name == "peg_insertion") return peg_insertion(world);
   if (world.task().name == "slot_insertion") return slot_insertion(world);
   if (world.task().name == "hook_package") return hook_package(world);
+  if (world.task().name == "pour_test_tube") return pour_test_tube(world);
   throw SimError("no scripted demonstrator for task '" + std::string(world.task().name) +
-                 "' yet (have: peg_insertion, slot_insertion, hook_package)");
+                 "' yet (have: peg_insertion, slot_insertion, hook_package, pour_test_tube)");
 }
 
 }  // namespace avaloha::sim

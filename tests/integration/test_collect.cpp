@@ -53,18 +53,20 @@ json h5(const fs::path& file) {
 struct DemoCase {
   const char* task;
   int first_seed;
+  int episodes = 3;
 };
 class Demonstrator : public ::testing::TestWithParam<DemoCase> {};
 
 TEST_P(Demonstrator, ReachesFullSuccessOnFixedSeeds) {
   const DemoCase c = GetParam();
   const auto dir = scratch(c.task);
-  const auto r = run_avaloha(std::string("collect --task ") + c.task +
-                             " --episodes 3 --first-seed " + std::to_string(c.first_seed) +
-                             " --max-attempts 3 --cameras none " + "--out " + dir.string());
+  const std::string n = std::to_string(c.episodes);
+  const auto r = run_avaloha(std::string("collect --task ") + c.task + " --episodes " + n +
+                             " --first-seed " + std::to_string(c.first_seed) + " --max-attempts " +
+                             n + " --cameras none --out " + dir.string());
   ASSERT_EQ(r.code, 0) << r.out;
   const auto index = read_json(dir / "index.json");
-  ASSERT_EQ(index["attempts"].size(), 3u);
+  ASSERT_EQ(index["attempts"].size(), static_cast<std::size_t>(c.episodes));
   for (const auto& a : index["attempts"]) {
     EXPECT_TRUE(a["success"].get<bool>()) << a.dump();
     EXPECT_EQ(a["final_stage"], a["max_stage"]) << a.dump();
@@ -75,7 +77,8 @@ TEST_P(Demonstrator, ReachesFullSuccessOnFixedSeeds) {
 INSTANTIATE_TEST_SUITE_P(Tasks, Demonstrator,
                          ::testing::Values(DemoCase{"peg_insertion", 20},
                                            DemoCase{"slot_insertion", 30},
-                                           DemoCase{"hook_package", 1}),
+                                           DemoCase{"hook_package", 1},
+                                           DemoCase{"pour_test_tube", 2, 2}),
                          [](const auto& param_info) { return std::string(param_info.param.task); });
 
 TEST(Collect, TheMainJobRunsAScriptedEpisodeAndSaysWhereItsOutputsAre) {
