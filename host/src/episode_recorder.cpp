@@ -145,7 +145,8 @@ const char* EpisodeRecorder::code_version() noexcept {
   return AVALOHA_CODE_VERSION;
 }
 
-EpisodeRecorder::EpisodeRecorder(EpisodeInfo info) : info_(std::move(info)) {
+EpisodeRecorder::EpisodeRecorder(EpisodeInfo info)
+    : info_(std::move(info)), cursor_(static_cast<std::uint64_t>(std::max(2, info_.queue_ticks))) {
   namespace fs = std::filesystem;
   auto fail = [&](const std::string& why) {
     return std::runtime_error("episode " + info_.path + ": " + why);
@@ -236,27 +237,21 @@ void EpisodeRecorder::stage_extra(std::size_t index, std::span<const double> row
 }
 
 EpisodeRecorder::~EpisodeRecorder() {
-  closing_.store(true);
-  wake();
+  cursor_.close();
   if (writer_.joinable()) writer_.join();
   file_.reset();  // closes; an unfinished episode keeps its .partial name
 }
 
-void EpisodeRecorder::wake() noexcept {
-  wake_.fetch_add(1, std::memory_order_release);
-  wake_.notify_one();
-}
-
 void EpisodeRecorder::on_tick(const TickRecord& r) noexcept {
-  if (finished_ || closing_.load(std::memory_order_relaxed)) return;
-  const std::uint64_t t = tail_.load(std::memory_order_relaxed);
-  if (t - head_.load(std::memory_order_acquire) >= slots_.size()) {
+  if (finished_ || cursor_.closed()) return;
+  const std::uint64_t t = cursor_.next();
+  if (cursor_.full()) {
     bool freed = false;
     if (info_.wait_when_full) {
       const auto until =
           std::chrono::steady_clock::now() + std::chrono::nanoseconds(info_.wait_bound_ns);
       while (std::chrono::steady_clock::now() < until) {
-        if (t - head_.load(std::memory_order_acquire) < slots_.size()) {
+        if (!cursor_.full()) {
           freed = true;
           break;
         }
@@ -284,8 +279,7 @@ void EpisodeRecorder::on_tick(const TickRecord& r) noexcept {
   for (std::size_t e = 0; e < s.extras.size(); ++e)
     std::copy(extra_staging_[e].begin(), extra_staging_[e].end(), s.extras[e].begin());
   copy_ns_.fetch_add(MonotonicNow() - c0, std::memory_order_relaxed);
-  tail_.store(t + 1, std::memory_order_release);
-  wake();
+  cursor_.publish();
 }
 
 void EpisodeRecorder::writer_main() {
@@ -294,14 +288,8 @@ void EpisodeRecorder::writer_main() {
   std::vector<std::array<hsize_t, 3>> img;
   for (const auto& c : info_.cameras)
     img.push_back({static_cast<hsize_t>(c.height), static_cast<hsize_t>(c.width), 3});
-  for (;;) {
-    const std::uint32_t w = wake_.load(std::memory_order_acquire);
-    const std::uint64_t h = head_.load(std::memory_order_relaxed);
-    if (h == tail_.load(std::memory_order_acquire)) {
-      if (closing_.load()) return;
-      wake_.wait(w, std::memory_order_acquire);
-      continue;
-    }
+  std::uint64_t h = 0;
+  while (cursor_.wait(h)) {
     Slot& s = *slots_[h % slots_.size()];
     if (!write_failed_.load()) {
       const std::int64_t w0 = MonotonicNow();
@@ -324,7 +312,7 @@ void EpisodeRecorder::writer_main() {
         write_failed_.store(true);
       }
     }
-    head_.store(h + 1, std::memory_order_release);
+    cursor_.release(h);
   }
 }
 
@@ -341,8 +329,7 @@ void EpisodeRecorder::set_attribute(const std::string& name, std::int64_t value)
 bool EpisodeRecorder::finish() {
   if (finished_) return error_.empty();
   finished_ = true;
-  closing_.store(true);
-  wake();
+  cursor_.close();
   if (writer_.joinable()) writer_.join();
   File& f = *file_;
   if (write_failed_.load()) {

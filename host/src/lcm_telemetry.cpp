@@ -10,7 +10,9 @@
 
 namespace avaloha::host {
 
-LcmTelemetry::LcmTelemetry(TelemetryConfig config) : config_(std::move(config)) {
+LcmTelemetry::LcmTelemetry(TelemetryConfig config)
+    : config_(std::move(config)),
+      cursor_(static_cast<std::uint64_t>(std::max(2, config_.queue_ticks))) {
   lcm_ = std::make_unique<lcm::LCM>(config_.url);
   if (!lcm_->good())
     throw std::runtime_error("telemetry: LCM cannot open '" + config_.url +
@@ -29,28 +31,20 @@ LcmTelemetry::~LcmTelemetry() {
   finish();
 }
 
-void LcmTelemetry::wake() noexcept {
-  wake_.fetch_add(1, std::memory_order_release);
-  wake_.notify_one();
-}
-
 void LcmTelemetry::on_tick(const TickRecord& r) noexcept {
-  const std::uint64_t t = tail_.load(std::memory_order_relaxed);
-  if (closing_.load(std::memory_order_relaxed) ||
-      t - head_.load(std::memory_order_acquire) >= ring_.size()) {
+  const std::uint64_t t = cursor_.next();
+  if (cursor_.closed() || cursor_.full()) {
     dropped_.fetch_add(1, std::memory_order_relaxed);
     return;
   }
   ring_[t % ring_.size()] = r;
   ring_[t % ring_.size()].frames = {};  // images are not telemetry
-  tail_.store(t + 1, std::memory_order_release);
-  wake();
+  cursor_.publish();
 }
 
 void LcmTelemetry::finish() {
   if (!publisher_.joinable()) return;
-  closing_.store(true);
-  wake();
+  cursor_.close();
   publisher_.join();
   if (log_) log_.reset();  // closes and flushes the log
 }
@@ -78,14 +72,8 @@ void LcmTelemetry::publisher_main() {
       log_->writeEvent(&e);
     }
   };
-  for (;;) {
-    const std::uint32_t w = wake_.load(std::memory_order_acquire);
-    const std::uint64_t h = head_.load(std::memory_order_relaxed);
-    if (h == tail_.load(std::memory_order_acquire)) {
-      if (closing_.load()) return;
-      wake_.wait(w, std::memory_order_acquire);
-      continue;
-    }
+  std::uint64_t h = 0;
+  while (cursor_.wait(h)) {
     const TickRecord& r = ring_[h % ring_.size()];
     const std::int64_t utime = r.now_ns / 1000;
     state.utime = command.utime = timing.utime = utime;
@@ -109,7 +97,7 @@ void LcmTelemetry::publisher_main() {
     timing.overruns = r.overruns;
     timing.skipped_ticks = r.skipped_ticks;
     timing.stale_reads = r.stale_reads;
-    head_.store(h + 1, std::memory_order_release);  // the record is copied out
+    cursor_.release(h);  // the record is copied out
     send(ch_state, state, utime);
     send(ch_command, command, utime);
     send(ch_timing, timing, utime);

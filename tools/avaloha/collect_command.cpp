@@ -1,7 +1,6 @@
 // `avaloha collect`: scripted demonstrations recorded as a dataset folder: one HDF5 episode per
 // kept demonstration, index.json with every attempt's seed, outcome and stage, progress with an
 // estimate of the time left, and resume after an interruption without losing or repeating one.
-#include <csignal>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -18,11 +17,6 @@ namespace {
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
-
-std::atomic<bool> g_stop{false};
-void on_sigint(int) {
-  g_stop.store(true);
-}
 
 struct CollectOptions {
   std::string task = "peg_insertion";
@@ -100,8 +94,7 @@ int collect(const CollectOptions& o) {
   if (o.two_arm && width == 0)
     throw UsageError("--two-arm re-renders the cameras: it needs --cameras, not none");
   const int max_attempts = o.max_attempts > 0 ? o.max_attempts : 2 * o.episodes;
-  g_stop = false;
-  auto previous = std::signal(SIGINT, on_sigint);
+  const StopOnSignal stop;
   const auto t0 = std::chrono::steady_clock::now();
   int attempts_now = 0, successes_now = 0;
   if (kept > 0)
@@ -109,7 +102,7 @@ int collect(const CollectOptions& o) {
               << o.episodes << " episodes already there\n";
   std::uint64_t seed = o.first_seed;
   while (kept < o.episodes && static_cast<int>(index["attempts"].size()) < max_attempts &&
-         !g_stop) {
+         !stop.requested()) {
     while (tried.count(seed))
       ++seed;
     const std::string file = "episode_" + std::to_string(index["attempts"].size()) + ".hdf5";
@@ -120,7 +113,7 @@ int collect(const CollectOptions& o) {
     req.height = height;
     req.compression = o.compression;
     req.episode_path = (dir / file).string();
-    req.stop = &g_stop;
+    req.stop = &stop.flag();
     const EpisodeResult r = run_scripted_episode(req);
     if (!r.completed) {  // interrupted: nothing of this attempt is kept, the seed is not spent
       std::cerr << "avaloha collect: seed " << seed << " stopped (" << r.stop << ")\n";
@@ -170,7 +163,6 @@ int collect(const CollectOptions& o) {
               << " s left\n";
     ++seed;
   }
-  std::signal(SIGINT, previous);
   int successes = 0, total = 0;
   for (const auto& a : index["attempts"]) {
     ++total;
@@ -182,7 +174,7 @@ int collect(const CollectOptions& o) {
                        {"wanted", o.episodes},
                        {"attempts", total},
                        {"success_rate", total ? static_cast<double>(successes) / total : 0.0},
-                       {"interrupted", g_stop.load()},
+                       {"interrupted", stop.requested()},
                        {"index", (dir / "index.json").string()}};
   if (o.json) {
     print_json(report);
@@ -191,7 +183,7 @@ int collect(const CollectOptions& o) {
               << " in " << dir.string() << " (" << successes << "/" << total
               << " attempts succeeded); index: " << (dir / "index.json").string() << "\n";
   }
-  if (g_stop) return 130;
+  if (stop.requested()) return 130;
   return kept >= o.episodes ? 0 : 1;
 }
 

@@ -1,5 +1,7 @@
 #include "common.hpp"
 
+#include <csignal>
+
 #include <algorithm>
 #include <cmath>
 #include <fstream>
@@ -220,6 +222,28 @@ Percentiles percentiles(std::vector<double> v) {
 
 void print_json(const nlohmann::json& j) {
   std::cout << j.dump(2) << std::endl;
+}
+
+namespace {
+std::atomic<bool> g_stop_requested{false};
+void request_stop(int) {
+  g_stop_requested.store(true);
+}
+}  // namespace
+
+StopOnSignal::StopOnSignal() {
+  g_stop_requested = false;
+  previous_int_ = std::signal(SIGINT, request_stop);
+  previous_term_ = std::signal(SIGTERM, request_stop);
+}
+
+StopOnSignal::~StopOnSignal() {
+  std::signal(SIGINT, previous_int_);
+  std::signal(SIGTERM, previous_term_);
+}
+
+const std::atomic<bool>& StopOnSignal::flag() const noexcept {
+  return g_stop_requested;
 }
 
 }  // namespace avaloha::cli

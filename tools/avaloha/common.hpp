@@ -2,6 +2,7 @@
 #pragma once
 
 #include <CLI/CLI.hpp>
+#include <atomic>
 #include <cstdint>
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -34,6 +35,22 @@ std::optional<hal::DxlBus> open_bus(const BusOptions& o);
 struct UsageError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
+// While it lives, Ctrl-C and SIGTERM set flag() instead of ending the process, so a loop can
+// finish its tick and the run save what it recorded; the previous handlers come back after.
+class StopOnSignal {
+ public:
+  StopOnSignal();
+  ~StopOnSignal();
+  StopOnSignal(const StopOnSignal&) = delete;
+  StopOnSignal& operator=(const StopOnSignal&) = delete;
+  const std::atomic<bool>& flag() const noexcept;
+  bool requested() const noexcept { return flag().load(); }
+
+ private:
+  void (*previous_int_)(int);
+  void (*previous_term_)(int);
+};
+
 // Runs a subcommand's body and ends it: bad input of any kind (a UsageError, or a library's
 // std::runtime_error / std::invalid_argument, each naming what is wrong) prints "avaloha NAME:
 // what" and exits 2; otherwise the body's own exit code.

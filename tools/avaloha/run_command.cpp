@@ -5,10 +5,10 @@
 // Ctrl-C finishes the tick in flight, saves, and turns torque off.
 #include <algorithm>
 #include <array>
-#include <csignal>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <optional>
 #include <set>
 
 #include "common.hpp"
@@ -29,11 +29,6 @@ namespace {
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
-
-std::atomic<bool> g_stop{false};
-void on_sigint(int) {
-  g_stop.store(true);
-}
 
 // Keeps every tick in memory (preallocated), written out after the loop.
 class MemoryRecorder final : public host::TickSink {
@@ -435,15 +430,12 @@ int run(const std::string& config_path, bool as_json) {
   }
   host::Loop loop(lc, backend.arms, backend.cameras, *backend.clock, *controller, &sink);
   loop.set_cartesian_solver(&ik);
-  g_stop = false;
-  auto previous = std::signal(SIGINT, on_sigint);
-  auto previous_term = std::signal(SIGTERM, on_sigint);
+  std::optional<StopOnSignal> stop_on_signal(std::in_place);
   const hal::MonotonicClock wall;
   const std::int64_t started = wall.now_ns();
-  const host::StopReason reason = loop.run(&g_stop);
+  const host::StopReason reason = loop.run(&stop_on_signal->flag());
   const double wall_s = static_cast<double>(wall.now_ns() - started) / 1e9;
-  std::signal(SIGINT, previous);
-  std::signal(SIGTERM, previous_term);
+  stop_on_signal.reset();
 
   const bool ok = reason == host::StopReason::kTicksDone ||
                   reason == host::StopReason::kControllerFinished ||

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "host/loop.hpp"
+#include "host/spsc_cursor.hpp"
 
 namespace avaloha::host {
 
@@ -75,16 +76,13 @@ class EpisodeRecorder final : public TickSink {
   struct Slot;
   struct File;
   void writer_main();
-  void wake() noexcept;
 
   EpisodeInfo info_;
+  SpscCursor cursor_;  // over slots_
   std::string partial_;
   std::unique_ptr<File> file_;
   std::vector<std::unique_ptr<Slot>> slots_;
   std::vector<std::vector<double>> extra_staging_;
-  std::atomic<std::uint64_t> head_{0}, tail_{0};  // consumer / producer positions
-  std::atomic<bool> closing_{false};
-  std::atomic<std::uint32_t> wake_{0};  // bumped on every publish and at close
   std::atomic<std::int64_t> written_{0}, dropped_{0}, write_ns_{0}, copy_ns_{0};
   std::atomic<bool> write_failed_{false};
   std::thread writer_;

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "host/loop.hpp"
+#include "host/spsc_cursor.hpp"
 
 namespace lcm {
 class LCM;
@@ -46,15 +47,12 @@ class LcmTelemetry final : public TickSink {
 
  private:
   void publisher_main();
-  void wake() noexcept;
 
   TelemetryConfig config_;
+  SpscCursor cursor_;  // over ring_
   std::unique_ptr<lcm::LCM> lcm_;
   std::unique_ptr<lcm::LogFile> log_;
   std::vector<TickRecord> ring_;
-  std::atomic<std::uint64_t> head_{0}, tail_{0};
-  std::atomic<std::uint32_t> wake_{0};
-  std::atomic<bool> closing_{false};
   std::atomic<std::int64_t> published_{0}, dropped_{0};
   std::thread publisher_;
 };
