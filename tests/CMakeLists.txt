@@ -72,6 +72,13 @@ if(AVALOHA_TOOLS)
                                AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>"
                                AVALOHA_CHECK_EPISODE="${CMAKE_CURRENT_SOURCE_DIR}/integration/check_episode.py")
     add_dependencies(test_hil avaloha-firmware-sim avaloha)
+    # `avaloha bringup` of the AV arm against firmware-sim, and the loop's arm loading its file.
+    avaloha_test(test_bringup integration/test_bringup.cpp)
+    target_link_libraries(test_bringup PRIVATE avaloha::hal avaloha_tools_support
+                          nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+    target_compile_definitions(test_bringup PRIVATE AVALOHA_FWSIM_EXE="${fwsim_exe}"
+                               AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
+    add_dependencies(test_bringup avaloha-firmware-sim avaloha)
   endif()
   if(TARGET avaloha_sim AND TARGET avaloha_kin)
     avaloha_test(test_collect integration/test_collect.cpp)

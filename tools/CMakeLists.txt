@@ -15,7 +15,8 @@ if(TARGET avaloha_sim)
   # OpenCV encodes what the simulation renders (PNG, MP4); sim/ itself hands out raw RGB.
   find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
   target_sources(avaloha PRIVATE avaloha/sim_command.cpp avaloha/run_command.cpp
-                 avaloha/replay_command.cpp avaloha/export.cpp)
+                 avaloha/replay_command.cpp avaloha/export.cpp
+                 avaloha/bringup_command.cpp)
   target_link_libraries(avaloha PRIVATE avaloha::sim avaloha::host avaloha::record avaloha::telemetry avaloha::hal_uvc
                         avaloha::ik_stage
                         ${OpenCV_LIBS})

@@ -92,6 +92,21 @@ ArmCalibration load_calibration(const std::string& path) {
           throw bad("joint \"" + name + "\": direction must be 1 or -1");
         jc.direction = v["direction"].get<int>();
       }
+      for (const char* key : {"min_position", "max_position"}) {
+        if (!v.contains(key)) continue;
+        if (!v[key].is_number_integer() || v[key].get<long>() < 0 || v[key].get<long>() > 4095)
+          throw bad("joint \"" + name + "\": " + key + " must be a servo tick 0..4095");
+        (std::string_view(key) == "min_position" ? jc.min_position : jc.max_position) =
+            v[key].get<std::int32_t>();
+      }
+      for (const auto& [field, _] : v.items()) {
+        if (field != "offset" && field != "direction" && field != "min_position" &&
+            field != "max_position")
+          throw bad("joint \"" + name + "\": unknown field \"" + field +
+                    "\" (offset, direction, min_position, max_position)");
+      }
+      if (jc.min_position && jc.max_position && *jc.min_position >= *jc.max_position)
+        throw bad("joint \"" + name + "\": min_position must be below max_position");
       c.joints.emplace_back(name, jc);
     }
   }
@@ -114,8 +129,12 @@ std::string calibration_json(const ArmCalibration& c) {
   json j;
   j["layout"] = c.layout;
   j["joints"] = json::object();
-  for (const auto& [name, jc] : c.joints)
-    j["joints"][name] = {{"offset", jc.offset}, {"direction", jc.direction}};
+  for (const auto& [name, jc] : c.joints) {
+    json v = {{"offset", jc.offset}, {"direction", jc.direction}};
+    if (jc.min_position) v["min_position"] = *jc.min_position;
+    if (jc.max_position) v["max_position"] = *jc.max_position;
+    j["joints"][name] = v;
+  }
   if (c.gripper) j["gripper"] = {{"open", c.gripper->open}, {"close", c.gripper->close}};
   return j.dump(2);
 }
@@ -131,6 +150,8 @@ JointMap::JointMap(const ArmCalibration& c) {
     ids_.push_back(s.id);
     slots_.push_back(&s);
     cal_.push_back({});
+    min_ticks_.push_back(s.min_position);
+    max_ticks_.push_back(s.max_position);
     if (s.joint == "gripper") gripper_index_ = static_cast<int>(ids_.size()) - 1;
   }
   for (const auto& [name, jc] : c.joints) {
@@ -143,7 +164,17 @@ JointMap::JointMap(const ArmCalibration& c) {
       throw std::invalid_argument("no joint '" + name + "' in layout " + c.layout +
                                   "; joints:" + known);
     }
+    const auto* slot = *it;
+    const auto lo = jc.min_position.value_or(slot->min_position);
+    const auto hi = jc.max_position.value_or(slot->max_position);
+    if (lo < slot->min_position || hi > slot->max_position || lo >= hi)
+      throw std::invalid_argument("joint '" + name + "': limits " + std::to_string(lo) + ".." +
+                                  std::to_string(hi) + " must lie inside the layout's " +
+                                  std::to_string(slot->min_position) + ".." +
+                                  std::to_string(slot->max_position) + " ticks");
     cal_[it - slots_.begin()] = jc;
+    min_ticks_[it - slots_.begin()] = lo;
+    max_ticks_[it - slots_.begin()] = hi;
   }
   if (gripper_index_ >= 0) {
     if (!c.gripper)
@@ -184,8 +215,7 @@ double JointMap::velocity_to_ticks(int j, double joint_velocity) const noexcept 
 
 std::int32_t JointMap::to_ticks(int j, double value) const noexcept {
   const double t = std::round(servo_angle(j, value) / p::kRadPerTick) + p::kCenterTick;
-  return static_cast<std::int32_t>(
-      std::clamp<double>(t, slots_[j]->min_position, slots_[j]->max_position));
+  return static_cast<std::int32_t>(std::clamp<double>(t, min_ticks_[j], max_ticks_[j]));
 }
 
 void JointMap::limits(int j, double& lower, double& upper) const noexcept {
@@ -194,8 +224,8 @@ void JointMap::limits(int j, double& lower, double& upper) const noexcept {
     upper = 1.0;
     return;
   }
-  const double a = to_joint(j, slots_[j]->min_position);
-  const double b = to_joint(j, slots_[j]->max_position);
+  const double a = to_joint(j, min_ticks_[j]);
+  const double b = to_joint(j, max_ticks_[j]);
   lower = std::min(a, b);
   upper = std::max(a, b);
 }

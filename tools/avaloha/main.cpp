@@ -13,6 +13,7 @@ int main(int argc, char** argv) {
 #ifdef AVALOHA_WITH_SIM
   avaloha::cli::register_sim(app);
   avaloha::cli::register_run(app);
+  avaloha::cli::register_bringup(app);
   avaloha::cli::register_replay(app);
 #endif
 #ifdef AVALOHA_WITH_KIN

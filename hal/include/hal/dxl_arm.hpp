@@ -17,6 +17,9 @@ namespace avaloha::hal {
 struct JointCalibration {
   double offset = 0.0;  // rad
   int direction = 1;    // +1 or -1
+  // Narrower servo limits (ticks, the servo's Min/Max Position Limit frame) found at bring-up, e.g.
+  // where a range sweep met the bracket; the layout's limits when absent.
+  std::optional<std::int32_t> min_position, max_position;
 };
 
 // The gripper servo's angles (rad) at fully open and fully closed; g = (x - close)/(open - close).
@@ -51,6 +54,9 @@ class JointMap {
   const protocol::ServoSlot& slot(int j) const noexcept { return *slots_[j]; }
   double to_joint(int j, std::int32_t ticks) const noexcept;
   double velocity_to_joint(int j, std::int32_t units) const noexcept;
+  // The servo limits in ticks: the layout's, narrowed by the calibration.
+  std::int32_t min_ticks(int j) const noexcept { return min_ticks_[j]; }
+  std::int32_t max_ticks(int j) const noexcept { return max_ticks_[j]; }
   // Nearest tick, clamped to the servo's position limits.
   std::int32_t to_ticks(int j, double value) const noexcept;
   // Unrounded, unclamped: where a model of the servo (firmware-sim's physics) puts the shaft.
@@ -65,6 +71,7 @@ class JointMap {
   std::vector<std::uint8_t> ids_;
   std::vector<const protocol::ServoSlot*> slots_;
   std::vector<JointCalibration> cal_;
+  std::vector<std::int32_t> min_ticks_, max_ticks_;  // the layout's, narrowed by calibration
   GripperCalibration gripper_{};
   int gripper_index_ = -1;
 };
