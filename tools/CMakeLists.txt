@@ -16,7 +16,7 @@ if(TARGET avaloha_sim)
   find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
   target_sources(avaloha PRIVATE avaloha/sim_command.cpp avaloha/run_command.cpp
                  avaloha/replay_command.cpp avaloha/export.cpp
-                 avaloha/bringup_command.cpp)
+                 avaloha/bringup_command.cpp avaloha/bench_command.cpp)
   target_link_libraries(avaloha PRIVATE avaloha::sim avaloha::host avaloha::record avaloha::telemetry avaloha::hal_uvc
                         avaloha::ik_stage
                         ${OpenCV_LIBS})

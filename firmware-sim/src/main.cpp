@@ -231,8 +231,9 @@ class PtyBus {
     }
     for (const auto& r : replies) {
       at += std::chrono::microseconds(r.delay_us);
-      std::this_thread::sleep_until(at);
+      // A packet is whole on the far side only when its last byte has crossed the wire.
       if (wire_timing_ && baud > 0) at += avaloha::hal::wire_time(r.bytes.size(), baud);
+      std::this_thread::sleep_until(at);
       std::size_t done = 0;
       while (done < r.bytes.size() && master_ >= 0) {
         const ssize_t w = ::write(master_, r.bytes.data() + done, r.bytes.size() - done);
@@ -245,7 +246,6 @@ class PtyBus {
           break;
         }
       }
-      if (wire_timing_) std::this_thread::sleep_until(at);
     }
   }
 

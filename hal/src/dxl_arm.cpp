@@ -234,6 +234,17 @@ void JointMap::limits(int j, double& lower, double& upper) const noexcept {
 
 DxlArm::DxlArm(DxlArmConfig config) : config_(std::move(config)), map_(config_.calibration) {}
 
+std::int64_t DxlArm::read_wire_ns() const noexcept {
+  if (!bus_ || !read_group_) return 0;
+  const auto bytes = read_group_->request_bytes() + read_group_->reply_bytes();
+  return static_cast<std::int64_t>(bytes * 10 * 1e9 / bus_->baud());
+}
+
+std::int64_t DxlArm::write_wire_ns() const noexcept {
+  if (!bus_ || !write_group_) return 0;
+  return static_cast<std::int64_t>(write_group_->request_bytes() * 10 * 1e9 / bus_->baud());
+}
+
 std::string_view DxlArm::why() const noexcept {
   if (tick_why_[0] != '\0') return tick_why_.data();
   return why_;

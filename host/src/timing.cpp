@@ -41,6 +41,10 @@ std::int64_t Histogram::percentile(double p) const noexcept {
   return max_;
 }
 
+double Histogram::bin_upper_ns(int i) noexcept {
+  return i == 0 ? 100.0 : edge(i + 1);
+}
+
 std::string_view stage_name(Stage s) noexcept {
   switch (s) {
     case Stage::kRead:

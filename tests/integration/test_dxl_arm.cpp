@@ -42,7 +42,7 @@ TEST(JointMap, FollowsTheLayoutOrderWithShadowsLeftOut) {
 
 TEST(JointMap, OffsetsDirectionsAndTheGripperRoundTrip) {
   auto cal = puppet_left();
-  cal.joints.push_back({"elbow", {0.25, -1}});
+  cal.joints.push_back({"elbow", {0.25, -1, {}, {}}});
   const hal::JointMap m(cal);
   // Centre tick = the offset; one tick up = one tick of angle the other way.
   EXPECT_DOUBLE_EQ(m.to_joint(2, 2048), 0.25);
@@ -71,13 +71,23 @@ TEST(Calibration, FilesRoundTripAndBadOnesSayWhatIsWrong) {
   const auto dir = fs::path(::testing::TempDir()) / ("avaloha_cal_" + std::to_string(getpid()));
   fs::create_directories(dir);
   auto cal = puppet_left();
-  cal.joints.push_back({"waist", {0.1, -1}});
+  cal.joints.push_back({"waist", {0.1, -1, {}, {}}});
+  cal.joints.push_back({"wrist_rotate", {0.0, 1, 1000, 3000}});  // narrowed at bring-up
   const auto good = dir / "good.json";
   std::ofstream(good) << hal::calibration_json(cal);
   const auto back = hal::load_calibration(good.string());
   EXPECT_EQ(back.layout, "vx300s");
-  ASSERT_EQ(back.joints.size(), 1u);
+  ASSERT_EQ(back.joints.size(), 2u);
   EXPECT_EQ(back.joints[0].second.direction, -1);
+  EXPECT_EQ(back.joints[1].second.max_position, 3000);
+  // The narrowed limits bound the joint range and every commanded tick.
+  const hal::JointMap map(back);
+  double lo = 0, hi = 0;
+  map.limits(5, lo, hi);
+  EXPECT_NEAR(lo, (1000 - 2048) * protocol::kRadPerTick, 1e-12);
+  EXPECT_NEAR(hi, (3000 - 2048) * protocol::kRadPerTick, 1e-12);
+  EXPECT_EQ(map.to_ticks(5, 3.0), 3000);
+  EXPECT_EQ(map.to_ticks(5, -3.0), 1000);
   ASSERT_TRUE(back.gripper);
   EXPECT_DOUBLE_EQ(back.gripper->open, cal.gripper->open);
 
@@ -94,6 +104,12 @@ TEST(Calibration, FilesRoundTripAndBadOnesSayWhatIsWrong) {
                 "direction must be 1 or -1"},
            Case{R"({"layout": "av7", "joints": {"elbow": {"offset": "x"}}})", "offset must be"},
            Case{R"({"layout": "av7", "colour": 1})", "unknown field \"colour\""},
+           Case{R"({"layout": "av7", "joints": {"wrist_1": {"min_position": 500}}})",
+                "must lie inside the layout's 830..3504"},
+           Case{R"({"layout": "av7", "joints": {"wrist_2": {"max_position": 5000}}})",
+                "servo tick 0..4095"},
+           Case{R"({"layout": "av7", "joints": {"wrist_2": {"min": 5}}})",
+                "unknown field \"min\""},
        }) {
     const auto f = dir / "bad.json";
     std::ofstream(f) << c.text;

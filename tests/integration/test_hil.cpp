@@ -302,7 +302,7 @@ TEST(Hil, UvcCamerasAreRecordedPerEyeAtTheirOwnSize) {
   const auto r = run_avaloha(
       "run --config " +
       config(dir, "run", "hil",
-             ", \"ticks\": 20, \"cameras\": {\"devices\": [{\"name\": \"zed_cam\", "
+             ", \"ticks\": 100, \"cameras\": {\"devices\": [{\"name\": \"zed_cam\", "
              "\"device\": \"" +
                  video.string() +
                  "\", \"width\": 64, \"height\": 36, \"fps\": 200, \"stereo\": true}]}, "
@@ -314,7 +314,8 @@ TEST(Hil, UvcCamerasAreRecordedPerEyeAtTheirOwnSize) {
   EXPECT_EQ(e["attrs"]["camera_names"], json::array({"zed_cam_left", "zed_cam_right"}));
   for (const char* cam : {"zed_cam_left", "zed_cam_right"}) {
     const auto& d = e["datasets"][std::string("observations/images/") + cam];
-    EXPECT_EQ(d["shape"], json::array({20, 36, 64, 3})) << cam;
+    EXPECT_EQ(d["shape"], json::array({100, 36, 64, 3})) << cam;
+    // 100 ticks leave the capture thread time to deliver even on two busy cores.
     EXPECT_GT(d["last_frame_mean"].get<double>(), 40) << cam << ": frames arrived";
   }
   const auto bad =

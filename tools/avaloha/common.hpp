@@ -102,6 +102,7 @@ void register_kin(CLI::App& app);
 void register_gaze(CLI::App* sim_command);
 void register_collect(CLI::App& app);
 void register_replay(CLI::App& app);
+void register_bench(CLI::App& app);
 void register_bringup(CLI::App& app);  // needs OpenCV (plots, camera check)
 void register_run(
     CLI::App& app);  // needs sim/ and host/  // `sim gaze`: needs both sim/ and host/kin

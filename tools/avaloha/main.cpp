@@ -14,6 +14,7 @@ int main(int argc, char** argv) {
   avaloha::cli::register_sim(app);
   avaloha::cli::register_run(app);
   avaloha::cli::register_bringup(app);
+  avaloha::cli::register_bench(app);
   avaloha::cli::register_replay(app);
 #endif
 #ifdef AVALOHA_WITH_KIN

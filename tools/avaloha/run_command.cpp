@@ -20,6 +20,7 @@
 #include "host/lcm_telemetry.hpp"
 #include "host/loop.hpp"
 #include "host/realtime.hpp"
+#include "run_hooks.hpp"
 #include "sim/robot.hpp"
 #include "timing_report.hpp"
 #include "tools/fwsim_process.hpp"
@@ -189,13 +190,17 @@ Backend make_backend(const json& cfg, const std::string& where, const std::strin
   const double margin_ms = get<double>(cfg, "bus_margin_ms", b.kind == "hil" ? 200.0 : 2.0, where);
   if (b.kind == "hil") {
     const json fw = cfg.value("firmware_sim", json::object());
-    only_keys(fw, {"executable", "faults", "lockstep_timeout_ms"}, where + " firmware_sim");
+    only_keys(fw, {"executable", "faults", "lockstep_timeout_ms", "wire_timing"},
+              where + " firmware_sim");
     std::vector<std::string> args = {
         "--bus",          "puppet_left=vx300s", "--bus",     "puppet_right=vx300s",
         "--bus",          "puppet_middle=av7",  "--physics", task,
         "--physics-seed", std::to_string(seed)};
     args.push_back("--lockstep-timeout-ms");
     args.push_back(std::to_string(get<int>(fw, "lockstep_timeout_ms", 2000, where)));
+    // Replies held for their wire time at 1 Mbps, so bus round trips look like the robot's.
+    if (get<bool>(fw, "wire_timing", false, where + " firmware_sim"))
+      args.push_back("--wire-timing");
     for (const auto& f : get<std::vector<std::string>>(fw, "faults", {}, where + " firmware_sim")) {
       args.push_back("--fault");
       args.push_back(f);
@@ -291,16 +296,19 @@ std::string episode_path_for(const std::string& pattern) {
   }
 }
 
-int run(const std::string& config_path, bool as_json) {
+}  // namespace
+
+json load_run_config(const std::string& config_path) {
   std::ifstream f(config_path);
   if (!f) throw UsageError("--config: cannot read " + config_path);
-  json cfg;
   try {
-    cfg = json::parse(f);
+    return json::parse(f);
   } catch (const json::parse_error& e) {
     throw UsageError(config_path + " is not valid JSON: " + e.what());
   }
-  const std::string where = config_path;
+}
+
+int run_config(const json& cfg, const std::string& where, bool as_json, RunHooks* hooks) {
   only_keys(cfg,
             {"backend", "task", "seed", "ticks", "period_ms", "controller", "cameras",
              "max_step_rad", "max_stale_ticks", "watchdog_ticks", "record", "realtime", "arms",
@@ -359,6 +367,13 @@ int run(const std::string& config_path, bool as_json) {
   only_keys(rec, {"episode", "compression", "queue_ticks"}, where + " record");
 
   Backend backend = make_backend(cfg, where, task, seed);
+  if (hooks) {
+    RunProbeContext ctx{backend.kind,   backend.arms,      backend.cameras, {},
+                        *backend.clock, backend.sim.get(), backend.period_s};
+    for (auto& a : backend.dxl_arms)
+      ctx.dxl.push_back(a.get());
+    hooks->wrap(ctx);
+  }
   host::LoopConfig lc;
   lc.period_ns = static_cast<std::int64_t>(std::llround(backend.period_s * 1e9));
   lc.max_ticks = ticks;
@@ -405,7 +420,7 @@ int run(const std::string& config_path, bool as_json) {
     }
   }
   MemoryRecorder memory(ticks > 0 ? static_cast<std::size_t>(ticks) : 100000);
-  TeeSink sink({&memory, episode.get(), telemetry.get()});
+  TeeSink sink({&memory, episode.get(), telemetry.get(), hooks ? hooks->sink() : nullptr});
 
   const host::RealtimeResult rt_result = host::apply_realtime(rt);
   for (const auto& r : rt_result.refused)
@@ -533,10 +548,11 @@ int run(const std::string& config_path, bool as_json) {
     } catch (const std::exception&) {
     }
   }
+  if (hooks) hooks->report(loop, controller->name(), report);
   std::ofstream(fs::path(out) / "timing.json") << report.dump(2) << "\n";
   if (as_json) {
     print_json(report);
-  } else {
+  } else if (!hooks || hooks->print_run_summary()) {
     std::cout << "avaloha run: " << t.ticks << " ticks of " << lc.period_ns / 1e6 << " ms ("
               << backend.kind << ", " << task << ", seed " << seed << ", " << controller->name()
               << "), stopped: " << host::stop_reason_name(reason)
@@ -555,6 +571,10 @@ int run(const std::string& config_path, bool as_json) {
   return ok && episode_error.empty() ? 0 : 1;
 }
 
+namespace {
+int run(const std::string& config_path, bool as_json) {
+  return run_config(load_run_config(config_path), config_path, as_json, nullptr);
+}
 }  // namespace
 
 void register_run(CLI::App& app) {

@@ -109,6 +109,10 @@ class DxlArm final : public Arm {
   IoStatus write(std::span<const double> targets) noexcept override;
 
   const DxlBus* bus() const noexcept { return bus_ ? &*bus_ : nullptr; }
+  // Time on the wire (10 bits a byte at the bus baud) of one tick's read (request + every reply)
+  // and write: the floor a bus round trip is compared with. 0 before configure().
+  std::int64_t read_wire_ns() const noexcept;
+  std::int64_t write_wire_ns() const noexcept;
   const JointMap& map() const noexcept { return map_; }
 
  private:

@@ -22,6 +22,9 @@ class Histogram {
   double mean() const noexcept { return count_ ? static_cast<double>(sum_) / count_ : 0.0; }
   // Upper edge of the bin holding the p-quantile (0..1), capped at the largest sample.
   std::int64_t percentile(double p) const noexcept;
+  // For plots: bin 0 is below 100 ns, bin kBins - 1 above 10 s.
+  std::int64_t bin_count(int i) const noexcept { return bins_[i]; }
+  static double bin_upper_ns(int i) noexcept;
 
  private:
   std::array<std::int64_t, kBins> bins_{};
