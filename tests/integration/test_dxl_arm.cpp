@@ -108,8 +108,7 @@ TEST(Calibration, FilesRoundTripAndBadOnesSayWhatIsWrong) {
                 "must lie inside the layout's 830..3504"},
            Case{R"({"layout": "av7", "joints": {"wrist_2": {"max_position": 5000}}})",
                 "servo tick 0..4095"},
-           Case{R"({"layout": "av7", "joints": {"wrist_2": {"min": 5}}})",
-                "unknown field \"min\""},
+           Case{R"({"layout": "av7", "joints": {"wrist_2": {"min": 5}}})", "unknown field \"min\""},
        }) {
     const auto f = dir / "bad.json";
     std::ofstream(f) << c.text;
