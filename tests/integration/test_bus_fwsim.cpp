@@ -117,6 +117,10 @@ class BusFaults : public ::testing::Test {
 TEST_F(BusFaults, GarbageBeforeRepliesIsSkipped) {
   hal::ReadGroup state(id_range(1, 9), p::reg::kPresentPosition, 4, false);
   ASSERT_EQ(sim->command("garbage arm all 7").rfind("ok", 0), 0u);
+  // Not a timing test: a generous margin, so a loaded CI machine cannot turn it into a timeout.
+  bus.reset();
+  bus = open_bus(sim->pty("arm"), 300);
+  ASSERT_TRUE(bus);
   const auto s = bus->read(state);
   EXPECT_TRUE(s.all_ok());
   EXPECT_GE(bus->parser_stats().garbage_bytes, 9u * 7u - 9u);
