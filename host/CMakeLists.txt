@@ -25,6 +25,27 @@ add_library(avaloha::telemetry ALIAS avaloha_telemetry)
 target_link_libraries(avaloha_telemetry PUBLIC avaloha::host Threads::Threads
                       PRIVATE avaloha::lcmtypes avaloha_warnings)
 
+# ACT's torch-free parts: safetensors (LeRobot's checkpoint format) and chunk execution (queue,
+# temporal ensembling), so the sanitizer build checks them too.
+find_package(nlohmann_json REQUIRED)
+add_library(avaloha_act_core STATIC src/act/safetensors.cpp src/act/chunking.cpp)
+add_library(avaloha::act_core ALIAS avaloha_act_core)
+target_include_directories(avaloha_act_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(avaloha_act_core PRIVATE nlohmann_json::nlohmann_json avaloha_warnings)
+
+# ACT in libtorch: the model, its checkpoints, the trainer. Torch stays inside these few
+# translation units (each costs ~20 s and 1.4 GB to compile).
+if(AVALOHA_ACT)
+  find_package(Torch REQUIRED)
+  add_library(avaloha_act STATIC src/act/modules.cpp src/act/policy.cpp src/act/train.cpp
+              src/act/dataset.cpp)
+  add_library(avaloha::act ALIAS avaloha_act)
+  target_include_directories(avaloha_act PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
+                             PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src/act)
+  target_link_libraries(avaloha_act PUBLIC avaloha::hal avaloha::act_core
+                        PRIVATE avaloha::record ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json
+                        avaloha_warnings)
+endif()
 
 # The chains come from the simulation's model, generated at build time by sim/'s avaloha-kin-gen;
 # a build without sim/ (the sanitizer build) takes the file another build generated.

@@ -27,6 +27,16 @@ target_link_libraries(test_uvc_camera PRIVATE avaloha::hal_uvc ${OpenCV_LIBS})
 avaloha_test(test_telemetry unit/test_telemetry.cpp)
 target_link_libraries(test_telemetry PRIVATE avaloha::telemetry avaloha::lcmtypes)
 
+avaloha_test(test_act_core unit/test_act_core.cpp)
+target_link_libraries(test_act_core PRIVATE avaloha::act_core)
+if(TARGET avaloha_act)
+  # ACT in libtorch (one TU: ~25 s to compile); sees the policy's insides for the model tests.
+  avaloha_test(test_act unit/test_act.cpp)
+  find_package(Torch REQUIRED)
+  target_link_libraries(test_act PRIVATE avaloha::act ${TORCH_LIBRARIES})
+  target_include_directories(test_act PRIVATE ${PROJECT_SOURCE_DIR}/host/src/act)
+endif()
+
 avaloha_test(test_fwsim_core unit/test_servo_model.cpp)
 target_link_libraries(test_fwsim_core PRIVATE avaloha::fwsim)
 

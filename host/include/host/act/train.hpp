@@ -1,0 +1,82 @@
+// Training ACT on our episodes: the dataset in memory (cameras resized to the model's input),
+// statistics, and the training loop (L1 + KL, AdamW with a backbone group, gradient clipping,
+// checkpoints in LeRobot's layout, resume). Torch stays in the implementation.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "host/act/policy.hpp"
+
+namespace avaloha::act {
+
+struct Episode {
+  std::string source;
+  std::int64_t length = 0;
+  std::vector<float> state, action;               // length x state_dim / action_dim
+  std::vector<std::vector<std::uint8_t>> frames;  // per camera: length x H x W x 3 (RGB)
+};
+
+struct Dataset {
+  std::vector<std::string> cameras;
+  int height = 0, width = 0, state_dim = 0, action_dim = 0;
+  std::vector<Episode> episodes;
+  std::int64_t frames() const noexcept;
+};
+
+// The episodes of a dataset folder (the files index.json keeps when there is one, else every
+// episode_*.hdf5), `cameras` resized to height x width, observations/qpos as the state and
+// action as the action. Throws std::runtime_error naming the file and what is wrong (a camera not
+// recorded, joints that differ between episodes, an empty folder).
+Dataset load_dataset(const std::string& dir, const std::vector<std::string>& cameras, int height,
+                     int width, int max_episodes = 0,
+                     const std::function<void(int done, int total)>& progress = {});
+
+// Bilinear resize of an RGB image (rows top-down); the identity when the sizes agree.
+void resize_rgb(const std::uint8_t* src, int src_w, int src_h, std::uint8_t* dst, int dst_w,
+                int dst_h);
+
+// MEAN_STD over every frame of every episode; a spread below min_std becomes min_std (the
+// original ACT clips at 0.01; a joint that never moves would otherwise blow up). Cameras get
+// ImageNet statistics, as LeRobot uses by default.
+NormStats compute_stats(const Dataset& data, double min_std = 0.01);
+
+struct TrainOptions {
+  int steps = 1000, batch = 8;
+  std::uint64_t seed = 0;
+  int checkpoint_every = 500, log_every = 50;
+  double grad_clip = 10.0;
+  std::string out;             // checkpoints go to out/checkpoints/<step>/
+  bool resume = false;         // continue from out/checkpoints/last
+  std::string device = "cpu";  // "cpu" or "cuda" (a CUDA build of libtorch)
+  int threads = 2;
+};
+
+struct TrainProgress {
+  int step = 0, steps = 0;
+  double loss = 0, l1 = 0, kl = 0;
+  double steps_per_s = 0, samples_per_s = 0, seconds_left = 0;
+};
+
+struct TrainResult {
+  int first_step = 0, last_step = 0;
+  double loss = 0, l1 = 0;  // mean over the last log window
+  double step_ms = 0;       // mean wall time of a step
+  std::string checkpoint;   // the last one written
+  bool stopped = false;     // by the stop flag (a checkpoint was written first)
+};
+
+// Trains `policy` in place. With resume, the policy, optimizer and step come from the last
+// checkpoint under out/ (the policy passed in is replaced). Each step's samples and torch's
+// random draws are seeded from (seed, step), so a resumed run continues the same sequence.
+TrainResult train(ActPolicy& policy, const Dataset& data, const TrainOptions& options,
+                  const std::function<void(const TrainProgress&)>& progress = {},
+                  const std::atomic<bool>* stop = nullptr);
+
+// The newest checkpoint folder under out/checkpoints (its pretrained_model/), or "".
+std::string last_checkpoint(const std::string& out);
+
+}  // namespace avaloha::act

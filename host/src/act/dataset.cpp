@@ -1,0 +1,182 @@
+// ACT's training data: episodes read from HDF5 into memory at the model's image size, and their
+// MEAN_STD statistics. Torch-free.
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+
+#include "host/act/train.hpp"
+#include "host/episode_reader.hpp"
+
+namespace avaloha::act {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+std::int64_t Dataset::frames() const noexcept {
+  std::int64_t n = 0;
+  for (const auto& e : episodes)
+    n += e.length;
+  return n;
+}
+
+void resize_rgb(const std::uint8_t* src, int sw, int sh, std::uint8_t* dst, int dw, int dh) {
+  if (sw == dw && sh == dh) {
+    std::copy(src, src + static_cast<std::size_t>(sw) * sh * 3, dst);
+    return;
+  }
+  // Downscaling by more than 2x averages boxes first (bilinear alone would alias).
+  const double fx = static_cast<double>(sw) / dw, fy = static_cast<double>(sh) / dh;
+  for (int y = 0; y < dh; ++y) {
+    for (int x = 0; x < dw; ++x) {
+      if (fx >= 2.0 && fy >= 2.0) {
+        const int x0 = static_cast<int>(x * fx),
+                  x1 = std::max(x0 + 1, static_cast<int>((x + 1) * fx));
+        const int y0 = static_cast<int>(y * fy),
+                  y1 = std::max(y0 + 1, static_cast<int>((y + 1) * fy));
+        for (int c = 0; c < 3; ++c) {
+          int sum = 0;
+          for (int yy = y0; yy < std::min(y1, sh); ++yy)
+            for (int xx = x0; xx < std::min(x1, sw); ++xx)
+              sum += src[(static_cast<std::size_t>(yy) * sw + xx) * 3 + c];
+          const int n = (std::min(y1, sh) - y0) * (std::min(x1, sw) - x0);
+          dst[(static_cast<std::size_t>(y) * dw + x) * 3 + c] =
+              static_cast<std::uint8_t>((sum + n / 2) / n);
+        }
+        continue;
+      }
+      const double sx = std::clamp((x + 0.5) * fx - 0.5, 0.0, sw - 1.0);
+      const double sy = std::clamp((y + 0.5) * fy - 0.5, 0.0, sh - 1.0);
+      const int ix = static_cast<int>(sx), iy = static_cast<int>(sy);
+      const int jx = std::min(ix + 1, sw - 1), jy = std::min(iy + 1, sh - 1);
+      const double ax = sx - ix, ay = sy - iy;
+      for (int c = 0; c < 3; ++c) {
+        auto px = [&](int xx, int yy) {
+          return static_cast<double>(src[(static_cast<std::size_t>(yy) * sw + xx) * 3 + c]);
+        };
+        const double v = (1 - ay) * ((1 - ax) * px(ix, iy) + ax * px(jx, iy)) +
+                         ay * ((1 - ax) * px(ix, jy) + ax * px(jx, jy));
+        dst[(static_cast<std::size_t>(y) * dw + x) * 3 + c] =
+            static_cast<std::uint8_t>(std::lround(std::clamp(v, 0.0, 255.0)));
+      }
+    }
+  }
+}
+
+namespace {
+std::vector<fs::path> episode_files(const fs::path& dir) {
+  std::vector<fs::path> files;
+  const auto index = dir / "index.json";
+  if (fs::exists(index)) {
+    std::ifstream in(index);
+    json j;
+    try {
+      in >> j;
+    } catch (const json::exception& e) {
+      throw std::runtime_error(index.string() + " is not valid JSON: " + e.what());
+    }
+    for (const auto& a : j.value("attempts", json::array()))
+      if (a.contains("file") && a["file"].is_string() &&
+          a.value("success", true))  // not marked failed
+        files.push_back(dir / a["file"].get<std::string>());
+  } else {
+    for (const auto& e : fs::directory_iterator(dir)) {
+      const auto name = e.path().filename().string();
+      if (name.rfind("episode_", 0) == 0 && e.path().extension() == ".hdf5")
+        files.push_back(e.path());
+    }
+    // episode_2 before episode_10, as the recorder numbers them.
+    std::sort(files.begin(), files.end(), [](const fs::path& a, const fs::path& b) {
+      const auto na = a.stem().string().substr(8), nb = b.stem().string().substr(8);
+      return na.size() != nb.size() ? na.size() < nb.size() : na < nb;
+    });
+  }
+  return files;
+}
+}  // namespace
+
+Dataset load_dataset(const std::string& dir, const std::vector<std::string>& cameras, int height,
+                     int width, int max_episodes, const std::function<void(int, int)>& progress) {
+  if (!fs::is_directory(dir)) throw std::runtime_error("dataset " + dir + " is not a folder");
+  auto files = episode_files(dir);
+  if (files.empty())
+    throw std::runtime_error("dataset " + dir +
+                             " has no episode_*.hdf5 (record some with avaloha collect)");
+  if (max_episodes > 0 && static_cast<int>(files.size()) > max_episodes)
+    files.resize(static_cast<std::size_t>(max_episodes));
+  Dataset d;
+  d.cameras = cameras;
+  d.height = height;
+  d.width = width;
+  const std::size_t frame_bytes = static_cast<std::size_t>(height) * width * 3;
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    const auto path = files[i].string();
+    host::EpisodeReader r(path);
+    if (i == 0) {
+      d.state_dim = d.action_dim = r.joints();
+    } else if (r.joints() != d.state_dim) {
+      throw std::runtime_error(path + " has " + std::to_string(r.joints()) + " joints, " +
+                               files[0].string() + " has " + std::to_string(d.state_dim) +
+                               ": one dataset holds one robot (3-arm 21 or 2-arm 14)");
+    }
+    Episode e;
+    e.source = path;
+    e.length = r.ticks();
+    e.state.assign(r.qpos().begin(), r.qpos().end());
+    e.action.assign(r.action().begin(), r.action().end());
+    std::vector<std::uint8_t> rgb;
+    for (const auto& cam : cameras) {
+      if (std::find(r.cameras().begin(), r.cameras().end(), cam) == r.cameras().end()) {
+        std::string have;
+        for (const auto& c : r.cameras())
+          have += " " + c;
+        throw std::runtime_error(path + " has no camera " + cam +
+                                 " (it has:" + (have.empty() ? " none" : have) +
+                                 "); non-AV configurations train on the --two-arm re-render");
+      }
+      std::vector<std::uint8_t> frames(frame_bytes * static_cast<std::size_t>(e.length));
+      for (std::int64_t t = 0; t < e.length; ++t) {
+        int w = 0, h = 0;
+        r.frame(cam, t, rgb, w, h);
+        resize_rgb(rgb.data(), w, h, frames.data() + frame_bytes * static_cast<std::size_t>(t),
+                   width, height);
+      }
+      e.frames.push_back(std::move(frames));
+    }
+    d.episodes.push_back(std::move(e));
+    if (progress) progress(static_cast<int>(i + 1), static_cast<int>(files.size()));
+  }
+  return d;
+}
+
+NormStats compute_stats(const Dataset& data, double min_std) {
+  NormStats s = NormStats::imagenet_images(data.cameras);
+  auto moments = [&](bool state, int dim, std::vector<float>& mean, std::vector<float>& std_out) {
+    std::vector<double> sum(dim, 0.0), sq(dim, 0.0);
+    std::int64_t n = 0;
+    for (const auto& e : data.episodes) {
+      const auto& v = state ? e.state : e.action;
+      for (std::int64_t t = 0; t < e.length; ++t, ++n)
+        for (int k = 0; k < dim; ++k) {
+          const double x = v[static_cast<std::size_t>(t) * dim + k];
+          sum[k] += x;
+          sq[k] += x * x;
+        }
+    }
+    mean.resize(dim);
+    std_out.resize(dim);
+    for (int k = 0; k < dim; ++k) {
+      const double m = n ? sum[k] / n : 0.0;
+      const double var = n ? std::max(0.0, sq[k] / n - m * m) : 0.0;
+      mean[k] = static_cast<float>(m);
+      std_out[k] = static_cast<float>(std::max(std::sqrt(var), min_std));
+    }
+  };
+  moments(true, data.state_dim, s.state_mean, s.state_std);
+  moments(false, data.action_dim, s.action_mean, s.action_std);
+  return s;
+}
+
+}  // namespace avaloha::act

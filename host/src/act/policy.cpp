@@ -1,0 +1,550 @@
+// The ACT policy: configuration, statistics, LeRobot's checkpoint layout (config.json,
+// model.safetensors, processor safetensors), and chunk prediction from HAL frames.
+#include "host/act/policy.hpp"
+
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <stdexcept>
+
+#include "host/act/safetensors.hpp"
+#include "modules.hpp"
+#include "policy_impl.hpp"
+
+namespace avaloha::act {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+namespace {
+const char* kNormalizerFile = "policy_preprocessor_step_3_normalizer_processor.safetensors";
+const char* kUnnormalizerFile = "policy_postprocessor_step_0_unnormalizer_processor.safetensors";
+constexpr std::array<float, 3> kImagenetMean = {0.485f, 0.456f, 0.406f};
+constexpr std::array<float, 3> kImagenetStd = {0.229f, 0.224f, 0.225f};
+
+void require(bool ok, const std::string& what) {
+  if (!ok) throw std::invalid_argument("ACT config: " + what);
+}
+
+std::string image_key(const std::string& cam) {
+  return "observation.images." + cam;
+}
+
+std::string shape_text(const std::vector<std::int64_t>& s) {
+  std::string t = "[";
+  for (std::size_t i = 0; i < s.size(); ++i)
+    t += (i ? ", " : "") + std::to_string(s[i]);
+  return t + "]";
+}
+}  // namespace
+
+void ActConfig::validate() const {
+  require(state_dim > 0 && state_dim <= 64, "state_dim must be 1..64");
+  require(action_dim > 0 && action_dim <= 64, "action_dim must be 1..64");
+  require(chunk_size > 0 && chunk_size <= 1000, "chunk_size must be 1..1000");
+  require(n_action_steps > 0 && n_action_steps <= chunk_size,
+          "n_action_steps must be 1..chunk_size (" + std::to_string(chunk_size) + ")");
+  require(!temporal_ensemble_coeff || n_action_steps == 1,
+          "temporal ensembling needs n_action_steps = 1 (LeRobot refuses it otherwise)");
+  require(dim_model > 0 && n_heads > 0 && dim_model % n_heads == 0,
+          "dim_model must be a positive multiple of n_heads");
+  require(dim_model % 2 == 0, "dim_model must be even (the 2-D sinusoid splits it in halves)");
+  require(dim_feedforward > 0, "dim_feedforward must be > 0");
+  require(n_encoder_layers > 0 && n_decoder_layers > 0 && (!use_vae || n_vae_encoder_layers > 0),
+          "encoder, decoder (and VAE encoder) need at least one layer");
+  require(latent_dim > 0, "latent_dim must be > 0");
+  require(dropout >= 0 && dropout < 1, "dropout must be in [0, 1)");
+  require(feedforward_activation == "relu" || feedforward_activation == "gelu",
+          "feedforward_activation must be relu or gelu");
+  require(backbone_width >= 4 && backbone_width <= 128, "backbone_width must be 4..128");
+  require(!cameras.empty(), "needs at least one camera");
+  require(image_height >= 32 && image_width >= 32, "images must be at least 32x32");
+  std::set<std::string> unique(cameras.begin(), cameras.end());
+  require(unique.size() == cameras.size(), "a camera is listed twice");
+}
+
+NormStats NormStats::imagenet_images(const std::vector<std::string>& cameras) {
+  NormStats s;
+  for (const auto& c : cameras) {
+    s.image_mean[c] = kImagenetMean;
+    s.image_std[c] = kImagenetStd;
+  }
+  return s;
+}
+
+std::vector<std::string> cameras_of_configuration(const std::string& name) {
+  static const std::map<std::string, std::vector<std::string>> groups = {
+      {"AV", {"zed_cam_left", "zed_cam_right"}},
+      {"Static", {"overhead_cam", "worms_eye_cam"}},
+      {"Wrist", {"wrist_cam_left", "wrist_cam_right"}}};
+  static const std::set<std::string> known = {
+      "AV", "AV+Static", "AV+Wrist", "AV+Static+Wrist", "Static", "Static+Wrist", "Wrist"};
+  if (!known.count(name))
+    throw std::invalid_argument("camera configuration '" + name +
+                                "': use AV, AV+Static, AV+Wrist, AV+Static+Wrist, Static, "
+                                "Static+Wrist or Wrist");
+  std::vector<std::string> cams;
+  std::size_t at = 0;
+  while (at <= name.size()) {
+    const auto plus = name.find('+', at);
+    const auto part = name.substr(at, plus == std::string::npos ? std::string::npos : plus - at);
+    for (const auto& c : groups.at(part))
+      cams.push_back(c);
+    if (plus == std::string::npos) break;
+    at = plus + 1;
+  }
+  return cams;
+}
+
+bool configuration_uses_av(const std::string& name) {
+  cameras_of_configuration(name);
+  return name.rfind("AV", 0) == 0;
+}
+
+// ---- config.json (LeRobot's draccus encoding) ------------------------------------------------
+
+json to_lerobot_config(const ActConfig& c) {
+  json in = json::object();
+  in["observation.state"] = {{"type", "STATE"}, {"shape", {c.state_dim}}};
+  for (const auto& cam : c.cameras)
+    in[image_key(cam)] = {{"type", "VISUAL"}, {"shape", {3, c.image_height, c.image_width}}};
+  json j = {{"type", "act"},
+            {"n_obs_steps", 1},
+            {"input_features", in},
+            {"output_features", {{"action", {{"type", "ACTION"}, {"shape", {c.action_dim}}}}}},
+            {"device", "cpu"},
+            {"use_amp", false},
+            {"normalization_mapping",
+             {{"VISUAL", "MEAN_STD"}, {"STATE", "MEAN_STD"}, {"ACTION", "MEAN_STD"}}},
+            {"chunk_size", c.chunk_size},
+            {"n_action_steps", c.n_action_steps},
+            {"vision_backbone", "resnet18"},
+            {"pretrained_backbone_weights", nullptr},
+            {"replace_final_stride_with_dilation", false},
+            {"pre_norm", c.pre_norm},
+            {"dim_model", c.dim_model},
+            {"n_heads", c.n_heads},
+            {"dim_feedforward", c.dim_feedforward},
+            {"feedforward_activation", c.feedforward_activation},
+            {"n_encoder_layers", c.n_encoder_layers},
+            {"n_decoder_layers", c.n_decoder_layers},
+            {"use_vae", c.use_vae},
+            {"latent_dim", c.latent_dim},
+            {"n_vae_encoder_layers", c.n_vae_encoder_layers},
+            {"temporal_ensemble_coeff",
+             c.temporal_ensemble_coeff ? json(*c.temporal_ensemble_coeff) : json(nullptr)},
+            {"dropout", c.dropout},
+            {"kl_weight", c.kl_weight},
+            {"optimizer_lr", c.lr},
+            {"optimizer_weight_decay", c.weight_decay},
+            {"optimizer_lr_backbone", c.lr_backbone}};
+  return j;
+}
+
+ActConfig from_lerobot_config(const json& j, const std::string& where) {
+  auto bad = [&](const std::string& why) { return std::runtime_error(where + ": " + why); };
+  if (j.value("type", std::string()) != "act")
+    throw bad("\"type\" is " + j.value("type", std::string("missing")) + ", not act");
+  ActConfig c;
+  auto num = [&](const char* key, auto& field) {
+    if (!j.contains(key)) return;
+    try {
+      field = j[key].get<std::decay_t<decltype(field)>>();
+    } catch (const json::exception&) {
+      throw bad(std::string("\"") + key + "\" has the wrong type");
+    }
+  };
+  num("chunk_size", c.chunk_size);
+  num("n_action_steps", c.n_action_steps);
+  num("dim_model", c.dim_model);
+  num("n_heads", c.n_heads);
+  num("dim_feedforward", c.dim_feedforward);
+  num("feedforward_activation", c.feedforward_activation);
+  num("n_encoder_layers", c.n_encoder_layers);
+  num("n_decoder_layers", c.n_decoder_layers);
+  num("use_vae", c.use_vae);
+  num("latent_dim", c.latent_dim);
+  num("n_vae_encoder_layers", c.n_vae_encoder_layers);
+  num("dropout", c.dropout);
+  num("kl_weight", c.kl_weight);
+  num("pre_norm", c.pre_norm);
+  num("optimizer_lr", c.lr);
+  num("optimizer_lr_backbone", c.lr_backbone);
+  num("optimizer_weight_decay", c.weight_decay);
+  if (j.contains("temporal_ensemble_coeff") && !j["temporal_ensemble_coeff"].is_null())
+    c.temporal_ensemble_coeff = j["temporal_ensemble_coeff"].get<double>();
+  if (j.value("vision_backbone", std::string("resnet18")) != "resnet18")
+    throw bad("vision_backbone " + j["vision_backbone"].get<std::string>() +
+              ": only resnet18 is built here");
+  if (j.value("replace_final_stride_with_dilation", false))
+    throw bad("replace_final_stride_with_dilation is not supported (stride-32 maps only)");
+  if (j.value("n_obs_steps", 1) != 1) throw bad("n_obs_steps must be 1 (as LeRobot requires)");
+  if (j.contains("normalization_mapping"))
+    for (const auto& [k, v] : j["normalization_mapping"].items())
+      if (v != "MEAN_STD" && !(k != "VISUAL" && k != "STATE" && k != "ACTION"))
+        throw bad("normalization_mapping." + k + " is " + v.dump() + "; only MEAN_STD is built");
+  if (!j.contains("input_features") || !j["input_features"].is_object())
+    throw bad("no input_features (a hydra-era checkpoint? convert it with LeRobot first)");
+  c.cameras.clear();
+  bool have_state = false;
+  for (const auto& [key, f] : j["input_features"].items()) {
+    const auto shape = f.value("shape", std::vector<int>{});
+    const auto type = f.value("type", std::string());
+    if (key == "observation.state") {
+      if (shape.size() != 1) throw bad("observation.state shape must be [D]");
+      c.state_dim = shape[0];
+      have_state = true;
+    } else if (key.rfind("observation.images.", 0) == 0 || type == "VISUAL") {
+      if (shape.size() != 3 || shape[0] != 3)
+        throw bad(key + " shape must be [3, H, W], got " + f["shape"].dump());
+      if (!c.cameras.empty() && (shape[1] != c.image_height || shape[2] != c.image_width))
+        throw bad(key + ": every camera must have the same shape (ACT)");
+      c.image_height = shape[1];
+      c.image_width = shape[2];
+      c.cameras.push_back(key.rfind("observation.images.", 0) == 0 ? key.substr(19) : key);
+    } else if (key == "observation.environment_state") {
+      throw bad("observation.environment_state inputs are not supported");
+    }
+  }
+  if (!have_state) throw bad("no observation.state input: the controller needs the joint state");
+  const auto act = j.value("output_features", json::object()).value("action", json::object());
+  const auto ashape = act.value("shape", std::vector<int>{});
+  if (ashape.size() != 1) throw bad("output_features.action.shape must be [D]");
+  c.action_dim = ashape[0];
+  return c;
+}
+
+// ---- Impl --------------------------------------------------------------------------------------
+
+ActPolicy::ActPolicy(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+ActPolicy::ActPolicy(ActPolicy&&) noexcept = default;
+ActPolicy& ActPolicy::operator=(ActPolicy&&) noexcept = default;
+ActPolicy::~ActPolicy() = default;
+const ActConfig& ActPolicy::config() const noexcept {
+  return impl_->config;
+}
+const NormStats& ActPolicy::stats() const noexcept {
+  return impl_->stats;
+}
+
+void ActPolicy::set_threads(int n) {
+  torch::set_num_threads(std::max(1, n));
+}
+
+std::int64_t ActPolicy::parameter_count() const {
+  std::int64_t n = 0;
+  for (const auto& p : impl_->model->parameters())
+    if (p.defined()) n += p.numel();
+  return n;
+}
+
+void check_stats(const ActConfig& c, const NormStats& s, const std::string& where) {
+  auto need = [&](const std::vector<float>& v, int n, const char* what) {
+    if (static_cast<int>(v.size()) != n)
+      throw std::runtime_error(where + ": " + what + " has " + std::to_string(v.size()) +
+                               " values, the model needs " + std::to_string(n));
+    for (float x : v)
+      if (!std::isfinite(x))
+        throw std::runtime_error(where + ": " + what + " is not finite (uninitialised stats?)");
+  };
+  need(s.state_mean, c.state_dim, "observation.state.mean");
+  need(s.state_std, c.state_dim, "observation.state.std");
+  need(s.action_mean, c.action_dim, "action.mean");
+  need(s.action_std, c.action_dim, "action.std");
+  for (const auto& cam : c.cameras)
+    if (!s.image_mean.count(cam) || !s.image_std.count(cam))
+      throw std::runtime_error(where + ": no statistics for camera " + image_key(cam));
+}
+
+std::unique_ptr<ActPolicy::Impl> make_impl(const ActConfig& c, const NormStats& s) {
+  auto impl = std::make_unique<ActPolicy::Impl>();
+  impl->config = c;
+  impl->stats = s;
+  impl->model = detail::ActModel(c);
+  impl->model->eval();
+  impl->refresh_stat_tensors();
+  return impl;
+}
+
+void ActPolicy::Impl::refresh_stat_tensors() {
+  auto t = [](const std::vector<float>& v) { return torch::tensor(v, torch::kFloat32); };
+  state_mean = t(stats.state_mean);
+  state_std = t(stats.state_std);
+  action_mean = t(stats.action_mean);
+  action_std = t(stats.action_std);
+  image_mean.clear();
+  image_std.clear();
+  for (const auto& cam : config.cameras) {
+    const auto& m = stats.image_mean.at(cam);
+    const auto& sd = stats.image_std.at(cam);
+    image_mean.push_back(torch::tensor(std::vector<float>(m.begin(), m.end())).view({1, 3, 1, 1}));
+    image_std.push_back(torch::tensor(std::vector<float>(sd.begin(), sd.end())).view({1, 3, 1, 1}));
+  }
+}
+
+// Copies named tensors into the model; every model tensor must be given with its exact shape.
+void load_tensors(detail::ActModelImpl& model,
+                  const std::function<const torch::Tensor*(const std::string&)>& lookup,
+                  const std::string& where) {
+  torch::NoGradGuard no_grad;
+  for (auto& [name, tensor] : model.state_tensors()) {
+    const torch::Tensor* src = lookup(name);
+    if (src == nullptr)
+      throw std::runtime_error(where + ": missing tensor model." + name + " " +
+                               shape_text(tensor.sizes().vec()));
+    if (src->sizes() != tensor.sizes())
+      throw std::runtime_error(where + ": model." + name + " is " + shape_text(src->sizes().vec()) +
+                               " in the file, the model needs " + shape_text(tensor.sizes().vec()));
+    tensor.copy_(*src);
+  }
+}
+
+ActPolicy ActPolicy::create(const ActConfig& config, const NormStats& stats, std::uint64_t seed,
+                            const std::string& backbone_weights) {
+  config.validate();
+  check_stats(config, stats, "statistics");
+  torch::manual_seed(seed);
+  auto impl = make_impl(config, stats);
+  if (!backbone_weights.empty()) {
+    const auto file = SafetensorsFile::read(backbone_weights);
+    std::map<std::string, torch::Tensor> tensors;
+    for (const auto& t : file.tensors()) {
+      auto name = t.name;
+      for (const char* prefix : {"model.backbone.", "backbone.", "model."})
+        if (name.rfind(prefix, 0) == 0) {
+          name = name.substr(std::string(prefix).size());
+          break;
+        }
+      if (name.rfind("fc.", 0) == 0 || name.find("num_batches_tracked") != std::string::npos)
+        continue;
+      const auto v = file.floats(t);
+      tensors[name] = torch::tensor(v).view(t.shape);
+    }
+    torch::NoGradGuard no_grad;
+    for (auto& [name, tensor] : impl->model->state_tensors()) {
+      if (name.rfind("backbone.", 0) != 0) continue;
+      const auto key = name.substr(9);
+      const auto it = tensors.find(key);
+      if (it == tensors.end())
+        throw std::runtime_error(backbone_weights + ": missing backbone tensor " + key);
+      if (it->second.sizes() != tensor.sizes())
+        throw std::runtime_error(backbone_weights + ": " + key + " is " +
+                                 shape_text(it->second.sizes().vec()) + ", the backbone needs " +
+                                 shape_text(tensor.sizes().vec()) +
+                                 " (backbone_width must be 64 for torchvision weights)");
+      tensor.copy_(it->second);
+    }
+  }
+  return ActPolicy(std::move(impl));
+}
+
+// ---- save / load -----------------------------------------------------------------------------
+
+namespace {
+TensorToWrite to_write(const std::string& name, const torch::Tensor& t) {
+  auto c = t.detach().to(torch::kCPU).to(torch::kFloat32).contiguous();
+  TensorToWrite w;
+  w.name = name;
+  w.shape = c.sizes().vec();
+  w.values.assign(c.data_ptr<float>(), c.data_ptr<float>() + c.numel());
+  return w;
+}
+TensorToWrite vec_write(const std::string& name, const std::vector<float>& v,
+                        std::vector<std::int64_t> shape) {
+  return {name, std::move(shape), v};
+}
+}  // namespace
+
+void ActPolicy::save(const std::string& dir) const {
+  fs::create_directories(dir);
+  const auto& c = impl_->config;
+  const auto& s = impl_->stats;
+  std::vector<TensorToWrite> model;
+  for (auto& [name, t] : impl_->model->state_tensors())
+    model.push_back(to_write("model." + name, t));
+  write_safetensors((fs::path(dir) / "model.safetensors").string(), model);
+  std::vector<TensorToWrite> norm = {
+      vec_write("observation.state.mean", s.state_mean, {c.state_dim}),
+      vec_write("observation.state.std", s.state_std, {c.state_dim}),
+      vec_write("action.mean", s.action_mean, {c.action_dim}),
+      vec_write("action.std", s.action_std, {c.action_dim})};
+  for (const auto& cam : c.cameras) {
+    const auto& m = s.image_mean.at(cam);
+    const auto& sd = s.image_std.at(cam);
+    norm.push_back(vec_write(image_key(cam) + ".mean", {m.begin(), m.end()}, {3, 1, 1}));
+    norm.push_back(vec_write(image_key(cam) + ".std", {sd.begin(), sd.end()}, {3, 1, 1}));
+  }
+  write_safetensors((fs::path(dir) / kNormalizerFile).string(), norm);
+  write_safetensors((fs::path(dir) / kUnnormalizerFile).string(),
+                    {vec_write("action.mean", s.action_mean, {c.action_dim}),
+                     vec_write("action.std", s.action_std, {c.action_dim})});
+  std::ofstream(fs::path(dir) / "config.json") << to_lerobot_config(c).dump(2) << "\n";
+  std::ofstream(fs::path(dir) / "avaloha.json")
+      << json({{"backbone_width", c.backbone_width},
+               {"frozen_backbone_norm", c.frozen_backbone_norm}})
+             .dump(2)
+      << "\n";
+}
+
+ActPolicy ActPolicy::load(const std::string& dir) {
+  const fs::path d(dir);
+  const auto cfg_path = (d / "config.json").string();
+  std::ifstream cf(cfg_path);
+  if (!cf)
+    throw std::runtime_error(cfg_path +
+                             " cannot be read: give a checkpoint folder (config.json + "
+                             "model.safetensors), e.g. .../checkpoints/last/pretrained_model");
+  json cj;
+  try {
+    cf >> cj;
+  } catch (const json::exception& e) {
+    throw std::runtime_error(cfg_path + " is not valid JSON: " + e.what());
+  }
+  ActConfig c = from_lerobot_config(cj, cfg_path);
+  c.backbone_width = 64;
+  c.frozen_backbone_norm = true;
+  if (std::ifstream af(d / "avaloha.json"); af) {
+    const auto aj = json::parse(af);
+    c.backbone_width = aj.value("backbone_width", 64);
+    c.frozen_backbone_norm = aj.value("frozen_backbone_norm", true);
+  }
+  try {
+    c.validate();
+  } catch (const std::invalid_argument& e) {
+    throw std::runtime_error(cfg_path + ": " + e.what());
+  }
+  const auto model_path = (d / "model.safetensors").string();
+  const auto file = SafetensorsFile::read(model_path);
+  std::map<std::string, torch::Tensor> tensors;
+  std::map<std::string, torch::Tensor> old_norm;  // LeRobot <= 0.3: stats inside the model
+  for (const auto& t : file.tensors()) {
+    std::string name = t.name;
+    if (const auto at = name.find("._orig_mod"); at != std::string::npos) name.erase(at, 10);
+    auto value = torch::tensor(file.floats(t)).view(t.shape);
+    if (name.rfind("normalize_inputs.", 0) == 0 || name.rfind("normalize_targets.", 0) == 0 ||
+        name.rfind("unnormalize_outputs.", 0) == 0) {
+      old_norm[name] = value;
+      continue;
+    }
+    if (name.rfind("model.", 0) != 0)
+      throw std::runtime_error(model_path + ": unexpected tensor " + name +
+                               " (not under model., not a normalisation buffer)");
+    tensors[name.substr(6)] = value;
+  }
+  // Statistics: the processor files (LeRobot >= 0.4) or the in-model buffers (<= 0.3).
+  NormStats s;
+  std::map<std::string, torch::Tensor> stat;
+  const auto norm_path = d / kNormalizerFile;
+  if (fs::exists(norm_path)) {
+    const auto nf = SafetensorsFile::read(norm_path.string());
+    for (const auto& t : nf.tensors())
+      if (t.dtype == "F32" || t.dtype == "F64")
+        stat[t.name] = torch::tensor(nf.floats(t)).view(t.shape);
+    const auto post = d / kUnnormalizerFile;
+    if (fs::exists(post)) {
+      const auto pf = SafetensorsFile::read(post.string());
+      for (const auto& t : pf.tensors())
+        if (!stat.count(t.name)) stat[t.name] = torch::tensor(pf.floats(t)).view(t.shape);
+    }
+  } else {
+    for (const auto& [name, v] : old_norm) {
+      // normalize_inputs.buffer_observation_state.mean -> observation.state.mean
+      auto rest = name.substr(name.find('.') + 1);
+      if (rest.rfind("buffer_", 0) != 0) continue;
+      rest = rest.substr(7);
+      const auto dot = rest.rfind('.');
+      auto feature = rest.substr(0, dot);
+      const auto statname = rest.substr(dot + 1);
+      if (feature == "observation_state")
+        feature = "observation.state";
+      else if (feature == "action")
+        feature = "action";
+      else if (feature.rfind("observation_images_", 0) == 0)
+        feature = "observation.images." + feature.substr(19);
+      if (!stat.count(feature + "." + statname)) stat[feature + "." + statname] = v;
+    }
+  }
+  auto vec = [&](const std::string& key, std::size_t n) {
+    const auto it = stat.find(key);
+    if (it == stat.end())
+      throw std::runtime_error(dir + ": missing normalisation statistics " + key + " (looked in " +
+                               kNormalizerFile + " and in model.safetensors)");
+    if (static_cast<std::size_t>(it->second.numel()) != n)
+      throw std::runtime_error(dir + ": " + key + " has " + std::to_string(it->second.numel()) +
+                               " values, the model needs " + std::to_string(n));
+    auto t = it->second.contiguous();
+    return std::vector<float>(t.data_ptr<float>(), t.data_ptr<float>() + t.numel());
+  };
+  s.state_mean = vec("observation.state.mean", c.state_dim);
+  s.state_std = vec("observation.state.std", c.state_dim);
+  s.action_mean = vec("action.mean", c.action_dim);
+  s.action_std = vec("action.std", c.action_dim);
+  for (const auto& cam : c.cameras) {
+    const auto m = vec(image_key(cam) + ".mean", 3);
+    const auto sd = vec(image_key(cam) + ".std", 3);
+    s.image_mean[cam] = {m[0], m[1], m[2]};
+    s.image_std[cam] = {sd[0], sd[1], sd[2]};
+  }
+  check_stats(c, s, dir);
+  auto impl = make_impl(c, s);
+  std::set<std::string> used;
+  load_tensors(
+      *impl->model,
+      [&](const std::string& name) -> const torch::Tensor* {
+        const auto it = tensors.find(name);
+        if (it == tensors.end()) return nullptr;
+        used.insert(name);
+        return &it->second;
+      },
+      model_path);
+  for (const auto& [name, _] : tensors)
+    if (!used.count(name))
+      throw std::runtime_error(model_path + ": unexpected tensor model." + name +
+                               " (the config builds no such parameter: n_decoder_layers, "
+                               "use_vae or an environment-state input?)");
+  return ActPolicy(std::move(impl));
+}
+
+// ---- inference -------------------------------------------------------------------------------
+
+torch::Tensor ActPolicy::Impl::normalise_frame(const hal::FrameView& f, std::size_t camera) const {
+  auto img =
+      torch::from_blob(const_cast<std::uint8_t*>(f.rgb), {f.height, f.width, 3}, torch::kUInt8)
+          .permute({2, 0, 1})
+          .unsqueeze(0)
+          .to(torch::kFloat32)
+          .div(255.0);
+  return (img - image_mean[camera]) / (image_std[camera] + 1e-8);
+}
+
+std::vector<float> ActPolicy::predict_chunk(std::span<const float> state,
+                                            std::span<const hal::FrameView> frames) const {
+  const auto& c = impl_->config;
+  if (static_cast<int>(state.size()) != c.state_dim)
+    throw std::invalid_argument("ACT: the state has " + std::to_string(state.size()) +
+                                " values, the policy was trained on " +
+                                std::to_string(c.state_dim));
+  if (frames.size() != c.cameras.size())
+    throw std::invalid_argument("ACT: " + std::to_string(frames.size()) + " frames for " +
+                                std::to_string(c.cameras.size()) + " cameras");
+  torch::NoGradGuard no_grad;
+  std::vector<torch::Tensor> images;
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    const auto& f = frames[i];
+    if (f.rgb == nullptr || f.width != c.image_width || f.height != c.image_height)
+      throw std::invalid_argument("ACT: camera " + c.cameras[i] + " gives " +
+                                  std::to_string(f.width) + "x" + std::to_string(f.height) +
+                                  ", the policy takes " + std::to_string(c.image_width) + "x" +
+                                  std::to_string(c.image_height));
+    images.push_back(impl_->normalise_frame(f, i));
+  }
+  auto st = torch::tensor(std::vector<float>(state.begin(), state.end())).unsqueeze(0);
+  st = (st - impl_->state_mean) / (impl_->state_std + 1e-8);
+  const auto out = impl_->model->forward(st, images);
+  auto actions = (out.actions.squeeze(0) * impl_->action_std + impl_->action_mean).contiguous();
+  return std::vector<float>(actions.data_ptr<float>(), actions.data_ptr<float>() + actions.numel());
+}
+
+}  // namespace avaloha::act

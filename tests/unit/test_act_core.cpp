@@ -1,0 +1,159 @@
+// ACT's torch-free parts: the safetensors format with every rule, LeRobot's action queue and its
+// temporal ensembler against the original ACT's brute-force average.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include "host/act/chunking.hpp"
+#include "host/act/safetensors.hpp"
+
+namespace avaloha::act {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::vector<std::uint8_t> file_of(const std::string& header, std::size_t data_bytes) {
+  std::vector<std::uint8_t> f(8 + header.size() + data_bytes, 0);
+  const std::uint64_t n = header.size();
+  for (int i = 0; i < 8; ++i)
+    f[i] = static_cast<std::uint8_t>(n >> (8 * i));
+  std::memcpy(f.data() + 8, header.data(), header.size());
+  return f;
+}
+
+std::string error_of(const std::vector<std::uint8_t>& bytes) {
+  try {
+    SafetensorsFile::parse(bytes, "t.safetensors");
+  } catch (const std::runtime_error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(Safetensors, WritesWhatItReadsSortedAlignedAndTagged) {
+  const auto path = (fs::temp_directory_path() / "avaloha_st_roundtrip.safetensors").string();
+  write_safetensors(path, {{"b.weight", {2, 3}, {1, 2, 3, 4, 5, 6}}, {"a.bias", {3}, {-1, 0, 1}},
+                           {"scalar", {}, {7}}});
+  const auto f = SafetensorsFile::read(path);
+  ASSERT_EQ(f.tensors().size(), 3u);
+  EXPECT_EQ(f.tensors()[0].name, "a.bias");
+  EXPECT_EQ(f.metadata().at("format"), "pt");
+  const auto* b = f.find("b.weight");
+  ASSERT_NE(b, nullptr);
+  EXPECT_EQ(b->shape, (std::vector<std::int64_t>{2, 3}));
+  EXPECT_EQ(f.floats(*b), (std::vector<float>{1, 2, 3, 4, 5, 6}));
+  EXPECT_EQ(f.floats(*f.find("scalar")), std::vector<float>{7});
+  // The header is padded with spaces so the data starts 8-aligned.
+  std::ifstream in(path, std::ios::binary);
+  std::uint64_t n = 0;
+  in.read(reinterpret_cast<char*>(&n), 8);
+  EXPECT_EQ((8 + n) % 8, 0u);
+  EXPECT_EQ(f.find("missing"), nullptr);
+}
+
+TEST(Safetensors, HalfBfloatAndDoubleBecomeFloats) {
+  // F16 1.0 = 0x3C00, -2.0 = 0xC000; BF16 1.5 = 0x3FC0; F64 0.25.
+  auto f = file_of(R"({"h":{"dtype":"F16","shape":[2],"data_offsets":[0,4]},)"
+                   R"("b":{"dtype":"BF16","shape":[1],"data_offsets":[4,6]},)"
+                   R"("d":{"dtype":"F64","shape":[1],"data_offsets":[6,14]}})",
+                   14);
+  const std::size_t at = f.size() - 14;
+  const std::uint8_t data[14] = {0x00, 0x3C, 0x00, 0xC0, 0xC0, 0x3F, 0, 0, 0, 0, 0, 0, 0xD0, 0x3F};
+  std::memcpy(f.data() + at, data, 14);
+  const auto st = SafetensorsFile::parse(f, "mixed");
+  EXPECT_EQ(st.floats(*st.find("h")), (std::vector<float>{1.0f, -2.0f}));
+  EXPECT_EQ(st.floats(*st.find("b")), std::vector<float>{1.5f});
+  EXPECT_EQ(st.floats(*st.find("d")), std::vector<float>{0.25f});
+}
+
+TEST(Safetensors, EveryBrokenRuleIsNamed) {
+  EXPECT_NE(error_of({1, 2, 3}).find("shorter than its 8-byte"), std::string::npos);
+  auto long_header = file_of("{}", 0);
+  long_header[0] = 0xFF;
+  EXPECT_NE(error_of(long_header).find("runs past the end"), std::string::npos);
+  EXPECT_NE(error_of(file_of("[1]", 0)).find("does not start with '{'"), std::string::npos);
+  EXPECT_NE(error_of(file_of("{oops", 0)).find("not JSON"), std::string::npos);
+  EXPECT_NE(error_of(file_of(R"({"x":{"dtype":"F99","shape":[1],"data_offsets":[0,4]}})", 4))
+                .find("unknown dtype 'F99'"),
+            std::string::npos);
+  EXPECT_NE(error_of(file_of(R"({"x":{"dtype":"F32","shape":[2],"data_offsets":[0,4]}})", 4))
+                .find("4 bytes for shape of 2 F32"),
+            std::string::npos);
+  EXPECT_NE(error_of(file_of(R"({"x":{"dtype":"F32","shape":[1],"data_offsets":[0,8]}})", 4))
+                .find("outside the 4-byte buffer"),
+            std::string::npos);
+  EXPECT_NE(error_of(file_of(R"({"x":{"dtype":"F32","shape":[1],"data_offsets":[0,4]},)"
+                             R"("y":{"dtype":"F32","shape":[1],"data_offsets":[2,6]}})",
+                             6))
+                .find("overlap or hole"),
+            std::string::npos);
+  EXPECT_NE(error_of(file_of(R"({"x":{"dtype":"F32","shape":[1],"data_offsets":[0,4]}})", 8))
+                .find("4 bytes after the last tensor"),
+            std::string::npos);
+  EXPECT_NE(error_of(file_of(R"({"x":{"dtype":"F32","shape":[1]}})", 4)).find("data_offsets"),
+            std::string::npos);
+  EXPECT_NE(error_of(file_of(R"({"__metadata__":{"a":1}})", 0)).find("not a string"),
+            std::string::npos);
+  const auto st =
+      SafetensorsFile::parse(file_of(R"({"i":{"dtype":"I64","shape":[1],"data_offsets":[0,8]}})", 8),
+                             "ints");
+  EXPECT_THROW(st.floats(*st.find("i")), std::runtime_error);
+  EXPECT_THROW(SafetensorsFile::read("/nonexistent/model.safetensors"), std::runtime_error);
+}
+
+TEST(Safetensors, WriterRefusesDuplicatesAndWrongSizes) {
+  const auto path = (fs::temp_directory_path() / "avaloha_st_bad.safetensors").string();
+  EXPECT_THROW(write_safetensors(path, {{"a", {2}, {1, 2}}, {"a", {2}, {1, 2}}}), std::runtime_error);
+  EXPECT_THROW(write_safetensors(path, {{"a", {3}, {1, 2}}}), std::runtime_error);
+}
+
+TEST(ActionQueue, PlaysTheFirstNActionStepsThenAsksForMore) {
+  ActionQueue q(3, 2);
+  EXPECT_TRUE(q.empty());
+  const std::vector<float> chunk = {0, 0, 1, 1, 2, 2, 3, 3, 4, 4};  // 5 steps of 2
+  q.fill(chunk);
+  std::vector<float> a(2);
+  for (int k = 0; k < 3; ++k) {
+    ASSERT_TRUE(q.pop(a));
+    EXPECT_EQ(a[0], static_cast<float>(k));
+  }
+  EXPECT_FALSE(q.pop(a)) << "steps 3 and 4 of the chunk are never played";
+}
+
+TEST(TemporalEnsembler, MatchesTheOriginalActAverageOverAllPredictions) {
+  const int chunk = 6, dim = 2, steps = 15;
+  for (const double m : {0.01, 0.1, 0.0, -0.05}) {
+    TemporalEnsembler e(m, chunk, dim);
+    EXPECT_DOUBLE_EQ(e.weights()[0], 1.0);
+    EXPECT_NEAR(e.weights()[2], std::exp(-2 * m), 1e-15);
+    std::mt19937_64 rng(4);
+    std::uniform_real_distribution<float> u(-1, 1);
+    std::vector<std::vector<float>> chunks;
+    for (int t = 0; t < steps; ++t) {
+      std::vector<float> c(chunk * dim);
+      for (auto& x : c)
+        x = u(rng);
+      chunks.push_back(c);
+      std::vector<float> got(dim);
+      e.update(c, got);
+      // Original ACT: every chunk s <= t predicted step t at row t - s; oldest first, w_i.
+      for (int j = 0; j < dim; ++j) {
+        double num = 0, den = 0;
+        int i = 0;
+        for (int s = std::max(0, t - chunk + 1); s <= t; ++s, ++i) {
+          const double w = std::exp(-m * i);
+          num += w * chunks[s][(t - s) * dim + j];
+          den += w;
+        }
+        EXPECT_NEAR(got[j], num / den, 1e-5) << "m " << m << " step " << t;
+      }
+    }
+  }
+}
+
+}  // namespace
+}  // namespace avaloha::act
