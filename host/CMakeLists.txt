@@ -38,11 +38,11 @@ target_link_libraries(avaloha_act_core PRIVATE nlohmann_json::nlohmann_json aval
 if(AVALOHA_ACT)
   find_package(Torch REQUIRED)
   add_library(avaloha_act STATIC src/act/modules.cpp src/act/policy.cpp src/act/train.cpp
-              src/act/dataset.cpp)
+              src/act/dataset.cpp src/act/policy_controller.cpp)
   add_library(avaloha::act ALIAS avaloha_act)
   target_include_directories(avaloha_act PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                              PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src/act)
-  target_link_libraries(avaloha_act PUBLIC avaloha::hal avaloha::act_core
+  target_link_libraries(avaloha_act PUBLIC avaloha::host avaloha::act_core
                         PRIVATE avaloha::record ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json
                         avaloha_warnings)
 endif()

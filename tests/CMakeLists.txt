@@ -35,6 +35,12 @@ if(TARGET avaloha_act)
   find_package(Torch REQUIRED)
   target_link_libraries(test_act PRIVATE avaloha::act ${TORCH_LIBRARIES})
   target_include_directories(test_act PRIVATE ${PROJECT_SOURCE_DIR}/host/src/act)
+  # The same checkpoint through an independent PyTorch eager ACT (python3-torch).
+  avaloha_test(test_act_reference integration/test_act_reference.cpp)
+  target_link_libraries(test_act_reference PRIVATE avaloha::act nlohmann_json::nlohmann_json)
+  target_compile_definitions(test_act_reference PRIVATE
+                             AVALOHA_ACT_REFERENCE="${CMAKE_CURRENT_SOURCE_DIR}/integration/act_reference.py"
+                             AVALOHA_CLI_EXE="")
 endif()
 
 avaloha_test(test_fwsim_core unit/test_servo_model.cpp)
@@ -89,6 +95,12 @@ if(AVALOHA_TOOLS)
     target_compile_definitions(test_bringup PRIVATE AVALOHA_FWSIM_EXE="${fwsim_exe}"
                                AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
     add_dependencies(test_bringup avaloha-firmware-sim avaloha)
+    if(TARGET avaloha_act)
+      avaloha_test(test_act_cli integration/test_act_cli.cpp)
+      target_link_libraries(test_act_cli PRIVATE nlohmann_json::nlohmann_json)
+      target_compile_definitions(test_act_cli PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
+      add_dependencies(test_act_cli avaloha)
+    endif()
     avaloha_test(test_bench integration/test_bench.cpp)
     target_link_libraries(test_bench PRIVATE nlohmann_json::nlohmann_json)
     target_compile_definitions(test_bench PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")

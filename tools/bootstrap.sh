@@ -28,6 +28,7 @@ packages=(
   libeigen3-dev liborocos-kdl-dev
   libhdf5-dev python3-h5py
   liblcm-dev liblcm-bin
+  libtorch-dev libopenblas0-openmp python3-torch python3-numpy
 )
 
 install_packages() {
@@ -75,14 +76,15 @@ ctest --test-dir build -j "$jobs" --output-on-failure --timeout 300 | tee build/
 echo "== AddressSanitizer + UndefinedBehaviorSanitizer: protocol, hal, firmware-sim, kinematics, bus tests"
 # Optimised (-O2 -g): Eigen at -O0 under ASan runs the IK tests 100x slower. No MuJoCo here, so
 # the kinematic chains come from the build above.
-configure build-asan -DAVALOHA_SANITIZE=ON -DAVALOHA_BENCH=OFF -DAVALOHA_SIM=OFF \
+configure build-asan -DAVALOHA_SANITIZE=ON -DAVALOHA_BENCH=OFF -DAVALOHA_SIM=OFF -DAVALOHA_ACT=OFF \
   -DCMAKE_BUILD_TYPE=RelWithDebInfo -DAVALOHA_KIN_CHAINS="$PWD/build/host/generated/kin_chains.cpp"
 ninja -C build-asan -j "$jobs"
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
   ctest --test-dir build-asan -j "$jobs" --output-on-failure --timeout 300 | tee build-asan/ctest.log
 
 echo "== libFuzzer, ${AVALOHA_FUZZ_SECONDS:=60} s per target"
-CXX=clang++ configure build-fuzz -DAVALOHA_FUZZ=ON -DAVALOHA_TOOLS=OFF -DAVALOHA_BENCH=OFF -DAVALOHA_SIM=OFF
+CXX=clang++ configure build-fuzz -DAVALOHA_FUZZ=ON -DAVALOHA_TOOLS=OFF -DAVALOHA_BENCH=OFF -DAVALOHA_SIM=OFF \
+  -DAVALOHA_ACT=OFF
 ninja -C build-fuzz -j "$jobs" fuzz_status_parser fuzz_fwsim_chain
 for target in status_parser fwsim_chain; do
   work=$(mktemp -d)

@@ -8,8 +8,11 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <thread>
 
+#include "host/act/chunking.hpp"
 #include "host/act/policy.hpp"
+#include "host/act/policy_controller.hpp"
 #include "host/act/safetensors.hpp"
 #include "host/act/train.hpp"
 #include "policy_impl.hpp"
@@ -413,6 +416,121 @@ TEST(ActTrain, AResumedRunContinuesTheSameSequence) {
   const auto pa = predict(a, 0.4), pb = predict(fresh, 0.4);
   for (std::size_t i = 0; i < pa.size(); ++i)
     EXPECT_NEAR(pa[i], pb[i], 1e-5) << i;
+}
+
+}  // namespace
+}  // namespace avaloha::act
+
+namespace avaloha::act {
+namespace {
+
+struct FakeTick {
+  std::vector<hal::JointState> arms;
+  std::vector<std::vector<std::uint8_t>> images;
+  std::vector<hal::FrameView> frames;
+  host::TickInput input(std::int64_t tick) {
+    host::TickInput in;
+    in.tick = tick;
+    in.arms = arms;
+    in.frames = frames;
+    return in;
+  }
+};
+
+FakeTick fake_robot(const ActConfig& c, int frame_w, int frame_h) {
+  FakeTick f;
+  f.arms.resize(1);
+  f.arms[0].count = c.state_dim;
+  for (int k = 0; k < c.state_dim; ++k)
+    f.arms[0].position[k] = 0.1 * k;
+  f.images.push_back(frame(frame_w, frame_h, 0.2));
+  f.frames.push_back({f.images[0].data(), frame_w, frame_h, 0, 0});
+  return f;
+}
+
+std::vector<float> expected_chunk(const ActPolicy& p, const FakeTick& f) {
+  std::vector<float> state(p.config().state_dim);
+  for (int k = 0; k < p.config().state_dim; ++k)
+    state[k] = static_cast<float>(f.arms[0].position[k]);
+  // The controller resizes the frame to the policy's size first.
+  std::vector<std::uint8_t> img(static_cast<std::size_t>(p.config().image_width) *
+                                p.config().image_height * 3);
+  resize_rgb(f.frames[0].rgb, f.frames[0].width, f.frames[0].height, img.data(),
+             p.config().image_width, p.config().image_height);
+  std::vector<hal::FrameView> v = {
+      {img.data(), p.config().image_width, p.config().image_height, 0, 0}};
+  return p.predict_chunk(state, v);
+}
+
+TEST(PolicyController, PlaysNActionStepsPerInferenceFromFramesOfAnySize) {
+  auto c = tiny(1);
+  c.n_action_steps = 3;
+  const auto p = ActPolicy::create(c, stats_for(c), 4);
+  auto robot = fake_robot(c, 128, 96);  // rendered at twice the policy's size
+  PolicyController ctl(p, {"cam0"}, {5});
+  const auto chunk = expected_chunk(p, robot);
+  ctl.start(robot.input(0));
+  for (std::int64_t t = 0; t < 7; ++t) {
+    host::Command cmd;
+    ASSERT_TRUE(ctl.decide(robot.input(t), cmd)) << t;
+    ASSERT_TRUE(cmd.valid[0]);
+    const auto row = t % 3;  // a new chunk at ticks 0, 3, 6 (the observation does not change)
+    for (int j = 0; j < 5; ++j)
+      EXPECT_FLOAT_EQ(static_cast<float>(cmd.q[0][j]), chunk[row * 5 + j]) << t;
+  }
+  EXPECT_EQ(ctl.counters().inferences, 3);
+  EXPECT_EQ(ctl.counters().late_chunks, 0);
+}
+
+TEST(PolicyController, ALateChunkHoldsThenStartsAtTheRowOfTheCurrentTick) {
+  const auto c = tiny(1);
+  const auto p = ActPolicy::create(c, stats_for(c), 5);
+  auto robot = fake_robot(c, 64, 48);
+  PolicyControllerOptions o;
+  o.wait_ns = 0;  // hardware-like: never wait
+  PolicyController ctl(p, {"cam0"}, {5}, o);
+  const auto chunk = expected_chunk(p, robot);
+  host::Command cmd;
+  EXPECT_FALSE(ctl.decide(robot.input(0), cmd)) << "inference takes longer than no time";
+  EXPECT_EQ(ctl.counters().late_chunks, 1);
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  ASSERT_TRUE(ctl.decide(robot.input(3), cmd));
+  EXPECT_EQ(ctl.counters().stale_skipped, 3) << "rows for ticks 0..2 have passed";
+  for (int j = 0; j < 5; ++j)
+    EXPECT_FLOAT_EQ(static_cast<float>(cmd.q[0][j]), chunk[3 * 5 + j]);
+}
+
+TEST(PolicyController, TemporalEnsemblingInfersEveryTickAndAveragesAsTheEnsembler) {
+  auto c = tiny(1);
+  c.n_action_steps = 1;
+  c.temporal_ensemble_coeff = 0.01;
+  const auto p = ActPolicy::create(c, stats_for(c), 6);
+  auto robot = fake_robot(c, 64, 48);
+  PolicyController ctl(p, {"cam0"}, {5});
+  TemporalEnsembler reference(0.01, c.chunk_size, 5);
+  const auto chunk = expected_chunk(p, robot);
+  std::vector<float> want(5);
+  for (std::int64_t t = 0; t < 4; ++t) {
+    host::Command cmd;
+    ASSERT_TRUE(ctl.decide(robot.input(t), cmd));
+    reference.update(chunk, want);
+    for (int j = 0; j < 5; ++j)
+      EXPECT_NEAR(cmd.q[0][j], want[j], 1e-6);
+  }
+  EXPECT_EQ(ctl.counters().inferences, 4);
+}
+
+TEST(PolicyController, ARobotThatDoesNotFitThePolicyIsNamed) {
+  const auto c = tiny(1);
+  const auto p = ActPolicy::create(c, stats_for(c), 7);
+  EXPECT_NE(error_of([&] {
+              PolicyController(p, {"overhead_cam"}, {5});
+            }).find("needs camera cam0, the robot has: overhead_cam"),
+            std::string::npos);
+  EXPECT_NE(error_of([&] {
+              PolicyController(p, {"cam0"}, {7, 7});
+            }).find("the robot has 14 joints, the policy takes 5"),
+            std::string::npos);
 }
 
 }  // namespace

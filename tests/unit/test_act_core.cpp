@@ -36,8 +36,9 @@ std::string error_of(const std::vector<std::uint8_t>& bytes) {
 
 TEST(Safetensors, WritesWhatItReadsSortedAlignedAndTagged) {
   const auto path = (fs::temp_directory_path() / "avaloha_st_roundtrip.safetensors").string();
-  write_safetensors(path, {{"b.weight", {2, 3}, {1, 2, 3, 4, 5, 6}}, {"a.bias", {3}, {-1, 0, 1}},
-                           {"scalar", {}, {7}}});
+  write_safetensors(
+      path,
+      {{"b.weight", {2, 3}, {1, 2, 3, 4, 5, 6}}, {"a.bias", {3}, {-1, 0, 1}}, {"scalar", {}, {7}}});
   const auto f = SafetensorsFile::read(path);
   ASSERT_EQ(f.tensors().size(), 3u);
   EXPECT_EQ(f.tensors()[0].name, "a.bias");
@@ -98,16 +99,16 @@ TEST(Safetensors, EveryBrokenRuleIsNamed) {
             std::string::npos);
   EXPECT_NE(error_of(file_of(R"({"__metadata__":{"a":1}})", 0)).find("not a string"),
             std::string::npos);
-  const auto st =
-      SafetensorsFile::parse(file_of(R"({"i":{"dtype":"I64","shape":[1],"data_offsets":[0,8]}})", 8),
-                             "ints");
+  const auto st = SafetensorsFile::parse(
+      file_of(R"({"i":{"dtype":"I64","shape":[1],"data_offsets":[0,8]}})", 8), "ints");
   EXPECT_THROW(st.floats(*st.find("i")), std::runtime_error);
   EXPECT_THROW(SafetensorsFile::read("/nonexistent/model.safetensors"), std::runtime_error);
 }
 
 TEST(Safetensors, WriterRefusesDuplicatesAndWrongSizes) {
   const auto path = (fs::temp_directory_path() / "avaloha_st_bad.safetensors").string();
-  EXPECT_THROW(write_safetensors(path, {{"a", {2}, {1, 2}}, {"a", {2}, {1, 2}}}), std::runtime_error);
+  EXPECT_THROW(write_safetensors(path, {{"a", {2}, {1, 2}}, {"a", {2}, {1, 2}}}),
+               std::runtime_error);
   EXPECT_THROW(write_safetensors(path, {{"a", {3}, {1, 2}}}), std::runtime_error);
 }
 

@@ -103,6 +103,8 @@ void register_gaze(CLI::App* sim_command);
 void register_collect(CLI::App& app);
 void register_replay(CLI::App& app);
 void register_bench(CLI::App& app);
+void register_train(CLI::App& app);    // needs avaloha::act (libtorch)
+void register_eval(CLI::App& app);     // needs avaloha::act and sim/
 void register_bringup(CLI::App& app);  // needs OpenCV (plots, camera check)
 void register_run(
     CLI::App& app);  // needs sim/ and host/  // `sim gaze`: needs both sim/ and host/kin

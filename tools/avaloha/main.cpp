@@ -15,6 +15,10 @@ int main(int argc, char** argv) {
   avaloha::cli::register_run(app);
   avaloha::cli::register_bringup(app);
   avaloha::cli::register_bench(app);
+#ifdef AVALOHA_WITH_ACT
+  avaloha::cli::register_train(app);
+  avaloha::cli::register_eval(app);
+#endif
   avaloha::cli::register_replay(app);
 #endif
 #ifdef AVALOHA_WITH_KIN

@@ -229,6 +229,14 @@ const NormStats& ActPolicy::stats() const noexcept {
   return impl_->stats;
 }
 
+void ActPolicy::set_execution(int n_action_steps, std::optional<double> coeff) {
+  auto c = impl_->config;
+  c.n_action_steps = n_action_steps;
+  c.temporal_ensemble_coeff = coeff;
+  c.validate();
+  impl_->config = c;
+}
+
 void ActPolicy::set_threads(int n) {
   torch::set_num_threads(std::max(1, n));
 }

@@ -74,6 +74,10 @@ class ActPolicy {
   std::vector<float> predict_chunk(std::span<const float> state,
                                    std::span<const hal::FrameView> frames) const;
 
+  // How chunks are played at run time: n_action_steps per inference, or temporal ensembling
+  // (then n_action_steps must be 1). Throws std::invalid_argument when inconsistent.
+  void set_execution(int n_action_steps, std::optional<double> temporal_ensemble_coeff);
+
   // Sets torch's intra-op threads (it defaults to 1).
   static void set_threads(int n);
 

@@ -1,0 +1,107 @@
+// `avaloha train` and `avaloha eval` as a user runs them: a tiny model on a collected episode,
+// checkpoints and resume, rollouts with the stage table, and the mistakes users make.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "support/run_cli.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+class ActCli : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = fs::temp_directory_path() / ("avaloha_act_cli_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    const auto r = run_avaloha("collect --task peg_insertion --episodes 1 --cameras 48x64 --out " +
+                               (dir_ / "data").string());
+    ASSERT_EQ(r.code, 0) << r.out;
+    const auto n = run_avaloha("collect --task peg_insertion --episodes 1 --cameras none --out " +
+                               (dir_ / "nocams").string());
+    ASSERT_EQ(n.code, 0) << n.out;
+  }
+  static std::string train_args(const std::string& out, int steps) {
+    return "train --dataset " + (dir_ / "data").string() +
+           " --cameras AV --preset tiny --image 48x64 --chunk 10 --batch 2 --lr 1e-3 --steps " +
+           std::to_string(steps) + " --checkpoint-every 5 --log-every 5 --out " + out;
+  }
+  static fs::path dir_;
+};
+fs::path ActCli::dir_;
+
+TEST_F(ActCli, TrainsSavesResumesAndEvaluates) {
+  const auto out = (dir_ / "train").string();
+  auto r = run_avaloha(train_args(out, 10));
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("step 5/10"), std::string::npos) << r.out;
+  for (const char* step : {"000005", "000010"})
+    EXPECT_TRUE(
+        fs::exists(fs::path(out) / "checkpoints" / step / "pretrained_model" / "model.safetensors"))
+        << step;
+  EXPECT_TRUE(fs::exists(fs::path(out) / "checkpoints" / "last"));
+  r = run_avaloha(train_args(out, 15) + " --resume --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  json log;
+  std::ifstream(fs::path(out) / "train_log.json") >> log;
+  EXPECT_EQ(log["first_step"], 10) << "resumed, not restarted";
+  EXPECT_EQ(log["last_step"], 15);
+  EXPECT_GT(log["samples_per_s"].get<double>(), 0.0);
+
+  const auto ev = (dir_ / "eval").string();
+  r = run_avaloha("eval --checkpoint " + out + "/checkpoints/000015 --checkpoint " + out +
+                  "/checkpoints/000010 --episodes 2 --jobs 2 --ticks 12 --videos 1 --dataset " +
+                  (dir_ / "data").string() + " --out " + ev);
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("| checkpoint | touch | grasp | contact | insert |"), std::string::npos)
+      << r.out;
+  json report;
+  std::ifstream(fs::path(ev) / "eval.json") >> report;
+  ASSERT_EQ(report["rollouts"].size(), 4u) << "2 episodes x 2 checkpoints";
+  for (const auto& ro : report["rollouts"]) {
+    EXPECT_EQ(ro["ticks"], 12);
+    EXPECT_GE(ro["seed"].get<int>(), 1000) << "evaluation seeds are not training seeds";
+    EXPECT_GT(ro["inferences"].get<int>(), 0);
+  }
+  EXPECT_EQ(report["percent"].size(), 2u);
+  EXPECT_TRUE(fs::exists(fs::path(ev) / "stages.csv"));
+  EXPECT_TRUE(fs::exists(fs::path(ev) / "stages.png"));
+  ASSERT_EQ(report["videos"].size(), 1u);
+  EXPECT_TRUE(fs::exists(report["videos"][0].get<std::string>()));
+}
+
+TEST_F(ActCli, MistakesAreNamed) {
+  auto r = run_avaloha("train --dataset " + (dir_ / "data").string() +
+                       " --cameras Wrist --preset tiny --image 48x64 --steps 1 --out " +
+                       (dir_ / "bad").string());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("2-arm configuration (14 joints"), std::string::npos) << r.out;
+  r = run_avaloha("train --dataset " + (dir_ / "nocams").string() +
+                  " --cameras AV --preset tiny --image 48x64 --steps 1 --out " +
+                  (dir_ / "bad").string());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("has no camera zed_cam_left"), std::string::npos) << r.out;
+  r = run_avaloha("train --dataset " + (dir_ / "data").string() + " --cameras Zed --out x");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("--cameras: camera configuration 'Zed'"), std::string::npos) << r.out;
+  r = run_avaloha("train --dataset " + (dir_ / "data").string() + " --preset huge --out x");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("--preset 'huge'"), std::string::npos) << r.out;
+  r = run_avaloha("eval --checkpoint " + (dir_ / "nothing").string() + " --episodes 1");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("config.json"), std::string::npos) << r.out;
+  const auto out = (dir_ / "seeds").string();
+  ASSERT_EQ(run_avaloha(train_args(out, 1)).code, 0);
+  r = run_avaloha("eval --checkpoint " + out + "/checkpoints/last --episodes 2 --seed-start 0 " +
+                  "--dataset " + (dir_ / "data").string());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("seed 0 was a training seed"), std::string::npos) << r.out;
+}
+
+}  // namespace
+}  // namespace avaloha::testing

@@ -1,0 +1,222 @@
+// `avaloha train`: ACT on a dataset folder of our episodes, for one of the paper's camera
+// configurations; checkpoints in LeRobot's layout, progress with loss and steps/s, resume, Ctrl-C
+// saves a checkpoint before it stops.
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+
+#include "common.hpp"
+#include "host/act/policy.hpp"
+#include "host/act/train.hpp"
+
+namespace avaloha::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+struct Options {
+  std::string dataset, cameras = "AV", out = "out/train", preset = "small", image = "96x128";
+  std::string device = "cpu", backbone_weights;
+  int steps = 2000, batch = 8, chunk = 50, checkpoint_every = 500, log_every = 50, threads = 2;
+  int max_episodes = 0;
+  double lr = 1e-5, lr_backbone = 1e-5;
+  std::uint64_t seed = 0;
+  bool resume = false, json_out = false;
+};
+
+act::ActConfig preset(const std::string& name) {
+  act::ActConfig c;  // LeRobot's defaults
+  if (name == "lerobot") return c;
+  c.frozen_backbone_norm = false;  // trained from scratch: batch norm that learns
+  if (name == "small") {
+    c.dim_model = 256;
+    c.n_heads = 8;
+    c.dim_feedforward = 1024;
+    c.n_encoder_layers = 2;
+    c.n_vae_encoder_layers = 2;
+    c.backbone_width = 32;
+    return c;
+  }
+  if (name == "tiny") {
+    c.dim_model = 64;
+    c.n_heads = 4;
+    c.dim_feedforward = 256;
+    c.n_encoder_layers = 1;
+    c.n_vae_encoder_layers = 1;
+    c.backbone_width = 16;
+    return c;
+  }
+  throw UsageError("--preset '" + name + "': use lerobot (the paper's model), small or tiny");
+}
+
+std::string duration(double s) {
+  char b[32];
+  if (s >= 3600)
+    std::snprintf(b, sizeof b, "%.1f h", s / 3600);
+  else if (s >= 60)
+    std::snprintf(b, sizeof b, "%.0f min", s / 60);
+  else
+    std::snprintf(b, sizeof b, "%.0f s", s);
+  return b;
+}
+
+int run_train(const Options& o) {
+  int height = 0, width = 0;
+  if (std::sscanf(o.image.c_str(), "%dx%d", &height, &width) != 2 || height < 32 || width < 32)
+    throw UsageError("--image must be HxW, at least 32x32 (e.g. 96x128 or 240x320)");
+  std::vector<std::string> cameras;
+  try {
+    cameras = act::cameras_of_configuration(o.cameras);
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(std::string("--cameras: ") + e.what());
+  }
+  if (o.dataset.empty()) throw UsageError("--dataset: give the folder avaloha collect wrote");
+  if (!(o.lr > 0 && o.lr_backbone >= 0)) throw UsageError("--lr must be > 0, --lr-backbone >= 0");
+  if (o.steps <= 0 || o.batch <= 0 || o.chunk <= 0)
+    throw UsageError("--steps, --batch and --chunk must be > 0");
+  const bool resuming = o.resume && !act::last_checkpoint(o.out).empty();
+  act::ActPolicy::set_threads(o.threads);
+  if (!o.json_out)
+    std::cerr << "loading " << o.dataset << " (" << o.cameras << ": " << cameras.size()
+              << " cameras at " << width << "x" << height << ")\n";
+  act::Dataset data;
+  try {
+    data = act::load_dataset(o.dataset, cameras, height, width, o.max_episodes,
+                             [&](int done, int total) {
+                               if (!o.json_out)
+                                 std::cerr << "\r  " << done << "/" << total << std::flush;
+                             });
+  } catch (const std::runtime_error& e) {
+    throw UsageError(e.what());
+  }
+  if (!o.json_out) std::cerr << "\n";
+  const bool av = act::configuration_uses_av(o.cameras);
+  if (!av && data.state_dim == 21)
+    throw UsageError("--cameras " + o.cameras +
+                     " is a 2-arm configuration (14 joints, as the paper trains it): use the "
+                     "re-rendered dataset (" +
+                     o.dataset + "_2arms, from avaloha collect --two-arm)");
+  if (av && data.state_dim != 21)
+    throw UsageError("--cameras " + o.cameras + " needs the 3-arm dataset (21 joints); " +
+                     o.dataset + " has " + std::to_string(data.state_dim));
+  auto c = preset(o.preset);
+  c.state_dim = data.state_dim;
+  c.action_dim = data.action_dim;
+  c.chunk_size = c.n_action_steps = o.chunk;
+  c.cameras = cameras;
+  c.image_height = height;
+  c.image_width = width;
+  c.lr = o.lr;
+  c.lr_backbone = o.lr_backbone;
+  if (!o.backbone_weights.empty()) c.frozen_backbone_norm = true;
+  try {
+    c.validate();
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(e.what());
+  }
+  auto policy = act::ActPolicy::create(c, act::compute_stats(data), o.seed, o.backbone_weights);
+  act::TrainOptions t;
+  t.steps = o.steps;
+  t.batch = o.batch;
+  t.seed = o.seed;
+  t.checkpoint_every = o.checkpoint_every;
+  t.log_every = o.log_every;
+  t.out = o.out;
+  t.resume = o.resume;
+  t.device = o.device;
+  t.threads = o.threads;
+  if (!o.json_out)
+    std::cerr << (resuming ? "resuming " + act::last_checkpoint(o.out) : "new model") << ": "
+              << policy.parameter_count() << " parameters, " << data.episodes.size()
+              << " episodes, " << data.frames() << " frames, preset " << o.preset << "\n";
+  StopOnSignal stop;
+  std::vector<json> log;
+  const auto r = act::train(
+      policy, data, t,
+      [&](const act::TrainProgress& p) {
+        log.push_back({{"step", p.step},
+                       {"loss", p.loss},
+                       {"l1", p.l1},
+                       {"kl", p.kl},
+                       {"steps_per_s", p.steps_per_s}});
+        if (o.json_out) return;
+        char line[200];
+        std::snprintf(line, sizeof line,
+                      "step %d/%d  loss %.4f (l1 %.4f, kl %.4f)  %.2f steps/s  %.1f samples/s  %s "
+                      "left\n",
+                      p.step, p.steps, p.loss, p.l1, p.kl, p.steps_per_s, p.samples_per_s,
+                      duration(p.seconds_left).c_str());
+        std::cerr << line;
+      },
+      &stop.flag());
+  json out = {{"dataset", o.dataset},
+              {"cameras", o.cameras},
+              {"preset", o.preset},
+              {"parameters", policy.parameter_count()},
+              {"episodes", data.episodes.size()},
+              {"frames", data.frames()},
+              {"first_step", r.first_step},
+              {"last_step", r.last_step},
+              {"loss", r.loss},
+              {"l1", r.l1},
+              {"step_ms", r.step_ms},
+              {"samples_per_s", r.step_ms > 0 ? o.batch * 1e3 / r.step_ms : 0.0},
+              {"checkpoint", r.checkpoint},
+              {"stopped", r.stopped},
+              {"log", log}};
+  fs::create_directories(o.out);
+  std::ofstream(fs::path(o.out) / "train_log.json") << out.dump(2) << "\n";
+  if (o.json_out) {
+    print_json(out);
+  } else {
+    std::cout << "avaloha train: steps " << r.first_step << " -> " << r.last_step << ", loss "
+              << r.loss << " (l1 " << r.l1 << "), " << r.step_ms << " ms/step"
+              << (r.stopped ? ", stopped by Ctrl-C" : "") << "\n  checkpoint: " << r.checkpoint
+              << "\n  log: " << (fs::path(o.out) / "train_log.json").string() << "\n";
+  }
+  return 0;
+}
+
+}  // namespace
+
+void register_train(CLI::App& app) {
+  auto o = std::make_shared<Options>();
+  auto* c = app.add_subcommand(
+      "train",
+      "train ACT on a dataset of episodes (avaloha collect) for a camera configuration; "
+      "checkpoints in LeRobot's layout under OUT/checkpoints/<step>/pretrained_model");
+  c->add_option("--dataset", o->dataset, "folder with episode_*.hdf5 (and index.json)")->required();
+  c->add_option("--cameras", o->cameras,
+                "AV, AV+Static, AV+Wrist, AV+Static+Wrist (3-arm data, 21 joints), Static, "
+                "Static+Wrist, Wrist (2-arm re-render, 14)")
+      ->capture_default_str();
+  c->add_option("--out", o->out, "output folder")->capture_default_str();
+  c->add_option(
+       "--preset", o->preset,
+       "model size: lerobot (the paper's: d 512, ResNet-18), small (d 256, width 32), tiny")
+      ->capture_default_str();
+  c->add_option("--image", o->image, "model input HxW; frames are resized at load")
+      ->capture_default_str();
+  c->add_option("--steps", o->steps)->capture_default_str();
+  c->add_option("--batch", o->batch)->capture_default_str();
+  c->add_option("--chunk", o->chunk, "chunk size (actions per prediction)")->capture_default_str();
+  c->add_option("--lr", o->lr, "AdamW learning rate (the paper: 1e-5)")->capture_default_str();
+  c->add_option("--lr-backbone", o->lr_backbone)->capture_default_str();
+  c->add_option("--seed", o->seed)->capture_default_str();
+  c->add_option("--checkpoint-every", o->checkpoint_every)->capture_default_str();
+  c->add_option("--log-every", o->log_every)->capture_default_str();
+  c->add_option("--max-episodes", o->max_episodes, "use at most this many (0: all)");
+  c->add_flag("--resume", o->resume, "continue from OUT/checkpoints/last");
+  c->add_option("--device", o->device, "cpu, or cuda with a CUDA build of libtorch")
+      ->capture_default_str();
+  c->add_option("--threads", o->threads, "torch intra-op threads")->capture_default_str();
+  c->add_option("--backbone-weights", o->backbone_weights,
+                "safetensors of torchvision resnet18 names to start the backbone from");
+  c->add_flag("--json", o->json_out, "print the result as JSON");
+  c->callback([o] { run_subcommand("train", [&] { return run_train(*o); }); });
+}
+
+}  // namespace avaloha::cli
