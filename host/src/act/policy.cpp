@@ -243,8 +243,8 @@ void ActPolicy::set_threads(int n) {
 
 std::int64_t ActPolicy::parameter_count() const {
   std::int64_t n = 0;
-  for (const auto& p : impl_->model->parameters())
-    if (p.defined()) n += p.numel();
+  for (const auto& p : impl_->model->parameters())  // frozen batch norm is buffers in LeRobot
+    if (p.defined() && p.requires_grad()) n += p.numel();
   return n;
 }
 

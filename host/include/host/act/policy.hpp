@@ -66,7 +66,7 @@ class ActPolicy {
 
   const ActConfig& config() const noexcept;
   const NormStats& stats() const noexcept;
-  std::int64_t parameter_count() const;
+  std::int64_t parameter_count() const;  // trainable ones, as LeRobot counts them
 
   // One chunk from raw joint values (state_dim) and one RGB frame per camera in config order, of
   // the configured size: chunk_size x action_dim raw actions, row-major. Throws
