@@ -19,8 +19,8 @@ class ActCli : public ::testing::Test {
   static void SetUpTestSuite() {
     dir_ = fs::temp_directory_path() / ("avaloha_act_cli_" + std::to_string(::getpid()));
     fs::remove_all(dir_);
-    const auto r = run_avaloha("collect --task peg_insertion --episodes 1 --cameras 48x64 --out " +
-                               (dir_ / "data").string());
+    const auto r = run_avaloha("collect --task peg_insertion --episodes 1 --cameras 48x64 " +
+                               std::string("--two-arm --out ") + (dir_ / "data").string());
     ASSERT_EQ(r.code, 0) << r.out;
     const auto n = run_avaloha("collect --task peg_insertion --episodes 1 --cameras none --out " +
                                (dir_ / "nocams").string());
@@ -73,6 +73,46 @@ TEST_F(ActCli, TrainsSavesResumesAndEvaluates) {
   EXPECT_TRUE(fs::exists(fs::path(ev) / "stages.png"));
   ASSERT_EQ(report["videos"].size(), 1u);
   EXPECT_TRUE(fs::exists(report["videos"][0].get<std::string>()));
+}
+
+TEST_F(ActCli, TwoArmConfigurationsTrainOnTheRerenderAndRollOutInTheTwoArmScene) {
+  const auto out = (dir_ / "wrist").string();
+  auto r = run_avaloha("train --dataset " + (dir_ / "data").string() +
+                       "_2arms --cameras Wrist --preset tiny --image 48x64 --chunk 10 --batch 2 "
+                       "--steps 3 --out " +
+                       out);
+  ASSERT_EQ(r.code, 0) << r.out;
+  r = run_avaloha("eval --checkpoint " + out +
+                  "/checkpoints/last --episodes 1 --jobs 1 --ticks 8 " + "--videos 0 --out " +
+                  (dir_ / "wrist_eval").string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  json report;
+  std::ifstream(dir_ / "wrist_eval" / "eval.json") >> report;
+  EXPECT_EQ(report["rollouts"][0]["ticks"], 8);
+}
+
+TEST_F(ActCli, TheHostLoopRunsACheckpointFromARunConfig) {
+  const auto out = (dir_ / "for_run").string();
+  ASSERT_EQ(run_avaloha(train_args(out, 2)).code, 0);
+  const auto cfg = dir_ / "run_act.json";
+  std::ofstream(cfg) << R"({"backend": "sim", "task": "peg_insertion", "seed": 1005, "ticks": 12,
+    "cameras": {"render": true, "width": 64, "height": 48},
+    "controller": {"type": "act", "checkpoint": ")"
+                     << out << R"(/checkpoints/last/pretrained_model", "n_action_steps": 5},
+    "out": ")" << (dir_ / "run_out").string()
+                     << R"("})";
+  auto r = run_avaloha("run --json --config " + cfg.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  json t;
+  std::ifstream(dir_ / "run_out" / "timing.json") >> t;
+  EXPECT_EQ(t["controller"], "act");
+  EXPECT_EQ(t["ticks"], 12);
+  EXPECT_EQ(t["safety"]["watchdog_holds"], 0) << "a chunk every 5 ticks, never late in lockstep";
+  std::ofstream(cfg) << R"({"backend": "sim", "ticks": 2, "controller": {"type": "act",
+    "checkpoint": "/nonexistent"}})";
+  r = run_avaloha("run --config " + cfg.string());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("controller (act)"), std::string::npos) << r.out;
 }
 
 TEST_F(ActCli, MistakesAreNamed) {

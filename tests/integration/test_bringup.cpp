@@ -80,10 +80,13 @@ Run bringup(const std::string& pty, const fs::path& out, const std::string& args
 
 class Bringup : public ::testing::Test {
  protected:
-  void start(const std::vector<std::string>& args) {
+  // Through a stable link, as udev gives on the robot: a replugged pty gets a new number.
+  void start(std::vector<std::string> args) {
+    const auto links = fresh_dir("links");
+    args.insert(args.end(), {"--link-dir", links.string()});
     sim_ = start_fwsim(args);
     ASSERT_TRUE(sim_);
-    pty_ = sim_->pty("puppet_middle");
+    pty_ = (links / "ttyDXL_puppet_middle").string();
   }
   void hand(int id, int physical) {
     const auto a =

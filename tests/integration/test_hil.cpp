@@ -348,11 +348,13 @@ class ActAt final : public host::Controller {
 
 // firmware-sim with MuJoCo behind three arms' servos, and the host's Dynamixel arms on its ptys.
 struct HilRig {
-  explicit HilRig(const std::string& lockstep_ms) {
+  explicit HilRig(const std::string& lockstep_ms)
+      : links((fs::temp_directory_path() / ("avaloha_hil_links_" + std::to_string(::getpid())))
+                  .string()) {
     auto p = tools::FirmwareSimProcess::start(
-        AVALOHA_FWSIM_EXE,
-        {"--bus", "puppet_left=vx300s", "--bus", "puppet_right=vx300s", "--bus",
-         "puppet_middle=av7", "--physics", "peg_insertion", "--lockstep-timeout-ms", lockstep_ms});
+        AVALOHA_FWSIM_EXE, {"--bus", "puppet_left=vx300s", "--bus", "puppet_right=vx300s", "--bus",
+                            "puppet_middle=av7", "--physics", "peg_insertion",
+                            "--lockstep-timeout-ms", lockstep_ms, "--link-dir", links});
     if (!p) {
       ADD_FAILURE() << p.error();
       return;
@@ -363,7 +365,9 @@ struct HilRig {
           std::pair{"middle", "puppet_middle"}}) {
       hal::DxlArmConfig c;
       c.name = arm;
-      c.bus.path = fw->pty(bus);
+      // The stable link, as udev gives: a vanished pty's number is soon another test's, and a
+      // reconnect by that number would take it.
+      c.bus.path = links + "/ttyDXL_" + bus;
       c.bus.timing.margin = std::chrono::milliseconds(200);
       c.calibration = *hal::default_calibration(bus);
       arms.push_back(std::make_unique<hal::DxlArm>(c));
@@ -372,6 +376,7 @@ struct HilRig {
         names.push_back(std::string(arm) + "_" + std::string(arms.back()->joint_name(j)));
     }
   }
+  std::string links;
   std::optional<tools::FirmwareSimProcess> fw;
   std::vector<std::unique_ptr<hal::DxlArm>> arms;
   std::vector<hal::Arm*> ptrs;

@@ -92,6 +92,7 @@ json run_episode(const act::ActPolicy& policy, const Options& o, std::uint64_t s
   so.seed = seed;
   so.width = c.image_width;
   so.height = c.image_height;
+  so.world.av_arm = c.state_dim == 21;  // a 14-joint policy runs in the 2-arm scene (non-AV)
   sim::SimRobot robot(so);
   std::vector<std::string> cams;
   for (auto* cam : robot.cameras())
@@ -213,10 +214,9 @@ int run_eval(Options o) {
       c = (fs::path(c) / "pretrained_model").string();
     try {
       const auto p = load_policy(c, o);  // fails here, with the tensor named, not in a worker
-      if (p.config().state_dim != 21)
+      if (p.config().state_dim != 21 && p.config().state_dim != 14)
         throw UsageError(c + ": a " + std::to_string(p.config().state_dim) +
-                         "-joint policy; the 3-arm simulation has 21 joints (2-arm rollouts are "
-                         "not built yet)");
+                         "-joint policy; the simulation has 21 joints (3 arms) or 14 (2 arms)");
     } catch (const std::runtime_error& e) {
       throw UsageError(e.what());
     }

@@ -3,6 +3,8 @@
 // pseudo-terminals), or Dynamixel arms on serial ports (hardware, absolute deadlines). Writes the
 // trajectory, the timing report, an HDF5 episode when asked, and the black box on an error stop.
 // Ctrl-C finishes the tick in flight, saves, and turns torque off.
+#include <unistd.h>
+
 #include <algorithm>
 #include <array>
 #include <filesystem>
@@ -15,6 +17,9 @@
 #include "hal/dxl_arm.hpp"
 #include "hal/uvc_camera.hpp"
 #include "host/controllers.hpp"
+#ifdef AVALOHA_WITH_ACT
+#include "host/act/policy_controller.hpp"
+#endif
 #include "host/episode_recorder.hpp"
 #include "host/kin_solver.hpp"
 #include "host/lcm_telemetry.hpp"
@@ -196,6 +201,12 @@ Backend make_backend(const json& cfg, const std::string& where, const std::strin
         "--bus",          "puppet_left=vx300s", "--bus",     "puppet_right=vx300s",
         "--bus",          "puppet_middle=av7",  "--physics", task,
         "--physics-seed", std::to_string(seed)};
+    // Arms connect through stable links (as udev's on the robot): a vanished pty's number can be
+    // handed to another program, and a reconnect by number would take that one.
+    const auto links =
+        (fs::temp_directory_path() / ("avaloha_hil_" + std::to_string(::getpid()))).string();
+    args.push_back("--link-dir");
+    args.push_back(links);
     args.push_back("--lockstep-timeout-ms");
     args.push_back(std::to_string(get<int>(fw, "lockstep_timeout_ms", 2000, where)));
     // Replies held for their wire time at 1 Mbps, so bus round trips look like the robot's.
@@ -214,7 +225,7 @@ Backend make_backend(const json& cfg, const std::string& where, const std::strin
          {std::pair{"left", "puppet_left"}, std::pair{"right", "puppet_right"},
           std::pair{"middle", "puppet_middle"}}) {
       b.dxl_arms.push_back(std::make_unique<hal::DxlArm>(
-          dxl_config(arm, bus, b.fwsim->pty(bus), "", margin_ms, where)));
+          dxl_config(arm, bus, links + "/ttyDXL_" + bus, "", margin_ms, where)));
     }
     b.own_clock = std::make_unique<hal::SteppedClock>();
     b.period_s = get<double>(cfg, "period_ms", 40.0, where) / 1e3;
@@ -324,7 +335,9 @@ int run_config(const json& cfg, const std::string& where, bool as_json, RunHooks
     throw UsageError(where + ": ticks must be >= 0 (0: until the controller finishes)");
   const std::string out = get<std::string>(cfg, "out", "out/run", where);
   const json ctl = cfg.value("controller", json::object({{"type", "hold"}}));
-  only_keys(ctl, {"type", "actions", "arm", "points", "ticks_per_point", "distance"},
+  only_keys(ctl,
+            {"type", "actions", "arm", "points", "ticks_per_point", "distance", "checkpoint",
+             "wait_ms", "n_action_steps", "temporal_ensemble"},
             where + " controller");
   const auto type = get<std::string>(ctl, "type", "hold", where + " controller");
   std::unique_ptr<host::Controller> controller;
@@ -350,8 +363,13 @@ int run_config(const json& cfg, const std::string& where, bool as_json, RunHooks
     look_at_points = points;
     look_at_ticks = get<int>(ctl, "ticks_per_point", 25, where + " controller");
     look_at_distance = get<double>(ctl, "distance", 0.3, where + " controller");
+  } else if (type == "act") {
+    if (ticks == 0) throw UsageError(where + ": an act run needs ticks > 0");
+#ifndef AVALOHA_WITH_ACT
+    throw UsageError(where + ": controller.type act needs a build with libtorch (AVALOHA_ACT)");
+#endif
   } else {
-    throw UsageError(where + ": controller.type '" + type + "': use hold, replay or look_at");
+    throw UsageError(where + ": controller.type '" + type + "': use hold, replay, look_at or act");
   }
   host::RealtimeConfig rt;
   const json rtj = cfg.value("realtime", json::object());
@@ -443,6 +461,37 @@ int run_config(const json& cfg, const std::string& where, bool as_json, RunHooks
     controller = std::make_unique<host::GazeController>(
         static_cast<int>(it - arm_names.begin()), look_at_points, look_at_ticks, look_at_distance);
   }
+#ifdef AVALOHA_WITH_ACT
+  // ACT: the checkpoint's policy, fed by this backend's arms and cameras.
+  std::unique_ptr<act::ActPolicy> act_policy;
+  if (type == "act") {
+    const auto dir = get<std::string>(ctl, "checkpoint", "", where + " controller");
+    if (dir.empty())
+      throw UsageError(where + ": controller.checkpoint: give a checkpoint's pretrained_model/");
+    try {
+      act_policy = std::make_unique<act::ActPolicy>(act::ActPolicy::load(dir));
+      const int n = get<int>(ctl, "n_action_steps", 0, where + " controller");
+      if (ctl.contains("temporal_ensemble"))
+        act_policy->set_execution(1, get<double>(ctl, "temporal_ensemble", 0.01, where));
+      else if (n > 0)
+        act_policy->set_execution(n, std::nullopt);
+      std::vector<std::string> cams;
+      for (hal::Camera* c : backend.cameras)
+        cams.emplace_back(c->name());
+      std::vector<int> joints;
+      for (hal::Arm* a : backend.arms)
+        joints.push_back(a->joint_count());
+      act::PolicyControllerOptions po;
+      // Lockstep: waiting costs nothing and keeps runs deterministic; hardware: half a period.
+      po.wait_ns = backend.clock->simulated() ? 30'000'000'000 : lc.period_ns / 2;
+      if (ctl.contains("wait_ms"))
+        po.wait_ns = static_cast<std::int64_t>(get<double>(ctl, "wait_ms", 0, where) * 1e6);
+      controller = std::make_unique<act::PolicyController>(*act_policy, cams, joints, po);
+    } catch (const std::exception& e) {
+      throw UsageError(where + ": controller (act): " + e.what());
+    }
+  }
+#endif
   host::Loop loop(lc, backend.arms, backend.cameras, *backend.clock, *controller, &sink);
   loop.set_cartesian_solver(&ik);
   std::optional<StopOnSignal> stop_on_signal(std::in_place);
