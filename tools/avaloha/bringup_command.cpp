@@ -246,13 +246,7 @@ class Bringup {
                           const std::string& what) {
     const auto r = read_reg(id, address, size);
     if (!r.ok() || r.data.size() != size) bus_failure(r, "reading " + what);
-    std::uint32_t v = 0;
-    for (int i = size - 1; i >= 0; --i)
-      v = (v << 8) | r.data[i];
-    if (!is_signed) return v;
-    if (size == 1) return static_cast<std::int8_t>(v);
-    if (size == 2) return static_cast<std::int16_t>(v);
-    return static_cast<std::int32_t>(v);
+    return is_signed ? std::int64_t{p::get_le_signed(r.data)} : std::int64_t{p::get_le(r.data)};
   }
 
   const p::ModelInfo& model_of(std::uint8_t id) const {
@@ -885,7 +879,7 @@ class Bringup {
                                  static_cast<std::int32_t>(std::lround(goal)));
         if (!w.link_ok()) bus_failure(w, "sweeping");
         const auto rd = read_reg(slot->id, p::reg::kPresentCurrent, 10);
-        if (!rd.link_ok()) bus_failure(rd, "sweeping");
+        if (!rd.link_ok() || rd.data.size() != 10) bus_failure(rd, "sweeping");
         if (rd.alert() || w.alert()) {
           const auto hw =
               read_value(slot->id, p::reg::kHardwareErrorStatus, 1, false, "hardware_error");
@@ -893,9 +887,9 @@ class Bringup {
                            hw_error_names(int(hw)) +
                            "; it turned its own torque off, the other joints hold");
         }
-        const auto cur = static_cast<std::int16_t>(rd.data[0] | (rd.data[1] << 8));
-        const auto pos = static_cast<std::int32_t>(rd.data[6] | (rd.data[7] << 8) |
-                                                   (rd.data[8] << 16) | (rd.data[9] << 24));
+        // Present Current (126, 2 bytes) .. Present Position (132, 4 bytes).
+        const auto cur = p::get_le_signed(rd.data.subspan(0, 2));
+        const auto pos = p::get_le_signed(rd.data.subspan(6, 4));
         if (n++ % 10 == 0)
           temperature = read_value(slot->id, p::reg::kPresentTemperature, 1, false, "temperature");
         const double ma = p::current_to_ma(cur);
@@ -948,8 +942,7 @@ class Bringup {
   void hold_here(std::uint8_t id) {
     const auto r = read_reg(id, p::reg::kPresentPosition, 4);
     if (r.ok() && r.data.size() == 4) {
-      const std::int32_t now = r.data[0] | (r.data[1] << 8) | (r.data[2] << 16) | (r.data[3] << 24);
-      write_reg(id, p::reg::kGoalPosition, 4, now);
+      write_reg(id, p::reg::kGoalPosition, 4, p::get_le_signed(r.data));
     }
   }
 

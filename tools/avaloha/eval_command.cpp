@@ -59,18 +59,6 @@ class StageSink final : public host::TickSink {
   int best_ = 0, last_ = 0;
 };
 
-class Tee final : public host::TickSink {
- public:
-  explicit Tee(std::vector<host::TickSink*> s) : s_(std::move(s)) {}
-  void on_tick(const host::TickRecord& r) noexcept override {
-    for (auto* x : s_)
-      if (x) x->on_tick(r);
-  }
-
- private:
-  std::vector<host::TickSink*> s_;
-};
-
 act::ActPolicy load_policy(const std::string& dir, const Options& o) {
   auto p = act::ActPolicy::load(dir);
   try {
@@ -122,7 +110,7 @@ json run_episode(const act::ActPolicy& policy, const Options& o, std::uint64_t s
       info.cameras.push_back({std::string(cam->name()), cam->width(), cam->height()});
     rec = std::make_unique<host::EpisodeRecorder>(info);
   }
-  Tee tee({&stages, rec.get()});
+  host::TeeSink tee({&stages, rec.get()});
   host::Loop loop(lc, robot.arms(), robot.cameras(), robot.clock(), controller, &tee);
   const auto reason = loop.run();
   json r = {{"seed", seed},
@@ -197,9 +185,8 @@ void plot(const std::vector<std::vector<double>>& pct, const std::vector<std::st
                 cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
   }
   for (std::size_t k = 0; k < labels.size() && k < 4; ++k)
-    cv::putText(img, labels[k],
-                {80 + 220 * static_cast<int>(k % 3), h - 14 + 0 * static_cast<int>(k)},
-                cv::FONT_HERSHEY_SIMPLEX, 0.38, colours[k % 4], 1, cv::LINE_AA);
+    cv::putText(img, labels[k], {80 + 150 * static_cast<int>(k), h - 14}, cv::FONT_HERSHEY_SIMPLEX,
+                0.38, colours[k % 4], 1, cv::LINE_AA);
   cv::imwrite(path, img);
 }
 

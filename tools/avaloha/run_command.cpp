@@ -54,18 +54,6 @@ class MemoryRecorder final : public host::TickSink {
   std::size_t dropped_ = 0;
 };
 
-class TeeSink final : public host::TickSink {
- public:
-  explicit TeeSink(std::vector<host::TickSink*> sinks) : sinks_(std::move(sinks)) {}
-  void on_tick(const host::TickRecord& r) noexcept override {
-    for (host::TickSink* s : sinks_)
-      if (s) s->on_tick(r);
-  }
-
- private:
-  std::vector<host::TickSink*> sinks_;
-};
-
 template <class T>
 T get(const json& j, const char* key, T fallback, const std::string& where) {
   if (!j.contains(key)) return fallback;
@@ -438,7 +426,7 @@ int run_config(const json& cfg, const std::string& where, bool as_json, RunHooks
     }
   }
   MemoryRecorder memory(ticks > 0 ? static_cast<std::size_t>(ticks) : 100000);
-  TeeSink sink({&memory, episode.get(), telemetry.get(), hooks ? hooks->sink() : nullptr});
+  host::TeeSink sink({&memory, episode.get(), telemetry.get(), hooks ? hooks->sink() : nullptr});
 
   const host::RealtimeResult rt_result = host::apply_realtime(rt);
   for (const auto& r : rt_result.refused)

@@ -81,6 +81,19 @@ class TickSink {
   virtual void on_tick(const TickRecord& r) noexcept = 0;  // must not block
 };
 
+// Hands each tick to several sinks in order (null entries are skipped).
+class TeeSink final : public TickSink {
+ public:
+  explicit TeeSink(std::vector<TickSink*> sinks) : sinks_(std::move(sinks)) {}
+  void on_tick(const TickRecord& r) noexcept override {
+    for (TickSink* s : sinks_)
+      if (s) s->on_tick(r);
+  }
+
+ private:
+  std::vector<TickSink*> sinks_;
+};
+
 struct LoopConfig {
   std::int64_t period_ns = 40'000'000;  // 25 Hz, the simulation's control period
   std::int64_t max_ticks = 0;           // 0: until the controller finishes or a stop

@@ -19,6 +19,15 @@ torch::Tensor activate(const std::string& name, const torch::Tensor& x) {
   return torch::relu(x);
 }
 
+// One sub-layer with its residual: post-norm norm(x + drop(f(x))) as LeRobot's default, or
+// pre-norm x + drop(f(norm(x))).
+template <class F>
+torch::Tensor residual(bool pre_norm, const torch::Tensor& x, nn::LayerNorm& norm,
+                       nn::Dropout& drop, F&& f) {
+  if (pre_norm) return x + drop->forward(f(norm->forward(x)));
+  return norm->forward(x + drop->forward(f(x)));
+}
+
 nn::MultiheadAttention attention(const ActConfig& c) {
   return nn::MultiheadAttention(
       nn::MultiheadAttentionOptions(c.dim_model, c.n_heads).dropout(c.dropout));
@@ -101,22 +110,13 @@ EncoderLayerImpl::EncoderLayerImpl(const ActConfig& c)
 
 torch::Tensor EncoderLayerImpl::forward(torch::Tensor x, const torch::Tensor& pos,
                                         const torch::Tensor& pad_mask) {
-  auto skip = x;
-  if (pre_norm) x = norm1->forward(x);
-  const auto qk = x + pos;  // positions go into queries and keys, never the values
-  x = std::get<0>(self_attn->forward(qk, qk, x, pad_mask, /*need_weights=*/false));
-  x = skip + dropout1->forward(x);
-  if (pre_norm) {
-    skip = x;
-    x = norm2->forward(x);
-  } else {
-    x = norm1->forward(x);
-    skip = x;
-  }
-  x = linear2->forward(dropout->forward(activate(activation, linear1->forward(x))));
-  x = skip + dropout2->forward(x);
-  if (!pre_norm) x = norm2->forward(x);
-  return x;
+  x = residual(pre_norm, x, norm1, dropout1, [&](const torch::Tensor& y) {
+    const auto qk = y + pos;  // positions go into queries and keys, never the values
+    return std::get<0>(self_attn->forward(qk, qk, y, pad_mask, /*need_weights=*/false));
+  });
+  return residual(pre_norm, x, norm2, dropout2, [&](const torch::Tensor& y) {
+    return linear2->forward(dropout->forward(activate(activation, linear1->forward(y))));
+  });
 }
 
 EncoderImpl::EncoderImpl(const ActConfig& c, int n) {
@@ -152,31 +152,16 @@ DecoderLayerImpl::DecoderLayerImpl(const ActConfig& c)
 torch::Tensor DecoderLayerImpl::forward(torch::Tensor x, const torch::Tensor& memory,
                                         const torch::Tensor& mem_pos,
                                         const torch::Tensor& query_pos) {
-  auto skip = x;
-  if (pre_norm) x = norm1->forward(x);
-  const auto qk = x + query_pos;
-  x = std::get<0>(self_attn->forward(qk, qk, x, {}, false));
-  x = skip + dropout1->forward(x);
-  if (pre_norm) {
-    skip = x;
-    x = norm2->forward(x);
-  } else {
-    x = norm1->forward(x);
-    skip = x;
-  }
-  x = std::get<0>(multihead_attn->forward(x + query_pos, memory + mem_pos, memory, {}, false));
-  x = skip + dropout2->forward(x);
-  if (pre_norm) {
-    skip = x;
-    x = norm3->forward(x);
-  } else {
-    x = norm2->forward(x);
-    skip = x;
-  }
-  x = linear2->forward(dropout->forward(activate(activation, linear1->forward(x))));
-  x = skip + dropout3->forward(x);
-  if (!pre_norm) x = norm3->forward(x);
-  return x;
+  x = residual(pre_norm, x, norm1, dropout1, [&](const torch::Tensor& y) {
+    const auto qk = y + query_pos;
+    return std::get<0>(self_attn->forward(qk, qk, y, {}, false));
+  });
+  x = residual(pre_norm, x, norm2, dropout2, [&](const torch::Tensor& y) {
+    return std::get<0>(multihead_attn->forward(y + query_pos, memory + mem_pos, memory, {}, false));
+  });
+  return residual(pre_norm, x, norm3, dropout3, [&](const torch::Tensor& y) {
+    return linear2->forward(dropout->forward(activate(activation, linear1->forward(y))));
+  });
 }
 
 DecoderImpl::DecoderImpl(const ActConfig& c) {

@@ -32,6 +32,11 @@ std::string image_key(const std::string& cam) {
   return "observation.images." + cam;
 }
 
+// A file's tensor as a float32 torch tensor of its shape.
+torch::Tensor tensor_of(const SafetensorsFile& f, const TensorInfo& t) {
+  return torch::tensor(f.floats(t)).view(t.shape);
+}
+
 std::string shape_text(const std::vector<std::int64_t>& s) {
   std::string t = "[";
   for (std::size_t i = 0; i < s.size(); ++i)
@@ -327,8 +332,7 @@ ActPolicy ActPolicy::create(const ActConfig& config, const NormStats& stats, std
         }
       if (name.rfind("fc.", 0) == 0 || name.find("num_batches_tracked") != std::string::npos)
         continue;
-      const auto v = file.floats(t);
-      tensors[name] = torch::tensor(v).view(t.shape);
+      tensors[name] = tensor_of(file, t);
     }
     torch::NoGradGuard no_grad;
     for (auto& [name, tensor] : impl->model->state_tensors()) {
@@ -430,7 +434,7 @@ ActPolicy ActPolicy::load(const std::string& dir) {
   for (const auto& t : file.tensors()) {
     std::string name = t.name;
     if (const auto at = name.find("._orig_mod"); at != std::string::npos) name.erase(at, 10);
-    auto value = torch::tensor(file.floats(t)).view(t.shape);
+    auto value = tensor_of(file, t);
     if (name.rfind("normalize_inputs.", 0) == 0 || name.rfind("normalize_targets.", 0) == 0 ||
         name.rfind("unnormalize_outputs.", 0) == 0) {
       old_norm[name] = value;
@@ -448,13 +452,12 @@ ActPolicy ActPolicy::load(const std::string& dir) {
   if (fs::exists(norm_path)) {
     const auto nf = SafetensorsFile::read(norm_path.string());
     for (const auto& t : nf.tensors())
-      if (t.dtype == "F32" || t.dtype == "F64")
-        stat[t.name] = torch::tensor(nf.floats(t)).view(t.shape);
+      if (t.dtype == "F32" || t.dtype == "F64") stat[t.name] = tensor_of(nf, t);
     const auto post = d / kUnnormalizerFile;
     if (fs::exists(post)) {
       const auto pf = SafetensorsFile::read(post.string());
       for (const auto& t : pf.tensors())
-        if (!stat.count(t.name)) stat[t.name] = torch::tensor(pf.floats(t)).view(t.shape);
+        if (!stat.count(t.name)) stat[t.name] = tensor_of(pf, t);
     }
   } else {
     for (const auto& [name, v] : old_norm) {

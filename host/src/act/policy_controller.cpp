@@ -47,7 +47,6 @@ PolicyController::PolicyController(const ActPolicy& policy, std::vector<std::str
                  std::vector<std::uint8_t>(static_cast<std::size_t>(width_) * height_ * 3));
   chunk_buf_.resize(static_cast<std::size_t>(chunk_) * dim_);
   action_.resize(static_cast<std::size_t>(dim_));
-  last_action_.resize(static_cast<std::size_t>(dim_));
   thread_ = std::thread([this] { worker(); });
 }
 
@@ -63,7 +62,6 @@ PolicyController::~PolicyController() {
 void PolicyController::start(const host::TickInput&) {
   queue_.reset();
   if (ensembler_) ensembler_->reset();
-  have_last_ = false;
 }
 
 void PolicyController::worker() {
@@ -146,15 +144,16 @@ void PolicyController::emit(std::span<const float> action, host::Command& out) c
 }
 
 bool PolicyController::decide(const host::TickInput& in, host::Command& out) noexcept {
-  bool busy;  // a chunk is being computed, or one is waiting to be taken
-  {
+  // A chunk is being computed, or one waits to be taken (only asked when a new one is wanted:
+  // the ticks that play queued actions take no lock).
+  auto busy = [&] {
     std::lock_guard<std::mutex> lock(mutex_);
     if (ensembler_ && ready_ && chunk_tick_ != in.tick) ready_ = false;  // too old to fold in
-    busy = pending_ || ready_;
-  }
+    return pending_ || ready_;
+  };
   if (ensembler_) {
     // A new chunk every tick; only one made from this tick's observation can be folded in.
-    if (!busy) request(in);
+    if (!busy()) request(in);
     if (!wait_chunk(options_.wait_ns) || chunk_tick_ != in.tick) {
       ++counters_.late_chunks;
       return false;  // the loop holds the last targets
@@ -162,7 +161,7 @@ bool PolicyController::decide(const host::TickInput& in, host::Command& out) noe
     ensembler_->update(chunk_buf_, action_);
   } else {
     if (queue_.empty()) {
-      if (!busy) request(in);
+      if (!busy()) request(in);
       if (!wait_chunk(options_.wait_ns)) {
         ++counters_.late_chunks;
         return false;
@@ -178,8 +177,6 @@ bool PolicyController::decide(const host::TickInput& in, host::Command& out) noe
     }
     queue_.pop(action_);
   }
-  std::copy(action_.begin(), action_.end(), last_action_.begin());
-  have_last_ = true;
   emit(action_, out);
   return true;
 }

@@ -68,9 +68,8 @@ class PolicyController final : public host::Controller {
   // Observation handed to the worker (written by the loop thread only while the worker is idle).
   std::vector<float> state_;
   std::vector<std::vector<std::uint8_t>> frames_;
-  std::vector<float> chunk_buf_, action_, last_action_;
+  std::vector<float> chunk_buf_, action_;
   std::int64_t requested_tick_ = -1, chunk_tick_ = -1;
-  bool have_last_ = false;
   std::mutex mutex_;
   std::condition_variable cv_;
   bool pending_ = false, ready_ = false, quit_ = false;
