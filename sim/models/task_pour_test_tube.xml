@@ -1,7 +1,10 @@
 <!-- Pour test tube (4.4): the ball starts in tube1 (right arm); pour it into tube2 (left arm). -->
 <body name="ball" pos="0.07 0 0">
   <joint name="ball_joint" type="free" armature="1.75e-6"/>
-  <geom name="ball" type="sphere" size="0.005" pos="0 0 0.04" friction="1e-5" rgba="0.9 0.2 0.2 1"/>
+  <!-- solref 0.004 (the authors' file leaves MuJoCo's 0.02): with the default, a ball dropped
+       into a tube (~1.4 m/s after 10 cm) sinks through the 1 cm bottom before the soft contact
+       stops it. -->
+  <geom name="ball" type="sphere" size="0.005" pos="0 0 0.04" friction="1e-5" solref="0.004 1" rgba="0.9 0.2 0.2 1"/>
 </body>
 <body name="tube1" pos="0.07 0 0">
   <joint name="tube1_joint" type="free" armature="1e-5"/>

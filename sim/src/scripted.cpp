@@ -6,6 +6,7 @@
 #include <mujoco/mujoco.h>
 
 #include <cmath>
+#include <tuple>
 
 namespace avaloha::sim {
 namespace {
@@ -213,30 +214,31 @@ DemoPlan hook_package(const World& w) {
   hands(0.6, pkg_p, 1.0);
   hands(0.6, pkg_p, 0.0);
   hands(0.6, add(pkg_p, {0, 0, 0.05}), 0.0);
-  // In front of the tip, the loop 1 cm above the hook's line there.
+  // In front of the tip, the loop on the hook's line there; then along the hook toward the wall.
+  // From here on both hands keep the loop's middle on the hook's axis (closed loop: the package
+  // sags and slips in the hands); letting go drops the loop's top bar 4 mm onto the hook.
   const Vec3 tip = along(0.11);
-  const Vec3 front = add(tip, {0, -0.05, 0.01});
+  const Vec3 front = along(0.16);
   const double align_from = L.t;
   hands(1.6, package_at(front), 0.0);
   hands(0.4, package_at(front), 0.0);
-  // Along the hook toward the wall, still 1 cm above its line, then down onto it.
-  const Vec3 on = add(along(0.03), {0, 0, 0.01});
-  const Vec3 hung = add(on, {0, 0, -0.016});
+  const Vec3 on = along(0.03);
   hands(1.4, package_at(on), 0.0);
-  hands(0.6, package_at(hung), 0.0);
-  // Both hands keep the loop over the hook (x) until they let go.
+  hands(0.6, package_at(on), 0.0);
+  hands(0.6, package_at(on), 1.0);
   for (int arm : {0, 1}) {
     Alignment a;
     a.from_t = align_from;
     a.to_t = L.t;
     a.arm = arm;
-    a.moved = 1;      // the package
-    a.reference = 0;  // the hook
-    a.mask = {true, false, false};
+    a.moved = 1;  // the package's handle loop
+    a.moved_point = {0, -0.01, 0.11};
+    a.reference = 0;  // on the hook's axis
+    a.free_axis = {0, -0.964, 0.268};
+    a.mask = {true, true, true};
     plan.alignments.push_back(a);
   }
-  hands(0.6, package_at(hung), 1.0);
-  hands(0.8, package_at(hung), 1.0, 0.06);
+  hands(0.8, package_at(on), 1.0, 0.06);
   // From further back than for the other tasks: the package sits under the AV arm's base, and a
   // close look would put the arm in the hands' way.
   auto& M = plan.arms[2];
@@ -248,15 +250,20 @@ DemoPlan hook_package(const World& w) {
   return plan;
 }
 
-// Each hand takes its tube level from the side at mid-height; the left brings tube2 under the
-// right's tube1, beside it in y, and the right rolls tube1 about its own axis until its mouth
-// faces down over tube2's, so the ball drops in.
+// Each hand takes its tube level from the side, the pads at its centre of mass (so it swings
+// less about them), and lifts it. The left holds tube2 upright; the right rolls tube1 over,
+// its mouth just over tube2's, and pours slowly, as a hand does: the ball rolls (slowly, its
+// joint's armature) below a slope of about 31 deg and slides fast above, so tube1 is held at
+// 110 deg (20 deg below level) until the ball has crept out over the lip and dropped, then tipped
+// to 150 deg for what is left. From 90 deg on the right hand keeps tube1's mouth over tube2's in
+// closed loop (all three axes), to the end.
 DemoPlan pour_test_tube(const World& w) {
   const Vec3 t1 = w.object_pose(0).pos, t2 = w.object_pose(2).pos;  // tube1, ball, tube2
   DemoPlan plan;
   ArmScript L{&plan.arms[0], true}, R{&plan.arms[1], false};
   L.side = R.side = true;
-  const Vec3 lg = {-kReach, 0, 0.05}, rg = {kReach, 0, 0.05};  // pads at the tube's middle
+  constexpr double kLength = 0.1, kCom = 0.043;  // from the tube's bottom (its body origin)
+  const Vec3 lg = {-kReach, 0, kCom}, rg = {kReach, 0, kCom};
   const double out = 0.08;
   L.at(1.0, add(add(t2, lg), {-out, 0, 0.12}), 1.0);
   R.at(1.0, add(add(t1, rg), {out, 0, 0.12}), 1.0);
@@ -268,24 +275,124 @@ DemoPlan pour_test_tube(const World& w) {
   R.at(0.6, add(t1, rg), 0.0);
   L.at(0.8, add(add(t2, lg), {0, 0, 0.08}), 0.0);
   R.at(0.8, add(add(t1, rg), {0, 0, 0.08}), 0.0);
-  // Tube1's centre at c1; tube2 under and beside it (its mouth where tube1's mouth will be).
-  const Vec3 c1 = {0.02, -0.02, 0.22};
-  const Vec3 c2 = {0.02, 0.03, 0.12};
-  R.at(1.4, add(add(c1, rg), {0, 0, -0.05}), 0.0);
-  L.at(1.4, add(add(c2, lg), {0, 0, -0.05}), 0.0);
-  R.at(0.4, add(add(c1, rg), {0, 0, -0.05}), 0.0);
-  L.at(0.4, add(add(c2, lg), {0, 0, -0.05}), 0.0);
-  // Roll tube1 (its top toward +y, over tube2), hold while the ball drops, roll back.
-  R.roll = 2.2;
-  R.at(1.6, add(add(c1, rg), {0, 0, -0.05}), 0.0);
-  L.at(1.6, add(add(c2, lg), {0, 0, -0.05}), 0.0);
-  R.at(1.2, add(add(c1, rg), {0, 0, -0.05}), 0.0);
-  L.at(1.2, add(add(c2, lg), {0, 0, -0.05}), 0.0);
+  auto between = [](const Vec3& a, const Vec3& b, double f) {
+    return Vec3{a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])};
+  };
+  // Tube2's mouth 3 cm under tube1's, 2 mm on (+y): the ball leaves over the lip, rolling.
+  const Vec3 mouth = {0.02, 0.0, 0.23};  // tube1's mouth while it pours
+  const Vec3 entry = {0, 0.002, -0.03};  // tube2's mouth from it
+  const Vec3 l_site = add(add(mouth, entry), {-kReach, 0, -(kLength - kCom)});
+  // Slowing down at the end: a held tube swings about the pads when the hand stops short.
+  const Vec3 l_from = add(add(t2, lg), {0, 0, 0.08});
+  L.at(1.2, between(l_from, l_site, 0.85), 0.0);
+  L.at(0.8, l_site, 0.0);
+  // Tube1's site for a roll and a mouth position: the pads kLength - kCom back from the mouth.
+  auto r_site = [&](double roll, const Vec3& m) {
+    const double b = kLength - kCom;
+    return add(m, {kReach, -b * std::sin(roll), -b * std::cos(roll)});
+  };
+  // Upright, its mouth back (-y) and up; rolled level with the mouth coming in over the end.
+  const Vec3 back = {0, -0.06, 0.06}, near = {0, -0.005, 0.01};
+  const Vec3 r_from = add(add(t1, rg), {0, 0, 0.08});
+  R.at(1.2, between(r_from, r_site(0, add(mouth, back)), 0.85), 0.0);
+  R.at(0.8, r_site(0, add(mouth, back)), 0.0);
+  for (double f : {0.25, 0.5, 0.75, 1.0}) {
+    R.roll = f * M_PI / 2;
+    R.at(0.4, r_site(R.roll, add(mouth, between(back, near, f))), 0.0);
+  }
+  const double align_from = R.t;
+  R.roll = 110 * M_PI / 180;
+  R.at(0.8, r_site(R.roll, mouth), 0.0);
+  R.at(2.6, r_site(R.roll, mouth), 0.0);
+  R.roll = 150 * M_PI / 180;
+  R.at(1.0, r_site(R.roll, mouth), 0.0);
+  R.at(0.6, r_site(R.roll, mouth), 0.0);
+  L.at(R.t - L.t, l_site, 0.0);
+  Alignment a;
+  a.from_t = align_from;
+  a.to_t = 1e9;  // through the tail: letting go of the shift would jerk tube1 over tube2
+  a.arm = 1;
+  a.moved = 0;  // tube1's mouth
+  a.moved_point = {0, 0, kLength};
+  a.reference = 2;  // tube2's mouth
+  a.reference_point = {0, 0, kLength};
+  a.offset = {-entry[0], -entry[1], -entry[2]};
+  a.mask = {true, true, true};
+  plan.alignments.push_back(a);
   auto& M = plan.arms[2];
   look(M, 0.0, add(t1, {0, 0, 0.08}), 0.45);
   look(M, 2.0, add(t2, {0, 0, 0.08}), 0.45);
-  look(M, 3.6, add(c2, {0, 0, 0.05}), 0.4);
-  look(M, 6.0, add(c2, {0, 0, 0.05}), 0.35);
+  look(M, 3.6, mouth, 0.4);
+  look(M, align_from, add(mouth, {0, 0, -0.015}), 0.35);
+  plan.duration = std::max(L.t, R.t);
+  return plan;
+}
+
+// The right hand takes the needle near its +x end (top-down), lifts it to the height of the
+// wall's hole and pushes it in until its middle is in the wall; the left hand takes the end that
+// came through, the right lets go and backs off, and the left pulls it the rest of the way.
+// The hole is 3 x 3 cm and the needle 2 x 2 cm: from the approach on, the hand holding it lines
+// it up with the hole (y and z) in closed loop, as for the peg.
+DemoPlan thread_needle(const World& w) {
+  const Vec3 needle_p = w.object_pose(0).pos, wall_p = w.object_pose(1).pos;
+  DemoPlan plan;
+  ArmScript L{&plan.arms[0], true}, R{&plan.arms[1], false};
+  // The needle's body origin is its bottom face; the pads at its mid-height.
+  const double grip_x = 0.035;  // from its middle: 1.5 cm from its end
+  const Vec3 rg = {grip_x, 0, 0.01}, lg = {-grip_x, 0, 0.01};
+  const Vec3 hole = add(wall_p, {0, 0, 0.05});
+  // The needle's middle on the hole's axis, `dx` in x from the wall's middle.
+  auto needle_at = [&](double dx) { return add(hole, {dx, 0, -0.01}); };
+  auto site = [&](const Vec3& needle, const Vec3& grip) {
+    return add(add(needle, grip), {0, 0, kReach});
+  };
+  const Vec3 left_wait = site(needle_at(-0.045), add(lg, {-0.06, 0, 0.1}));
+  R.at(1.0, site(needle_p, add(rg, {0, 0, 0.08})), 1.0);
+  L.at(1.0, left_wait, 1.0);
+  R.at(0.8, site(needle_p, rg), 1.0);
+  R.at(0.6, site(needle_p, rg), 0.0);
+  R.at(0.8, site(needle_p, add(rg, {0, 0, 0.1})), 0.0);
+  // In front of the hole, 4 cm clear of the wall; from here the needle is kept on its axis.
+  R.at(1.2, site(needle_at(0.09), rg), 0.0);
+  const double align_from = R.t;
+  R.at(0.6, site(needle_at(0.09), rg), 0.0);
+  // Through: the middle 5 mm short of the wall's (its pins touch within 13 mm).
+  R.at(1.4, site(needle_at(0.005), rg), 0.0);
+  R.at(0.4, site(needle_at(0.005), rg), 0.0);
+  const double push_end = R.t;
+  // The left hand over the end that came out, down to it, close.
+  L.at(R.t - L.t, left_wait, 1.0);
+  L.at(0.8, site(needle_at(0.005), add(lg, {0, 0, 0.08})), 1.0);
+  L.at(0.8, site(needle_at(0.005), lg), 1.0);
+  L.at(0.6, site(needle_at(0.005), lg), 0.0);
+  // Hand-over: the right opens and backs off up and out; the left pulls the needle through.
+  R.at(L.t - R.t, site(needle_at(0.005), rg), 0.0);
+  R.at(0.6, site(needle_at(0.005), rg), 1.0);
+  R.at(0.8, site(needle_at(0.005), add(rg, {0.04, 0, 0.08})), 1.0);
+  L.at(0.6, site(needle_at(0.005), lg), 0.0);
+  const double pull_from = L.t;
+  L.at(1.4, site(needle_at(-0.07), lg), 0.0);
+  L.at(0.6, site(needle_at(-0.07), lg), 0.0);
+  R.at(L.t - R.t, site(needle_at(0.005), add(rg, {0.04, 0, 0.08})), 1.0);
+  for (const auto& [arm, from, to] :
+       {std::tuple{1, align_from, push_end}, std::tuple{0, pull_from, L.t}}) {
+    Alignment a;
+    a.from_t = from;
+    a.to_t = to;
+    a.arm = arm;
+    a.moved = 0;      // the needle
+    a.reference = 1;  // the wall
+    a.offset = {0, 0, 0.04};
+    a.mask = {false, true, true};
+    plan.alignments.push_back(a);
+  }
+  auto& M = plan.arms[2];
+  look(M, 0.0, add(needle_p, {0, 0, 0.01}), 0.35);
+  look(M, 2.0, add(needle_p, {0, 0, 0.05}), 0.35);
+  look(M, 2.8, hole, 0.35);
+  look(M, align_from, hole, 0.3);
+  look(M, push_end, add(hole, {-0.03, 0, -0.01}), 0.3);
+  look(M, pull_from, add(hole, {-0.05, 0, -0.01}), 0.35);
   plan.duration = std::max(L.t, R.t);
   return plan;
 }
@@ -294,7 +401,7 @@ DemoPlan pour_test_tube(const World& w) {
 
 bool has_demonstrator(std::string_view task) noexcept {
   return task == "peg_insertion" || task == "slot_insertion" || task == "hook_package" ||
-         task == "pour_test_tube";
+         task == "pour_test_tube" || task == "thread_needle";
 }
 
 DemoPlan plan_demo(const World& world) {
@@ -302,8 +409,8 @@ DemoPlan plan_demo(const World& world) {
   if (world.task().name == "slot_insertion") return slot_insertion(world);
   if (world.task().name == "hook_package") return hook_package(world);
   if (world.task().name == "pour_test_tube") return pour_test_tube(world);
-  throw SimError("no scripted demonstrator for task '" + std::string(world.task().name) +
-                 "' yet (have: peg_insertion, slot_insertion, hook_package, pour_test_tube)");
+  if (world.task().name == "thread_needle") return thread_needle(world);
+  throw SimError("no scripted demonstrator for task '" + std::string(world.task().name) + "'");
 }
 
 }  // namespace avaloha::sim

@@ -78,7 +78,8 @@ INSTANTIATE_TEST_SUITE_P(Tasks, Demonstrator,
                          ::testing::Values(DemoCase{"peg_insertion", 20},
                                            DemoCase{"slot_insertion", 30},
                                            DemoCase{"hook_package", 1},
-                                           DemoCase{"pour_test_tube", 2, 2}),
+                                           DemoCase{"pour_test_tube", 2},
+                                           DemoCase{"thread_needle", 40}),
                          [](const auto& param_info) { return std::string(param_info.param.task); });
 
 TEST(Collect, TheMainJobRunsAScriptedEpisodeAndSaysWhereItsOutputsAre) {

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <filesystem>
 
+#include <mujoco/mujoco.h>
+
 #include "collect.hpp"
 #include "host/controllers.hpp"
 #include "host/episode_recorder.hpp"
@@ -37,6 +39,13 @@ class StageSink final : public host::TickSink {
   host::EpisodeRecorder* next_;
   std::vector<int> stages_;
 };
+// A point given in an object's frame, in the world's.
+std::array<double, 3> point_of(const sim::Pose& pose, const std::array<double, 3>& local) noexcept {
+  mjtNum out[3];
+  mju_rotVecQuat(out, local.data(), pose.quat.data());
+  return {pose.pos[0] + out[0], pose.pos[1] + out[1], pose.pos[2] + out[2]};
+}
+
 // The scripted waypoints, plus the plan's closed-loop alignments: the hand is shifted until the
 // object it holds lines up with the other (object poses from the in-process world).
 class AligningController final : public host::Controller {
@@ -55,12 +64,24 @@ class AligningController final : public host::Controller {
     for (std::size_t i = 0; i < alignments_.size(); ++i) {
       const sim::Alignment& a = alignments_[i];
       if (t < a.from_t || t > a.to_t) continue;
-      const auto moved = world_.object_pose(static_cast<std::size_t>(a.moved)).pos;
-      const auto ref = world_.object_pose(static_cast<std::size_t>(a.reference)).pos;
+      const auto moved =
+          point_of(world_.object_pose(static_cast<std::size_t>(a.moved)), a.moved_point);
+      const auto ref =
+          point_of(world_.object_pose(static_cast<std::size_t>(a.reference)), a.reference_point);
+      std::array<double, 3> err{};
+      for (int k = 0; k < 3; ++k)
+        err[k] = ref[k] + a.offset[k] - moved[k];
+      if (a.free_axis != std::array<double, 3>{}) {
+        const auto axis =
+            point_of({{0, 0, 0}, world_.object_pose(static_cast<std::size_t>(a.reference)).quat},
+                     a.free_axis);
+        const double along = err[0] * axis[0] + err[1] * axis[1] + err[2] * axis[2];
+        for (int k = 0; k < 3; ++k)
+          err[k] -= along * axis[k];
+      }
       for (int k = 0; k < 3; ++k) {
         if (!a.mask[k]) continue;
-        const double err = ref[k] + a.offset[k] - moved[k];
-        shifts_[i][k] += a.gain * std::clamp(err, -0.01, 0.01);
+        shifts_[i][k] += a.gain * std::clamp(err[k], -0.01, 0.01);
         shifts_[i][k] = std::clamp(shifts_[i][k], -0.04, 0.04);
       }
       auto& c = out.cartesian[static_cast<std::size_t>(a.arm)];

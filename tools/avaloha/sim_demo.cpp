@@ -71,8 +71,13 @@ int run_sim_demo(const SimDemoOptions& o) {
     print_json(report);
     return r.success ? 0 : 1;
   }
+  const sim::TaskInfo* task = sim::find_task(o.task);
+  const std::string last_stage =
+      task ? std::string(task->stage_names[static_cast<std::size_t>(task->max_stage - 1)]) : "";
   std::cout << "\nstage reached: " << r.final_stage << " of " << r.max_stage
-            << (r.success ? " -- the peg is in the socket" : " -- not the full stage") << "\n";
+            << (r.success ? " (" + last_stage + ") -- the task's full success"
+                          : " -- not the full stage")
+            << "\n";
   std::cout << "loop timing:\n";
   print_stages(std::cout, r.timing);
   std::cout << "  (wait = the simulation stepping and rendering six cameras; physics "

@@ -22,13 +22,18 @@ struct PlanPoint {
 };
 
 // Closed-loop alignment, as an operator's eyes do it: between from_t and to_t the hand of `arm`
-// is shifted, on the axes in `mask`, until object `moved` sits at object `reference` + `offset`
-// (object poses as the simulation reports them).
+// is shifted, on the axes in `mask`, until the point `moved_point` of object `moved` sits at the
+// point `reference_point` of object `reference` + `offset` (points in the objects' own frames,
+// offset in the world's; object poses as the simulation reports them).
 struct Alignment {
   double from_t = 0, to_t = 0;
   int arm = 0;
   int moved = 0, reference = 1;
   std::array<double, 3> offset{};
+  std::array<double, 3> moved_point{}, reference_point{};
+  // Non-zero: a direction in the reference's frame along which the moved point may go freely
+  // (it is kept on the line through the reference point, e.g. on a hook).
+  std::array<double, 3> free_axis{};
   std::array<bool, 3> mask{false, true, true};
   double gain = 0.3;  // of the remaining error per tick
 };
