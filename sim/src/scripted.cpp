@@ -322,8 +322,8 @@ DemoPlan pour_test_tube(const World& w) {
   auto& M = plan.arms[2];
   look(M, 0.0, add(t1, {0, 0, 0.08}), 0.45);
   look(M, 2.0, add(t2, {0, 0, 0.08}), 0.45);
-  look(M, 3.6, mouth, 0.4);
-  look(M, align_from, add(mouth, {0, 0, -0.015}), 0.35);
+  look(M, 3.6, mouth, 0.36);
+  look(M, align_from, add(mouth, {0, 0, -0.015}), 0.31);
   plan.duration = std::max(L.t, R.t);
   return plan;
 }

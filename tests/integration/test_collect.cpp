@@ -55,6 +55,10 @@ struct DemoCase {
   int first_seed;
   int episodes = 3;
 };
+// Named in ctest's list by task and seeds, not by the bytes of its pointer.
+void PrintTo(const DemoCase& c, std::ostream* os) {
+  *os << c.task << ", seeds " << c.first_seed << "-" << c.first_seed + c.episodes - 1;
+}
 class Demonstrator : public ::testing::TestWithParam<DemoCase> {};
 
 TEST_P(Demonstrator, ReachesFullSuccessOnFixedSeeds) {

@@ -38,11 +38,17 @@ cv::Mat tile(const host::EpisodeReader& ep, std::int64_t t, int cell_w, int cell
 
 }  // namespace
 
+cv::VideoWriter open_mp4(const std::string& path, double fps, cv::Size size) {
+  cv::VideoWriter vw(path, cv::VideoWriter::fourcc('a', 'v', 'c', '1'), fps, size);
+  if (!vw.isOpened()) vw.open(path, cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps, size);
+  return vw;
+}
+
 bool write_camera_video(const host::EpisodeReader& ep, const std::string& path) {
   const int cell_w = 320, cell_h = 240;
   const cv::Mat first = tile(ep, 0, cell_w, cell_h);
   const double fps = ep.number_attribute("fps", 25);
-  cv::VideoWriter vw(path, cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps, first.size());
+  cv::VideoWriter vw = open_mp4(path, fps, first.size());
   if (!vw.isOpened()) return false;
   for (std::int64_t t = 0; t < ep.ticks(); ++t)
     vw.write(tile(ep, t, cell_w, cell_h));

@@ -12,6 +12,7 @@
 #include <sstream>
 
 #include "common.hpp"
+#include "export.hpp"
 #include "frames.hpp"
 #include "host/kin/chain.hpp"
 #include "host/kin/ik.hpp"
@@ -84,8 +85,8 @@ int run_gaze(const GazeOptions& o) {
   };
 
   const auto video_path = fs::path(o.out) / "gaze.mp4";
-  cv::VideoWriter video(video_path.string(), cv::VideoWriter::fourcc('m', 'p', '4', 'v'),
-                        1.0 / world.control_period(), cv::Size(2 * o.width, o.height + 28));
+  cv::VideoWriter video =
+      open_mp4(video_path.string(), 1.0 / world.control_period(), {2 * o.width, o.height + 28});
   if (!video.isOpened()) throw sim::SimError("cannot open " + video_path.string() + " for writing");
 
   json report_points = json::array();

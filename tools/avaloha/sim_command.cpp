@@ -8,6 +8,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "common.hpp"
+#include "export.hpp"
 #include "frames.hpp"
 #include "sim/renderer.hpp"
 #include "sim/world.hpp"
@@ -93,8 +94,8 @@ int run_render(const RenderOptions& o) {
     hold[6] = hold[13] = 1.0;
     const auto video_path = fs::path(o.out) / "episode.mp4";
     const double fps = 1.0 / world.control_period();
-    cv::VideoWriter video(video_path.string(), cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps,
-                          cv::Size(2 * o.width, 28 + 3 * o.height));
+    cv::VideoWriter video =
+        open_mp4(video_path.string(), fps, cv::Size(2 * o.width, 28 + 3 * o.height));
     if (!video.isOpened())
       throw sim::SimError("cannot open " + video_path.string() + " for writing");
     int max_stage = 0;
