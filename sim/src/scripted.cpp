@@ -188,8 +188,9 @@ DemoPlan slot_insertion(const World& w) {
 }
 
 // Both hands take the package by its two side edges (level, from the side), lift its handle loop
-// in front of the hook's tip, slide it along the hook toward the wall, lower it onto the hook and
-// let go. The hook rises toward the robots at 15.5 deg (axis (0, -0.964, 0.268) from the wall).
+// in front of the hook's tip, slide it along the hook toward the wall and let go (the loop's top
+// bar drops onto the hook). The hook rises toward the robots at 15.5 deg (axis (0, -0.964, 0.268)
+// from the wall).
 DemoPlan hook_package(const World& w) {
   const Vec3 hook_p = w.object_pose(0).pos, pkg_p = w.object_pose(1).pos;
   DemoPlan plan;
