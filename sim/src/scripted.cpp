@@ -361,9 +361,10 @@ DemoPlan thread_needle(const World& w) {
   R.at(1.4, site(needle_at(0.005), rg), 0.0);
   R.at(0.4, site(needle_at(0.005), rg), 0.0);
   const double push_end = R.t;
-  // The left hand over the end that came out, down to it, close.
-  L.at(R.t - L.t, left_wait, 1.0);
-  L.at(0.8, site(needle_at(0.005), add(lg, {0, 0, 0.08})), 1.0);
+  // The left hand over where the end comes out while it is pushed, then down to it, close.
+  L.at(R.t - 1.8 - L.t, left_wait, 1.0);
+  L.at(1.4, site(needle_at(0.005), add(lg, {0, 0, 0.08})), 1.0);
+  L.at(0.4, site(needle_at(0.005), add(lg, {0, 0, 0.08})), 1.0);
   L.at(0.8, site(needle_at(0.005), lg), 1.0);
   L.at(0.6, site(needle_at(0.005), lg), 0.0);
   // Hand-over: the right opens and backs off up and out; the left pulls the needle through.

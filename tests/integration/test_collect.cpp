@@ -71,7 +71,12 @@ TEST_P(Demonstrator, ReachesFullSuccessOnFixedSeeds) {
   ASSERT_EQ(r.code, 0) << r.out;
   const auto index = read_json(dir / "index.json");
   ASSERT_EQ(index["attempts"].size(), static_cast<std::size_t>(c.episodes));
+  // A demonstration fits in the task's episode (the horizon a policy trained on it is given).
+  const auto info = run_avaloha(std::string("sim info --json --task ") + c.task);
+  ASSERT_EQ(info.code, 0) << info.out;
+  const int horizon = json::parse(info.out)["episode_length"].get<int>();
   for (const auto& a : index["attempts"]) {
+    EXPECT_LE(a["ticks"].get<int>(), horizon) << a.dump();
     EXPECT_TRUE(a["success"].get<bool>()) << a.dump();
     EXPECT_EQ(a["final_stage"], a["max_stage"]) << a.dump();
     EXPECT_TRUE(fs::exists(dir / a["file"].get<std::string>()));
