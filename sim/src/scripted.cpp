@@ -318,7 +318,13 @@ DemoPlan pour_test_tube(const World& w) {
   a.reference = 2;  // tube2's mouth
   a.reference_point = {0, 0, kLength};
   a.offset = {-entry[0], -entry[1], -entry[2]};
-  a.mask = {true, true, true};
+  a.mask = {false, true, true};
+  plan.alignments.push_back(a);
+  // Sideways (x), the ball rather than the mouth's middle goes over tube2's: a tube leaning a
+  // degree or two in the hand runs the ball out along a corner, up to 9 mm off the middle.
+  a.moved = 1;
+  a.moved_point = {0, 0, 0.04};  // the ball's centre in its body's frame
+  a.mask = {true, false, false};
   plan.alignments.push_back(a);
   auto& M = plan.arms[2];
   look(M, 0.0, add(t1, {0, 0, 0.08}), 0.45);
