@@ -199,9 +199,10 @@ DemoPlan hook_package(const World& w) {
   // The pads 1.5 cm inside each side edge (the box is 10 cm wide), at its mid-height.
   const double inset = 0.05 - 0.015 + kReach;
   const Vec3 lg = {-inset, -0.01, 0.05}, rg = {inset, -0.01, 0.05};
-  const Vec3 loop = {0, -0.01, 0.11};  // the handle loop's centre, in the package's frame
-  auto along = [&](double s) {         // a point on the hook's axis, s from its centre
-    return Vec3{hook_p[0], hook_p[1] - 0.964 * s, hook_p[2] + 0.268 * s};
+  const Vec3 loop = {0, -0.01, 0.11};    // the handle loop's centre, in the package's frame
+  const Vec3 axis = {0, -0.964, 0.268};  // the hook's, toward the robots
+  auto along = [&](double s) {           // a point on the hook's axis, s from its centre
+    return Vec3{hook_p[0] + axis[0] * s, hook_p[1] + axis[1] * s, hook_p[2] + axis[2] * s};
   };
   auto package_at = [&](const Vec3& p) {
     return Vec3{p[0] - loop[0], p[1] - loop[1], p[2] - loop[2]};
@@ -233,9 +234,9 @@ DemoPlan hook_package(const World& w) {
     a.to_t = L.t;
     a.arm = arm;
     a.moved = 1;  // the package's handle loop
-    a.moved_point = {0, -0.01, 0.11};
+    a.moved_point = loop;
     a.reference = 0;  // on the hook's axis
-    a.free_axis = {0, -0.964, 0.268};
+    a.free_axis = axis;
     a.mask = {true, true, true};
     plan.alignments.push_back(a);
   }

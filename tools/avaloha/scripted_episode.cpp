@@ -39,11 +39,16 @@ class StageSink final : public host::TickSink {
   host::EpisodeRecorder* next_;
   std::vector<int> stages_;
 };
+// A direction given in an object's frame, in the world's.
+std::array<double, 3> rotated(const sim::Pose& pose, const std::array<double, 3>& local) noexcept {
+  std::array<double, 3> out;
+  mju_rotVecQuat(out.data(), local.data(), pose.quat.data());
+  return out;
+}
 // A point given in an object's frame, in the world's.
 std::array<double, 3> point_of(const sim::Pose& pose, const std::array<double, 3>& local) noexcept {
-  mjtNum out[3];
-  mju_rotVecQuat(out, local.data(), pose.quat.data());
-  return {pose.pos[0] + out[0], pose.pos[1] + out[1], pose.pos[2] + out[2]};
+  const auto r = rotated(pose, local);
+  return {pose.pos[0] + r[0], pose.pos[1] + r[1], pose.pos[2] + r[2]};
 }
 
 // The scripted waypoints, plus the plan's closed-loop alignments: the hand is shifted until the
@@ -66,15 +71,13 @@ class AligningController final : public host::Controller {
       if (t < a.from_t || t > a.to_t) continue;
       const auto moved =
           point_of(world_.object_pose(static_cast<std::size_t>(a.moved)), a.moved_point);
-      const auto ref =
-          point_of(world_.object_pose(static_cast<std::size_t>(a.reference)), a.reference_point);
+      const sim::Pose ref_pose = world_.object_pose(static_cast<std::size_t>(a.reference));
+      const auto ref = point_of(ref_pose, a.reference_point);
       std::array<double, 3> err{};
       for (int k = 0; k < 3; ++k)
         err[k] = ref[k] + a.offset[k] - moved[k];
       if (a.free_axis != std::array<double, 3>{}) {
-        const auto axis =
-            point_of({{0, 0, 0}, world_.object_pose(static_cast<std::size_t>(a.reference)).quat},
-                     a.free_axis);
+        const auto axis = rotated(ref_pose, a.free_axis);
         const double along = err[0] * axis[0] + err[1] * axis[1] + err[2] * axis[2];
         for (int k = 0; k < 3; ++k)
           err[k] -= along * axis[k];
