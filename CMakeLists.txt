@@ -1,5 +1,6 @@
 # AV-ALOHA C++ stack: one target per top-level folder; target visibility encodes the layering
-# (protocol <- hal <- sim; host sees hal interfaces only; firmware-sim never sees host).
+# (protocol <- hal <- sim; host sees hal interfaces only; firmware-sim never sees host; host/app,
+# the composition root, is the only library that names backends).
 cmake_minimum_required(VERSION 3.25)
 project(avaloha VERSION 0.1.0 LANGUAGES C CXX)  # C: FindHDF5 probes with the C compiler
 
@@ -42,6 +43,7 @@ if(AVALOHA_SIM)
   add_subdirectory(sim)
 endif()
 add_subdirectory(host)
+add_subdirectory(host/app)
 if(AVALOHA_TOOLS)
   add_subdirectory(tools)
 endif()

@@ -10,13 +10,13 @@ if(AVALOHA_TOOLS)
   find_package(CLI11 REQUIRED)
   find_package(nlohmann_json REQUIRED)
   add_executable(avaloha-firmware-sim src/main.cpp)
-  target_link_libraries(avaloha-firmware-sim PRIVATE avaloha::fwsim avaloha::hal CLI11::CLI11
+  target_link_libraries(avaloha-firmware-sim PRIVATE avaloha::fwsim avaloha::hal_dxl CLI11::CLI11
                         nlohmann_json::nlohmann_json Threads::Threads avaloha_warnings)
   if(AVALOHA_SIM)
     # --physics: the servos' shafts moved by the MuJoCo world (lockstep HIL).
     add_library(avaloha_fwsim_physics STATIC src/physics.cpp)
     target_include_directories(avaloha_fwsim_physics PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-    target_link_libraries(avaloha_fwsim_physics PUBLIC avaloha::fwsim avaloha::hal
+    target_link_libraries(avaloha_fwsim_physics PUBLIC avaloha::fwsim avaloha::hal_dxl
                           PRIVATE avaloha::sim avaloha_warnings)
     target_link_libraries(avaloha-firmware-sim PRIVATE avaloha_fwsim_physics)
     target_compile_definitions(avaloha-firmware-sim PRIVATE AVALOHA_FWSIM_PHYSICS)

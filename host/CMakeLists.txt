@@ -3,7 +3,7 @@
 add_library(avaloha_host STATIC src/loop.cpp src/controllers.cpp src/timing.cpp src/realtime.cpp)
 add_library(avaloha::host ALIAS avaloha_host)
 target_include_directories(avaloha_host PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(avaloha_host PUBLIC avaloha::hal PRIVATE avaloha_warnings)
+target_link_libraries(avaloha_host PUBLIC avaloha::hal_api PRIVATE avaloha_warnings)
 
 # The episode recorder: a TickSink that writes HDF5 on its own thread.
 find_package(HDF5 REQUIRED COMPONENTS C)

@@ -7,7 +7,8 @@ add_library(avaloha_protocol STATIC
   src/fast_reply.cpp
   src/control_table.cpp
   src/units.cpp
-  src/arm_layout.cpp)
+  src/arm_layout.cpp
+  src/robot_description.cpp)
 add_library(avaloha::protocol ALIAS avaloha_protocol)
 target_include_directories(avaloha_protocol PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(avaloha_protocol PRIVATE avaloha_warnings)

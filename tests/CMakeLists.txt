@@ -15,7 +15,7 @@ avaloha_test(test_protocol unit/test_codec.cpp unit/test_parser.cpp unit/test_co
 target_link_libraries(test_protocol PRIVATE avaloha::protocol)
 
 avaloha_test(test_hal unit/test_serial_port.cpp)
-target_link_libraries(test_hal PRIVATE avaloha::hal)
+target_link_libraries(test_hal PRIVATE avaloha::hal_dxl)
 
 avaloha_test(test_host_loop unit/test_host_loop.cpp)
 target_link_libraries(test_host_loop PRIVATE avaloha::host)
@@ -55,6 +55,11 @@ if(AVALOHA_SIM)
   avaloha_test(test_kin_vs_mujoco unit/test_kin_vs_mujoco.cpp)
   target_link_libraries(test_kin_vs_mujoco PRIVATE avaloha::kin avaloha::sim)
 endif()
+if(TARGET avaloha_app)
+  # The application layer called directly (run configs, the robot description, sessions).
+  avaloha_test(test_app integration/test_app.cpp)
+  target_link_libraries(test_app PRIVATE avaloha::app avaloha::hal_dxl)
+endif()
 if(TARGET avaloha_kin)
   avaloha_test(test_kin unit/test_kin.cpp)
   target_link_libraries(test_kin PRIVATE avaloha::kin)
@@ -67,7 +72,7 @@ if(AVALOHA_TOOLS)
   avaloha_test(test_dxl_cli integration/test_dxl_cli.cpp)
   avaloha_test(test_dxl_arm integration/test_dxl_arm.cpp)
   foreach(t test_bus_fwsim test_no_alloc test_dxl_cli test_dxl_arm)
-    target_link_libraries(${t} PRIVATE avaloha::hal avaloha_tools_support nlohmann_json::nlohmann_json)
+    target_link_libraries(${t} PRIVATE avaloha::hal_dxl avaloha::fwsim_process nlohmann_json::nlohmann_json)
     target_compile_definitions(${t} PRIVATE AVALOHA_FWSIM_EXE="${fwsim_exe}"
                                AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
     add_dependencies(${t} avaloha-firmware-sim avaloha)
@@ -82,15 +87,15 @@ if(AVALOHA_TOOLS)
   if(TARGET avaloha_sim)
     # HIL lockstep, recording and faults through `avaloha run` and the loop itself.
     avaloha_test(test_hil integration/test_hil.cpp)
-    target_link_libraries(test_hil PRIVATE avaloha::hal avaloha::host avaloha::record
-                          avaloha_tools_support nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+    target_link_libraries(test_hil PRIVATE avaloha::hal_dxl avaloha::host avaloha::record
+                          avaloha::fwsim_process nlohmann_json::nlohmann_json ${OpenCV_LIBS})
     target_compile_definitions(test_hil PRIVATE AVALOHA_FWSIM_EXE="${fwsim_exe}"
                                AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>"
                                AVALOHA_CHECK_EPISODE="${CMAKE_CURRENT_SOURCE_DIR}/integration/check_episode.py")
     add_dependencies(test_hil avaloha-firmware-sim avaloha)
     # `avaloha bringup` of the AV arm against firmware-sim, and the loop's arm loading its file.
     avaloha_test(test_bringup integration/test_bringup.cpp)
-    target_link_libraries(test_bringup PRIVATE avaloha::hal avaloha_tools_support
+    target_link_libraries(test_bringup PRIVATE avaloha::hal_dxl avaloha::fwsim_process
                           nlohmann_json::nlohmann_json ${OpenCV_LIBS})
     target_compile_definitions(test_bringup PRIVATE AVALOHA_FWSIM_EXE="${fwsim_exe}"
                                AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
@@ -141,3 +146,20 @@ add_executable(replay_fwsim_chain fuzz/fuzz_fwsim_chain.cpp fuzz/corpus_replay.c
 target_link_libraries(replay_fwsim_chain PRIVATE avaloha::fwsim)
 add_test(NAME fuzz_corpus_fwsim_chain COMMAND replay_fwsim_chain
          ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/fwsim_chain)
+
+# The arrows of docs/ARCHITECTURE.md, enforced by the build: a source that links like host/'s
+# libraries cannot include a backend. Each probe is built on its own by a test; the wrong ones
+# must fail for want of the header, the control must compile.
+foreach(probe dxl sim robot)
+  add_library(layering_probe_${probe} OBJECT EXCLUDE_FROM_ALL layering/host_includes_${probe}.cpp)
+  target_link_libraries(layering_probe_${probe} PRIVATE avaloha::host avaloha::record
+                        avaloha::telemetry)
+  add_test(NAME layering_host_includes_${probe}
+           COMMAND ${CMAKE_COMMAND} --build ${CMAKE_BINARY_DIR} --target layering_probe_${probe})
+endforeach()
+set_tests_properties(layering_host_includes_dxl PROPERTIES
+                     PASS_REGULAR_EXPRESSION "hal/dxl_arm.hpp: No such file")
+set_tests_properties(layering_host_includes_sim PROPERTIES
+                     PASS_REGULAR_EXPRESSION "sim/robot.hpp: No such file")
+set_tests_properties(layering_host_includes_dxl layering_host_includes_sim
+                     layering_host_includes_robot PROPERTIES RUN_SERIAL TRUE)

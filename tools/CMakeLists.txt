@@ -1,41 +1,54 @@
-# tools/: the `avaloha` command and the helpers it shares with tests and benchmarks.
+# tools/: the `avaloha` command. Each subcommand's file parses flags, calls the libraries (the
+# application layer for anything that runs the robot) and prints. Three programs, one command:
+#   avaloha        the bus tools, kinematics, `sim info`, `run`, `collect`: no OpenCV codecs or video
+#                  (each ~100 ms and 100-200 shared libraries to load) and no libtorch (~500 ms);
+#   avaloha-media  the same plus what writes images and video or opens UVC cameras (demo, replay,
+#                  sim render / gaze, bench, bringup, run with camera devices);
+#   avaloha-learn  all of it plus train, eval and the act controller (libtorch).
+# `avaloha` hands a call to the program that has it (exec, same arguments): users type avaloha.
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json REQUIRED)
 
-add_library(avaloha_tools_support STATIC support/src/fwsim_process.cpp)
-target_include_directories(avaloha_tools_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support/include)
-target_link_libraries(avaloha_tools_support PUBLIC avaloha::hal PRIVATE nlohmann_json::nlohmann_json
-                      avaloha_warnings)
-
-add_executable(avaloha avaloha/main.cpp avaloha/common.cpp avaloha/dxl_command.cpp
-               avaloha/demo_command.cpp)
-target_link_libraries(avaloha PRIVATE avaloha::hal avaloha_tools_support CLI11::CLI11
-                      nlohmann_json::nlohmann_json avaloha_warnings)
-if(TARGET avaloha_sim)
-  # OpenCV encodes what the simulation renders (PNG, MP4); sim/ itself hands out raw RGB.
-  find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
-  target_sources(avaloha PRIVATE avaloha/sim_command.cpp avaloha/run_command.cpp
-                 avaloha/replay_command.cpp avaloha/export.cpp
-                 avaloha/bringup_command.cpp avaloha/bench_command.cpp)
-  target_link_libraries(avaloha PRIVATE avaloha::sim avaloha::host avaloha::record avaloha::telemetry avaloha::hal_uvc
-                        avaloha::ik_stage
-                        ${OpenCV_LIBS})
-  target_compile_definitions(avaloha PRIVATE AVALOHA_WITH_SIM=1)
-endif()
-if(TARGET avaloha_kin)
-  target_sources(avaloha PRIVATE avaloha/kin_command.cpp)
-  target_link_libraries(avaloha PRIVATE avaloha::kin)
-  target_compile_definitions(avaloha PRIVATE AVALOHA_WITH_KIN=1)
-  if(TARGET avaloha_sim)
-    target_sources(avaloha PRIVATE avaloha/gaze_command.cpp avaloha/collect_command.cpp
-                   avaloha/scripted_episode.cpp avaloha/sim_demo.cpp avaloha/rerender.cpp)
-    target_compile_definitions(avaloha PRIVATE AVALOHA_WITH_SIM_DEMO=1)
-  endif()
-endif()
-if(TARGET avaloha_act AND TARGET avaloha_sim)
-  # ACT: train on our episodes, evaluate in the simulation (libtorch links here only).
-  target_sources(avaloha PRIVATE avaloha/train_command.cpp avaloha/eval_command.cpp)
-  target_link_libraries(avaloha PRIVATE avaloha::act)
-  target_compile_definitions(avaloha PRIVATE AVALOHA_WITH_ACT=1)
-endif()
+add_library(avaloha_cli OBJECT avaloha/common.cpp avaloha/dxl_command.cpp)
+target_link_libraries(avaloha_cli PUBLIC avaloha::hal_dxl avaloha::fwsim_process CLI11::CLI11
+                      nlohmann_json::nlohmann_json PRIVATE avaloha_warnings)
+add_executable(avaloha avaloha/main.cpp)
 set_target_properties(avaloha PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+if(NOT TARGET avaloha_app)
+  # No simulation in this build: the bus tools and the bus demo only.
+  target_sources(avaloha_cli PRIVATE avaloha/demo_command.cpp)
+  target_compile_definitions(avaloha PRIVATE AVALOHA_BUS_ONLY=1)
+  target_link_libraries(avaloha PRIVATE avaloha_cli avaloha_warnings)
+  return()
+endif()
+
+target_sources(avaloha_cli PRIVATE avaloha/sim_info_command.cpp avaloha/run_command.cpp
+               avaloha/kin_command.cpp avaloha/collect_command.cpp avaloha/rerender.cpp)
+target_link_libraries(avaloha_cli PUBLIC avaloha::app avaloha::sim avaloha::host avaloha::record
+                      avaloha::ik_stage avaloha::kin)
+target_link_libraries(avaloha PRIVATE avaloha_cli avaloha_warnings)
+
+# OpenCV encodes what the simulation renders (PNG, MP4) and draws the plots; sim/ hands out RGB.
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+add_library(avaloha_cli_media OBJECT avaloha/demo_command.cpp avaloha/sim_demo.cpp
+            avaloha/sim_render_command.cpp avaloha/gaze_command.cpp avaloha/replay_command.cpp
+            avaloha/export.cpp avaloha/bench_command.cpp avaloha/bringup_command.cpp)
+target_link_libraries(avaloha_cli_media PUBLIC avaloha_cli avaloha::app_uvc opencv_core
+                      opencv_imgproc opencv_imgcodecs opencv_videoio PRIVATE avaloha_warnings)
+target_include_directories(avaloha_cli_media SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+target_compile_definitions(avaloha_cli_media PRIVATE AVALOHA_WITH_SIM_DEMO=1)
+add_executable(avaloha-media avaloha/main.cpp)
+target_link_libraries(avaloha-media PRIVATE avaloha_cli avaloha_cli_media avaloha_warnings)
+target_compile_definitions(avaloha-media PRIVATE AVALOHA_WITH_MEDIA=1)
+set_target_properties(avaloha-media PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+add_dependencies(avaloha avaloha-media)  # `avaloha demo` needs it beside it
+
+if(TARGET avaloha_act)
+  # ACT: train on our episodes, evaluate in the simulation, the act controller (libtorch here only).
+  add_executable(avaloha-learn avaloha/main.cpp avaloha/train_command.cpp avaloha/eval_command.cpp)
+  target_link_libraries(avaloha-learn PRIVATE avaloha_cli avaloha_cli_media avaloha::app_act
+                        avaloha::act avaloha_warnings)
+  target_compile_definitions(avaloha-learn PRIVATE AVALOHA_WITH_MEDIA=1 AVALOHA_WITH_ACT=1)
+  set_target_properties(avaloha-learn PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+  add_dependencies(avaloha avaloha-learn)  # `avaloha train` needs it beside it
+endif()

@@ -20,6 +20,28 @@ bool HoldController::decide(const TickInput&, Command& out) noexcept {
   return true;
 }
 
+void WaveController::start(const TickInput& first) {
+  for (std::size_t a = 0; a < first.arms.size() && a < start_.q.size(); ++a) {
+    start_.q[a] = first.arms[a].position;
+    start_.valid[a] = true;
+    joints_[a] = first.arms[a].count;
+  }
+}
+
+bool WaveController::decide(const TickInput& in, Command& out) noexcept {
+  constexpr double kTwoPi = 6.283185307179586;
+  const double t = static_cast<double>(in.tick) * period_s_;
+  out = start_;
+  for (std::size_t a = 0; a < start_.q.size(); ++a) {
+    if (!start_.valid[a]) continue;
+    for (int j = 0; j < joints_[a]; ++j) {
+      const auto k = static_cast<std::size_t>(j);
+      out.q[a][k] += amplitude_ * (std::sin(kTwoPi * frequency_hz_ * t + j) - std::sin(j));
+    }
+  }
+  return true;
+}
+
 void ReplayController::start(const TickInput& first) {
   int width = 0;
   widths_.clear();

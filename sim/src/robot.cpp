@@ -4,39 +4,17 @@
 
 #include <cmath>
 
-namespace avaloha::sim {
+#include "protocol/robot_description.hpp"
 
-namespace {
-struct ArmSlice {
-  const char* name;
-  int first, count;
-  std::array<const char*, 7> joints;
-};
-constexpr ArmSlice kSlices[] = {
-    {"left",
-     0,
-     7,
-     {"left_waist", "left_shoulder", "left_elbow", "left_forearm_roll", "left_wrist_angle",
-      "left_wrist_rotate", "left_gripper"}},
-    {"right",
-     7,
-     7,
-     {"right_waist", "right_shoulder", "right_elbow", "right_forearm_roll", "right_wrist_angle",
-      "right_wrist_rotate", "right_gripper"}},
-    {"middle",
-     14,
-     7,
-     {"middle_waist", "middle_shoulder", "middle_elbow", "middle_forearm_roll",
-      "middle_wrist_1_joint", "middle_wrist_2_joint", "middle_wrist_3_joint"}},
-};
-}  // namespace
+namespace avaloha::sim {
 
 class SimRobot::ArmImpl final : public hal::Arm {
  public:
-  ArmImpl(SimRobot& robot, const ArmSlice& slice) : robot_(robot), slice_(slice) {
+  ArmImpl(SimRobot& robot, const protocol::ArmDescription& arm)
+      : robot_(robot), arm_(arm), first_(arm.first_control) {
     const mjModel* m = robot.world_.model();
-    for (int j = 0; j < slice.count; ++j) {
-      const std::string n = slice.joints[j];
+    for (int j = 0; j < kCount; ++j) {
+      const std::string n(arm.model_joints[static_cast<std::size_t>(j)]);
       if (n.ends_with("gripper")) {  // normalised
         lower_[j] = 0;
         upper_[j] = 1;
@@ -47,9 +25,12 @@ class SimRobot::ArmImpl final : public hal::Arm {
       upper_[j] = m->jnt_range[2 * id + 1];
     }
   }
-  std::string_view name() const noexcept override { return slice_.name; }
-  int joint_count() const noexcept override { return slice_.count; }
-  std::string_view joint_name(int j) const noexcept override { return slice_.joints[j]; }
+  std::string_view name() const noexcept override { return arm_.name; }
+  int joint_count() const noexcept override { return kCount; }
+  // The description's names, the same on every backend ("waist"; "wrist_1" on the AV arm).
+  std::string_view joint_name(int j) const noexcept override {
+    return arm_.joints[static_cast<std::size_t>(j)];
+  }
   void limits(int j, double& lower, double& upper) const noexcept override {
     lower = lower_[j];
     upper = upper_[j];
@@ -64,8 +45,8 @@ class SimRobot::ArmImpl final : public hal::Arm {
       return false;
     }
     // Targets start at the present positions: activation never moves the arm.
-    for (int j = 0; j < slice_.count; ++j)
-      robot_.controls_[slice_.first + j] = robot_.positions_[slice_.first + j];
+    for (int j = 0; j < kCount; ++j)
+      robot_.controls_[first_ + j] = robot_.positions_[first_ + j];
     state_ = hal::ArmState::kActive;
     return true;
   }
@@ -78,10 +59,10 @@ class SimRobot::ArmImpl final : public hal::Arm {
 
   hal::IoStatus read(hal::JointState& out) noexcept override {
     if (state_ == hal::ArmState::kUnconfigured) return out.status = hal::IoStatus::kNotReady;
-    out.count = slice_.count;
-    for (int j = 0; j < slice_.count; ++j) {
-      out.position[j] = robot_.positions_[slice_.first + j];
-      out.velocity[j] = robot_.velocities_[slice_.first + j];
+    out.count = kCount;
+    for (int j = 0; j < kCount; ++j) {
+      out.position[j] = robot_.positions_[first_ + j];
+      out.velocity[j] = robot_.velocities_[first_ + j];
       out.effort[j] = 0;
     }
     out.stamp_ns = robot_.now_ns_;
@@ -89,15 +70,17 @@ class SimRobot::ArmImpl final : public hal::Arm {
   }
   hal::IoStatus write(std::span<const double> targets) noexcept override {
     if (state_ != hal::ArmState::kActive) return hal::IoStatus::kNotReady;
-    if (static_cast<int>(targets.size()) != slice_.count) return hal::IoStatus::kFault;
-    for (int j = 0; j < slice_.count; ++j)
-      robot_.controls_[slice_.first + j] = targets[j];
+    if (static_cast<int>(targets.size()) != kCount) return hal::IoStatus::kFault;
+    for (int j = 0; j < kCount; ++j)
+      robot_.controls_[first_ + j] = targets[j];
     return hal::IoStatus::kOk;
   }
 
  private:
+  static constexpr int kCount = protocol::kDescribedJoints;
   SimRobot& robot_;
-  ArmSlice slice_;
+  const protocol::ArmDescription& arm_;
+  int first_;
   std::array<double, 7> lower_{}, upper_{};
   hal::ArmState state_ = hal::ArmState::kUnconfigured;
   std::string why_;
@@ -156,8 +139,9 @@ SimRobot::SimRobot(const SimRobotOptions& o) : world_(o.task, o.world) {
   world_.joint_positions(positions_);
   world_.joint_velocities(velocities_);
   controls_ = positions_;
-  for (const ArmSlice& s : kSlices) {
-    if (s.first + s.count > static_cast<int>(n)) continue;  // the 2-arm scene has no AV arm
+  for (const protocol::ArmDescription& s : protocol::simulated_arms()) {
+    // The 2-arm scene has no AV arm.
+    if (s.first_control + protocol::kDescribedJoints > static_cast<int>(n)) continue;
     arm_impls_.push_back(std::make_unique<ArmImpl>(*this, s));
     arm_ptrs_.push_back(arm_impls_.back().get());
   }

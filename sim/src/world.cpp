@@ -1,5 +1,7 @@
 #include "sim/world.hpp"
 
+#include "protocol/robot_description.hpp"
+
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -62,12 +64,6 @@ void insert_at(std::string& doc, const std::string& marker, const std::string& t
   if (at == std::string::npos) throw SimError("scene.xml lacks the marker " + marker);
   doc.insert(at, text);
 }
-
-constexpr const char* kArmJoints[] = {"waist",        "shoulder",    "elbow",
-                                      "forearm_roll", "wrist_angle", "wrist_rotate"};
-constexpr const char* kAvJoints[] = {
-    "middle_waist",         "middle_shoulder",      "middle_elbow",        "middle_forearm_roll",
-    "middle_wrist_1_joint", "middle_wrist_2_joint", "middle_wrist_3_joint"};
 
 }  // namespace
 
@@ -184,19 +180,24 @@ World::World(std::string_view task, const WorldOptions& options)
     joint_qpos_.push_back(model_->jnt_qposadr[id]);
     joint_dof_.push_back(model_->jnt_dofadr[id]);
   };
-  for (const std::string side : {"left", "right"}) {
-    for (const char* j : kArmJoints) {
-      ctrl_to_actuator_.push_back(actuator(side + "_" + j));
-      joint(side + "_" + j);
+  // The control order is the robot description's: left, right (six joints, then the gripper's
+  // actuator driving the finger joint), then the AV arm's seven.
+  for (const auto& arm : protocol::simulated_arms()) {
+    if (arm.role == protocol::ArmRole::kActiveVision) {
+      if (!av_arm_) continue;
+      for (const auto j : arm.model_joints) {
+        ctrl_to_actuator_.push_back(actuator(std::string(j)));
+        joint(std::string(j));
+      }
+      continue;
     }
-    ctrl_to_actuator_.push_back(actuator(side + "_gripper"));
+    const std::string side(arm.name);
+    for (std::size_t j = 0; j + 1 < arm.model_joints.size(); ++j) {
+      ctrl_to_actuator_.push_back(actuator(std::string(arm.model_joints[j])));
+      joint(std::string(arm.model_joints[j]));
+    }
+    ctrl_to_actuator_.push_back(actuator(std::string(arm.model_joints.back())));
     joint(side + "_" + side + "_finger");
-  }
-  if (av_arm_) {
-    for (const char* j : kAvJoints) {
-      ctrl_to_actuator_.push_back(actuator(j));
-      joint(j);
-    }
   }
   for (const auto& o : task_->objects) {
     const int j = mj_name2id(model_, mjOBJ_JOINT, std::string(o.joint).c_str());
@@ -215,11 +216,8 @@ World::World(std::string_view task, const WorldOptions& options)
     }
     groups_.push_back(std::move(member));
   }
-  cameras_ = {"overhead_cam", "worms_eye_cam", "wrist_cam_left", "wrist_cam_right"};
-  if (av_arm_) {
-    cameras_.emplace_back("zed_cam_left");
-    cameras_.emplace_back("zed_cam_right");
-  }
+  for (const auto& c : protocol::cameras())
+    if (av_arm_ || !c.on_av_arm) cameras_.emplace_back(c.name);
   reset(0);
 }
 

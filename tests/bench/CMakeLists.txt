@@ -2,9 +2,9 @@
 # Recorded in docs/BENCHMARKS.md; never run as tests.
 find_package(benchmark REQUIRED)
 add_executable(bench_codec bench_codec.cpp)
-target_link_libraries(bench_codec PRIVATE avaloha::hal benchmark::benchmark avaloha_warnings)
+target_link_libraries(bench_codec PRIVATE avaloha::hal_dxl benchmark::benchmark avaloha_warnings)
 add_executable(bench_bus_roundtrip bench_bus_roundtrip.cpp)
-target_link_libraries(bench_bus_roundtrip PRIVATE avaloha::hal avaloha_tools_support
+target_link_libraries(bench_bus_roundtrip PRIVATE avaloha::hal_dxl avaloha::fwsim_process
                       benchmark::benchmark avaloha_warnings)
 target_compile_definitions(bench_bus_roundtrip PRIVATE
                            AVALOHA_FWSIM_EXE="$<TARGET_FILE:avaloha-firmware-sim>")
@@ -14,8 +14,8 @@ if(TARGET avaloha_sim)
   add_executable(bench_sim bench_sim.cpp)
   target_link_libraries(bench_sim PRIVATE avaloha::sim benchmark::benchmark avaloha_warnings)
   add_executable(bench_hil bench_hil.cpp)
-  target_link_libraries(bench_hil PRIVATE avaloha::sim avaloha::host avaloha::hal
-                        avaloha_tools_support avaloha_warnings)
+  target_link_libraries(bench_hil PRIVATE avaloha::sim avaloha::host avaloha::hal_dxl
+                        avaloha::fwsim_process avaloha_warnings)
   target_compile_definitions(bench_hil PRIVATE
                              AVALOHA_FWSIM_EXE="$<TARGET_FILE:avaloha-firmware-sim>")
   add_dependencies(bench_hil avaloha-firmware-sim)

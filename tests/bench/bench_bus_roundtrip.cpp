@@ -6,10 +6,10 @@
 #include <map>
 #include <memory>
 
+#include "app/fwsim_process.hpp"
 #include "hal/dxl_bus.hpp"
 #include "protocol/control_table.hpp"
 #include "ratio_reporter.hpp"
-#include "tools/fwsim_process.hpp"
 
 namespace {
 
@@ -18,7 +18,7 @@ using avaloha::hal::DxlBus;
 
 // One firmware-sim per configuration, kept for the whole run.
 struct Rig {
-  std::unique_ptr<avaloha::tools::FirmwareSimProcess> sim;
+  std::unique_ptr<avaloha::app::FirmwareSimProcess> sim;
   std::unique_ptr<DxlBus> bus;
 };
 
@@ -28,9 +28,9 @@ Rig* rig(int servos, bool wire_timing) {
   if (r.bus) return &r;
   std::vector<std::string> args = {"--bus", servos == 9 ? "arm=vx300s" : "arm=three_arms"};
   if (wire_timing) args.emplace_back("--wire-timing");
-  auto sim = avaloha::tools::FirmwareSimProcess::start(AVALOHA_FWSIM_EXE, args);
+  auto sim = avaloha::app::FirmwareSimProcess::start(AVALOHA_FWSIM_EXE, args);
   if (!sim) return nullptr;
-  r.sim = std::make_unique<avaloha::tools::FirmwareSimProcess>(std::move(sim.value()));
+  r.sim = std::make_unique<avaloha::app::FirmwareSimProcess>(std::move(sim.value()));
   avaloha::hal::BusConfig cfg;
   cfg.path = r.sim->pty("arm");
   cfg.timing.margin = std::chrono::milliseconds(20);

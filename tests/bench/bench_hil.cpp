@@ -6,11 +6,11 @@
 #include <cstdlib>
 #include <memory>
 
+#include "app/fwsim_process.hpp"
 #include "hal/dxl_arm.hpp"
 #include "host/controllers.hpp"
 #include "host/loop.hpp"
 #include "sim/robot.hpp"
-#include "tools/fwsim_process.hpp"
 
 namespace {
 
@@ -50,7 +50,7 @@ int main(int argc, char** argv) {
     return 1;
   }
 
-  auto fw = tools::FirmwareSimProcess::start(
+  auto fw = app::FirmwareSimProcess::start(
       AVALOHA_FWSIM_EXE,
       {"--bus", "puppet_left=vx300s", "--bus", "puppet_right=vx300s", "--bus", "puppet_middle=av7",
        "--physics", "peg_insertion", "--physics-seed", "1"});

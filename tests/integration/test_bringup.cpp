@@ -93,7 +93,7 @@ class Bringup : public ::testing::Test {
         sim_->command("hand puppet_middle " + std::to_string(id) + " " + std::to_string(physical));
     ASSERT_EQ(a.rfind("ok", 0), 0u) << a;
   }
-  std::unique_ptr<tools::FirmwareSimProcess> sim_;
+  std::unique_ptr<app::FirmwareSimProcess> sim_;
   std::string pty_;
 };
 

@@ -22,7 +22,7 @@ class BusOverPty : public ::testing::TestWithParam<bool> {
     ASSERT_TRUE(bus);
   }
   bool fast() const { return GetParam(); }
-  std::unique_ptr<tools::FirmwareSimProcess> sim;
+  std::unique_ptr<app::FirmwareSimProcess> sim;
   std::optional<hal::DxlBus> bus;
 };
 
@@ -110,7 +110,7 @@ class BusFaults : public ::testing::Test {
     bus = open_bus(sim->pty("arm"), 30);
     ASSERT_TRUE(bus);
   }
-  std::unique_ptr<tools::FirmwareSimProcess> sim;
+  std::unique_ptr<app::FirmwareSimProcess> sim;
   std::optional<hal::DxlBus> bus;
 };
 

@@ -146,7 +146,7 @@ class ArmOverPty : public ::testing::Test {
       if (s["id"] == id) return s;
     return {};
   }
-  std::unique_ptr<tools::FirmwareSimProcess> sim;
+  std::unique_ptr<app::FirmwareSimProcess> sim;
   std::unique_ptr<hal::DxlArm> arm;
   hal::JointState state;
 };

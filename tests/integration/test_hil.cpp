@@ -18,13 +18,13 @@
 #include <sstream>
 #include <thread>
 
+#include "app/fwsim_process.hpp"
 #include "hal/dxl_arm.hpp"
 #include "host/controllers.hpp"
 #include "host/episode_recorder.hpp"
 #include "host/loop.hpp"
 #include "support/count_allocations.hpp"
 #include "support/run_cli.hpp"
-#include "tools/fwsim_process.hpp"
 
 namespace avaloha::testing {
 namespace {
@@ -351,7 +351,7 @@ struct HilRig {
   explicit HilRig(const std::string& lockstep_ms)
       : links((fs::temp_directory_path() / ("avaloha_hil_links_" + std::to_string(::getpid())))
                   .string()) {
-    auto p = tools::FirmwareSimProcess::start(
+    auto p = app::FirmwareSimProcess::start(
         AVALOHA_FWSIM_EXE, {"--bus", "puppet_left=vx300s", "--bus", "puppet_right=vx300s", "--bus",
                             "puppet_middle=av7", "--physics", "peg_insertion",
                             "--lockstep-timeout-ms", lockstep_ms, "--link-dir", links});
@@ -377,7 +377,7 @@ struct HilRig {
     }
   }
   std::string links;
-  std::optional<tools::FirmwareSimProcess> fw;
+  std::optional<app::FirmwareSimProcess> fw;
   std::vector<std::unique_ptr<hal::DxlArm>> arms;
   std::vector<hal::Arm*> ptrs;
   std::vector<std::string> names;

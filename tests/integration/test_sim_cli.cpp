@@ -142,7 +142,17 @@ TEST(RunCli, BadConfigsNameWhatIsWrong) {
   };
   for (const Case& c :
        {Case{"{\"backend\": \"hardware\"}", "backend 'hardware'"},
-        Case{"{\"ticks\": \"many\"}", "'ticks' has the wrong type"},
+        Case{"{\"ticks\": \"many\"}", "'ticks' must be a whole number"},
+        Case{"{\"ticks\": 3.7}", "'ticks' must be a whole number in 0..1000000000 (got 3.7)"},
+        Case{"{\"ticks\": 5, \"seed\": -1}", "'seed' must be a whole number"},
+        Case{"{\"ticks\": 1e400}", "not valid JSON"},
+        Case{"{\"ticks\": 5, \"record\": {\"episode\": \"e.hdf5\", \"queue_ticks\": 100000}}",
+             "'queue_ticks' must be a whole number in 1..256"},
+        Case{"{\"ticks\": 5, \"ik\": {\"gain\": 1}}", "ik: unknown key 'gain'"},
+        Case{"{\"ticks\": 5, \"backend\": \"hil\", \"cameras\": {\"render\": true}}",
+             "cameras.render is for the sim backend"},
+        Case{"{\"ticks\": 5, \"controller\": {\"type\": \"scripted\"}, \"backend\": \"hil\"}",
+             "use backend sim"},
         Case{"{\"ticks\": 5, \"controller\": {\"type\": \"dance\"}}", "controller.type 'dance'"},
         Case{"{not json", "not valid JSON"},
         Case{"{\"ticks\": 5, \"task\": \"juggling\"}", "juggling"}}) {

@@ -8,19 +8,18 @@
 #include <string>
 #include <vector>
 
+#include "app/fwsim_process.hpp"
 #include "hal/dxl_bus.hpp"
-#include "tools/fwsim_process.hpp"
 
 namespace avaloha::testing {
 
-inline std::unique_ptr<tools::FirmwareSimProcess> start_fwsim(
-    const std::vector<std::string>& args) {
-  auto p = tools::FirmwareSimProcess::start(AVALOHA_FWSIM_EXE, args);
+inline std::unique_ptr<app::FirmwareSimProcess> start_fwsim(const std::vector<std::string>& args) {
+  auto p = app::FirmwareSimProcess::start(AVALOHA_FWSIM_EXE, args);
   if (!p) {
     ADD_FAILURE() << p.error();
     return nullptr;
   }
-  return std::make_unique<tools::FirmwareSimProcess>(std::move(p.value()));
+  return std::make_unique<app::FirmwareSimProcess>(std::move(p.value()));
 }
 
 // Generous margins: CI runs sanitized builds on two busy cores.

@@ -11,9 +11,11 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "app/session.hpp"
 #include "common.hpp"
+#include "hal/dxl_arm.hpp"
 #include "host/timed_io.hpp"
-#include "run_hooks.hpp"
+#include "run_command.hpp"
 #include "sim/robot.hpp"
 
 namespace avaloha::cli {
@@ -54,27 +56,27 @@ class SimCostSink final : public host::TickSink {
   host::Histogram physics_, render_;
 };
 
-class BenchHooks final : public RunHooks {
+class BenchHooks final : public app::SessionHooks {
  public:
   BenchHooks(std::string out, bool as_json) : out_(std::move(out)), json_(as_json) {}
 
-  void wrap(RunProbeContext& ctx) override {
-    backend_ = ctx.backend;
-    period_ns_ = ctx.period_s * 1e9;
-    for (std::size_t i = 0; i < ctx.arms.size(); ++i) {
-      arms_.push_back(std::make_unique<host::TimedArm>(*ctx.arms[i], wall_));
-      dxl_.push_back(i < ctx.dxl.size() ? ctx.dxl[i] : nullptr);
-      ctx.arms[i] = arms_.back().get();
+  void wrap(app::Backend& b) override {
+    backend_ = b.kind;
+    period_ns_ = b.period_s * 1e9;
+    for (std::size_t i = 0; i < b.arms.size(); ++i) {
+      arms_.push_back(std::make_unique<host::TimedArm>(*b.arms[i], wall_));
+      // On hil and dxl the arms are the DxlArms, in order: their wire time is the reference.
+      dxl_.push_back(i < b.dxl_arms.size() ? b.dxl_arms[i].get() : nullptr);
+      b.arms[i] = arms_.back().get();
     }
-    for (auto*& c : ctx.cameras) {
-      cameras_.push_back(std::make_unique<host::TimedCamera>(*c, wall_, ctx.loop_clock));
+    for (auto*& c : b.cameras) {
+      cameras_.push_back(std::make_unique<host::TimedCamera>(*c, wall_, *b.clock));
       c = cameras_.back().get();
     }
-    sim_sink_ = std::make_unique<SimCostSink>(ctx.sim);
+    sim_sink_ = std::make_unique<SimCostSink>(b.sim.get());
   }
 
   host::TickSink* sink() override { return sim_sink_.get(); }
-  bool print_run_summary() const override { return false; }
 
   void report(const host::Loop& loop, const std::string& controller, json& report) override {
     const auto& t = loop.timing();
@@ -223,12 +225,23 @@ class BenchHooks final : public RunHooks {
 
 int bench(const std::string& config_path, double duration_s, double rate_hz, std::string out,
           bool as_json) {
-  json cfg = load_run_config(config_path);
+  std::ifstream file(config_path);
+  if (!file) throw UsageError("--config: cannot read " + config_path);
+  json cfg;
+  try {
+    cfg = json::parse(file);
+  } catch (const json::parse_error& e) {
+    throw UsageError(config_path + " is not valid JSON: " + e.what());
+  }
   if (!cfg.is_object()) throw UsageError(config_path + " must be a JSON object");
-  const std::string kind = cfg.value("backend", "sim");
+  const std::string kind = cfg.contains("backend") && cfg["backend"].is_string()
+                               ? cfg["backend"].get<std::string>()
+                               : "sim";
   if (!(duration_s > 0 && duration_s <= 3600))
     throw UsageError("--duration-s must be in (0, 3600]");
-  double period_ms = cfg.value("period_ms", kind == "dxl" ? 20.0 : 40.0);
+  double period_ms = kind == "dxl" ? 20.0 : 40.0;
+  if (cfg.contains("period_ms") && cfg["period_ms"].is_number())
+    period_ms = cfg["period_ms"].get<double>();
   if (rate_hz > 0) {
     if (kind == "sim" && std::fabs(1000.0 / rate_hz - 40.0) > 1e-9)
       throw UsageError(
@@ -241,14 +254,17 @@ int bench(const std::string& config_path, double duration_s, double rate_hz, std
   cfg["ticks"] = std::max<std::int64_t>(2, std::llround(duration_s * 1000.0 / period_ms));
   if (!cfg.contains("controller")) cfg["controller"] = {{"type", "hold"}};
   if (!out.empty()) cfg["out"] = out;
-  out = cfg.value("out", std::string("out/bench"));
+  if (!cfg.contains("out")) cfg["out"] = "out/bench";
+  if (!cfg["out"].is_string()) throw UsageError(config_path + ": 'out' must be a folder name");
+  out = cfg["out"].get<std::string>();
   if (cfg.contains("record") && cfg["record"].contains("episode") && !out.empty())
     cfg["record"]["episode"] = (fs::path(out) / "episode_{n}.hdf5").string();
   if (cfg.contains("telemetry") && cfg["telemetry"].is_object() && cfg["telemetry"].contains("log"))
     cfg["telemetry"]["log"] = (fs::path(out) / "telemetry.lcmlog").string();
   fs::create_directories(out);
   BenchHooks hooks(out, as_json);
-  return run_config(cfg, config_path, as_json, &hooks);
+  return run_session(app::RunConfig::from_json(cfg, config_path), config_path, as_json, &hooks,
+                     false);
 }
 
 }  // namespace
@@ -259,11 +275,7 @@ void register_bench(CLI::App& app) {
   auto duration = std::make_shared<double>(10.0);
   auto rate = std::make_shared<double>(0.0);
   auto js = std::make_shared<bool>(false);
-  auto* b = app.add_subcommand(
-      "bench",
-      "latency of every stage of the tick on a run config's backend (sim, hil, dxl): bus round "
-      "trip per arm vs its wire time, IK, controller/policy, camera frame age, render, physics, "
-      "record, tick work, interval and jitter vs the period; table, JSON and a histogram plot");
+  auto* b = app.add_subcommand("bench", summary("bench"));
   b->add_option("--config", *config, "a run config (tools/configs/), e.g. bench_av_arm.json")
       ->required();
   b->add_option("--duration-s", *duration, "how long to run")->capture_default_str();

@@ -1195,14 +1195,7 @@ int run_bringup(Options o) {
 
 void register_bringup(CLI::App& app) {
   auto o = std::make_shared<Options>();
-  auto* c = app.add_subcommand(
-      "bringup",
-      "guided bring-up of an arm (the 7-DoF AV arm by default): discover (servos across baud "
-      "rates, replacements moved into place), configure (modes, limits, the pan servo, shadows), "
-      "zero and directions (torque off, by hand), sweep (slow wrist sweeps watching current, "
-      "limits narrowed at a spike), camera (ZED Mini side-by-side check), write (calibration file "
-      "+ report). Each step shows its changes and asks before writing; exit 1 on a fault, 3 when "
-      "a change was not approved");
+  auto* c = app.add_subcommand("bringup", summary("bringup"));
   o->bus.margin_ms = 20.0;  // bring-up is not latency-bound; a busy host should not fail it
   add_bus_options(*c, o->bus);
   c->add_option("--layout", o->layout, "av7 (default), vx300s or wx250s");

@@ -6,7 +6,7 @@
 #include <iostream>
 #include <set>
 
-#include "collect.hpp"
+#include "app/scripted.hpp"
 #include "common.hpp"
 #include "host/timing.hpp"
 #include "rerender.hpp"
@@ -106,7 +106,7 @@ int collect(const CollectOptions& o) {
     while (tried.count(seed))
       ++seed;
     const std::string file = "episode_" + std::to_string(index["attempts"].size()) + ".hdf5";
-    EpisodeRequest req;
+    app::EpisodeRequest req;
     req.task = o.task;
     req.seed = seed;
     req.width = width;
@@ -114,7 +114,7 @@ int collect(const CollectOptions& o) {
     req.compression = o.compression;
     req.episode_path = (dir / file).string();
     req.stop = &stop.flag();
-    const EpisodeResult r = run_scripted_episode(req);
+    const app::EpisodeResult r = app::run_scripted_episode(req);
     if (!r.completed) {  // interrupted: nothing of this attempt is kept, the seed is not spent
       std::cerr << "avaloha collect: seed " << seed << " stopped (" << r.stop << ")\n";
       break;

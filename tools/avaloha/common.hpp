@@ -94,10 +94,25 @@ Percentiles percentiles(std::vector<double> v);
 
 void print_json(const nlohmann::json& j);
 
+// The three programs behind the one command, in the order each contains the one before.
+enum class Program { kCore, kMedia, kLearn };
+// The program a command line needs, from its subcommand (`run` decides later, from its config).
+Program program_for(int argc, char** argv);
+// Lists the subcommands that `here` hands over (name and summary), for --help.
+void list_forwarded(CLI::App& app, CLI::App& sim, Program here);
+// The one-line summary of a subcommand that another program may list for it ("" if none).
+const char* summary(std::string_view subcommand);
+// The command line as main() got it, for handing a call over unchanged.
+void set_program_args(int argc, char** argv);
+// Replaces this process by `program` (beside this one) with the same arguments; returns 2 with a
+// message only when it cannot.
+int exec_program(Program program);
+
 // Register subcommands on the top-level app.
 void register_dxl(CLI::App& app);
 void register_demo(CLI::App& app);
-void register_sim(CLI::App& app);
+CLI::App* register_sim(CLI::App& app);  // `sim` and `sim info`
+void register_sim_render(CLI::App* sim_command);
 void register_kin(CLI::App& app);
 void register_gaze(CLI::App* sim_command);
 void register_collect(CLI::App& app);
@@ -106,7 +121,6 @@ void register_bench(CLI::App& app);
 void register_train(CLI::App& app);    // needs avaloha::act (libtorch)
 void register_eval(CLI::App& app);     // needs avaloha::act and sim/
 void register_bringup(CLI::App& app);  // needs OpenCV (plots, camera check)
-void register_run(
-    CLI::App& app);  // needs sim/ and host/  // `sim gaze`: needs both sim/ and host/kin
+void register_run(CLI::App& app);      // needs sim/ and host/
 
 }  // namespace avaloha::cli

@@ -11,9 +11,9 @@
 #include <iostream>
 #include <thread>
 
+#include "app/fwsim_process.hpp"
 #include "common.hpp"
 #include "protocol/arm_layout.hpp"
-#include "tools/fwsim_process.hpp"
 #ifdef AVALOHA_WITH_SIM_DEMO
 #include "sim_demo.hpp"
 #endif
@@ -102,8 +102,8 @@ void write_plot(const fs::path& path, const std::vector<Arm>& arms, double rate)
 }
 
 int run_demo(const DemoOptions& d) {
-  auto sim = tools::FirmwareSimProcess::start(tools::FirmwareSimProcess::default_executable(),
-                                              {"--preset", "avaloha"});
+  auto sim = app::FirmwareSimProcess::start(app::FirmwareSimProcess::default_executable(),
+                                            {"--preset", "avaloha"});
   if (!sim) {
     std::cerr << "avaloha demo: " << sim.error() << "\n";
     return 2;
@@ -262,10 +262,7 @@ int run_demo(const DemoOptions& d) {
 }  // namespace
 
 void register_demo(CLI::App& app) {
-  auto* demo = app.add_subcommand(
-      "demo",
-      "the main job: a scripted peg insertion with active vision on the simulation, recorded "
-      "with six cameras (--bus: firmware-sim's five buses driven at 50 Hz instead)");
+  auto* demo = app.add_subcommand("demo", summary("demo"));
   auto d = std::make_shared<DemoOptions>();
   demo->add_flag("--bus", d->bus, "the bus demo: scan firmware-sim's buses, drive the followers");
   demo->add_option("--seconds", d->seconds, "--bus: how long to drive the arms")

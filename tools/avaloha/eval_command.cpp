@@ -379,10 +379,7 @@ int run_eval(Options o) {
 
 void register_eval(CLI::App& app) {
   auto o = std::make_shared<Options>();
-  auto* c = app.add_subcommand(
-      "eval",
-      "roll ACT checkpoints out in the simulation on seeded starts, in parallel; the stage table "
-      "(per stage, % of episodes) as markdown, CSV and a plot, and rollout videos");
+  auto* c = app.add_subcommand("eval", summary("eval"));
   c->add_option("--checkpoint", o->checkpoints,
                 "checkpoint folder(s) (pretrained_model/ or its parent); several: the best is "
                 "named")

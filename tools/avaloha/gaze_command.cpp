@@ -179,9 +179,7 @@ int run_gaze(const GazeOptions& o) {
 
 void register_gaze(CLI::App* simc) {
   auto o = std::make_shared<GazeOptions>();
-  auto* g = simc->add_subcommand(
-      "gaze",
-      "the AV arm watches points in turn (look-at + DLS, closed loop); images, video, gaze error");
+  auto* g = simc->add_subcommand("gaze", summary("gaze"));
   g->add_option("--task", o->task, "task scene")->capture_default_str();
   g->add_option("--seed", o->seed, "seed of the randomised start")->capture_default_str();
   g->add_option("--points", o->points, "points to watch, x,y,z;x,y,z;... (world frame, m)")

@@ -1,31 +1,66 @@
-// avaloha: the one command of the AV-ALOHA stack; each job is a subcommand with --help.
+// avaloha: the one command of the AV-ALOHA stack; each job is a subcommand with --help. Built as
+// three programs (tools/CMakeLists.txt): `avaloha` hands a call that needs video or libtorch to
+// `avaloha-media` or `avaloha-learn` beside it, with the same arguments.
 #include <CLI/CLI.hpp>
 
 #include "common.hpp"
+#ifdef AVALOHA_WITH_MEDIA
+#include "app/uvc_cameras.hpp"
+#endif
+#ifdef AVALOHA_WITH_ACT
+#include "app/act_controller.hpp"
+#endif
+
+namespace cli = avaloha::cli;
 
 int main(int argc, char** argv) {
+  cli::set_program_args(argc, argv);
+#ifdef AVALOHA_WITH_MEDIA
+  avaloha::app::register_uvc_cameras();
+#endif
+#ifdef AVALOHA_WITH_ACT
+  avaloha::app::register_act_controller();
+#endif
+  const cli::Program here =
+#if defined(AVALOHA_WITH_ACT)
+      cli::Program::kLearn;
+#elif defined(AVALOHA_WITH_MEDIA)
+      cli::Program::kMedia;
+#else
+      cli::Program::kCore;
+#endif
+#ifndef AVALOHA_BUS_ONLY
+  // A subcommand this program lacks goes to the one that has it, before any parsing.
+  const cli::Program wanted = cli::program_for(argc, argv);
+  if (wanted > here) return cli::exec_program(wanted);
+#endif
+
   CLI::App app{
       "avaloha: the AV-ALOHA robot stack (bus tools, simulation, teleoperation, learning)"};
   app.set_version_flag("--version", "avaloha 0.1.0");
   app.require_subcommand(1);
-  avaloha::cli::register_dxl(app);
-  avaloha::cli::register_demo(app);
-#ifdef AVALOHA_WITH_SIM
-  avaloha::cli::register_sim(app);
-  avaloha::cli::register_run(app);
-  avaloha::cli::register_bringup(app);
-  avaloha::cli::register_bench(app);
+  cli::register_dxl(app);
+#ifdef AVALOHA_BUS_ONLY
+  cli::register_demo(app);
+#else
+  CLI::App* sim = cli::register_sim(app);
+  cli::register_run(app);
+  cli::register_kin(app);
+  cli::register_collect(app);
+#ifdef AVALOHA_WITH_MEDIA
+  cli::register_demo(app);
+  cli::register_replay(app);
+  cli::register_bench(app);
+  cli::register_bringup(app);
+  cli::register_sim_render(sim);
+  cli::register_gaze(sim);
+#endif
 #ifdef AVALOHA_WITH_ACT
-  avaloha::cli::register_train(app);
-  avaloha::cli::register_eval(app);
+  cli::register_train(app);
+  cli::register_eval(app);
 #endif
-  avaloha::cli::register_replay(app);
-#endif
-#ifdef AVALOHA_WITH_KIN
-  avaloha::cli::register_kin(app);
-#ifdef AVALOHA_WITH_SIM
-  avaloha::cli::register_collect(app);
-#endif
+  // What this program hands over is still listed, so --help shows every subcommand.
+  cli::list_forwarded(app, *sim, here);
 #endif
   try {
     app.parse(argc, argv);

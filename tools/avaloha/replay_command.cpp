@@ -119,9 +119,7 @@ int replay(const ReplayOptions& o) {
 
 void register_replay(CLI::App& app) {
   auto o = std::make_shared<ReplayOptions>();
-  auto* c = app.add_subcommand("replay",
-                               "inspect an episode, replay its actions in the simulation "
-                               "(--check) and export its cameras (--video, --sheet)");
+  auto* c = app.add_subcommand("replay", summary("replay"));
   c->add_option("--episode", o->episode, "HDF5 episode")->required();
   c->add_flag("--check", o->check,
               "replay the actions and compare the final stage (exit 1 if not)");

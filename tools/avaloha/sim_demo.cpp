@@ -5,11 +5,11 @@
 #include <filesystem>
 #include <iostream>
 
-#include "collect.hpp"
+#include "app/scripted.hpp"
+#include "app/timing_report.hpp"
 #include "common.hpp"
 #include "export.hpp"
 #include "sim_demo.hpp"
-#include "timing_report.hpp"
 
 namespace avaloha::cli {
 
@@ -30,13 +30,13 @@ int run_sim_demo(const SimDemoOptions& o) {
             << "loop, lockstep with MuJoCo (about " << (o.width * o.height > 100000 ? "15" : "5")
             << " s)\n"
             << std::flush;
-  EpisodeRequest req;
+  app::EpisodeRequest req;
   req.task = o.task;
   req.seed = o.seed;
   req.width = o.width;
   req.height = o.height;
   req.episode_path = episode.string();
-  const EpisodeResult r = run_scripted_episode(req);
+  const app::EpisodeResult r = app::run_scripted_episode(req);
   if (!r.completed || !r.saved) {
     std::cerr << "avaloha demo: the episode did not complete: " << r.stop << " " << r.why << "\n";
     return 1;
@@ -48,7 +48,7 @@ int run_sim_demo(const SimDemoOptions& o) {
   const bool video_ok = write_camera_video(reader, video.string());
   const bool sheet_ok = write_contact_sheet(reader, sheet.string(), 10);
 
-  const json stages = stages_json(r.timing);
+  const json stages = app::stages_json(r.timing);
   const double sim_s = static_cast<double>(r.ticks) * 0.04;
   const json report = {{"task", o.task},
                        {"seed", o.seed},
@@ -79,7 +79,7 @@ int run_sim_demo(const SimDemoOptions& o) {
                           : " -- not the full stage")
             << "\n";
   std::cout << "loop timing:\n";
-  print_stages(std::cout, r.timing);
+  app::print_stages(std::cout, r.timing);
   std::cout << "  (wait = the simulation stepping and rendering six cameras; physics "
             << r.physics_s << " s, rendering " << r.render_s << " s for " << sim_s
             << " s simulated)\n\n";

@@ -184,10 +184,7 @@ int run_train(const Options& o) {
 
 void register_train(CLI::App& app) {
   auto o = std::make_shared<Options>();
-  auto* c = app.add_subcommand(
-      "train",
-      "train ACT on a dataset of episodes (avaloha collect) for a camera configuration; "
-      "checkpoints in LeRobot's layout under OUT/checkpoints/<step>/pretrained_model");
+  auto* c = app.add_subcommand("train", summary("train"));
   c->add_option("--dataset", o->dataset, "folder with episode_*.hdf5 (and index.json)")->required();
   c->add_option("--cameras", o->cameras,
                 "AV, AV+Static, AV+Wrist, AV+Static+Wrist (3-arm data, 21 joints), Static, "

@@ -57,6 +57,22 @@ class GazeController final : public Controller {
 };
 
 // A Cartesian goal at a time: the waypoints of a scripted demonstration.
+// A slow sine on every joint about where it started (the bus demo; a smoke test of any backend):
+// q = q0 + amplitude * (sin(2 pi f t + j) - sin(j)), so the first command is the present pose.
+class WaveController final : public Controller {
+ public:
+  WaveController(double amplitude, double frequency_hz, double period_s)
+      : amplitude_(amplitude), frequency_hz_(frequency_hz), period_s_(period_s) {}
+  const char* name() const noexcept override { return "wave"; }
+  void start(const TickInput& first) override;
+  bool decide(const TickInput& in, Command& out) noexcept override;
+
+ private:
+  double amplitude_, frequency_hz_, period_s_;
+  Command start_{};
+  std::array<int, kMaxArms> joints_{};
+};
+
 struct Waypoint {
   double t = 0;  // s from the start
   CartesianTarget target;

@@ -1,10 +1,12 @@
-// Scripted episodes for `avaloha collect`, `replay` and `demo`: run one demonstration in the host
-// loop on the in-process simulation and say what it reached.
+// Scripted demonstrations as sessions: the task's plan from the world's start played as waypoints
+// with the plan's closed-loop alignments (object poses from the in-process world), and one
+// demonstration run and recorded (`avaloha collect`, `demo`, `replay`'s reference).
 #pragma once
 
 #include <array>
 #include <atomic>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -12,8 +14,29 @@
 #include "host/controllers.hpp"
 #include "host/loop.hpp"
 #include "sim/scripted.hpp"
+#include "sim/world.hpp"
 
-namespace avaloha::cli {
+namespace avaloha::app {
+
+std::vector<std::vector<host::Waypoint>> waypoints_of(const sim::DemoPlan& plan);
+
+// The demonstrator of the world's task from its current start: owns the waypoints; its controller
+// (named "scripted") plays them and shifts a holding hand until the objects line up.
+class ScriptedDemo {
+ public:
+  ScriptedDemo(const sim::World& world, double period_s, double tail_s);  // throws sim::SimError
+  ~ScriptedDemo();
+  std::unique_ptr<host::Controller> make_controller();
+  // Ticks the plan takes, with its tail and a margin.
+  std::size_t max_ticks() const noexcept;
+  const sim::DemoPlan& plan() const noexcept { return plan_; }
+
+ private:
+  const sim::World& world_;
+  sim::DemoPlan plan_;
+  double period_s_, tail_s_;
+  host::WaypointController script_;
+};
 
 struct EpisodeRequest {
   std::string task;
@@ -46,8 +69,10 @@ struct EpisodeResult {
   host::SafetyCounters safety;
 };
 
-std::vector<std::vector<host::Waypoint>> waypoints_of(const sim::DemoPlan& plan);
-// Throws sim::SimError (no demonstrator, a bad model) and std::runtime_error (the episode file).
+// The run config of one scripted demonstration (backend sim, controller scripted).
+struct RunConfig;
+RunConfig scripted_run_config(const EpisodeRequest& request);
+// Throws sim::SimError (no demonstrator, a bad model) and ConfigError (the episode file).
 EpisodeResult run_scripted_episode(const EpisodeRequest& request);
 
-}  // namespace avaloha::cli
+}  // namespace avaloha::app

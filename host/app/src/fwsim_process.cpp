@@ -1,4 +1,4 @@
-#include "tools/fwsim_process.hpp"
+#include "app/fwsim_process.hpp"
 
 #include <fcntl.h>
 #include <poll.h>
@@ -12,7 +12,7 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
-namespace avaloha::tools {
+namespace avaloha::app {
 
 std::string FirmwareSimProcess::default_executable() {
   if (const char* env = std::getenv("AVALOHA_FIRMWARE_SIM"); env != nullptr && *env) return env;
@@ -154,4 +154,4 @@ void FirmwareSimProcess::stop() {
   out_fd_ = -1;
 }
 
-}  // namespace avaloha::tools
+}  // namespace avaloha::app

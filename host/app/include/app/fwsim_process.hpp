@@ -10,7 +10,7 @@
 
 #include "hal/expected.hpp"
 
-namespace avaloha::tools {
+namespace avaloha::app {
 
 class FirmwareSimProcess {
  public:
@@ -46,4 +46,4 @@ class FirmwareSimProcess {
   std::map<std::string, std::string> ptys_;
 };
 
-}  // namespace avaloha::tools
+}  // namespace avaloha::app

@@ -8,7 +8,7 @@
 
 #include "host/timing.hpp"
 
-namespace avaloha::cli {
+namespace avaloha::app {
 
 inline nlohmann::json stages_json(const host::LoopTiming& t) {
   nlohmann::json stages = nlohmann::json::object();
@@ -38,4 +38,4 @@ inline void print_stages(std::ostream& out, const host::LoopTiming& t) {
   }
 }
 
-}  // namespace avaloha::cli
+}  // namespace avaloha::app

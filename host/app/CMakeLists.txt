@@ -1,0 +1,40 @@
+# host/app: the application layer, the composition root. RunConfig (one strict JSON reader), the
+# backends (the only code besides tests that names sim::SimRobot, hal::DxlArm, hal::UvcDevice and
+# firmware-sim), sessions (backend + controller + IK stage + sinks + host::Loop -> report), and the
+# scripted demonstrations as sessions. Every front end (`avaloha`, later the teleop server and the
+# sweep runner) links this and only parses and prints.
+find_package(nlohmann_json REQUIRED)
+
+# Starting firmware-sim as a child process (the hil backend, the bus demo, tests, benchmarks).
+add_library(avaloha_fwsim_process STATIC src/fwsim_process.cpp)
+add_library(avaloha::fwsim_process ALIAS avaloha_fwsim_process)
+target_include_directories(avaloha_fwsim_process PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(avaloha_fwsim_process PUBLIC avaloha::hal_dxl
+                      PRIVATE nlohmann_json::nlohmann_json avaloha_warnings)
+
+if(NOT (TARGET avaloha_sim AND TARGET avaloha_kin))
+  message(STATUS "host/app skipped: it needs sim/ and host/kin")
+  return()
+endif()
+add_library(avaloha_app STATIC src/run_config.cpp src/session.cpp src/scripted.cpp)
+add_library(avaloha::app ALIAS avaloha_app)
+target_include_directories(avaloha_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(avaloha_app
+                      PUBLIC avaloha::host avaloha::sim avaloha::fwsim_process
+                             nlohmann_json::nlohmann_json
+                      PRIVATE avaloha::hal_dxl avaloha::record avaloha::telemetry
+                              avaloha::ik_stage avaloha::kin avaloha_warnings)
+
+# The UVC cameras (OpenCV videoio: ~150 ms of start-up) as the camera backend of sessions; only the
+# programs that call register_uvc_cameras() link it.
+add_library(avaloha_app_uvc STATIC src/uvc_cameras.cpp)
+add_library(avaloha::app_uvc ALIAS avaloha_app_uvc)
+target_link_libraries(avaloha_app_uvc PUBLIC avaloha::app PRIVATE avaloha::hal_uvc avaloha_warnings)
+
+# The act controller (ACT in libtorch) as a controller type of sessions; only the programs that
+# call register_act_controller() link libtorch.
+if(TARGET avaloha_act)
+  add_library(avaloha_app_act STATIC src/act_controller.cpp)
+  add_library(avaloha::app_act ALIAS avaloha_app_act)
+  target_link_libraries(avaloha_app_act PUBLIC avaloha::app PRIVATE avaloha::act avaloha_warnings)
+endif()

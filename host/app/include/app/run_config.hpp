@@ -1,0 +1,126 @@
+// A run of the host loop as data (backend, task, controller, cameras, recording, limits), read
+// from JSON and validated in one place: every error names the key and what it may be.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace avaloha::app {
+
+// A config that cannot run: names the file or key and what to do (the CLI exits 2 on it).
+struct ConfigError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+struct UvcDeviceConfig {
+  std::string name, device;
+  int width = 640, height = 480;
+  double fps = 30.0;
+  bool stereo = false;  // the ZED Mini: one side-by-side frame, two cameras
+};
+
+struct CameraConfig {
+  bool render = false;  // sim: render the six cameras
+  int width = 320, height = 240;
+  std::vector<UvcDeviceConfig> devices;  // hil, dxl
+};
+
+struct DxlArmConfig {
+  std::string name, port;
+  std::string bus;          // default puppet_<name>
+  std::string calibration;  // file; empty: the bus's default calibration
+  bool commanded = true;
+};
+
+struct FirmwareSimConfig {
+  std::string executable;  // empty: the one beside avaloha
+  std::vector<std::string> faults;
+  int lockstep_timeout_ms = 2000;
+  bool wire_timing = false;
+};
+
+struct ControllerConfig {
+  // hold | replay | look_at | scripted | act (| wave, for the bus demo)
+  std::string type = "hold";
+  std::string actions;  // replay: CSV of joint targets, one row per tick
+  // look_at
+  std::string arm = "middle";
+  std::vector<std::array<double, 3>> points;
+  int ticks_per_point = 25;
+  double distance = 0.3;
+  // scripted: the demonstrator of the task (sim backend only)
+  double tail_s = 1.0;  // held after the last waypoint, so the stage settles
+  // act
+  std::string checkpoint;
+  std::optional<double> wait_ms;
+  int n_action_steps = 0;
+  std::optional<double> temporal_ensemble;
+  // wave: amplitude (rad) and frequency (Hz) of a sine about each joint's middle
+  double amplitude = 0.3, frequency_hz = 0.5;
+};
+
+// The IK stage's tuning (host::KinSolver); the defaults are the solver's own.
+struct IkConfig {
+  double position_integral = 0.0;
+  bool manipulator_dls = false;
+  double forearm_roll_limit = 0.0;  // > 0: the manipulators' forearm roll narrowed to +-this
+};
+
+struct RecordConfig {
+  std::string episode;  // empty: no episode; "{n}" picks the next free index
+  int compression = 1;
+  int queue_ticks = 16;
+  bool all_qpos = false;  // sim: also the whole simulation state (for the 2-arm re-render)
+};
+
+struct TelemetryConfig {
+  std::string url = "udpm://239.255.76.67:7667?ttl=0";
+  std::string prefix = "AVALOHA_";
+  std::string log;
+};
+
+struct RealtimeSettings {
+  std::string mode = "off";  // off | ignore | require
+  int fifo_priority = 0;
+  bool lock_memory = false;
+  std::vector<int> cpus;
+};
+
+struct RunConfig {
+  std::string backend = "sim";  // sim | hil | dxl
+  std::string task = "peg_insertion";
+  std::uint64_t seed = 0;
+  std::int64_t ticks = 0;           // 0: until the controller finishes
+  std::optional<double> period_ms;  // default: the simulation's 40 (sim, hil), 20 (dxl)
+  ControllerConfig controller;
+  CameraConfig cameras;
+  IkConfig ik;
+  std::optional<double> max_step_rad;
+  std::optional<int> max_stale_ticks, watchdog_ticks;
+  RecordConfig record;
+  std::optional<TelemetryConfig> telemetry;
+  RealtimeSettings realtime;
+  std::vector<DxlArmConfig> arms;  // dxl
+  FirmwareSimConfig firmware_sim;  // hil
+  std::optional<double> bus_margin_ms;
+  std::string out = "out/run";  // empty: write nothing but the episode
+
+  // `where` names the source in errors ("run.json"). Throws ConfigError naming the key.
+  static RunConfig from_json(const nlohmann::json& j, const std::string& where);
+  // Reads and parses a file; throws ConfigError naming the file.
+  static RunConfig load(const std::string& path);
+  nlohmann::json to_json() const;
+  // The checks that need no file or device; from_json runs them, and so does a session.
+  void validate(const std::string& where) const;
+};
+
+// The controller types, the backends and what each needs, for messages and `--help`.
+inline constexpr const char* kBackends = "sim, hil or dxl";
+inline constexpr const char* kControllerTypes = "hold, replay, look_at, scripted, wave or act";
+
+}  // namespace avaloha::app

@@ -1,0 +1,388 @@
+// RunConfig from and to JSON: one strict reader (known keys only, types and ranges checked, every
+// error naming the key), so no front end parses a run config of its own.
+#include "app/run_config.hpp"
+
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <set>
+
+namespace avaloha::app {
+
+namespace {
+
+using json = nlohmann::json;
+
+// One JSON object of a config, with the keys it may have.
+class Obj {
+ public:
+  Obj(const json& j, std::string where, std::set<std::string> known)
+      : j_(j), where_(std::move(where)) {
+    if (!j_.is_object()) throw ConfigError(where_ + " must be a JSON object");
+    for (const auto& [k, _] : j_.items()) {
+      if (known.count(k)) continue;
+      std::string list;
+      for (const auto& n : known)
+        list += " " + n;
+      throw ConfigError(where_ + ": unknown key '" + k + "'; known:" + list);
+    }
+  }
+  bool has(const char* key) const { return j_.contains(key); }
+  const json& at(const char* key) const { return j_.at(key); }
+  std::string where(const char* key) const { return where_ + " " + key; }
+
+  [[noreturn]] void wrong(const char* key, const std::string& what) const {
+    throw ConfigError(where_ + ": '" + key + "' " + what + " (got " + j_.at(key).dump() + ")");
+  }
+  std::string text(const char* key, std::string fallback) const {
+    if (!has(key)) return fallback;
+    if (!at(key).is_string()) wrong(key, "must be a string");
+    return at(key).get<std::string>();
+  }
+  bool boolean(const char* key, bool fallback) const {
+    if (!has(key)) return fallback;
+    if (!at(key).is_boolean()) wrong(key, "must be true or false");
+    return at(key).get<bool>();
+  }
+  double number(const char* key, double fallback, double lo, double hi) const {
+    if (!has(key)) return fallback;
+    return number_of(at(key), key, lo, hi);
+  }
+  std::optional<double> maybe_number(const char* key, double lo, double hi) const {
+    if (!has(key)) return std::nullopt;
+    return number_of(at(key), key, lo, hi);
+  }
+  std::int64_t integer(const char* key, std::int64_t fallback, std::int64_t lo,
+                       std::int64_t hi) const {
+    if (!has(key)) return fallback;
+    return integer_of(at(key), key, lo, hi);
+  }
+  std::optional<int> maybe_int(const char* key, int lo, int hi) const {
+    if (!has(key)) return std::nullopt;
+    return static_cast<int>(integer_of(at(key), key, lo, hi));
+  }
+  double number_of(const json& v, const char* key, double lo, double hi) const {
+    if (!v.is_number()) wrong(key, "must be a number");
+    const double x = v.get<double>();
+    if (!std::isfinite(x) || x < lo || x > hi) wrong(key, "must be a number in " + range(lo, hi));
+    return x;
+  }
+  std::int64_t integer_of(const json& v, const char* key, std::int64_t lo, std::int64_t hi) const {
+    // A whole number only: 3.7 ticks or a seed of -1 is a mistake to report, not to round.
+    if (v.is_number_unsigned()) {
+      const auto u = v.get<std::uint64_t>();
+      if (u > static_cast<std::uint64_t>(hi))
+        wrong(key, "must be a whole number in " + range(lo, hi));
+      return static_cast<std::int64_t>(u);
+    }
+    if (v.is_number_integer()) {
+      const auto i = v.get<std::int64_t>();
+      if (i < lo || i > hi) wrong(key, "must be a whole number in " + range(lo, hi));
+      return i;
+    }
+    if (v.is_number_float()) {
+      const double x = v.get<double>();
+      if (std::isfinite(x) && x == std::floor(x) && x >= static_cast<double>(lo) &&
+          x <= static_cast<double>(hi))
+        return static_cast<std::int64_t>(x);
+    }
+    wrong(key, "must be a whole number in " + range(lo, hi));
+  }
+  template <class T>
+  static std::string range(T lo, T hi) {
+    auto fmt = [](T x) {
+      if constexpr (std::is_integral_v<T>) return std::to_string(x);
+      std::string s = std::to_string(x);
+      s.erase(s.find_last_not_of('0') + 1);
+      if (!s.empty() && s.back() == '.') s.pop_back();
+      return s;
+    };
+    return fmt(lo) + ".." + fmt(hi);
+  }
+
+ private:
+  const json& j_;
+  std::string where_;
+};
+
+constexpr std::int64_t kMaxTicks = 1'000'000'000;  // 463 days at 25 Hz
+
+ControllerConfig controller_from(const json& j, const std::string& where) {
+  const Obj o(
+      j, where,
+      {"type", "actions", "arm", "points", "ticks_per_point", "distance", "checkpoint", "wait_ms",
+       "n_action_steps", "temporal_ensemble", "tail_s", "amplitude", "frequency_hz"});
+  ControllerConfig c;
+  c.type = o.text("type", c.type);
+  c.actions = o.text("actions", "");
+  c.arm = o.text("arm", c.arm);
+  if (o.has("points")) {
+    const json& p = o.at("points");
+    if (!p.is_array()) o.wrong("points", "must be [[x, y, z], ...] in metres (world)");
+    for (const json& pt : p) {
+      if (!pt.is_array() || pt.size() != 3) o.wrong("points", "must be [[x, y, z], ...] in metres");
+      std::array<double, 3> xyz{};
+      for (std::size_t k = 0; k < 3; ++k)
+        xyz[k] = o.number_of(pt[k], "points", -10, 10);
+      c.points.push_back(xyz);
+    }
+  }
+  c.ticks_per_point =
+      static_cast<int>(o.integer("ticks_per_point", c.ticks_per_point, 1, 1'000'000));
+  c.distance = o.number("distance", c.distance, 0.05, 2.0);
+  c.tail_s = o.number("tail_s", c.tail_s, 0, 60);
+  c.checkpoint = o.text("checkpoint", "");
+  c.wait_ms = o.maybe_number("wait_ms", 0, 60'000);
+  c.n_action_steps = static_cast<int>(o.integer("n_action_steps", 0, 0, 10'000));
+  c.temporal_ensemble = o.maybe_number("temporal_ensemble", 0, 10);
+  c.amplitude = o.number("amplitude", c.amplitude, 0, 1.0);
+  c.frequency_hz = o.number("frequency_hz", c.frequency_hz, 0, 10);
+  return c;
+}
+
+}  // namespace
+
+RunConfig RunConfig::from_json(const json& j, const std::string& where) {
+  const Obj o(j, where,
+              {"backend", "task", "seed", "ticks", "period_ms", "controller", "cameras", "ik",
+               "max_step_rad", "max_stale_ticks", "watchdog_ticks", "record", "realtime", "arms",
+               "firmware_sim", "bus_margin_ms", "telemetry", "out"});
+  RunConfig c;
+  c.backend = o.text("backend", c.backend);
+  c.task = o.text("task", c.task);
+  c.seed =
+      static_cast<std::uint64_t>(o.integer("seed", 0, 0, std::numeric_limits<std::int64_t>::max()));
+  c.ticks = o.integer("ticks", 0, 0, kMaxTicks);
+  c.period_ms = o.maybe_number("period_ms", 0.1, 1000);
+  c.out = o.text("out", c.out);
+  if (o.has("controller"))
+    c.controller = controller_from(o.at("controller"), where + " controller");
+  if (o.has("cameras")) {
+    const Obj cams(o.at("cameras"), where + " cameras", {"render", "width", "height", "devices"});
+    c.cameras.render = cams.boolean("render", false);
+    c.cameras.width = static_cast<int>(cams.integer("width", c.cameras.width, 16, 1280));
+    c.cameras.height = static_cast<int>(cams.integer("height", c.cameras.height, 16, 960));
+    if (cams.has("devices")) {
+      const json& d = cams.at("devices");
+      if (!d.is_array())
+        throw ConfigError(where +
+                          ": cameras.devices must be a list of {name, device, width, height, "
+                          "fps, stereo}");
+      for (std::size_t i = 0; i < d.size(); ++i) {
+        const std::string w = where + " cameras.devices[" + std::to_string(i) + "]";
+        const Obj dev(d[i], w, {"name", "device", "width", "height", "fps", "stereo"});
+        UvcDeviceConfig u;
+        u.name = dev.text("name", "");
+        u.device = dev.text("device", "");
+        u.width = static_cast<int>(dev.integer("width", u.width, 16, 4096));
+        u.height = static_cast<int>(dev.integer("height", u.height, 16, 4096));
+        u.fps = dev.number("fps", u.fps, 1, 240);
+        u.stereo = dev.boolean("stereo", false);
+        if (u.name.empty() || u.device.empty()) throw ConfigError(w + ": needs name and device");
+        c.cameras.devices.push_back(std::move(u));
+      }
+    }
+  }
+  if (o.has("ik")) {
+    const Obj ik(o.at("ik"), where + " ik",
+                 {"position_integral", "manipulator_dls", "forearm_roll_limit"});
+    c.ik.position_integral = ik.number("position_integral", 0, 0, 10);
+    c.ik.manipulator_dls = ik.boolean("manipulator_dls", false);
+    c.ik.forearm_roll_limit = ik.number("forearm_roll_limit", 0, 0, 3.2);
+  }
+  c.max_step_rad = o.maybe_number("max_step_rad", 1e-6, 10);
+  c.max_stale_ticks = o.maybe_int("max_stale_ticks", 0, 1'000'000);
+  c.watchdog_ticks = o.maybe_int("watchdog_ticks", 0, 1'000'000);
+  if (o.has("record")) {
+    const Obj r(o.at("record"), where + " record",
+                {"episode", "compression", "queue_ticks", "all_qpos"});
+    c.record.episode = r.text("episode", "");
+    if (r.has("episode") && c.record.episode.empty())
+      throw ConfigError(where + " record: 'episode' must name a file, e.g. data/episode_{n}.hdf5");
+    c.record.compression = static_cast<int>(r.integer("compression", 1, 0, 9));
+    // Each slot holds a tick with its camera frames: 256 is ~10 s of six 480x640 cameras.
+    c.record.queue_ticks = static_cast<int>(r.integer("queue_ticks", 16, 1, 256));
+    c.record.all_qpos = r.boolean("all_qpos", false);
+  }
+  if (o.has("telemetry")) {
+    const Obj t(o.at("telemetry"), where + " telemetry", {"url", "prefix", "log"});
+    TelemetryConfig tc;
+    tc.url = t.text("url", tc.url);
+    tc.prefix = t.text("prefix", tc.prefix);
+    tc.log = t.text("log", "");
+    c.telemetry = tc;
+  }
+  if (o.has("realtime")) {
+    const Obj r(o.at("realtime"), where + " realtime",
+                {"mode", "fifo_priority", "lock_memory", "cpus"});
+    c.realtime.mode = r.text("mode", "off");
+    c.realtime.fifo_priority = static_cast<int>(r.integer("fifo_priority", 0, 0, 99));
+    c.realtime.lock_memory = r.boolean("lock_memory", false);
+    if (r.has("cpus")) {
+      if (!r.at("cpus").is_array()) r.wrong("cpus", "must be a list of CPU numbers");
+      for (const json& cpu : r.at("cpus"))
+        c.realtime.cpus.push_back(static_cast<int>(r.integer_of(cpu, "cpus", 0, 4095)));
+    }
+  }
+  if (o.has("arms")) {
+    const json& a = o.at("arms");
+    if (!a.is_array())
+      throw ConfigError(where + ": \"arms\" must be a list of {\"name\", \"port\", ...}");
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      const std::string w = where + " arms[" + std::to_string(i) + "]";
+      const Obj arm(a[i], w, {"name", "port", "bus", "calibration", "commanded"});
+      DxlArmConfig d;
+      d.name = arm.text("name", "");
+      d.port = arm.text("port", "");
+      if (d.name.empty() || d.port.empty()) throw ConfigError(w + ": needs \"name\" and \"port\"");
+      d.bus = arm.text("bus", "puppet_" + d.name);
+      d.calibration = arm.text("calibration", "");
+      d.commanded = arm.boolean("commanded", true);
+      c.arms.push_back(std::move(d));
+    }
+  }
+  if (o.has("firmware_sim")) {
+    const Obj f(o.at("firmware_sim"), where + " firmware_sim",
+                {"executable", "faults", "lockstep_timeout_ms", "wire_timing"});
+    c.firmware_sim.executable = f.text("executable", "");
+    if (f.has("faults")) {
+      const json& fl = f.at("faults");
+      if (!fl.is_array()) f.wrong("faults", "must be a list of firmware-sim commands");
+      for (const json& x : fl) {
+        if (!x.is_string()) f.wrong("faults", "must be a list of strings");
+        c.firmware_sim.faults.push_back(x.get<std::string>());
+      }
+    }
+    c.firmware_sim.lockstep_timeout_ms =
+        static_cast<int>(f.integer("lockstep_timeout_ms", 2000, 1, 600'000));
+    c.firmware_sim.wire_timing = f.boolean("wire_timing", false);
+  }
+  c.bus_margin_ms = o.maybe_number("bus_margin_ms", 0, 10'000);
+  c.validate(where);
+  return c;
+}
+
+void RunConfig::validate(const std::string& where) const {
+  if (backend != "sim" && backend != "hil" && backend != "dxl")
+    throw ConfigError(where + ": backend '" + backend + "': use " + kBackends);
+  const std::string& t = controller.type;
+  if (t != "hold" && t != "replay" && t != "look_at" && t != "scripted" && t != "act" &&
+      t != "wave")
+    throw ConfigError(where + ": controller.type '" + t + "': use " + kControllerTypes);
+  if ((t == "hold" || t == "act" || t == "wave") && ticks == 0)
+    throw ConfigError(where + ": a" + std::string(t == "act" ? "n " : " ") + t +
+                      " run needs ticks > 0");
+  if (t == "replay" && controller.actions.empty())
+    throw ConfigError(where + ": controller.actions: give a CSV of joint targets, one row a tick");
+  if (t == "look_at" && controller.points.empty())
+    throw ConfigError(where + ": controller.points: give [[x, y, z], ...] in metres (world)");
+  if (t == "act" && controller.checkpoint.empty())
+    throw ConfigError(where + ": controller.checkpoint: give a checkpoint's pretrained_model/");
+  if (t == "scripted" && backend != "sim")
+    throw ConfigError(where +
+                      ": controller.type scripted plans from the in-process world: use backend "
+                      "sim");
+  if (backend == "sim" && !cameras.devices.empty())
+    throw ConfigError(where +
+                      ": cameras.devices is for the hil and dxl backends; sim renders "
+                      "(cameras.render)");
+  if (backend != "sim" && cameras.render)
+    throw ConfigError(where +
+                      ": cameras.render is for the sim backend; hil and dxl take cameras.devices");
+  if (backend == "dxl" && arms.empty())
+    throw ConfigError(where +
+                      ": the dxl backend needs \"arms\": [{\"name\": \"left\", \"port\": "
+                      "\"/dev/ttyDXL_puppet_left\"}, ...]");
+  if (backend != "dxl" && !arms.empty())
+    throw ConfigError(where + ": \"arms\" is for the dxl backend (sim and hil have all three)");
+  if (realtime.mode != "off" && realtime.mode != "ignore" && realtime.mode != "require")
+    throw ConfigError(where + ": realtime.mode must be off, ignore or require");
+}
+
+RunConfig RunConfig::load(const std::string& path) {
+  std::ifstream f(path);
+  if (!f) throw ConfigError("--config: cannot read " + path);
+  json j;
+  try {
+    j = json::parse(f);
+  } catch (const json::exception& e) {  // parse errors, and numbers past a double (1e400)
+    throw ConfigError(path + " is not valid JSON: " + e.what());
+  }
+  return from_json(j, path);
+}
+
+json RunConfig::to_json() const {
+  json j = {{"backend", backend}, {"task", task}, {"seed", seed}, {"ticks", ticks}, {"out", out}};
+  if (period_ms) j["period_ms"] = *period_ms;
+  json ctl = {{"type", controller.type}};
+  const auto& c = controller;
+  if (c.type == "replay") ctl["actions"] = c.actions;
+  if (c.type == "look_at") {
+    ctl["arm"] = c.arm;
+    ctl["points"] = c.points;
+    ctl["ticks_per_point"] = c.ticks_per_point;
+    ctl["distance"] = c.distance;
+  }
+  if (c.type == "scripted") ctl["tail_s"] = c.tail_s;
+  if (c.type == "act") {
+    ctl["checkpoint"] = c.checkpoint;
+    if (c.wait_ms) ctl["wait_ms"] = *c.wait_ms;
+    if (c.n_action_steps) ctl["n_action_steps"] = c.n_action_steps;
+    if (c.temporal_ensemble) ctl["temporal_ensemble"] = *c.temporal_ensemble;
+  }
+  if (c.type == "wave") {
+    ctl["amplitude"] = c.amplitude;
+    ctl["frequency_hz"] = c.frequency_hz;
+  }
+  j["controller"] = ctl;
+  json cams = json::object();
+  if (backend == "sim")
+    cams = {{"render", cameras.render}, {"width", cameras.width}, {"height", cameras.height}};
+  if (!cameras.devices.empty()) {
+    cams["devices"] = json::array();
+    for (const auto& d : cameras.devices)
+      cams["devices"].push_back({{"name", d.name},
+                                 {"device", d.device},
+                                 {"width", d.width},
+                                 {"height", d.height},
+                                 {"fps", d.fps},
+                                 {"stereo", d.stereo}});
+  }
+  j["cameras"] = cams;
+  j["ik"] = {{"position_integral", ik.position_integral},
+             {"manipulator_dls", ik.manipulator_dls},
+             {"forearm_roll_limit", ik.forearm_roll_limit}};
+  if (max_step_rad) j["max_step_rad"] = *max_step_rad;
+  if (max_stale_ticks) j["max_stale_ticks"] = *max_stale_ticks;
+  if (watchdog_ticks) j["watchdog_ticks"] = *watchdog_ticks;
+  if (!record.episode.empty())
+    j["record"] = {{"episode", record.episode},
+                   {"compression", record.compression},
+                   {"queue_ticks", record.queue_ticks},
+                   {"all_qpos", record.all_qpos}};
+  if (telemetry)
+    j["telemetry"] = {
+        {"url", telemetry->url}, {"prefix", telemetry->prefix}, {"log", telemetry->log}};
+  j["realtime"] = {{"mode", realtime.mode},
+                   {"fifo_priority", realtime.fifo_priority},
+                   {"lock_memory", realtime.lock_memory},
+                   {"cpus", realtime.cpus}};
+  if (!arms.empty()) {
+    j["arms"] = json::array();
+    for (const auto& a : arms)
+      j["arms"].push_back({{"name", a.name},
+                           {"port", a.port},
+                           {"bus", a.bus},
+                           {"calibration", a.calibration},
+                           {"commanded", a.commanded}});
+  }
+  if (backend == "hil")
+    j["firmware_sim"] = {{"executable", firmware_sim.executable},
+                         {"faults", firmware_sim.faults},
+                         {"lockstep_timeout_ms", firmware_sim.lockstep_timeout_ms},
+                         {"wire_timing", firmware_sim.wire_timing}};
+  if (bus_margin_ms) j["bus_margin_ms"] = *bus_margin_ms;
+  return j;
+}
+
+}  // namespace avaloha::app

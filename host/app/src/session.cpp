@@ -1,0 +1,625 @@
+// Sessions: the backend, controller, IK stage and sinks of a run config, the loop over them, and
+// what it leaves behind (episode, trajectory, timing report, black box).
+#include "app/session.hpp"
+
+#include <stdlib.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <utility>
+
+#include "app/scripted.hpp"
+#include "app/timing_report.hpp"
+#include "hal/dxl_arm.hpp"
+#include "host/controllers.hpp"
+#include "host/episode_recorder.hpp"
+#include "host/kin_solver.hpp"
+#include "host/lcm_telemetry.hpp"
+#include "host/realtime.hpp"
+#include "protocol/robot_description.hpp"
+#include "sim/robot.hpp"
+
+namespace avaloha::app {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+Backend::Backend() = default;
+Backend::Backend(Backend&& o) noexcept {
+  *this = std::move(o);
+}
+Backend& Backend::operator=(Backend&& o) noexcept {
+  if (this == &o) return *this;
+  release();
+  kind = std::move(o.kind);
+  sim = std::move(o.sim);
+  if (o.fwsim) fwsim.emplace(std::move(*o.fwsim));
+  o.fwsim.reset();
+  dxl_arms = std::move(o.dxl_arms);
+  devices = std::move(o.devices);
+  own_clock = std::move(o.own_clock);
+  arms = std::move(o.arms);
+  cameras = std::move(o.cameras);
+  clock = o.clock;
+  period_s = o.period_s;
+  link_dir = std::exchange(o.link_dir, std::string());
+  return *this;
+}
+Backend::~Backend() {
+  release();
+}
+void Backend::release() noexcept {
+  // The arms close their ports before firmware-sim goes; then its links folder.
+  arms.clear();
+  cameras.clear();
+  devices.clear();
+  dxl_arms.clear();
+  if (fwsim) fwsim->stop();
+  fwsim.reset();
+  if (!link_dir.empty()) {
+    std::error_code ec;
+    fs::remove_all(link_dir, ec);
+    link_dir.clear();
+  }
+}
+
+int Backend::stage() {
+  if (sim) return sim->world().stage();
+  if (fwsim) {
+    try {
+      const auto st = json::parse(fwsim->command("status"));
+      if (st.contains("physics")) return st["physics"].value("stage", -1);
+    } catch (const std::exception&) {
+    }
+  }
+  return -1;
+}
+
+std::vector<std::string> Backend::joint_names() const {
+  std::vector<std::string> names;
+  for (hal::Arm* a : arms)
+    for (int j = 0; j < a->joint_count(); ++j)
+      names.push_back(protocol::qualified_joint(a->name(), a->joint_name(j)));
+  return names;
+}
+
+namespace {
+
+hal::DxlArmConfig dxl_config(const std::string& name, const std::string& bus_name,
+                             const std::string& port, const std::string& calibration_file,
+                             double margin_ms, const std::string& where) {
+  hal::DxlArmConfig c;
+  c.name = name;
+  c.bus.path = port;
+  c.bus.timing.margin = std::chrono::microseconds(static_cast<long>(margin_ms * 1000));
+  if (!calibration_file.empty()) {
+    try {
+      c.calibration = hal::load_calibration(calibration_file);
+    } catch (const std::runtime_error& e) {
+      throw ConfigError(where + ": " + e.what());
+    }
+  } else {
+    auto d = hal::default_calibration(bus_name);
+    if (!d)
+      throw ConfigError(where + ": arm '" + name +
+                        "' needs a \"calibration\" file (no default for bus '" + bus_name +
+                        "'; defaults: puppet_left, puppet_right, puppet_middle, master_left, "
+                        "master_right)");
+    c.calibration = *d;
+  }
+  return c;
+}
+
+// A private folder for firmware-sim's links (mkdtemp: never a predictable or existing name).
+std::string private_link_dir(const std::string& where) {
+  std::string tmpl = (fs::temp_directory_path() / "avaloha_hil_XXXXXX").string();
+  if (!::mkdtemp(tmpl.data()))
+    throw ConfigError(where + ": cannot make a folder for firmware-sim's links in " +
+                      fs::temp_directory_path().string());
+  return tmpl;
+}
+
+}  // namespace
+
+namespace {
+CameraOpener& camera_opener() {
+  static CameraOpener opener;
+  return opener;
+}
+}  // namespace
+
+void register_camera_opener(CameraOpener opener) {
+  camera_opener() = std::move(opener);
+}
+bool has_camera_opener() {
+  return static_cast<bool>(camera_opener());
+}
+
+Backend make_backend(const RunConfig& cfg, const std::string& where) {
+  Backend b;
+  b.kind = cfg.backend;
+  if (b.kind == "sim") {
+    sim::SimRobotOptions so;
+    so.task = cfg.task;
+    so.seed = cfg.seed;
+    so.render = cfg.cameras.render;
+    so.width = cfg.cameras.width;
+    so.height = cfg.cameras.height;
+    b.sim = std::make_unique<sim::SimRobot>(so);
+    b.arms.assign(b.sim->arms().begin(), b.sim->arms().end());
+    b.cameras.assign(b.sim->cameras().begin(), b.sim->cameras().end());
+    b.clock = &b.sim->clock();
+    b.period_s = b.sim->control_period();
+    return b;
+  }
+  for (std::size_t i = 0; i < cfg.cameras.devices.size(); ++i) {
+    if (!camera_opener())
+      throw ConfigError(where + ": cameras.devices: this program has no camera backend");
+    camera_opener()(cfg.cameras.devices[i], b,
+                    where + " cameras.devices[" + std::to_string(i) + "]");
+  }
+  const double margin_ms = cfg.bus_margin_ms.value_or(b.kind == "hil" ? 200.0 : 2.0);
+  if (b.kind == "hil") {
+    std::vector<std::string> args;
+    for (const auto& arm : protocol::simulated_arms()) {
+      args.push_back("--bus");
+      args.push_back(std::string(arm.bus) + "=" + std::string(arm.layout));
+    }
+    for (const std::string& a : {std::string("--physics"), cfg.task, std::string("--physics-seed"),
+                                 std::to_string(cfg.seed)})
+      args.push_back(a);
+    // Arms connect through stable links (as udev's on the robot): a vanished pty's number can be
+    // handed to another program, and a reconnect by number would take that one.
+    b.link_dir = private_link_dir(where);
+    args.push_back("--link-dir");
+    args.push_back(b.link_dir);
+    args.push_back("--lockstep-timeout-ms");
+    args.push_back(std::to_string(cfg.firmware_sim.lockstep_timeout_ms));
+    // Replies held for their wire time at 1 Mbps, so bus round trips look like the robot's.
+    if (cfg.firmware_sim.wire_timing) args.push_back("--wire-timing");
+    for (const auto& f : cfg.firmware_sim.faults) {
+      args.push_back("--fault");
+      args.push_back(f);
+    }
+    auto p = FirmwareSimProcess::start(cfg.firmware_sim.executable.empty()
+                                           ? FirmwareSimProcess::default_executable()
+                                           : cfg.firmware_sim.executable,
+                                       args);
+    if (!p) throw ConfigError(where + ": " + p.error());
+    b.fwsim.emplace(std::move(p.value()));
+    for (const auto& arm : protocol::simulated_arms()) {
+      const std::string bus(arm.bus);
+      b.dxl_arms.push_back(std::make_unique<hal::DxlArm>(dxl_config(
+          std::string(arm.name), bus, b.link_dir + "/ttyDXL_" + bus, "", margin_ms, where)));
+    }
+    b.own_clock = std::make_unique<hal::SteppedClock>();
+    b.period_s = cfg.period_ms.value_or(40.0) / 1e3;
+  } else {
+    for (std::size_t i = 0; i < cfg.arms.size(); ++i) {
+      const auto& a = cfg.arms[i];
+      auto c = dxl_config(a.name, a.bus, a.port, a.calibration, margin_ms,
+                          where + " arms[" + std::to_string(i) + "]");
+      c.commanded = a.commanded;
+      b.dxl_arms.push_back(std::make_unique<hal::DxlArm>(std::move(c)));
+    }
+    b.own_clock = std::make_unique<hal::MonotonicClock>();
+    b.period_s = cfg.period_ms.value_or(20.0) / 1e3;
+  }
+  for (auto& a : b.dxl_arms)
+    b.arms.push_back(a.get());
+  b.clock = b.own_clock.get();
+  return b;
+}
+
+namespace {
+
+std::map<std::string, ControllerFactory>& registry() {
+  static std::map<std::string, ControllerFactory> r;
+  return r;
+}
+
+// Keeps every tick in memory (preallocated), written out as trajectory.csv after the loop.
+class MemoryRecorder final : public host::TickSink {
+ public:
+  explicit MemoryRecorder(std::size_t capacity) { rows_.reserve(capacity); }
+  void on_tick(const host::TickRecord& r) noexcept override {
+    if (rows_.size() < rows_.capacity())
+      rows_.push_back(r);
+    else
+      ++dropped_;
+  }
+  const std::vector<host::TickRecord>& rows() const { return rows_; }
+  std::size_t dropped() const { return dropped_; }
+
+ private:
+  std::vector<host::TickRecord> rows_;
+  std::size_t dropped_ = 0;
+};
+
+// The one stage tracker: the in-process world's stage after every tick (no allocation), and the
+// whole simulation state for an episode that asks for it (the 2-arm re-render).
+class StageSink final : public host::TickSink {
+ public:
+  StageSink(const sim::World* world, std::size_t capacity, host::EpisodeRecorder* all_qpos_to)
+      : world_(world), all_qpos_to_(all_qpos_to) {
+    stages_.reserve(capacity);
+  }
+  void on_tick(const host::TickRecord&) noexcept override {
+    if (!world_) return;
+    if (stages_.size() < stages_.capacity()) stages_.push_back(world_->stage());
+    if (all_qpos_to_)
+      all_qpos_to_->stage_extra(
+          0, std::span<const double>(world_->data()->qpos,
+                                     static_cast<std::size_t>(world_->qpos_count())));
+  }
+  const std::vector<int>& stages() const { return stages_; }
+
+ private:
+  const sim::World* world_;
+  host::EpisodeRecorder* all_qpos_to_;
+  std::vector<int> stages_;
+};
+
+// "data/episode_{n}.hdf5": the first n with neither the episode nor its .partial on disk, so
+// running a config again adds an episode instead of refusing to overwrite one.
+std::string episode_path_for(const std::string& pattern) {
+  const auto at = pattern.find("{n}");
+  if (at == std::string::npos) return pattern;
+  for (int n = 0;; ++n) {
+    std::string p = pattern;
+    p.replace(at, 3, std::to_string(n));
+    std::error_code ec;
+    if (!fs::exists(p, ec) && !fs::exists(p + ".partial", ec)) return p;
+  }
+}
+
+std::vector<std::vector<double>> read_number_rows(const std::string& path,
+                                                  const std::string& where) {
+  std::ifstream in(path);
+  if (!in) throw ConfigError(where + ": controller.actions: cannot read " + path);
+  std::vector<std::vector<double>> rows;
+  std::string line;
+  for (int n = 1; std::getline(in, line); ++n) {
+    if (line.empty() || line[0] == '#') continue;
+    std::vector<double> row;
+    std::size_t pos = 0;
+    while (pos <= line.size()) {
+      const auto comma = line.find(',', pos);
+      const std::string cell =
+          line.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
+      char* end = nullptr;
+      const double v = std::strtod(cell.c_str(), &end);
+      if (cell.empty() || end == cell.c_str() || *end != '\0' || !std::isfinite(v))
+        throw ConfigError(path + ":" + std::to_string(n) + ": '" + cell +
+                          "' is not a finite number");
+      row.push_back(v);
+      if (comma == std::string::npos) break;
+      pos = comma + 1;
+    }
+    rows.push_back(std::move(row));
+  }
+  return rows;
+}
+
+void write_black_box(const host::Loop& loop, const Backend& b, const fs::path& path) {
+  json rows = json::array();
+  for (const auto& e : loop.black_box()) {
+    json st = json::array();
+    for (std::size_t a = 0; a < b.arms.size(); ++a)
+      st.push_back(hal::io_status_name(e.read_status[a]));
+    rows.push_back(
+        {{"tick", e.tick},
+         {"t", e.now_ns / 1e9},
+         {"work_us", e.work_ns / 1e3},
+         {"read", st},
+         {"position", std::vector<double>(e.position.begin(), e.position.begin() + e.joints)},
+         {"command", std::vector<double>(e.command.begin(), e.command.begin() + e.joints)}});
+  }
+  json arms = json::array();
+  for (hal::Arm* a : b.arms)
+    arms.push_back(
+        {{"name", a->name()}, {"state", hal::arm_state_name(a->state())}, {"why", a->why()}});
+  std::ofstream(path)
+      << json({{"why", loop.why()}, {"joints", b.joint_names()}, {"arms", arms}, {"ticks", rows}})
+             .dump(1)
+      << "\n";
+}
+
+void write_trajectory(const fs::path& path, const std::vector<std::string>& names,
+                      const std::vector<host::TickRecord>& rows) {
+  std::ofstream csv(path);
+  csv.precision(17);
+  csv << "tick,t";
+  for (const auto& nm : names)
+    csv << ",q_" << nm;
+  for (const auto& nm : names)
+    csv << ",cmd_" << nm;
+  csv << "\n";
+  for (const auto& r : rows) {
+    csv << r.tick << "," << r.now_ns / 1e9;
+    for (int k = 0; k < r.joints; ++k)
+      csv << "," << r.position[k];
+    for (int k = 0; k < r.joints; ++k)
+      csv << "," << r.command[k];
+    csv << "\n";
+  }
+}
+
+}  // namespace
+
+void register_controller(const std::string& type, ControllerFactory factory) {
+  registry()[type] = std::move(factory);
+}
+bool has_controller(const std::string& type) {
+  return registry().count(type) > 0;
+}
+
+struct Session::Parts {
+  Backend backend;
+  host::LoopConfig lc;
+  std::unique_ptr<host::KinSolver> ik;
+  std::unique_ptr<ScriptedDemo> scripted;  // owns the waypoints the controller plays
+  std::vector<std::shared_ptr<void>> keep;
+  std::unique_ptr<host::Controller> controller;
+  std::unique_ptr<host::EpisodeRecorder> episode;
+  std::unique_ptr<host::LcmTelemetry> telemetry;
+  std::unique_ptr<MemoryRecorder> memory;
+  std::unique_ptr<StageSink> stages;
+  std::unique_ptr<host::TeeSink> tee;
+  std::unique_ptr<host::Loop> loop;
+};
+
+Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks)
+    : config_(config), where_(std::move(where)), hooks_(hooks), parts_(std::make_unique<Parts>()) {
+  config_.validate(where_);
+  const ControllerConfig& ctl = config_.controller;
+  if (ctl.type != "hold" && ctl.type != "replay" && ctl.type != "look_at" &&
+      ctl.type != "scripted" && ctl.type != "wave" && !has_controller(ctl.type))
+    throw ConfigError(where_ + ": controller.type " + ctl.type +
+                      " is not in this program (a build without libtorch has no act)");
+  // Read what can be wrong in files before any process or port is opened.
+  std::vector<std::vector<double>> replay_rows;
+  if (ctl.type == "replay") replay_rows = read_number_rows(ctl.actions, where_);
+
+  Parts& p = *parts_;
+  p.backend = make_backend(config_, where_);
+  Backend& b = p.backend;
+  if (hooks_) hooks_->wrap(b);
+  p.lc.period_ns = static_cast<std::int64_t>(std::llround(b.period_s * 1e9));
+  p.lc.max_ticks = config_.ticks;
+  p.lc.max_step = config_.max_step_rad.value_or(p.lc.max_step);
+  p.lc.max_stale_ticks = config_.max_stale_ticks.value_or(p.lc.max_stale_ticks);
+  p.lc.watchdog_ticks = config_.watchdog_ticks.value_or(p.lc.watchdog_ticks);
+
+  // The IK stage: every arm with a chain (left, right, middle) can take Cartesian targets.
+  std::vector<std::string_view> arm_names;
+  for (hal::Arm* a : b.arms)
+    arm_names.push_back(a->name());
+  p.ik = std::make_unique<host::KinSolver>(host::KinSolver::for_arm_names(arm_names));
+  p.ik->set_position_integral(config_.ik.position_integral);
+  p.ik->set_manipulator_dls(config_.ik.manipulator_dls);
+  if (config_.ik.forearm_roll_limit > 0)
+    for (std::size_t a = 0; a < arm_names.size(); ++a)
+      if (arm_names[a] == "left" || arm_names[a] == "right")
+        p.ik->narrow_limits(static_cast<int>(a), 3, -config_.ik.forearm_roll_limit,
+                            config_.ik.forearm_roll_limit);
+
+  if (ctl.type == "hold") {
+    p.controller = std::make_unique<host::HoldController>();
+  } else if (ctl.type == "replay") {
+    p.controller = std::make_unique<host::ReplayController>(std::move(replay_rows));
+  } else if (ctl.type == "look_at") {
+    const auto it = std::find(arm_names.begin(), arm_names.end(), ctl.arm);
+    if (it == arm_names.end())
+      throw ConfigError(where_ + ": controller.arm '" + ctl.arm + "' is not an arm of this run");
+    p.controller = std::make_unique<host::GazeController>(
+        static_cast<int>(it - arm_names.begin()), ctl.points, ctl.ticks_per_point, ctl.distance);
+  } else if (ctl.type == "wave") {
+    p.controller =
+        std::make_unique<host::WaveController>(ctl.amplitude, ctl.frequency_hz, b.period_s);
+  } else if (ctl.type == "scripted") {
+    p.scripted = std::make_unique<ScriptedDemo>(b.sim->world(), b.period_s, ctl.tail_s);
+    p.controller = p.scripted->make_controller();
+  } else {
+    try {
+      p.controller = registry().at(ctl.type)(ControllerContext{ctl, b, p.lc, where_}, p.keep);
+    } catch (const ConfigError&) {
+      throw;
+    } catch (const std::exception& e) {
+      throw ConfigError(where_ + ": controller (" + ctl.type + "): " + e.what());
+    }
+  }
+
+  if (!config_.out.empty()) fs::create_directories(config_.out);
+  if (!config_.record.episode.empty()) {
+    host::EpisodeInfo info;
+    info.path = episode_path_for(config_.record.episode);
+    info.task = config_.task;
+    info.seed = config_.seed;
+    info.fps = 1.0 / b.period_s;
+    info.sim = b.kind != "dxl";
+    info.backend = b.kind;
+    info.joint_names = b.joint_names();
+    for (hal::Camera* c : b.cameras)
+      info.cameras.push_back({std::string(c->name()), c->width(), c->height()});
+    info.compression = config_.record.compression;
+    info.queue_ticks = config_.record.queue_ticks;
+    info.wait_when_full = b.clock->simulated();
+    if (config_.record.all_qpos && b.sim) info.extras = {{"all_qpos", b.sim->world().qpos_count()}};
+    try {
+      p.episode = std::make_unique<host::EpisodeRecorder>(info);
+    } catch (const std::runtime_error& e) {
+      throw ConfigError(where_ + ": record: " + e.what());
+    }
+  }
+  if (config_.telemetry) {
+    host::TelemetryConfig tc;
+    tc.url = config_.telemetry->url;
+    tc.prefix = config_.telemetry->prefix;
+    tc.log_path = config_.telemetry->log;
+    try {
+      p.telemetry = std::make_unique<host::LcmTelemetry>(tc);
+    } catch (const std::runtime_error& e) {
+      throw ConfigError(where_ + ": " + e.what());
+    }
+  }
+  // Enough rows for the run: the ticks asked for, or the scripted plan's length.
+  std::size_t capacity = config_.ticks > 0 ? static_cast<std::size_t>(config_.ticks) : 0;
+  if (capacity == 0 && p.scripted) capacity = p.scripted->max_ticks();
+  if (capacity == 0) capacity = 100000;
+  if (!config_.out.empty()) p.memory = std::make_unique<MemoryRecorder>(capacity);
+  p.stages = std::make_unique<StageSink>(b.sim ? &b.sim->world() : nullptr, capacity,
+                                         config_.record.all_qpos ? p.episode.get() : nullptr);
+  // The stage sink runs first: it stages the tick's all_qpos row before the recorder takes it.
+  p.tee = std::make_unique<host::TeeSink>(
+      std::vector<host::TickSink*>{p.stages.get(), p.memory.get(), p.episode.get(),
+                                   p.telemetry.get(), hooks_ ? hooks_->sink() : nullptr});
+  p.loop =
+      std::make_unique<host::Loop>(p.lc, b.arms, b.cameras, *b.clock, *p.controller, p.tee.get());
+  p.loop->set_cartesian_solver(p.ik.get());
+}
+
+Session::~Session() = default;
+
+Backend& Session::backend() noexcept {
+  return parts_->backend;
+}
+const host::Loop& Session::loop() const noexcept {
+  return *parts_->loop;
+}
+
+RunReport Session::run(const std::atomic<bool>* stop) {
+  Parts& p = *parts_;
+  Backend& b = p.backend;
+  RunReport r;
+  host::RealtimeConfig rt;
+  host::parse_realtime_mode(config_.realtime.mode, rt.mode);
+  rt.fifo_priority = config_.realtime.fifo_priority;
+  rt.lock_memory = config_.realtime.lock_memory;
+  rt.cpus = config_.realtime.cpus;
+  const host::RealtimeResult rt_result = host::apply_realtime(rt);
+  if (!rt_result.ok) {
+    r.why = "realtime.mode is \"require\" and not everything was granted: not starting (" +
+            (rt_result.refused.empty() ? std::string("?") : rt_result.refused.front()) + ")";
+    r.json = {{"stop", host::stop_reason_name(r.stop)},
+              {"why", r.why},
+              {"realtime", {{"granted", rt_result.granted}, {"refused", rt_result.refused}}}};
+    return r;
+  }
+
+  const hal::MonotonicClock wall;
+  const std::int64_t started = wall.now_ns();
+  r.stop = p.loop->run(stop);
+  r.wall_s = static_cast<double>(wall.now_ns() - started) / 1e9;
+  const host::Loop& loop = *p.loop;
+  r.why = loop.why();
+  r.ticks = loop.ticks();
+  const bool loop_ok = r.stop == host::StopReason::kTicksDone ||
+                       r.stop == host::StopReason::kControllerFinished ||
+                       r.stop == host::StopReason::kStopRequested;
+  if (p.telemetry) p.telemetry->finish();
+  r.stages = p.stages->stages();
+  r.stage = b.stage();
+  if (b.sim) r.max_stage = b.sim->world().max_stage();
+  // A demonstration is judged on its last recorded tick (what a policy trained on it sees).
+  const int recorded_stage = p.scripted && !r.stages.empty() ? r.stages.back() : r.stage;
+  if (p.episode) {
+    p.episode->set_attribute("stop", host::stop_reason_name(r.stop));
+    if (recorded_stage >= 0)
+      p.episode->set_attribute("stage", static_cast<std::int64_t>(recorded_stage));
+    if (p.scripted) {
+      p.episode->set_attribute("max_stage", static_cast<std::int64_t>(r.max_stage));
+      p.episode->set_attribute("success",
+                               static_cast<std::int64_t>(recorded_stage == r.max_stage ? 1 : 0));
+    }
+    // A scripted demonstration that did not run to its end is no demonstration: it stays .partial.
+    const bool keep = !p.scripted || r.stop == host::StopReason::kControllerFinished;
+    if (keep) {
+      if (p.episode->finish())
+        r.episode_path = p.episode->path();
+      else
+        r.episode_error = p.episode->error();
+    }
+    r.recorded_ticks = p.episode->recorded();
+    r.episode_write_s = static_cast<double>(p.episode->write_ns()) / 1e9;
+  }
+  r.ok = loop_ok && r.episode_error.empty();
+
+  const fs::path out(config_.out);
+  if (!config_.out.empty() && !loop_ok && r.stop != host::StopReason::kStartFailed) {
+    r.black_box = (out / "black_box.json").string();
+    write_black_box(loop, b, r.black_box);
+  }
+  if (p.memory) {
+    r.trajectory = (out / "trajectory.csv").string();
+    write_trajectory(r.trajectory, b.joint_names(), p.memory->rows());
+  }
+
+  const auto& t = loop.timing();
+  const auto& sc = loop.safety();
+  const double sim_s = static_cast<double>(t.ticks) * b.period_s;
+  json report = {{"backend", b.kind},
+                 {"task", config_.task},
+                 {"seed", config_.seed},
+                 {"controller", p.controller->name()},
+                 {"stop", host::stop_reason_name(r.stop)},
+                 {"why", r.why},
+                 {"ticks", t.ticks},
+                 {"period_ms", p.lc.period_ns / 1e6},
+                 {"cameras_rendered", b.cameras.size()},
+                 {"real_time_factor", r.wall_s > 0 ? sim_s / r.wall_s : 0.0},
+                 {"overruns", t.overruns},
+                 {"skipped_ticks", t.skipped_ticks},
+                 {"stage", r.stage},
+                 {"realtime", {{"granted", rt_result.granted}, {"refused", rt_result.refused}}},
+                 {"safety",
+                  {{"non_finite_commands", sc.non_finite_commands},
+                   {"limit_clips", sc.limit_clips},
+                   {"step_clips", sc.step_clips},
+                   {"watchdog_holds", sc.watchdog_holds},
+                   {"stale_reads", sc.stale_reads},
+                   {"stale_frames", sc.stale_frames},
+                   {"ik_solves", sc.ik_solves},
+                   {"ik_failures", sc.ik_failures}}},
+                 {"stages", stages_json(t)},
+                 {"trajectory", r.trajectory},
+                 {"dropped_records", p.memory ? p.memory->dropped() : 0}};
+  if (b.sim && b.sim->steps() > 0) {
+    const double n = static_cast<double>(b.sim->steps());
+    report["sim_ms_per_tick"] = {{"physics", b.sim->physics_ns() / n / 1e6},
+                                 {"render", b.sim->render_ns() / n / 1e6}};
+  }
+  if (p.episode) {
+    const double n = std::max<double>(1.0, static_cast<double>(p.episode->recorded()));
+    report["episode_ms_per_tick"] = {{"copy_in_tick", p.episode->copy_ns() / n / 1e6},
+                                     {"hdf5_write_thread", p.episode->write_ns() / n / 1e6}};
+    report["episode"] = {{"path", r.episode_path},
+                         {"recorded_ticks", p.episode->recorded()},
+                         {"dropped_ticks", p.episode->dropped()},
+                         {"error", r.episode_error},
+                         {"partial", r.episode_path.empty() ? p.episode->partial_path() : ""}};
+  }
+  if (!r.black_box.empty()) report["black_box"] = r.black_box;
+  if (p.telemetry)
+    report["telemetry"] = {{"published_ticks", p.telemetry->published()},
+                           {"dropped_ticks", p.telemetry->dropped()}};
+  if (b.fwsim) {
+    try {
+      const auto st = json::parse(b.fwsim->command("status"));
+      if (st.contains("physics")) report["firmware_sim"] = st["physics"];
+    } catch (const std::exception&) {
+    }
+  }
+  if (hooks_) hooks_->report(loop, p.controller->name(), report);
+  if (!config_.out.empty()) {
+    r.timing_file = (out / "timing.json").string();
+    std::ofstream(r.timing_file) << report.dump(2) << "\n";
+  }
+  r.json = std::move(report);
+  return r;
+}
+
+}  // namespace avaloha::app

@@ -1,0 +1,216 @@
+// The application layer called directly: run configs (strict reading, round trip), the robot
+// description every backend follows, and sessions on the in-process simulation.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "app/run_config.hpp"
+#include "app/scripted.hpp"
+#include "app/session.hpp"
+#include "hal/dxl_arm.hpp"
+#include "host/controllers.hpp"
+#include "protocol/arm_layout.hpp"
+#include "protocol/robot_description.hpp"
+#include "sim/robot.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+fs::path scratch(const std::string& name) {
+  const auto p =
+      fs::temp_directory_path() / ("avaloha_test_app_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(p);
+  fs::create_directories(p);
+  return p;
+}
+
+std::string error_of(const json& j) {
+  try {
+    app::RunConfig::from_json(j, "cfg");
+  } catch (const app::ConfigError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(RunConfig, AWrittenConfigReadsBackToTheSameConfig) {
+  const json in = {
+      {"backend", "hil"},
+      {"task", "thread_needle"},
+      {"seed", 7},
+      {"ticks", 12},
+      {"period_ms", 20},
+      {"controller", {{"type", "look_at"}, {"points", {{0.1, 0.0, 0.2}}}, {"distance", 0.4}}},
+      {"ik", {{"position_integral", 0.1}, {"forearm_roll_limit", 0.6}}},
+      {"record", {{"episode", "e_{n}.hdf5"}, {"queue_ticks", 32}}},
+      {"firmware_sim", {{"faults", {"drop puppet_left 1"}}, {"wire_timing", true}}},
+      {"max_step_rad", 0.1},
+      {"out", "somewhere"}};
+  const app::RunConfig c = app::RunConfig::from_json(in, "in");
+  EXPECT_EQ(c.task, "thread_needle");
+  EXPECT_EQ(c.seed, 7u);
+  EXPECT_EQ(c.controller.points.size(), 1u);
+  EXPECT_EQ(c.firmware_sim.faults.at(0), "drop puppet_left 1");
+  const json out = c.to_json();
+  const app::RunConfig again = app::RunConfig::from_json(out, "out");
+  EXPECT_EQ(again.to_json(), out);
+  EXPECT_EQ(again.record.queue_ticks, 32);
+  EXPECT_DOUBLE_EQ(again.ik.forearm_roll_limit, 0.6);
+  EXPECT_TRUE(again.firmware_sim.wire_timing);
+}
+
+TEST(RunConfig, EveryMistakeIsNamedByItsKey) {
+  EXPECT_NE(error_of({{"tick", 5}}).find("cfg: unknown key 'tick'"), std::string::npos);
+  EXPECT_NE(error_of({{"ticks", 5}, {"controller", {{"type", "hold"}, {"arms", 1}}}})
+                .find("cfg controller: unknown key 'arms'"),
+            std::string::npos);
+  EXPECT_NE(error_of({{"ticks", 5}, {"cameras", {{"devices", {{{"name", "z"}}}}}}})
+                .find("cfg cameras.devices[0]: needs name and device"),
+            std::string::npos);
+  EXPECT_NE(error_of({{"ticks", -3}}).find("'ticks' must be a whole number in 0..1000000000"),
+            std::string::npos);
+  EXPECT_NE(error_of({{"ticks", 5}, {"max_stale_ticks", 1e12}}).find("'max_stale_ticks'"),
+            std::string::npos);
+  EXPECT_NE(error_of({{"ticks", 5}, {"period_ms", 0}}).find("'period_ms' must be a number in"),
+            std::string::npos);
+  EXPECT_NE(error_of({{"ticks", 0}}).find("a hold run needs ticks > 0"), std::string::npos);
+  EXPECT_NE(error_of({{"backend", "dxl"}, {"ticks", 5}}).find("the dxl backend needs \"arms\""),
+            std::string::npos);
+  EXPECT_NE(error_of({{"ticks", 5}, {"controller", {{"type", "act"}}}}).find("checkpoint"),
+            std::string::npos);
+  EXPECT_EQ(error_of({{"ticks", 5}}), "");
+}
+
+TEST(RobotDescription, EveryBackendNamesTheJointsAsTheDescriptionDoes) {
+  sim::SimRobotOptions so;
+  so.render = false;
+  sim::SimRobot robot(so);
+  ASSERT_EQ(robot.arms().size(), protocol::simulated_arms().size());
+  for (std::size_t a = 0; a < robot.arms().size(); ++a) {
+    const auto& d = protocol::simulated_arms()[a];
+    const hal::Arm& arm = *robot.arms()[a];
+    EXPECT_EQ(arm.name(), d.name);
+    ASSERT_EQ(arm.joint_count(), protocol::kDescribedJoints);
+    // The bus backend's joint map for the same arm (its default calibration, its layout).
+    const auto cal = hal::default_calibration(d.bus);
+    ASSERT_TRUE(cal.has_value()) << d.bus;
+    EXPECT_EQ(cal->layout, d.layout);
+    const hal::JointMap map(*cal);
+    ASSERT_EQ(map.size(), protocol::kDescribedJoints);
+    for (int j = 0; j < arm.joint_count(); ++j) {
+      EXPECT_EQ(arm.joint_name(j), d.joints[static_cast<std::size_t>(j)]);
+      EXPECT_EQ(map.joint_name(j), d.joints[static_cast<std::size_t>(j)]) << d.name;
+    }
+  }
+  for (const auto& d : protocol::arms()) {
+    EXPECT_NE(protocol::find_layout(d.layout), nullptr) << d.layout;
+    EXPECT_EQ(protocol::find_arm(d.bus), &d);
+    EXPECT_EQ(protocol::find_arm(d.name), &d);
+  }
+  const auto names = robot.world().camera_names();
+  ASSERT_EQ(names.size(), protocol::cameras().size());
+  for (std::size_t c = 0; c < names.size(); ++c)
+    EXPECT_EQ(names[c], protocol::cameras()[c].name);
+}
+
+TEST(Session, AHoldRunOnTheSimulationReportsAndWritesItsTrajectory) {
+  const auto dir = scratch("hold");
+  app::RunConfig c;
+  c.ticks = 8;
+  c.out = dir.string();
+  app::Session s(c, "test");
+  const app::RunReport r = s.run();
+  EXPECT_TRUE(r.ok) << r.why;
+  EXPECT_EQ(r.stop, host::StopReason::kTicksDone);
+  EXPECT_EQ(r.ticks, 8);
+  EXPECT_EQ(r.json["controller"], "hold");
+  EXPECT_EQ(r.stages.size(), 8u);
+  std::ifstream csv(r.trajectory);
+  std::string header;
+  std::getline(csv, header);
+  EXPECT_NE(header.find(",q_left_waist,"), std::string::npos) << header;
+  EXPECT_NE(header.find(",q_middle_wrist_1,"), std::string::npos) << header;
+  EXPECT_TRUE(fs::exists(r.timing_file));
+}
+
+TEST(Session, AControllerThisProgramLacksIsRefusedByName) {
+  app::RunConfig c;
+  c.ticks = 3;
+  c.controller.type = "act";
+  c.controller.checkpoint = "/nowhere";
+  c.out.clear();
+  ASSERT_FALSE(app::has_controller("act"));  // this test links no libtorch
+  try {
+    app::Session s(c, "cfg");
+    FAIL() << "an act session was built without the act controller";
+  } catch (const app::ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("controller.type act is not in this program"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+TEST(Session, TheWaveControllerStartsFromThePresentPoseAndMovesEveryJoint) {
+  app::RunConfig c;
+  c.ticks = 30;
+  c.controller.type = "wave";
+  c.controller.amplitude = 0.05;
+  c.controller.frequency_hz = 1.0;
+  c.out = scratch("wave").string();
+  app::Session s(c, "test");
+  const app::RunReport r = s.run();
+  ASSERT_TRUE(r.ok) << r.why;
+  EXPECT_EQ(r.json["safety"]["step_clips"], 0);  // no jump at the start
+  std::ifstream csv(r.trajectory);
+  std::string line;
+  std::getline(csv, line);
+  std::vector<std::vector<double>> rows;
+  while (std::getline(csv, line)) {
+    std::vector<double> v;
+    std::stringstream ss(line);
+    std::string cell;
+    while (std::getline(ss, cell, ','))
+      v.push_back(std::stod(cell));
+    rows.push_back(v);
+  }
+  ASSERT_EQ(rows.size(), 30u);
+  const std::size_t joints = 21, cmd = 2 + joints;
+  for (std::size_t j = 0; j < joints; ++j) {
+    EXPECT_NEAR(rows[0][cmd + j], rows[0][2 + j], 1e-9) << "joint " << j;  // tick 0: present
+    // The grippers start fully open, where the guard holds a wave that goes further.
+    if (j == 6 || j == 13) continue;
+    EXPECT_GT(std::abs(rows[10][cmd + j] - rows[0][cmd + j]), 1e-3) << "joint " << j;
+  }
+}
+
+TEST(Session, AScriptedDemonstrationIsTheSameEveryTimeAndReachesItsStage) {
+  app::EpisodeRequest req;
+  req.task = "slot_insertion";
+  req.seed = 3;
+  const app::EpisodeResult a = app::run_scripted_episode(req);
+  const app::EpisodeResult b = app::run_scripted_episode(req);
+  EXPECT_TRUE(a.completed);
+  EXPECT_TRUE(a.success) << "stage " << a.final_stage << " of " << a.max_stage;
+  EXPECT_EQ(a.stages, b.stages);
+  ASSERT_EQ(a.objects_end.size(), b.objects_end.size());
+  for (std::size_t i = 0; i < a.objects_end.size(); ++i)
+    EXPECT_EQ(a.objects_end[i].second, b.objects_end[i].second) << a.objects_end[i].first;
+  EXPECT_EQ(a.joint_names.at(20), "middle_wrist_3");
+}
+
+TEST(Session, ADemonstrationNeedsTheSimBackend) {
+  app::RunConfig c;
+  c.backend = "hil";
+  c.controller.type = "scripted";
+  EXPECT_THROW(c.validate("cfg"), app::ConfigError);
+}
+
+}  // namespace
+}  // namespace avaloha::testing

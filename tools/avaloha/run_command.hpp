@@ -1,0 +1,18 @@
+// `avaloha run`'s pieces that `bench` shares: one session from a config, its summary and exit code.
+#pragma once
+
+#include <string>
+
+#include "app/run_config.hpp"
+#include "app/session.hpp"
+
+namespace avaloha::cli {
+
+// Runs a session with Ctrl-C handled; prints the report (or JSON) and returns the exit code.
+// A config that needs what this program lacks (act: libtorch; camera devices: OpenCV's videoio)
+// is handed to the program that has it (exec, same arguments).
+int run_session(const app::RunConfig& config, const std::string& where, bool as_json,
+                app::SessionHooks* hooks, bool print_summary);
+void print_run_summary(const app::RunReport& report, const host::LoopTiming& timing);
+
+}  // namespace avaloha::cli
