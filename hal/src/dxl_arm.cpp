@@ -406,6 +406,7 @@ bool DxlArm::deactivate() {
 IoStatus DxlArm::read(JointState& out) noexcept {
   if (state_ == ArmState::kUnconfigured || !read_group_) return out.status = IoStatus::kNotReady;
   const auto s = bus_->read(*read_group_);
+  out.stamp_ns = config_.clock ? config_.clock->now_ns() : MonotonicClock().now_ns();
   IoStatus status = s.all_ok() ? IoStatus::kOk : IoStatus::kStale;
   for (int j = 0; j < map_.size(); ++j) {
     const auto& r = read_group_->reply(j);

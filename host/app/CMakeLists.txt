@@ -16,13 +16,13 @@ if(NOT (TARGET avaloha_sim AND TARGET avaloha_kin))
   message(STATUS "host/app skipped: it needs sim/ and host/kin")
   return()
 endif()
-add_library(avaloha_app STATIC src/run_config.cpp src/session.cpp src/scripted.cpp)
+add_library(avaloha_app STATIC src/run_config.cpp src/session.cpp src/scripted.cpp src/replay.cpp)
 add_library(avaloha::app ALIAS avaloha_app)
 target_include_directories(avaloha_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(avaloha_app
-                      PUBLIC avaloha::host avaloha::sim avaloha::fwsim_process
+                      PUBLIC avaloha::host avaloha::record avaloha::sim avaloha::fwsim_process
                              nlohmann_json::nlohmann_json
-                      PRIVATE avaloha::hal_dxl avaloha::record avaloha::telemetry
+                      PRIVATE avaloha::hal_dxl avaloha::telemetry
                               avaloha::ik_stage avaloha::kin avaloha_warnings)
 
 # The UVC cameras (OpenCV videoio: ~150 ms of start-up) as the camera backend of sessions; only the

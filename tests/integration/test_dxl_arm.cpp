@@ -151,6 +151,21 @@ class ArmOverPty : public ::testing::Test {
   hal::JointState state;
 };
 
+TEST_F(ArmOverPty, ReadsAreStampedOnTheLoopsClock) {
+  start();
+  ASSERT_TRUE(arm->configure()) << arm->why();
+  const hal::MonotonicClock mono;
+  const std::int64_t before = mono.now_ns();
+  ASSERT_EQ(arm->read(state), hal::IoStatus::kOk);
+  EXPECT_GE(state.stamp_ns, before) << "no clock given: CLOCK_MONOTONIC";
+  EXPECT_LE(state.stamp_ns, mono.now_ns());
+  hal::SteppedClock loop_clock;  // the hil loop's virtual time
+  ASSERT_EQ(loop_clock.sleep_until(123'000'000), hal::WaitResult::kOnTime);
+  arm->set_clock(&loop_clock);
+  ASSERT_EQ(arm->read(state), hal::IoStatus::kOk);
+  EXPECT_EQ(state.stamp_ns, 123'000'000);
+}
+
 TEST_F(ArmOverPty, ActivatesWithoutMovingFollowsTargetsAndTorquesOff) {
   start();
   ASSERT_TRUE(arm->configure()) << arm->why();

@@ -3,6 +3,8 @@
 // tiny configuration that overfits one episode; a resumed training continues the same run.
 #include <gtest/gtest.h>
 
+#include <future>
+
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -486,14 +488,24 @@ TEST(PolicyController, ALateChunkHoldsThenStartsAtTheRowOfTheCurrentTick) {
   const auto c = tiny(1);
   const auto p = ActPolicy::create(c, stats_for(c), 5);
   auto robot = fake_robot(c, 64, 48);
+  // The test holds the inference thread until the first tick has gone by, then waits for it to
+  // finish: no assumption about how long an inference takes on a busy machine.
+  std::promise<void> release, done;
+  std::shared_future<void> released = release.get_future().share();
   PolicyControllerOptions o;
   o.wait_ns = 0;  // hardware-like: never wait
+  o.before_inference = [released] { released.wait(); };
+  o.after_inference = [&done, first = true]() mutable {
+    if (first) done.set_value();
+    first = false;
+  };
   PolicyController ctl(p, {"cam0"}, {5}, o);
   const auto chunk = expected_chunk(p, robot);
   host::Command cmd;
-  EXPECT_FALSE(ctl.decide(robot.input(0), cmd)) << "inference takes longer than no time";
+  EXPECT_FALSE(ctl.decide(robot.input(0), cmd)) << "the chunk cannot be in yet";
   EXPECT_EQ(ctl.counters().late_chunks, 1);
-  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  release.set_value();
+  done.get_future().wait();
   ASSERT_TRUE(ctl.decide(robot.input(3), cmd));
   EXPECT_EQ(ctl.counters().stale_skipped, 3) << "rows for ticks 0..2 have passed";
   for (int j = 0; j < 5; ++j)

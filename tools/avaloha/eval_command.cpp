@@ -16,13 +16,12 @@
 #include <sstream>
 #include <thread>
 
+#include "app/session.hpp"
 #include "common.hpp"
 #include "export.hpp"
 #include "host/act/policy.hpp"
 #include "host/act/policy_controller.hpp"
-#include "host/episode_recorder.hpp"
-#include "host/loop.hpp"
-#include "sim/robot.hpp"
+#include "host/episode_reader.hpp"
 #include "sim/task.hpp"
 
 namespace avaloha::cli {
@@ -42,23 +41,6 @@ struct Options {
   std::string worker;  // "FIRST:LAST:FILE" (internal: one worker's share)
 };
 
-// Follows the task's stage over the episode (the world is stepped between ticks).
-class StageSink final : public host::TickSink {
- public:
-  explicit StageSink(sim::SimRobot& sim) : sim_(sim) {}
-  void on_tick(const host::TickRecord&) noexcept override {
-    const int s = sim_.world().stage();
-    best_ = std::max(best_, s);
-    last_ = s;
-  }
-  int best() const { return best_; }
-  int last() const { return last_; }
-
- private:
-  sim::SimRobot& sim_;
-  int best_ = 0, last_ = 0;
-};
-
 act::ActPolicy load_policy(const std::string& dir, const Options& o) {
   auto p = act::ActPolicy::load(dir);
   try {
@@ -73,65 +55,57 @@ act::ActPolicy load_policy(const std::string& dir, const Options& o) {
 }
 
 json run_episode(const act::ActPolicy& policy, const Options& o, std::uint64_t seed,
-                 const std::string& video_path) {
+                 const std::string& dir, const std::string& video_path) {
   const auto& c = policy.config();
-  sim::SimRobotOptions so;
-  so.task = o.task;
-  so.seed = seed;
-  so.width = c.image_width;
-  so.height = c.image_height;
-  so.world.av_arm = c.state_dim == 21;  // a 14-joint policy runs in the 2-arm scene (non-AV)
-  sim::SimRobot robot(so);
-  std::vector<std::string> cams;
-  for (auto* cam : robot.cameras())
-    cams.emplace_back(cam->name());
-  std::vector<int> joints;
-  for (auto* a : robot.arms())
-    joints.push_back(a->joint_count());
-  act::PolicyController controller(policy, cams, joints);
-  host::LoopConfig lc;
-  lc.period_ns = static_cast<std::int64_t>(robot.control_period() * 1e9);
-  lc.max_ticks = o.ticks > 0 ? o.ticks : robot.world().task().episode_length;
-  StageSink stages(robot);
-  std::unique_ptr<host::EpisodeRecorder> rec;
+  app::RunConfig rc;
+  rc.backend = "sim";
+  rc.task = o.task;
+  rc.seed = seed;
+  rc.two_arm = c.state_dim == 14;  // a 14-joint policy runs in the 2-arm scene (non-AV)
+  rc.cameras.render = true;
+  rc.cameras.width = c.image_width;
+  rc.cameras.height = c.image_height;
+  rc.controller.type = "act";
+  rc.controller.checkpoint = dir;
+  const sim::TaskInfo* task = sim::find_task(o.task);
+  if (task == nullptr) throw UsageError("--task " + o.task + ": no such task");
+  rc.ticks = o.ticks > 0 ? o.ticks : task->episode_length;
+  rc.out.clear();
   const std::string episode_path = video_path.empty() ? "" : video_path + ".hdf5";
-  if (!video_path.empty()) {
-    host::EpisodeInfo info;
-    info.path = episode_path;
-    fs::remove(info.path);
-    info.task = o.task;
-    info.seed = seed;
-    info.fps = 1.0 / robot.control_period();
-    info.backend = "sim";
-    for (auto* a : robot.arms())
-      for (int j = 0; j < a->joint_count(); ++j)
-        info.joint_names.emplace_back(a->joint_name(j));
-    for (auto* cam : robot.cameras())
-      info.cameras.push_back({std::string(cam->name()), cam->width(), cam->height()});
-    rec = std::make_unique<host::EpisodeRecorder>(info);
-  }
-  host::TeeSink tee({&stages, rec.get()});
-  host::Loop loop(lc, robot.arms(), robot.cameras(), robot.clock(), controller, &tee);
-  const auto reason = loop.run();
+  if (!episode_path.empty()) fs::remove(episode_path);
+  rc.record.episode = episode_path;
+  // The loaded policy, shared by every rollout of this worker.
+  act::PolicyController* controller = nullptr;
+  app::Session session(rc, "eval seed " + std::to_string(seed), nullptr,
+                       [&](const app::ControllerContext& ctx, std::vector<std::shared_ptr<void>>&) {
+                         std::vector<std::string> cams;
+                         for (auto* cam : ctx.backend.cameras)
+                           cams.emplace_back(cam->name());
+                         std::vector<int> joints;
+                         for (auto* a : ctx.backend.arms)
+                           joints.push_back(a->joint_count());
+                         auto p = std::make_unique<act::PolicyController>(policy, cams, joints);
+                         controller = p.get();
+                         return p;
+                       });
+  const app::RunReport rep = session.run();
+  int best = 0;
+  for (int st : rep.stages)
+    best = std::max(best, st);
+  const auto& k = controller->counters();
   json r = {{"seed", seed},
-            {"best_stage", stages.best()},
-            {"final_stage", stages.last()},
-            {"ticks", loop.ticks()},
-            {"stop", host::stop_reason_name(reason)},
-            {"inferences", controller.counters().inferences},
-            {"late_chunks", controller.counters().late_chunks},
-            {"inference_ms_mean",
-             controller.counters().inferences
-                 ? controller.counters().total_inference_ns / 1e6 / controller.counters().inferences
-                 : 0.0},
-            {"inference_ms_max", controller.counters().max_inference_ns / 1e6},
-            {"why", controller.why()}};
-  if (rec) {
-    rec->set_attribute("stage", static_cast<std::int64_t>(stages.last()));
-    if (rec->finish()) {
-      const host::EpisodeReader reader(episode_path);
-      if (write_camera_video(reader, video_path + ".mp4")) r["video"] = video_path + ".mp4";
-    }
+            {"best_stage", best},
+            {"final_stage", rep.stage},
+            {"ticks", rep.ticks},
+            {"stop", host::stop_reason_name(rep.stop)},
+            {"inferences", k.inferences},
+            {"late_chunks", k.late_chunks},
+            {"inference_ms_mean", k.inferences ? k.total_inference_ns / 1e6 / k.inferences : 0.0},
+            {"inference_ms_max", k.max_inference_ns / 1e6},
+            {"why", controller->why()}};
+  if (!rep.episode_path.empty()) {
+    const host::EpisodeReader reader(episode_path);
+    if (write_camera_video(reader, video_path + ".mp4")) r["video"] = video_path + ".mp4";
   }
   return r;
 }
@@ -149,7 +123,7 @@ int run_worker(const Options& o) {
       const auto seed = o.seed_start + i;
       const bool video = ci == 0 && static_cast<int>(i) < o.videos;
       auto r = run_episode(
-          policy, o, seed,
+          policy, o, seed, o.checkpoints[ci],
           video ? (fs::path(o.out) / ("rollout_seed" + std::to_string(seed))).string() : "");
       r["checkpoint"] = ci;
       out << r.dump() << "\n" << std::flush;

@@ -4,12 +4,10 @@
 #include <filesystem>
 #include <iostream>
 
+#include "app/replay.hpp"
 #include "common.hpp"
 #include "export.hpp"
-#include "host/controllers.hpp"
 #include "host/episode_reader.hpp"
-#include "host/loop.hpp"
-#include "sim/robot.hpp"
 
 namespace avaloha::cli {
 namespace {
@@ -23,19 +21,6 @@ struct ReplayOptions {
   std::string video, sheet;
   int sheet_columns = 8;
   bool json = false;
-};
-
-// The stage after every replayed tick.
-class StageLog final : public host::TickSink {
- public:
-  StageLog(const sim::World& w, std::size_t n) : world_(w) { stages.reserve(n); }
-  void on_tick(const host::TickRecord&) noexcept override {
-    if (stages.size() < stages.capacity()) stages.push_back(world_.stage());
-  }
-  std::vector<int> stages;
-
- private:
-  const sim::World& world_;
 };
 
 int replay(const ReplayOptions& o) {
@@ -59,34 +44,12 @@ int replay(const ReplayOptions& o) {
                  {"success", ep->number_attribute("success", -1)}};
   int rc = 0;
   if (o.check) {
-    if (task.empty()) throw UsageError(o.episode + " has no task attribute: cannot replay it");
-    sim::SimRobotOptions so;
-    so.task = task;
-    so.seed = seed;
-    so.render = false;
-    sim::SimRobot robot(so);
-    if (static_cast<int>(robot.world().joint_count()) != ep->joints())
-      throw UsageError(o.episode + " has " + std::to_string(ep->joints()) + " joints; the " + task +
-                       " scene has " + std::to_string(robot.world().joint_count()));
-    std::vector<std::vector<double>> rows;
-    for (std::int64_t t = 0; t < ep->ticks(); ++t)
-      rows.emplace_back(ep->action().begin() + t * ep->joints(),
-                        ep->action().begin() + (t + 1) * ep->joints());
-    host::ReplayController ctl(rows);
-    StageLog log(robot.world(), rows.size());
-    host::LoopConfig lc;
-    lc.period_ns = static_cast<std::int64_t>(std::llround(robot.control_period() * 1e9));
-    host::Loop loop(lc, robot.arms(), {}, robot.clock(), ctl, &log);
-    const auto reason = loop.run();
-    const int stage = log.stages.empty() ? 0 : log.stages.back();
-    int best = 0;
-    for (int s : log.stages)
-      best = std::max(best, s);
-    report["replay"] = {{"stop", host::stop_reason_name(reason)},
-                        {"final_stage", stage},
-                        {"best_stage", best},
-                        {"matches", stage == recorded_stage}};
-    if (stage != recorded_stage) rc = 1;
+    const app::ReplayResult r = app::replay_episode(*ep, o.episode);
+    report["replay"] = {{"stop", host::stop_reason_name(r.stop)},
+                        {"final_stage", r.final_stage},
+                        {"best_stage", r.best_stage},
+                        {"matches", r.matches}};
+    if (!r.matches) rc = 1;
   }
   if (!o.video.empty() || !o.sheet.empty()) {
     if (ep->cameras().empty()) throw UsageError(o.episode + " has no camera images to export");

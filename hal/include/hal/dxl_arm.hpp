@@ -83,6 +83,9 @@ struct DxlArmConfig {
   bool commanded = true;            // false: a leader arm, read only, torque stays off
   int ping_rounds = 3;              // configure: tries per servo before it is declared missing
   int shadow_tolerance_ticks = 20;  // configure: a shadow further than this from its master
+  // The loop's clock, for JointState::stamp_ns (the moment the read's replies were in); nullptr:
+  // CLOCK_MONOTONIC. It must outlive the arm.
+  const Clock* clock = nullptr;
 };
 
 class DxlArm final : public Arm {
@@ -94,6 +97,8 @@ class DxlArm final : public Arm {
   void limits(int j, double& lower, double& upper) const noexcept override {
     map_.limits(j, lower, upper);
   }
+  // The loop's clock for the states' stamps (see DxlArmConfig::clock); before the loop starts.
+  void set_clock(const Clock* clock) noexcept { config_.clock = clock; }
   // Opens the port, pings every servo of the layout (shadows too), checks models and that each
   // shadow sits with its master, sets the operating modes (torque off).
   bool configure() override;

@@ -144,14 +144,15 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
 
 RunConfig RunConfig::from_json(const json& j, const std::string& where) {
   const Obj o(j, where,
-              {"backend", "task", "seed", "ticks", "period_ms", "controller", "cameras", "ik",
-               "max_step_rad", "max_stale_ticks", "watchdog_ticks", "record", "realtime", "arms",
-               "firmware_sim", "bus_margin_ms", "telemetry", "out"});
+              {"backend", "task", "seed", "two_arm", "ticks", "period_ms", "controller", "cameras",
+               "ik", "max_step_rad", "max_stale_ticks", "watchdog_ticks", "record", "realtime",
+               "arms", "firmware_sim", "bus_margin_ms", "telemetry", "out"});
   RunConfig c;
   c.backend = o.text("backend", c.backend);
   c.task = o.text("task", c.task);
   c.seed =
       static_cast<std::uint64_t>(o.integer("seed", 0, 0, std::numeric_limits<std::int64_t>::max()));
+  c.two_arm = o.boolean("two_arm", false);
   c.ticks = o.integer("ticks", 0, 0, kMaxTicks);
   c.period_ms = o.maybe_number("period_ms", 0.1, 1000);
   c.out = o.text("out", c.out);
@@ -272,7 +273,7 @@ void RunConfig::validate(const std::string& where) const {
   if ((t == "hold" || t == "act" || t == "wave") && ticks == 0)
     throw ConfigError(where + ": a" + std::string(t == "act" ? "n " : " ") + t +
                       " run needs ticks > 0");
-  if (t == "replay" && controller.actions.empty())
+  if (t == "replay" && controller.actions.empty() && controller.rows.empty())
     throw ConfigError(where + ": controller.actions: give a CSV of joint targets, one row a tick");
   if (t == "look_at" && controller.points.empty())
     throw ConfigError(where + ": controller.points: give [[x, y, z], ...] in metres (world)");
@@ -282,6 +283,8 @@ void RunConfig::validate(const std::string& where) const {
     throw ConfigError(where +
                       ": controller.type scripted plans from the in-process world: use backend "
                       "sim");
+  if (two_arm && backend != "sim")
+    throw ConfigError(where + ": two_arm is the simulation's 2-arm scene: use backend sim");
   if (backend == "sim" && !cameras.devices.empty())
     throw ConfigError(where +
                       ": cameras.devices is for the hil and dxl backends; sim renders "
@@ -313,6 +316,7 @@ RunConfig RunConfig::load(const std::string& path) {
 
 json RunConfig::to_json() const {
   json j = {{"backend", backend}, {"task", task}, {"seed", seed}, {"ticks", ticks}, {"out", out}};
+  if (two_arm) j["two_arm"] = true;
   if (period_ms) j["period_ms"] = *period_ms;
   json ctl = {{"type", controller.type}};
   const auto& c = controller;

@@ -148,6 +148,7 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
     so.render = cfg.cameras.render;
     so.width = cfg.cameras.width;
     so.height = cfg.cameras.height;
+    so.world.av_arm = !cfg.two_arm;
     b.sim = std::make_unique<sim::SimRobot>(so);
     b.arms.assign(b.sim->arms().begin(), b.sim->arms().end());
     b.cameras.assign(b.sim->cameras().begin(), b.sim->cameras().end());
@@ -208,9 +209,11 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
     b.own_clock = std::make_unique<hal::MonotonicClock>();
     b.period_s = cfg.period_ms.value_or(20.0) / 1e3;
   }
-  for (auto& a : b.dxl_arms)
-    b.arms.push_back(a.get());
   b.clock = b.own_clock.get();
+  for (auto& a : b.dxl_arms) {
+    a->set_clock(b.clock);  // states stamped on the loop's clock
+    b.arms.push_back(a.get());
+  }
   return b;
 }
 
@@ -372,17 +375,19 @@ struct Session::Parts {
   std::unique_ptr<host::Loop> loop;
 };
 
-Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks)
+Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks,
+                 ControllerFactory controller)
     : config_(config), where_(std::move(where)), hooks_(hooks), parts_(std::make_unique<Parts>()) {
   config_.validate(where_);
   const ControllerConfig& ctl = config_.controller;
-  if (ctl.type != "hold" && ctl.type != "replay" && ctl.type != "look_at" &&
+  if (!controller && ctl.type != "hold" && ctl.type != "replay" && ctl.type != "look_at" &&
       ctl.type != "scripted" && ctl.type != "wave" && !has_controller(ctl.type))
     throw ConfigError(where_ + ": controller.type " + ctl.type +
                       " is not in this program (a build without libtorch has no act)");
   // Read what can be wrong in files before any process or port is opened.
   std::vector<std::vector<double>> replay_rows;
-  if (ctl.type == "replay") replay_rows = read_number_rows(ctl.actions, where_);
+  if (ctl.type == "replay")
+    replay_rows = ctl.rows.empty() ? read_number_rows(ctl.actions, where_) : ctl.rows;
 
   Parts& p = *parts_;
   p.backend = make_backend(config_, where_);
@@ -407,7 +412,9 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
         p.ik->narrow_limits(static_cast<int>(a), 3, -config_.ik.forearm_roll_limit,
                             config_.ik.forearm_roll_limit);
 
-  if (ctl.type == "hold") {
+  if (controller) {
+    p.controller = controller(ControllerContext{ctl, b, p.lc, where_}, p.keep);
+  } else if (ctl.type == "hold") {
     p.controller = std::make_unique<host::HoldController>();
   } else if (ctl.type == "replay") {
     p.controller = std::make_unique<host::ReplayController>(std::move(replay_rows));
@@ -522,10 +529,11 @@ RunReport Session::run(const std::atomic<bool>* stop) {
                        r.stop == host::StopReason::kStopRequested;
   if (p.telemetry) p.telemetry->finish();
   r.stages = p.stages->stages();
-  r.stage = b.stage();
+  // The stage of a run is the stage at its last recorded tick, where the backend knows it every
+  // tick (sim): what the episode holds, what a replay of it reaches, what a policy is judged on.
+  r.stage = r.stages.empty() ? b.stage() : r.stages.back();
   if (b.sim) r.max_stage = b.sim->world().max_stage();
-  // A demonstration is judged on its last recorded tick (what a policy trained on it sees).
-  const int recorded_stage = p.scripted && !r.stages.empty() ? r.stages.back() : r.stage;
+  const int recorded_stage = r.stage;
   if (p.episode) {
     p.episode->set_attribute("stop", host::stop_reason_name(r.stop));
     if (recorded_stage >= 0)

@@ -73,6 +73,7 @@ void PolicyController::worker() {
       cv_.wait(lock, [&] { return pending_ || quit_; });
       if (quit_) return;
     }
+    if (options_.before_inference) options_.before_inference();
     for (std::size_t i = 0; i < frames_.size(); ++i)
       views[i] = {frames_[i].data(), width_, height_, 0, 0};
     const auto t0 = std::chrono::steady_clock::now();
@@ -103,6 +104,7 @@ void PolicyController::worker() {
       pending_ = false;
     }
     cv_.notify_all();
+    if (options_.after_inference) options_.after_inference();
   }
 }
 

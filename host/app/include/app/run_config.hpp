@@ -47,7 +47,8 @@ struct FirmwareSimConfig {
 struct ControllerConfig {
   // hold | replay | look_at | scripted | act (| wave, for the bus demo)
   std::string type = "hold";
-  std::string actions;  // replay: CSV of joint targets, one row per tick
+  std::string actions;                    // replay: CSV of joint targets, one row per tick
+  std::vector<std::vector<double>> rows;  // replay, in memory (a front end's; not in JSON)
   // look_at
   std::string arm = "middle";
   std::vector<std::array<double, 3>> points;
@@ -95,6 +96,7 @@ struct RunConfig {
   std::string backend = "sim";  // sim | hil | dxl
   std::string task = "peg_insertion";
   std::uint64_t seed = 0;
+  bool two_arm = false;             // sim: the 2-arm scene (no AV arm: 14 joints, 4 cameras)
   std::int64_t ticks = 0;           // 0: until the controller finishes
   std::optional<double> period_ms;  // default: the simulation's 40 (sim, hil), 20 (dxl)
   ControllerConfig controller;

@@ -103,8 +103,11 @@ struct RunReport {
 
 class Session {
  public:
-  // Builds the backend, the controller, the IK stage and the sinks; throws ConfigError.
-  Session(const RunConfig& config, std::string where, SessionHooks* hooks = nullptr);
+  // Builds the backend, the controller, the IK stage and the sinks; throws ConfigError. A front
+  // end that builds its own controller (eval reuses one loaded policy) passes `controller`; it
+  // is then used whatever config.controller.type says.
+  Session(const RunConfig& config, std::string where, SessionHooks* hooks = nullptr,
+          ControllerFactory controller = {});
   ~Session();
   Session(const Session&) = delete;
   Session& operator=(const Session&) = delete;

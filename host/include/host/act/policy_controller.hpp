@@ -7,6 +7,7 @@
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
+#include <functional>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -24,6 +25,9 @@ struct PolicyControllerOptions {
   // world does not move), so it is long and results stay deterministic; on hardware use a
   // fraction of the period.
   std::int64_t wait_ns = 30'000'000'000;
+  // Called on the inference thread before and after each inference: tests hold and observe the
+  // worker with these instead of guessing how long it takes. Empty in every real run.
+  std::function<void()> before_inference, after_inference;
 };
 
 struct PolicyCounters {
