@@ -15,8 +15,7 @@ target_link_libraries(avaloha_cli PUBLIC avaloha::hal_dxl avaloha::fwsim_process
 add_executable(avaloha avaloha/main.cpp)
 set_target_properties(avaloha PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 if(NOT TARGET avaloha_app)
-  # No simulation in this build: the bus tools and the bus demo only.
-  target_sources(avaloha_cli PRIVATE avaloha/demo_command.cpp)
+  # No simulation in this build (the sanitizer build): the bus tools only.
   target_compile_definitions(avaloha PRIVATE AVALOHA_BUS_ONLY=1)
   target_link_libraries(avaloha PRIVATE avaloha_cli avaloha_warnings)
   return()

@@ -223,6 +223,14 @@ class BenchHooks final : public app::SessionHooks {
   std::unique_ptr<SimCostSink> sim_sink_;
 };
 
+}  // namespace
+
+std::unique_ptr<app::SessionHooks> make_bench_hooks(const std::string& out, bool as_json) {
+  return std::make_unique<BenchHooks>(out, as_json);
+}
+
+namespace {
+
 int bench(const std::string& config_path, double duration_s, double rate_hz, std::string out,
           bool as_json) {
   std::ifstream file(config_path);

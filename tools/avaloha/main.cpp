@@ -40,9 +40,7 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", "avaloha 0.1.0");
   app.require_subcommand(1);
   cli::register_dxl(app);
-#ifdef AVALOHA_BUS_ONLY
-  cli::register_demo(app);
-#else
+#ifndef AVALOHA_BUS_ONLY
   CLI::App* sim = cli::register_sim(app);
   cli::register_run(app);
   cli::register_kin(app);

@@ -1,6 +1,7 @@
 // `avaloha run`'s pieces that `bench` shares: one session from a config, its summary and exit code.
 #pragma once
 
+#include <memory>
 #include <string>
 
 #include "app/run_config.hpp"
@@ -14,5 +15,9 @@ namespace avaloha::cli {
 int run_session(const app::RunConfig& config, const std::string& where, bool as_json,
                 app::SessionHooks* hooks, bool print_summary);
 void print_run_summary(const app::RunReport& report, const host::LoopTiming& timing);
+// Says what went wrong (realtime refusals, the episode, an error stop); the exit code.
+int finish_run(const app::RunReport& report);
+// The latency bench's probes (bench_command.cpp): timed arms and cameras, a table after the run.
+std::unique_ptr<app::SessionHooks> make_bench_hooks(const std::string& out, bool as_json);
 
 }  // namespace avaloha::cli

@@ -244,7 +244,7 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
   }
   if (o.has("firmware_sim")) {
     const Obj f(o.at("firmware_sim"), where + " firmware_sim",
-                {"executable", "faults", "lockstep_timeout_ms", "wire_timing"});
+                {"executable", "faults", "lockstep_timeout_ms", "wire_timing", "physics"});
     c.firmware_sim.executable = f.text("executable", "");
     if (f.has("faults")) {
       const json& fl = f.at("faults");
@@ -257,6 +257,7 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
     c.firmware_sim.lockstep_timeout_ms =
         static_cast<int>(f.integer("lockstep_timeout_ms", 2000, 1, 600'000));
     c.firmware_sim.wire_timing = f.boolean("wire_timing", false);
+    c.firmware_sim.physics = f.boolean("physics", true);
   }
   c.bus_margin_ms = o.maybe_number("bus_margin_ms", 0, 10'000);
   c.validate(where);
@@ -384,7 +385,8 @@ json RunConfig::to_json() const {
     j["firmware_sim"] = {{"executable", firmware_sim.executable},
                          {"faults", firmware_sim.faults},
                          {"lockstep_timeout_ms", firmware_sim.lockstep_timeout_ms},
-                         {"wire_timing", firmware_sim.wire_timing}};
+                         {"wire_timing", firmware_sim.wire_timing},
+                         {"physics", firmware_sim.physics}};
   if (bus_margin_ms) j["bus_margin_ms"] = *bus_margin_ms;
   return j;
 }

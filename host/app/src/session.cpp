@@ -162,16 +162,20 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
     camera_opener()(cfg.cameras.devices[i], b,
                     where + " cameras.devices[" + std::to_string(i) + "]");
   }
-  const double margin_ms = cfg.bus_margin_ms.value_or(b.kind == "hil" ? 200.0 : 2.0);
+  const bool lockstep = b.kind == "hil" && cfg.firmware_sim.physics;
+  const double margin_ms = cfg.bus_margin_ms.value_or(lockstep          ? 200.0
+                                                      : b.kind == "hil" ? 20.0
+                                                                        : 2.0);
   if (b.kind == "hil") {
     std::vector<std::string> args;
     for (const auto& arm : protocol::simulated_arms()) {
       args.push_back("--bus");
       args.push_back(std::string(arm.bus) + "=" + std::string(arm.layout));
     }
-    for (const std::string& a : {std::string("--physics"), cfg.task, std::string("--physics-seed"),
-                                 std::to_string(cfg.seed)})
-      args.push_back(a);
+    if (lockstep)
+      for (const std::string& a : {std::string("--physics"), cfg.task,
+                                   std::string("--physics-seed"), std::to_string(cfg.seed)})
+        args.push_back(a);
     // Arms connect through stable links (as udev's on the robot): a vanished pty's number can be
     // handed to another program, and a reconnect by number would take that one.
     b.link_dir = private_link_dir(where);
@@ -196,8 +200,11 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
       b.dxl_arms.push_back(std::make_unique<hal::DxlArm>(dxl_config(
           std::string(arm.name), bus, b.link_dir + "/ttyDXL_" + bus, "", margin_ms, where)));
     }
-    b.own_clock = std::make_unique<hal::SteppedClock>();
-    b.period_s = cfg.period_ms.value_or(40.0) / 1e3;
+    if (lockstep)
+      b.own_clock = std::make_unique<hal::SteppedClock>();
+    else
+      b.own_clock = std::make_unique<hal::MonotonicClock>();
+    b.period_s = cfg.period_ms.value_or(lockstep ? 40.0 : 20.0) / 1e3;
   } else {
     for (std::size_t i = 0; i < cfg.arms.size(); ++i) {
       const auto& a = cfg.arms[i];

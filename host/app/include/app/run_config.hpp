@@ -42,6 +42,9 @@ struct FirmwareSimConfig {
   std::vector<std::string> faults;
   int lockstep_timeout_ms = 2000;
   bool wire_timing = false;
+  // true: a MuJoCo world moves the servos, stepping in lockstep with the loop (virtual time);
+  // false: the servos alone, moving in real time (the loop on CLOCK_MONOTONIC, like hardware).
+  bool physics = true;
 };
 
 struct ControllerConfig {
