@@ -95,7 +95,7 @@ if(AVALOHA_TOOLS)
     add_dependencies(test_hil avaloha-firmware-sim avaloha)
     # `avaloha bringup` of the AV arm against firmware-sim, and the loop's arm loading its file.
     avaloha_test(test_bringup integration/test_bringup.cpp)
-    target_link_libraries(test_bringup PRIVATE avaloha::hal_dxl avaloha::fwsim_process
+    target_link_libraries(test_bringup PRIVATE avaloha::hal_dxl avaloha::fwsim_process avaloha::app_bringup
                           nlohmann_json::nlohmann_json ${OpenCV_LIBS})
     target_compile_definitions(test_bringup PRIVATE AVALOHA_FWSIM_EXE="${fwsim_exe}"
                                AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")

@@ -1,5 +1,7 @@
 #include "hal/dxl_bus.hpp"
 
+#include <sstream>
+
 #include <algorithm>
 #include <cstring>
 
@@ -462,6 +464,44 @@ LinkStatus DxlBus::send(std::span<const std::uint8_t> packet) noexcept {
   if (!begin_request()) return LinkStatus::kPortLost;
   if (!send_request(packet, s)) return port_lost_ ? LinkStatus::kPortLost : LinkStatus::kTxFail;
   return LinkStatus::kOk;
+}
+
+std::string describe_failure(const ServoReply& r, std::uint32_t baud) {
+  std::ostringstream s;
+  s << "ID " << int{r.id} << ": ";
+  switch (r.link) {
+    case LinkStatus::kTimeout:
+      s << "no reply at " << baud
+        << " bps; check power, the ID and the baud rate (avaloha dxl scan)";
+      break;
+    case LinkStatus::kCorrupt:
+      s << "garbled reply; check the cable and the baud rate";
+      break;
+    case LinkStatus::kPortLost:
+      s << "the adapter went away (USB unplugged?)";
+      break;
+    case LinkStatus::kTxFail:
+      s << "could not send the request";
+      break;
+    case LinkStatus::kNotAttempted:
+      s << "the bus is down";
+      break;
+    case LinkStatus::kOk:
+      if (r.servo_error()) {
+        s << "the servo refused: " << protocol::status_error_name(r.error);
+        if ((r.error & 0x7F) == static_cast<std::uint8_t>(protocol::StatusError::kAccessError)) {
+          s << " (read-only register, or an EEPROM register while torque is on: write "
+               "torque_enable 0 first)";
+        }
+      }
+      if (r.alert()) {
+        s << (r.servo_error() ? "; " : "")
+          << "hardware error flagged (read hardware_error_status; "
+             "only a reboot clears it)";
+      }
+      break;
+  }
+  return s.str();
 }
 
 }  // namespace avaloha::hal

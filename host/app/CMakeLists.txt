@@ -38,3 +38,14 @@ if(TARGET avaloha_act)
   add_library(avaloha::app_act ALIAS avaloha_app_act)
   target_link_libraries(avaloha_app_act PUBLIC avaloha::app PRIVATE avaloha::act avaloha_warnings)
 endif()
+
+# Bring-up of an arm on its bus (hal_dxl), with its plots and the ZED check (OpenCV): a library
+# behind an operator interface, for `avaloha bringup` and later a page.
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+add_library(avaloha_app_bringup STATIC src/bringup.cpp)
+add_library(avaloha::app_bringup ALIAS avaloha_app_bringup)
+target_include_directories(avaloha_app_bringup PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_include_directories(avaloha_app_bringup SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(avaloha_app_bringup PUBLIC nlohmann_json::nlohmann_json
+                      PRIVATE avaloha::hal_dxl avaloha::protocol opencv_core opencv_imgproc
+                              opencv_imgcodecs opencv_videoio avaloha_warnings)

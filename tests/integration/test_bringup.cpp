@@ -12,6 +12,8 @@
 #include <opencv2/videoio.hpp>
 #include <thread>
 
+#include "app/bringup.hpp"
+#include "app/run_config.hpp"
 #include "hal/dxl_arm.hpp"
 #include "protocol/control_table.hpp"
 #include "protocol/units.hpp"
@@ -234,6 +236,49 @@ TEST_F(Bringup, WithoutYesAChangeIsShownAndNotWritten) {
   r = bringup(pty_, out, "--steps configure --yes --dry-run");
   EXPECT_EQ(r.code, 3) << r.out;
   EXPECT_EQ(read_register(pty_, 9, rg::kOperatingMode, 1), 5);
+}
+
+// The library with an operator that is not a terminal (as a page would be): it sees the plan, and
+// its answer decides whether anything is written.
+class ScriptedOperator final : public app::Operator {
+ public:
+  explicit ScriptedOperator(bool answer) : answer_(answer) {}
+  void say(const std::string& line) override { said += line + "\n"; }
+  bool confirm(const std::string& question) override {
+    asked.push_back(question);
+    return answer_;
+  }
+  void wait(const std::string& what) override { said += "(waited: " + what + ")\n"; }
+  bool interactive() const override { return true; }
+  bool stop_requested() const override { return false; }
+  std::string said;
+  std::vector<std::string> asked;
+
+ private:
+  bool answer_;
+};
+
+TEST_F(Bringup, TheLibraryShowsItsPlanToAnyOperatorAndWritesOnlyWhatItApproves) {
+  start({"--bus", "puppet_middle=av7"});
+  ASSERT_EQ(run_avaloha("dxl write --port " + pty_ + " --id 9 operating_mode 5").code, 0);
+  app::BringupOptions o;
+  o.bus.port = pty_;
+  o.bus.margin_ms = 50;
+  o.out = fresh_dir("library").string();
+  o.steps = "configure";
+  ScriptedOperator no(false);
+  auto r = app::run_bringup(o, no);
+  EXPECT_EQ(r.exit_code, 3) << no.said;
+  EXPECT_EQ(r.stopped_at, "configure");
+  EXPECT_NE(no.said.find("operating_mode 5 -> 3"), std::string::npos) << no.said;
+  ASSERT_EQ(no.asked.size(), 1u);
+  EXPECT_EQ(read_register(pty_, 9, rg::kOperatingMode, 1), 5) << "a no writes nothing";
+  ScriptedOperator yes(true);
+  r = app::run_bringup(o, yes);
+  EXPECT_EQ(r.exit_code, 0) << r.why << "\n" << yes.said;
+  EXPECT_EQ(read_register(pty_, 9, rg::kOperatingMode, 1), 3);
+  EXPECT_TRUE(r.summary["steps"]["configure"]["done"].get<bool>());
+  EXPECT_THROW(app::bringup_steps("discover,calibrate"), app::ConfigError);
 }
 
 TEST_F(Bringup, ThePortGoingAwayMidSweepStopsWithAClearMessage) {

@@ -140,44 +140,6 @@ std::vector<std::uint32_t> parse_bauds(const std::string& spec) {
   return out;
 }
 
-std::string describe_failure(const hal::ServoReply& r, std::uint32_t baud) {
-  std::ostringstream s;
-  s << "ID " << int{r.id} << ": ";
-  switch (r.link) {
-    case hal::LinkStatus::kTimeout:
-      s << "no reply at " << baud
-        << " bps; check power, the ID and the baud rate (avaloha dxl scan)";
-      break;
-    case hal::LinkStatus::kCorrupt:
-      s << "garbled reply; check the cable and the baud rate";
-      break;
-    case hal::LinkStatus::kPortLost:
-      s << "the adapter went away (USB unplugged?)";
-      break;
-    case hal::LinkStatus::kTxFail:
-      s << "could not send the request";
-      break;
-    case hal::LinkStatus::kNotAttempted:
-      s << "the bus is down";
-      break;
-    case hal::LinkStatus::kOk:
-      if (r.servo_error()) {
-        s << "the servo refused: " << protocol::status_error_name(r.error);
-        if ((r.error & 0x7F) == static_cast<std::uint8_t>(protocol::StatusError::kAccessError)) {
-          s << " (read-only register, or an EEPROM register while torque is on: write "
-               "torque_enable 0 first)";
-        }
-      }
-      if (r.alert()) {
-        s << (r.servo_error() ? "; " : "")
-          << "hardware error flagged (read hardware_error_status; "
-             "only a reboot clears it)";
-      }
-      break;
-  }
-  return s.str();
-}
-
 const protocol::ModelInfo* probe_model(hal::DxlBus& bus, std::uint8_t id, bool quiet) {
   const auto ping = bus.ping(id);
   if (ping.link != hal::LinkStatus::kOk) {

@@ -77,7 +77,7 @@ std::vector<std::uint8_t> parse_ids(const std::string& spec);
 std::vector<std::uint32_t> parse_bauds(const std::string& spec);
 
 // Says why a servo did not answer, with the usual causes.
-std::string describe_failure(const hal::ServoReply& r, std::uint32_t baud);
+using hal::describe_failure;
 
 // Reads the model number of `id`; nullptr (with a message on stderr) if unknown or silent.
 const protocol::ModelInfo* probe_model(hal::DxlBus& bus, std::uint8_t id, bool quiet = false);

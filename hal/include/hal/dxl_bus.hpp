@@ -217,4 +217,7 @@ class DxlBus {
   MonoTime last_reconnect_{};
 };
 
+// Says why a servo did not answer or what it refused, with the usual causes and what to do.
+std::string describe_failure(const ServoReply& r, std::uint32_t baud);
+
 }  // namespace avaloha::hal
