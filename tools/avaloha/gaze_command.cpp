@@ -1,7 +1,7 @@
-// `avaloha sim gaze`: the AV arm follows a sequence of points to watch in the simulation, closed
-// loop at the control rate (measured joints -> look-at pose -> DLS tick -> position targets ->
-// physics), and shows what the ZED saw: per-point images, a contact sheet, a video, and the gaze
-// error of the camera where the physics put it.
+// `avaloha sim gaze`: the AV arm follows a sequence of points to watch, as a session on the
+// simulation (controller look_at: measured joints -> look-at pose -> DLS tick -> position targets
+// -> physics), and shows what the ZED saw: per-point images, a contact sheet, a video, and the
+// gaze error of the camera where the physics put it.
 #include <cmath>
 #include <filesystem>
 #include <iomanip>
@@ -11,12 +11,11 @@
 #include <opencv2/videoio.hpp>
 #include <sstream>
 
+#include "app/gaze.hpp"
+#include "app/session.hpp"
 #include "common.hpp"
 #include "export.hpp"
-#include "frames.hpp"
-#include "host/kin/chain.hpp"
-#include "host/kin/ik.hpp"
-#include "sim/renderer.hpp"
+#include "host/episode_reader.hpp"
 #include "sim/world.hpp"
 
 namespace avaloha::cli {
@@ -37,124 +36,99 @@ struct GazeOptions {
   bool json = false;
 };
 
-std::vector<Eigen::Vector3d> parse_points(const std::string& text) {
-  std::vector<Eigen::Vector3d> pts;
+std::vector<std::array<double, 3>> parse_points(const std::string& text) {
+  std::vector<std::array<double, 3>> pts;
   std::stringstream s(text);
   for (std::string item; std::getline(s, item, ';');) {
     const std::vector<double> v = parse_numbers("--points", item);
     if (v.size() != 3) throw UsageError("--points: '" + item + "' is not x,y,z");
-    pts.emplace_back(v[0], v[1], v[2]);
+    pts.push_back({v[0], v[1], v[2]});
   }
   if (pts.empty()) throw UsageError("--points: give at least one x,y,z (points separated by ';')");
   return pts;
 }
 
+// One video frame: the overhead camera and the ZED's left eye (cross at its centre), titled.
+cv::Mat frame_at(const host::EpisodeReader& ep, std::int64_t t, const std::string& title,
+                 std::vector<std::uint8_t>& rgb) {
+  int w = 0, h = 0;
+  ep.frame("overhead_cam", t, rgb, w, h);
+  cv::Mat out(h + 28, 2 * w, CV_8UC3, cv::Scalar(30, 30, 30));
+  cv::cvtColor(cv::Mat(h, w, CV_8UC3, rgb.data()), out(cv::Rect(0, 28, w, h)), cv::COLOR_RGB2BGR);
+  ep.frame("zed_cam_left", t, rgb, w, h);
+  cv::Mat zed;
+  cv::cvtColor(cv::Mat(h, w, CV_8UC3, rgb.data()), zed, cv::COLOR_RGB2BGR);
+  cv::drawMarker(zed, {w / 2, h / 2}, {0, 255, 255}, cv::MARKER_CROSS, 14, 1);
+  zed.copyTo(out(cv::Rect(w, 28, w, h)));
+  cv::putText(out, title, {8, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, {240, 240, 240}, 1, cv::LINE_AA);
+  return out;
+}
+
+// A session (backend sim, controller look_at on the AV arm, the IK stage's DLS warm-started from
+// the measured joints, cameras recorded), then the episode as pictures and gaze errors.
 int run_gaze(const GazeOptions& o) {
   const auto points = parse_points(o.points);
   if (!(o.distance > 0) || !std::isfinite(o.distance)) throw UsageError("--distance must be > 0");
   if (o.steps_per_point < 1) throw UsageError("--steps-per-point must be >= 1");
-  sim::World world(o.task);
-  world.reset(o.seed);
-  sim::Renderer renderer(world.model(), o.width, o.height, sim::parse_gl_backend(o.gl));
   fs::create_directories(o.out);
-
-  const kin::Chain chain = kin::Chain::builtin(kin::ArmId::kMiddle);
-  const kin::DlsIk ik(chain);
-
-  std::vector<double> joints(world.joint_count()), controls(world.joint_count());
-  world.joint_positions(joints);
-  controls = joints;
-  controls[6] = controls[13] = 1.0;  // grippers open, arms hold their start
-
-  std::vector<std::uint8_t> rgb;
-  auto grab = [&](std::string_view cam) { return render_bgr(renderer, world.data(), cam, rgb); };
-  // The physical gaze: the camera pose at the joints the physics reached (our FK equals MuJoCo's
-  // to 1e-9, test_kin_vs_mujoco; MuJoCo's own site pose is one substep stale after mj_step).
-  auto measured = [&] {
-    world.joint_positions(joints);
-    kin::JointVector q(7);
-    for (int j = 0; j < 7; ++j)
-      q[j] = joints[14 + j];
-    return q;
-  };
-  auto gaze_error = [&](const Eigen::Vector3d& p, double& dist) {
-    const kin::Pose cam = chain.fk(measured(), chain.ee_frame());
-    const Eigen::Vector3d to = p - cam.pos;
-    dist = to.norm();
-    return std::acos(std::clamp(cam.rot.col(0).dot(to) / dist, -1.0, 1.0));
-  };
+  app::RunConfig c;
+  c.task = o.task;
+  c.seed = o.seed;
+  c.cameras.render = true;
+  c.cameras.width = o.width;
+  c.cameras.height = o.height;
+  c.cameras.gl = o.gl;
+  c.controller.type = "look_at";
+  c.controller.arm = "middle";
+  c.controller.points = points;
+  c.controller.ticks_per_point = o.steps_per_point;
+  c.controller.distance = o.distance;
+  const auto episode_path = fs::path(o.out) / "gaze_episode.hdf5";
+  fs::remove(episode_path);
+  c.record.episode = episode_path.string();
+  c.out = o.out;
+  app::Session session(c, "sim gaze");
+  const app::RunReport r = session.run();
+  if (!r.ok) {
+    std::cerr << "avaloha sim gaze: stopped: " << host::stop_reason_name(r.stop) << ": " << r.why
+              << r.episode_error << "\n";
+    return 1;
+  }
+  const host::EpisodeReader ep(r.episode_path);
+  const auto gaze = app::gaze_errors(ep, points, o.steps_per_point);
 
   const auto video_path = fs::path(o.out) / "gaze.mp4";
-  cv::VideoWriter video =
-      open_mp4(video_path.string(), 1.0 / world.control_period(), {2 * o.width, o.height + 28});
+  cv::VideoWriter video = open_mp4(video_path.string(), ep.number_attribute("fps", 25.0),
+                                   {2 * o.width, o.height + 28});
   if (!video.isOpened()) throw sim::SimError("cannot open " + video_path.string() + " for writing");
-
-  json report_points = json::array();
+  std::vector<std::uint8_t> rgb;
   std::vector<cv::Mat> sheet;
-  std::vector<std::string> labels;
-  int point_index = 0;
-  for (const Eigen::Vector3d& p : points) {
-    ++point_index;
-    int settled_at = -1, converged = 0;
-    double err = 0, dist = 0, commanded_err = 0;
-    // The goal is placed once per point, from where the camera is when the point is given: any
-    // pose on the sphere around the point watches it, and re-deriving the goal from the moving
-    // camera every tick lets it wander round that sphere.
-    const auto goal = kin::look_at(chain.fk(measured(), chain.ee_frame()), p, o.distance);
-    if (!goal) throw sim::SimError("look-at failed for a point");
-    for (int k = 0; k < o.steps_per_point; ++k) {
-      // Warm-started from the measured joints, as the paper's simulation does.
-      const kin::JointVector q = measured();
-      kin::JointVector q_cmd(7);
-      const kin::IkStatus st = ik.solve(*goal, q, q_cmd);
-      if (st.outcome == kin::IkOutcome::kRejected)
-        throw sim::SimError(std::string("IK rejected its input: ") +
-                            kin::ik_input_error_name(st.error));
-      converged += st.converged();
-      {
-        const kin::Pose c = chain.fk(q_cmd, chain.ee_frame());
-        commanded_err =
-            std::acos(std::clamp(c.rot.col(0).dot((p - c.pos).normalized()), -1.0, 1.0));
-      }
-      for (int j = 0; j < 7; ++j)
-        controls[14 + j] = q_cmd[j];
-      if (world.set_controls(controls) != sim::StepStatus::kOk ||
-          world.step() != sim::StepStatus::kOk) {
-        std::cerr << "avaloha sim gaze: step " << world.step_count() << ": " << world.last_error()
-                  << "\n";
-        return 1;
-      }
-      err = gaze_error(p, dist);
-      if (err < 0.02 && settled_at < 0) settled_at = k + 1;
-      if (err >= 0.02) settled_at = -1;
-      cv::Mat frame(o.height + 28, 2 * o.width, CV_8UC3, cv::Scalar(30, 30, 30));
-      grab("overhead_cam").copyTo(frame(cv::Rect(0, 28, o.width, o.height)));
-      cv::Mat zed = grab("zed_cam_left");
-      cv::drawMarker(zed, {o.width / 2, o.height / 2}, {0, 255, 255}, cv::MARKER_CROSS, 14, 1);
-      zed.copyTo(frame(cv::Rect(o.width, 28, o.width, o.height)));
+  json report_points = json::array();
+  for (std::size_t i = 0; i < gaze.size(); ++i) {
+    const auto& g = gaze[i];
+    const std::int64_t first = static_cast<std::int64_t>(i) * o.steps_per_point;
+    for (std::int64_t t = first; t < first + g.ticks; ++t) {
       std::ostringstream title;
-      title << "point " << point_index << "/" << points.size() << "  (" << p.x() << ", " << p.y()
-            << ", " << p.z() << ")  gaze error " << std::fixed << std::setprecision(3) << err
-            << " rad";
-      cv::putText(frame, title.str(), {8, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, {240, 240, 240}, 1,
-                  cv::LINE_AA);
+      title << "point " << i + 1 << "/" << points.size() << "  (" << g.point[0] << ", "
+            << g.point[1] << ", " << g.point[2] << ")";
+      cv::Mat frame = frame_at(ep, t, title.str(), rgb);
       video.write(frame);
-      if (k + 1 == o.steps_per_point) {
+      if (t + 1 == first + g.ticks) {
         sheet.push_back(frame);
-        cv::imwrite((fs::path(o.out) / ("point_" + std::to_string(point_index) + ".png")).string(),
+        cv::imwrite((fs::path(o.out) / ("point_" + std::to_string(i + 1) + ".png")).string(),
                     frame);
       }
     }
-    report_points.push_back({{"point", {p.x(), p.y(), p.z()}},
-                             {"final_gaze_error_rad", err},
-                             {"final_distance_m", dist},
-                             {"commanded_gaze_error_rad", commanded_err},
-                             {"settled_after_steps", settled_at},
-                             {"ik_converged_ticks", converged},
-                             {"ticks", o.steps_per_point}});
+    report_points.push_back({{"point", g.point},
+                             {"final_gaze_error_rad", g.final_error_rad},
+                             {"final_distance_m", g.final_distance_m},
+                             {"commanded_gaze_error_rad", g.commanded_error_rad},
+                             {"settled_after_steps", g.settled_after_ticks},
+                             {"ticks", g.ticks}});
     if (!o.json)
-      std::cerr << "point " << point_index << "/" << points.size() << ": gaze error " << err
-                << " rad at " << dist << " m (commanded pose: " << commanded_err
+      std::cerr << "point " << i + 1 << "/" << points.size() << ": gaze error "
+                << g.final_error_rad << " rad at " << g.final_distance_m
+                << " m (commanded pose: " << g.commanded_error_rad
                 << " rad; the rest is servo sag)\n";
   }
   cv::Mat grid;
@@ -165,13 +139,15 @@ int run_gaze(const GazeOptions& o) {
                        {"seed", o.seed},
                        {"distance_m", o.distance},
                        {"points", report_points},
+                       {"ik_failures", r.json["safety"]["ik_failures"]},
+                       {"episode", r.episode_path},
                        {"video", video_path.string()},
                        {"sheet", sheet_path.string()}};
-  if (o.json) {
+  if (o.json)
     print_json(report);
-  } else {
-    std::cout << "wrote " << sheet_path.string() << " and " << video_path.string() << "\n";
-  }
+  else
+    std::cout << "wrote " << sheet_path.string() << ", " << video_path.string() << " and "
+              << r.episode_path << "\n";
   return 0;
 }
 

@@ -159,10 +159,14 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
   if (o.has("controller"))
     c.controller = controller_from(o.at("controller"), where + " controller");
   if (o.has("cameras")) {
-    const Obj cams(o.at("cameras"), where + " cameras", {"render", "width", "height", "devices"});
+    const Obj cams(o.at("cameras"), where + " cameras",
+                   {"render", "width", "height", "gl", "devices"});
     c.cameras.render = cams.boolean("render", false);
     c.cameras.width = static_cast<int>(cams.integer("width", c.cameras.width, 16, 1280));
     c.cameras.height = static_cast<int>(cams.integer("height", c.cameras.height, 16, 960));
+    c.cameras.gl = cams.text("gl", "auto");
+    if (c.cameras.gl != "auto" && c.cameras.gl != "egl" && c.cameras.gl != "osmesa")
+      cams.wrong("gl", "must be auto, egl or osmesa");
     if (cams.has("devices")) {
       const json& d = cams.at("devices");
       if (!d.is_array())
@@ -342,7 +346,10 @@ json RunConfig::to_json() const {
   j["controller"] = ctl;
   json cams = json::object();
   if (backend == "sim")
-    cams = {{"render", cameras.render}, {"width", cameras.width}, {"height", cameras.height}};
+    cams = {{"render", cameras.render},
+            {"width", cameras.width},
+            {"height", cameras.height},
+            {"gl", cameras.gl}};
   if (!cameras.devices.empty()) {
     cams["devices"] = json::array();
     for (const auto& d : cameras.devices)

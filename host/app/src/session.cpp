@@ -149,6 +149,7 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
     so.width = cfg.cameras.width;
     so.height = cfg.cameras.height;
     so.world.av_arm = !cfg.two_arm;
+    so.gl = sim::parse_gl_backend(cfg.cameras.gl);
     b.sim = std::make_unique<sim::SimRobot>(so);
     b.arms.assign(b.sim->arms().begin(), b.sim->arms().end());
     b.cameras.assign(b.sim->cameras().begin(), b.sim->cameras().end());
