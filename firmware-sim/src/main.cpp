@@ -28,6 +28,7 @@
 #include "fwsim/physics.hpp"
 #endif
 #include "hal/serial_port.hpp"
+#include "protocol/robot_description.hpp"
 #include "protocol/parser.hpp"
 
 namespace fs = std::filesystem;
@@ -430,11 +431,10 @@ int main(int argc, char** argv) {
       int bound = 0;
       for (auto& b : buses) {
         const std::string& n = b->name();
-        const std::string arm = n == "puppet_left" || n == "left"       ? "left"
-                                : n == "puppet_right" || n == "right"   ? "right"
-                                : n == "puppet_middle" || n == "middle" ? "middle"
-                                                                        : "";
-        if (arm.empty()) continue;
+        // The robot description says which buses are simulated arms (the leaders are not).
+        const auto* described = avaloha::protocol::find_arm(n);
+        if (described == nullptr || described->first_control < 0) continue;
+        const std::string arm(described->name);
         const auto cal = cal_files.count(n) ? avaloha::hal::load_calibration(cal_files[n])
                                             : *avaloha::hal::default_calibration(n);
         const int index = coupler->bind(arm, b->chain(), b->chain_mutex(), cal);

@@ -5,6 +5,7 @@
 
 #include "protocol/control_table.hpp"
 #include "protocol/packet.hpp"
+#include "protocol/robot_description.hpp"
 #include "sim/world.hpp"
 
 namespace avaloha::fwsim {
@@ -36,10 +37,11 @@ PhysicsCoupler::~PhysicsCoupler() = default;
 
 int PhysicsCoupler::bind(const std::string& arm, Chain& chain, std::mutex& chain_mutex,
                          const hal::ArmCalibration& calibration) {
-  const int first = arm == "left" ? 0 : arm == "right" ? 7 : arm == "middle" ? 14 : -1;
-  if (first < 0)
+  const protocol::ArmDescription* d = protocol::find_arm(arm);
+  if (d == nullptr || d->first_control < 0)
     throw std::invalid_argument("physics arm '" + arm + "': expected left, right or middle");
-  const std::string want = arm == "middle" ? "av7" : "vx300s";
+  const int first = d->first_control;
+  const std::string want(d->layout);
   if (chain.layout().name != want)
     throw std::invalid_argument("physics arm '" + arm + "' needs a " + want + " chain, not " +
                                 std::string(chain.layout().name));
