@@ -28,8 +28,8 @@
 #include "fwsim/physics.hpp"
 #endif
 #include "hal/serial_port.hpp"
-#include "protocol/robot_description.hpp"
 #include "protocol/parser.hpp"
+#include "protocol/robot_description.hpp"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;

@@ -547,3 +547,24 @@ TEST(PolicyController, ARobotThatDoesNotFitThePolicyIsNamed) {
 
 }  // namespace
 }  // namespace avaloha::act
+
+namespace avaloha::act {
+namespace {
+
+TEST(ActPresets, ThePresetsAreLeRobotsModelAndTwoSmallerOnesAndABadNameIsRefused) {
+  const ActConfig lerobot = preset("lerobot"), small = preset("small"), tiny = preset("tiny");
+  EXPECT_EQ(lerobot.dim_model, ActConfig{}.dim_model);
+  EXPECT_TRUE(lerobot.frozen_backbone_norm) << "LeRobot's model keeps ImageNet batch norm frozen";
+  EXPECT_EQ(small.dim_model, 256);
+  EXPECT_FALSE(small.frozen_backbone_norm);
+  EXPECT_LT(tiny.dim_model, small.dim_model);
+  try {
+    preset("huge");
+    FAIL() << "an unknown preset was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("'huge': use lerobot"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace avaloha::act

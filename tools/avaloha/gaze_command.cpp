@@ -98,8 +98,8 @@ int run_gaze(const GazeOptions& o) {
   const auto gaze = app::gaze_errors(ep, points, o.steps_per_point);
 
   const auto video_path = fs::path(o.out) / "gaze.mp4";
-  cv::VideoWriter video = open_mp4(video_path.string(), ep.number_attribute("fps", 25.0),
-                                   {2 * o.width, o.height + 28});
+  cv::VideoWriter video =
+      open_mp4(video_path.string(), ep.number_attribute("fps", 25.0), {2 * o.width, o.height + 28});
   if (!video.isOpened()) throw sim::SimError("cannot open " + video_path.string() + " for writing");
   std::vector<std::uint8_t> rgb;
   std::vector<cv::Mat> sheet;
@@ -126,8 +126,8 @@ int run_gaze(const GazeOptions& o) {
                              {"settled_after_steps", g.settled_after_ticks},
                              {"ticks", g.ticks}});
     if (!o.json)
-      std::cerr << "point " << i + 1 << "/" << points.size() << ": gaze error "
-                << g.final_error_rad << " rad at " << g.final_distance_m
+      std::cerr << "point " << i + 1 << "/" << points.size() << ": gaze error " << g.final_error_rad
+                << " rad at " << g.final_distance_m
                 << " m (commanded pose: " << g.commanded_error_rad
                 << " rad; the rest is servo sag)\n";
   }

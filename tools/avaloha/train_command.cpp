@@ -27,31 +27,6 @@ struct Options {
   bool resume = false, json_out = false;
 };
 
-act::ActConfig preset(const std::string& name) {
-  act::ActConfig c;  // LeRobot's defaults
-  if (name == "lerobot") return c;
-  c.frozen_backbone_norm = false;  // trained from scratch: batch norm that learns
-  if (name == "small") {
-    c.dim_model = 256;
-    c.n_heads = 8;
-    c.dim_feedforward = 1024;
-    c.n_encoder_layers = 2;
-    c.n_vae_encoder_layers = 2;
-    c.backbone_width = 32;
-    return c;
-  }
-  if (name == "tiny") {
-    c.dim_model = 64;
-    c.n_heads = 4;
-    c.dim_feedforward = 256;
-    c.n_encoder_layers = 1;
-    c.n_vae_encoder_layers = 1;
-    c.backbone_width = 16;
-    return c;
-  }
-  throw UsageError("--preset '" + name + "': use lerobot (the paper's model), small or tiny");
-}
-
 std::string duration(double s) {
   char b[32];
   if (s >= 3600)
@@ -102,7 +77,12 @@ int run_train(const Options& o) {
   if (av && data.state_dim != 21)
     throw UsageError("--cameras " + o.cameras + " needs the 3-arm dataset (21 joints); " +
                      o.dataset + " has " + std::to_string(data.state_dim));
-  auto c = preset(o.preset);
+  act::ActConfig c;
+  try {
+    c = act::preset(o.preset);
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(std::string("--preset: ") + e.what());
+  }
   c.state_dim = data.state_dim;
   c.action_dim = data.action_dim;
   c.chunk_size = c.n_action_steps = o.chunk;

@@ -1,5 +1,5 @@
-// Gaze errors from the recorded joints, through the AV arm's chain (the same FK as MuJoCo's to 1e-9,
-// test_kin_vs_mujoco).
+// Gaze errors from the recorded joints, through the AV arm's chain (the same FK as MuJoCo's to
+// 1e-9, test_kin_vs_mujoco).
 #include "app/gaze.hpp"
 
 #include <algorithm>

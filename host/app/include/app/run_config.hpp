@@ -27,7 +27,7 @@ struct UvcDeviceConfig {
 struct CameraConfig {
   bool render = false;  // sim: render the six cameras
   int width = 320, height = 240;
-  std::string gl = "auto";  // sim: auto | egl | osmesa
+  std::string gl = "auto";               // sim: auto | egl | osmesa
   std::vector<UvcDeviceConfig> devices;  // hil, dxl
 };
 

@@ -39,6 +39,10 @@ struct ActConfig {
   void validate() const;
 };
 
+// The model presets of `avaloha train`: "lerobot" (LeRobot's defaults, the paper's model),
+// "small" (the documented CPU recipe) and "tiny" (tests). Throws std::invalid_argument.
+ActConfig preset(const std::string& name);
+
 // MEAN_STD statistics of the state, the action and each camera (per channel; ImageNet by default).
 struct NormStats {
   std::vector<float> state_mean, state_std, action_mean, action_std;
