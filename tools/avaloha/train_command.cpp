@@ -81,7 +81,7 @@ int run_train(const Options& o) {
   try {
     c = act::preset(o.preset);
   } catch (const std::invalid_argument& e) {
-    throw UsageError(std::string("--preset: ") + e.what());
+    throw UsageError(std::string("--preset ") + e.what());
   }
   c.state_dim = data.state_dim;
   c.action_dim = data.action_dim;
