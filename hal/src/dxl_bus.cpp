@@ -504,4 +504,23 @@ std::string describe_failure(const ServoReply& r, std::uint32_t baud) {
   return s.str();
 }
 
+BusConfig bus_config(const std::string& path, std::uint32_t baud, double margin_ms,
+                     double latency_ms, double return_delay_us) {
+  BusConfig cfg;
+  cfg.path = path;
+  cfg.baud = baud;
+  cfg.timing.margin = std::chrono::microseconds(static_cast<long>(margin_ms * 1000));
+  cfg.timing.adapter_latency = std::chrono::microseconds(static_cast<long>(latency_ms * 1000));
+  cfg.timing.return_delay = std::chrono::microseconds(static_cast<long>(return_delay_us));
+  return cfg;
+}
+
+std::string latency_timer_warning(DxlBus& bus) {
+  const int lt = bus.port().latency_timer_ms();
+  if (lt <= 1) return "";
+  return "warning: " + bus.port().path() + " has an FTDI latency timer of " + std::to_string(lt) +
+         " ms; every reply waits that long. Install tools/udev/99-avaloha-dxl.rules (sets it to "
+         "1 ms).";
+}
+
 }  // namespace avaloha::hal

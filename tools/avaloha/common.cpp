@@ -30,23 +30,13 @@ void add_bus_options(CLI::App& cmd, BusOptions& o, bool port_required) {
 }
 
 std::optional<hal::DxlBus> open_bus(const BusOptions& o) {
-  hal::BusConfig cfg;
-  cfg.path = o.port;
-  cfg.baud = o.baud;
-  cfg.timing.margin = std::chrono::microseconds(static_cast<long>(o.margin_ms * 1000));
-  cfg.timing.adapter_latency = std::chrono::microseconds(static_cast<long>(o.latency_ms * 1000));
-  cfg.timing.return_delay = std::chrono::microseconds(static_cast<long>(o.return_delay_us));
-  auto bus = hal::DxlBus::open(cfg);
+  auto bus = hal::DxlBus::open(
+      hal::bus_config(o.port, o.baud, o.margin_ms, o.latency_ms, o.return_delay_us));
   if (!bus) {
     std::cerr << "avaloha: " << bus.error().message << "\n";
     return std::nullopt;
   }
-  const int lt = bus->port().latency_timer_ms();
-  if (lt > 1) {
-    std::cerr << "warning: " << o.port << " has an FTDI latency timer of " << lt
-              << " ms; every reply waits that long. Install tools/udev/99-avaloha-dxl.rules "
-                 "(sets it to 1 ms).\n";
-  }
+  if (const auto w = hal::latency_timer_warning(*bus); !w.empty()) std::cerr << w << "\n";
   return std::move(bus.value());
 }
 

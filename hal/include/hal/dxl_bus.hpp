@@ -217,6 +217,12 @@ class DxlBus {
   MonoTime last_reconnect_{};
 };
 
+// A bus config in the units people type: ms of margin and adapter latency, us of return delay.
+BusConfig bus_config(const std::string& path, std::uint32_t baud, double margin_ms,
+                     double latency_ms, double return_delay_us);
+// "" or a warning that the port's FTDI latency timer makes every reply wait, and how to fix it.
+std::string latency_timer_warning(DxlBus& bus);
+
 // Says why a servo did not answer or what it refused, with the usual causes and what to do.
 std::string describe_failure(const ServoReply& r, std::uint32_t baud);
 

@@ -60,19 +60,10 @@ std::string ranges(const std::vector<std::uint8_t>& ids) {
 
 // The bus of the bring-up (the operator is told about a slow FTDI latency timer).
 std::optional<hal::DxlBus> open_bus_for(const BringupBus& o, Operator& op) {
-  hal::BusConfig cfg;
-  cfg.path = o.port;
-  cfg.baud = o.baud;
-  cfg.timing.margin = std::chrono::microseconds(static_cast<long>(o.margin_ms * 1000));
-  cfg.timing.adapter_latency = std::chrono::microseconds(static_cast<long>(o.latency_ms * 1000));
-  cfg.timing.return_delay = std::chrono::microseconds(static_cast<long>(o.return_delay_us));
-  auto bus = hal::DxlBus::open(cfg);
+  auto bus = hal::DxlBus::open(
+      hal::bus_config(o.port, o.baud, o.margin_ms, o.latency_ms, o.return_delay_us));
   if (!bus) throw StepFailed(bus.error().message);
-  const int lt = bus->port().latency_timer_ms();
-  if (lt > 1)
-    op.say("warning: " + o.port + " has an FTDI latency timer of " + std::to_string(lt) +
-           " ms; every reply waits that long. Install tools/udev/99-avaloha-dxl.rules (sets it "
-           "to 1 ms).");
+  if (const auto w = hal::latency_timer_warning(*bus); !w.empty()) op.say(w);
   return std::move(bus.value());
 }
 
