@@ -28,6 +28,40 @@ fs::path scratch(const std::string& name) {
   return p;
 }
 
+// One command over three programs: what avaloha lacks it hands over with the same arguments, and
+// --help lists everything wherever it lives.
+TEST(Programs, OneCommandListsAndReachesEverySubcommand) {
+  const auto help = avaloha("--help");
+  ASSERT_EQ(help.code, 0) << help.out;
+  for (const char* sub : {"dxl", "sim", "run", "kin", "collect", "demo", "replay", "bench",
+                          "bringup", "train", "eval"})
+    EXPECT_NE(help.out.find(std::string("  ") + sub + " "), std::string::npos) << sub;
+  const auto sim = avaloha("sim --help");
+  EXPECT_NE(sim.out.find("render"), std::string::npos) << sim.out;
+  EXPECT_NE(sim.out.find("gaze"), std::string::npos) << sim.out;
+  // Handed to avaloha-media / avaloha-learn: their own options come back.
+  const auto render = avaloha("sim render --help");
+  EXPECT_EQ(render.code, 0) << render.out;
+  EXPECT_NE(render.out.find("--steps"), std::string::npos) << render.out;
+  const auto train = avaloha("train --help");
+  EXPECT_EQ(train.code, 0) << train.out;
+  EXPECT_NE(train.out.find("--preset"), std::string::npos) << train.out;
+}
+
+TEST(Programs, AProgramMissingBesideAvalohaIsNamedWithHowToBuildIt) {
+  const auto dir = scratch("alone");
+  fs::create_directories(dir);
+  fs::copy_file(AVALOHA_CLI_EXE, dir / "avaloha");
+  fs::permissions(dir / "avaloha", fs::perms::owner_all);
+  const auto r = avaloha::testing::run_command((dir / "avaloha").string() + " demo --out " +
+                                               (dir / "demo").string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("avaloha-media"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("ninja -C build avaloha-media"), std::string::npos) << r.out;
+  const auto kin = avaloha::testing::run_command((dir / "avaloha").string() + " kin chains");
+  EXPECT_EQ(kin.code, 0) << "what avaloha has runs alone: " << kin.out;
+}
+
 TEST(SimCli, RenderWritesEveryCameraAContactSheetAndAVideo) {
   const auto out = scratch("render");
   const auto r = avaloha(

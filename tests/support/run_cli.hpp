@@ -14,9 +14,10 @@ struct Run {
   std::string out;  // stdout and stderr together
 };
 
-inline Run run_avaloha(const std::string& args) {
+// Any command line, through the shell, stdout and stderr together.
+inline Run run_command(const std::string& line) {
   Run r;
-  FILE* f = popen((std::string(AVALOHA_CLI_EXE) + " " + args + " 2>&1").c_str(), "r");
+  FILE* f = popen((line + " 2>&1").c_str(), "r");
   if (!f) return r;
   std::array<char, 4096> buf{};
   while (fgets(buf.data(), buf.size(), f))
@@ -24,6 +25,10 @@ inline Run run_avaloha(const std::string& args) {
   const int status = pclose(f);
   r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
   return r;
+}
+
+inline Run run_avaloha(const std::string& args) {
+  return run_command(std::string(AVALOHA_CLI_EXE) + " " + args);
 }
 
 }  // namespace avaloha::testing
