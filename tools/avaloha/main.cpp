@@ -21,6 +21,7 @@ int main(int argc, char** argv) {
 #ifdef AVALOHA_WITH_ACT
   avaloha::app::register_act_controller();
 #endif
+#ifndef AVALOHA_BUS_ONLY
   const cli::Program here =
 #if defined(AVALOHA_WITH_ACT)
       cli::Program::kLearn;
@@ -29,7 +30,6 @@ int main(int argc, char** argv) {
 #else
       cli::Program::kCore;
 #endif
-#ifndef AVALOHA_BUS_ONLY
   // A subcommand this program lacks goes to the one that has it, before any parsing.
   const cli::Program wanted = cli::program_for(argc, argv);
   if (wanted > here) return cli::exec_program(wanted);
