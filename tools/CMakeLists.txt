@@ -14,17 +14,22 @@ target_link_libraries(avaloha_cli PUBLIC avaloha::hal_dxl avaloha::fwsim_process
                       nlohmann_json::nlohmann_json PRIVATE avaloha_warnings)
 add_executable(avaloha avaloha/main.cpp)
 set_target_properties(avaloha PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+if(TARGET avaloha_kin)
+  target_sources(avaloha_cli PRIVATE avaloha/kin_command.cpp)
+  target_link_libraries(avaloha_cli PUBLIC avaloha::kin)
+  target_compile_definitions(avaloha_cli PUBLIC AVALOHA_WITH_KIN=1)
+endif()
 if(NOT TARGET avaloha_app)
-  # No simulation in this build (the sanitizer build): the bus tools only.
+  # No simulation in this build (the sanitizer build): the bus tools and kinematics only.
   target_compile_definitions(avaloha PRIVATE AVALOHA_BUS_ONLY=1)
   target_link_libraries(avaloha PRIVATE avaloha_cli avaloha_warnings)
   return()
 endif()
 
 target_sources(avaloha_cli PRIVATE avaloha/sim_info_command.cpp avaloha/run_command.cpp
-               avaloha/kin_command.cpp avaloha/collect_command.cpp avaloha/rerender.cpp)
+               avaloha/collect_command.cpp avaloha/rerender.cpp)
 target_link_libraries(avaloha_cli PUBLIC avaloha::app avaloha::sim avaloha::host avaloha::record
-                      avaloha::ik_stage avaloha::kin)
+                      avaloha::ik_stage)
 target_link_libraries(avaloha PRIVATE avaloha_cli avaloha_warnings)
 
 # OpenCV encodes what the simulation renders (PNG, MP4) and draws the plots; sim/ hands out RGB.

@@ -40,10 +40,12 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", "avaloha 0.1.0");
   app.require_subcommand(1);
   cli::register_dxl(app);
+#ifdef AVALOHA_WITH_KIN
+  cli::register_kin(app);
+#endif
 #ifndef AVALOHA_BUS_ONLY
   CLI::App* sim = cli::register_sim(app);
   cli::register_run(app);
-  cli::register_kin(app);
   cli::register_collect(app);
 #ifdef AVALOHA_WITH_MEDIA
   cli::register_demo(app);
