@@ -71,22 +71,6 @@ std::vector<double> parse_numbers(const std::string& flag, const std::string& te
   return v;
 }
 
-std::vector<std::vector<double>> read_number_rows(const std::string& path, std::size_t width) {
-  std::ifstream f(path);
-  if (!f) throw UsageError("cannot read " + path);
-  std::vector<std::vector<double>> rows;
-  std::string line;
-  for (int n = 1; std::getline(f, line); ++n) {
-    if (line.empty() || line[0] == '#') continue;
-    auto row = parse_numbers(path + ":" + std::to_string(n), line);
-    if (width > 0 && row.size() != width)
-      throw UsageError(path + ":" + std::to_string(n) + ": " + std::to_string(row.size()) +
-                       " values, expected " + std::to_string(width));
-    rows.push_back(std::move(row));
-  }
-  return rows;
-}
-
 std::vector<std::uint8_t> parse_ids(const std::string& spec) {
   std::vector<std::uint8_t> ids;
   std::stringstream in(spec);

@@ -68,10 +68,6 @@ template <class Body>
 
 // "0.1,-2,3e-3" -> numbers; throws UsageError naming `flag` for anything not a finite number.
 std::vector<double> parse_numbers(const std::string& flag, const std::string& text);
-// A CSV of numbers, one row per line ('#' lines and blank lines skipped), e.g. joint targets per
-// control step; width > 0 requires that many values per row. Throws UsageError naming path:line.
-std::vector<std::vector<double>> read_number_rows(const std::string& path, std::size_t width = 0);
-
 // "1-9", "1,2,4", "0-20,100" -> ids; throws CLI::ValidationError on bad input.
 std::vector<std::uint8_t> parse_ids(const std::string& spec);
 std::vector<std::uint32_t> parse_bauds(const std::string& spec);

@@ -7,6 +7,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "app/run_config.hpp"
 #include "common.hpp"
 #include "export.hpp"
 #include "frames.hpp"
@@ -86,7 +87,7 @@ int run_render(const RenderOptions& o) {
 
   if (o.steps > 0 || !o.actions.empty()) {
     const auto actions = o.actions.empty() ? std::vector<std::vector<double>>{}
-                                           : read_number_rows(o.actions, world.joint_count());
+                                           : app::read_number_rows(o.actions, world.joint_count());
     const int steps = o.actions.empty() ? o.steps : static_cast<int>(actions.size());
     // Hold: the start pose (arms home, grippers open), until actions are given.
     std::vector<double> hold(world.joint_count());
@@ -169,7 +170,7 @@ void register_sim_render(CLI::App* simc) {
     } catch (const sim::SimError& e) {
       std::cerr << "avaloha sim render: " << e.what() << "\n";
       throw CLI::RuntimeError(2);
-    } catch (const UsageError& e) {
+    } catch (const app::ConfigError& e) {
       std::cerr << "avaloha sim render: --actions " << e.what() << "\n";
       throw CLI::RuntimeError(2);
     }

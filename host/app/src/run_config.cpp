@@ -6,6 +6,7 @@
 #include <fstream>
 #include <limits>
 #include <set>
+#include <sstream>
 
 namespace avaloha::app {
 
@@ -305,6 +306,31 @@ void RunConfig::validate(const std::string& where) const {
     throw ConfigError(where + ": \"arms\" is for the dxl backend (sim and hil have all three)");
   if (realtime.mode != "off" && realtime.mode != "ignore" && realtime.mode != "require")
     throw ConfigError(where + ": realtime.mode must be off, ignore or require");
+}
+
+std::vector<std::vector<double>> read_number_rows(const std::string& path, std::size_t width) {
+  std::ifstream in(path);
+  if (!in) throw ConfigError("cannot read " + path);
+  std::vector<std::vector<double>> rows;
+  std::string line;
+  for (int n = 1; std::getline(in, line); ++n) {
+    if (line.empty() || line[0] == '#') continue;
+    const std::string at = path + ":" + std::to_string(n);
+    std::vector<double> row;
+    std::stringstream cells(line);
+    for (std::string cell; std::getline(cells, cell, ',');) {
+      char* end = nullptr;
+      const double v = std::strtod(cell.c_str(), &end);
+      if (cell.empty() || end == cell.c_str() || *end != '\0' || !std::isfinite(v))
+        throw ConfigError(at + ": '" + cell + "' is not a finite number");
+      row.push_back(v);
+    }
+    if (width > 0 && row.size() != width)
+      throw ConfigError(at + ": " + std::to_string(row.size()) + " values, expected " +
+                        std::to_string(width));
+    rows.push_back(std::move(row));
+  }
+  return rows;
 }
 
 RunConfig RunConfig::load(const std::string& path) {

@@ -287,34 +287,6 @@ std::string episode_path_for(const std::string& pattern) {
   }
 }
 
-std::vector<std::vector<double>> read_number_rows(const std::string& path,
-                                                  const std::string& where) {
-  std::ifstream in(path);
-  if (!in) throw ConfigError(where + ": controller.actions: cannot read " + path);
-  std::vector<std::vector<double>> rows;
-  std::string line;
-  for (int n = 1; std::getline(in, line); ++n) {
-    if (line.empty() || line[0] == '#') continue;
-    std::vector<double> row;
-    std::size_t pos = 0;
-    while (pos <= line.size()) {
-      const auto comma = line.find(',', pos);
-      const std::string cell =
-          line.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
-      char* end = nullptr;
-      const double v = std::strtod(cell.c_str(), &end);
-      if (cell.empty() || end == cell.c_str() || *end != '\0' || !std::isfinite(v))
-        throw ConfigError(path + ":" + std::to_string(n) + ": '" + cell +
-                          "' is not a finite number");
-      row.push_back(v);
-      if (comma == std::string::npos) break;
-      pos = comma + 1;
-    }
-    rows.push_back(std::move(row));
-  }
-  return rows;
-}
-
 void write_black_box(const host::Loop& loop, const Backend& b, const fs::path& path) {
   json rows = json::array();
   for (const auto& e : loop.black_box()) {
@@ -394,8 +366,11 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
                       " is not in this program (a build without libtorch has no act)");
   // Read what can be wrong in files before any process or port is opened.
   std::vector<std::vector<double>> replay_rows;
-  if (ctl.type == "replay")
-    replay_rows = ctl.rows.empty() ? read_number_rows(ctl.actions, where_) : ctl.rows;
+  if (ctl.type == "replay") try {
+      replay_rows = ctl.rows.empty() ? read_number_rows(ctl.actions) : ctl.rows;
+    } catch (const ConfigError& e) {
+      throw ConfigError(where_ + ": controller.actions: " + e.what());
+    }
 
   Parts& p = *parts_;
   p.backend = make_backend(config_, where_);

@@ -125,6 +125,10 @@ struct RunConfig {
   void validate(const std::string& where) const;
 };
 
+// A CSV of numbers, one row per line ('#' lines and blank lines skipped), e.g. joint targets per
+// tick; width > 0 requires that many values a row. Throws ConfigError naming path:line.
+std::vector<std::vector<double>> read_number_rows(const std::string& path, std::size_t width = 0);
+
 // The controller types, the backends and what each needs, for messages and `--help`.
 inline constexpr const char* kBackends = "sim, hil or dxl";
 inline constexpr const char* kControllerTypes = "hold, replay, look_at, scripted, wave or act";
