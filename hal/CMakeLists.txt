@@ -14,7 +14,8 @@ add_library(avaloha_hal_dxl STATIC
   src/serial_port.cpp
   src/serial_baud_termios2.cpp
   src/dxl_bus.cpp
-  src/dxl_arm.cpp)
+  src/dxl_arm.cpp
+  src/dxl_tool.cpp)
 add_library(avaloha::hal_dxl ALIAS avaloha_hal_dxl)
 target_include_directories(avaloha_hal_dxl PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 find_package(nlohmann_json REQUIRED)  # calibration files

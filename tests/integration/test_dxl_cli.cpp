@@ -87,6 +87,25 @@ TEST(DxlCli, ReadWriteByNameAndEepromGuard) {
   EXPECT_NE(r.out.find("no register 'no_such_thing'"), std::string::npos);
 }
 
+TEST(DxlCli, AValueThatIsNotExactlyANumberIsRefusedAndNothingMoves) {
+  auto sim = start_fwsim({"--bus", "arm=vx300s"});
+  ASSERT_TRUE(sim);
+  const std::string port = " --port " + sim->pty("arm");
+  for (const char* bad : {"1e3", "1.9", "2048abc"}) {
+    const auto r = avaloha("dxl write" + port + " --id 1 goal_position " + bad);
+    EXPECT_EQ(r.code, 2) << bad << ": " << r.out;
+    EXPECT_NE(r.out.find("not a whole number"), std::string::npos) << r.out;
+  }
+  const auto r = avaloha("dxl read" + port + " --id 1 goal_position --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_EQ(json_of(r)["goal_position"]["raw"], 2048);
+  // A bare write of the ID would leave two servos on ID 8; it points to set-id instead.
+  const auto id = avaloha("dxl write" + port + " --id 9 id 8");
+  EXPECT_EQ(id.code, 2);
+  EXPECT_NE(id.out.find("dxl set-id"), std::string::npos) << id.out;
+  EXPECT_EQ(avaloha("dxl ping" + port + " --id 9").code, 0);
+}
+
 TEST(DxlCli, SetIdRefusesATakenIdAndMovesToAFreeOne) {
   auto sim = start_fwsim({"--bus", "arm=vx300s"});
   ASSERT_TRUE(sim);

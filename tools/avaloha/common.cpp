@@ -114,38 +114,6 @@ std::vector<std::uint32_t> parse_bauds(const std::string& spec) {
   return out;
 }
 
-const protocol::ModelInfo* probe_model(hal::DxlBus& bus, std::uint8_t id, bool quiet) {
-  const auto ping = bus.ping(id);
-  if (ping.link != hal::LinkStatus::kOk) {
-    if (!quiet) {
-      hal::ServoReply r;
-      r.id = id;
-      r.link = ping.link;
-      std::cerr << "avaloha: " << describe_failure(r, bus.baud()) << "\n";
-    }
-    return nullptr;
-  }
-  const auto* m = protocol::find_model(ping.model);
-  if (m == nullptr && !quiet) {
-    std::cerr << "avaloha: ID " << int{id} << " is model " << ping.model
-              << ", which has no control table here (known: XM540-W270, XM430-W350, XL430-W250)\n";
-  }
-  return m;
-}
-
-std::int64_t decode(const protocol::RegisterInfo& reg, std::span<const std::uint8_t> bytes) {
-  return reg.is_signed ? std::int64_t{protocol::get_le_signed(bytes)}
-                       : std::int64_t{protocol::get_le(bytes)};
-}
-
-std::string format_si(const protocol::RegisterInfo& reg, std::int64_t raw) {
-  if (reg.unit == protocol::Unit::kNone) return "";
-  std::ostringstream s;
-  s.precision(4);
-  s << std::fixed << protocol::to_si(reg.unit, raw) << " " << protocol::si_symbol(reg.unit);
-  return s.str();
-}
-
 Percentiles percentiles(std::vector<double> v) {
   Percentiles p;
   p.n = v.size();

@@ -75,12 +75,6 @@ std::vector<std::uint32_t> parse_bauds(const std::string& spec);
 // Says why a servo did not answer, with the usual causes.
 using hal::describe_failure;
 
-// Reads the model number of `id`; nullptr (with a message on stderr) if unknown or silent.
-const protocol::ModelInfo* probe_model(hal::DxlBus& bus, std::uint8_t id, bool quiet = false);
-
-std::string format_si(const protocol::RegisterInfo& reg, std::int64_t raw);
-std::int64_t decode(const protocol::RegisterInfo& reg, std::span<const std::uint8_t> bytes);
-
 // p50 / p99 / max of a sample set, in the samples' unit.
 struct Percentiles {
   double p50 = 0, p99 = 0, max = 0, mean = 0;

@@ -1,0 +1,120 @@
+// Servo maintenance on one Dynamixel bus (the `avaloha dxl` tool, scripts, a page later): scans,
+// registers by name with strict values and range / EEPROM checks, ID / baud / return-delay moves
+// that check before and verify after. Nothing here prints; every failure says what to do.
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "hal/dxl_bus.hpp"
+#include "hal/expected.hpp"
+#include "protocol/arm_layout.hpp"
+#include "protocol/control_table.hpp"
+
+namespace avaloha::hal::tool {
+
+// What went wrong: kUsage for bad input (exit 2), kBus for a servo or the link (exit 1).
+struct ToolError {
+  enum class Kind : std::uint8_t { kUsage, kBus } kind = Kind::kBus;
+  std::string message;
+  int exit_code() const noexcept { return kind == Kind::kUsage ? 2 : 1; }
+};
+template <class T>
+using Result = Expected<T, ToolError>;
+struct Done {};
+
+struct FoundServo {
+  std::uint8_t id = 0;
+  std::uint32_t baud = 0;
+  std::uint16_t model = 0;
+  std::uint8_t firmware = 0;
+  std::string joint;  // its joint in the given layout (or the first layout that fits)
+  int drive_mode = -1, operating_mode = -1, secondary_id = -1, return_delay = -1;
+  int torque = -1, hardware_error = -1;  // -1: could not be read
+};
+struct LayoutMatch {
+  std::string layout, description;
+  std::uint32_t baud = 0;
+};
+struct ScanReport {
+  std::vector<FoundServo> servos;
+  std::vector<LayoutMatch> layouts;  // layouts whose every servo answered (and nothing else)
+  std::vector<std::string> warnings;
+};
+
+// Pings every id at every baud (the bus ends at the last baud tried). `label` names joints
+// after that layout; nullptr: after the first layout the servo's ID and model fit.
+Result<ScanReport> scan(DxlBus& bus, std::span<const std::uint8_t> ids,
+                        std::span<const std::uint32_t> bauds, const protocol::ArmLayout* label);
+
+std::string model_name(std::uint16_t model_number);
+// The control table of `id`'s model; a silent servo or an unknown model is a kBus error.
+Result<const protocol::ModelInfo*> probe_model(DxlBus& bus, std::uint8_t id);
+
+std::int64_t decode(const protocol::RegisterInfo& reg, std::span<const std::uint8_t> bytes);
+// "0.1234 rad" (empty for registers without a unit).
+std::string format_si(const protocol::RegisterInfo& reg, std::int64_t raw);
+
+// A value as the user typed it. Raw: a whole decimal or 0x number and nothing else ("1e3",
+// "1.9", "2048abc" are refused: on a robot each is a full swing). SI (`si`): a finite number in
+// the register's unit, rounded to the nearest raw step.
+Result<std::int64_t> parse_value(const protocol::RegisterInfo& reg, const std::string& text,
+                                 bool si);
+
+struct RegisterValue {
+  std::string name;
+  const protocol::RegisterInfo* info = nullptr;
+  std::int64_t raw = 0;
+};
+Result<std::vector<RegisterValue>> read_registers(DxlBus& bus, const protocol::ModelInfo& model,
+                                                  std::uint8_t id,
+                                                  std::span<const std::string> names);
+// Every single-value register of the EEPROM and the RAM people look at (addresses 0..147).
+Result<std::vector<RegisterValue>> dump(DxlBus& bus, const protocol::ModelInfo& model,
+                                        std::uint8_t id);
+
+struct WriteReport {
+  std::optional<std::int64_t> old;  // what it held before (if it could be read)
+  std::int64_t value = 0;
+};
+// Writes one register by name: refuses read-only registers, values out of range and EEPROM
+// writes with torque on. `id` and `baud_rate` are refused here: set_id and set_baud check and
+// verify those moves (a bare write can leave two servos on one ID, or one nobody can reach).
+Result<WriteReport> write_register(DxlBus& bus, const protocol::ModelInfo& model, std::uint8_t id,
+                                   const std::string& name, std::int64_t value);
+
+// Gives `id` the ID `new_id` after checking nobody answers there; verifies it answers after.
+Result<WriteReport> set_id(DxlBus& bus, std::uint8_t id, int new_id);
+// Moves `id` to `new_baud`; the bus follows and checks the servo answers there.
+Result<WriteReport> set_baud(DxlBus& bus, std::uint8_t id, std::uint32_t new_baud);
+// Return Delay Time in microseconds (even, 0..508).
+Result<WriteReport> set_return_delay(DxlBus& bus, std::uint8_t id, int us);
+
+// One sample of a servo's live state (dxl monitor).
+struct ServoSample {
+  std::uint8_t id = 0;
+  LinkStatus link = LinkStatus::kNotAttempted;
+  std::int32_t position = 0, current = 0, velocity = 0, temperature = 0;  // raw
+  std::uint8_t error = 0;   // the status packet's error byte
+  int hardware_error = -1;  // -1: not read
+};
+// Positions, currents, velocities and temperatures of several servos in one sync read per
+// sample (126..146), and their hardware error status in another.
+class Monitor {
+ public:
+  Monitor(std::vector<std::uint8_t> ids, bool fast);
+  // Reads every servo once; the samples stay valid until the next call.
+  std::span<const ServoSample> sample(DxlBus& bus);
+  std::chrono::nanoseconds last_round_trip() const noexcept { return round_trip_; }
+
+ private:
+  ReadGroup state_, errors_;
+  std::vector<ServoSample> samples_;
+  std::chrono::nanoseconds round_trip_{0};
+};
+
+}  // namespace avaloha::hal::tool

@@ -1,0 +1,323 @@
+#include "hal/dxl_tool.hpp"
+
+#include <cctype>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <sstream>
+
+#include "protocol/units.hpp"
+
+namespace avaloha::hal::tool {
+namespace {
+
+namespace p = avaloha::protocol;
+
+Unexpected<ToolError> usage(std::string m) {
+  return unexpected(ToolError{ToolError::Kind::kUsage, std::move(m)});
+}
+Unexpected<ToolError> bus_error(std::string m) {
+  return unexpected(ToolError{ToolError::Kind::kBus, std::move(m)});
+}
+Unexpected<ToolError> failure(const DxlBus& bus, const ServoReply& r) {
+  return bus_error(describe_failure(r, bus.baud()));
+}
+
+std::string hex(int v) {
+  std::ostringstream s;
+  s << "0x" << std::hex << v;
+  return s.str();
+}
+
+void add_warnings(const FoundServo& f, std::vector<std::string>& out) {
+  const std::string id = "ID " + std::to_string(f.id);
+  if (f.id == p::kFactoryId && f.baud == p::kFactoryBaud)
+    out.push_back(
+        "ID 1 at 57600 bps looks like a replacement servo at factory settings; "
+        "give it its ID and 1 Mbps (avaloha dxl set-id / set-baud)");
+  if (f.return_delay > 0)
+    out.push_back(id + " has a Return Delay Time of " + std::to_string(2 * f.return_delay) +
+                  " us; each sync read pays it per servo (avaloha dxl set-rdt --us 0)");
+  if (f.hardware_error > 0)
+    out.push_back(id + " reports hardware error " + hex(f.hardware_error) +
+                  "; reboot it (avaloha dxl reboot)");
+}
+
+std::string joint_of(const FoundServo& f, const p::ArmLayout* label) {
+  if (label) {
+    const auto* s = p::find_slot(*label, f.id);
+    return s ? std::string(s->joint) : "";
+  }
+  for (const auto& l : p::all_layouts()) {
+    const auto* s = p::find_slot(l, f.id);
+    if (s && s->model == f.model && l.name != "three_arms") return std::string(s->joint);
+  }
+  return "";
+}
+
+// The layouts the servos found at `baud` fit exactly.
+void match_layouts(const std::vector<FoundServo>& found, std::uint32_t baud,
+                   std::vector<LayoutMatch>& out) {
+  std::size_t at_baud = 0;
+  for (const auto& f : found)
+    at_baud += f.baud == baud;
+  for (const auto& layout : p::all_layouts()) {
+    std::size_t hit = 0;
+    for (const auto& slot : layout.servos)
+      for (const auto& f : found)
+        hit += f.baud == baud && f.id == slot.id && f.model == slot.model;
+    if (hit == layout.servos.size() && at_baud == hit)
+      out.push_back({std::string(layout.name), std::string(layout.description), baud});
+  }
+}
+
+}  // namespace
+
+std::string model_name(std::uint16_t number) {
+  const auto* m = p::find_model(number);
+  return m ? std::string(m->name) : "model " + std::to_string(number);
+}
+
+Result<ScanReport> scan(DxlBus& bus, std::span<const std::uint8_t> ids,
+                        std::span<const std::uint32_t> bauds, const p::ArmLayout* label) {
+  // Unknown servos may still have the factory Return Delay Time of 500 us.
+  bus.timing().return_delay = std::chrono::microseconds(508);
+  ScanReport report;
+  for (const auto baud : bauds) {
+    if (bus.set_baud(baud) != PortErrorKind::kNone) {
+      report.warnings.push_back(bus.port().path() + " refused " + std::to_string(baud) +
+                                " bps; skipped");
+      continue;
+    }
+    for (const auto id : ids) {
+      const auto ping = bus.ping(id);
+      if (ping.link == LinkStatus::kPortLost)
+        return bus_error(bus.port().path() + ": the adapter went away during the scan");
+      if (ping.link != LinkStatus::kOk) continue;
+      FoundServo f;
+      f.id = id;
+      f.baud = baud;
+      f.model = ping.model;
+      f.firmware = ping.firmware;
+      const auto eeprom = bus.read(id, p::reg::kId, 6);
+      if (eeprom.ok() && eeprom.data.size() == 6) {
+        f.return_delay = eeprom.data[2];
+        f.drive_mode = eeprom.data[3];
+        f.operating_mode = eeprom.data[4];
+        f.secondary_id = eeprom.data[5];
+      }
+      if (const auto t = bus.read(id, p::reg::kTorqueEnable, 1); t.ok()) f.torque = t.data[0];
+      if (const auto h = bus.read(id, p::reg::kHardwareErrorStatus, 1); h.ok())
+        f.hardware_error = h.data[0];
+      f.joint = joint_of(f, label);
+      add_warnings(f, report.warnings);
+      report.servos.push_back(std::move(f));
+    }
+  }
+  for (const auto baud : bauds)
+    match_layouts(report.servos, baud, report.layouts);
+  return report;
+}
+
+Result<const p::ModelInfo*> probe_model(DxlBus& bus, std::uint8_t id) {
+  const auto ping = bus.ping(id);
+  if (ping.link != LinkStatus::kOk) {
+    ServoReply r;
+    r.id = id;
+    r.link = ping.link;
+    return failure(bus, r);
+  }
+  const auto* m = p::find_model(ping.model);
+  if (m == nullptr)
+    return bus_error("ID " + std::to_string(id) + " is model " + std::to_string(ping.model) +
+                     ", which has no control table here (known: XM540-W270, XM430-W350, "
+                     "XL430-W250)");
+  return m;
+}
+
+std::int64_t decode(const p::RegisterInfo& reg, std::span<const std::uint8_t> bytes) {
+  return reg.is_signed ? std::int64_t{p::get_le_signed(bytes)} : std::int64_t{p::get_le(bytes)};
+}
+
+std::string format_si(const p::RegisterInfo& reg, std::int64_t raw) {
+  if (reg.unit == p::Unit::kNone) return "";
+  std::ostringstream s;
+  s.precision(4);
+  s << std::fixed << p::to_si(reg.unit, raw) << " " << p::si_symbol(reg.unit);
+  return s.str();
+}
+
+Result<std::int64_t> parse_value(const p::RegisterInfo& reg, const std::string& text, bool si) {
+  const std::string what = "'" + text + "' for " + std::string(reg.name);
+  if (text.empty()) return usage("an empty value for " + std::string(reg.name));
+  // strtod / strtoll skip leading blanks and take a '+'; a typed value has neither.
+  if (text.front() != '-' && text.front() != '.' &&
+      !std::isdigit(static_cast<unsigned char>(text.front())))
+    return usage(what + " is not a number");
+  char* end = nullptr;
+  errno = 0;
+  if (si) {
+    if (reg.unit == p::Unit::kNone)
+      return usage(std::string(reg.name) + " has no SI unit; give its raw value without --si");
+    const double v = std::strtod(text.c_str(), &end);
+    if (end != text.c_str() + text.size() || errno == ERANGE || !std::isfinite(v) ||
+        std::fabs(v) > 1e9)
+      return usage(what + " is not a finite number (in " + std::string(p::si_symbol(reg.unit)) +
+                   ")");
+    return p::from_si(reg.unit, v);
+  }
+  // Base 10, or 16 with 0x; never octal (a leading 0 is a decimal here).
+  const bool hex_form = text.size() > 2 && (text.rfind("0x", 0) == 0 || text.rfind("0X", 0) == 0);
+  const bool negative_hex = text.rfind("-0x", 0) == 0 || text.rfind("-0X", 0) == 0;
+  const long long v = std::strtoll(text.c_str(), &end, hex_form || negative_hex ? 16 : 10);
+  if (end != text.c_str() + text.size() || errno == ERANGE)
+    return usage(what +
+                 " is not a whole number (raw register values are integers, decimal or "
+                 "0x..; for SI units add --si)");
+  return static_cast<std::int64_t>(v);
+}
+
+Result<std::vector<RegisterValue>> read_registers(DxlBus& bus, const p::ModelInfo& model,
+                                                  std::uint8_t id,
+                                                  std::span<const std::string> names) {
+  std::vector<RegisterValue> out;
+  for (const auto& name : names) {
+    const auto ref = p::find_register(model, name);
+    if (!ref)
+      return usage(std::string(model.name) + " has no register '" + name +
+                   "' (avaloha dxl dump lists them)");
+    const auto r = bus.read(id, ref->address, ref->info->size);
+    if (!r.ok()) return failure(bus, r);
+    out.push_back({name, ref->info, decode(*ref->info, r.data)});
+  }
+  return out;
+}
+
+Result<std::vector<RegisterValue>> dump(DxlBus& bus, const p::ModelInfo& model, std::uint8_t id) {
+  const auto all = bus.read(id, 0, 148);
+  if (!all.ok()) return failure(bus, all);
+  const std::vector<std::uint8_t> mem(all.data.begin(), all.data.end());
+  std::vector<RegisterValue> out;
+  for (const auto& r : model.registers) {
+    if (r.address + r.size > mem.size() || r.count > 1) continue;
+    out.push_back({std::string(r.name), &r,
+                   decode(r, std::span<const std::uint8_t>(mem).subspan(r.address, r.size))});
+  }
+  return out;
+}
+
+namespace {
+
+// The checked write behind write_register, set_id and set_baud.
+Result<WriteReport> write_checked(DxlBus& bus, const p::ModelInfo& model, std::uint8_t id,
+                                  const std::string& name, std::int64_t value) {
+  const auto ref = p::find_register(model, name);
+  if (!ref)
+    return usage(std::string(model.name) + " has no register '" + name +
+                 "' (avaloha dxl dump lists them)");
+  const auto& info = *ref->info;
+  if (!info.writable()) return usage(name + " is read-only");
+  if (!p::value_in_range(model, info, value))
+    return usage(std::to_string(value) + " is out of range for " + name + " (" +
+                 std::to_string(info.min) + ".." + std::to_string(info.max) + ")");
+  if (info.area == p::Area::kEeprom) {
+    const auto t = bus.read(id, p::reg::kTorqueEnable, 1);
+    if (!t.ok()) return failure(bus, t);
+    if (t.data[0] != 0)
+      return bus_error(name + " is in EEPROM and ID " + std::to_string(id) +
+                       " has torque on; turn it off first: avaloha dxl write --port " +
+                       bus.port().path() + " --id " + std::to_string(id) + " torque_enable 0");
+  }
+  WriteReport report;
+  report.value = value;
+  if (const auto old = bus.read(id, ref->address, info.size); old.ok())
+    report.old = decode(info, old.data);
+  const auto r = bus.write_value(id, ref->address, info.size, static_cast<std::int32_t>(value));
+  if (!r.ok()) return failure(bus, r);
+  return report;
+}
+
+}  // namespace
+
+Result<WriteReport> write_register(DxlBus& bus, const p::ModelInfo& model, std::uint8_t id,
+                                   const std::string& name, std::int64_t value) {
+  if (name == "id")
+    return usage("the ID is changed with avaloha dxl set-id --id " + std::to_string(id) +
+                 " --new-id " + std::to_string(value) +
+                 ", which checks the new ID is free and that the servo answers there");
+  if (name == "baud_rate")
+    return usage("the baud rate is changed with avaloha dxl set-baud --id " + std::to_string(id) +
+                 " --new-baud BPS, which checks the servo answers at the new rate");
+  return write_checked(bus, model, id, name, value);
+}
+
+Result<WriteReport> set_id(DxlBus& bus, std::uint8_t id, int new_id) {
+  if (new_id < 0 || new_id > p::kMaxId) return usage("--new-id must be 0..252");
+  auto model = probe_model(bus, id);
+  if (!model) return unexpected(model.error());
+  if (new_id == id) return WriteReport{id, id};
+  const auto target = static_cast<std::uint8_t>(new_id);
+  if (bus.ping(target).link == LinkStatus::kOk)
+    return bus_error("ID " + std::to_string(new_id) +
+                     " is already taken on this bus; two servos with one ID garble every reply. "
+                     "Pick another or move that one first");
+  auto report = write_checked(bus, **model, id, "id", new_id);
+  if (!report) return report;
+  if (bus.ping(target).link != LinkStatus::kOk)
+    return bus_error("the servo did not answer at its new ID " + std::to_string(new_id));
+  return report;
+}
+
+Result<WriteReport> set_baud(DxlBus& bus, std::uint8_t id, std::uint32_t new_baud) {
+  const auto reg_value = p::register_from_baud(new_baud);
+  if (!reg_value) return usage(std::to_string(new_baud) + " is not a Dynamixel baud rate");
+  auto model = probe_model(bus, id);
+  if (!model) return unexpected(model.error());
+  auto report = write_checked(bus, **model, id, "baud_rate", *reg_value);
+  if (!report) return report;
+  if (bus.set_baud(new_baud) != PortErrorKind::kNone)
+    return bus_error("the servo moved to " + std::to_string(new_baud) +
+                     " bps but the port cannot follow");
+  if (bus.ping(id).link != LinkStatus::kOk)
+    return bus_error("no answer at " + std::to_string(new_baud) + " bps after the change");
+  return report;
+}
+
+Result<WriteReport> set_return_delay(DxlBus& bus, std::uint8_t id, int us) {
+  if (us < 0 || us > 508 || us % 2 != 0)
+    return usage("--us must be an even number of microseconds, 0..508");
+  auto model = probe_model(bus, id);
+  if (!model) return unexpected(model.error());
+  return write_checked(bus, **model, id, "return_delay_time", us / 2);
+}
+
+Monitor::Monitor(std::vector<std::uint8_t> ids, bool fast)
+    : state_(ids, p::reg::kPresentCurrent, 21, fast),
+      errors_(ids, p::reg::kHardwareErrorStatus, 1, fast),
+      samples_(ids.size()) {}
+
+std::span<const ServoSample> Monitor::sample(DxlBus& bus) {
+  const auto s = bus.read(state_);
+  bus.read(errors_);
+  round_trip_ = std::chrono::duration_cast<std::chrono::nanoseconds>(s.elapsed);
+  for (std::size_t i = 0; i < samples_.size(); ++i) {
+    const auto& r = state_.reply(i);
+    auto& out = samples_[i];
+    out = ServoSample{};
+    out.id = state_.ids()[i];
+    out.link = r.link;
+    if (r.link_ok()) {
+      out.position = state_.value(i, p::reg::kPresentPosition, 4);
+      out.current = state_.value(i, p::reg::kPresentCurrent, 2);
+      out.velocity = state_.value(i, p::reg::kPresentVelocity, 4);
+      out.temperature = state_.value(i, p::reg::kPresentTemperature, 1);
+      out.error = r.error;
+    }
+    if (errors_.reply(i).link_ok())
+      out.hardware_error = errors_.value(i, p::reg::kHardwareErrorStatus, 1);
+  }
+  return samples_;
+}
+
+}  // namespace avaloha::hal::tool

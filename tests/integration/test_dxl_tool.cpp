@@ -1,0 +1,114 @@
+// The bus tool library (hal/dxl_tool.hpp) against firmware-sim's servos on a pty: strict values,
+// checked writes, ID moves that cannot leave two servos on one ID.
+#include "hal/dxl_tool.hpp"
+
+#include <gtest/gtest.h>
+
+#include "support/fwsim_fixture.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+namespace t = hal::tool;
+namespace p = protocol;
+
+const p::RegisterInfo& reg(const char* name) {
+  const auto ref = p::find_register(*p::find_model(1020), name);  // XM430-W350
+  EXPECT_TRUE(ref.has_value()) << name;
+  return *ref->info;
+}
+
+TEST(DxlTool, RawValuesMustBeWholeNumbersAndNothingElse) {
+  const auto& goal = reg("goal_position");
+  EXPECT_EQ(t::parse_value(goal, "2048", false).value(), 2048);
+  EXPECT_EQ(t::parse_value(goal, "0x800", false).value(), 2048);
+  EXPECT_EQ(t::parse_value(goal, "-5", false).value(), -5);
+  EXPECT_EQ(t::parse_value(goal, "010", false).value(), 10);  // decimal, not octal
+  for (const char* bad : {"1e3", "1.9", "2048abc", "", " 12", "0x", "99999999999999999999"}) {
+    const auto r = t::parse_value(goal, bad, false);
+    ASSERT_FALSE(r) << bad;
+    EXPECT_EQ(r.error().exit_code(), 2);
+    EXPECT_NE(r.error().message.find("goal_position"), std::string::npos) << r.error().message;
+  }
+}
+
+TEST(DxlTool, SiValuesAreFiniteNumbersInTheRegistersUnit) {
+  const auto& goal = reg("goal_position");
+  EXPECT_EQ(t::parse_value(goal, "0.5", true).value(), 2374);  // 0.5 rad from the centre
+  EXPECT_EQ(t::parse_value(goal, "0", true).value(), 2048);
+  for (const char* bad : {"nan", "inf", "0.5rad", "1e300"})
+    EXPECT_FALSE(t::parse_value(goal, bad, true)) << bad;
+  const auto unitless = t::parse_value(reg("operating_mode"), "3", true);
+  ASSERT_FALSE(unitless);
+  EXPECT_NE(unitless.error().message.find("no SI unit"), std::string::npos);
+}
+
+class DxlToolBus : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    sim = start_fwsim({"--bus", "arm=vx300s"});
+    ASSERT_TRUE(sim);
+    bus = open_bus(sim->pty("arm"));
+    ASSERT_TRUE(bus);
+  }
+  std::unique_ptr<app::FirmwareSimProcess> sim;
+  std::optional<hal::DxlBus> bus;
+};
+
+TEST_F(DxlToolBus, AnIdWriteIsRefusedAndSetIdRefusesATakenId) {
+  auto model = t::probe_model(*bus, 9);
+  ASSERT_TRUE(model) << model.error().message;
+  const auto bare = t::write_register(*bus, **model, 9, "id", 8);
+  ASSERT_FALSE(bare);
+  EXPECT_NE(bare.error().message.find("set-id"), std::string::npos) << bare.error().message;
+  const auto taken = t::set_id(*bus, 9, 8);
+  ASSERT_FALSE(taken);
+  EXPECT_NE(taken.error().message.find("already taken"), std::string::npos);
+  // Both still answer where they were: nothing was written.
+  EXPECT_EQ(bus->ping(9).link, hal::LinkStatus::kOk);
+  EXPECT_EQ(bus->ping(8).link, hal::LinkStatus::kOk);
+  const auto moved = t::set_id(*bus, 9, 12);
+  ASSERT_TRUE(moved) << moved.error().message;
+  EXPECT_EQ(moved->old, 9);
+  EXPECT_EQ(bus->ping(12).link, hal::LinkStatus::kOk);
+}
+
+TEST_F(DxlToolBus, WritesAreRangeCheckedAndEepromNeedsTorqueOff) {
+  auto model = t::probe_model(*bus, 1);
+  ASSERT_TRUE(model);
+  const auto far = t::write_register(*bus, **model, 1, "goal_position", 5'000'000);
+  ASSERT_FALSE(far);
+  EXPECT_NE(far.error().message.find("out of range"), std::string::npos) << far.error().message;
+  ASSERT_TRUE(t::write_register(*bus, **model, 1, "torque_enable", 1));
+  const auto eeprom = t::write_register(*bus, **model, 1, "return_delay_time", 5);
+  ASSERT_FALSE(eeprom);
+  EXPECT_NE(eeprom.error().message.find("torque_enable 0"), std::string::npos);
+  const auto goal = t::write_register(*bus, **model, 1, "goal_position", 2100);
+  ASSERT_TRUE(goal) << goal.error().message;
+  EXPECT_EQ(goal->value, 2100);
+  const std::string names[] = {"goal_position"};
+  const auto back = t::read_registers(*bus, **model, 1, names);
+  ASSERT_TRUE(back);
+  EXPECT_EQ(back->at(0).raw, 2100);
+}
+
+TEST_F(DxlToolBus, ScanNamesTheLayoutAndMonitorReadsEveryServo) {
+  const auto ids = id_range(1, 10);
+  const std::uint32_t bauds[] = {1'000'000};
+  const auto r = t::scan(*bus, ids, bauds, nullptr);
+  ASSERT_TRUE(r) << r.error().message;
+  ASSERT_EQ(r->servos.size(), 9u);
+  EXPECT_EQ(r->servos[2].joint, "shoulder_shadow");
+  ASSERT_FALSE(r->layouts.empty());
+  EXPECT_EQ(r->layouts[0].layout, "vx300s");
+  t::Monitor monitor(id_range(1, 3), false);
+  const auto samples = monitor.sample(*bus);
+  ASSERT_EQ(samples.size(), 3u);
+  for (const auto& s : samples) {
+    EXPECT_EQ(s.link, hal::LinkStatus::kOk);
+    EXPECT_EQ(s.hardware_error, 0);
+  }
+}
+
+}  // namespace
+}  // namespace avaloha::testing
