@@ -48,5 +48,5 @@ add_library(avaloha::app_bringup ALIAS avaloha_app_bringup)
 target_include_directories(avaloha_app_bringup PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_include_directories(avaloha_app_bringup SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(avaloha_app_bringup PUBLIC nlohmann_json::nlohmann_json
-                      PRIVATE avaloha::hal_dxl avaloha::protocol opencv_core opencv_imgproc
+                      PRIVATE avaloha::hal_dxl avaloha::host avaloha::protocol opencv_core opencv_imgproc
                               opencv_imgcodecs opencv_videoio avaloha_warnings)

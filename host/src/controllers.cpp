@@ -42,6 +42,71 @@ bool WaveController::decide(const TickInput& in, Command& out) noexcept {
   return true;
 }
 
+void SweepController::start(const TickInput& first) {
+  if (p_.arm < 0 || static_cast<std::size_t>(p_.arm) >= first.arms.size() || p_.joint < 0 ||
+      p_.joint >= first.arms[static_cast<std::size_t>(p_.arm)].count)
+    throw std::invalid_argument("sweep: no joint " + std::to_string(p_.joint) + " on arm " +
+                                std::to_string(p_.arm));
+  if (!(p_.step > 0) || !(p_.lower < p_.upper))
+    throw std::invalid_argument("sweep: needs step > 0 and lower < upper");
+  for (std::size_t a = 0; a < first.arms.size() && a < hold_.q.size(); ++a) {
+    hold_.q[a] = first.arms[a].position;
+    hold_.valid[a] = true;
+  }
+  start_position_ = goal_ = first.arms[static_cast<std::size_t>(p_.arm)].position[p_.joint];
+  enter(Phase::kDown, p_.lower);
+}
+
+void SweepController::enter(Phase p, double target) noexcept {
+  phase_ = p;
+  target_ = target;
+  over_ = at_target_ = settled_ = 0;
+}
+
+bool SweepController::decide(const TickInput& in, Command& out) noexcept {
+  out = hold_;
+  const auto& arm = in.arms[static_cast<std::size_t>(p_.arm)];
+  const double position = arm.position[static_cast<std::size_t>(p_.joint)];
+  const double effort = arm.effort[static_cast<std::size_t>(p_.joint)];
+  const bool watching = phase_ == Phase::kDown || phase_ == Phase::kUp;
+  const bool settling =
+      phase_ == Phase::kSettleDown || phase_ == Phase::kSettleUp || phase_ == Phase::kReturn;
+  // What the last goal met: resistance, a stall short of the goal, the goal itself.
+  over_ = watching && std::fabs(effort) > p_.spike ? over_ + 1 : 0;
+  const bool at_goal = goal_ == target_;
+  at_target_ = at_goal ? at_target_ + 1 : 0;
+  const bool reached = at_goal && std::fabs(position - target_) < p_.reach;
+  const bool stalled = at_target_ > p_.stall_ticks;
+  if (watching && (over_ >= 2 || reached || stalled)) {
+    const bool down = phase_ == Phase::kDown;
+    if (over_ >= 2 || (stalled && !reached)) {
+      (down ? low_stop_ : high_stop_) = position;
+      const double back = down ? std::min(position + p_.back_off, start_position_)
+                               : std::max(position - p_.back_off, start_position_);
+      enter(down ? Phase::kSettleDown : Phase::kSettleUp, back);
+    } else {
+      enter(down ? Phase::kUp : Phase::kReturn,
+            down ? p_.upper
+                 : std::clamp(start_position_, low_stop_.value_or(p_.lower),
+                              high_stop_.value_or(p_.upper)));
+    }
+  } else if (settling && (reached || stalled) && ++settled_ >= p_.settle_ticks) {
+    if (phase_ == Phase::kSettleDown) {
+      enter(Phase::kUp, p_.upper);
+    } else if (phase_ == Phase::kSettleUp) {
+      enter(Phase::kReturn, std::clamp(start_position_, low_stop_.value_or(p_.lower),
+                                       high_stop_.value_or(p_.upper)));
+    } else {
+      phase_ = Phase::kDone;
+    }
+  }
+  if (phase_ != Phase::kDone)
+    goal_ = std::fabs(target_ - goal_) <= p_.step ? target_
+                                                  : goal_ + (target_ > goal_ ? p_.step : -p_.step);
+  out.q[static_cast<std::size_t>(p_.arm)][static_cast<std::size_t>(p_.joint)] = goal_;
+  return true;
+}
+
 void ReplayController::start(const TickInput& first) {
   int width = 0;
   widths_.clear();

@@ -2,6 +2,7 @@
 // the safety guard, faults, stop requests and deadlines.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <thread>
@@ -277,6 +278,87 @@ class SlowOnce final : public host::Controller {
     return true;
   }
 };
+
+// One joint with a hard stop at `stop` below it: past it the joint stays and the effort rises
+// with how far the goal presses into the stop (a servo's current against a bracket).
+class StopArm final : public hal::Arm {
+ public:
+  explicit StopArm(double stop) : stop_(stop) {}
+  std::string_view name() const noexcept override { return "stop"; }
+  int joint_count() const noexcept override { return 1; }
+  std::string_view joint_name(int) const noexcept override { return "wrist"; }
+  void limits(int, double& lo, double& hi) const noexcept override {
+    lo = -2;
+    hi = 2;
+  }
+  bool configure() override { return true; }
+  bool activate() override { return true; }
+  bool deactivate() override { return true; }
+  hal::ArmState state() const noexcept override { return hal::ArmState::kActive; }
+  std::string_view why() const noexcept override { return ""; }
+  hal::IoStatus read(hal::JointState& out) noexcept override {
+    out.count = 1;
+    out.position[0] = std::max(goal, stop_);
+    out.effort[0] = 1000.0 * std::max(0.0, stop_ - goal);
+    lowest = std::min(lowest, goal);
+    return hal::IoStatus::kOk;
+  }
+  hal::IoStatus write(std::span<const double> t) noexcept override {
+    goal = t[0];
+    return hal::IoStatus::kOk;
+  }
+  double goal = 0.1, lowest = 0.1;
+
+ private:
+  double stop_;
+};
+
+TEST(SweepController, FindsAHardStopBacksOffSweepsTheOtherWayAndReturnsToItsStart) {
+  StopArm arm(-0.5);
+  hal::Arm* arms[] = {&arm};
+  CountingClock clock;
+  host::SweepParams p;
+  p.lower = -1.5;
+  p.upper = 0.8;
+  p.step = 0.01;
+  p.spike = 50;  // 0.05 rad into the stop
+  p.back_off = 0.1;
+  p.settle_ticks = 5;
+  host::SweepController sweep(p);
+  host::LoopConfig lc;
+  lc.period_ns = 1000;
+  lc.max_ticks = 2000;
+  host::Loop loop(lc, arms, {}, clock, sweep);
+  EXPECT_EQ(loop.run(), host::StopReason::kControllerFinished) << loop.why();
+  ASSERT_TRUE(sweep.low_stop().has_value());
+  EXPECT_NEAR(*sweep.low_stop(), -0.5, 1e-9);   // measured where the joint stayed
+  EXPECT_GT(arm.lowest, -0.5 - 0.08);           // it pressed two ticks past the threshold, no more
+  EXPECT_FALSE(sweep.high_stop().has_value());  // the way up was free
+  EXPECT_NEAR(arm.goal, 0.1, 1e-9);             // back where it started
+  EXPECT_LT(loop.ticks(), 1000);
+}
+
+TEST(SweepController, AJointThatStallsWithoutCurrentCountsAsStoppedThere) {
+  StopArm arm(-0.3);
+  hal::Arm* arms[] = {&arm};
+  CountingClock clock;
+  host::SweepParams p;
+  p.lower = -1.0;
+  p.upper = 0.5;
+  p.step = 0.05;
+  p.spike = 1e9;  // never: only the stall can tell
+  p.stall_ticks = 20;
+  p.settle_ticks = 2;
+  host::SweepController sweep(p);
+  host::LoopConfig lc;
+  lc.period_ns = 1000;
+  lc.max_ticks = 2000;
+  lc.max_step = 1.0;
+  host::Loop loop(lc, arms, {}, clock, sweep);
+  EXPECT_EQ(loop.run(), host::StopReason::kControllerFinished) << loop.why();
+  ASSERT_TRUE(sweep.low_stop().has_value());
+  EXPECT_NEAR(*sweep.low_stop(), -0.3, 1e-9);
+}
 
 TEST(HostLoopDeadlines, AnOverrunIsCountedAndSkippedNotBurst) {
   TestArm a;

@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -25,6 +26,9 @@
 #include "app/run_config.hpp"
 #include "hal/dxl_arm.hpp"
 #include "hal/dxl_bus.hpp"
+#include "hal/robot.hpp"
+#include "host/controllers.hpp"
+#include "host/loop.hpp"
 #include "protocol/arm_layout.hpp"
 #include "protocol/control_table.hpp"
 #include "protocol/units.hpp"
@@ -120,6 +124,124 @@ std::string positive_hint(std::string_view joint) {
   if (joint == "gripper") return "open the gripper";
   return "the joint's positive direction";
 }
+
+// One servo of the bring-up as a one-joint hal::Arm, so that the sweep runs in host::Loop like
+// every other motion: position in rad (0 at tick 2048), effort = Present Current in mA. A read
+// fails the tick (kFault; failure() says which) on a lost link, a hardware alert or a temperature
+// over the limit; deactivate() holds where it is with torque on, as the other joints do. It keeps
+// every tick's sample (preallocated) and polls the operator's stop between ticks.
+class SweepServoArm final : public hal::Arm {
+ public:
+  struct Sample {
+    double t, goal_deg, position_deg, current_ma, temperature_c;
+  };
+  enum class Failure : std::uint8_t { kNone, kLink, kAlert, kHot };
+
+  SweepServoArm(hal::DxlBus& bus, std::uint8_t id, std::int32_t lo, std::int32_t hi,
+                double max_temperature_c, const hal::Clock& clock, const Operator& op,
+                std::atomic<bool>& stop, std::size_t capacity)
+      : bus_(bus),
+        id_(id),
+        lo_(lo),
+        hi_(hi),
+        max_temperature_c_(max_temperature_c),
+        clock_(clock),
+        op_(op),
+        stop_(stop) {
+    samples_.reserve(capacity);
+  }
+  std::string_view name() const noexcept override { return "sweep"; }
+  int joint_count() const noexcept override { return 1; }
+  std::string_view joint_name(int) const noexcept override { return "swept"; }
+  void limits(int, double& lower, double& upper) const noexcept override {
+    lower = p::position_to_rad(lo_);
+    upper = p::position_to_rad(hi_);
+  }
+  bool configure() override { return true; }
+  bool activate() override { return hold(); }
+  bool deactivate() override { return hold(); }
+  hal::ArmState state() const noexcept override { return hal::ArmState::kActive; }
+  std::string_view why() const noexcept override { return "see failure()"; }
+
+  hal::IoStatus read(hal::JointState& out) noexcept override {
+    if (op_.stop_requested()) stop_.store(true);
+    // Present Current (126, 2 bytes) .. Present Position (132, 4 bytes).
+    const auto rd = retried([&] { return bus_.read(id_, p::reg::kPresentCurrent, 10); });
+    if (!rd.link_ok() || rd.data.size() != 10) return fail(Failure::kLink, rd);
+    if (rd.alert() || write_alert_) return fail(Failure::kAlert, rd);
+    const auto current = p::get_le_signed(rd.data.subspan(0, 2));
+    const auto position = p::get_le_signed(rd.data.subspan(6, 4));
+    if (reads_++ % 10 == 0) {
+      const auto t = retried([&] { return bus_.read(id_, p::reg::kPresentTemperature, 1); });
+      if (!t.ok() || t.data.size() != 1) return fail(Failure::kLink, t);
+      temperature_ = t.data[0];
+    }
+    if (t0_ < 0) t0_ = clock_.now_ns();
+    out.count = 1;
+    out.position[0] = p::position_to_rad(position);
+    out.effort[0] = p::current_to_ma(current);
+    out.stamp_ns = clock_.now_ns();
+    out.status = hal::IoStatus::kOk;
+    if (samples_.size() < samples_.capacity())
+      samples_.push_back({static_cast<double>(out.stamp_ns - t0_) * 1e-9,
+                          p::position_to_rad(goal_) * 180 / p::kPi,
+                          p::position_to_rad(position) * 180 / p::kPi, out.effort[0],
+                          static_cast<double>(temperature_)});
+    if (temperature_ > max_temperature_c_) return fail(Failure::kHot, rd);
+    return hal::IoStatus::kOk;
+  }
+  hal::IoStatus write(std::span<const double> targets) noexcept override {
+    goal_ = p::rad_to_position(targets[0]);
+    const auto w = retried([&] { return bus_.write_value(id_, p::reg::kGoalPosition, 4, goal_); });
+    if (!w.link_ok()) return fail(Failure::kLink, w);
+    write_alert_ = w.alert();
+    return hal::IoStatus::kOk;
+  }
+
+  Failure failure() const noexcept { return failure_; }
+  // The reply that failed (its link status and id; no data).
+  const hal::ServoReply& failed_reply() const noexcept { return failed_; }
+  int temperature() const noexcept { return temperature_; }
+  std::vector<Sample> take_samples() { return std::move(samples_); }
+
+ private:
+  // A lost or garbled reply is tried again (both transactions are idempotent); nothing else.
+  template <class Op>
+  hal::ServoReply retried(Op&& op) noexcept {
+    hal::ServoReply r;
+    for (int attempt = 0; attempt < 3; ++attempt) {
+      r = op();
+      if (r.link != hal::LinkStatus::kTimeout && r.link != hal::LinkStatus::kCorrupt) break;
+    }
+    return r;
+  }
+  hal::IoStatus fail(Failure f, const hal::ServoReply& r) noexcept {
+    failure_ = f;
+    failed_ = r;
+    failed_.data = {};
+    return hal::IoStatus::kFault;
+  }
+  bool hold() {
+    const auto r = retried([&] { return bus_.read(id_, p::reg::kPresentPosition, 4); });
+    if (!r.ok() || r.data.size() != 4) return false;
+    goal_ = p::get_le_signed(r.data);
+    return bus_.write_value(id_, p::reg::kGoalPosition, 4, goal_).ok();
+  }
+
+  hal::DxlBus& bus_;
+  std::uint8_t id_;
+  std::int32_t lo_, hi_, goal_ = p::kCenterTick;
+  double max_temperature_c_;
+  const hal::Clock& clock_;
+  const Operator& op_;
+  std::atomic<bool>& stop_;
+  std::vector<Sample> samples_;
+  std::int64_t t0_ = -1, reads_ = 0;
+  int temperature_ = 0;
+  bool write_alert_ = false;
+  Failure failure_ = Failure::kNone;
+  hal::ServoReply failed_;
+};
 
 class Bringup {
  public:
@@ -718,9 +840,7 @@ class Bringup {
   }
 
   // ---- step 5: slow sweeps of the wrist with torque on, watching current ----
-  struct Sample {
-    double t, goal_deg, position_deg, current_ma, temperature_c;
-  };
+  using Sample = SweepServoArm::Sample;
   struct SweepResult {
     std::string joint;
     std::uint8_t id;
@@ -830,6 +950,8 @@ class Bringup {
     say("  the arm holds its pose with torque on (the zero step turns it off)");
   }
 
+  // One joint swept by host::SweepController in host::Loop over that servo (SweepServoArm), on
+  // the monotonic clock at --sweep-rate-hz; the limits narrow where it met resistance.
   SweepResult sweep_joint(const std::string& joint) {
     const p::ServoSlot* slot = nullptr;
     for (const auto* s : commanded())
@@ -840,107 +962,82 @@ class Bringup {
     r.hi_before = r.hi_after = static_cast<std::int32_t>(
         read_value(slot->id, p::reg::kMaxPositionLimit, 4, false, "max_position_limit"));
     const double ticks_per_deg = 4096.0 / 360.0;
-    const std::int32_t margin =
-        static_cast<std::int32_t>(std::lround(o_.margin_deg * ticks_per_deg));
+    const auto margin = static_cast<std::int32_t>(std::lround(o_.margin_deg * ticks_per_deg));
     const std::int32_t zero = state_.contains("zero_ticks")
                                   ? state_["zero_ticks"].value(joint, p::kCenterTick)
                                   : p::kCenterTick;
     const auto range = static_cast<std::int32_t>(std::lround(o_.sweep_range_deg * ticks_per_deg));
     const std::int32_t lo = std::max(r.lo_before + 2, zero - range);
     const std::int32_t hi = std::min(r.hi_before - 2, zero + range);
-    const std::int32_t start = present_position(slot->id);
-    const double step = o_.sweep_speed_deg_s * ticks_per_deg / o_.sweep_rate_hz;
-    const auto period = std::chrono::nanoseconds(static_cast<long>(1e9 / o_.sweep_rate_hz));
-    const auto t0 = SteadyClock::now();
-    auto next = t0;
-    double goal = start;
     say("  " + label(slot->id) + ": sweep " + std::to_string(lo) + " .. " + std::to_string(hi) +
-        " ticks from " + std::to_string(start));
-    std::int64_t temperature = 0;
-    int n = 0;
-    // Ramps the goal to `target`; returns where the current spiked (or nullopt).
-    auto ramp = [&](double target, bool watch) -> std::optional<std::int32_t> {
-      int over = 0;
-      for (;;) {
-        check_stop_holding(slot->id);
-        const double dir = target > goal ? 1.0 : -1.0;
-        goal = std::fabs(target - goal) <= step ? target : goal + dir * step;
-        const auto w = write_reg(slot->id, p::reg::kGoalPosition, 4,
-                                 static_cast<std::int32_t>(std::lround(goal)));
-        if (!w.link_ok()) bus_failure(w, "sweeping");
-        const auto rd = read_reg(slot->id, p::reg::kPresentCurrent, 10);
-        if (!rd.link_ok() || rd.data.size() != 10) bus_failure(rd, "sweeping");
-        if (rd.alert() || w.alert()) {
-          const auto hw =
-              read_value(slot->id, p::reg::kHardwareErrorStatus, 1, false, "hardware_error");
-          throw StepFailed(label(slot->id) + " flagged a hardware error during the sweep: " +
-                           hw_error_names(int(hw)) +
-                           "; it turned its own torque off, the other joints hold");
-        }
-        // Present Current (126, 2 bytes) .. Present Position (132, 4 bytes).
-        const auto cur = p::get_le_signed(rd.data.subspan(0, 2));
-        const auto pos = p::get_le_signed(rd.data.subspan(6, 4));
-        if (n++ % 10 == 0)
-          temperature = read_value(slot->id, p::reg::kPresentTemperature, 1, false, "temperature");
-        const double ma = p::current_to_ma(cur);
-        const double t = std::chrono::duration<double>(SteadyClock::now() - t0).count();
-        r.samples.push_back(
-            {t, p::position_to_rad(static_cast<std::int32_t>(std::lround(goal))) * 180 / p::kPi,
-             p::position_to_rad(pos) * 180 / p::kPi, ma, static_cast<double>(temperature)});
-        if (temperature > o_.max_temperature_c) {
-          hold_here(slot->id);
-          throw StepFailed(label(slot->id) + " reached " + std::to_string(temperature) +
-                           " C (limit --max-temperature-c " + num(o_.max_temperature_c) +
-                           "); it holds where it is. Let it cool, then sweep again");
-        }
-        over = watch && std::fabs(ma) > o_.spike_ma ? over + 1 : 0;
-        if (over >= 2) return pos;
-        if (goal == target && std::abs(pos - target) < 8) return std::nullopt;
-        if (goal == target && r.samples.size() > 1 &&
-            t - r.samples.back().t > 2.0)  // never reached: blocked below the current threshold
-          return pos;
-        next += period;
-        std::this_thread::sleep_until(next);
-      }
-    };
-    auto settle_at = [&](double target) {
-      ramp(target, false);
-      for (int i = 0; i < static_cast<int>(o_.sweep_rate_hz / 4); ++i) {
-        next += period;
-        std::this_thread::sleep_until(next);
-      }
-    };
-    if (auto spike = ramp(lo, true)) {
-      r.lo_after = std::min(r.hi_before - 1, *spike + margin);
-      r.events.push_back("current above " + num(o_.spike_ma) + " mA at " + std::to_string(*spike) +
-                         " ticks going down: min limit -> " + std::to_string(r.lo_after));
-      say("  " + r.events.back());
-      settle_at(std::min<double>(*spike + 2 * margin, start));
+        " ticks from " + std::to_string(present_position(slot->id)));
+    host::SweepParams sp;
+    sp.lower = p::position_to_rad(lo);
+    sp.upper = p::position_to_rad(hi);
+    sp.step = o_.sweep_speed_deg_s * p::kPi / 180.0 / o_.sweep_rate_hz;
+    sp.spike = o_.spike_ma;
+    sp.back_off = 2 * margin * p::kRadPerTick;
+    sp.reach = 8 * p::kRadPerTick;
+    sp.settle_ticks = static_cast<int>(o_.sweep_rate_hz / 4);
+    sp.stall_ticks = static_cast<int>(2 * o_.sweep_rate_hz);  // 2 s short of the goal: blocked
+    host::SweepController sweep(sp);
+    // Down, up and back over the range, each with a settle or a stall: a bound, not a schedule.
+    const auto ticks = static_cast<std::int64_t>(3 * (sp.upper - sp.lower) / sp.step) +
+                       3 * (sp.settle_ticks + sp.stall_ticks) + 100;
+    hal::MonotonicClock clock;
+    std::atomic<bool> stop{false};
+    SweepServoArm arm(bus(), slot->id, r.lo_before, r.hi_before, o_.max_temperature_c, clock, op_,
+                      stop, static_cast<std::size_t>(ticks));
+    hal::Arm* arms[] = {&arm};
+    host::LoopConfig lc;
+    lc.period_ns = static_cast<std::int64_t>(1e9 / o_.sweep_rate_hz);
+    lc.max_ticks = ticks;
+    lc.max_step = 2 * sp.step;
+    host::Loop loop(lc, arms, {}, clock, sweep);
+    const auto stopped = loop.run(&stop);
+    r.samples = arm.take_samples();
+    switch (stopped) {
+      case host::StopReason::kControllerFinished:
+        break;
+      case host::StopReason::kStopRequested:
+        throw StepFailed("stopped by Ctrl-C during the sweep: " + label(slot->id) +
+                         " holds where it was, torque on; every write completed");
+      case host::StopReason::kArmFault:
+        sweep_failure(arm, slot->id);
+      default:
+        throw StepFailed(label(slot->id) + ": the sweep did not finish (" +
+                         host::stop_reason_name(stopped) + "): " + loop.why());
     }
-    if (auto spike = ramp(hi, true)) {
-      r.hi_after = std::max(r.lo_after + 1, *spike - margin);
-      r.events.push_back("current above " + num(o_.spike_ma) + " mA at " + std::to_string(*spike) +
-                         " ticks going up: max limit -> " + std::to_string(r.hi_after));
+    for (const bool down : {true, false}) {
+      const auto stop_at = down ? sweep.low_stop() : sweep.high_stop();
+      if (!stop_at) continue;
+      const auto at = p::rad_to_position(*stop_at);
+      auto& limit = down ? r.lo_after : r.hi_after;
+      limit = down ? std::min(r.hi_before - 1, at + margin) : std::max(r.lo_after + 1, at - margin);
+      r.events.push_back("current above " + num(o_.spike_ma) + " mA at " + std::to_string(at) +
+                         " ticks going " + (down ? "down: min" : "up: max") + " limit -> " +
+                         std::to_string(limit));
       say("  " + r.events.back());
-      settle_at(std::max<double>(*spike - 2 * margin, start));
     }
-    settle_at(std::clamp<double>(start, r.lo_after, r.hi_after));
     if (r.events.empty()) say("  " + joint + ": no resistance over the range");
     return r;
   }
 
-  void hold_here(std::uint8_t id) {
-    const auto r = read_reg(id, p::reg::kPresentPosition, 4);
-    if (r.ok() && r.data.size() == 4) {
-      write_reg(id, p::reg::kGoalPosition, 4, p::get_le_signed(r.data));
+  [[noreturn]] void sweep_failure(const SweepServoArm& arm, std::uint8_t id) {
+    switch (arm.failure()) {
+      case SweepServoArm::Failure::kAlert: {
+        const auto hw = read_value(id, p::reg::kHardwareErrorStatus, 1, false, "hardware_error");
+        throw StepFailed(label(id) + " flagged a hardware error during the sweep: " +
+                         hw_error_names(static_cast<int>(hw)) +
+                         "; it turned its own torque off, the other joints hold");
+      }
+      case SweepServoArm::Failure::kHot:
+        throw StepFailed(label(id) + " reached " + std::to_string(arm.temperature()) +
+                         " C (limit --max-temperature-c " + num(o_.max_temperature_c) +
+                         "); it holds where it is. Let it cool, then sweep again");
+      default:
+        bus_failure(arm.failed_reply(), "sweeping");
     }
-  }
-
-  void check_stop_holding(std::uint8_t id) {
-    if (!op_.stop_requested()) return;
-    hold_here(id);
-    throw StepFailed("stopped by Ctrl-C during the sweep: " + label(id) +
-                     " holds where it was, torque on; every write completed");
   }
 
   void plot_sweep(const SweepResult& r, const std::string& path) const {

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <array>
+#include <optional>
 #include <vector>
 
 #include "host/loop.hpp"
@@ -71,6 +72,44 @@ class WaveController final : public Controller {
   double amplitude_, frequency_hz_, period_s_;
   Command start_{};
   std::array<int, kMaxArms> joints_{};
+};
+
+// A slow sweep of one joint for bring-up: ramp toward `lower` at `step` per tick watching the
+// joint's effort; where it exceeds `spike` on two ticks running (or the joint stalls short of the
+// goal for `stall_ticks`), that is the end of its free range. Back off by `back_off`, settle, do
+// the same toward `upper`, then return to the start. Units are the arm's (rad, and its effort's).
+struct SweepParams {
+  int arm = 0, joint = 0;
+  double lower = 0, upper = 0;  // the range to explore (inside the joint's limits)
+  double step = 0.01;           // per tick
+  double spike = 1.0;           // effort magnitude that means "met resistance"
+  double back_off = 0.0;        // after a spike, settle this far back toward the start
+  double reach = 0.002;         // within this of a goal counts as reached
+  int settle_ticks = 10, stall_ticks = 100;
+};
+class SweepController final : public Controller {
+ public:
+  explicit SweepController(const SweepParams& p) : p_(p) {}
+  const char* name() const noexcept override { return "sweep"; }
+  void start(const TickInput& first) override;  // throws std::invalid_argument (arm, joint)
+  bool decide(const TickInput& in, Command& out) noexcept override;
+  bool finished() const noexcept override { return phase_ == Phase::kDone; }
+  // Where the joint met resistance going down / up (measured position), if it did.
+  std::optional<double> low_stop() const noexcept { return low_stop_; }
+  std::optional<double> high_stop() const noexcept { return high_stop_; }
+  double start_position() const noexcept { return start_position_; }
+  double goal() const noexcept { return goal_; }
+
+ private:
+  enum class Phase : std::uint8_t { kDown, kSettleDown, kUp, kSettleUp, kReturn, kDone };
+  void enter(Phase p, double target) noexcept;
+
+  SweepParams p_;
+  Command hold_{};
+  Phase phase_ = Phase::kDown;
+  double start_position_ = 0, goal_ = 0, target_ = 0;
+  std::optional<double> low_stop_, high_stop_;
+  int over_ = 0, at_target_ = 0, settled_ = 0;
 };
 
 struct Waypoint {
