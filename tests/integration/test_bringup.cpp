@@ -27,11 +27,17 @@ namespace fs = std::filesystem;
 using json = nlohmann::json;
 namespace rg = protocol::reg;
 
+std::vector<fs::path>& made_dirs() {
+  static std::vector<fs::path> dirs;
+  return dirs;
+}
+
 fs::path fresh_dir(const std::string& name) {
   const auto d =
       fs::temp_directory_path() / ("avaloha_bringup_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(d);
   fs::create_directories(d);
+  made_dirs().push_back(d);
   return d;
 }
 
@@ -82,6 +88,14 @@ Run bringup(const std::string& pty, const fs::path& out, const std::string& args
 
 class Bringup : public ::testing::Test {
  protected:
+  // A passing test leaves nothing in /tmp; a failing one keeps its folders to look at.
+  void TearDown() override {
+    sim_.reset();
+    if (!HasFailure())
+      for (const auto& d : made_dirs())
+        fs::remove_all(d);
+    made_dirs().clear();
+  }
   // Through a stable link, as udev gives on the robot: a replugged pty gets a new number.
   void start(std::vector<std::string> args) {
     const auto links = fresh_dir("links");
