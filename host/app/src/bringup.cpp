@@ -282,7 +282,15 @@ class Bringup {
   }
 
   bool ask(const std::string& question) {
-    if (o_.dry_run) throw NotApproved("--dry-run: not written: " + question);
+    // Later steps plan from the bus as this step's writes leave it, so a dry run ends here: what
+    // it showed is exactly what --yes writes at this step, and nothing more is known yet.
+    if (o_.dry_run)
+      throw NotApproved(
+          "--dry-run: nothing written. The changes above are what --yes writes at "
+          "step " +
+          current_step_ + " (\"" + question +
+          "\"); the steps after it are planned from the bus as these writes leave "
+          "it, so run this step with --yes, then --dry-run the rest");
     if (o_.yes) {
       say("  " + question + " yes (--yes)");
       return true;
