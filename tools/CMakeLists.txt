@@ -37,9 +37,9 @@ target_link_libraries(avaloha PRIVATE avaloha_cli avaloha_warnings)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 add_library(avaloha_cli_media OBJECT avaloha/demo_command.cpp avaloha/sim_demo.cpp
             avaloha/sim_render_command.cpp avaloha/gaze_command.cpp avaloha/replay_command.cpp
-            avaloha/export.cpp avaloha/bench_command.cpp avaloha/bringup_command.cpp)
+            avaloha/bench_command.cpp avaloha/bringup_command.cpp)
 
-target_link_libraries(avaloha_cli_media PUBLIC avaloha_cli avaloha::app_uvc avaloha::app_bringup opencv_core
+target_link_libraries(avaloha_cli_media PUBLIC avaloha_cli avaloha::app_uvc avaloha::app_bringup avaloha::app_media opencv_core
                       opencv_imgproc opencv_imgcodecs opencv_videoio PRIVATE avaloha_warnings)
 target_include_directories(avaloha_cli_media SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(avaloha_cli_media PRIVATE AVALOHA_WITH_SIM_DEMO=1)
@@ -52,7 +52,7 @@ add_dependencies(avaloha avaloha-media)  # `avaloha demo` needs it beside it
 if(TARGET avaloha_act)
   # ACT: train on our episodes, evaluate in the simulation, the act controller (libtorch here only).
   add_executable(avaloha-learn avaloha/main.cpp avaloha/train_command.cpp avaloha/eval_command.cpp)
-  target_link_libraries(avaloha-learn PRIVATE avaloha_cli avaloha_cli_media avaloha::app_act
+  target_link_libraries(avaloha-learn PRIVATE avaloha_cli avaloha_cli_media avaloha::app_act avaloha::app_eval
                         avaloha::act avaloha_warnings)
   target_compile_definitions(avaloha-learn PRIVATE AVALOHA_WITH_MEDIA=1 AVALOHA_WITH_ACT=1)
   set_target_properties(avaloha-learn PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)

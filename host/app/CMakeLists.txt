@@ -17,7 +17,8 @@ if(NOT (TARGET avaloha_sim AND TARGET avaloha_kin))
   return()
 endif()
 add_library(avaloha_app STATIC src/run_config.cpp src/session.cpp src/scripted.cpp src/replay.cpp
-            src/gaze.cpp)
+            src/gaze.cpp
+            src/stage_table.cpp)
 add_library(avaloha::app ALIAS avaloha_app)
 target_include_directories(avaloha_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(avaloha_app
@@ -32,17 +33,31 @@ add_library(avaloha_app_uvc STATIC src/uvc_cameras.cpp)
 add_library(avaloha::app_uvc ALIAS avaloha_app_uvc)
 target_link_libraries(avaloha_app_uvc PUBLIC avaloha::app PRIVATE avaloha::hal_uvc avaloha_warnings)
 
+# Episodes as pictures (MP4 of every camera, contact sheets) with OpenCV's encoders.
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+add_library(avaloha_app_media STATIC src/episode_media.cpp)
+add_library(avaloha::app_media ALIAS avaloha_app_media)
+target_include_directories(avaloha_app_media PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_include_directories(avaloha_app_media SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(avaloha_app_media PUBLIC avaloha::record opencv_core opencv_videoio
+                      PRIVATE opencv_imgproc opencv_imgcodecs avaloha_warnings)
+
 # The act controller (ACT in libtorch) as a controller type of sessions; only the programs that
-# call register_act_controller() link libtorch.
+# call register_act_controller() link libtorch. Evaluation (rollouts, worker processes, the stage
+# table) builds on it.
 if(TARGET avaloha_act)
   add_library(avaloha_app_act STATIC src/act_controller.cpp)
   add_library(avaloha::app_act ALIAS avaloha_app_act)
   target_link_libraries(avaloha_app_act PUBLIC avaloha::app PRIVATE avaloha::act avaloha_warnings)
+  add_library(avaloha_app_eval STATIC src/eval.cpp)
+  add_library(avaloha::app_eval ALIAS avaloha_app_eval)
+  target_link_libraries(avaloha_app_eval PUBLIC avaloha::app avaloha::act
+                        PRIVATE avaloha::app_media opencv_imgproc opencv_imgcodecs
+                                avaloha_warnings)
 endif()
 
 # Bring-up of an arm on its bus (hal_dxl), with its plots and the ZED check (OpenCV): a library
 # behind an operator interface, for `avaloha bringup` and later a page.
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 add_library(avaloha_app_bringup STATIC src/bringup.cpp)
 add_library(avaloha::app_bringup ALIAS avaloha_app_bringup)
 target_include_directories(avaloha_app_bringup PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

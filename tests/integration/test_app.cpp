@@ -11,6 +11,7 @@
 #include "app/run_config.hpp"
 #include "app/scripted.hpp"
 #include "app/session.hpp"
+#include "app/stage_table.hpp"
 #include "hal/dxl_arm.hpp"
 #include "host/controllers.hpp"
 #include "protocol/arm_layout.hpp"
@@ -210,6 +211,58 @@ TEST(Session, ADemonstrationNeedsTheSimBackend) {
   c.backend = "hil";
   c.controller.type = "scripted";
   EXPECT_THROW(c.validate("cfg"), app::ConfigError);
+}
+
+TEST(StageTable, EachRolloutCountsTowardEveryStageUpToItsBestAndTheBestCheckpointIsNamed) {
+  const sim::TaskInfo* task = sim::find_task("peg_insertion");
+  ASSERT_NE(task, nullptr);
+  ASSERT_GE(task->max_stage, 3);
+  std::vector<app::EvalRollout> rows(8);
+  const int best[] = {0, 1, 3, 2, /* checkpoint 1: */ 3, 3, 1, 0};
+  for (std::size_t i = 0; i < rows.size(); ++i) {
+    rows[i].checkpoint = i / 4;
+    rows[i].best_stage = best[i];
+    rows[i].seed = 1000 + i % 4;
+  }
+  const auto t = app::tabulate_stages(*task, {"a", "b"}, rows, 4);
+  ASSERT_EQ(t.percent.size(), 2u);
+  EXPECT_DOUBLE_EQ(t.percent[0][0], 75.0);  // 3 of 4 reached stage 1
+  EXPECT_DOUBLE_EQ(t.percent[0][1], 50.0);
+  EXPECT_DOUBLE_EQ(t.percent[0][2], 25.0);
+  EXPECT_DOUBLE_EQ(t.percent[1][2], 50.0);
+  EXPECT_EQ(t.best, 1u);  // more episodes reached the last stage
+  EXPECT_NE(t.markdown().find("| b (best) |"), std::string::npos) << t.markdown();
+  EXPECT_NE(t.csv().find("a,75,50,25"), std::string::npos) << t.csv();
+  rows[0].checkpoint = 5;
+  EXPECT_THROW(app::tabulate_stages(*task, {"a", "b"}, rows, 4), app::ConfigError);
+}
+
+TEST(StageTable, ARolloutRecordReadsBackAndATrainingSeedIsRefused) {
+  app::EvalRollout r;
+  r.seed = 1003;
+  r.checkpoint = 1;
+  r.best_stage = 2;
+  r.stop = "ticks_done";
+  r.inference_ms_mean = 4.5;
+  r.video = "x.mp4";
+  const auto back = app::eval_rollout_from_json(app::to_json(r));
+  EXPECT_EQ(back.seed, 1003u);
+  EXPECT_EQ(back.checkpoint, 1u);
+  EXPECT_EQ(back.best_stage, 2);
+  EXPECT_EQ(back.video, "x.mp4");
+  EXPECT_THROW(app::eval_rollout_from_json({{"seed", 1}}), app::ConfigError);
+  const auto dir = scratch("seeds");
+  std::ofstream(dir / "index.json") << R"({"attempts": [{"seed": 0}, {"seed": 7}]})";
+  EXPECT_NO_THROW(app::check_eval_seeds(dir.string(), 8, 20));
+  try {
+    app::check_eval_seeds(dir.string(), 5, 5);
+    ADD_FAILURE() << "seed 7 was a training seed";
+  } catch (const app::ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("seed 7 was a training seed"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("start past 7"), std::string::npos);
+  }
+  EXPECT_THROW(app::check_eval_seeds((dir / "none").string(), 0, 1), app::ConfigError);
+  fs::remove_all(dir);
 }
 
 }  // namespace

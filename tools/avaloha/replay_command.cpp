@@ -6,7 +6,7 @@
 
 #include "app/replay.hpp"
 #include "common.hpp"
-#include "export.hpp"
+#include "app/episode_media.hpp"
 #include "host/episode_reader.hpp"
 
 namespace avaloha::cli {
@@ -54,11 +54,11 @@ int replay(const ReplayOptions& o) {
   if (!o.video.empty() || !o.sheet.empty()) {
     if (ep->cameras().empty()) throw UsageError(o.episode + " has no camera images to export");
     if (!o.video.empty()) {
-      if (!write_camera_video(*ep, o.video)) throw UsageError("--video: cannot write " + o.video);
+      if (!app::write_camera_video(*ep, o.video)) throw UsageError("--video: cannot write " + o.video);
       report["video"] = o.video;
     }
     if (!o.sheet.empty()) {
-      if (!write_contact_sheet(*ep, o.sheet, o.sheet_columns))
+      if (!app::write_contact_sheet(*ep, o.sheet, o.sheet_columns))
         throw UsageError("--sheet: cannot write " + o.sheet);
       report["sheet"] = o.sheet;
     }

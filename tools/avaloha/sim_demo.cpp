@@ -8,7 +8,7 @@
 #include "app/scripted.hpp"
 #include "app/timing_report.hpp"
 #include "common.hpp"
-#include "export.hpp"
+#include "app/episode_media.hpp"
 #include "sim_demo.hpp"
 
 namespace avaloha::cli {
@@ -45,8 +45,8 @@ int run_sim_demo(const SimDemoOptions& o) {
   const host::EpisodeReader reader(episode.string());
   const auto video = fs::path(o.out) / (stem + "_cameras.mp4");
   const auto sheet = fs::path(o.out) / (stem + "_sheet.png");
-  const bool video_ok = write_camera_video(reader, video.string());
-  const bool sheet_ok = write_contact_sheet(reader, sheet.string(), 10);
+  const bool video_ok = app::write_camera_video(reader, video.string());
+  const bool sheet_ok = app::write_contact_sheet(reader, sheet.string(), 10);
 
   const json stages = app::stages_json(r.timing);
   const double sim_s = static_cast<double>(r.ticks) * 0.04;

@@ -9,7 +9,7 @@
 
 #include "app/run_config.hpp"
 #include "common.hpp"
-#include "export.hpp"
+#include "app/episode_media.hpp"
 #include "frames.hpp"
 #include "sim/renderer.hpp"
 #include "sim/world.hpp"
@@ -96,7 +96,7 @@ int run_render(const RenderOptions& o) {
     const auto video_path = fs::path(o.out) / "episode.mp4";
     const double fps = 1.0 / world.control_period();
     cv::VideoWriter video =
-        open_mp4(video_path.string(), fps, cv::Size(2 * o.width, 28 + 3 * o.height));
+        app::open_mp4(video_path.string(), fps, cv::Size(2 * o.width, 28 + 3 * o.height));
     if (!video.isOpened())
       throw sim::SimError("cannot open " + video_path.string() + " for writing");
     int max_stage = 0;

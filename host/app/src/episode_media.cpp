@@ -1,12 +1,12 @@
 // Episode cameras as pictures: every camera of every tick tiled into a video, and a contact
 // sheet (cameras x moments). Used by `avaloha replay` and `avaloha demo`.
-#include "export.hpp"
+#include "app/episode_media.hpp"
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
-namespace avaloha::cli {
+namespace avaloha::app {
 namespace {
 
 cv::Mat camera_mat(const host::EpisodeReader& ep, const std::string& cam, std::int64_t t) {
@@ -78,4 +78,4 @@ bool write_contact_sheet(const host::EpisodeReader& ep, const std::string& path,
   return cv::imwrite(path, sheet);
 }
 
-}  // namespace avaloha::cli
+}  // namespace avaloha::app

@@ -6,7 +6,7 @@
 
 #include "host/episode_reader.hpp"
 
-namespace avaloha::cli {
+namespace avaloha::app {
 
 // An MP4 writer: H.264 where the system's FFmpeg has an encoder for it (a quarter of MPEG-4 part
 // 2's size at the same look), else MPEG-4 part 2. Check isOpened().
@@ -16,4 +16,4 @@ cv::VideoWriter open_mp4(const std::string& path, double fps, cv::Size size);
 bool write_camera_video(const host::EpisodeReader& episode, const std::string& path);
 bool write_contact_sheet(const host::EpisodeReader& episode, const std::string& path, int columns);
 
-}  // namespace avaloha::cli
+}  // namespace avaloha::app
