@@ -67,7 +67,7 @@ else()
 endif()
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
-add_library(avaloha_kin STATIC src/chain.cpp src/ik.cpp ${kin_chains})
+add_library(avaloha_kin STATIC src/chain.cpp src/ik.cpp src/kin_query.cpp ${kin_chains})
 add_library(avaloha::kin ALIAS avaloha_kin)
 target_include_directories(avaloha_kin PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(avaloha_kin PUBLIC Eigen3::Eigen PRIVATE avaloha_warnings)

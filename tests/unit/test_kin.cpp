@@ -6,6 +6,7 @@
 
 #include "host/kin/chain.hpp"
 #include "host/kin/ik.hpp"
+#include "host/kin/query.hpp"
 #include "support/count_allocations.hpp"
 #include "support/random_joints.hpp"
 
@@ -43,6 +44,59 @@ TEST(Chain, RejectsABrokenSpecByName) {
   spec = builtin_chain_spec(ArmId::kLeft);
   spec.dof = 9;
   EXPECT_THROW(Chain{spec}, std::invalid_argument);
+}
+
+TEST(IkQuery, APoseTargetIsReachedAndALookAtTargetWatchesItsPoint) {
+  const auto c = kin::Chain::builtin(kin::ArmId::kMiddle);
+  kin::IkQuery q;
+  const auto rest = kin::home_pose(kin::ArmId::kMiddle);
+  q.position = c.fk(rest, c.ee_frame()).pos + Eigen::Vector3d(0.03, -0.02, 0.02);
+  const auto a = kin::solve_query(c, q);
+  EXPECT_EQ(a.solver, "dls");
+  EXPECT_TRUE(a.status.converged()) << kin::ik_outcome_name(a.status.outcome);
+  EXPECT_LT((a.reached.pos - *q.position).norm(), 1e-3);
+  kin::IkQuery look;
+  look.look_at = Eigen::Vector3d(0.0, 0.0, 0.0);
+  look.distance = 0.4;
+  const auto b = kin::solve_query(c, look);
+  ASSERT_TRUE(b.status.converged());
+  const Eigen::Vector3d forward = b.reached.rot.col(0);  // the site looks along its x
+  const Eigen::Vector3d to_point = (Eigen::Vector3d::Zero() - b.reached.pos).normalized();
+  EXPECT_GT(forward.dot(to_point), 0.999);
+  EXPECT_NEAR((b.reached.pos - Eigen::Vector3d::Zero()).norm(), 0.4, 1e-3);
+}
+
+TEST(IkQuery, EveryMistakeNamesItsFlag) {
+  const auto c = kin::Chain::builtin(kin::ArmId::kMiddle);
+  auto message = [&](const kin::IkQuery& q) {
+    try {
+      kin::solve_query(c, q);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("(no error)");
+  };
+  kin::IkQuery q;
+  EXPECT_NE(message(q).find("give a target"), std::string::npos);
+  q.position = Eigen::Vector3d(0, 0, 0.3);
+  q.solver = "grad";
+  EXPECT_NE(message(q).find("--solver grad"), std::string::npos);
+  q.solver = "auto";
+  q.frame = "nose";
+  EXPECT_NE(message(q).find("--frame nose"), std::string::npos);
+  q.frame.clear();
+  q.look_at = Eigen::Vector3d(0, 0, 0);
+  EXPECT_NE(message(q).find("--look-at replaces"), std::string::npos);
+  EXPECT_THROW(kin::joint_vector(c, {0, 0, 0}, false, "--q"), std::invalid_argument);
+  std::vector<double> far(static_cast<std::size_t>(c.dof()), 0.0);
+  far[0] = 100;
+  try {
+    kin::joint_vector(c, far, false, "--q");
+    ADD_FAILURE();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("outside its range"), std::string::npos);
+  }
+  EXPECT_THROW(kin::rotation_from_quaternion(0, 0, 0, 0), std::invalid_argument);
 }
 
 TEST(RotationError, IsAxisTimesAngleEvenAtPi) {

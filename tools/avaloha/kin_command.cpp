@@ -10,6 +10,7 @@
 #include "common.hpp"
 #include "host/kin/chain.hpp"
 #include "host/kin/ik.hpp"
+#include "host/kin/query.hpp"
 
 namespace avaloha::cli {
 namespace {
@@ -24,31 +25,9 @@ Eigen::Vector3d parse_vec3(const std::string& flag, const std::string& text) {
   return {v[0], v[1], v[2]};
 }
 
-std::string joint_names(const Chain& c) {
-  std::string s;
-  for (int j = 0; j < c.dof(); ++j)
-    s += (j ? "," : "") + std::string(c.joint_name(j));
-  return s;
-}
-
 JointVector parse_q(const Chain& c, const std::string& flag, const std::string& text,
                     bool degrees) {
-  const auto v = parse_numbers(flag, text);
-  if (static_cast<int>(v.size()) != c.dof())
-    throw UsageError(flag + ": arm " + std::string(c.name()) + " has " + std::to_string(c.dof()) +
-                     " joints (" + joint_names(c) + "); got " + std::to_string(v.size()) +
-                     " values");
-  JointVector q(c.dof());
-  for (int j = 0; j < c.dof(); ++j) {
-    q[j] = degrees ? v[j] * M_PI / 180.0 : v[j];
-    if (q[j] < c.lower()[j] - 1e-9 || q[j] > c.upper()[j] + 1e-9) {
-      std::ostringstream m;
-      m << flag << ": " << c.joint_name(j) << " = " << q[j] << " rad is outside its range ["
-        << c.lower()[j] << ", " << c.upper()[j] << "] rad";
-      throw UsageError(m.str());
-    }
-  }
-  return q;
+  return joint_vector(c, parse_numbers(flag, text), degrees, flag);
 }
 
 JointVector rest_pose(const Chain& c) {
@@ -136,69 +115,32 @@ struct IkOptions {
   bool degrees = false, json = false;
 };
 
+IkQuery ik_query(const Chain& c, const IkOptions& o) {
+  IkQuery q;
+  q.frame = o.frame;
+  if (!o.start.empty()) q.start = parse_q(c, "--start", o.start, o.degrees);
+  if (!o.pos.empty()) q.position = parse_vec3("--pos", o.pos);
+  if (!o.quat.empty() && !o.rpy.empty()) throw UsageError("--quat and --rpy both given; use one");
+  if (!o.quat.empty()) {
+    const auto v = parse_numbers("--quat", o.quat);
+    if (v.size() != 4) throw UsageError("--quat takes 4 values w,x,y,z");
+    q.rotation = rotation_from_quaternion(v[0], v[1], v[2], v[3]);
+  } else if (!o.rpy.empty()) {
+    q.rotation = rotation_from_rpy(parse_vec3("--rpy", o.rpy) * (o.degrees ? M_PI / 180.0 : 1.0));
+  }
+  if (!o.look_at.empty()) q.look_at = parse_vec3("--look-at", o.look_at);
+  q.distance = o.distance;
+  q.solver = o.solver;
+  q.ticks = o.ticks;
+  q.restarts = o.restarts;
+  q.rng_seed = o.rng_seed;
+  return q;
+}
+
 int run_ik(const IkOptions& o) {
   const Chain c = chain_for(o.arm);
-  int frame = c.ee_frame();
-  if (!o.frame.empty()) {
-    frame = c.frame_index(o.frame);
-    if (frame < 0) {
-      std::string names;
-      for (int f = 0; f < c.frame_count(); ++f)
-        names += (f ? ", " : "") + std::string(c.frame_name(f));
-      throw UsageError("--frame " + o.frame + ": arm " + std::string(c.name()) + " has " + names);
-    }
-  }
-  const JointVector start =
-      o.start.empty() ? rest_pose(c) : parse_q(c, "--start", o.start, o.degrees);
-  const Pose now = c.fk(start, frame);
-  Pose target = now;
-  if (!o.look_at.empty()) {
-    if (!o.pos.empty() || !o.quat.empty() || !o.rpy.empty())
-      throw UsageError("--look-at replaces --pos/--quat/--rpy; give one or the other");
-    const auto goal = look_at(now, parse_vec3("--look-at", o.look_at), o.distance);
-    if (!goal) throw UsageError("--distance must be a finite number > 0");
-    target = *goal;
-  } else {
-    if (o.pos.empty())
-      throw UsageError(
-          "give a target: --pos x,y,z [--quat w,x,y,z | --rpy r,p,y] or --look-at x,y,z");
-    target.pos = parse_vec3("--pos", o.pos);
-    if (!o.quat.empty() && !o.rpy.empty()) throw UsageError("--quat and --rpy both given; use one");
-    if (!o.quat.empty()) {
-      const auto v = parse_numbers("--quat", o.quat);
-      if (v.size() != 4) throw UsageError("--quat takes 4 values w,x,y,z");
-      const Eigen::Quaterniond q(v[0], v[1], v[2], v[3]);
-      if (q.norm() < 1e-9) throw UsageError("--quat has zero length");
-      target.rot = q.normalized().toRotationMatrix();
-    } else if (!o.rpy.empty()) {
-      Eigen::Vector3d r = parse_vec3("--rpy", o.rpy);
-      if (o.degrees) r *= M_PI / 180.0;
-      target.rot = (Eigen::AngleAxisd(r.z(), Eigen::Vector3d::UnitZ()) *
-                    Eigen::AngleAxisd(r.y(), Eigen::Vector3d::UnitY()) *
-                    Eigen::AngleAxisd(r.x(), Eigen::Vector3d::UnitX()))
-                       .toRotationMatrix();
-    }
-  }
-  std::string solver = o.solver;
-  if (solver == "auto") solver = c.dof() == 7 ? "dls" : "grad";
-  if (solver == "grad" && c.dof() != 6)
-    throw UsageError("--solver grad is the manipulators' IK; the AV arm uses dls");
-  if (o.ticks < 1 || o.restarts < 0) throw UsageError("--ticks must be >= 1 and --restarts >= 0");
-
-  std::mt19937_64 rng(o.rng_seed);
-  JointVector q(c.dof());
-  IkStatus st;
-  if (solver == "dls") {
-    DlsParams p;
-    if (c.dof() == 6) p.k_null.fill(0);
-    st = solve_restarts(DlsIk(c, p, frame), target, start, q, o.ticks, o.restarts, rng);
-  } else {
-    st = solve_restarts(GradIk(c, GradParams{}, frame), target, start, q, o.ticks, o.restarts, rng);
-  }
-  const Pose got = c.fk(q, frame);
-  std::vector<std::string> limited;
-  for (int j = 0; j < c.dof(); ++j)
-    if (st.limit_mask & (1u << j)) limited.emplace_back(c.joint_name(j));
+  const IkAnswer a = solve_query(c, ik_query(c, o));
+  const auto& [frame, solver, target, got, start, q, st, limited] = a;
   if (o.json) {
     print_json({{"arm", std::string(c.name())},
                 {"frame", std::string(c.frame_name(frame))},
@@ -284,7 +226,7 @@ void guarded(CLI::App* cmd, const char* name, F f) {
     int rc = 0;
     try {
       rc = f();
-    } catch (const UsageError& e) {
+    } catch (const std::exception& e) {  // UsageError, or the library's invalid_argument
       std::cerr << "avaloha kin " << name << ": " << e.what() << "\n";
       rc = 2;
     }
