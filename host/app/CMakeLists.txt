@@ -42,6 +42,14 @@ target_include_directories(avaloha_app_media SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS
 target_link_libraries(avaloha_app_media PUBLIC avaloha::record opencv_core opencv_videoio
                       PRIVATE opencv_imgproc opencv_imgcodecs avaloha_warnings)
 
+# The bench's per-stage timing of a session (app/stage_bench.hpp), with its histogram plot.
+add_library(avaloha_app_bench STATIC src/stage_bench.cpp)
+add_library(avaloha::app_bench ALIAS avaloha_app_bench)
+target_link_libraries(avaloha_app_bench PUBLIC avaloha::app
+                      PRIVATE avaloha::hal_dxl opencv_core opencv_imgproc opencv_imgcodecs
+                              avaloha_warnings)
+target_include_directories(avaloha_app_bench SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+
 # The act controller (ACT in libtorch) as a controller type of sessions; only the programs that
 # call register_act_controller() link libtorch. Evaluation (rollouts, worker processes, the stage
 # table) builds on it.
