@@ -1,6 +1,8 @@
 // The application layer called directly: run configs (strict reading, round trip), the robot
 // description every backend follows, and sessions on the in-process simulation.
+#include <fcntl.h>
 #include <gtest/gtest.h>
+#include <sys/file.h>
 #include <unistd.h>
 
 #include <filesystem>
@@ -8,6 +10,7 @@
 #include <sstream>
 #include <string>
 
+#include "app/dataset.hpp"
 #include "app/run_config.hpp"
 #include "app/scripted.hpp"
 #include "app/session.hpp"
@@ -263,6 +266,47 @@ TEST(StageTable, ARolloutRecordReadsBackAndATrainingSeedIsRefused) {
   }
   EXPECT_THROW(app::check_eval_seeds((dir / "none").string(), 0, 1), app::ConfigError);
   fs::remove_all(dir);
+}
+
+TEST(Dataset, ASecondCollectionOfTheSameFolderIsRefusedByNameAndTouchesNothing) {
+  const auto dir = scratch("lock");
+  // Another collection holds the folder (as `avaloha collect` does for its whole run) and is
+  // writing its episode.
+  const int other = ::open((dir / ".collect.lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  ASSERT_GE(other, 0);
+  ASSERT_EQ(::flock(other, LOCK_EX | LOCK_NB), 0);
+  ASSERT_EQ(::pwrite(other, "4242", 4, 0), 4);
+  std::ofstream(dir / "episode_0.hdf5.partial") << "the other run's episode, half written";
+  app::CollectRequest q;
+  q.task = "peg_insertion";
+  q.episodes = 1;
+  q.cameras = "none";
+  q.out = dir.string();
+  try {
+    app::collect_dataset(q);
+    ADD_FAILURE() << "the second collection ran";
+  } catch (const app::ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("being collected by another avaloha collect (pid 4242)"),
+              std::string::npos)
+        << e.what();
+  }
+  EXPECT_TRUE(fs::exists(dir / "episode_0.hdf5.partial"));
+  EXPECT_FALSE(fs::exists(dir / "index.json"));
+  // Once the other one is gone (closed, or killed: the kernel drops the lock), this one runs and
+  // clears what the interrupted one left.
+  ::close(other);
+  const auto r = app::collect_dataset(q);
+  EXPECT_EQ(r.kept, 1);
+  EXPECT_FALSE(fs::exists(dir / "episode_0.hdf5.partial"));
+  EXPECT_TRUE(fs::exists(dir / "episode_0.hdf5"));
+  fs::remove_all(dir);
+}
+
+TEST(Dataset, CameraSizesAreHeightByWidthOrNone) {
+  EXPECT_EQ(app::parse_camera_size("480x640"), std::make_pair(480, 640));
+  EXPECT_EQ(app::parse_camera_size("none"), std::make_pair(0, 0));
+  for (const char* bad : {"480", "480x", "x640", "480x640x3", "48ox640", "8x8", "4000x4000"})
+    EXPECT_THROW(app::parse_camera_size(bad), app::ConfigError) << bad;
 }
 
 }  // namespace

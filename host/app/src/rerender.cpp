@@ -2,7 +2,7 @@
 // configurations: the recorded states (all_qpos without the AV arm's 7 joints) placed in the
 // 2-arm scene and rendered with its four cameras; qpos, qvel and action keep their first 14
 // columns (the two manipulators).
-#include "rerender.hpp"
+#include "app/rerender.hpp"
 
 #include <mujoco/mujoco.h>
 
@@ -11,7 +11,7 @@
 #include "sim/renderer.hpp"
 #include "sim/world.hpp"
 
-namespace avaloha::cli {
+namespace avaloha::app {
 
 namespace {
 // In the 3-arm model's qpos: left arm 6 + 2 fingers, right arm 6 + 2 fingers, then the AV arm.
@@ -82,4 +82,4 @@ void rerender_two_arm(const std::string& in, const std::string& out, int width, 
   if (!recorder.finish()) throw std::runtime_error(recorder.error());
 }
 
-}  // namespace avaloha::cli
+}  // namespace avaloha::app

@@ -1,0 +1,54 @@
+// A dataset of scripted demonstrations: one HDF5 episode per kept demonstration and index.json
+// with every attempt's seed, outcome and stages; resumable after an interruption without losing
+// or repeating an episode, and locked so that two collections never share a folder.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "app/scripted.hpp"
+
+namespace avaloha::app {
+
+struct CollectRequest {
+  std::string task = "peg_insertion";
+  int episodes = 10;                // successful episodes wanted in the folder
+  std::uint64_t first_seed = 0;     // later attempts count up, skipping seeds already tried
+  int max_attempts = 0;             // in the folder's whole history; 0: 2 x episodes
+  std::string out;                  // the dataset folder
+  std::string cameras = "480x640";  // HEIGHTxWIDTH of all six cameras, or none
+  bool keep_failed = false;         // failed demonstrations kept (success = 0) instead of dropped
+  bool two_arm = false;  // also <out>_2arms: kept episodes re-rendered in the 2-arm scene
+  int compression = 1;
+  const std::atomic<bool>* stop = nullptr;
+};
+
+// One attempt, as it went into the index (for progress lines).
+struct CollectAttempt {
+  EpisodeResult result;
+  std::string file;  // the kept episode's file name; empty when dropped
+  int kept = 0;      // episodes in the folder after it
+};
+
+struct CollectReport {
+  int kept = 0, wanted = 0, attempts = 0, successes = 0;  // attempts: all in the index
+  bool resumed = false, interrupted = false;
+  std::string index_path;
+  nlohmann::json to_json(const std::string& task, const std::string& out) const;
+};
+
+// Collects until `episodes` are kept, the attempts run out or `stop` is set; `on_resume` hears
+// how many episodes the folder already held (when it held any), `on_attempt` each attempt. Throws
+// ConfigError naming the flag or the file at fault (bad --cameras, a folder of another task or
+// camera size, a torn index, a listed episode that is missing, a folder another collection holds).
+CollectReport collect_dataset(const CollectRequest& request,
+                              const std::function<void(const CollectAttempt&)>& on_attempt = {},
+                              const std::function<void(int kept)>& on_resume = {});
+
+// "480x640" -> {480, 640}; "none" -> {0, 0}; ConfigError otherwise.
+std::pair<int, int> parse_camera_size(const std::string& text);
+
+}  // namespace avaloha::app

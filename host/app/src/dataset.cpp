@@ -1,0 +1,214 @@
+#include "app/dataset.hpp"
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <set>
+
+#include "app/rerender.hpp"
+#include "app/run_config.hpp"
+#include "host/timing.hpp"
+#include "sim/world.hpp"
+
+namespace avaloha::app {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+// Written to a temporary name and renamed: an interrupted collection never leaves a torn index.
+void save_index(const fs::path& dir, const json& index) {
+  const auto tmp = dir / "index.json.tmp";
+  {
+    std::ofstream f(tmp);
+    f << index.dump(1) << "\n";
+    if (!f) throw ConfigError("cannot write " + tmp.string() + " (disk full or read-only?)");
+  }
+  fs::rename(tmp, dir / "index.json");
+}
+
+// An exclusive lock on the folder for the life of this object (flock: the kernel drops it when
+// the process ends, however it ends, so a killed collection never leaves the folder locked).
+class FolderLock {
+ public:
+  explicit FolderLock(const fs::path& dir) {
+    const auto path = dir / ".collect.lock";
+    fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    if (fd_ < 0) throw ConfigError("cannot open " + path.string() + ": " + std::strerror(errno));
+    if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+      char pid[32] = {0};
+      const auto n = ::pread(fd_, pid, sizeof pid - 1, 0);
+      ::close(fd_);
+      throw ConfigError(
+          dir.string() + " is being collected by another avaloha collect" +
+          (n > 0 ? " (pid " + std::string(pid, static_cast<std::size_t>(n)) + ")" : std::string()) +
+          "; wait for it to finish, or give this one another --out");
+    }
+    const auto me = std::to_string(::getpid());
+    if (::ftruncate(fd_, 0) == 0 && ::pwrite(fd_, me.data(), me.size(), 0) < 0) {
+      // The pid is only for the message of a second collection; the lock holds without it.
+    }
+  }
+  ~FolderLock() { ::close(fd_); }
+  FolderLock(const FolderLock&) = delete;
+  FolderLock& operator=(const FolderLock&) = delete;
+
+ private:
+  int fd_ = -1;
+};
+
+json read_index(const fs::path& dir, const CollectRequest& q) {
+  json index = {{"task", q.task}, {"cameras", q.cameras}, {"attempts", json::array()}};
+  if (!fs::exists(dir / "index.json")) return index;
+  try {
+    std::ifstream f(dir / "index.json");
+    index = json::parse(f);
+  } catch (const json::exception& e) {
+    throw ConfigError((dir / "index.json").string() +
+                      " is not a valid index (move it away to start afresh): " + e.what());
+  }
+  if (index.value("task", "") != q.task || index.value("cameras", "") != q.cameras)
+    throw ConfigError(dir.string() + " holds a " + index.value("task", "?") +
+                      " dataset with cameras " + index.value("cameras", "?") +
+                      "; use another --out");
+  return index;
+}
+
+json attempt_json(const EpisodeResult& r, const std::string& file) {
+  const auto& ik = r.timing[host::Stage::kIk];
+  json ends = json::object();
+  for (const auto& [name, p] : r.objects_end)
+    ends[name] = p;
+  return {{"seed", r.seed},
+          {"file", file.empty() ? json(nullptr) : json(file)},
+          {"success", r.success},
+          {"final_stage", r.final_stage},
+          {"best_stage", r.best_stage},
+          {"max_stage", r.max_stage},
+          {"ticks", r.ticks},
+          {"ik_failures", r.ik_failures},
+          {"costs_s",
+           {{"wall", r.wall_s},
+            {"physics", r.physics_s},
+            {"render", r.render_s},
+            {"ik", ik.mean() * static_cast<double>(ik.count()) / 1e9},
+            {"hdf5_write_thread", r.write_s}}},
+          {"objects_end", ends}};
+}
+
+}  // namespace
+
+std::pair<int, int> parse_camera_size(const std::string& text) {
+  if (text == "none") return {0, 0};
+  const auto x = text.find('x');
+  const std::string bad = "--cameras '" + text + "': give HEIGHTxWIDTH (480x640) or none";
+  if (x == std::string::npos) throw ConfigError(bad);
+  int height = 0, width = 0;
+  try {
+    std::size_t used_h = 0, used_w = 0;
+    height = std::stoi(text.substr(0, x), &used_h);
+    width = std::stoi(text.substr(x + 1), &used_w);
+    if (used_h != x || used_w != text.size() - x - 1) throw ConfigError(bad);
+  } catch (const std::logic_error&) {
+    throw ConfigError(bad);
+  }
+  if (width < 16 || height < 16 || width > 1280 || height > 960) throw ConfigError(bad);
+  return {height, width};
+}
+
+json CollectReport::to_json(const std::string& task, const std::string& out) const {
+  return {{"task", task},
+          {"out", out},
+          {"episodes", kept},
+          {"wanted", wanted},
+          {"attempts", attempts},
+          {"success_rate", attempts ? static_cast<double>(successes) / attempts : 0.0},
+          {"interrupted", interrupted},
+          {"index", index_path}};
+}
+
+CollectReport collect_dataset(const CollectRequest& q,
+                              const std::function<void(const CollectAttempt&)>& on_attempt,
+                              const std::function<void(int kept)>& on_resume) {
+  if (!sim::has_demonstrator(q.task))
+    throw ConfigError("--task " + q.task + ": no scripted demonstrator for it yet");
+  const auto [height, width] = parse_camera_size(q.cameras);
+  if (q.two_arm && width == 0)
+    throw ConfigError("--two-arm re-renders the cameras: it needs --cameras, not none");
+  if (q.out.empty()) throw ConfigError("--out: give the dataset folder");
+  const fs::path dir(q.out);
+  fs::create_directories(dir);
+  const FolderLock lock(dir);
+  json index = read_index(dir, q);
+  // Resume: seeds already tried are not tried again; kept episodes are counted.
+  std::set<std::uint64_t> tried;
+  CollectReport report;
+  report.wanted = q.episodes;
+  report.index_path = (dir / "index.json").string();
+  for (const auto& a : index["attempts"]) {
+    tried.insert(a["seed"].get<std::uint64_t>());
+    if (!a["file"].is_null()) {
+      if (!fs::exists(dir / a["file"].get<std::string>()))
+        throw ConfigError("index.json lists " + a["file"].get<std::string>() +
+                          " but it is not in " + dir.string() + ": restore it or remove its entry");
+      if (a["success"].get<bool>()) ++report.kept;
+    }
+  }
+  report.resumed = report.kept > 0;
+  if (report.resumed && on_resume) on_resume(report.kept);
+  // Left by an interruption (the lock says no other collection is writing here): never an
+  // episode, since only complete files get their name.
+  for (const auto& e : fs::directory_iterator(dir))
+    if (e.path().extension() == ".partial") fs::remove(e.path());
+  const fs::path two_dir = fs::path(dir.string() + "_2arms");
+  const int max_attempts = q.max_attempts > 0 ? q.max_attempts : 2 * q.episodes;
+  std::uint64_t seed = q.first_seed;
+  auto stopped = [&] { return q.stop && q.stop->load(); };
+  while (report.kept < q.episodes && static_cast<int>(index["attempts"].size()) < max_attempts &&
+         !stopped()) {
+    while (tried.count(seed))
+      ++seed;
+    const std::string file = "episode_" + std::to_string(index["attempts"].size()) + ".hdf5";
+    EpisodeRequest req;
+    req.task = q.task;
+    req.seed = seed;
+    req.width = width;
+    req.height = height;
+    req.compression = q.compression;
+    req.episode_path = (dir / file).string();
+    req.stop = q.stop;
+    CollectAttempt attempt{run_scripted_episode(req), "", 0};
+    const EpisodeResult& r = attempt.result;
+    if (!r.completed) break;  // interrupted: nothing of this attempt is kept, the seed not spent
+    tried.insert(seed);
+    const bool keep_file = r.saved && (r.success || q.keep_failed);
+    if (r.saved && !keep_file) fs::remove(dir / file);
+    if (keep_file) attempt.file = file;
+    if (r.success) {
+      ++report.kept;
+      if (q.two_arm && keep_file) {
+        fs::create_directories(two_dir);
+        rerender_two_arm((dir / file).string(), (two_dir / file).string(), width, height,
+                         r.joint_names);
+      }
+    }
+    index["attempts"].push_back(attempt_json(r, attempt.file));
+    save_index(dir, index);
+    attempt.kept = report.kept;
+    if (on_attempt) on_attempt(attempt);
+    ++seed;
+  }
+  for (const auto& a : index["attempts"]) {
+    ++report.attempts;
+    report.successes += a["success"].get<bool>();
+  }
+  report.interrupted = stopped();
+  return report;
+}
+
+}  // namespace avaloha::app
