@@ -127,6 +127,8 @@ class PtyBus {
                         {"physical", s.physical_position()},
                         {"current", s.present_current()},
                         {"torque", s.torque_on()},
+                        {"goal", s.register_value(avaloha::protocol::reg::kGoalPosition)},
+                        {"bus_watchdog", s.register_value(avaloha::protocol::reg::kBusWatchdog)},
                         {"hardware_error", s.hardware_error()}});
     }
     return {{"name", name_},

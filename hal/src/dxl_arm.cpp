@@ -343,6 +343,7 @@ bool DxlArm::configure() {
     ids.push_back(map_.id(j));
   read_group_.emplace(ids, kReadAddress, kReadLength, true);
   write_group_.emplace(ids, p::reg::kGoalPosition, 4);
+  watchdog_group_.emplace(ids, p::reg::kBusWatchdog, 1);
   seen_.fill(false);
   state_ = ArmState::kInactive;
   return true;
@@ -367,6 +368,8 @@ bool DxlArm::activate() {
     seen_[j] = true;
   }
   if (config_.commanded) {
+    // A watchdog that tripped (a host that died) locks the goals until it is cleared.
+    if (!write_all(p::reg::kBusWatchdog, 1, 0)) return false;
     // Unicast writes, not a sync write: a lockstep firmware-sim steps on sync writes only.
     for (int j = 0; j < map_.size(); ++j) {
       const auto r = bus_->write_value(map_.id(j), p::reg::kGoalPosition, 4, ticks_[j]);
@@ -383,8 +386,14 @@ bool DxlArm::activate() {
       return false;
     }
   }
+  arm_watchdog_ = config_.commanded && bus_watchdog_units() > 0;
   state_ = ArmState::kActive;
   return true;
+}
+
+int DxlArm::bus_watchdog_units() const noexcept {
+  if (config_.bus_watchdog_ms <= 0) return 0;
+  return std::min(127, (config_.bus_watchdog_ms + 19) / 20);
 }
 
 bool DxlArm::deactivate() {
@@ -397,7 +406,11 @@ bool DxlArm::deactivate() {
       if (!r.ok()) r = bus_->write_value(map_.id(j), p::reg::kTorqueEnable, 1, 0);
       ok = ok && r.ok();
     }
+    // Disarmed after torque off (it only acts with torque on), so tools find it at 0.
+    for (int j = 0; j < map_.size() && bus_watchdog_units() > 0; ++j)
+      bus_->write_value(map_.id(j), p::reg::kBusWatchdog, 1, 0);
   }
+  arm_watchdog_ = false;
   if (state_ != ArmState::kUnconfigured) state_ = ArmState::kInactive;
   if (!ok) return fail("torque off was not confirmed by every servo: switch the arm's power off");
   return true;
@@ -441,6 +454,12 @@ IoStatus DxlArm::write(std::span<const double> targets) noexcept {
   for (int j = 0; j < map_.size(); ++j)
     write_group_->set(j, map_.to_ticks(j, targets[j]));
   const auto s = bus_->write(*write_group_);
+  if (arm_watchdog_ && !s.port_lost) {
+    for (int j = 0; j < map_.size(); ++j)
+      watchdog_group_->set(j, bus_watchdog_units());
+    bus_->write(*watchdog_group_);
+    arm_watchdog_ = false;
+  }
   return s.port_lost || s.link_errors ? IoStatus::kStale : IoStatus::kOk;
 }
 

@@ -138,6 +138,7 @@ class ArmOverPty : public ::testing::Test {
       if (extra[i] == "--link-dir") c.bus.path = extra[i + 1] + "/ttyDXL_arm";  // as udev names it
     c.bus.timing.margin = 50ms;  // sanitized builds on two busy cores
     c.calibration = puppet_left();
+    c.bus_watchdog_ms = watchdog_ms;
     arm = std::make_unique<hal::DxlArm>(c);
   }
   nlohmann::json servo(int id) {
@@ -146,10 +147,55 @@ class ArmOverPty : public ::testing::Test {
       if (s["id"] == id) return s;
     return {};
   }
+  // Polls firmware-sim's status (its stdin, not the bus: a bus read would feed the watchdog).
+  template <class Pred>
+  bool wait_for_servo(int id, Pred pred) {
+    for (int i = 0; i < 1000; ++i) {
+      if (pred(servo(id))) return true;
+      std::this_thread::sleep_for(5ms);
+    }
+    return false;
+  }
   std::unique_ptr<app::FirmwareSimProcess> sim;
   std::unique_ptr<hal::DxlArm> arm;
   hal::JointState state;
+  int watchdog_ms = 200;
 };
+
+TEST_F(ArmOverPty, ASilentHostLeavesTheArmStoppedByItsServosWithinTheWatchdogTime) {
+  watchdog_ms = 100;
+  start();
+  ASSERT_TRUE(arm->configure()) << arm->why();
+  ASSERT_TRUE(arm->activate()) << arm->why();
+  EXPECT_EQ(servo(1)["bus_watchdog"], 0) << "armed with the first command, not before";
+  // One command toward a far waist angle, then the host falls silent (as when it is killed).
+  const std::array<double, 7> far = {2.5, 0, 0, 0, 0, 0, 0.5};
+  ASSERT_EQ(arm->write(far), hal::IoStatus::kOk);
+  const auto sent = std::chrono::steady_clock::now();
+  const int target = protocol::rad_to_position(2.5);
+  ASSERT_TRUE(wait_for_servo(1, [](const nlohmann::json& s) { return s["bus_watchdog"] == -1; }))
+      << "the watchdog never tripped: " << servo(1).dump();
+  EXPECT_GE(std::chrono::steady_clock::now() - sent, 100ms) << "not before its time";
+  const int stopped = servo(1)["position"];
+  EXPECT_GT(std::abs(target - stopped), 1000) << "it stopped on its way, far from the goal";
+  EXPECT_TRUE(servo(1)["torque"].get<bool>()) << "stopped and holding, not limp";
+  std::this_thread::sleep_for(200ms);  // time passing, not synchronisation: it must not move
+  EXPECT_NEAR(servo(1)["position"].get<int>(), stopped, 2);
+  // Goals are locked until the watchdog is cleared; the next activation clears and re-arms it.
+  ASSERT_EQ(arm->write(far), hal::IoStatus::kOk);
+  EXPECT_NEAR(servo(1)["goal"].get<int>(), stopped, 2);
+  ASSERT_TRUE(arm->deactivate()) << arm->why();
+  EXPECT_EQ(servo(1)["bus_watchdog"], 0) << "a normal stop disarms it";
+  EXPECT_FALSE(servo(1)["torque"].get<bool>());
+  ASSERT_TRUE(arm->activate()) << arm->why();
+  ASSERT_EQ(arm->write(far), hal::IoStatus::kOk);
+  EXPECT_EQ(servo(1)["bus_watchdog"], 5);  // 100 ms in 20 ms units
+  EXPECT_TRUE(wait_for_servo(1, [&](const nlohmann::json& s) {
+    return s["goal"].get<int>() == target;
+  })) << "commands are taken again";
+  ASSERT_TRUE(arm->deactivate());
+  EXPECT_EQ(servo(1)["bus_watchdog"], 0);
+}
 
 TEST_F(ArmOverPty, ReadsAreStampedOnTheLoopsClock) {
   start();

@@ -1,12 +1,18 @@
 // `avaloha dxl` as a user runs it, against firmware-sim.
+#include <signal.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <gtest/gtest.h>
 
 #include <array>
+#include <chrono>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <thread>
 
 #include "support/fwsim_fixture.hpp"
 #include "support/run_cli.hpp"
@@ -148,6 +154,62 @@ TEST(DxlCli, BadInputGivesClearErrors) {
   r = avaloha("dxl ping --id 1");
   EXPECT_NE(r.code, 0);
   EXPECT_NE(r.out.find("--port"), std::string::npos) << r.out;
+}
+
+// A host that dies (SIGKILL: no handler runs, nothing is written on the way out) leaves the arm
+// stopped by its own servos: the Bus Watchdog armed at activation trips on the silence.
+TEST(DxlRun, AKilledRunLeavesEveryServoStoppedByItsWatchdog) {
+  auto sim = start_fwsim({"--bus", "puppet_left=vx300s"});
+  ASSERT_TRUE(sim);
+  namespace fs = std::filesystem;
+  const auto dir = fs::temp_directory_path() / ("avaloha_kill_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  const auto cfg = (dir / "run.json").string();
+  std::ofstream(cfg)
+      << nlohmann::json(
+             {{"backend", "dxl"},
+              {"ticks", 1000000},
+              {"period_ms", 20},
+              {"bus_margin_ms", 50},
+              {"bus_watchdog_ms", 100},
+              {"controller", {{"type", "hold"}}},
+              {"arms",
+               {{{"name", "left"}, {"port", sim->pty("puppet_left")}, {"bus", "puppet_left"}}}},
+              {"out", (dir / "out").string()}})
+             .dump();
+  const pid_t pid = fork();
+  if (pid == 0) {
+    std::freopen("/dev/null", "w", stdout);
+    std::freopen("/dev/null", "w", stderr);
+    execl(AVALOHA_CLI_EXE, AVALOHA_CLI_EXE, "run", "--config", cfg.c_str(), nullptr);
+    _exit(127);
+  }
+  ASSERT_GT(pid, 0);
+  auto servos = [&] {
+    return nlohmann::json::parse(sim->command("status"))["status"][0]["servos"];
+  };
+  auto all = [&](auto pred) {
+    for (int i = 0; i < 2000; ++i) {
+      bool ok = true;
+      for (const auto& s : servos())
+        ok = ok && pred(s);
+      if (ok) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    return false;
+  };
+  // Ticking: every servo armed (shadows too, through their master's ID).
+  ASSERT_TRUE(all([](const nlohmann::json& s) { return s["bus_watchdog"] == 5; }))
+      << servos().dump();
+  ASSERT_EQ(::kill(pid, SIGKILL), 0);
+  int status = 0;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  EXPECT_TRUE(WIFSIGNALED(status));
+  EXPECT_TRUE(all([](const nlohmann::json& s) {
+    return s["bus_watchdog"] == -1 && s["torque"].get<bool>();
+  })) << "every servo stopped by its watchdog, holding: "
+      << servos().dump();
+  fs::remove_all(dir);
 }
 
 }  // namespace

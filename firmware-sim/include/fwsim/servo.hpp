@@ -87,6 +87,9 @@ class Servo {
   std::int32_t reported_position() const noexcept;
   std::int32_t present_current() const noexcept;
 
+  // A register's value as the control table holds it (the status command's view).
+  std::int32_t register_value(std::uint16_t address) const noexcept { return get(address); }
+
  private:
   std::int32_t get(std::uint16_t address) const noexcept;
   void set(std::uint16_t address, std::int32_t value) noexcept;

@@ -86,6 +86,13 @@ struct DxlArmConfig {
   // The loop's clock, for JointState::stamp_ns (the moment the read's replies were in); nullptr:
   // CLOCK_MONOTONIC. It must outlive the arm.
   const Clock* clock = nullptr;
+  // The servos' own Bus Watchdog (register 98) on a commanded arm: armed with the first command
+  // after activation, so that a host that dies, hangs or loses its USB leaves the arm stopped by
+  // its servos this long after the last instruction; cleared at activation (a trip left by a
+  // host that died locks the goals) and at deactivation. Rounded up to the register's 20 ms,
+  // at most 2540 ms; 0: not armed (firmware-sim in lockstep, where time on the servos' side is
+  // not the simulation's). Several control periods: any instruction on the bus feeds it.
+  int bus_watchdog_ms = 200;
 };
 
 class DxlArm final : public Arm {
@@ -110,8 +117,11 @@ class DxlArm final : public Arm {
 
   // One fast sync read; a servo that misses keeps its last value and makes the read kStale.
   IoStatus read(JointState& out) noexcept override;
-  // One sync write of Goal Position (no reply).
+  // One sync write of Goal Position (no reply); the first after activation also arms the Bus
+  // Watchdog (one more sync write).
   IoStatus write(std::span<const double> targets) noexcept override;
+  // The Bus Watchdog value written (20 ms units; 0: off).
+  int bus_watchdog_units() const noexcept;
 
   const DxlBus* bus() const noexcept { return bus_ ? &*bus_ : nullptr; }
   // Time on the wire (10 bits a byte at the bus baud) of one tick's read (request + every reply)
@@ -128,7 +138,8 @@ class DxlArm final : public Arm {
   JointMap map_;
   std::optional<DxlBus> bus_;
   std::optional<ReadGroup> read_group_;
-  std::optional<WriteGroup> write_group_;
+  std::optional<WriteGroup> write_group_, watchdog_group_;
+  bool arm_watchdog_ = false;  // with the next write
   std::array<std::int32_t, kMaxArmJoints> ticks_{}, velocity_{}, current_{};
   std::array<bool, kMaxArmJoints> seen_{};
   ArmState state_ = ArmState::kUnconfigured;

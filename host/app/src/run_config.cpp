@@ -144,10 +144,12 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
 }  // namespace
 
 RunConfig RunConfig::from_json(const json& j, const std::string& where) {
-  const Obj o(j, where,
-              {"backend", "task", "seed", "two_arm", "ticks", "period_ms", "controller", "cameras",
-               "ik", "max_step_rad", "max_stale_ticks", "watchdog_ticks", "record", "realtime",
-               "arms", "firmware_sim", "bus_margin_ms", "telemetry", "out"});
+  const Obj o(
+      j, where,
+      {"backend",    "task",     "seed", "two_arm",      "ticks",           "period_ms",
+       "controller", "cameras",  "ik",   "max_step_rad", "max_stale_ticks", "watchdog_ticks",
+       "record",     "realtime", "arms", "firmware_sim", "bus_margin_ms",   "bus_watchdog_ms",
+       "telemetry",  "out"});
   RunConfig c;
   c.backend = o.text("backend", c.backend);
   c.task = o.text("task", c.task);
@@ -265,6 +267,7 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
     c.firmware_sim.physics = f.boolean("physics", true);
   }
   c.bus_margin_ms = o.maybe_number("bus_margin_ms", 0, 10'000);
+  c.bus_watchdog_ms = o.maybe_int("bus_watchdog_ms", 0, 2540);
   c.validate(where);
   return c;
 }
@@ -421,6 +424,7 @@ json RunConfig::to_json() const {
                          {"wire_timing", firmware_sim.wire_timing},
                          {"physics", firmware_sim.physics}};
   if (bus_margin_ms) j["bus_margin_ms"] = *bus_margin_ms;
+  if (bus_watchdog_ms) j["bus_watchdog_ms"] = *bus_watchdog_ms;
   return j;
 }
 

@@ -198,8 +198,11 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
     b.fwsim.emplace(std::move(p.value()));
     for (const auto& arm : protocol::simulated_arms()) {
       const std::string bus(arm.bus);
-      b.dxl_arms.push_back(std::make_unique<hal::DxlArm>(dxl_config(
-          std::string(arm.name), bus, b.link_dir + "/ttyDXL_" + bus, "", margin_ms, where)));
+      auto c = dxl_config(std::string(arm.name), bus, b.link_dir + "/ttyDXL_" + bus, "", margin_ms,
+                          where);
+      // In lockstep the servos' time is not the simulation's: a slow render would trip it.
+      c.bus_watchdog_ms = lockstep ? 0 : cfg.bus_watchdog_ms.value_or(c.bus_watchdog_ms);
+      b.dxl_arms.push_back(std::make_unique<hal::DxlArm>(std::move(c)));
     }
     if (lockstep)
       b.own_clock = std::make_unique<hal::SteppedClock>();
@@ -212,6 +215,7 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
       auto c = dxl_config(a.name, a.bus, a.port, a.calibration, margin_ms,
                           where + " arms[" + std::to_string(i) + "]");
       c.commanded = a.commanded;
+      c.bus_watchdog_ms = cfg.bus_watchdog_ms.value_or(c.bus_watchdog_ms);
       b.dxl_arms.push_back(std::make_unique<hal::DxlArm>(std::move(c)));
     }
     b.own_clock = std::make_unique<hal::MonotonicClock>();

@@ -114,6 +114,9 @@ struct RunConfig {
   std::vector<DxlArmConfig> arms;  // dxl
   FirmwareSimConfig firmware_sim;  // hil
   std::optional<double> bus_margin_ms;
+  // The servos' Bus Watchdog on commanded arms (hil, dxl): the arm stops this long after the
+  // host's last instruction. Default 200 ms; 0 turns it off; never armed in lockstep.
+  std::optional<int> bus_watchdog_ms;
   std::string out = "out/run";  // empty: write nothing but the episode
 
   // `where` names the source in errors ("run.json"). Throws ConfigError naming the key.
