@@ -309,5 +309,22 @@ TEST(Dataset, CameraSizesAreHeightByWidthOrNone) {
     EXPECT_THROW(app::parse_camera_size(bad), app::ConfigError) << bad;
 }
 
+TEST(Session, ARunNeverLeavesTheLastRunsReportAsIfItWereItsOwn) {
+  const auto dir = scratch("stale_timing");
+  std::ofstream(dir / "timing.json") << R"({"ticks": 999, "stop": "the last run"})";
+  app::RunConfig c;
+  c.backend = "sim";
+  c.task = "peg_insertion";
+  c.ticks = 2;
+  c.out = dir.string();
+  app::Session session(c, "stale");
+  EXPECT_FALSE(fs::exists(dir / "timing.json")) << "gone before this run can die";
+  const auto r = session.run();
+  std::ifstream in(dir / "timing.json");
+  ASSERT_TRUE(in);
+  EXPECT_EQ(nlohmann::json::parse(in)["ticks"], r.ticks);
+  fs::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace avaloha::testing

@@ -1,5 +1,8 @@
 // The bus driver against the firmware-sim executable over real pseudo-terminals.
 #include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <thread>
 
@@ -240,6 +243,22 @@ TEST(Scan, FactoryDefaultServoAnswersOnlyAtFactorySettings) {
   EXPECT_EQ(r.model, 1020);  // the XM430 that replaces the pan servo
   std::array<hal::PingReply, 16> found{};
   EXPECT_EQ(bus->broadcast_ping(found, 100ms), 1u);
+}
+
+// Ctrl-C in a terminal goes to the foreground process group: firmware-sim, started by a host,
+// is not in it, so the host stops it in order instead of writing to a pipe nobody reads.
+TEST(FirmwareSimProcess, RunsInItsOwnProcessGroupAndADeadOneIsAnErrorNotASigpipe) {
+  auto sim = start_fwsim({"--bus", "arm=vx300s"});
+  ASSERT_TRUE(sim);
+  EXPECT_EQ(::getpgid(sim->pid()), sim->pid());
+  EXPECT_NE(::getpgid(sim->pid()), ::getpgid(0));
+  ASSERT_EQ(::kill(sim->pid(), SIGKILL), 0);
+  // Waits for its end without reaping it (the object reaps its own child).
+  siginfo_t info{};
+  ASSERT_EQ(::waitid(P_PID, static_cast<id_t>(sim->pid()), &info, WEXITED | WNOWAIT), 0);
+  // With SIGPIPE's default action this process would end here.
+  const auto answer = sim->command("status");
+  EXPECT_EQ(answer.rfind("error", 0), 0u) << answer;
 }
 
 }  // namespace

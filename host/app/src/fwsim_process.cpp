@@ -1,5 +1,7 @@
 #include "app/fwsim_process.hpp"
 
+#include <pthread.h>
+
 #include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
@@ -13,6 +15,26 @@
 #include <nlohmann/json.hpp>
 
 namespace avaloha::app {
+
+namespace {
+// A write to the child's stdin that cannot raise SIGPIPE when the child is gone (EPIPE instead):
+// SIGPIPE blocked for the write and a pending one taken back, so the process's disposition stays
+// what its owner chose.
+ssize_t write_quietly(int fd, const void* data, std::size_t size) {
+  sigset_t pipe_set, old;
+  sigemptyset(&pipe_set);
+  sigaddset(&pipe_set, SIGPIPE);
+  pthread_sigmask(SIG_BLOCK, &pipe_set, &old);
+  const ssize_t n = ::write(fd, data, size);
+  if (n < 0 && errno == EPIPE) {
+    const timespec zero{0, 0};
+    while (sigtimedwait(&pipe_set, nullptr, &zero) > 0) {
+    }
+  }
+  pthread_sigmask(SIG_SETMASK, &old, nullptr);
+  return n;
+}
+}  // namespace
 
 std::string FirmwareSimProcess::default_executable() {
   if (const char* env = std::getenv("AVALOHA_FIRMWARE_SIM"); env != nullptr && *env) return env;
@@ -46,6 +68,10 @@ Expected<FirmwareSimProcess, std::string> FirmwareSimProcess::start(
     // Die with the parent so a crashed test leaves no servo chain behind.
     prctl(PR_SET_PDEATHSIG, SIGTERM);
     if (getppid() != parent) _exit(1);
+    // Its own process group: Ctrl-C in the terminal reaches the host only, which then stops
+    // the servos and this process in order (else both got SIGINT and the host wrote to a pipe
+    // nobody read).
+    setpgid(0, 0);
     dup2(to_child[0], STDIN_FILENO);
     dup2(from_child[1], STDOUT_FILENO);
     execv(executable.c_str(), argv.data());
@@ -114,8 +140,8 @@ std::string FirmwareSimProcess::command(const std::string& line,
                                         std::chrono::milliseconds timeout) {
   if (in_fd_ < 0) return "error firmware-sim is not running";
   const std::string l = line + "\n";
-  if (::write(in_fd_, l.data(), l.size()) != static_cast<ssize_t>(l.size())) {
-    return "error cannot write to firmware-sim";
+  if (write_quietly(in_fd_, l.data(), l.size()) != static_cast<ssize_t>(l.size())) {
+    return "error cannot write to firmware-sim (it is not running)";
   }
   // Skip event lines (e.g. replug notices) until the answer.
   const auto deadline = std::chrono::steady_clock::now() + timeout;
@@ -133,7 +159,7 @@ void FirmwareSimProcess::stop() {
   if (pid_ <= 0) return;
   if (in_fd_ >= 0) {
     const char q[] = "quit\n";
-    (void)::write(in_fd_, q, sizeof q - 1);
+    (void)write_quietly(in_fd_, q, sizeof q - 1);
     close(in_fd_);
     in_fd_ = -1;
   }

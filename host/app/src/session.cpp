@@ -427,7 +427,11 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
     }
   }
 
-  if (!config_.out.empty()) fs::create_directories(config_.out);
+  if (!config_.out.empty()) {
+    fs::create_directories(config_.out);
+    // A run that dies must not leave the last run's report looking like its own.
+    fs::remove(fs::path(config_.out) / "timing.json");
+  }
   if (!config_.record.episode.empty()) {
     host::EpisodeInfo info;
     info.path = episode_path_for(config_.record.episode);
