@@ -70,6 +70,10 @@ ArmCalibration load_calibration(const std::string& path) {
     throw bad("needs \"layout\": one of vx300s, wx250s, av7");
   ArmCalibration c;
   c.layout = j["layout"].get<std::string>();
+  if (j.contains("arm")) {
+    if (!j["arm"].is_string()) throw bad("\"arm\" must be the bus it was made for, a string");
+    c.arm = j["arm"].get<std::string>();
+  }
   for (const auto& [key, _] : j.items()) {
     if (key != "layout" && key != "joints" && key != "gripper" && key != "arm")
       throw bad("unknown field \"" + key + "\" (layout, arm, joints, gripper)");
@@ -128,6 +132,7 @@ ArmCalibration load_calibration(const std::string& path) {
 std::string calibration_json(const ArmCalibration& c) {
   json j;
   j["layout"] = c.layout;
+  if (!c.arm.empty()) j["arm"] = c.arm;
   j["joints"] = json::object();
   for (const auto& [name, jc] : c.joints) {
     json v = {{"offset", jc.offset}, {"direction", jc.direction}};

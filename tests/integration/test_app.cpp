@@ -326,5 +326,40 @@ TEST(Session, ARunNeverLeavesTheLastRunsReportAsIfItWereItsOwn) {
   fs::remove_all(dir);
 }
 
+TEST(Session, AnArmIsRefusedAnotherArmsCalibrationOrPortByName) {
+  const auto dir = scratch("identity");
+  std::ofstream(dir / "av.json") << R"({"layout": "av7", "arm": "puppet_middle"})";
+  auto message = [&](const std::string& port, const std::string& calibration) {
+    app::RunConfig c;
+    c.backend = "dxl";
+    c.ticks = 10;
+    app::DxlArmConfig a;
+    a.name = "left";
+    a.bus = "puppet_left";
+    a.port = port;
+    a.calibration = calibration;
+    c.arms.push_back(a);
+    c.out.clear();
+    try {
+      app::Session s(c, "run.json");
+    } catch (const app::ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string("(accepted)");
+  };
+  auto m = message("/dev/null", (dir / "av.json").string());
+  EXPECT_NE(m.find("is the calibration of puppet_middle, not of puppet_left"), std::string::npos)
+      << m;
+  std::ofstream(dir / "av_noarm.json") << R"({"layout": "av7"})";
+  m = message("/dev/null", (dir / "av_noarm.json").string());
+  EXPECT_NE(m.find("is for the av7 layout; puppet_left (arm left) is vx300s"), std::string::npos)
+      << m;
+  m = message("/dev/ttyDXL_puppet_right", "");
+  EXPECT_NE(m.find("port /dev/ttyDXL_puppet_right is the bus of puppet_right, not puppet_left"),
+            std::string::npos)
+      << m;
+  fs::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace avaloha::testing

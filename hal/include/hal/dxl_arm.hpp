@@ -29,7 +29,8 @@ struct GripperCalibration {
 };
 
 struct ArmCalibration {
-  std::string layout;                                            // vx300s, wx250s, av7
+  std::string layout;  // vx300s, wx250s, av7
+  std::string arm;     // the bus it was made for (puppet_middle, ...); empty: not said
   std::vector<std::pair<std::string, JointCalibration>> joints;  // by joint name; others: identity
   std::optional<GripperCalibration> gripper;                     // the joint named "gripper"
 };

@@ -453,6 +453,9 @@ class Bringup {
     if (!state_.contains("steps")) state_["steps"] = json::object();
     if (!state_.contains("written")) state_["written"] = json::array();
     calibration_.layout = std::string(layout_.name);
+    // The arm it is for, where the port says (udev's /dev/ttyDXL_<bus>): the host checks it.
+    if (const auto port = fs::path(o_.bus.port).filename().string(); port.rfind("ttyDXL_", 0) == 0)
+      calibration_.arm = port.substr(7);
     if (fs::exists(calibration_path())) {
       try {
         calibration_ = hal::load_calibration(calibration_path().string());

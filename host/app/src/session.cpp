@@ -88,6 +88,29 @@ std::vector<std::string> Backend::joint_names() const {
 
 namespace {
 
+// The arm a port, a calibration and the config say must be one arm: a calibration made for
+// another arm or layout (the AV arm's on a manipulator drives its gripper as a wrist), or the udev
+// link of another bus, is refused before anything is opened. (Identical layouts look alike on
+// the bus: puppet_left and puppet_right are told apart only by their links.)
+void check_identity(const hal::DxlArmConfig& c, const std::string& bus_name,
+                    const std::string& calibration_file, const std::string& where) {
+  const auto link = std::filesystem::path(c.bus.path).filename().string();
+  if (link.rfind("ttyDXL_", 0) == 0 && link.substr(7) != bus_name &&
+      protocol::find_arm(link.substr(7)) != nullptr)
+    throw ConfigError(where + ": port " + c.bus.path + " is the bus of " + link.substr(7) +
+                      ", not " + bus_name + " (arm " + c.name +
+                      "); give this arm's port, or the \"bus\" it is on");
+  const auto* described = protocol::find_arm(bus_name);
+  const std::string file = calibration_file.empty() ? "the default calibration" : calibration_file;
+  if (!c.calibration.arm.empty() && c.calibration.arm != bus_name)
+    throw ConfigError(where + ": " + file + " is the calibration of " + c.calibration.arm +
+                      ", not of " + bus_name + " (arm " + c.name + "); give this arm's file");
+  if (described && c.calibration.layout != described->layout)
+    throw ConfigError(where + ": " + file + " is for the " + c.calibration.layout + " layout; " +
+                      bus_name + " (arm " + c.name + ") is " + std::string(described->layout) +
+                      "; give this arm's calibration");
+}
+
 hal::DxlArmConfig dxl_config(const std::string& name, const std::string& bus_name,
                              const std::string& port, const std::string& calibration_file,
                              double margin_ms, const std::string& where) {
@@ -110,6 +133,7 @@ hal::DxlArmConfig dxl_config(const std::string& name, const std::string& bus_nam
                         "master_right)");
     c.calibration = *d;
   }
+  check_identity(c, bus_name, calibration_file, where);
   return c;
 }
 
