@@ -272,12 +272,21 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
   return c;
 }
 
+bool is_builtin_controller(std::string_view type) noexcept {
+  for (const char* t : {"hold", "replay", "look_at", "scripted", "wave"})
+    if (type == t) return true;
+  return false;
+}
+
+bool is_controller_type(std::string_view type) noexcept {
+  return is_builtin_controller(type) || type == "act";
+}
+
 void RunConfig::validate(const std::string& where) const {
   if (backend != "sim" && backend != "hil" && backend != "dxl")
     throw ConfigError(where + ": backend '" + backend + "': use " + kBackends);
   const std::string& t = controller.type;
-  if (t != "hold" && t != "replay" && t != "look_at" && t != "scripted" && t != "act" &&
-      t != "wave")
+  if (!is_controller_type(t))
     throw ConfigError(where + ": controller.type '" + t + "': use " + kControllerTypes);
   if ((t == "hold" || t == "act" || t == "wave") && ticks == 0)
     throw ConfigError(where + ": a" + std::string(t == "act" ? "n " : " ") + t +

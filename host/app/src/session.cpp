@@ -388,8 +388,7 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
     : config_(config), where_(std::move(where)), hooks_(hooks), parts_(std::make_unique<Parts>()) {
   config_.validate(where_);
   const ControllerConfig& ctl = config_.controller;
-  if (!controller && ctl.type != "hold" && ctl.type != "replay" && ctl.type != "look_at" &&
-      ctl.type != "scripted" && ctl.type != "wave" && !has_controller(ctl.type))
+  if (!controller && !is_builtin_controller(ctl.type) && !has_controller(ctl.type))
     throw ConfigError(where_ + ": controller.type " + ctl.type +
                       " is not in this program (a build without libtorch has no act)");
   // Read what can be wrong in files before any process or port is opened.

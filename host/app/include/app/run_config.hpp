@@ -8,6 +8,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace avaloha::app {
@@ -135,5 +136,9 @@ std::vector<std::vector<double>> read_number_rows(const std::string& path, std::
 // The controller types, the backends and what each needs, for messages and `--help`.
 inline constexpr const char* kBackends = "sim, hil or dxl";
 inline constexpr const char* kControllerTypes = "hold, replay, look_at, scripted, wave or act";
+// The one list of controller types: built into every session, or registered by the programs
+// that link them (act: libtorch).
+bool is_builtin_controller(std::string_view type) noexcept;
+bool is_controller_type(std::string_view type) noexcept;
 
 }  // namespace avaloha::app
