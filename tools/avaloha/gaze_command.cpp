@@ -11,10 +11,10 @@
 #include <opencv2/videoio.hpp>
 #include <sstream>
 
+#include "app/episode_media.hpp"
 #include "app/gaze.hpp"
 #include "app/session.hpp"
 #include "common.hpp"
-#include "app/episode_media.hpp"
 #include "host/episode_reader.hpp"
 #include "sim/world.hpp"
 
@@ -98,8 +98,8 @@ int run_gaze(const GazeOptions& o) {
   const auto gaze = app::gaze_errors(ep, points, o.steps_per_point);
 
   const auto video_path = fs::path(o.out) / "gaze.mp4";
-  cv::VideoWriter video =
-      app::open_mp4(video_path.string(), ep.number_attribute("fps", 25.0), {2 * o.width, o.height + 28});
+  cv::VideoWriter video = app::open_mp4(video_path.string(), ep.number_attribute("fps", 25.0),
+                                        {2 * o.width, o.height + 28});
   if (!video.isOpened()) throw sim::SimError("cannot open " + video_path.string() + " for writing");
   std::vector<std::uint8_t> rgb;
   std::vector<cv::Mat> sheet;

@@ -4,9 +4,9 @@
 #include <filesystem>
 #include <iostream>
 
+#include "app/episode_media.hpp"
 #include "app/replay.hpp"
 #include "common.hpp"
-#include "app/episode_media.hpp"
 #include "host/episode_reader.hpp"
 
 namespace avaloha::cli {
@@ -54,7 +54,8 @@ int replay(const ReplayOptions& o) {
   if (!o.video.empty() || !o.sheet.empty()) {
     if (ep->cameras().empty()) throw UsageError(o.episode + " has no camera images to export");
     if (!o.video.empty()) {
-      if (!app::write_camera_video(*ep, o.video)) throw UsageError("--video: cannot write " + o.video);
+      if (!app::write_camera_video(*ep, o.video))
+        throw UsageError("--video: cannot write " + o.video);
       report["video"] = o.video;
     }
     if (!o.sheet.empty()) {

@@ -5,10 +5,10 @@
 #include <filesystem>
 #include <iostream>
 
+#include "app/episode_media.hpp"
 #include "app/scripted.hpp"
 #include "app/timing_report.hpp"
 #include "common.hpp"
-#include "app/episode_media.hpp"
 #include "sim_demo.hpp"
 
 namespace avaloha::cli {

@@ -7,9 +7,9 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "app/episode_media.hpp"
 #include "app/run_config.hpp"
 #include "common.hpp"
-#include "app/episode_media.hpp"
 #include "frames.hpp"
 #include "sim/renderer.hpp"
 #include "sim/world.hpp"
