@@ -4,8 +4,12 @@ find_package(GTest REQUIRED)
 find_package(nlohmann_json REQUIRED)
 include(GoogleTest)
 
+# Every test program removes, when its tests pass, what they left in /tmp (support/tmp_cleanup.cpp).
+add_library(avaloha_test_tmp_cleanup OBJECT support/tmp_cleanup.cpp)
+target_link_libraries(avaloha_test_tmp_cleanup PRIVATE GTest::gtest avaloha_warnings)
+
 function(avaloha_test name)
-  add_executable(${name} ${ARGN})
+  add_executable(${name} ${ARGN} $<TARGET_OBJECTS:avaloha_test_tmp_cleanup>)
   target_link_libraries(${name} PRIVATE GTest::gtest_main GTest::gmock avaloha_warnings)
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)

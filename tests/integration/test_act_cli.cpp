@@ -115,6 +115,34 @@ TEST_F(ActCli, TheHostLoopRunsACheckpointFromARunConfig) {
   EXPECT_NE(r.out.find("controller (act)"), std::string::npos) << r.out;
 }
 
+// A disk that fills while a checkpoint is written (RLIMIT_FSIZE stands in for it: files past the
+// limit fail to grow, as on a full disk): one line naming the checkpoint, no backtrace, no
+// folder that looks complete and is not, and the run resumes from the last whole checkpoint.
+TEST_F(ActCli, ADiskThatFillsDuringACheckpointLeavesOnlyWholeCheckpoints) {
+  const auto out = (dir_ / "full").string();
+  auto r = run_avaloha(train_args(out, 5));
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto ckpts = fs::path(out) / "checkpoints";
+  const auto opt = fs::file_size(ckpts / "000005" / "training_state" / "optimizer.pt");
+  // Room for the small files of a checkpoint, not for its optimizer state.
+  const auto blocks = std::max<std::uintmax_t>(1, opt / 1024 / 2);
+  r = run_command("trap '' XFSZ; ulimit -f " + std::to_string(blocks) + "; " +
+                  std::string(AVALOHA_CLI_EXE) + " " + train_args(out, 10) + " --resume");
+  EXPECT_NE(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("checkpoint 000010 could not be written"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("terminate called"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("frame #"), std::string::npos) << "no backtrace: " << r.out;
+  EXPECT_FALSE(fs::exists(ckpts / "000010")) << "no folder that looks whole and is not";
+  for (const auto& e : fs::directory_iterator(ckpts))
+    EXPECT_EQ(e.path().filename().string().find(".partial"), std::string::npos) << e.path();
+  r = run_avaloha(train_args(out, 10) + " --resume --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  json log;
+  std::ifstream(fs::path(out) / "train_log.json") >> log;
+  EXPECT_EQ(log["first_step"], 5) << "resumed from the last whole checkpoint";
+  EXPECT_TRUE(fs::exists(ckpts / "000010" / "training_state" / "optimizer.pt"));
+}
+
 TEST_F(ActCli, MistakesAreNamed) {
   auto r = run_avaloha("train --dataset " + (dir_ / "data").string() +
                        " --cameras Wrist --preset tiny --image 48x64 --steps 1 --out " +

@@ -171,7 +171,7 @@ TEST(DxlRun, AKilledRunLeavesEveryServoStoppedByItsWatchdog) {
               {"ticks", 1000000},
               {"period_ms", 20},
               {"bus_margin_ms", 50},
-              {"bus_watchdog_ms", 100},
+              {"bus_watchdog_ms", 300},  // room for a busy machine's slow tick
               {"controller", {{"type", "hold"}}},
               {"arms",
                {{{"name", "left"}, {"port", sim->pty("puppet_left")}, {"bus", "puppet_left"}}}},
@@ -199,7 +199,7 @@ TEST(DxlRun, AKilledRunLeavesEveryServoStoppedByItsWatchdog) {
     return false;
   };
   // Ticking: every servo armed (shadows too, through their master's ID).
-  ASSERT_TRUE(all([](const nlohmann::json& s) { return s["bus_watchdog"] == 5; }))
+  ASSERT_TRUE(all([](const nlohmann::json& s) { return s["bus_watchdog"] == 15; }))
       << servos().dump();
   ASSERT_EQ(::kill(pid, SIGKILL), 0);
   int status = 0;

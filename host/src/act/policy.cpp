@@ -369,6 +369,15 @@ TensorToWrite vec_write(const std::string& name, const std::vector<float>& v,
 }
 }  // namespace
 
+namespace {
+void write_text(const fs::path& path, const std::string& text) {
+  std::ofstream f(path);
+  f << text;
+  f.close();
+  if (!f) throw std::runtime_error(path.string() + ": write failed (disk full?)");
+}
+}  // namespace
+
 void ActPolicy::save(const std::string& dir) const {
   fs::create_directories(dir);
   const auto& c = impl_->config;
@@ -392,12 +401,12 @@ void ActPolicy::save(const std::string& dir) const {
   write_safetensors((fs::path(dir) / kUnnormalizerFile).string(),
                     {vec_write("action.mean", s.action_mean, {c.action_dim}),
                      vec_write("action.std", s.action_std, {c.action_dim})});
-  std::ofstream(fs::path(dir) / "config.json") << to_lerobot_config(c).dump(2) << "\n";
-  std::ofstream(fs::path(dir) / "avaloha.json")
-      << json({{"backbone_width", c.backbone_width},
-               {"frozen_backbone_norm", c.frozen_backbone_norm}})
-             .dump(2)
-      << "\n";
+  write_text(fs::path(dir) / "config.json", to_lerobot_config(c).dump(2) + "\n");
+  write_text(
+      fs::path(dir) / "avaloha.json",
+      json({{"backbone_width", c.backbone_width}, {"frozen_backbone_norm", c.frozen_backbone_norm}})
+              .dump(2) +
+          "\n");
 }
 
 ActPolicy ActPolicy::load(const std::string& dir) {

@@ -220,7 +220,12 @@ void write_safetensors(const std::string& path, const std::vector<TensorToWrite>
     for (const auto* t : order)
       out.write(reinterpret_cast<const char*>(t->values.data()),
                 static_cast<std::streamsize>(t->values.size() * 4));
-    if (!out) throw std::runtime_error(path + ": write failed (disk full?)");
+    out.close();  // the last buffer reaches the disk here, and can fail here
+    if (!out) {
+      std::error_code ec;
+      std::filesystem::remove(tmp, ec);
+      throw std::runtime_error(path + ": write failed (disk full?)");
+    }
   }
   std::filesystem::rename(tmp, path);
 }

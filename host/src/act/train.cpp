@@ -22,7 +22,10 @@ std::string last_checkpoint(const std::string& out) {
   std::string best;
   for (const auto& e : fs::directory_iterator(dir)) {
     const auto name = e.path().filename().string();
-    if (name == "last" || !fs::exists(e.path() / "training_state" / "training_step.json")) continue;
+    // "last" is a link; ".000010.partial" a checkpoint being written (or cut off by a crash).
+    if (name == "last" || name.front() == '.' ||
+        !fs::exists(e.path() / "training_state" / "training_step.json"))
+      continue;
     if (name > best) best = name;  // zero-padded step numbers sort as numbers
   }
   return best.empty() ? "" : (dir / best / "pretrained_model").string();
@@ -152,17 +155,36 @@ TrainResult train(ActPolicy& policy, const Dataset& data, const TrainOptions& o,
 
   TrainResult result;
   result.first_step = start;
+  // Written whole under a hidden name and renamed: a checkpoint folder that has its name is
+  // complete, whatever stopped the writing (a full disk, a kill).
   auto save = [&](int step) {
-    const auto dir = fs::path(o.out) / "checkpoints" / step_dir(step);
+    const auto checkpoints = fs::path(o.out) / "checkpoints";
+    const auto dir = checkpoints / step_dir(step);
+    const auto partial = checkpoints / ("." + step_dir(step) + ".partial");
+    std::error_code ec;
+    fs::remove_all(partial, ec);
     p.model->to(torch::kCPU);
     p.model->eval();
-    policy.save((dir / "pretrained_model").string());
-    fs::create_directories(dir / "training_state");
-    torch::save(optimizer, (dir / "training_state" / "optimizer.pt").string());
-    std::ofstream(dir / "training_state" / "training_step.json")
-        << json({{"step", step}, {"seed", o.seed}}).dump() << "\n";
-    const auto last = fs::path(o.out) / "checkpoints" / "last";
-    std::error_code ec;
+    try {
+      policy.save((partial / "pretrained_model").string());
+      fs::create_directories(partial / "training_state");
+      torch::save(optimizer, (partial / "training_state" / "optimizer.pt").string());
+      std::ofstream step_file(partial / "training_state" / "training_step.json");
+      step_file << json({{"step", step}, {"seed", o.seed}}).dump() << "\n";
+      step_file.close();
+      if (!step_file) throw std::runtime_error("training_step.json: write failed");
+      fs::remove_all(dir);
+      fs::rename(partial, dir);
+    } catch (const std::exception& e) {
+      fs::remove_all(partial, ec);
+      std::string why = e.what();
+      why = why.substr(0, why.find('\n'));  // libtorch appends a backtrace
+      throw std::runtime_error("checkpoint " + step_dir(step) + " could not be written in " +
+                               checkpoints.string() + " (disk full?): " + why +
+                               "; the checkpoints before it are whole (--resume starts from the "
+                               "last of them)");
+    }
+    const auto last = checkpoints / "last";
     fs::remove(last, ec);
     fs::create_directory_symlink(step_dir(step), last, ec);
     p.model->to(device);
