@@ -105,6 +105,17 @@ TEST(Safetensors, EveryBrokenRuleIsNamed) {
   EXPECT_THROW(SafetensorsFile::read("/nonexistent/model.safetensors"), std::runtime_error);
 }
 
+TEST(Safetensors, AShapeWhoseCountWrapsIsRefusedNotWrapped) {
+  // 1099511627779 x 6148912125709385735 wraps to 21 in 64 bits; 21 floats are 84 bytes.
+  const std::string h =
+      R"({"a":{"dtype":"F32","shape":[1099511627779,6148912125709385735],"data_offsets":[0,84]}})";
+  const auto e = error_of(file_of(h, 84));
+  EXPECT_NE(e.find("holds more values than the 84-byte buffer"), std::string::npos) << e;
+  const std::string zero =
+      R"({"a":{"dtype":"F32","shape":[0,6148912125709385735],"data_offsets":[0,0]}})";
+  EXPECT_EQ(error_of(file_of(zero, 0)), "") << "an empty tensor is fine whatever its other sizes";
+}
+
 TEST(Safetensors, WriterRefusesDuplicatesAndWrongSizes) {
   const auto path = (fs::temp_directory_path() / "avaloha_st_bad.safetensors").string();
   EXPECT_THROW(write_safetensors(path, {{"a", {2}, {1, 2}}, {"a", {2}, {1, 2}}}),

@@ -114,6 +114,17 @@ std::vector<std::uint32_t> parse_bauds(const std::string& spec) {
   return out;
 }
 
+std::string user_message(const std::exception& e) {
+  std::string m = e.what();
+  for (const char* cut : {"\nException raised from", "Exception raised from", "\nframe #"}) {
+    const auto at = m.find(cut);
+    if (at != std::string::npos) m.erase(at);
+  }
+  while (!m.empty() && (m.back() == '\n' || m.back() == ' '))
+    m.pop_back();
+  return m;
+}
+
 Percentiles percentiles(std::vector<double> v) {
   Percentiles p;
   p.n = v.size();

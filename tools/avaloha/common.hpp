@@ -51,6 +51,10 @@ class StopOnSignal {
   void (*previous_term_)(int);
 };
 
+// What an exception says to a user: its message without the C++ backtrace libtorch appends
+// ("Exception raised from ... frame #0 ...").
+std::string user_message(const std::exception& e);
+
 // Runs a subcommand's body and ends it: bad input of any kind (a UsageError, or a library's
 // std::runtime_error / std::invalid_argument, each naming what is wrong) prints "avaloha NAME:
 // what" and exits 2; otherwise the body's own exit code.
@@ -60,7 +64,7 @@ template <class Body>
   try {
     rc = body();
   } catch (const std::exception& e) {
-    std::cerr << "avaloha " << name << ": " << e.what() << "\n";
+    std::cerr << "avaloha " << name << ": " << user_message(e) << "\n";
     rc = 2;
   }
   throw CLI::RuntimeError(rc);

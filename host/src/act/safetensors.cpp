@@ -116,6 +116,15 @@ SafetensorsFile SafetensorsFile::parse(std::vector<std::uint8_t> bytes, const st
     if (size == 0) throw bad("tensor '" + key + "': unknown dtype '" + t.dtype + "'");
     if (std::any_of(t.shape.begin(), t.shape.end(), [](std::int64_t d) { return d < 0; }))
       throw bad("tensor '" + key + "': negative dimension");
+    // The element count of a shape no buffer can hold wraps: refuse it before numel() is used.
+    std::uint64_t count = 1;
+    for (const auto d : t.shape) {
+      const auto ud = static_cast<std::uint64_t>(d);
+      if (ud != 0 && count > buffer / ud)
+        throw bad("tensor '" + key + "': shape " + v["shape"].dump() +
+                  " holds more values than the " + std::to_string(buffer) + "-byte buffer");
+      count *= ud;
+    }
     if (t.end < t.begin || t.end > buffer)
       throw bad("tensor '" + key + "': data_offsets [" + std::to_string(t.begin) + ", " +
                 std::to_string(t.end) + ") outside the " + std::to_string(buffer) + "-byte buffer");
