@@ -17,12 +17,7 @@ namespace fs = std::filesystem;
 using json = nlohmann::json;
 
 std::string fmt_us(double ns) {
-  char b[32];
-  if (ns >= 1e6)
-    std::snprintf(b, sizeof b, "%.2f ms", ns / 1e6);
-  else
-    std::snprintf(b, sizeof b, "%.1f us", ns / 1e3);
-  return b;
+  return app::format_duration_ns(ns);
 }
 
 void print_bench(const json& report) {

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
@@ -121,14 +122,7 @@ class StageBench final : public SessionHooks {
   }
 
  private:
-  static std::string fmt_us(double ns) {
-    char b[32];
-    if (ns >= 1e6)
-      std::snprintf(b, sizeof b, "%.2f ms", ns / 1e6);
-    else
-      std::snprintf(b, sizeof b, "%.1f us", ns / 1e3);
-    return b;
-  }
+  static std::string fmt_us(double ns) { return format_duration_ns(ns); }
   // One strip per row: the histogram on a log time axis (1 us .. 1 s), the reference in red.
   void draw(const std::vector<Row>& rows, const std::string& path) const {
     const int w = 900, strip = 46, left = 210, right = 20, top = 30;
@@ -189,6 +183,15 @@ class StageBench final : public SessionHooks {
 };
 
 }  // namespace
+
+std::string format_duration_ns(double ns) {
+  char b[32];
+  if (ns >= 1e6)
+    std::snprintf(b, sizeof b, "%.2f ms", ns / 1e6);
+  else
+    std::snprintf(b, sizeof b, "%.1f us", ns / 1e3);
+  return b;
+}
 
 std::unique_ptr<SessionHooks> make_stage_bench(const std::string& out_dir) {
   return std::make_unique<StageBench>(out_dir);

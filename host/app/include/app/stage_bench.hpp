@@ -19,6 +19,9 @@ namespace avaloha::app {
 // reference, reference_us, p99_over_reference.
 std::unique_ptr<SessionHooks> make_stage_bench(const std::string& out_dir);
 
+// "12.3 us" below a millisecond, "4.56 ms" above: how the bench writes a duration.
+std::string format_duration_ns(double ns);
+
 // The run config of a bench: `config` (a run config's JSON) for `duration_s` at `rate_hz` (0:
 // the config's period; the sim backend only runs at its model's 25 Hz), a hold controller unless
 // it names one, writing under `out` (empty: the config's `out`, else out/bench). ConfigError on
