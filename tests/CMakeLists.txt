@@ -76,6 +76,10 @@ if(AVALOHA_TOOLS)
   avaloha_test(test_dxl_cli integration/test_dxl_cli.cpp)
   avaloha_test(test_dxl_arm integration/test_dxl_arm.cpp)
   avaloha_test(test_dxl_tool integration/test_dxl_tool.cpp)
+  if(NOT TARGET avaloha_app)
+    # The bus-only build's avaloha has dxl and kin but no `run`.
+    target_compile_definitions(test_dxl_cli PRIVATE AVALOHA_CLI_BUS_ONLY=1)
+  endif()
   foreach(t test_bus_fwsim test_no_alloc test_dxl_cli test_dxl_arm test_dxl_tool)
     target_link_libraries(${t} PRIVATE avaloha::hal_dxl avaloha::fwsim_process nlohmann_json::nlohmann_json)
     target_compile_definitions(${t} PRIVATE AVALOHA_FWSIM_EXE="${fwsim_exe}"

@@ -1,5 +1,8 @@
 #include "hal/dxl_bus.hpp"
 
+#include <cstdio>
+#include <stdexcept>
+
 #include <sstream>
 
 #include <algorithm>
@@ -506,6 +509,15 @@ std::string describe_failure(const ServoReply& r, std::uint32_t baud) {
 
 BusConfig bus_config(const std::string& path, std::uint32_t baud, double margin_ms,
                      double latency_ms, double return_delay_us) {
+  auto check = [](double v, double hi, const char* flag, const char* unit) {
+    if (v >= 0 && v <= hi) return;  // false for NaN too
+    char text[64];
+    std::snprintf(text, sizeof text, "%s %g: give %s in 0..%g", flag, v, unit, hi);
+    throw std::invalid_argument(text);
+  };
+  check(margin_ms, 10'000, "--margin-ms", "milliseconds");
+  check(latency_ms, 1'000, "--latency-ms", "milliseconds");
+  check(return_delay_us, 508, "return delay", "microseconds");
   BusConfig cfg;
   cfg.path = path;
   cfg.baud = baud;

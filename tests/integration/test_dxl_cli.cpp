@@ -149,6 +149,17 @@ TEST(DxlCli, BadInputGivesClearErrors) {
   r = avaloha("dxl scan --port /dev/null --bauds 12345");
   EXPECT_NE(r.code, 0);
   EXPECT_NE(r.out.find("not a Dynamixel baud rate"), std::string::npos) << r.out;
+  for (const char* bad :
+       {"--margin-ms 1e300", "--margin-ms nan", "--latency-ms nan", "--latency-ms -1"}) {
+    r = run_avaloha(std::string("dxl ping --port /dev/null --id 1 ") + bad);
+    EXPECT_EQ(r.code, 2) << bad << ": " << r.out;
+    EXPECT_NE(r.out.find(std::string(bad).substr(0, std::string(bad).find(' '))), std::string::npos)
+        << r.out;
+    EXPECT_NE(r.out.find("give milliseconds"), std::string::npos) << r.out;
+  }
+  r = avaloha("dxl monitor --port /dev/null --rate nan");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("--rate"), std::string::npos) << r.out;
   r = avaloha("dxl frobnicate");
   EXPECT_NE(r.code, 0);
   r = avaloha("dxl ping --id 1");
@@ -159,6 +170,9 @@ TEST(DxlCli, BadInputGivesClearErrors) {
 // A host that dies (SIGKILL: no handler runs, nothing is written on the way out) leaves the arm
 // stopped by its own servos: the Bus Watchdog armed at activation trips on the silence.
 TEST(DxlRun, AKilledRunLeavesEveryServoStoppedByItsWatchdog) {
+#ifdef AVALOHA_CLI_BUS_ONLY
+  GTEST_SKIP() << "this build's avaloha has no run (bus-only); ArmOverPty covers the watchdog";
+#endif
   auto sim = start_fwsim({"--bus", "puppet_left=vx300s"});
   ASSERT_TRUE(sim);
   namespace fs = std::filesystem;

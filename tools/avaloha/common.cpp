@@ -30,8 +30,14 @@ void add_bus_options(CLI::App& cmd, BusOptions& o, bool port_required) {
 }
 
 std::optional<hal::DxlBus> open_bus(const BusOptions& o) {
-  auto bus = hal::DxlBus::open(
-      hal::bus_config(o.port, o.baud, o.margin_ms, o.latency_ms, o.return_delay_us));
+  hal::BusConfig cfg;
+  try {
+    cfg = hal::bus_config(o.port, o.baud, o.margin_ms, o.latency_ms, o.return_delay_us);
+  } catch (const std::invalid_argument& e) {
+    std::cerr << "avaloha: " << e.what() << "\n";
+    return std::nullopt;
+  }
+  auto bus = hal::DxlBus::open(cfg);
   if (!bus) {
     std::cerr << "avaloha: " << bus.error().message << "\n";
     return std::nullopt;

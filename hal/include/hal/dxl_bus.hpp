@@ -218,6 +218,8 @@ class DxlBus {
 };
 
 // A bus config in the units people type: ms of margin and adapter latency, us of return delay.
+// Throws std::invalid_argument naming the flag (--margin-ms 0..10000, --latency-ms 0..1000,
+// return delay 0..508 us) for anything else, NaN included.
 BusConfig bus_config(const std::string& path, std::uint32_t baud, double margin_ms,
                      double latency_ms, double return_delay_us);
 // "" or a warning that the port's FTDI latency timer makes every reply wait, and how to fix it.
