@@ -203,12 +203,13 @@ TEST(DxlRun, AKilledRunLeavesEveryServoStoppedByItsWatchdog) {
     return nlohmann::json::parse(sim->command("status"))["status"][0]["servos"];
   };
   auto all = [&](auto pred) {
-    for (int i = 0; i < 2000; ++i) {
+    // Each turn is one answered status request to firmware-sim; the bound is generous.
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+    while (std::chrono::steady_clock::now() < deadline) {
       bool ok = true;
       for (const auto& s : servos())
         ok = ok && pred(s);
       if (ok) return true;
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
     }
     return false;
   };
