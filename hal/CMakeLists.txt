@@ -10,6 +10,14 @@ add_library(avaloha::hal_api ALIAS avaloha_hal_api)
 target_include_directories(avaloha_hal_api PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/api/include)
 target_link_libraries(avaloha_hal_api PRIVATE avaloha_warnings)
 
+# JSON files read with errors that name the file and key (calibrations, checkpoints, indexes).
+find_package(nlohmann_json REQUIRED)
+add_library(avaloha_json_file STATIC json/src/json_file.cpp)
+add_library(avaloha::json_file ALIAS avaloha_json_file)
+target_include_directories(avaloha_json_file PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/json/include)
+target_link_libraries(avaloha_json_file PUBLIC nlohmann_json::nlohmann_json PRIVATE avaloha_warnings)
+set_target_properties(avaloha_json_file PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
 add_library(avaloha_hal_dxl STATIC
   src/serial_port.cpp
   src/serial_baud_termios2.cpp
@@ -18,9 +26,8 @@ add_library(avaloha_hal_dxl STATIC
   src/dxl_tool.cpp)
 add_library(avaloha::hal_dxl ALIAS avaloha_hal_dxl)
 target_include_directories(avaloha_hal_dxl PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-find_package(nlohmann_json REQUIRED)  # calibration files
 target_link_libraries(avaloha_hal_dxl PUBLIC avaloha::hal_api avaloha::protocol
-                      PRIVATE nlohmann_json::nlohmann_json avaloha_warnings)
+                      PRIVATE avaloha::json_file avaloha_warnings)
 
 # UVC cameras over OpenCV's V4L2 capture; its own target so the bus stack does not pull OpenCV in.
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc videoio)

@@ -43,7 +43,7 @@ if(AVALOHA_ACT)
   target_include_directories(avaloha_act PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                              PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src/act)
   target_link_libraries(avaloha_act PUBLIC avaloha::host avaloha::act_core
-                        PRIVATE avaloha::record ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json
+                        PRIVATE avaloha::record avaloha::json_file ${TORCH_LIBRARIES}
                         avaloha_warnings)
 endif()
 

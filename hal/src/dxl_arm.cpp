@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
+#include "hal/json_file.hpp"
 #include "protocol/control_table.hpp"
 #include "protocol/units.hpp"
 
@@ -55,14 +56,7 @@ std::optional<ArmCalibration> default_calibration(std::string_view bus_name) {
 }
 
 ArmCalibration load_calibration(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error("calibration file " + path + " cannot be read");
-  json j;
-  try {
-    in >> j;
-  } catch (const json::exception& e) {
-    throw std::runtime_error("calibration file " + path + " is not valid JSON: " + e.what());
-  }
+  const json j = read_json_file(path, "calibration file");
   auto bad = [&](const std::string& what) {
     return std::runtime_error("calibration file " + path + ": " + what);
   };

@@ -23,7 +23,7 @@ add_library(avaloha::app ALIAS avaloha_app)
 target_include_directories(avaloha_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(avaloha_app
                       PUBLIC avaloha::host avaloha::record avaloha::sim avaloha::fwsim_process
-                             nlohmann_json::nlohmann_json
+                             nlohmann_json::nlohmann_json avaloha::json_file
                       PRIVATE avaloha::hal_dxl avaloha::telemetry
                               avaloha::ik_stage avaloha::kin avaloha_warnings)
 

@@ -1,7 +1,9 @@
 // The HDF5 episode writer (HDF5 C API): extendible chunked datasets, one row per tick.
 #include "host/episode_recorder.hpp"
 
+#include <fcntl.h>
 #include <hdf5.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -110,7 +112,8 @@ struct EpisodeRecorder::File {
   }
 
   static hid_t create(hid_t parent, const char* name, hid_t file_type, int rank,
-                      const hsize_t* row_dims, const hsize_t* chunk, int gzip) {
+                      const hsize_t* row_dims, const hsize_t* chunk, int gzip,
+                      bool direct = false) {
     hsize_t dims[4] = {0, 0, 0, 0}, maxdims[4] = {H5S_UNLIMITED, 0, 0, 0};
     for (int i = 1; i < rank; ++i)
       dims[i] = maxdims[i] = row_dims[i - 1];
@@ -118,7 +121,12 @@ struct EpisodeRecorder::File {
     const hid_t plist = H5Pcreate(H5P_DATASET_CREATE);
     H5Pset_chunk(plist, rank, chunk);
     if (gzip > 0) H5Pset_deflate(plist, static_cast<unsigned>(gzip));
-    const hid_t d = H5Dcreate2(parent, name, file_type, sp, H5P_DEFAULT, plist, H5P_DEFAULT);
+    // A frame is one whole chunk written once: no chunk cache, so nothing of it waits in memory
+    // for the close (where a full disk would fail it).
+    const hid_t access = H5Pcreate(H5P_DATASET_ACCESS);
+    if (direct) H5Pset_chunk_cache(access, 0, 0, 1.0);
+    const hid_t d = H5Dcreate2(parent, name, file_type, sp, H5P_DEFAULT, plist, access);
+    H5Pclose(access);
     H5Pclose(plist);
     H5Sclose(sp);
     return d;
@@ -187,8 +195,8 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info)
   for (const auto& c : info_.cameras) {
     const hsize_t img[3] = {static_cast<hsize_t>(c.height), static_cast<hsize_t>(c.width), 3};
     const hsize_t img_chunk[4] = {1, img[0], img[1], 3};
-    f.cameras.push_back(
-        File::create(f.images, c.name.c_str(), H5T_STD_U8LE, 4, img, img_chunk, info_.compression));
+    f.cameras.push_back(File::create(f.images, c.name.c_str(), H5T_STD_U8LE, 4, img, img_chunk,
+                                     info_.compression, true));
   }
   for (const auto& [name, width] : info_.extras) {
     const hsize_t w = static_cast<hsize_t>(std::max(1, width));
@@ -212,6 +220,23 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info)
     file_.reset();
     std::filesystem::remove(partial_, ec);
     throw fail("cannot lay out the HDF5 file (disk full? camera name not a valid HDF5 name?)");
+  }
+
+  // The reserve: a tick (uncompressed, plus what gzip can add to data it cannot shrink) and 1 MiB
+  // for the metadata written at the close. A tick's writes use at most the first part.
+  std::int64_t tick_bytes = 3 * 4 * static_cast<std::int64_t>(f.joints);
+  for (const auto& c : info_.cameras)
+    tick_bytes += 3 * static_cast<std::int64_t>(c.width) * c.height;
+  for (const auto& e : info_.extras)
+    tick_bytes += 4 * static_cast<std::int64_t>(std::max(1, e.second));
+  reserve_bytes_ = (1 << 20) + tick_bytes + tick_bytes / 64 + (64 << 10);
+  int* handle = nullptr;
+  if (H5Fget_vfd_handle(f.file, H5P_DEFAULT, reinterpret_cast<void**>(&handle)) >= 0 && handle)
+    fd_ = *handle;
+  if (std::string why; !keep_reserve(why)) {
+    file_.reset();
+    std::filesystem::remove(partial_, ec);
+    throw fail(why);
   }
 
   slots_.reserve(static_cast<std::size_t>(std::max(2, info_.queue_ticks)));
@@ -240,6 +265,16 @@ EpisodeRecorder::~EpisodeRecorder() {
   cursor_.close();
   if (writer_.joinable()) writer_.join();
   file_.reset();  // closes; an unfinished episode keeps its .partial name
+  release_reserve();
+}
+
+// The blocks held past the end stay allocated after the close on most file systems: a truncate
+// to the file's own size gives them back.
+void EpisodeRecorder::release_reserve() noexcept {
+  if (fd_ < 0) return;
+  fd_ = -1;
+  struct stat st {};
+  if (::stat(partial_.c_str(), &st) == 0) (void)::truncate(partial_.c_str(), st.st_size);
 }
 
 void EpisodeRecorder::on_tick(const TickRecord& r) noexcept {
@@ -308,7 +343,12 @@ void EpisodeRecorder::writer_main() {
       if (ok) {
         ++f.rows;
         written_.fetch_add(1);
+        if (std::string why; !keep_reserve(why)) {
+          failure_ = why;
+          write_failed_.store(true);
+        }
       } else {
+        failure_ = "writing to " + partial_ + " failed";
         write_failed_.store(true);
       }
     }
@@ -326,17 +366,62 @@ void EpisodeRecorder::set_attribute(const std::string& name, std::int64_t value)
   int_attrs_.emplace_back(name, value);
 }
 
+// Holds reserve_bytes_ allocated past the file's end (fallocate KEEP_SIZE: the size HDF5 sees is
+// unchanged). Fails once the disk cannot give the next tick's worth: the part reserved before
+// (more than 1 MiB) is still there for the close.
+bool EpisodeRecorder::keep_reserve(std::string& why) noexcept {
+  if (fd_ < 0) return true;
+  struct stat st {};
+  if (::fstat(fd_, &st) != 0) return true;
+  if (::fallocate(fd_, FALLOC_FL_KEEP_SIZE, st.st_size, reserve_bytes_) == 0) return true;
+  if (errno == EOPNOTSUPP || errno == ENOSYS || errno == EINVAL) {
+    fd_ = -1;  // this file system cannot reserve: record without (a full disk fails a write)
+    return true;
+  }
+  try {
+    why = "the disk is full: recording needs " +
+          std::to_string((reserve_bytes_ + (1 << 20) - 1) >> 20) + " MiB free beside " + partial_ +
+          " (" + std::strerror(errno) + ")";
+  } catch (...) {
+  }
+  return false;
+}
+
+void EpisodeRecorder::discard() noexcept {
+  if (finished_) return;
+  finished_ = true;
+  cursor_.close();
+  if (writer_.joinable()) writer_.join();
+  file_.reset();
+  fd_ = -1;
+  std::error_code ec;
+  std::filesystem::remove(partial_, ec);
+}
+
 bool EpisodeRecorder::finish() {
   if (finished_) return error_.empty();
   finished_ = true;
   cursor_.close();
   if (writer_.joinable()) writer_.join();
   File& f = *file_;
-  if (write_failed_.load()) {
-    error_ = "writing tick " + std::to_string(f.rows) + " to " + partial_ +
-             " failed (disk full?); the ticks before it are in " + partial_;
-    file_.reset();
-    return false;
+  const bool stopped = write_failed_.load();
+  if (stopped) {
+    // A failed append may have grown some datasets by a row: back to the rows written whole.
+    const hsize_t n = static_cast<hsize_t>(f.joints);
+    for (hid_t d : {f.qpos, f.qvel, f.action}) {
+      const hsize_t size[2] = {f.rows, n};
+      H5Dset_extent(d, size);
+    }
+    for (std::size_t e = 0; e < f.extras.size(); ++e) {
+      const hsize_t size[2] = {f.rows, static_cast<hsize_t>(std::max(1, info_.extras[e].second))};
+      H5Dset_extent(f.extras[e], size);
+    }
+    for (std::size_t c = 0; c < f.cameras.size(); ++c) {
+      const hsize_t size[4] = {f.rows, static_cast<hsize_t>(info_.cameras[c].height),
+                               static_cast<hsize_t>(info_.cameras[c].width), 3};
+      H5Dset_extent(f.cameras[c], size);
+    }
+    text_attrs_.emplace_back("recording_stopped", failure_);
   }
   bool ok =
       write_number_attr(f.file, "num_ticks", H5T_NATIVE_INT64, static_cast<std::int64_t>(f.rows)) &&
@@ -348,7 +433,16 @@ bool EpisodeRecorder::finish() {
   for (const auto& [k, v] : int_attrs_)
     ok = ok && write_number_attr(f.file, k.c_str(), H5T_NATIVE_INT64, v);
   ok = ok && H5Fflush(f.file, H5F_SCOPE_GLOBAL) >= 0;
+  const auto rows = std::to_string(f.rows);
   file_.reset();
+  release_reserve();
+  if (stopped) {
+    error_ = "recording stopped at tick " + rows + ": " + failure_ +
+             (ok ? "; the " + rows + " ticks before it are a readable episode in " + partial_ +
+                       " (rename it to use it)"
+                 : "; " + partial_ + " could not be closed whole");
+    return false;
+  }
   if (!ok) {
     error_ = "cannot finish " + partial_ + " (attributes or flush failed)";
     return false;

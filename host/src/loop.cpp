@@ -20,6 +20,8 @@ const char* stop_reason_name(StopReason r) noexcept {
       return "clock failed";
     case StopReason::kStartFailed:
       return "start failed";
+    case StopReason::kSinkFailed:
+      return "recording failed";
   }
   return "?";
 }
@@ -100,6 +102,11 @@ StopReason Loop::run(const std::atomic<bool>* stop) {
   for (std::int64_t i = 0; config_.max_ticks == 0 || i < config_.max_ticks; ++i) {
     if (stop && stop->load(std::memory_order_relaxed)) {
       stop_ = StopReason::kStopRequested;
+      break;
+    }
+    if (config_.stop_on_sink_failure && sink_ && sink_->failed()) {
+      stop_ = StopReason::kSinkFailed;
+      why_ = "the recorder stopped taking ticks";
       break;
     }
     const std::int64_t start = wall_ns();

@@ -265,6 +265,18 @@ TEST(StageTable, ARolloutRecordReadsBackAndATrainingSeedIsRefused) {
     EXPECT_NE(std::string(e.what()).find("start past 7"), std::string::npos);
   }
   EXPECT_THROW(app::check_eval_seeds((dir / "none").string(), 0, 1), app::ConfigError);
+  // A damaged index: the file, the attempt and the key are named.
+  std::ofstream(dir / "index.json") << R"({"attempts": [{"seed": 0}, {"seed": -1}]})";
+  try {
+    app::check_eval_seeds(dir.string(), 8, 20);
+    ADD_FAILURE() << "seed -1 was read";
+  } catch (const app::ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find(
+                  "index.json attempts[1]: 'seed' must be a whole number in 0..9223372036854775807 "
+                  "(got -1)"),
+              std::string::npos)
+        << e.what();
+  }
   fs::remove_all(dir);
 }
 
@@ -299,6 +311,47 @@ TEST(Dataset, ASecondCollectionOfTheSameFolderIsRefusedByNameAndTouchesNothing) 
   EXPECT_EQ(r.kept, 1);
   EXPECT_FALSE(fs::exists(dir / "episode_0.hdf5.partial"));
   EXPECT_TRUE(fs::exists(dir / "episode_0.hdf5"));
+  fs::remove_all(dir);
+}
+
+// An index.json that is not what collect writes stops a resume by name (file, attempt, key),
+// before anything in the folder is touched; nlohmann's "type must be ..." never reaches a user.
+TEST(Dataset, ADamagedIndexIsRefusedNamingTheAttemptAndTheKey) {
+  const auto dir = scratch("bad_index");
+  app::CollectRequest q;
+  q.task = "peg_insertion";
+  q.episodes = 1;
+  q.cameras = "none";
+  q.out = dir.string();
+  struct Case {
+    std::string text, says;
+  };
+  const std::string head = R"({"task": "peg_insertion", "cameras": "none", "attempts": )";
+  for (const Case& c : {
+           Case{head + R"([{"seed": 0, "file": null, "success": 1}]})",
+                "attempts[0]: 'success' must be true or false (got 1)"},
+           Case{head + R"([{"seed": 1.5, "file": null, "success": false}]})",
+                "attempts[0]: 'seed' must be a whole number"},
+           Case{head + R"([{"seed": 0, "file": 3, "success": false}]})",
+                "attempts[0]: 'file' must be a string (got 3)"},
+           Case{head + R"([{"file": null, "success": false}]})", "attempts[0]: no \"seed\""},
+           Case{head + R"("none"})", "must be an object with \"attempts\""},
+           Case{R"({"attempts": [], "task": 4})", "'task' must be a string (got 4)"},
+           Case{"{\"attempts\": [", "is not valid JSON: parse error"},
+       }) {
+    std::ofstream(dir / "index.json") << c.text;
+    std::ofstream(dir / "episode_7.hdf5.partial") << "left by an interrupted run";
+    try {
+      app::collect_dataset(q);
+      ADD_FAILURE() << "accepted: " << c.text;
+    } catch (const app::ConfigError& e) {
+      const std::string what = e.what();
+      EXPECT_NE(what.find("index.json"), std::string::npos) << what;
+      EXPECT_NE(what.find(c.says), std::string::npos) << what;
+      EXPECT_EQ(what.find("type must be"), std::string::npos) << what;
+    }
+    EXPECT_TRUE(fs::exists(dir / "episode_7.hdf5.partial")) << "nothing touched: " << c.text;
+  }
   fs::remove_all(dir);
 }
 

@@ -121,6 +121,13 @@ TEST(Calibration, FilesRoundTripAndBadOnesSayWhatIsWrong) {
     }
   }
   EXPECT_THROW(hal::load_calibration((dir / "missing.json").string()), std::runtime_error);
+  try {
+    hal::load_calibration(dir.string());
+    ADD_FAILURE() << "a folder was taken as a calibration";
+  } catch (const std::runtime_error& e) {
+    EXPECT_EQ(std::string(e.what()),
+              "calibration file " + dir.string() + " is a folder, not a file");
+  }
   EXPECT_FALSE(hal::default_calibration("puppet_top"));
 }
 

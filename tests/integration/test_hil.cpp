@@ -241,8 +241,9 @@ TEST(Hil, ABadServoOrConfigIsRefusedBeforeAnythingMoves) {
       config(dir, "silent", "hil",
              ", \"ticks\": 5, \"firmware_sim\": {\"faults\": [\"silence puppet_right 7\"]}")
           .string());
-  EXPECT_EQ(r.code, 1) << r.out;
-  EXPECT_NE(r.out.find("right on "), std::string::npos) << r.out;
+  // Found when the loop starts (the bus is only met there), still bad input: exit 2.
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("could not start: arm right: right on "), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("ID 7 (wrist_angle)"), std::string::npos) << r.out;
   EXPECT_FALSE(fs::exists(dir / "silent" / "black_box.json")) << "nothing ran";
   r = run_avaloha(
@@ -254,7 +255,7 @@ TEST(Hil, ABadServoOrConfigIsRefusedBeforeAnythingMoves) {
                                            ", \"ticks\": 5, \"arms\": [{\"name\": \"left\", "
                                            "\"port\": \"/dev/ttyDXL_nowhere\"}]")
                                         .string());
-  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_EQ(r.code, 2) << r.out;
   EXPECT_NE(r.out.find("/dev/ttyDXL_nowhere"), std::string::npos) << r.out;
   r = run_avaloha(
       "run --config " +

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "host/episode_reader.hpp"
 #include "support/run_cli.hpp"
 
 namespace {
@@ -188,7 +189,9 @@ TEST(RunCli, BadConfigsNameWhatIsWrong) {
         Case{"{\"ticks\": 5, \"controller\": {\"type\": \"scripted\"}, \"backend\": \"hil\"}",
              "use backend sim"},
         Case{"{\"ticks\": 5, \"controller\": {\"type\": \"dance\"}}", "controller.type 'dance'"},
-        Case{"{not json", "not valid JSON"},
+        Case{"{not json", "not valid JSON: parse error at line 1, column 3"},
+        Case{"{\"ticks\": 5, \"record\": {\"episode\": \"e.hdf5\", \"on_error\": \"retry\"}}",
+             "'on_error' must be \"stop\" or \"continue\""},
         Case{"{\"ticks\": 5, \"task\": \"juggling\"}", "juggling"}}) {
     const auto cfg = out / "bad.json";
     std::ofstream(cfg) << c.text;
@@ -197,6 +200,93 @@ TEST(RunCli, BadConfigsNameWhatIsWrong) {
     EXPECT_NE(r.out.find(c.says), std::string::npos) << c.text << "\n" << r.out;
   }
   EXPECT_EQ(avaloha("run --config /nonexistent.json").code, 2);
+  const auto folder = avaloha("run --config " + out.string());
+  EXPECT_EQ(folder.code, 2);
+  EXPECT_NE(folder.out.find("is a folder, not a file"), std::string::npos) << folder.out;
+  for (const auto& s : {"{\"ticks\": 1e400}", "{not json"}) {
+    std::ofstream(out / "bad.json") << s;
+    const auto r = avaloha("run --config " + (out / "bad.json").string());
+    EXPECT_EQ(r.out.find("[json.exception"), std::string::npos) << "nlohmann's tag: " << r.out;
+  }
+}
+
+// Found only when the loop starts (a replay whose rows do not fit the arms): bad input, exit 2,
+// and nothing under the episode's name, not even a 0-tick file.
+TEST(RunCli, ARunThatCannotStartExitsTwoAndLeavesNoEpisode) {
+  const auto out = scratch("no_start");
+  fs::create_directories(out);
+  std::ofstream(out / "two.csv") << "0.1,0.2\n";
+  std::ofstream(out / "run.json") << "{\"ticks\": 5, \"controller\": {\"type\": \"replay\", "
+                                     "\"actions\": \""
+                                  << (out / "two.csv").string()
+                                  << "\"}, \"record\": {\"episode\": \""
+                                  << (out / "ep" / "episode_{n}.hdf5").string()
+                                  << "\"}, \"out\": \"" << out.string() << "\"}";
+  const auto r = avaloha("run --config " + (out / "run.json").string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("could not start: controller replay: replay row 1 has 2 values"),
+            std::string::npos)
+      << r.out;
+  EXPECT_TRUE(fs::is_empty(out / "ep")) << "a run that never ticked keeps no episode";
+  EXPECT_FALSE(fs::exists(out / "trajectory.csv"));
+}
+
+// A disk that fills while recording: a small tmpfs mounted in a private mount namespace (unshare,
+// no root needed where user namespaces are allowed). Recording stops at the first tick whose
+// space cannot be had, says so once, and what was written is an episode that opens and reads.
+TEST(RunCli, ADiskThatFillsStopsRecordingOnceAndLeavesAReadableEpisode) {
+  const auto out = scratch("disk_full");
+  const auto mnt = out / "small";
+  fs::create_directories(mnt);
+  if (avaloha::testing::run_command("unshare -rm sh -c 'mount -t tmpfs -o size=3m tmpfs " +
+                                    mnt.string() + "'")
+          .code != 0)
+    GTEST_SKIP() << "needs unshare -rm (user and mount namespaces) to mount a small tmpfs";
+  for (const std::string on_error : {"stop", "continue"}) {
+    const auto cfg = out / ("run_" + on_error + ".json");
+    std::ofstream(cfg) << "{\"ticks\": 200, \"cameras\": {\"render\": true, \"width\": 320, "
+                          "\"height\": 240}, \"record\": {\"episode\": \""
+                       << (mnt / "episode_{n}.hdf5").string() << "\", \"on_error\": \"" << on_error
+                       << "\"}, \"out\": \"" << mnt.string() << "\"}";
+    // The tmpfs lives as long as the namespace: run, then copy what it kept out of it.
+    const auto kept = out / ("kept_" + on_error);
+    const auto r = avaloha::testing::run_command(
+        "unshare -rm sh -c 'mount -t tmpfs -o size=3m tmpfs " + mnt.string() + " && " +
+        AVALOHA_CLI_EXE + " run --json --config " + cfg.string() + "; rc=$?; mkdir -p " +
+        kept.string() + " && cp " + mnt.string() + "/* " + kept.string() + "/; exit $rc'");
+    EXPECT_EQ(r.code, 1) << on_error << ": " << r.out;
+    EXPECT_EQ(r.out.find("HDF5-DIAG"), std::string::npos) << "no library diagnostics";
+    const std::string says = "recording stopped at tick ";
+    const auto at = r.out.find("avaloha run: episode: " + says);
+    ASSERT_NE(at, std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("the disk is full"), std::string::npos) << r.out;
+    EXPECT_EQ(r.out.find("avaloha run: episode:", at + 1), std::string::npos) << "said once";
+    const auto j = nlohmann::json::parse(r.out.substr(r.out.find('{'), at - r.out.find('{')));
+    const int stopped_at = std::stoi(r.out.substr(at + 22 + says.size()));
+    EXPECT_GT(stopped_at, 0);
+    EXPECT_LT(stopped_at, 200);
+    EXPECT_EQ(j["ticks"], on_error == "stop" ? stopped_at : 200)
+        << "stop ends the run at the tick recording stopped; continue runs on";
+    EXPECT_EQ(j["stop"], on_error == "stop" ? "recording failed" : "ticks done");
+    EXPECT_FALSE(fs::exists(kept / "episode_0.hdf5")) << "a cut episode never gets its name";
+    const avaloha::host::EpisodeReader ep((kept / "episode_0.hdf5.partial").string());
+    EXPECT_EQ(ep.ticks(), stopped_at);
+    EXPECT_EQ(ep.qpos().size(), static_cast<std::size_t>(stopped_at) * 21);
+    EXPECT_NE(ep.text_attribute("recording_stopped").find("the disk is full"), std::string::npos);
+    std::vector<std::uint8_t> rgb;
+    int w = 0, h = 0;
+    ep.frame(ep.cameras().front(), stopped_at - 1, rgb, w, h);
+    EXPECT_EQ(w, 320);
+    // The report files still fit beside it (the reserve was given back at the close).
+    std::ifstream csv(kept / "trajectory.csv");
+    std::string line;
+    int lines = 0;
+    while (std::getline(csv, line))
+      ++lines;
+    EXPECT_EQ(lines, j["ticks"].get<int>() + 1);
+    std::ifstream timing(kept / "timing.json");
+    EXPECT_TRUE(nlohmann::json::accept(timing)) << "timing.json is whole";
+  }
 }
 
 }  // namespace

@@ -273,6 +273,31 @@ TEST(ActPolicy, MismatchesAndBadInputsAreNamed) {
       << e;
   EXPECT_NE(error_of([&] { ActPolicy::load((dir / "nothing").string()); }).find("config.json"),
             std::string::npos);
+  // A NaN weight (a diverged run) is refused by name, never run.
+  for (auto& t : all)
+    if (t.name == "model.action_head.bias") t.values[2] = std::nanf("");
+  write_safetensors((dir / "model.safetensors").string(), all);
+  e = error_of([&] { ActPolicy::load(dir.string()); });
+  EXPECT_NE(e.find("tensor model.action_head.bias holds NaN or infinite values"), std::string::npos)
+      << e;
+  // Our own settings file: damaged, or a field of the wrong type, named with the file and key.
+  std::ofstream(dir / "avaloha.json") << "{\"backbone_width\": ";
+  e = error_of([&] { ActPolicy::load(dir.string()); });
+  EXPECT_NE(e.find("avaloha.json is not valid JSON: parse error"), std::string::npos) << e;
+  std::ofstream(dir / "avaloha.json") << R"({"backbone_width": "wide"})";
+  e = error_of([&] { ActPolicy::load(dir.string()); });
+  EXPECT_NE(
+      e.find("avaloha.json: 'backbone_width' must be a whole number in 1..4096 (got \"wide\")"),
+      std::string::npos)
+      << e;
+  std::ofstream(dir / "avaloha.json") << R"({"frozen_backbone_norm": 1})";
+  e = error_of([&] { ActPolicy::load(dir.string()); });
+  EXPECT_NE(e.find("'frozen_backbone_norm' must be true or false"), std::string::npos) << e;
+  std::ofstream(dir / "a_file") << "not a folder";
+  EXPECT_NE(error_of([&] {
+              ActPolicy::load((dir / "a_file").string());
+            }).find("is not a checkpoint folder"),
+            std::string::npos);
   // Inputs that do not fit the policy.
   std::vector<std::uint8_t> img(48 * 64 * 3);
   std::vector<hal::FrameView> one = {{img.data(), 64, 48, 0, 0}};

@@ -8,6 +8,7 @@
 
 #include "app/stage_bench.hpp"
 #include "common.hpp"
+#include "hal/json_file.hpp"
 #include "run_command.hpp"
 
 namespace avaloha::cli {
@@ -68,13 +69,11 @@ class PrintedBench final : public app::SessionHooks {
 
 int bench(const std::string& config_path, double duration_s, double rate_hz, const std::string& out,
           bool as_json) {
-  std::ifstream file(config_path);
-  if (!file) throw UsageError("--config: cannot read " + config_path);
   json cfg;
   try {
-    cfg = json::parse(file);
-  } catch (const json::parse_error& e) {
-    throw UsageError(config_path + " is not valid JSON: " + e.what());
+    cfg = hal::read_json_file(config_path, "--config");
+  } catch (const hal::JsonFileError& e) {
+    throw UsageError(e.what());
   }
   const auto rc = app::bench_run_config(cfg, config_path, duration_s, rate_hz, out);
   fs::create_directories(rc.out);

@@ -30,10 +30,18 @@ int finish_run(const app::RunReport& r) {
     for (const auto& line : r.json["realtime"].value("refused", nlohmann::json::array()))
       std::cerr << "avaloha run: realtime: refused " << line.get<std::string>() << "\n";
   if (!r.episode_error.empty()) std::cerr << "avaloha run: episode: " << r.episode_error << "\n";
+  for (const auto& e : r.file_errors)
+    std::cerr << "avaloha run: " << e << "\n";
+  // What stops a run before its first tick is what it was given (a port, an arm, a checkpoint
+  // that does not fit): bad input, exit 2, as for errors found while reading the config.
+  if (r.stop == host::StopReason::kStartFailed) {
+    std::cerr << "avaloha run: could not start: " << r.why << "\n";
+    return 2;
+  }
   const bool loop_ok = r.stop == host::StopReason::kTicksDone ||
                        r.stop == host::StopReason::kControllerFinished ||
                        r.stop == host::StopReason::kStopRequested;
-  if (!loop_ok)
+  if (!loop_ok && r.stop != host::StopReason::kSinkFailed)
     std::cerr << "avaloha run: stopped: " << host::stop_reason_name(r.stop) << ": " << r.why
               << (r.black_box.empty() ? "" : "; the last ticks are in " + r.black_box) << "\n";
   return r.ok ? 0 : 1;
@@ -57,7 +65,7 @@ int run_session(const app::RunConfig& config, const std::string& where, bool as_
   stop_on_signal.reset();
   if (as_json)
     print_json(r.json);
-  else if (print_summary)
+  else if (print_summary && r.stop != host::StopReason::kStartFailed)
     print_run_summary(r, session.loop().timing());
   return finish_run(r);
 }

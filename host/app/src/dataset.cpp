@@ -8,10 +8,12 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <set>
 
 #include "app/rerender.hpp"
 #include "app/run_config.hpp"
+#include "hal/json_file.hpp"
 #include "host/timing.hpp"
 #include "sim/world.hpp"
 
@@ -65,17 +67,31 @@ class FolderLock {
 json read_index(const fs::path& dir, const CollectRequest& q) {
   json index = {{"task", q.task}, {"cameras", q.cameras}, {"attempts", json::array()}};
   if (!fs::exists(dir / "index.json")) return index;
+  const auto where = (dir / "index.json").string();
+  const auto fix = " (as avaloha collect writes it; move it away to start afresh)";
   try {
-    std::ifstream f(dir / "index.json");
-    index = json::parse(f);
-  } catch (const json::exception& e) {
-    throw ConfigError((dir / "index.json").string() +
-                      " is not a valid index (move it away to start afresh): " + e.what());
+    index = hal::read_json_file(where, "dataset index");
+    if (!index.is_object() || !index.contains("attempts") || !index["attempts"].is_array())
+      throw ConfigError(where + ": must be an object with \"attempts\": [...]" + fix);
+    const auto task = hal::string_field(index, "task", "", where);
+    const auto cameras = hal::string_field(index, "cameras", "", where);
+    if (task != q.task || cameras != q.cameras)
+      throw ConfigError(dir.string() + " holds a " + task + " dataset with cameras " + cameras +
+                        "; use another --out");
+    // What resuming reads of each attempt, checked once here.
+    std::size_t i = 0;
+    for (const auto& a : index["attempts"]) {
+      const auto at = where + " attempts[" + std::to_string(i++) + "]";
+      hal::int_field(a, "seed", 0, 0, std::numeric_limits<std::int64_t>::max(), at);
+      if (!a.contains("seed")) throw ConfigError(at + ": no \"seed\"" + fix);
+      hal::string_field(a, "file", "", at);
+      if (!a.contains("file")) throw ConfigError(at + ": no \"file\"" + fix);
+      hal::bool_field(a, "success", false, at);
+      if (!a.contains("success")) throw ConfigError(at + ": no \"success\"" + fix);
+    }
+  } catch (const hal::JsonFileError& e) {
+    throw ConfigError(e.what());
   }
-  if (index.value("task", "") != q.task || index.value("cameras", "") != q.cameras)
-    throw ConfigError(dir.string() + " holds a " + index.value("task", "?") +
-                      " dataset with cameras " + index.value("cameras", "?") +
-                      "; use another --out");
   return index;
 }
 

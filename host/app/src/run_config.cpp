@@ -1,6 +1,7 @@
 // RunConfig from and to JSON: one strict reader (known keys only, types and ranges checked, every
 // error naming the key), so no front end parses a run config of its own.
 #include "app/run_config.hpp"
+#include "hal/json_file.hpp"
 
 #include <cmath>
 #include <fstream>
@@ -203,7 +204,7 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
   c.watchdog_ticks = o.maybe_int("watchdog_ticks", 0, 1'000'000);
   if (o.has("record")) {
     const Obj r(o.at("record"), where + " record",
-                {"episode", "compression", "queue_ticks", "all_qpos"});
+                {"episode", "compression", "queue_ticks", "all_qpos", "on_error"});
     c.record.episode = r.text("episode", "");
     if (r.has("episode") && c.record.episode.empty())
       throw ConfigError(where + " record: 'episode' must name a file, e.g. data/episode_{n}.hdf5");
@@ -211,6 +212,10 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
     // Each slot holds a tick with its camera frames: 256 is ~10 s of six 480x640 cameras.
     c.record.queue_ticks = static_cast<int>(r.integer("queue_ticks", 16, 1, 256));
     c.record.all_qpos = r.boolean("all_qpos", false);
+    c.record.on_error = r.text("on_error", "stop");
+    if (c.record.on_error != "stop" && c.record.on_error != "continue")
+      throw ConfigError(where + " record: 'on_error' must be \"stop\" or \"continue\" (got \"" +
+                        c.record.on_error + "\")");
   }
   if (o.has("telemetry")) {
     const Obj t(o.at("telemetry"), where + " telemetry", {"url", "prefix", "log"});
@@ -346,13 +351,11 @@ std::vector<std::vector<double>> read_number_rows(const std::string& path, std::
 }
 
 RunConfig RunConfig::load(const std::string& path) {
-  std::ifstream f(path);
-  if (!f) throw ConfigError("--config: cannot read " + path);
   json j;
   try {
-    j = json::parse(f);
-  } catch (const json::exception& e) {  // parse errors, and numbers past a double (1e400)
-    throw ConfigError(path + " is not valid JSON: " + e.what());
+    j = hal::read_json_file(path, "--config");
+  } catch (const hal::JsonFileError& e) {  // missing, a folder, syntax, 1e400
+    throw ConfigError(e.what());
   }
   return from_json(j, path);
 }
@@ -409,7 +412,8 @@ json RunConfig::to_json() const {
     j["record"] = {{"episode", record.episode},
                    {"compression", record.compression},
                    {"queue_ticks", record.queue_ticks},
-                   {"all_qpos", record.all_qpos}};
+                   {"all_qpos", record.all_qpos},
+                   {"on_error", record.on_error}};
   if (telemetry)
     j["telemetry"] = {
         {"url", telemetry->url}, {"prefix", telemetry->prefix}, {"log", telemetry->log}};

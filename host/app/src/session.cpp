@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <sstream>
 #include <utility>
 
 #include "app/scripted.hpp"
@@ -315,7 +316,17 @@ std::string episode_path_for(const std::string& pattern) {
   }
 }
 
-void write_black_box(const host::Loop& loop, const Backend& b, const fs::path& path) {
+// Writes a whole file and says whether it is whole (a full disk fails the flush or the close).
+bool write_file(const fs::path& path, const std::string& text, std::vector<std::string>& errors) {
+  std::ofstream f(path, std::ios::binary);
+  f << text;
+  f.close();
+  if (f) return true;
+  errors.push_back("could not write " + path.string() + " (disk full?)");
+  return false;
+}
+
+std::string black_box_text(const host::Loop& loop, const Backend& b) {
   json rows = json::array();
   for (const auto& e : loop.black_box()) {
     json st = json::array();
@@ -333,15 +344,14 @@ void write_black_box(const host::Loop& loop, const Backend& b, const fs::path& p
   for (hal::Arm* a : b.arms)
     arms.push_back(
         {{"name", a->name()}, {"state", hal::arm_state_name(a->state())}, {"why", a->why()}});
-  std::ofstream(path)
-      << json({{"why", loop.why()}, {"joints", b.joint_names()}, {"arms", arms}, {"ticks", rows}})
-             .dump(1)
-      << "\n";
+  return json({{"why", loop.why()}, {"joints", b.joint_names()}, {"arms", arms}, {"ticks", rows}})
+             .dump(1) +
+         "\n";
 }
 
-void write_trajectory(const fs::path& path, const std::vector<std::string>& names,
-                      const std::vector<host::TickRecord>& rows) {
-  std::ofstream csv(path);
+std::string trajectory_text(const std::vector<std::string>& names,
+                            const std::vector<host::TickRecord>& rows) {
+  std::ostringstream csv;
   csv.precision(17);
   csv << "tick,t";
   for (const auto& nm : names)
@@ -357,6 +367,7 @@ void write_trajectory(const fs::path& path, const std::vector<std::string>& name
       csv << "," << r.command[k];
     csv << "\n";
   }
+  return csv.str();
 }
 
 }  // namespace
@@ -408,6 +419,7 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
   p.lc.max_step = config_.max_step_rad.value_or(p.lc.max_step);
   p.lc.max_stale_ticks = config_.max_stale_ticks.value_or(p.lc.max_stale_ticks);
   p.lc.watchdog_ticks = config_.watchdog_ticks.value_or(p.lc.watchdog_ticks);
+  p.lc.stop_on_sink_failure = config_.record.on_error == "stop";
 
   // The IK stage: every arm with a chain (left, right, middle) can take Cartesian targets.
   std::vector<std::string_view> arm_names;
@@ -559,7 +571,9 @@ RunReport Session::run(const std::atomic<bool>* stop) {
     }
     // A scripted demonstration that did not run to its end is no demonstration: it stays .partial.
     const bool keep = !p.scripted || r.stop == host::StopReason::kControllerFinished;
-    if (keep) {
+    if (r.stop == host::StopReason::kStartFailed) {
+      p.episode->discard();  // nothing ran: no 0-tick episode under the run's name
+    } else if (keep) {
       if (p.episode->finish())
         r.episode_path = p.episode->path();
       else
@@ -571,13 +585,16 @@ RunReport Session::run(const std::atomic<bool>* stop) {
   r.ok = loop_ok && r.episode_error.empty();
 
   const fs::path out(config_.out);
-  if (!config_.out.empty() && !loop_ok && r.stop != host::StopReason::kStartFailed) {
+  if (!config_.out.empty() && !loop_ok && r.stop != host::StopReason::kStartFailed &&
+      r.stop != host::StopReason::kSinkFailed) {
     r.black_box = (out / "black_box.json").string();
-    write_black_box(loop, b, r.black_box);
+    if (!write_file(r.black_box, black_box_text(loop, b), r.file_errors)) r.black_box.clear();
   }
-  if (p.memory) {
+  if (p.memory && r.stop != host::StopReason::kStartFailed) {
     r.trajectory = (out / "trajectory.csv").string();
-    write_trajectory(r.trajectory, b.joint_names(), p.memory->rows());
+    if (!write_file(r.trajectory, trajectory_text(b.joint_names(), p.memory->rows()),
+                    r.file_errors))
+      r.trajectory.clear();
   }
 
   const auto& t = loop.timing();
@@ -635,11 +652,13 @@ RunReport Session::run(const std::atomic<bool>* stop) {
     } catch (const std::exception&) {
     }
   }
+  if (!r.file_errors.empty()) report["file_errors"] = r.file_errors;
   if (hooks_) hooks_->report(loop, p.controller->name(), report);
   if (!config_.out.empty()) {
     r.timing_file = (out / "timing.json").string();
-    std::ofstream(r.timing_file) << report.dump(2) << "\n";
+    if (!write_file(r.timing_file, report.dump(2) + "\n", r.file_errors)) r.timing_file.clear();
   }
+  if (!r.file_errors.empty()) r.ok = false;
   r.json = std::move(report);
   return r;
 }

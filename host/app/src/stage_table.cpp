@@ -8,11 +8,13 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <set>
 #include <sstream>
 #include <thread>
 
 #include "app/run_config.hpp"
+#include "hal/json_file.hpp"
 
 namespace avaloha::app {
 
@@ -57,17 +59,21 @@ EvalRollout eval_rollout_from_json(const json& j) {
 }
 
 void check_eval_seeds(const std::string& dataset_dir, std::uint64_t seed_start, int episodes) {
-  std::ifstream in(fs::path(dataset_dir) / "index.json");
-  if (!in) throw ConfigError("--dataset: no index.json in " + dataset_dir);
-  json idx;
-  try {
-    idx = json::parse(in);
-  } catch (const json::exception&) {
-    throw ConfigError("--dataset: " + dataset_dir + "/index.json is not valid JSON");
-  }
+  const auto where = (fs::path(dataset_dir) / "index.json").string();
+  if (!fs::exists(where)) throw ConfigError("--dataset: no index.json in " + dataset_dir);
   std::set<std::uint64_t> used;
-  for (const auto& a : idx.value("attempts", json::array()))
-    used.insert(a.value("seed", std::uint64_t{0}));
+  try {
+    const json idx = hal::read_json_file(where, "--dataset: index");
+    if (!idx.is_object() || (idx.contains("attempts") && !idx["attempts"].is_array()))
+      throw ConfigError(where + ": must be {\"attempts\": [...]} as avaloha collect writes it");
+    std::size_t i = 0;
+    for (const auto& a : idx.value("attempts", json::array()))
+      used.insert(static_cast<std::uint64_t>(
+          hal::int_field(a, "seed", 0, 0, std::numeric_limits<std::int64_t>::max(),
+                         where + " attempts[" + std::to_string(i++) + "]")));
+  } catch (const hal::JsonFileError& e) {
+    throw ConfigError(e.what());
+  }
   for (int i = 0; i < episodes; ++i) {
     const auto seed = seed_start + static_cast<std::uint64_t>(i);
     if (used.count(seed))

@@ -49,6 +49,9 @@ class EpisodeRecorder final : public TickSink {
   EpisodeRecorder& operator=(const EpisodeRecorder&) = delete;
 
   void on_tick(const TickRecord& r) noexcept override;
+  // True once recording stopped (the disk filled, or a write failed): later ticks are not
+  // written, and what was written stays a readable episode.
+  bool failed() const noexcept override { return write_failed_.load(); }
   // The next tick's row of extra dataset `index` (call before that tick's on_tick).
   void stage_extra(std::size_t index, std::span<const double> row) noexcept;
 
@@ -57,8 +60,11 @@ class EpisodeRecorder final : public TickSink {
   void set_attribute(const std::string& name, double value);
   void set_attribute(const std::string& name, std::int64_t value);
   // Drains the queue, writes the attributes, closes and renames to the final path. Returns false
-  // (error() says why) if anything failed: the data then stays in <path>.partial.
+  // (error() says why) if anything failed: the data then stays in <path>.partial. After a full
+  // disk that is a readable episode of the ticks before it (attribute "recording_stopped").
   bool finish();
+  // Closes and removes the .partial: for a run that never started.
+  void discard() noexcept;
 
   std::int64_t recorded() const noexcept { return written_.load(); }
   std::int64_t dropped() const noexcept { return dropped_.load(); }
@@ -76,6 +82,8 @@ class EpisodeRecorder final : public TickSink {
   struct Slot;
   struct File;
   void writer_main();
+  bool keep_reserve(std::string& why) noexcept;
+  void release_reserve() noexcept;
 
   EpisodeInfo info_;
   SpscCursor cursor_;  // over slots_
@@ -85,6 +93,12 @@ class EpisodeRecorder final : public TickSink {
   std::vector<std::vector<double>> extra_staging_;
   std::atomic<std::int64_t> written_{0}, dropped_{0}, write_ns_{0}, copy_ns_{0};
   std::atomic<bool> write_failed_{false};
+  // Space held past the end of the file (fallocate, KEEP_SIZE) so that a disk that fills never
+  // fails an HDF5 write: recording stops when the next tick's reserve cannot be had, with room
+  // left to close the file whole. -1: the file system cannot reserve (writes may then fail).
+  int fd_ = -1;
+  std::int64_t reserve_bytes_ = 0;
+  std::string failure_;  // set by the writer before write_failed_
   std::thread writer_;
   std::vector<std::pair<std::string, std::string>> text_attrs_;
   std::vector<std::pair<std::string, double>> number_attrs_;

@@ -3,6 +3,7 @@
 // deadlines on the hal::Clock it is given (lockstep in simulation). Sees hal/ interfaces only.
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <atomic>
 #include <cstdint>
@@ -79,6 +80,9 @@ class TickSink {
  public:
   virtual ~TickSink() = default;
   virtual void on_tick(const TickRecord& r) noexcept = 0;  // must not block
+  // True once the sink takes no more ticks (an episode whose disk filled); the loop stops on it
+  // where LoopConfig::stop_on_sink_failure says so.
+  virtual bool failed() const noexcept { return false; }
 };
 
 // Hands each tick to several sinks in order (null entries are skipped).
@@ -88,6 +92,10 @@ class TeeSink final : public TickSink {
   void on_tick(const TickRecord& r) noexcept override {
     for (TickSink* s : sinks_)
       if (s) s->on_tick(r);
+  }
+  bool failed() const noexcept override {
+    return std::any_of(sinks_.begin(), sinks_.end(),
+                       [](const TickSink* s) { return s && s->failed(); });
   }
 
  private:
@@ -101,6 +109,7 @@ struct LoopConfig {
   int watchdog_ticks = 5;               // ticks without a command before it says so
   int max_stale_ticks = 10;             // consecutive reads without fresh data before a safe stop
   int black_box_ticks = 250;            // the last ticks kept for the black box
+  bool stop_on_sink_failure = false;    // a sink that failed (recording) stops the run
 };
 
 // One tick as the black box keeps it: what was read, what was commanded, how long it took.
@@ -118,6 +127,7 @@ enum class StopReason : std::uint8_t {
   kArmFault,       // an arm reported a fault or went stale too long; all arms deactivated
   kClockFailed,    // the clock could not advance (simulation step failed)
   kStartFailed,    // configure / activate failed (see why())
+  kSinkFailed,  // a sink stopped taking ticks (the episode's disk filled) and the config says stop
 };
 const char* stop_reason_name(StopReason r) noexcept;
 

@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
+#include "hal/json_file.hpp"
 #include "host/act/train.hpp"
 #include "host/episode_reader.hpp"
 
@@ -70,17 +71,19 @@ std::vector<fs::path> episode_files(const fs::path& dir) {
   std::vector<fs::path> files;
   const auto index = dir / "index.json";
   if (fs::exists(index)) {
-    std::ifstream in(index);
-    json j;
-    try {
-      in >> j;
-    } catch (const json::exception& e) {
-      throw std::runtime_error(index.string() + " is not valid JSON: " + e.what());
+    const auto where = index.string();
+    const json j = hal::read_json_file(where, "dataset index");
+    if (!j.is_object() || (j.contains("attempts") && !j["attempts"].is_array()))
+      throw hal::JsonFileError(where +
+                               ": must be {\"attempts\": [...]} (as avaloha collect "
+                               "writes it; move it away to train on every episode_*.hdf5)");
+    std::size_t i = 0;
+    for (const auto& a : j.value("attempts", json::array())) {
+      const auto at = where + " attempts[" + std::to_string(i++) + "]";
+      const auto file = hal::string_field(a, "file", "", at);
+      if (!file.empty() && hal::bool_field(a, "success", true, at))  // not marked failed
+        files.push_back(dir / file);
     }
-    for (const auto& a : j.value("attempts", json::array()))
-      if (a.contains("file") && a["file"].is_string() &&
-          a.value("success", true))  // not marked failed
-        files.push_back(dir / a["file"].get<std::string>());
   } else {
     for (const auto& e : fs::directory_iterator(dir)) {
       const auto name = e.path().filename().string();

@@ -9,6 +9,7 @@
 #include <set>
 #include <stdexcept>
 
+#include "hal/json_file.hpp"
 #include "host/act/safetensors.hpp"
 #include "modules.hpp"
 #include "policy_impl.hpp"
@@ -412,24 +413,23 @@ void ActPolicy::save(const std::string& dir) const {
 ActPolicy ActPolicy::load(const std::string& dir) {
   const fs::path d(dir);
   const auto cfg_path = (d / "config.json").string();
-  std::ifstream cf(cfg_path);
-  if (!cf)
+  if (!fs::is_directory(d))
+    throw std::runtime_error(dir +
+                             " is not a checkpoint folder (config.json + model.safetensors), " +
+                             "e.g. .../checkpoints/last/pretrained_model");
+  if (!fs::exists(cfg_path))
     throw std::runtime_error(cfg_path +
                              " cannot be read: give a checkpoint folder (config.json + "
                              "model.safetensors), e.g. .../checkpoints/last/pretrained_model");
-  json cj;
-  try {
-    cf >> cj;
-  } catch (const json::exception& e) {
-    throw std::runtime_error(cfg_path + " is not valid JSON: " + e.what());
-  }
+  const json cj = hal::read_json_file(cfg_path, "checkpoint config");
   ActConfig c = from_lerobot_config(cj, cfg_path);
   c.backbone_width = 64;
   c.frozen_backbone_norm = true;
-  if (std::ifstream af(d / "avaloha.json"); af) {
-    const auto aj = json::parse(af);
-    c.backbone_width = aj.value("backbone_width", 64);
-    c.frozen_backbone_norm = aj.value("frozen_backbone_norm", true);
+  // Our settings LeRobot's config has no field for; absent in a checkpoint LeRobot wrote.
+  if (const auto ap = (d / "avaloha.json").string(); fs::exists(ap)) {
+    const auto aj = hal::read_json_file(ap, "checkpoint settings");
+    c.backbone_width = static_cast<int>(hal::int_field(aj, "backbone_width", 64, 1, 4096, ap));
+    c.frozen_backbone_norm = hal::bool_field(aj, "frozen_backbone_norm", true, ap);
   }
   try {
     c.validate();
@@ -444,6 +444,11 @@ ActPolicy ActPolicy::load(const std::string& dir) {
     std::string name = t.name;
     if (const auto at = name.find("._orig_mod"); at != std::string::npos) name.erase(at, 10);
     auto value = tensor_of(file, t);
+    // A diverged or damaged checkpoint would run and command NaN (the guard would hold forever).
+    if (value.is_floating_point() && !torch::isfinite(value).all().item<bool>())
+      throw std::runtime_error(model_path + ": tensor " + t.name +
+                               " holds NaN or infinite values (a diverged or damaged checkpoint; "
+                               "use an earlier one)");
     if (name.rfind("normalize_inputs.", 0) == 0 || name.rfind("normalize_targets.", 0) == 0 ||
         name.rfind("unnormalize_outputs.", 0) == 0) {
       old_norm[name] = value;

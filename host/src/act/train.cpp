@@ -7,6 +7,7 @@
 #include <random>
 #include <stdexcept>
 
+#include "hal/json_file.hpp"
 #include "host/act/train.hpp"
 #include "policy_impl.hpp"
 
@@ -117,9 +118,12 @@ TrainResult train(ActPolicy& policy, const Dataset& data, const TrainOptions& o,
     resume_from = last_checkpoint(o.out);
     if (!resume_from.empty()) {
       policy = ActPolicy::load(resume_from);
-      std::ifstream sj(fs::path(resume_from).parent_path() / "training_state" /
-                       "training_step.json");
-      start = json::parse(sj).at("step").get<int>();
+      const auto sp =
+          (fs::path(resume_from).parent_path() / "training_state" / "training_step.json").string();
+      const auto sj = hal::read_json_file(sp, "training state");
+      if (!sj.contains("step"))
+        throw hal::JsonFileError(sp + ": no \"step\" (the checkpoint is not whole; move it away)");
+      start = static_cast<int>(hal::int_field(sj, "step", 0, 0, 1'000'000'000, sp));
     }
   }
   auto& p = policy.impl();

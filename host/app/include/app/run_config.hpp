@@ -82,6 +82,9 @@ struct RecordConfig {
   int compression = 1;
   int queue_ticks = 16;
   bool all_qpos = false;  // sim: also the whole simulation state (for the 2-arm re-render)
+  // When recording stops (the disk filled): "stop" ends the run there, "continue" runs on
+  // unrecorded. Either way what was recorded stays a readable episode.
+  std::string on_error = "stop";
 };
 
 struct TelemetryConfig {

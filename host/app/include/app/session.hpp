@@ -96,6 +96,7 @@ struct RunReport {
   int stage = -1, max_stage = -1;  // stage at the end (-1: the backend does not know)
   std::vector<int> stages;         // per tick, where the backend knows it in the tick (sim)
   std::string episode_path, episode_error, black_box, trajectory, timing_file;
+  std::vector<std::string> file_errors;  // report files that could not be written whole
   std::int64_t recorded_ticks = 0;
   double wall_s = 0, episode_write_s = 0;
   nlohmann::json json;
