@@ -5,7 +5,7 @@ add_library(avaloha::host ALIAS avaloha_host)
 target_include_directories(avaloha_host PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(avaloha_host PUBLIC avaloha::hal_api PRIVATE avaloha_warnings)
 
-# The episode recorder: a TickSink that writes HDF5 on its own thread.
+# The episode recorder: a TickSink that writes HDF5 on its own thread; and the reader.
 find_package(HDF5 REQUIRED COMPONENTS C)
 execute_process(COMMAND git describe --always --dirty --tags WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
                 OUTPUT_VARIABLE avaloha_git OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
@@ -14,8 +14,9 @@ if(NOT avaloha_git)
 endif()
 add_library(avaloha_record STATIC src/episode_recorder.cpp src/episode_reader.cpp)
 add_library(avaloha::record ALIAS avaloha_record)
+find_package(OpenSSL REQUIRED COMPONENTS Crypto)  # SHA-256 of each dataset
 target_link_libraries(avaloha_record PUBLIC avaloha::host Threads::Threads
-                      PRIVATE HDF5::HDF5 avaloha_warnings)
+                      PRIVATE HDF5::HDF5 OpenSSL::Crypto avaloha_warnings)
 target_compile_definitions(avaloha_record PRIVATE
                            AVALOHA_CODE_VERSION="${PROJECT_VERSION}+${avaloha_git}")
 

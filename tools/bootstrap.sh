@@ -26,7 +26,7 @@ packages=(
   libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri libosmesa6-dev
   libopencv-dev
   libeigen3-dev liborocos-kdl-dev
-  libhdf5-dev python3-h5py
+  libhdf5-dev python3-h5py libssl-dev
   liblcm-dev liblcm-bin
   libtorch-dev libopenblas0-openmp python3-torch python3-numpy
 )

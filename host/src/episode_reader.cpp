@@ -2,7 +2,9 @@
 #include "host/episode_reader.hpp"
 
 #include <hdf5.h>
+#include <openssl/evp.h>
 
+#include <algorithm>
 #include <stdexcept>
 
 namespace avaloha::host {
@@ -16,19 +18,68 @@ struct EpisodeReader::File {
 
 namespace {
 
+// Closes an HDF5 id however the scope ends.
+struct Id {
+  hid_t id;
+  herr_t (*close)(hid_t);
+  ~Id() {
+    if (id >= 0) close(id);
+  }
+};
+
+// A dataset's shape and storage as the file claims them, checked before anything is read: a
+// damaged header (a chunk dimension flipped from 320 to 8512) must be refused here, since HDF5
+// itself may read past its buffers on it.
+std::vector<hsize_t> checked_dims(hid_t d, int rank, const std::string& what) {
+  const Id sp{H5Dget_space(d), H5Sclose};
+  if (H5Sget_simple_extent_ndims(sp.id) != rank)
+    throw std::runtime_error(what + " must be " + std::to_string(rank) + "-D");
+  std::vector<hsize_t> dims(static_cast<std::size_t>(rank)), max(dims.size());
+  H5Sget_simple_extent_dims(sp.id, dims.data(), max.data());
+  double values = 1;
+  for (int i = 0; i < rank; ++i) {
+    if (max[i] != H5S_UNLIMITED && dims[i] > max[i])
+      throw std::runtime_error(what + " is larger than its own maximum shape (damaged file)");
+    values *= static_cast<double>(dims[i]);
+  }
+  if (values > static_cast<double>(1ULL << 33))
+    throw std::runtime_error(what + " claims " + std::to_string(values) + " values (damaged file)");
+  const Id plist{H5Dget_create_plist(d), H5Pclose};
+  if (H5Pget_layout(plist.id) == H5D_CHUNKED) {
+    std::vector<hsize_t> chunk(dims.size());
+    if (H5Pget_chunk(plist.id, rank, chunk.data()) != rank)
+      throw std::runtime_error(what + ": its chunks have another rank than the dataset (damaged)");
+    double bytes = static_cast<double>(H5Tget_size(Id{H5Dget_type(d), H5Tclose}.id));
+    for (int i = 0; i < rank; ++i) {
+      if (chunk[i] == 0 || (max[i] != H5S_UNLIMITED && chunk[i] > max[i]))
+        throw std::runtime_error(what + ": chunk dimension " + std::to_string(i) + " is " +
+                                 std::to_string(chunk[i]) + " for a dataset of " +
+                                 std::to_string(max[i]) + " (damaged file)");
+      bytes *= static_cast<double>(chunk[i]);
+    }
+    if (bytes > static_cast<double>(1ULL << 30))
+      throw std::runtime_error(what + ": chunks of " + std::to_string(bytes) +
+                               " bytes (damaged file)");
+  }
+  return dims;
+}
+
 std::vector<double> read_matrix(hid_t file, const char* name, const std::string& path,
                                 std::int64_t& rows, int& cols) {
   const hid_t d = H5Dopen2(file, name, H5P_DEFAULT);
   if (d < 0) throw std::runtime_error(path + ": no dataset /" + name + " (not an ALOHA episode?)");
-  const hid_t sp = H5Dget_space(d);
   hsize_t dims[2] = {0, 0};
-  const int rank = H5Sget_simple_extent_ndims(sp);
-  if (rank != 2) {
-    H5Sclose(sp);
+  try {
+    const auto got = checked_dims(d, 2, path + ": /" + std::string(name));
+    dims[0] = got[0];
+    dims[1] = got[1];
+  } catch (const std::runtime_error& e) {
     H5Dclose(d);
-    throw std::runtime_error(path + ": /" + std::string(name) + " must be 2-D (ticks x joints)");
+    if (std::string(e.what()).find("must be 2-D") != std::string::npos)
+      throw std::runtime_error(path + ": /" + std::string(name) + " must be 2-D (ticks x joints)");
+    throw;
   }
-  H5Sget_simple_extent_dims(sp, dims, nullptr);
+  const hid_t sp = H5Dget_space(d);
   std::vector<double> out(dims[0] * dims[1]);
   const bool ok =
       out.empty() || H5Dread(d, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) >= 0;
@@ -70,6 +121,16 @@ EpisodeReader::EpisodeReader(const std::string& path)
       cameras_.emplace_back(name);
     }
     H5Gclose(g);
+  }
+  for (const auto& c : cameras_) {
+    const std::string what = path + ": /observations/images/" + c;
+    const Id d{H5Dopen2(file_->file, ("observations/images/" + c).c_str(), H5P_DEFAULT), H5Dclose};
+    if (d.id < 0) throw std::runtime_error(what + " is not a dataset");
+    const auto dims = checked_dims(d.id, 4, what + " (ticks x height x width x 3)");
+    if (dims[3] != 3) throw std::runtime_error(what + " must hold RGB frames (last dimension 3)");
+    if (static_cast<std::int64_t>(dims[0]) != ticks_)
+      throw std::runtime_error(what + " has " + std::to_string(dims[0]) + " frames for " +
+                               std::to_string(ticks_) + " ticks");
   }
 }
 
@@ -114,9 +175,10 @@ void EpisodeReader::frame(const std::string& camera, std::int64_t tick,
                              camera);
 }
 
-std::string EpisodeReader::text_attribute(const std::string& name) const {
-  if (H5Aexists(file_->file, name.c_str()) <= 0) return "";
-  const hid_t a = H5Aopen(file_->file, name.c_str(), H5P_DEFAULT);
+namespace {
+std::string string_attribute(hid_t obj, const std::string& name) {
+  if (H5Aexists(obj, name.c_str()) <= 0) return "";
+  const hid_t a = H5Aopen(obj, name.c_str(), H5P_DEFAULT);
   const hid_t t = H5Aget_type(a);
   std::string out;
   if (H5Tget_class(t) == H5T_STRING) {
@@ -133,6 +195,82 @@ std::string EpisodeReader::text_attribute(const std::string& name) const {
   H5Tclose(t);
   H5Aclose(a);
   return out;
+}
+
+// SHA-256 of a dataset's values as stored (float32 or uint8), read a block of rows at a time.
+std::string dataset_sha256(hid_t d, const std::string& what) {
+  const Id sp{H5Dget_space(d), H5Sclose};
+  const int rank = H5Sget_simple_extent_ndims(sp.id);
+  if (rank < 1 || rank > 4) throw std::runtime_error(what + ": unexpected rank");
+  hsize_t dims[4] = {0, 1, 1, 1};
+  H5Sget_simple_extent_dims(sp.id, dims, nullptr);
+  const Id type{H5Dget_type(d), H5Tclose};
+  const bool bytes = H5Tget_class(type.id) == H5T_INTEGER && H5Tget_size(type.id) == 1;
+  const hid_t mem = bytes ? H5T_NATIVE_UINT8 : H5T_NATIVE_FLOAT;
+  const std::size_t elem = bytes ? 1 : sizeof(float);
+  hsize_t per_row = 1;
+  for (int i = 1; i < rank; ++i)
+    per_row *= dims[i];
+  const hsize_t block = std::max<hsize_t>(1, (4u << 20) / std::max<hsize_t>(1, per_row * elem));
+  std::vector<unsigned char> buf;
+  EVP_MD_CTX* ctx = EVP_MD_CTX_new();
+  EVP_DigestInit_ex(ctx, EVP_sha256(), nullptr);
+  bool ok = true;
+  for (hsize_t r = 0; ok && r < dims[0]; r += block) {
+    hsize_t start[4] = {r, 0, 0, 0}, count[4] = {std::min(block, dims[0] - r), 0, 0, 0};
+    for (int i = 1; i < rank; ++i)
+      count[i] = dims[i];
+    buf.resize(count[0] * per_row * elem);
+    const Id fs{H5Dget_space(d), H5Sclose};
+    H5Sselect_hyperslab(fs.id, H5S_SELECT_SET, start, nullptr, count, nullptr);
+    const Id ms{H5Screate_simple(rank, count, nullptr), H5Sclose};
+    ok = H5Dread(d, mem, ms.id, fs.id, H5P_DEFAULT, buf.data()) >= 0;
+    if (ok) EVP_DigestUpdate(ctx, buf.data(), buf.size());
+  }
+  unsigned char md[EVP_MAX_MD_SIZE];
+  unsigned int len = 0;
+  EVP_DigestFinal_ex(ctx, md, &len);
+  EVP_MD_CTX_free(ctx);
+  if (!ok) throw std::runtime_error(what + " cannot be read (damaged file)");
+  static constexpr char kHex[] = "0123456789abcdef";
+  std::string out;
+  for (unsigned int k = 0; k < len; ++k) {
+    out += kHex[md[k] >> 4];
+    out += kHex[md[k] & 15];
+  }
+  return out;
+}
+
+herr_t collect_dataset(hid_t, const char* name, const H5O_info_t* info, void* out) {
+  if (info->type == H5O_TYPE_DATASET)
+    static_cast<std::vector<std::string>*>(out)->emplace_back(name);
+  return 0;
+}
+}  // namespace
+
+std::string EpisodeReader::text_attribute(const std::string& name) const {
+  return string_attribute(file_->file, name);
+}
+
+EpisodeReader::Checksums EpisodeReader::verify_checksums() const {
+  std::vector<std::string> names;
+  H5Ovisit2(file_->file, H5_INDEX_NAME, H5_ITER_INC, collect_dataset, &names, H5O_INFO_BASIC);
+  Checksums r;
+  for (const auto& name : names) {
+    const Id d{H5Dopen2(file_->file, name.c_str(), H5P_DEFAULT), H5Dclose};
+    const std::string stored = string_attribute(d.id, "sha256");
+    if (stored.empty()) {
+      r.without.push_back(name);
+      continue;
+    }
+    const std::string what = path_ + ": /" + name;
+    if (dataset_sha256(d.id, what) != stored)
+      throw std::runtime_error(what +
+                               " does not match its checksum: changed or damaged since it "
+                               "was recorded");
+    r.checked.push_back(name);
+  }
+  return r;
 }
 
 double EpisodeReader::number_attribute(const std::string& name, double fallback) const {

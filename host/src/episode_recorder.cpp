@@ -3,11 +3,13 @@
 
 #include <fcntl.h>
 #include <hdf5.h>
+#include <openssl/evp.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cerrno>
 #include <chrono>
 #include <cstring>
@@ -82,7 +84,50 @@ std::int64_t MonotonicNow() noexcept {
   return hal::MonotonicClock().now_ns();
 }
 
+// The file stores little-endian float32 and uint8; the digests hash the rows as native bytes.
+static_assert(std::endian::native == std::endian::little,
+              "the digests assume a little-endian host");
+
 }  // namespace
+
+struct EpisodeRecorder::Digests {
+  std::vector<EVP_MD_CTX*> ctx;  // one per dataset, in File's order
+  std::vector<float> row;        // one row converted to what is stored (no allocation per tick)
+  explicit Digests(std::size_t n, std::size_t width) : row(width) {
+    for (std::size_t i = 0; i < n; ++i) {
+      ctx.push_back(EVP_MD_CTX_new());
+      if (!ctx.back() || EVP_DigestInit_ex(ctx.back(), EVP_sha256(), nullptr) != 1)
+        throw std::runtime_error("OpenSSL has no SHA-256");
+    }
+  }
+  ~Digests() {
+    for (EVP_MD_CTX* c : ctx)
+      EVP_MD_CTX_free(c);
+  }
+  Digests(const Digests&) = delete;
+  Digests& operator=(const Digests&) = delete;
+  // Converts n doubles to the float32 the file holds (the cast HDF5 would make).
+  const float* to_stored(const double* v, std::size_t n) noexcept {
+    for (std::size_t i = 0; i < n; ++i)
+      row[i] = static_cast<float>(v[i]);
+    return row.data();
+  }
+  void add(std::size_t i, const void* data, std::size_t bytes) noexcept {
+    EVP_DigestUpdate(ctx[i], data, bytes);
+  }
+  std::string hex(std::size_t i) {
+    unsigned char md[EVP_MAX_MD_SIZE];
+    unsigned int len = 0;
+    EVP_DigestFinal_ex(ctx[i], md, &len);
+    static constexpr char kHex[] = "0123456789abcdef";
+    std::string out;
+    for (unsigned int k = 0; k < len; ++k) {
+      out += kHex[md[k] >> 4];
+      out += kHex[md[k] & 15];
+    }
+    return out;
+  }
+};
 
 struct EpisodeRecorder::Slot {
   TickRecord numbers;  // frames span left empty
@@ -250,6 +295,10 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info)
   }
   for (const auto& e : info_.extras)
     extra_staging_.emplace_back(static_cast<std::size_t>(std::max(1, e.second)), 0.0);
+  std::size_t widest = static_cast<std::size_t>(f.joints);
+  for (const auto& e : info_.extras)
+    widest = std::max(widest, static_cast<std::size_t>(std::max(1, e.second)));
+  digests_ = std::make_unique<Digests>(3 + f.extras.size() + f.cameras.size(), widest);
   writer_ = std::thread([this] { writer_main(); });
 }
 
@@ -328,17 +377,26 @@ void EpisodeRecorder::writer_main() {
     Slot& s = *slots_[h % slots_.size()];
     if (!write_failed_.load()) {
       const std::int64_t w0 = MonotonicNow();
-      bool ok = s.numbers.joints == f.joints &&
-                File::append(f.qpos, f.rows, 2, &n, H5T_NATIVE_DOUBLE, s.numbers.position.data()) &&
-                File::append(f.qvel, f.rows, 2, &n, H5T_NATIVE_DOUBLE, s.numbers.velocity.data()) &&
-                File::append(f.action, f.rows, 2, &n, H5T_NATIVE_DOUBLE, s.numbers.command.data());
-      for (std::size_t e = 0; ok && e < f.extras.size(); ++e) {
-        const hsize_t width = s.extras[e].size();
-        ok = File::append(f.extras[e], f.rows, 2, &width, H5T_NATIVE_DOUBLE, s.extras[e].data());
-      }
-      for (std::size_t c = 0; ok && c < f.cameras.size(); ++c)
+      Digests& dg = *digests_;
+      // Each row is converted to the float32 the file holds, written, and hashed as written.
+      std::size_t k = 0;
+      auto numbers = [&](hid_t d, const double* v, hsize_t width) {
+        const float* row = dg.to_stored(v, width);
+        if (!File::append(d, f.rows, 2, &width, H5T_NATIVE_FLOAT, row)) return false;
+        dg.add(k++, row, width * sizeof(float));
+        return true;
+      };
+      bool ok = s.numbers.joints == f.joints && numbers(f.qpos, s.numbers.position.data(), n) &&
+                numbers(f.qvel, s.numbers.velocity.data(), n) &&
+                numbers(f.action, s.numbers.command.data(), n);
+      for (std::size_t e = 0; ok && e < f.extras.size(); ++e)
+        ok = numbers(f.extras[e], s.extras[e].data(), s.extras[e].size());
+      for (std::size_t c = 0; ok && c < f.cameras.size(); ++c) {
         ok = File::append(f.cameras[c], f.rows, 4, img[c].data(), H5T_NATIVE_UINT8,
                           s.frames[c].data());
+        if (ok) dg.add(k++, s.frames[c].data(), s.frames[c].size());
+      }
+      if (!ok) digests_valid_ = false;  // part of a row is in some digests: none is written
       write_ns_.fetch_add(MonotonicNow() - w0, std::memory_order_relaxed);
       if (ok) {
         ++f.rows;
@@ -423,7 +481,16 @@ bool EpisodeRecorder::finish() {
     }
     text_attrs_.emplace_back("recording_stopped", failure_);
   }
-  bool ok =
+  bool ok = true;
+  if (digests_valid_) {
+    std::vector<hid_t> datasets = {f.qpos, f.qvel, f.action};
+    datasets.insert(datasets.end(), f.extras.begin(), f.extras.end());
+    datasets.insert(datasets.end(), f.cameras.begin(), f.cameras.end());
+    for (std::size_t i = 0; i < datasets.size(); ++i)
+      ok = ok && write_string_attr(datasets[i], "sha256", digests_->hex(i));
+  }
+  ok =
+      ok &&
       write_number_attr(f.file, "num_ticks", H5T_NATIVE_INT64, static_cast<std::int64_t>(f.rows)) &&
       write_number_attr(f.file, "dropped_ticks", H5T_NATIVE_INT64, dropped_.load());
   for (const auto& [k, v] : text_attrs_)

@@ -10,7 +10,7 @@ import numpy as np
 
 
 def main(path):
-    out = {"datasets": {}, "attrs": {}, "sha256": {}}
+    out = {"datasets": {}, "attrs": {}, "sha256": {}, "recorded_sha256": {}}
     with h5py.File(path, "r") as f:
         def visit(name, obj):
             if isinstance(obj, h5py.Dataset):
@@ -20,6 +20,9 @@ def main(path):
                     "chunks": list(obj.chunks) if obj.chunks else None,
                     "compression": obj.compression,
                 }
+                if "sha256" in obj.attrs:  # what the recorder hashed, to compare with ours
+                    v = obj.attrs["sha256"]
+                    out["recorded_sha256"][name] = v.decode() if isinstance(v, bytes) else str(v)
                 if obj.dtype.kind == "f":
                     out["sha256"][name] = hashlib.sha256(obj[()].tobytes()).hexdigest()
                 elif name.startswith("observations/images/") and obj.shape[0] > 0:

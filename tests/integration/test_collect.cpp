@@ -172,6 +172,33 @@ TEST(Collect, ReplayReproducesTheRecordedStageAndExportsTheCameras) {
   EXPECT_EQ(j["cameras"].size(), 6u);
   EXPECT_GT(fs::file_size(dir / "v.mp4"), 1000u);
   EXPECT_GT(fs::file_size(dir / "s.png"), 1000u);
+  EXPECT_EQ(j["checksums"]["checked"].size(), 10u) << "qpos, qvel, all_qpos, action, six cameras";
+  EXPECT_TRUE(j["checksums"]["without"].empty());
+
+  // One value changed after recording (through h5py, which keeps the file valid): --check fails
+  // on the checksum, naming the dataset, before replaying anything.
+  const auto changed = dir / "changed.hdf5";
+  fs::copy_file(ep, changed);
+  ASSERT_EQ(run_command("/usr/bin/python3 -c \"import h5py; f = h5py.File('" + changed.string() +
+                        "', 'r+'); f['action'][3, 0] += 2.0\"")
+                .code,
+            0);
+  r = run_avaloha("replay --check --episode " + changed.string());
+  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_NE(r.out.find("/action does not match its checksum"), std::string::npos) << r.out;
+  // One bit flipped in a camera's chunk shape (width 64 -> 8256: HDF5 would read past its
+  // buffers on it): refused by name when the episode is opened.
+  std::string file = bytes(ep);
+  const std::uint32_t layout[5] = {1, 48, 64, 3, 1};  // chunk 1x48x64x3 of 1-byte values
+  const auto at = file.find(std::string(reinterpret_cast<const char*>(layout), sizeof layout));
+  ASSERT_NE(at, std::string::npos);
+  file[at + 9] = static_cast<char>(file[at + 9] ^ 0x20);
+  std::ofstream(dir / "flipped.hdf5", std::ios::binary) << file;
+  r = run_avaloha("replay --check --episode " + (dir / "flipped.hdf5").string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("chunk dimension 2 is 8256 for a dataset of 64 (damaged file)"),
+            std::string::npos)
+      << r.out;
 }
 
 TEST(Collect, EpisodesKeepTheFullStateAndReRenderInTheTwoArmScene) {
@@ -192,6 +219,10 @@ TEST(Collect, EpisodesKeepTheFullStateAndReRenderInTheTwoArmScene) {
   EXPECT_EQ(two["attrs"]["camera_names"],
             json::array({"overhead_cam", "worms_eye_cam", "wrist_cam_left", "wrist_cam_right"}));
   EXPECT_EQ(two["sha256"]["observations/qpos"].get<std::string>().size(), 64u);
+  // The digests the recorder stored are what an independent reader computes (h5py, hashlib).
+  for (const char* d : {"observations/qpos", "action", "observations/all_qpos"})
+    EXPECT_EQ(three["recorded_sha256"][d], three["sha256"][d]) << d;
+  EXPECT_EQ(two["recorded_sha256"]["action"], two["sha256"]["action"]);
   EXPECT_EQ(two["attrs"]["stage"], 4);
   fs::remove_all(dir.string() + "_2arms");
 }

@@ -44,6 +44,15 @@ int replay(const ReplayOptions& o) {
                  {"success", ep->number_attribute("success", -1)}};
   int rc = 0;
   if (o.check) {
+    // The data first: every dataset against the SHA-256 it was recorded with.
+    host::EpisodeReader::Checksums sums;
+    try {
+      sums = ep->verify_checksums();
+    } catch (const std::runtime_error& e) {
+      std::cerr << "avaloha replay: " << e.what() << "\n";
+      return 1;
+    }
+    report["checksums"] = {{"checked", sums.checked}, {"without", sums.without}};
     const app::ReplayResult r = app::replay_episode(*ep, o.episode);
     report["replay"] = {{"stop", host::stop_reason_name(r.stop)},
                         {"final_stage", r.final_stage},
@@ -70,6 +79,13 @@ int replay(const ReplayOptions& o) {
     std::cout << o.episode << ": " << task << " seed " << seed << ", " << ep->ticks() << " ticks, "
               << ep->joints() << " joints, " << ep->cameras().size() << " cameras, recorded stage "
               << recorded_stage << "\n";
+    if (report.contains("checksums"))
+      std::cout << "  checksums: " << report["checksums"]["checked"].size() << " datasets match"
+                << (report["checksums"]["without"].empty()
+                        ? std::string()
+                        : ", " + std::to_string(report["checksums"]["without"].size()) +
+                              " carry none (recorded before checksums)")
+                << "\n";
     if (report.contains("replay"))
       std::cout << "  replayed: stage " << report["replay"]["final_stage"].get<int>()
                 << (rc == 0 ? " (matches)" : " (DIFFERS from the recording)") << "\n";
@@ -86,7 +102,8 @@ void register_replay(CLI::App& app) {
   auto* c = app.add_subcommand("replay", summary("replay"));
   c->add_option("--episode", o->episode, "HDF5 episode")->required();
   c->add_flag("--check", o->check,
-              "replay the actions and compare the final stage (exit 1 if not)");
+              "check every dataset against its recorded SHA-256, replay the actions and compare "
+              "the final stage (exit 1 if either differs)");
   c->add_option("--video", o->video, "write all cameras, tiled, as an MP4");
   c->add_option("--sheet", o->sheet, "write a contact sheet PNG (cameras x moments)");
   c->add_option("--sheet-columns", o->sheet_columns, "moments on the contact sheet")

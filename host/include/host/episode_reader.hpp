@@ -31,6 +31,13 @@ class EpisodeReader {
   void frame(const std::string& camera, std::int64_t tick, std::vector<std::uint8_t>& rgb,
              int& width, int& height) const;
   std::string text_attribute(const std::string& name) const;  // "" when absent
+  // Reads every dataset whole and compares it with the SHA-256 the recorder stored in its
+  // "sha256" attribute; throws naming the first dataset that differs (changed or damaged since
+  // it was recorded). Returns the datasets checked and those that carry no checksum.
+  struct Checksums {
+    std::vector<std::string> checked, without;
+  };
+  Checksums verify_checksums() const;
   double number_attribute(const std::string& name, double fallback) const;
 
  private:

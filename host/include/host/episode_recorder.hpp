@@ -99,6 +99,11 @@ class EpisodeRecorder final : public TickSink {
   int fd_ = -1;
   std::int64_t reserve_bytes_ = 0;
   std::string failure_;  // set by the writer before write_failed_
+  // SHA-256 of each dataset's rows as stored (qpos, qvel, action, extras, cameras), fed by the
+  // writer after each whole row, written as the dataset's "sha256" attribute at finish.
+  struct Digests;
+  std::unique_ptr<Digests> digests_;
+  bool digests_valid_ = true;  // writer thread until finish
   std::thread writer_;
   std::vector<std::pair<std::string, std::string>> text_attrs_;
   std::vector<std::pair<std::string, double>> number_attrs_;
