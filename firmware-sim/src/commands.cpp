@@ -1,23 +1,35 @@
 #include "fwsim/commands.hpp"
 
+#include <cctype>
 #include <sstream>
 #include <stdexcept>
 
+#include "protocol/control_table.hpp"
 #include "protocol/packet.hpp"
 
 namespace avaloha::fwsim {
 namespace {
 
-long to_long(const std::string& s, const char* what) {
+// A whole number in lo..hi, decimal or 0x..: anything else (a sign past the range, 1e3, 12abc,
+// a value that wraps) is refused naming what it was for.
+long to_long(const std::string& s, const char* what, long lo, long hi) {
+  long v = 0;
   try {
     std::size_t used = 0;
-    const long v = std::stol(s, &used, 0);
+    v = std::stol(s, &used, 0);
     if (used != s.size()) throw std::invalid_argument(s);
-    return v;
   } catch (const std::exception&) {
-    throw std::invalid_argument(std::string("expected a number for ") + what + ", got '" + s + "'");
+    throw std::invalid_argument(std::string("expected a whole number for ") + what + ", got '" + s +
+                                "'");
   }
+  if (v < lo || v > hi)
+    throw std::invalid_argument(std::string(what) + " must be " + std::to_string(lo) + ".." +
+                                std::to_string(hi) + ", got " + s);
+  return v;
 }
+
+// The X-series' extended position range: +-256 turns.
+constexpr long kMaxTicks = 1'048'575;
 
 // "3" -> next 3, "all" -> always, "rate=0.1" -> probability; default: once.
 FaultTrigger trigger(const std::vector<std::string>& args, std::size_t at) {
@@ -29,19 +41,24 @@ FaultTrigger trigger(const std::vector<std::string>& args, std::size_t at) {
     t.remaining = -1;
   } else if (a.rfind("rate=", 0) == 0) {
     t.remaining = 0;
-    t.rate = std::stod(a.substr(5));
-    if (!(t.rate > 0.0 && t.rate <= 1.0)) throw std::invalid_argument("rate must be in (0, 1]");
+    const std::string p = a.substr(5);
+    std::size_t used = 0;
+    try {
+      t.rate = std::stod(p, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used != p.size() || !(t.rate > 0.0 && t.rate <= 1.0))
+      throw std::invalid_argument("rate must be a number in (0, 1], got '" + p + "'");
   } else {
-    t.remaining = static_cast<int>(to_long(a, "count"));
+    t.remaining = static_cast<int>(to_long(a, "count (N, all or rate=P)", 1, 1'000'000));
   }
   return t;
 }
 
 std::uint8_t id_arg(const Command& c, std::size_t i) {
   if (i >= c.args.size()) throw std::invalid_argument(c.verb + ": missing servo ID");
-  const long id = to_long(c.args[i], "servo ID");
-  if (id < 0 || id > protocol::kMaxId) throw std::invalid_argument("servo ID must be 0..252");
-  return static_cast<std::uint8_t>(id);
+  return static_cast<std::uint8_t>(to_long(c.args[i], "servo ID", 0, protocol::kMaxId));
 }
 
 std::uint8_t hw_bits(const std::string& s) {
@@ -51,7 +68,7 @@ std::uint8_t hw_bits(const std::string& s) {
   if (s == "voltage") return h::kInputVoltage;
   if (s == "encoder") return h::kMotorEncoder;
   if (s == "shock") return h::kElectricalShock;
-  return static_cast<std::uint8_t>(to_long(s, "hardware error bits"));
+  return static_cast<std::uint8_t>(to_long(s, "hardware error bits", 0, 255));
 }
 
 }  // namespace
@@ -94,10 +111,12 @@ PortAction apply_command(const Command& c, Chain& chain) {
   } else if (c.verb == "garbage") {
     f.garbage = trigger(c.args, 0);
     if (c.args.size() > 1)
-      f.garbage_bytes = static_cast<std::uint32_t>(to_long(c.args[1], "byte count"));
+      f.garbage_bytes =
+          static_cast<std::uint32_t>(to_long(c.args[1], "garbage byte count", 1, 255));
   } else if (c.verb == "delay") {
     if (c.args.empty()) throw std::invalid_argument("delay: missing milliseconds");
-    f.delay_ms = static_cast<std::uint32_t>(to_long(c.args[0], "milliseconds"));
+    // Up to 10 s: past that the host's every timeout has long gone; use silence instead.
+    f.delay_ms = static_cast<std::uint32_t>(to_long(c.args[0], "delay milliseconds", 0, 10'000));
     f.delay = trigger(c.args, 1);
   } else if (c.verb == "silence") {
     f.silent.insert(id_arg(c, 0));
@@ -115,10 +134,10 @@ PortAction apply_command(const Command& c, Chain& chain) {
     if (s == nullptr || c.args.size() < 2)
       throw std::invalid_argument("load: BUS ID CURRENT [FROM TO]");
     ExternalLoad l;
-    l.current_units = static_cast<std::int32_t>(to_long(c.args[1], "current"));
+    l.current_units = static_cast<std::int32_t>(to_long(c.args[1], "current", -2047, 2047));
     if (c.args.size() >= 4) {
-      l.from_tick = static_cast<std::int32_t>(to_long(c.args[2], "from"));
-      l.to_tick = static_cast<std::int32_t>(to_long(c.args[3], "to"));
+      l.from_tick = static_cast<std::int32_t>(to_long(c.args[2], "from", -kMaxTicks, kMaxTicks));
+      l.to_tick = static_cast<std::int32_t>(to_long(c.args[3], "to", -kMaxTicks, kMaxTicks));
     }
     s->set_external_load(l);
   } else if (c.verb == "hand") {
@@ -127,10 +146,12 @@ PortAction apply_command(const Command& c, Chain& chain) {
     if (s == nullptr || c.args.size() < 2) throw std::invalid_argument("hand: BUS ID TICKS");
     if (s->torque_on())
       throw std::invalid_argument("hand: servo " + std::to_string(id) + " holds (torque on)");
-    s->move_by_hand(static_cast<std::int32_t>(to_long(c.args[1], "ticks")));
+    s->move_by_hand(
+        static_cast<std::int32_t>(to_long(c.args[1], "hand ticks", -kMaxTicks, kMaxTicks)));
   } else if (c.verb == "unplug") {
     act.unplug = true;
-    if (!c.args.empty()) act.replug_after_ms = static_cast<int>(to_long(c.args[0], "replug ms"));
+    if (!c.args.empty())
+      act.replug_after_ms = static_cast<int>(to_long(c.args[0], "replug milliseconds", 0, 600'000));
   } else if (c.verb == "replug") {
     act.replug = true;
   } else if (c.verb == "clear") {
@@ -139,6 +160,58 @@ PortAction apply_command(const Command& c, Chain& chain) {
     throw std::invalid_argument("unknown command '" + c.verb + "'\n" + command_help());
   }
   return act;
+}
+
+BusSpec parse_bus_spec(const std::string& spec) {
+  const auto eq = spec.find('=');
+  if (eq == std::string::npos || eq == 0)
+    throw std::invalid_argument("--bus '" + spec +
+                                "': expected NAME=LAYOUT, e.g. puppet_left=vx300s");
+  BusSpec b;
+  b.name = spec.substr(0, eq);
+  for (const char ch : b.name)
+    if (!(std::isalnum(static_cast<unsigned char>(ch)) || ch == '_' || ch == '-'))
+      throw std::invalid_argument("--bus '" + spec +
+                                  "': a bus name is letters, digits, _ and - (it names a link)");
+  std::stringstream rest(spec.substr(eq + 1));
+  std::string layout_name;
+  std::getline(rest, layout_name, ',');
+  b.layout = protocol::find_layout(layout_name);
+  if (b.layout == nullptr) {
+    std::string known;
+    for (const auto& l : protocol::all_layouts())
+      known += " " + std::string(l.name);
+    throw std::invalid_argument("--bus '" + spec + "': unknown layout '" + layout_name +
+                                "'; known:" + known);
+  }
+  for (std::string opt; std::getline(rest, opt, ',');) {
+    const auto e = opt.find('=');
+    const std::string key = opt.substr(0, e);
+    const std::string val = e == std::string::npos ? "" : opt.substr(e + 1);
+    const std::string where = "--bus '" + spec + "': " + key;
+    try {
+      if (key == "factory") {
+        b.options.factory_ids.insert(
+            static_cast<std::uint8_t>(to_long(val, "factory (a servo ID)", 0, protocol::kMaxId)));
+      } else if (key == "baud") {
+        const long bps = to_long(val, "baud (bits per second)", 1, 10'500'000);
+        const auto r = protocol::register_from_baud(static_cast<std::uint32_t>(bps));
+        if (!r)
+          throw std::invalid_argument(val +
+                                      " is not a Dynamixel rate (9600, 57600, 115200, 1000000, "
+                                      "2000000, 3000000, 4000000, 4500000, 10500000)");
+        b.options.baud_register = *r;
+      } else if (key == "rdt") {
+        // Return Delay Time, in 2 us units; the register holds 0..254.
+        b.options.return_delay = static_cast<int>(to_long(val, "rdt (2 us units)", 0, 254));
+      } else {
+        throw std::invalid_argument("unknown option (factory=ID, baud=BPS, rdt=N)");
+      }
+    } catch (const std::invalid_argument& x) {
+      throw std::invalid_argument(where + ": " + x.what());
+    }
+  }
+  return b;
 }
 
 }  // namespace avaloha::fwsim

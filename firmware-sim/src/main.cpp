@@ -2,6 +2,8 @@
 // other program) can talk to them as to real servos. One thread per bus.
 #include <fcntl.h>
 #include <poll.h>
+#include <sys/file.h>
+#include <sys/ioctl.h>
 #include <sys/stat.h>
 #include <termios.h>
 #include <unistd.h>
@@ -87,7 +89,13 @@ class PtyBus {
     fcntl(master_, F_SETFL, fcntl(master_, F_GETFL) | O_NONBLOCK);
     if (!link_.empty()) {
       std::error_code ec;
-      fs::remove(link_, ec);
+      // Our link from an earlier run (or a dangling one) is replaced; anything else is not ours.
+      if (fs::is_symlink(fs::symlink_status(link_, ec)))
+        fs::remove(link_, ec);
+      else if (fs::exists(fs::symlink_status(link_, ec)))
+        throw std::runtime_error("--link-dir: " + link_ +
+                                 " exists and is not a link; move it away or give another "
+                                 "--link-dir");
       fs::create_symlink(path_, link_, ec);
       if (ec) throw std::runtime_error("cannot create link " + link_ + ": " + ec.message());
     }
@@ -141,6 +149,7 @@ class PtyBus {
             {"garbage", st.garbage},
             {"delayed", st.delayed},
             {"wrong_baud", st.wrong_baud},
+            {"overflowed", overflowed_.load()},
             {"servos", servos}};
   }
 
@@ -186,7 +195,10 @@ class PtyBus {
         continue;
       }
       pollfd p{master_, POLLIN, 0};
-      if (poll(&p, 1, 10) <= 0) continue;
+      if (poll(&p, 1, 10) <= 0) {
+        release_exclusive_if_abandoned();
+        continue;
+      }
       const ssize_t n = ::read(master_, buf, sizeof buf);
       if (n <= 0) continue;
       const auto t = Clock::now();
@@ -224,32 +236,69 @@ class PtyBus {
     return b;
   }
 
+  // A real servo's exclusivity ends with its last user; ours outlives a host killed with
+  // SIGKILL, because firmware-sim holds the pty's slave open itself. When the port is marked
+  // exclusive (TIOCEXCL) and nobody holds its flock (cooperating hosts do, and the kernel drops
+  // it with the process), the mark is a dead host's: clear it, as closing a real port would.
+  void release_exclusive_if_abandoned() {
+    int excl = 0;
+    if (slave_ < 0 || ioctl(slave_, TIOCGEXCL, &excl) != 0 || excl == 0) return;
+    if (flock(slave_, LOCK_EX | LOCK_NB) != 0) return;  // a live host holds it
+    ioctl(slave_, TIOCNXCL);
+    flock(slave_, LOCK_UN);
+  }
+
+  // Waits until `at`, in short slices so that a stop or a command (a `clear` of the delay being
+  // waited out) is never held up: a command applied meanwhile ends the waits of the request in
+  // flight (its replies go now). False: stopping, send nothing more.
+  bool wait_until(Clock::time_point at, std::uint64_t epoch) {
+    while (epoch_ == epoch && Clock::now() < at) {
+      if (g_stop) return false;
+      std::this_thread::sleep_until(std::min(at, Clock::now() + std::chrono::milliseconds(5)));
+      if (has_pending()) apply_pending();
+    }
+    return !g_stop;
+  }
+
   void send(const std::vector<avaloha::fwsim::Reply>& replies, std::size_t request_bytes,
             std::uint32_t baud) {
     auto at = Clock::now();
+    const std::uint64_t epoch = epoch_;
     if (wire_timing_ && baud > 0) {
       // The request occupied the wire too, even when nobody answers it (sync write).
       at += avaloha::hal::wire_time(request_bytes, baud);
-      if (replies.empty()) std::this_thread::sleep_until(at);
+      if (replies.empty()) wait_until(at, epoch);
     }
     for (const auto& r : replies) {
       at += std::chrono::microseconds(r.delay_us);
       // A packet is whole on the far side only when its last byte has crossed the wire.
       if (wire_timing_ && baud > 0) at += avaloha::hal::wire_time(r.bytes.size(), baud);
-      std::this_thread::sleep_until(at);
+      if (!wait_until(at, epoch)) return;
+      // A host that does not read: a real adapter's buffer overflows and the bytes are lost.
+      // Wait a little for room, never for ever (a stop must always get through); once a reply
+      // has been lost, lose the next at once until the host reads again.
+      const auto give_up = Clock::now() + std::chrono::milliseconds(overflowing_ ? 0 : 100);
       std::size_t done = 0;
-      while (done < r.bytes.size() && master_ >= 0) {
+      while (done < r.bytes.size() && master_ >= 0 && !g_stop) {
         const ssize_t w = ::write(master_, r.bytes.data() + done, r.bytes.size() - done);
         if (w > 0) {
           done += static_cast<std::size_t>(w);
-        } else if (errno == EAGAIN) {
+          overflowing_ = false;
+        } else if (errno == EAGAIN && Clock::now() < give_up) {
           pollfd p{master_, POLLOUT, 0};
           poll(&p, 1, 10);
         } else {
+          ++overflowed_;
+          overflowing_ = true;
           break;
         }
       }
     }
+  }
+
+  bool has_pending() {
+    std::lock_guard<std::mutex> lock(queue_mutex_);
+    return !queue_.empty();
   }
 
   void apply_pending() {
@@ -261,6 +310,7 @@ class PtyBus {
         item = std::move(queue_.front());
         queue_.pop();
       }
+      release_exclusive_if_abandoned();  // before answering: a command sees the port as it is
       try {
         PortAction act;
         {
@@ -274,6 +324,7 @@ class PtyBus {
           }
         }
         if (act.replug && master_ < 0) replug_at_ = Clock::now();
+        ++epoch_;
         item->done.set_value("ok " + item->cmd.verb + " " + name_);
       } catch (const std::exception& e) {
         item->done.set_value(std::string("error ") + e.what());
@@ -289,6 +340,9 @@ class PtyBus {
   int master_ = -1;
   int slave_ = -1;
   std::optional<Clock::time_point> replug_at_;
+  std::atomic<std::int64_t> overflowed_{0};  // replies lost to a host that does not read
+  std::uint64_t epoch_ = 0;                  // commands applied (the bus thread's own)
+  bool overflowing_ = false;                 // the last reply was lost to a full pty
   std::mutex chain_mutex_;
   std::mutex queue_mutex_;
   std::queue<std::unique_ptr<Pending>> queue_;
@@ -299,47 +353,10 @@ class PtyBus {
 #endif
 };
 
-// NAME=LAYOUT[,factory=ID][,baud=BPS][,rdt=N]
 std::unique_ptr<Chain> make_chain(const std::string& spec, std::string& name, std::uint64_t seed) {
-  const auto eq = spec.find('=');
-  if (eq == std::string::npos || eq == 0) {
-    throw std::invalid_argument("--bus '" + spec +
-                                "': expected NAME=LAYOUT, e.g. puppet_left=vx300s");
-  }
-  name = spec.substr(0, eq);
-  std::stringstream rest(spec.substr(eq + 1));
-  std::string layout_name;
-  std::getline(rest, layout_name, ',');
-  const auto* layout = avaloha::protocol::find_layout(layout_name);
-  if (layout == nullptr) {
-    std::string known;
-    for (const auto& l : avaloha::protocol::all_layouts())
-      known += " " + std::string(l.name);
-    throw std::invalid_argument("--bus '" + spec + "': unknown layout '" + layout_name +
-                                "'; known:" + known);
-  }
-  avaloha::fwsim::LayoutOptions opts;
-  for (std::string opt; std::getline(rest, opt, ',');) {
-    const auto e = opt.find('=');
-    const std::string key = opt.substr(0, e);
-    const std::string val = e == std::string::npos ? "" : opt.substr(e + 1);
-    if (key == "factory") {
-      opts.factory_ids.insert(static_cast<std::uint8_t>(std::stoi(val)));
-    } else if (key == "baud") {
-      const auto r =
-          avaloha::protocol::register_from_baud(static_cast<std::uint32_t>(std::stoul(val)));
-      if (!r)
-        throw std::invalid_argument("--bus '" + spec + "': baud " + val +
-                                    " is not a Dynamixel rate");
-      opts.baud_register = *r;
-    } else if (key == "rdt") {
-      opts.return_delay = std::stoi(val);
-    } else {
-      throw std::invalid_argument("--bus '" + spec + "': unknown option '" + key +
-                                  "' (factory=ID, baud=BPS, rdt=N)");
-    }
-  }
-  return std::make_unique<Chain>(*layout, opts, seed);
+  const auto b = avaloha::fwsim::parse_bus_spec(spec);
+  name = b.name;
+  return std::make_unique<Chain>(*b.layout, b.options, seed);
 }
 
 }  // namespace

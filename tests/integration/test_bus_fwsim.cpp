@@ -4,15 +4,22 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
 #include <thread>
 
+#include "hal/serial_port.hpp"
 #include "protocol/control_table.hpp"
+#include "protocol/packet.hpp"
 #include "support/fwsim_fixture.hpp"
+#include "support/run_cli.hpp"
 
 namespace avaloha::testing {
 namespace {
 
 namespace p = avaloha::protocol;
+namespace fs = std::filesystem;
 using hal::LinkStatus;
 using namespace std::chrono_literals;
 
@@ -259,6 +266,168 @@ TEST(FirmwareSimProcess, RunsInItsOwnProcessGroupAndADeadOneIsAnErrorNotASigpipe
   // With SIGPIPE's default action this process would end here.
   const auto answer = sim->command("status");
   EXPECT_EQ(answer.rfind("error", 0), 0u) << answer;
+}
+
+// firmware-sim's own inputs, as an adversarial user gives them (issue 18 item 11).
+TEST(FirmwareSimInput, OutOfRangeCommandValuesAreRefusedByName) {
+  auto sim = start_fwsim({"--bus", "arm=vx300s"});
+  ASSERT_TRUE(sim);
+  struct Case {
+    std::string line, says;
+  };
+  for (const Case& c : {
+           Case{"garbage arm 1 -1", "garbage byte count must be 1..255, got -1"},
+           Case{"garbage arm 1 100000", "garbage byte count must be 1..255"},
+           Case{"delay arm -1", "delay milliseconds must be 0..10000, got -1"},
+           Case{"delay arm 100 1e3", "expected a whole number for count"},
+           Case{"drop arm -3", "count (N, all or rate=P) must be 1..1000000"},
+           Case{"corrupt arm rate=abc", "rate must be a number in (0, 1], got 'abc'"},
+           Case{"corrupt arm rate=0.5x", "rate must be a number in (0, 1]"},
+           Case{"hand arm 1 99999999999", "hand ticks must be -1048575..1048575"},
+           Case{"load arm 1 99999", "current must be -2047..2047"},
+           Case{"unplug arm -5", "replug milliseconds must be 0..600000"},
+           Case{"silence arm 300", "servo ID must be 0..252"},
+       }) {
+    const auto answer = sim->command(c.line);
+    EXPECT_EQ(answer.rfind("error", 0), 0u) << c.line << ": " << answer;
+    EXPECT_NE(answer.find(c.says), std::string::npos) << c.line << ": " << answer;
+  }
+  EXPECT_EQ(sim->command("status").rfind("{", 0), 0u) << "still answering";
+}
+
+TEST(FirmwareSimInput, BadBusSpecsAndAFileInTheLinksPlaceAreRefusedByName) {
+  struct Case {
+    std::string bus, says;
+  };
+  for (const Case& c : {
+           Case{"x=vx300s,factory=abc",
+                "factory: expected a whole number for factory (a servo ID)"},
+           Case{"x=vx300s,factory=300", "factory (a servo ID) must be 0..252, got 300"},
+           Case{"x=vx300s,rdt=999", "rdt (2 us units) must be 0..254, got 999"},
+           Case{"x=vx300s,baud=12", "12 is not a Dynamixel rate"},
+           Case{"x=vx300s,colour=red", "unknown option"},
+           Case{"../x=vx300s", "a bus name is letters, digits"},
+       }) {
+    const auto r =
+        run_command(std::string(AVALOHA_FWSIM_EXE) + " --duration 0.01 --bus '" + c.bus + "'");
+    EXPECT_EQ(r.code, 2) << c.bus << ": " << r.out;
+    EXPECT_NE(r.out.find(c.says), std::string::npos) << c.bus << ": " << r.out;
+  }
+  const auto dir = fs::path(::testing::TempDir()) / ("fwsim_links_" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  std::ofstream(dir / "ttyDXL_arm") << "someone's notes";
+  const auto r = run_command(std::string(AVALOHA_FWSIM_EXE) + " --duration 0.01 --bus arm=vx300s " +
+                             "--link-dir " + dir.string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("exists and is not a link"), std::string::npos) << r.out;
+  std::ifstream kept(dir / "ttyDXL_arm");
+  std::string text;
+  std::getline(kept, text);
+  EXPECT_EQ(text, "someone's notes") << "never deleted";
+  fs::remove_all(dir);
+}
+
+// Waits (on firmware-sim's status replies, not on time) until the bus has counted `n` of `key`.
+bool wait_for_count(app::FirmwareSimProcess& sim, const char* key, std::int64_t n) {
+  for (int i = 0; i < 20000; ++i) {
+    const auto st = nlohmann::json::parse(sim.command("status"), nullptr, false);
+    if (!st.is_discarded() && st["status"][0][key].get<std::int64_t>() >= n) return true;
+  }
+  return false;
+}
+std::vector<std::uint8_t> ping(std::uint8_t id) {
+  std::vector<std::uint8_t> out(16);
+  out.resize(p::encode_ping(out, id).size);
+  return out;
+}
+// SIGINT, then its exit (waited for without reaping it: the object reaps its own child).
+bool ends_cleanly_on_sigint(app::FirmwareSimProcess& sim) {
+  if (::kill(sim.pid(), SIGINT) != 0) return false;
+  siginfo_t info{};
+  if (::waitid(P_PID, static_cast<id_t>(sim.pid()), &info, WEXITED | WNOWAIT) != 0) return false;
+  return info.si_code == CLD_EXITED && info.si_status == 0;
+}
+bool write_all(hal::SerialPort& port, const std::vector<std::uint8_t>& bytes) {
+  return port.write_all(bytes, hal::MonoClock::now() + 5s) == hal::PortErrorKind::kNone;
+}
+
+// A reply held back by `delay` never holds up a command or a stop: `clear` is answered and the
+// held replies go at once (the requests queued behind them too), SIGINT ends it.
+TEST(FirmwareSimInput, ADelayHoldsUpNeitherACommandNorAStop) {
+  auto sim = start_fwsim({"--bus", "arm=vx300s"});
+  ASSERT_TRUE(sim);
+  auto port = hal::SerialPort::open(sim->pty("arm"), {});
+  ASSERT_TRUE(port) << port.error().message;
+  ASSERT_EQ(sim->command("delay arm 10000 all").rfind("ok", 0), 0u);
+  std::vector<std::uint8_t> burst;
+  for (int i = 0; i < 100; ++i) {
+    const auto one = ping(1);
+    burst.insert(burst.end(), one.begin(), one.end());
+  }
+  ASSERT_TRUE(write_all(*port, burst));
+  ASSERT_TRUE(wait_for_count(*sim, "delayed", 1)) << "the first reply is being held";
+  // Before: the bus thread slept the 10 s out, so this timed out after 5 s ("did not answer"),
+  // and the 99 pings behind it took 10 s each.
+  EXPECT_EQ(sim->command("clear arm"), "ok clear arm");
+  std::size_t got = 0;
+  std::vector<std::uint8_t> buf(4096);
+  const auto until = hal::MonoClock::now() + 20s;  // a bound for a hang, not a timing claim
+  while (got < 100 * 14 && hal::MonoClock::now() < until) {
+    got += port->read_some(buf, hal::MonoClock::now() + 200ms).bytes;
+  }
+  EXPECT_EQ(got, 100u * 14u) << "every ping answered (14-byte status packets)";
+  ASSERT_EQ(sim->command("delay arm 10000 all").rfind("ok", 0), 0u);
+  ASSERT_TRUE(write_all(*port, ping(1)));
+  ASSERT_TRUE(wait_for_count(*sim, "delayed", 2));
+  EXPECT_TRUE(ends_cleanly_on_sigint(*sim)) << "SIGINT ended it in a delay";
+}
+
+// A host that writes and never reads: the pty fills, the replies are lost as on a real adapter
+// (counted), and firmware-sim still answers its commands and stops on SIGINT.
+TEST(FirmwareSimInput, AHostThatNeverReadsNeitherWedgesNorBlocksAStop) {
+  auto sim = start_fwsim({"--bus", "arm=vx300s"});
+  ASSERT_TRUE(sim);
+  auto port = hal::SerialPort::open(sim->pty("arm"), {});
+  ASSERT_TRUE(port) << port.error().message;
+  std::vector<std::uint8_t> burst;
+  for (int i = 0; i < 400; ++i) {
+    const auto one = ping(1);
+    burst.insert(burst.end(), one.begin(), one.end());
+  }
+  for (int k = 0; k < 10; ++k)
+    ASSERT_TRUE(write_all(*port, burst));  // 4000 pings, never read
+  ASSERT_TRUE(wait_for_count(*sim, "overflowed", 1));
+  EXPECT_TRUE(ends_cleanly_on_sigint(*sim));
+}
+
+// A host killed with SIGKILL leaves the pty marked exclusive (firmware-sim holds it open, so the
+// kernel never resets it as it does a real port on its last close): the next host must get in.
+TEST(FirmwareSimInput, APortLeftByAKilledHostOpensAgain) {
+  auto sim = start_fwsim({"--bus", "arm=vx300s"});
+  ASSERT_TRUE(sim);
+  const auto pty = sim->pty("arm");
+  int ready[2];
+  ASSERT_EQ(::pipe(ready), 0);
+  const pid_t host = ::fork();
+  if (host == 0) {
+    auto held = hal::SerialPort::open(pty, {});  // exclusive: flock + TIOCEXCL
+    const char ok = held ? '1' : '0';
+    (void)::write(ready[1], &ok, 1);
+    ::pause();
+    _exit(0);
+  }
+  char ok = 0;
+  ASSERT_EQ(::read(ready[0], &ok, 1), 1);
+  ASSERT_EQ(ok, '1');
+  EXPECT_FALSE(hal::SerialPort::open(pty, {})) << "a live host holds it";
+  ::kill(host, SIGKILL);
+  ::waitpid(host, nullptr, 0);
+  ::close(ready[0]);
+  ::close(ready[1]);
+  // Any command is answered by the bus's own thread after it has looked at the port.
+  ASSERT_EQ(sim->command("clear arm"), "ok clear arm");
+  auto again = hal::SerialPort::open(pty, {});
+  EXPECT_TRUE(again) << (again ? "" : again.error().message);
 }
 
 }  // namespace

@@ -29,4 +29,13 @@ PortAction apply_command(const Command& cmd, Chain& chain);
 
 std::string command_help();
 
+// One --bus: NAME=LAYOUT[,factory=ID][,baud=BPS][,rdt=N]; throws std::invalid_argument naming
+// the spec and the part that is wrong.
+struct BusSpec {
+  std::string name;
+  const protocol::ArmLayout* layout = nullptr;
+  LayoutOptions options;
+};
+BusSpec parse_bus_spec(const std::string& spec);
+
 }  // namespace avaloha::fwsim
