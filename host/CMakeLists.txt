@@ -26,13 +26,15 @@ add_library(avaloha::telemetry ALIAS avaloha_telemetry)
 target_link_libraries(avaloha_telemetry PUBLIC avaloha::host Threads::Threads
                       PRIVATE avaloha::lcmtypes avaloha_warnings)
 
-# ACT's torch-free parts: safetensors (LeRobot's checkpoint format) and chunk execution (queue,
+# ACT's torch-free parts: safetensors (LeRobot's checkpoint format), config.json and chunk execution (queue,
 # temporal ensembling), so the sanitizer build checks them too.
 find_package(nlohmann_json REQUIRED)
-add_library(avaloha_act_core STATIC src/act/safetensors.cpp src/act/chunking.cpp)
+add_library(avaloha_act_core STATIC src/act/safetensors.cpp src/act/chunking.cpp
+            src/act/config.cpp)
 add_library(avaloha::act_core ALIAS avaloha_act_core)
 target_include_directories(avaloha_act_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(avaloha_act_core PRIVATE nlohmann_json::nlohmann_json avaloha_warnings)
+target_link_libraries(avaloha_act_core PUBLIC avaloha::hal_api nlohmann_json::nlohmann_json
+                      PRIVATE avaloha::json_file avaloha_warnings)
 
 # ACT in libtorch: the model, its checkpoints, the trainer. Torch stays inside these few
 # translation units (each costs ~20 s and 1.4 GB to compile).

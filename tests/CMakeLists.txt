@@ -142,19 +142,39 @@ endif()
 if(AVALOHA_BENCH AND AVALOHA_TOOLS)
   add_subdirectory(bench)
 endif()
+# Fuzz targets: each is a libFuzzer target in the fuzz build and, in every build, a test that
+# replays its corpus (tests/fuzz/corpus/<name>). Each needs what it links, so the list depends
+# on what this build has (the fuzz and sanitizer builds have no MuJoCo and no libtorch).
+set(AVALOHA_FUZZ_TARGETS status_parser fwsim_chain fwsim_commands calibration safetensors
+    lerobot_config episode_reader run_config)
+# The run config reader is one file with no dependency on the backends.
+set(AVALOHA_FUZZ_EXTRA_run_config ${PROJECT_SOURCE_DIR}/host/app/src/run_config.cpp)
+function(avaloha_fuzz_link target name)
+  if(name STREQUAL "status_parser")
+    target_link_libraries(${target} PRIVATE avaloha::protocol)
+  elseif(name MATCHES "^fwsim_")
+    target_link_libraries(${target} PRIVATE avaloha::fwsim)
+  elseif(name STREQUAL "calibration")
+    target_link_libraries(${target} PRIVATE avaloha::hal_dxl)
+  elseif(name STREQUAL "safetensors" OR name STREQUAL "lerobot_config")
+    target_link_libraries(${target} PRIVATE avaloha::act_core)
+  elseif(name STREQUAL "episode_reader")
+    find_package(HDF5 REQUIRED COMPONENTS C)
+    target_link_libraries(${target} PRIVATE avaloha::record HDF5::HDF5)
+  elseif(name STREQUAL "run_config")
+    target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/host/app/include)
+    target_link_libraries(${target} PRIVATE avaloha::json_file)
+  endif()
+endfunction()
 if(AVALOHA_FUZZ)
   add_subdirectory(fuzz)
 endif()
-
-# The fuzz corpora as regression tests in every build.
-add_executable(replay_status_parser fuzz/fuzz_status_parser.cpp fuzz/corpus_replay.cpp)
-target_link_libraries(replay_status_parser PRIVATE avaloha::protocol)
-add_test(NAME fuzz_corpus_status_parser COMMAND replay_status_parser
-         ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/status_parser)
-add_executable(replay_fwsim_chain fuzz/fuzz_fwsim_chain.cpp fuzz/corpus_replay.cpp)
-target_link_libraries(replay_fwsim_chain PRIVATE avaloha::fwsim)
-add_test(NAME fuzz_corpus_fwsim_chain COMMAND replay_fwsim_chain
-         ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/fwsim_chain)
+foreach(t ${AVALOHA_FUZZ_TARGETS})
+  add_executable(replay_${t} fuzz/fuzz_${t}.cpp fuzz/corpus_replay.cpp ${AVALOHA_FUZZ_EXTRA_${t}})
+  target_link_libraries(replay_${t} PRIVATE avaloha_warnings)
+  avaloha_fuzz_link(replay_${t} ${t})
+  add_test(NAME fuzz_corpus_${t} COMMAND replay_${t} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/${t})
+endforeach()
 
 # The arrows of docs/ARCHITECTURE.md, enforced by the build: a source that links like host/'s
 # libraries cannot include a backend. Each probe is built on its own by a test; the wrong ones

@@ -82,11 +82,13 @@ ninja -C build-asan -j "$jobs"
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
   ctest --test-dir build-asan -j "$jobs" --output-on-failure --timeout 300 | tee build-asan/ctest.log
 
-echo "== libFuzzer, ${AVALOHA_FUZZ_SECONDS:=60} s per target"
+fuzz_targets=(status_parser fwsim_chain fwsim_commands calibration safetensors lerobot_config
+  episode_reader run_config)
+echo "== libFuzzer, ${AVALOHA_FUZZ_SECONDS:=30} s per target, ${#fuzz_targets[@]} targets"
 CXX=clang++ configure build-fuzz -DAVALOHA_FUZZ=ON -DAVALOHA_TOOLS=OFF -DAVALOHA_BENCH=OFF -DAVALOHA_SIM=OFF \
   -DAVALOHA_ACT=OFF
-ninja -C build-fuzz -j "$jobs" fuzz_status_parser fuzz_fwsim_chain
-for target in status_parser fwsim_chain; do
+ninja -C build-fuzz -j "$jobs" "${fuzz_targets[@]/#/fuzz_}"
+for target in "${fuzz_targets[@]}"; do
   work=$(mktemp -d)
   cp tests/fuzz/corpus/$target/* "$work"/
   # New inputs go to a scratch copy; a crash fails the run and leaves its input in build-fuzz/.
@@ -101,6 +103,6 @@ for target in status_parser fwsim_chain; do
   rm -rf "$work"
 done
 count() { grep -oE 'tests failed out of [0-9]+' "$1" | grep -oE '[0-9]+$'; }
-total=$(($(count build/ctest.log) + $(count build-asan/ctest.log) + 2))
-echo "== done in $(($(date +%s) - start)) s: tests, sanitizer tests and 2 fuzz targets"
+total=$(($(count build/ctest.log) + $(count build-asan/ctest.log) + ${#fuzz_targets[@]}))
+echo "== done in $(($(date +%s) - start)) s: tests, sanitizer tests and ${#fuzz_targets[@]} fuzz targets"
 echo "all: $total passed, 0 failed"

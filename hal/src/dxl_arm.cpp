@@ -55,11 +55,28 @@ std::optional<ArmCalibration> default_calibration(std::string_view bus_name) {
   return std::nullopt;
 }
 
+namespace {
+ArmCalibration calibration_from_json(const json& j, const std::string& where);
+}  // namespace
+
 ArmCalibration load_calibration(const std::string& path) {
-  const json j = read_json_file(path, "calibration file");
-  auto bad = [&](const std::string& what) {
-    return std::runtime_error("calibration file " + path + ": " + what);
-  };
+  return calibration_from_json(read_json_file(path, "calibration file"),
+                               "calibration file " + path);
+}
+
+ArmCalibration calibration_from_text(const std::string& text, const std::string& where) {
+  json j;
+  try {
+    j = json::parse(text);
+  } catch (const json::exception& e) {
+    throw std::runtime_error(where + " is not valid JSON: " + json_message(e));
+  }
+  return calibration_from_json(j, where);
+}
+
+namespace {
+ArmCalibration calibration_from_json(const json& j, const std::string& where) {
+  auto bad = [&](const std::string& what) { return std::runtime_error(where + ": " + what); };
   if (!j.is_object() || !j.contains("layout") || !j["layout"].is_string())
     throw bad("needs \"layout\": one of vx300s, wx250s, av7");
   ArmCalibration c;
@@ -123,6 +140,8 @@ ArmCalibration load_calibration(const std::string& path) {
   return c;
 }
 
+}  // namespace
+
 std::string calibration_json(const ArmCalibration& c) {
   json j;
   j["layout"] = c.layout;
@@ -154,8 +173,9 @@ JointMap::JointMap(const ArmCalibration& c) {
     if (s.joint == "gripper") gripper_index_ = static_cast<int>(ids_.size()) - 1;
   }
   for (const auto& [name, jc] : c.joints) {
+    // clang 14 cannot capture a structured binding: by a named reference.
     auto it = std::find_if(slots_.begin(), slots_.end(),
-                           [&](const p::ServoSlot* s) { return s->joint == name; });
+                           [&joint = name](const p::ServoSlot* s) { return s->joint == joint; });
     if (it == slots_.end()) {
       std::string known;
       for (const auto* s : slots_)

@@ -1,8 +1,9 @@
-# libFuzzer targets (clang, -DAVALOHA_FUZZ=ON). .ci/run runs each for a bounded time.
-foreach(t fuzz_status_parser fuzz_fwsim_chain)
-  add_executable(${t} ${t}.cpp)
-  target_compile_options(${t} PRIVATE -fsanitize=fuzzer,address,undefined)
-  target_link_options(${t} PRIVATE -fsanitize=fuzzer,address,undefined)
+# libFuzzer targets (clang, -DAVALOHA_FUZZ=ON). .ci/run runs each for a bounded time; every build
+# replays their corpora as tests (tests/CMakeLists.txt). The list and the libraries each needs:
+# avaloha_fuzz_link() in tests/CMakeLists.txt.
+foreach(t ${AVALOHA_FUZZ_TARGETS})
+  add_executable(fuzz_${t} fuzz_${t}.cpp ${AVALOHA_FUZZ_EXTRA_${t}})
+  target_compile_options(fuzz_${t} PRIVATE -fsanitize=fuzzer,address,undefined)
+  target_link_options(fuzz_${t} PRIVATE -fsanitize=fuzzer,address,undefined)
+  avaloha_fuzz_link(fuzz_${t} ${t})
 endforeach()
-target_link_libraries(fuzz_status_parser PRIVATE avaloha::protocol)
-target_link_libraries(fuzz_fwsim_chain PRIVATE avaloha::fwsim)

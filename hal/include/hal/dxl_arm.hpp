@@ -40,6 +40,8 @@ struct ArmCalibration {
 std::optional<ArmCalibration> default_calibration(std::string_view bus_name);
 // Reads a calibration JSON file; throws std::runtime_error naming the file and the field.
 ArmCalibration load_calibration(const std::string& path);
+// The same from a file's text; errors begin with `where`.
+ArmCalibration calibration_from_text(const std::string& text, const std::string& where);
 std::string calibration_json(const ArmCalibration& c);
 
 // Joint values <-> servo ticks for the commanded servos of a layout, in control order.

@@ -7,9 +7,7 @@
 namespace avaloha::act {
 
 ActionQueue::ActionQueue(int n_action_steps, int action_dim)
-    : steps_(n_action_steps),
-      dim_(action_dim),
-      rows_(static_cast<std::size_t>(n_action_steps) * action_dim) {}
+    : dim_(action_dim), rows_(static_cast<std::size_t>(n_action_steps) * action_dim) {}
 
 void ActionQueue::fill(std::span<const float> chunk) noexcept {
   const auto n = std::min<std::size_t>(rows_.size(), chunk.size());

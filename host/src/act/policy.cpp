@@ -22,12 +22,6 @@ using json = nlohmann::json;
 namespace {
 const char* kNormalizerFile = "policy_preprocessor_step_3_normalizer_processor.safetensors";
 const char* kUnnormalizerFile = "policy_postprocessor_step_0_unnormalizer_processor.safetensors";
-constexpr std::array<float, 3> kImagenetMean = {0.485f, 0.456f, 0.406f};
-constexpr std::array<float, 3> kImagenetStd = {0.229f, 0.224f, 0.225f};
-
-void require(bool ok, const std::string& what) {
-  if (!ok) throw std::invalid_argument("ACT config: " + what);
-}
 
 std::string image_key(const std::string& cam) {
   return "observation.images." + cam;
@@ -46,188 +40,13 @@ std::string shape_text(const std::vector<std::int64_t>& s) {
 }
 }  // namespace
 
-void ActConfig::validate() const {
-  require(state_dim > 0 && state_dim <= 64, "state_dim must be 1..64");
-  require(action_dim > 0 && action_dim <= 64, "action_dim must be 1..64");
-  require(chunk_size > 0 && chunk_size <= 1000, "chunk_size must be 1..1000");
-  require(n_action_steps > 0 && n_action_steps <= chunk_size,
-          "n_action_steps must be 1..chunk_size (" + std::to_string(chunk_size) + ")");
-  require(!temporal_ensemble_coeff || n_action_steps == 1,
-          "temporal ensembling needs n_action_steps = 1 (LeRobot refuses it otherwise)");
-  require(dim_model > 0 && n_heads > 0 && dim_model % n_heads == 0,
-          "dim_model must be a positive multiple of n_heads");
-  require(dim_model % 2 == 0, "dim_model must be even (the 2-D sinusoid splits it in halves)");
-  require(dim_feedforward > 0, "dim_feedforward must be > 0");
-  require(n_encoder_layers > 0 && n_decoder_layers > 0 && (!use_vae || n_vae_encoder_layers > 0),
-          "encoder, decoder (and VAE encoder) need at least one layer");
-  require(latent_dim > 0, "latent_dim must be > 0");
-  require(dropout >= 0 && dropout < 1, "dropout must be in [0, 1)");
-  require(feedforward_activation == "relu" || feedforward_activation == "gelu",
-          "feedforward_activation must be relu or gelu");
-  require(backbone_width >= 4 && backbone_width <= 128, "backbone_width must be 4..128");
-  require(!cameras.empty(), "needs at least one camera");
-  require(image_height >= 32 && image_width >= 32, "images must be at least 32x32");
-  std::set<std::string> unique(cameras.begin(), cameras.end());
-  require(unique.size() == cameras.size(), "a camera is listed twice");
-}
-
-NormStats NormStats::imagenet_images(const std::vector<std::string>& cameras) {
-  NormStats s;
-  for (const auto& c : cameras) {
-    s.image_mean[c] = kImagenetMean;
-    s.image_std[c] = kImagenetStd;
-  }
-  return s;
-}
-
-std::vector<std::string> cameras_of_configuration(const std::string& name) {
-  static const std::map<std::string, std::vector<std::string>> groups = {
-      {"AV", {"zed_cam_left", "zed_cam_right"}},
-      {"Static", {"overhead_cam", "worms_eye_cam"}},
-      {"Wrist", {"wrist_cam_left", "wrist_cam_right"}}};
-  static const std::set<std::string> known = {
-      "AV", "AV+Static", "AV+Wrist", "AV+Static+Wrist", "Static", "Static+Wrist", "Wrist"};
-  if (!known.count(name))
-    throw std::invalid_argument("camera configuration '" + name +
-                                "': use AV, AV+Static, AV+Wrist, AV+Static+Wrist, Static, "
-                                "Static+Wrist or Wrist");
-  std::vector<std::string> cams;
-  std::size_t at = 0;
-  while (at <= name.size()) {
-    const auto plus = name.find('+', at);
-    const auto part = name.substr(at, plus == std::string::npos ? std::string::npos : plus - at);
-    for (const auto& c : groups.at(part))
-      cams.push_back(c);
-    if (plus == std::string::npos) break;
-    at = plus + 1;
-  }
-  return cams;
-}
-
-bool configuration_uses_av(const std::string& name) {
-  cameras_of_configuration(name);
-  return name.rfind("AV", 0) == 0;
-}
-
-// ---- config.json (LeRobot's draccus encoding) ------------------------------------------------
-
-json to_lerobot_config(const ActConfig& c) {
-  json in = json::object();
-  in["observation.state"] = {{"type", "STATE"}, {"shape", {c.state_dim}}};
-  for (const auto& cam : c.cameras)
-    in[image_key(cam)] = {{"type", "VISUAL"}, {"shape", {3, c.image_height, c.image_width}}};
-  json j = {{"type", "act"},
-            {"n_obs_steps", 1},
-            {"input_features", in},
-            {"output_features", {{"action", {{"type", "ACTION"}, {"shape", {c.action_dim}}}}}},
-            {"device", "cpu"},
-            {"use_amp", false},
-            {"normalization_mapping",
-             {{"VISUAL", "MEAN_STD"}, {"STATE", "MEAN_STD"}, {"ACTION", "MEAN_STD"}}},
-            {"chunk_size", c.chunk_size},
-            {"n_action_steps", c.n_action_steps},
-            {"vision_backbone", "resnet18"},
-            {"pretrained_backbone_weights", nullptr},
-            {"replace_final_stride_with_dilation", false},
-            {"pre_norm", c.pre_norm},
-            {"dim_model", c.dim_model},
-            {"n_heads", c.n_heads},
-            {"dim_feedforward", c.dim_feedforward},
-            {"feedforward_activation", c.feedforward_activation},
-            {"n_encoder_layers", c.n_encoder_layers},
-            {"n_decoder_layers", c.n_decoder_layers},
-            {"use_vae", c.use_vae},
-            {"latent_dim", c.latent_dim},
-            {"n_vae_encoder_layers", c.n_vae_encoder_layers},
-            {"temporal_ensemble_coeff",
-             c.temporal_ensemble_coeff ? json(*c.temporal_ensemble_coeff) : json(nullptr)},
-            {"dropout", c.dropout},
-            {"kl_weight", c.kl_weight},
-            {"optimizer_lr", c.lr},
-            {"optimizer_weight_decay", c.weight_decay},
-            {"optimizer_lr_backbone", c.lr_backbone}};
-  return j;
-}
-
-ActConfig from_lerobot_config(const json& j, const std::string& where) {
-  auto bad = [&](const std::string& why) { return std::runtime_error(where + ": " + why); };
-  if (j.value("type", std::string()) != "act")
-    throw bad("\"type\" is " + j.value("type", std::string("missing")) + ", not act");
-  ActConfig c;
-  auto num = [&](const char* key, auto& field) {
-    if (!j.contains(key)) return;
-    try {
-      field = j[key].get<std::decay_t<decltype(field)>>();
-    } catch (const json::exception&) {
-      throw bad(std::string("\"") + key + "\" has the wrong type");
-    }
-  };
-  num("chunk_size", c.chunk_size);
-  num("n_action_steps", c.n_action_steps);
-  num("dim_model", c.dim_model);
-  num("n_heads", c.n_heads);
-  num("dim_feedforward", c.dim_feedforward);
-  num("feedforward_activation", c.feedforward_activation);
-  num("n_encoder_layers", c.n_encoder_layers);
-  num("n_decoder_layers", c.n_decoder_layers);
-  num("use_vae", c.use_vae);
-  num("latent_dim", c.latent_dim);
-  num("n_vae_encoder_layers", c.n_vae_encoder_layers);
-  num("dropout", c.dropout);
-  num("kl_weight", c.kl_weight);
-  num("pre_norm", c.pre_norm);
-  num("optimizer_lr", c.lr);
-  num("optimizer_lr_backbone", c.lr_backbone);
-  num("optimizer_weight_decay", c.weight_decay);
-  if (j.contains("temporal_ensemble_coeff") && !j["temporal_ensemble_coeff"].is_null())
-    c.temporal_ensemble_coeff = j["temporal_ensemble_coeff"].get<double>();
-  if (j.value("vision_backbone", std::string("resnet18")) != "resnet18")
-    throw bad("vision_backbone " + j["vision_backbone"].get<std::string>() +
-              ": only resnet18 is built here");
-  if (j.value("replace_final_stride_with_dilation", false))
-    throw bad("replace_final_stride_with_dilation is not supported (stride-32 maps only)");
-  if (j.value("n_obs_steps", 1) != 1) throw bad("n_obs_steps must be 1 (as LeRobot requires)");
-  if (j.contains("normalization_mapping"))
-    for (const auto& [k, v] : j["normalization_mapping"].items())
-      if (v != "MEAN_STD" && !(k != "VISUAL" && k != "STATE" && k != "ACTION"))
-        throw bad("normalization_mapping." + k + " is " + v.dump() + "; only MEAN_STD is built");
-  if (!j.contains("input_features") || !j["input_features"].is_object())
-    throw bad("no input_features (a hydra-era checkpoint? convert it with LeRobot first)");
-  c.cameras.clear();
-  bool have_state = false;
-  for (const auto& [key, f] : j["input_features"].items()) {
-    const auto shape = f.value("shape", std::vector<int>{});
-    const auto type = f.value("type", std::string());
-    if (key == "observation.state") {
-      if (shape.size() != 1) throw bad("observation.state shape must be [D]");
-      c.state_dim = shape[0];
-      have_state = true;
-    } else if (key.rfind("observation.images.", 0) == 0 || type == "VISUAL") {
-      if (shape.size() != 3 || shape[0] != 3)
-        throw bad(key + " shape must be [3, H, W], got " + f["shape"].dump());
-      if (!c.cameras.empty() && (shape[1] != c.image_height || shape[2] != c.image_width))
-        throw bad(key + ": every camera must have the same shape (ACT)");
-      c.image_height = shape[1];
-      c.image_width = shape[2];
-      c.cameras.push_back(key.rfind("observation.images.", 0) == 0 ? key.substr(19) : key);
-    } else if (key == "observation.environment_state") {
-      throw bad("observation.environment_state inputs are not supported");
-    }
-  }
-  if (!have_state) throw bad("no observation.state input: the controller needs the joint state");
-  const auto act = j.value("output_features", json::object()).value("action", json::object());
-  const auto ashape = act.value("shape", std::vector<int>{});
-  if (ashape.size() != 1) throw bad("output_features.action.shape must be [D]");
-  c.action_dim = ashape[0];
-  return c;
-}
-
 // ---- Impl --------------------------------------------------------------------------------------
 
 ActPolicy::ActPolicy(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 ActPolicy::ActPolicy(ActPolicy&&) noexcept = default;
 ActPolicy& ActPolicy::operator=(ActPolicy&&) noexcept = default;
 ActPolicy::~ActPolicy() = default;
+
 const ActConfig& ActPolicy::config() const noexcept {
   return impl_->config;
 }

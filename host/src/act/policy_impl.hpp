@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "host/act/lerobot_config.hpp"
 #include "host/act/policy.hpp"
 #include "modules.hpp"
 
@@ -25,8 +26,6 @@ struct ActPolicy::Impl {
   torch::Tensor normalise_frame(const hal::FrameView& f, std::size_t camera) const;
 };
 
-nlohmann::json to_lerobot_config(const ActConfig& c);
-ActConfig from_lerobot_config(const nlohmann::json& j, const std::string& where);
 void check_stats(const ActConfig& c, const NormStats& s, const std::string& where);
 
 }  // namespace avaloha::act

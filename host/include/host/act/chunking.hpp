@@ -21,8 +21,8 @@ class ActionQueue {
   int remaining() const noexcept { return count_ - next_; }
 
  private:
-  int steps_, dim_;
-  std::vector<float> rows_;
+  int dim_;
+  std::vector<float> rows_;  // n_action_steps rows
   int next_ = 0, count_ = 0;
 };
 

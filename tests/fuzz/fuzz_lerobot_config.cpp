@@ -1,0 +1,24 @@
+// libFuzzer target: LeRobot's ACT config.json. A config that validates, or one error naming the
+// file; what it accepts writes back as a config.json it reads as the same.
+#include <cstddef>
+#include <cstdint>
+#include <cstdlib>
+#include <stdexcept>
+
+#include "host/act/lerobot_config.hpp"
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  const auto j = nlohmann::json::parse(data, data + size, nullptr, false);
+  if (j.is_discarded()) return 0;
+  try {
+    auto c = avaloha::act::from_lerobot_config(j, "config.json");
+    c.validate();
+    const auto back = avaloha::act::from_lerobot_config(avaloha::act::to_lerobot_config(c), "x");
+    if (back.cameras != c.cameras || back.chunk_size != c.chunk_size ||
+        back.state_dim != c.state_dim || back.dim_model != c.dim_model)
+      std::abort();
+  } catch (const std::runtime_error&) {
+  } catch (const std::invalid_argument&) {
+  }
+  return 0;
+}
