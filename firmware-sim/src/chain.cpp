@@ -73,7 +73,7 @@ Servo* Chain::find(std::uint8_t id) noexcept {
 }
 
 bool Chain::hears(const Servo& s, std::uint32_t baud) const {
-  if (faults_.silent.count(s.id()) > 0) return false;
+  if (faults_.silent.count(s.id()) > 0 || s.booting()) return false;
   return p::baud_from_register(s.baud_register()) == baud;
 }
 
@@ -310,6 +310,39 @@ void Chain::unicast(const p::PacketView& pk, std::uint32_t baud, std::vector<Rep
       write_to(pk.id, u16(prm, 0), prm.subspan(2), baud);
     return;
   }
+  // Two servos on one ID (a bare ID write, a replacement not renumbered) both execute and both
+  // answer at once: on the half-duplex wire their replies collide into bytes no CRC accepts.
+  std::vector<Servo*> same;
+  for (auto& other : servos_)
+    if (other.id() == pk.id && hears(other, baud)) same.push_back(&other);
+  if (same.size() > 1) {
+    std::vector<Reply> each;
+    for (Servo* one : same)
+      unicast_one(*one, pk, baud, each);
+    if (each.empty()) return;
+    Reply wire = each.front();
+    for (std::size_t k = 1; k < each.size(); ++k) {
+      wire.delay_us = std::min(wire.delay_us, each[k].delay_us);
+      wire.bytes.resize(std::max(wire.bytes.size(), each[k].bytes.size()), 0xFF);
+      for (std::size_t b = 0; b < each[k].bytes.size(); ++b)
+        wire.bytes[b] &= each[k].bytes[b];  // a driven 0 wins over an idle 1
+    }
+    // Identical packets would survive the AND; real ones never line up to the bit.
+    if (each.size() > 1 && wire.bytes.size() > 2) {
+      wire.bytes[wire.bytes.size() - 2] ^= 0x5A;
+      ++stats_.collisions;
+    }
+    out.push_back(std::move(wire));
+    return;
+  }
+  unicast_one(*s, pk, baud, out);
+}
+
+void Chain::unicast_one(Servo& servo, const p::PacketView& pk, std::uint32_t baud,
+                        std::vector<Reply>& out) {
+  Servo* s = &servo;
+  const auto ins = static_cast<Instruction>(pk.instruction);
+  const auto prm = pk.params;
   const bool answer_all = s->status_return_level() >= 2;
   std::vector<std::uint8_t> data;
   switch (ins) {

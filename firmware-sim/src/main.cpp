@@ -149,6 +149,7 @@ class PtyBus {
             {"garbage", st.garbage},
             {"delayed", st.delayed},
             {"wrong_baud", st.wrong_baud},
+            {"collisions", st.collisions},
             {"overflowed", overflowed_.load()},
             {"servos", servos}};
   }

@@ -231,6 +231,14 @@ std::uint8_t Servo::action() {
 
 void Servo::reboot() {
   load_ram_defaults();
+  boot_s_ = kBootSeconds;
+}
+
+std::int32_t Servo::homing_offset() const noexcept {
+  const std::int32_t h = get(reg::kHomingOffset);
+  constexpr int kPositionMode = 3;
+  if (get(reg::kOperatingMode) == kPositionMode && (h < -1024 || h > 1024)) return 0;
+  return h;
 }
 
 std::uint8_t Servo::factory_reset(std::uint8_t option) {
@@ -269,7 +277,7 @@ std::uint8_t Servo::backup(std::uint8_t option) {
 }
 
 double Servo::goal_physical() const noexcept {
-  double g = get(reg::kGoalPosition) - get(reg::kHomingOffset);
+  double g = get(reg::kGoalPosition) - homing_offset();
   if (mem_[reg::kDriveMode] & 0x01) g = kTicksPerTurn - g;
   return g;
 }
@@ -280,7 +288,7 @@ std::int32_t Servo::goal_position() const noexcept {
 
 void Servo::set_shaft(double reported_ticks, double reported_ticks_per_s) noexcept {
   const bool reverse = mem_[reg::kDriveMode] & 0x01;
-  const double phys = reported_ticks - get(reg::kHomingOffset);
+  const double phys = reported_ticks - homing_offset();
   pos_ = reverse ? kTicksPerTurn - phys : phys;
   vel_ = reverse ? -reported_ticks_per_s : reported_ticks_per_s;
   traj_ = torque_on() ? goal_physical() : pos_;
@@ -294,7 +302,7 @@ std::int32_t Servo::physical_position() const noexcept {
 
 std::int32_t Servo::reported_position() const noexcept {
   const double phys = (mem_[reg::kDriveMode] & 0x01) ? kTicksPerTurn - pos_ : pos_;
-  return static_cast<std::int32_t>(std::lround(phys)) + get(reg::kHomingOffset);
+  return static_cast<std::int32_t>(std::lround(phys)) + homing_offset();
 }
 
 std::int32_t Servo::present_current() const noexcept {
@@ -316,6 +324,7 @@ void Servo::move_by_hand(std::int32_t physical_tick) {
 
 void Servo::step(double dt) {
   tick_ms_ = std::fmod(tick_ms_ + dt * 1e3, 32768.0);
+  boot_s_ = std::max(0.0, boot_s_ - dt);
   if (external_) return;  // the physics moves the shaft (set_shaft)
   const int mode = get(reg::kOperatingMode);
   const bool reverse = mem_[reg::kDriveMode] & 0x01;
@@ -415,7 +424,7 @@ void Servo::update_present() {
   set(reg::kPresentPosition, reported_position());
   set(136, static_cast<std::int32_t>(std::lround(sign * traj_vel_ / kTicksPerSecPerUnit)));
   set(140, static_cast<std::int32_t>(std::lround(reverse ? kTicksPerTurn - traj_ : traj_)) +
-               get(reg::kHomingOffset));
+               homing_offset());
   set(reg::kPresentInputVoltage, 120);
   set(reg::kPresentTemperature, static_cast<std::int32_t>(std::lround(temperature_)));
   set(reg::kRealtimeTick, static_cast<std::int32_t>(tick_ms_));

@@ -456,6 +456,15 @@ ServoReply DxlBus::reboot(std::uint8_t id) noexcept {
   return unicast({tx_.data(), e.size}, id, 0);
 }
 
+std::optional<std::chrono::nanoseconds> DxlBus::wait_until_answers(
+    std::uint8_t id, std::chrono::milliseconds bound) noexcept {
+  const auto t0 = MonoClock::now();
+  while (MonoClock::now() - t0 < bound) {
+    if (ping(id).link == LinkStatus::kOk) return MonoClock::now() - t0;
+  }
+  return std::nullopt;
+}
+
 ServoReply DxlBus::factory_reset(std::uint8_t id, p::ResetOption option) noexcept {
   const auto e = p::encode_factory_reset(tx_, id, option);
   if (!e) return ServoReply{id, LinkStatus::kTxFail, 0, {}};

@@ -162,6 +162,9 @@ TEST_F(BusFaults, HardwareErrorIsAServoErrorNotALinkError) {
   EXPECT_EQ(hw.data[0], p::hw_error::kOverload);
   EXPECT_EQ(bus->counters(9).alert, 2u);
   ASSERT_TRUE(bus->reboot(9).link_ok());
+  // Deaf while it boots, as a real servo (ServoModel.ARebootedServoIsDeafWhileItBoots): the
+  // next read waits for it.
+  ASSERT_TRUE(bus->wait_until_answers(9));
   EXPECT_TRUE(bus->read(state).all_ok());
 }
 

@@ -161,7 +161,59 @@ TEST_F(ChainTest, CurrentRisesUnderLoadAndOverloadShutsDown) {
   EXPECT_EQ(write(9, p::reg::kTorqueEnable, 1, 1) & 0x7F,
             static_cast<std::uint8_t>(p::StatusError::kResultFail));
   send(p::encode_reboot(buf, 9));
+  chain.advance(avaloha::fwsim::Servo::kBootSeconds + 0.01);
   EXPECT_EQ(read(9, p::reg::kHardwareErrorStatus, 1), 0);
+}
+
+// Fidelity found by driving firmware-sim with ROBOTIS's own SDK (issue 18 item 12): each of
+// these hides a class of bring-up mistake when the simulator is kinder than the servo.
+TEST_F(ChainTest, ARebootedServoAnswersItsRebootThenIsDeafWhileItBoots) {
+  ASSERT_EQ(send(p::encode_reboot(buf, 4)).size(), 1u) << "the reply comes before the boot";
+  EXPECT_TRUE(send(p::encode_ping(buf, 4)).empty()) << "a real servo is unreachable now";
+  EXPECT_EQ(write(4, p::reg::kLed, 1, 1), 0xFF) << "nor does it execute";
+  chain.advance(avaloha::fwsim::Servo::kBootSeconds - 0.05);
+  EXPECT_TRUE(send(p::encode_ping(buf, 4)).empty());
+  chain.advance(0.06);
+  EXPECT_EQ(send(p::encode_ping(buf, 4)).size(), 1u) << "booted";
+  EXPECT_EQ(send(p::encode_ping(buf, 5)).size(), 1u) << "the others never stopped answering";
+}
+
+TEST_F(ChainTest, AHomingOffsetOutsideItsWindowIsIgnoredInPositionMode) {
+  const auto present = [&] { return read(1, p::reg::kPresentPosition, 4); };
+  chain.advance(0.01);
+  const auto at = present();
+  ASSERT_EQ(read(1, p::reg::kOperatingMode, 1), 3) << "position mode";
+  ASSERT_EQ(write(1, p::reg::kHomingOffset, 1024, 4), 0);
+  chain.advance(0.01);
+  EXPECT_EQ(present(), at + 1024) << "within -1024..1024: honoured";
+  ASSERT_EQ(write(1, p::reg::kHomingOffset, 2000, 4), 0);
+  chain.advance(0.01);
+  EXPECT_EQ(present(), at) << "outside: stored but ignored (e-manual, Homing Offset)";
+  EXPECT_EQ(read(1, p::reg::kHomingOffset, 4), 2000);
+  ASSERT_EQ(write(1, p::reg::kOperatingMode, 4, 1), 0);  // extended position: the whole range
+  chain.advance(0.01);
+  EXPECT_EQ(present(), at + 2000);
+}
+
+TEST_F(ChainTest, TwoServosGivenOneIdBothExecuteAndTheirRepliesCollide) {
+  ASSERT_EQ(write(2, p::reg::kId, 1, 1), 0);  // a bare ID write onto a taken ID
+  const auto r = send(p::encode_ping(buf, 1));
+  ASSERT_EQ(r.size(), 1u) << "one stream of bytes on the wire";
+  p::PacketParser st;
+  std::span<const std::uint8_t> s(r[0]);
+  p::ParseEvent ev = p::ParseEvent::kNone;
+  bool whole = false;
+  while ((ev = st.next(s)) != p::ParseEvent::kNone)
+    whole = whole || ev == p::ParseEvent::kPacket;
+  EXPECT_FALSE(whole) << "no valid status packet comes out of a collision";
+  EXPECT_EQ(chain.stats().collisions, 1u);
+  // Both executed the write (a real pair does): both LEDs on.
+  std::uint8_t d = 1;
+  send(p::encode_write(buf, 1, p::reg::kLed, std::span<const std::uint8_t>(&d, 1)));
+  int lit = 0;
+  for (const auto& sv : chain.servos())
+    lit += sv.id() == 1 && sv.register_value(p::reg::kLed) == 1;
+  EXPECT_EQ(lit, 2);
 }
 
 TEST_F(ChainTest, RegWriteAndAction) {

@@ -162,7 +162,19 @@ int cmd_reboot(BusOptions& o, std::uint8_t id) {
     std::cerr << "avaloha: " << describe_failure(r, o.baud) << "\n";
     return 1;
   }
-  if (!o.json) std::cout << "ID " << int{id} << " rebooted (torque is off)\n";
+  // A servo is deaf while it boots: say when it answers again, so the next command finds it.
+  const auto back = bus->wait_until_answers(id);
+  if (!back) {
+    std::cerr << "avaloha: ID " << int{id} << " rebooted but does not answer 3 s later\n";
+    return 1;
+  }
+  const double s = std::chrono::duration<double>(*back).count();
+  if (o.json)
+    std::cout << nlohmann::json({{"id", id}, {"rebooted", true}, {"answers_after_s", s}}).dump()
+              << "\n";
+  else
+    std::cout << "ID " << int{id} << " rebooted (torque is off); answers again after " << s
+              << " s\n";
   return 0;
 }
 

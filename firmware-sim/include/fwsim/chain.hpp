@@ -46,6 +46,7 @@ struct ChainStats {
   std::uint64_t delayed = 0;
   std::uint64_t wrong_baud = 0;  // packets no servo could hear at the port's speed
   std::uint64_t oversized = 0;   // fast reads whose reply would exceed a packet
+  std::uint64_t collisions = 0;  // replies of two servos sharing an ID, garbled on the wire
 };
 
 struct LayoutOptions {
@@ -85,6 +86,8 @@ class Chain {
                  std::vector<Reply>& out);
   void emit(Reply r, std::vector<Reply>& out);
   void unicast(const protocol::PacketView& pk, std::uint32_t baud, std::vector<Reply>& out);
+  void unicast_one(Servo& s, const protocol::PacketView& pk, std::uint32_t baud,
+                   std::vector<Reply>& out);
   void sync_or_bulk_read(const protocol::PacketView& pk, std::uint32_t baud, bool bulk, bool fast,
                          std::vector<Reply>& out);
   void group_write(const protocol::PacketView& pk, std::uint32_t baud, bool bulk);

@@ -57,7 +57,12 @@ class Servo {
                      bool via_secondary_id);
   std::uint8_t reg_write(std::uint16_t address, std::span<const std::uint8_t> data);
   std::uint8_t action();
+  // Answers nothing while it boots (kBootSeconds), as a real one after a Reboot.
   void reboot();
+  bool booting() const noexcept { return boot_s_ > 0.0; }
+  // ~0.4 s measured on XC330s (ROBOTIS-GIT/emanual#1698: "they then refuse to reply for about
+  // 0.4 seconds while rebooting"); the interbotix SDK waits 1 s.
+  static constexpr double kBootSeconds = 0.4;
   std::uint8_t factory_reset(std::uint8_t option);
   std::uint8_t backup(std::uint8_t option);
 
@@ -98,6 +103,9 @@ class Servo {
   std::uint8_t check_value(const protocol::RegisterInfo& reg, std::int64_t value) const;
   void on_written(std::uint16_t address);
   double goal_physical() const noexcept;
+  // Homing Offset as applied: in (single-turn) Position mode only -1024..1024 is honoured, any
+  // other value is ignored (e-manual, Homing Offset).
+  std::int32_t homing_offset() const noexcept;
   double model_current() const noexcept;  // 2.69 mA units, before the drive-mode sign
 
   const protocol::ModelInfo* model_;
@@ -116,6 +124,7 @@ class Servo {
   double time_based_accel_ = 0.0;
   double overload_s_ = 0.0;
   double watchdog_s_ = 0.0;
+  double boot_s_ = 0.0;  // left of the boot after a Reboot
   double temperature_ = 30.0;
   double tick_ms_ = 0.0;
   ExternalLoad load_{};

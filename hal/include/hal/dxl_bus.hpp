@@ -5,6 +5,7 @@
 #include <array>
 #include <chrono>
 #include <cstdint>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
@@ -168,7 +169,13 @@ class DxlBus {
                    std::span<const std::uint8_t> data) noexcept;
   ServoReply write_value(std::uint8_t id, std::uint16_t address, std::uint8_t size,
                          std::int32_t value) noexcept;
+  // Reboot answers at once, then the servo is deaf while it boots (~0.4 s on X-series):
+  // follow it with wait_until_answers().
   ServoReply reboot(std::uint8_t id) noexcept;
+  // Pings until the servo answers or `bound` passes (each unanswered ping costs a read timeout,
+  // so it paces itself); the time it took, or nothing.
+  std::optional<std::chrono::nanoseconds> wait_until_answers(
+      std::uint8_t id, std::chrono::milliseconds bound = std::chrono::milliseconds(3000)) noexcept;
   ServoReply factory_reset(std::uint8_t id, protocol::ResetOption option) noexcept;
   // Sends a packet that gets no reply (broadcast write, action, bulk write).
   LinkStatus send(std::span<const std::uint8_t> packet) noexcept;
