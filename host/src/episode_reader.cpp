@@ -7,6 +7,8 @@
 #include <algorithm>
 #include <stdexcept>
 
+#include "digest_hex.hpp"
+
 namespace avaloha::host {
 
 struct EpisodeReader::File {
@@ -227,17 +229,9 @@ std::string dataset_sha256(hid_t d, const std::string& what) {
     ok = H5Dread(d, mem, ms.id, fs.id, H5P_DEFAULT, buf.data()) >= 0;
     if (ok) EVP_DigestUpdate(ctx, buf.data(), buf.size());
   }
-  unsigned char md[EVP_MAX_MD_SIZE];
-  unsigned int len = 0;
-  EVP_DigestFinal_ex(ctx, md, &len);
+  const std::string out = detail::finish_hex(ctx);
   EVP_MD_CTX_free(ctx);
   if (!ok) throw std::runtime_error(what + " cannot be read (damaged file)");
-  static constexpr char kHex[] = "0123456789abcdef";
-  std::string out;
-  for (unsigned int k = 0; k < len; ++k) {
-    out += kHex[md[k] >> 4];
-    out += kHex[md[k] & 15];
-  }
   return out;
 }
 

@@ -16,6 +16,8 @@
 #include <filesystem>
 #include <stdexcept>
 
+#include "digest_hex.hpp"
+
 #ifndef AVALOHA_CODE_VERSION
 #define AVALOHA_CODE_VERSION "unknown"
 #endif
@@ -115,18 +117,7 @@ struct EpisodeRecorder::Digests {
   void add(std::size_t i, const void* data, std::size_t bytes) noexcept {
     EVP_DigestUpdate(ctx[i], data, bytes);
   }
-  std::string hex(std::size_t i) {
-    unsigned char md[EVP_MAX_MD_SIZE];
-    unsigned int len = 0;
-    EVP_DigestFinal_ex(ctx[i], md, &len);
-    static constexpr char kHex[] = "0123456789abcdef";
-    std::string out;
-    for (unsigned int k = 0; k < len; ++k) {
-      out += kHex[md[k] >> 4];
-      out += kHex[md[k] & 15];
-    }
-    return out;
-  }
+  std::string hex(std::size_t i) { return detail::finish_hex(ctx[i]); }
 };
 
 struct EpisodeRecorder::Slot {
