@@ -32,10 +32,11 @@ struct Id {
 // A dataset's shape and storage as the file claims them, checked before anything is read: a
 // damaged header (a chunk dimension flipped from 320 to 8512) must be refused here, since HDF5
 // itself may read past its buffers on it.
-std::vector<hsize_t> checked_dims(hid_t d, int rank, const std::string& what) {
+std::vector<hsize_t> checked_dims(hid_t d, int rank, const std::string& what,
+                                  const std::string& shape = "") {
   const Id sp{H5Dget_space(d), H5Sclose};
   if (H5Sget_simple_extent_ndims(sp.id) != rank)
-    throw std::runtime_error(what + " must be " + std::to_string(rank) + "-D");
+    throw std::runtime_error(what + " must be " + std::to_string(rank) + "-D" + shape);
   std::vector<hsize_t> dims(static_cast<std::size_t>(rank)), max(dims.size());
   H5Sget_simple_extent_dims(sp.id, dims.data(), max.data());
   double values = 1;
@@ -68,26 +69,14 @@ std::vector<hsize_t> checked_dims(hid_t d, int rank, const std::string& what) {
 
 std::vector<double> read_matrix(hid_t file, const char* name, const std::string& path,
                                 std::int64_t& rows, int& cols) {
-  const hid_t d = H5Dopen2(file, name, H5P_DEFAULT);
-  if (d < 0) throw std::runtime_error(path + ": no dataset /" + name + " (not an ALOHA episode?)");
-  hsize_t dims[2] = {0, 0};
-  try {
-    const auto got = checked_dims(d, 2, path + ": /" + std::string(name));
-    dims[0] = got[0];
-    dims[1] = got[1];
-  } catch (const std::runtime_error& e) {
-    H5Dclose(d);
-    if (std::string(e.what()).find("must be 2-D") != std::string::npos)
-      throw std::runtime_error(path + ": /" + std::string(name) + " must be 2-D (ticks x joints)");
-    throw;
-  }
-  const hid_t sp = H5Dget_space(d);
+  const Id d{H5Dopen2(file, name, H5P_DEFAULT), H5Dclose};
+  if (d.id < 0)
+    throw std::runtime_error(path + ": no dataset /" + name + " (not an ALOHA episode?)");
+  const auto dims = checked_dims(d.id, 2, path + ": /" + name, " (ticks x joints)");
   std::vector<double> out(dims[0] * dims[1]);
-  const bool ok =
-      out.empty() || H5Dread(d, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) >= 0;
-  H5Sclose(sp);
-  H5Dclose(d);
-  if (!ok) throw std::runtime_error(path + ": cannot read /" + std::string(name) + " (corrupt?)");
+  if (!out.empty() &&
+      H5Dread(d.id, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0)
+    throw std::runtime_error(path + ": cannot read /" + std::string(name) + " (corrupt?)");
   rows = static_cast<std::int64_t>(dims[0]);
   cols = static_cast<int>(dims[1]);
   return out;
