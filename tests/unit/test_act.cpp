@@ -392,6 +392,9 @@ TEST(ActTrain, ATinyConfigurationOverfitsOneEpisode) {
   o.batch = 8;
   o.log_every = 50;
   o.checkpoint_every = 0;
+  // One thread: OpenMP workers that spin at barriers slow 20x on a busy machine (98-120 s
+  // beside two CPU-bound processes with 2 threads; 5 s idle).
+  o.threads = 1;
   o.out = scratch("overfit").string();
   std::vector<double> l1s;
   const auto r = train(policy, data, o, [&](const TrainProgress& p) { l1s.push_back(p.l1); });
