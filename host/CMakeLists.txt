@@ -79,3 +79,9 @@ target_link_libraries(avaloha_kin PUBLIC Eigen3::Eigen PRIVATE avaloha_warnings)
 add_library(avaloha_ik_stage STATIC src/kin_solver.cpp)
 add_library(avaloha::ik_stage ALIAS avaloha_ik_stage)
 target_link_libraries(avaloha_ik_stage PUBLIC avaloha::host avaloha::kin PRIVATE avaloha_warnings)
+
+# Teleoperation: the input's conventions and gate, and the teleop controller (hal/ interfaces,
+# the loop and the chains only; its sources are handed in by the app layer).
+add_library(avaloha_teleop STATIC src/teleop.cpp)
+add_library(avaloha::teleop ALIAS avaloha_teleop)
+target_link_libraries(avaloha_teleop PUBLIC avaloha::host avaloha::kin PRIVATE avaloha_warnings)

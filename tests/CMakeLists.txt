@@ -63,6 +63,8 @@ if(TARGET avaloha_app)
   # The application layer called directly (run configs, the robot description, sessions).
   avaloha_test(test_app integration/test_app.cpp)
   target_link_libraries(test_app PRIVATE avaloha::app avaloha::hal_dxl)
+  avaloha_test(test_teleop integration/test_teleop.cpp)
+  target_link_libraries(test_teleop PRIVATE avaloha::app avaloha::kin avaloha::teleop)
 endif()
 if(TARGET avaloha_kin)
   avaloha_test(test_kin unit/test_kin.cpp)

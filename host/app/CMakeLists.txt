@@ -17,12 +17,13 @@ if(NOT (TARGET avaloha_sim AND TARGET avaloha_kin))
   return()
 endif()
 add_library(avaloha_app STATIC src/run_config.cpp src/session.cpp src/scripted.cpp src/replay.cpp
-            src/gaze.cpp
+            src/gaze.cpp src/teleop.cpp
             src/stage_table.cpp src/dataset.cpp src/rerender.cpp)
 add_library(avaloha::app ALIAS avaloha_app)
 target_include_directories(avaloha_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(avaloha_app
                       PUBLIC avaloha::host avaloha::record avaloha::sim avaloha::fwsim_process
+                             avaloha::teleop
                              nlohmann_json::nlohmann_json avaloha::json_file
                       PRIVATE avaloha::hal_dxl avaloha::telemetry
                               avaloha::ik_stage avaloha::kin avaloha_warnings)

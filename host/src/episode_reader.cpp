@@ -197,8 +197,10 @@ std::string dataset_sha256(hid_t d, const std::string& what) {
   H5Sget_simple_extent_dims(sp.id, dims, nullptr);
   const Id type{H5Dget_type(d), H5Tclose};
   const bool bytes = H5Tget_class(type.id) == H5T_INTEGER && H5Tget_size(type.id) == 1;
-  const hid_t mem = bytes ? H5T_NATIVE_UINT8 : H5T_NATIVE_FLOAT;
-  const std::size_t elem = bytes ? 1 : sizeof(float);
+  // Joint rows are float32; whole tables (the teleop input) float64: each hashed as stored.
+  const bool wide = H5Tget_class(type.id) == H5T_FLOAT && H5Tget_size(type.id) == 8;
+  const hid_t mem = bytes ? H5T_NATIVE_UINT8 : wide ? H5T_NATIVE_DOUBLE : H5T_NATIVE_FLOAT;
+  const std::size_t elem = bytes ? 1 : wide ? sizeof(double) : sizeof(float);
   hsize_t per_row = 1;
   for (int i = 1; i < rank; ++i)
     per_row *= dims[i];

@@ -377,7 +377,9 @@ void EpisodeRecorder::writer_main() {
         dg.add(k++, row, width * sizeof(float));
         return true;
       };
-      bool ok = s.numbers.joints == f.joints && numbers(f.qpos, s.numbers.position.data(), n) &&
+      // The episode's joints lead the loop's (leader arms come last and are not recorded: what
+      // they command is the followers' action, as ALOHA records it).
+      bool ok = s.numbers.joints >= f.joints && numbers(f.qpos, s.numbers.position.data(), n) &&
                 numbers(f.qvel, s.numbers.velocity.data(), n) &&
                 numbers(f.action, s.numbers.command.data(), n);
       for (std::size_t e = 0; ok && e < f.extras.size(); ++e)
@@ -447,6 +449,45 @@ void EpisodeRecorder::discard() noexcept {
   std::filesystem::remove(partial_, ec);
 }
 
+void EpisodeRecorder::add_table(const std::string& name, std::vector<std::string> columns,
+                                std::vector<double> values) {
+  if (columns.empty() || values.size() % columns.size() != 0)
+    throw std::invalid_argument("episode table " + name + ": values do not fill whole rows");
+  tables_.push_back(Table{name, std::move(columns), std::move(values)});
+}
+
+bool EpisodeRecorder::write_tables() {
+  const hid_t file = file_->file;
+  for (const Table& t : tables_) {
+    // Parent groups first ("teleop/messages" -> /teleop).
+    for (std::size_t at = t.name.find('/'); at != std::string::npos;
+         at = t.name.find('/', at + 1)) {
+      const std::string group = t.name.substr(0, at);
+      if (H5Lexists(file, group.c_str(), H5P_DEFAULT) > 0) continue;
+      const hid_t g = H5Gcreate2(file, group.c_str(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+      if (g < 0) return false;
+      H5Gclose(g);
+    }
+    const hsize_t dims[2] = {t.values.size() / t.columns.size(), t.columns.size()};
+    const hid_t sp = H5Screate_simple(2, dims, nullptr);
+    const hid_t d =
+        H5Dcreate2(file, t.name.c_str(), H5T_IEEE_F64LE, sp, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    H5Sclose(sp);
+    if (d < 0) return false;
+    bool ok = t.values.empty() ||
+              H5Dwrite(d, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, t.values.data()) >= 0;
+    EVP_MD_CTX* ctx = EVP_MD_CTX_new();
+    EVP_DigestInit_ex(ctx, EVP_sha256(), nullptr);
+    EVP_DigestUpdate(ctx, t.values.data(), t.values.size() * sizeof(double));
+    const std::string hex = detail::finish_hex(ctx);
+    EVP_MD_CTX_free(ctx);
+    ok = ok && write_strings_attr(d, "columns", t.columns) && write_string_attr(d, "sha256", hex);
+    H5Dclose(d);
+    if (!ok) return false;
+  }
+  return true;
+}
+
 bool EpisodeRecorder::finish() {
   if (finished_) return error_.empty();
   finished_ = true;
@@ -480,6 +521,7 @@ bool EpisodeRecorder::finish() {
     for (std::size_t i = 0; i < datasets.size(); ++i)
       ok = ok && write_string_attr(datasets[i], "sha256", digests_->hex(i));
   }
+  ok = ok && write_tables();
   ok =
       ok &&
       write_number_attr(f.file, "num_ticks", H5T_NATIVE_INT64, static_cast<std::int64_t>(f.rows)) &&

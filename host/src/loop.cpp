@@ -87,7 +87,8 @@ StopReason Loop::run(const std::atomic<bool>* stop) {
   }
   record_.joints = joints;
   TickInput first{0, clock_.now_ns(), std::span(state_.data(), arms_.size()),
-                  std::span(frames_.data(), cameras_.size())};
+                  std::span(frames_.data(), cameras_.size()),
+                  std::span(target_.data(), arms_.size())};
   try {
     controller_.start(first);
   } catch (const std::exception& e) {
@@ -181,7 +182,8 @@ bool Loop::tick(std::int64_t index) noexcept {
     if (cameras_[c]->latest(frames_[c]) != hal::IoStatus::kOk) ++safety_.stale_frames;
   const std::int64_t t2 = wall_ns();
   const TickInput in{index, clock_.now_ns(), std::span(state_.data(), arms_.size()),
-                     std::span(frames_.data(), cameras_.size())};
+                     std::span(frames_.data(), cameras_.size()),
+                     std::span(target_.data(), arms_.size())};
   command_.valid.fill(false);
   for (auto& c : command_.cartesian)
     c.kind = CartesianTarget::Kind::kNone;

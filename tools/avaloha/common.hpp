@@ -116,5 +116,6 @@ void register_train(CLI::App& app);    // needs avaloha::act (libtorch)
 void register_eval(CLI::App& app);     // needs avaloha::act and sim/
 void register_bringup(CLI::App& app);  // needs OpenCV (plots, camera check)
 void register_run(CLI::App& app);      // needs sim/ and host/
+void register_teleop(CLI::App& app);   // needs sim/ and host/
 
 }  // namespace avaloha::cli

@@ -46,6 +46,7 @@ int main(int argc, char** argv) {
 #ifndef AVALOHA_BUS_ONLY
   CLI::App* sim = cli::register_sim(app);
   cli::register_run(app);
+  cli::register_teleop(app);
   cli::register_collect(app);
 #ifdef AVALOHA_WITH_MEDIA
   cli::register_demo(app);

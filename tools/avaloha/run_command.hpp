@@ -14,6 +14,8 @@ namespace avaloha::cli {
 // is handed to the program that has it (exec, same arguments).
 int run_session(const app::RunConfig& config, const std::string& where, bool as_json,
                 app::SessionHooks* hooks, bool print_summary);
+// The program a config needs (act: avaloha-learn; camera devices: avaloha-media); -1: this one.
+int program_for(const app::RunConfig& config);
 void print_run_summary(const app::RunReport& report, const host::LoopTiming& timing);
 // Says what went wrong (realtime refusals, the episode, an error stop); the exit code.
 int finish_run(const app::RunReport& report);

@@ -113,8 +113,29 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
   const Obj o(
       j, where,
       {"type", "actions", "arm", "points", "ticks_per_point", "distance", "checkpoint", "wait_ms",
-       "n_action_steps", "temporal_ensemble", "tail_s", "amplitude", "frequency_hz"});
+       "n_action_steps", "temporal_ensemble", "tail_s", "amplitude", "frequency_hz", "teleop"});
   ControllerConfig c;
+  if (o.has("teleop")) {
+    const Obj t(o.at("teleop"), where + " teleop",
+                {"trace", "inputs_from", "hands", "head", "head_clutch", "stale_ms", "stop_ms",
+                 "episode_s"});
+    TeleopConfig& tc = c.teleop;
+    tc.trace = t.text("trace", "");
+    tc.inputs_from = t.text("inputs_from", "");
+    tc.hands = t.text("hands", tc.hands);
+    if (tc.hands != "controllers" && tc.hands != "leaders" && tc.hands != "hold")
+      t.wrong("hands", "must be controllers, leaders or hold");
+    tc.head = t.boolean("head", tc.head);
+    tc.head_clutch = t.text("head_clutch", tc.head_clutch);
+    if (tc.head_clutch != "always" && tc.head_clutch != "grip")
+      t.wrong("head_clutch", "must be always or grip");
+    tc.stale_ms = t.number("stale_ms", tc.stale_ms, 1, 10'000);
+    tc.stop_ms = t.number("stop_ms", tc.stop_ms, 1, 600'000);
+    tc.episode_s = t.number("episode_s", tc.episode_s, 0, 86'400);
+    if (tc.stop_ms < tc.stale_ms)
+      throw ConfigError(where +
+                        " teleop: stop_ms must not be below stale_ms (hold first, then stop)");
+  }
   c.type = o.text("type", c.type);
   c.actions = o.text("actions", "");
   c.arm = o.text("arm", c.arm);
@@ -278,7 +299,7 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
 }
 
 bool is_builtin_controller(std::string_view type) noexcept {
-  for (const char* t : {"hold", "replay", "look_at", "scripted", "wave"})
+  for (const char* t : {"hold", "replay", "look_at", "scripted", "wave", "teleop"})
     if (type == t) return true;
   return false;
 }
@@ -302,6 +323,12 @@ void RunConfig::validate(const std::string& where) const {
     throw ConfigError(where + ": controller.points: give [[x, y, z], ...] in metres (world)");
   if (t == "act" && controller.checkpoint.empty())
     throw ConfigError(where + ": controller.checkpoint: give a checkpoint's pretrained_model/");
+  if (t == "teleop" && !controller.teleop.trace.empty() && !controller.teleop.inputs_from.empty())
+    throw ConfigError(where + ": controller.teleop: give a trace or inputs_from, not both");
+  if (t == "teleop" && controller.teleop.hands == "leaders" && backend == "sim")
+    throw ConfigError(where +
+                      ": controller.teleop.hands leaders: the sim backend has no leader arms; use "
+                      "hil (firmware-sim plays them) or dxl, or hands \"controllers\"");
   if (t == "scripted" && backend != "sim")
     throw ConfigError(where +
                       ": controller.type scripted plans from the in-process world: use backend "
@@ -325,7 +352,8 @@ void RunConfig::validate(const std::string& where) const {
     throw ConfigError(where + ": realtime.mode must be off, ignore or require");
 }
 
-std::vector<std::vector<double>> read_number_rows(const std::string& path, std::size_t width) {
+std::vector<std::vector<double>> read_number_rows(const std::string& path, std::size_t width,
+                                                  bool non_finite) {
   std::ifstream in(path);
   if (!in) throw ConfigError("cannot read " + path);
   std::vector<std::vector<double>> rows;
@@ -338,7 +366,7 @@ std::vector<std::vector<double>> read_number_rows(const std::string& path, std::
     for (std::string cell; std::getline(cells, cell, ',');) {
       char* end = nullptr;
       const double v = std::strtod(cell.c_str(), &end);
-      if (cell.empty() || end == cell.c_str() || *end != '\0' || !std::isfinite(v))
+      if (cell.empty() || end == cell.c_str() || *end != '\0' || (!non_finite && !std::isfinite(v)))
         throw ConfigError(at + ": '" + cell + "' is not a finite number");
       row.push_back(v);
     }
@@ -379,6 +407,14 @@ json RunConfig::to_json() const {
     if (c.wait_ms) ctl["wait_ms"] = *c.wait_ms;
     if (c.n_action_steps) ctl["n_action_steps"] = c.n_action_steps;
     if (c.temporal_ensemble) ctl["temporal_ensemble"] = *c.temporal_ensemble;
+  }
+  if (c.type == "teleop") {
+    const auto& t = c.teleop;
+    json tj = {{"hands", t.hands},       {"head", t.head},       {"head_clutch", t.head_clutch},
+               {"stale_ms", t.stale_ms}, {"stop_ms", t.stop_ms}, {"episode_s", t.episode_s}};
+    if (!t.trace.empty()) tj["trace"] = t.trace;
+    if (!t.inputs_from.empty()) tj["inputs_from"] = t.inputs_from;
+    ctl["teleop"] = tj;
   }
   if (c.type == "wave") {
     ctl["amplitude"] = c.amplitude;

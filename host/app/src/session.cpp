@@ -13,6 +13,7 @@
 #include <utility>
 
 #include "app/scripted.hpp"
+#include "app/teleop.hpp"
 #include "app/timing_report.hpp"
 #include "hal/dxl_arm.hpp"
 #include "host/controllers.hpp"
@@ -20,6 +21,7 @@
 #include "host/kin_solver.hpp"
 #include "host/lcm_telemetry.hpp"
 #include "host/realtime.hpp"
+#include "host/teleop.hpp"
 #include "protocol/robot_description.hpp"
 #include "sim/robot.hpp"
 
@@ -163,6 +165,16 @@ bool has_camera_opener() {
   return static_cast<bool>(camera_opener());
 }
 
+namespace {
+bool needs_leaders(const RunConfig& cfg) {
+  return cfg.controller.type == "teleop" && cfg.controller.teleop.hands == "leaders";
+}
+bool is_leader(std::string_view arm) {
+  const auto* d = protocol::find_arm(arm);
+  return d && d->role == protocol::ArmRole::kLeader;
+}
+}  // namespace
+
 Backend make_backend(const RunConfig& cfg, const std::string& where) {
   Backend b;
   b.kind = cfg.backend;
@@ -193,8 +205,14 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
                                                       : b.kind == "hil" ? 20.0
                                                                         : 2.0);
   if (b.kind == "hil") {
+    // Teleop from leader arms: firmware-sim plays them too (moved by its `hand` command).
+    std::vector<protocol::ArmDescription> buses(protocol::simulated_arms().begin(),
+                                                protocol::simulated_arms().end());
+    if (needs_leaders(cfg))
+      for (const auto& arm : protocol::arms())
+        if (arm.role == protocol::ArmRole::kLeader) buses.push_back(arm);
     std::vector<std::string> args;
-    for (const auto& arm : protocol::simulated_arms()) {
+    for (const auto& arm : buses) {
       args.push_back("--bus");
       args.push_back(std::string(arm.bus) + "=" + std::string(arm.layout));
     }
@@ -221,10 +239,11 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
                                        args);
     if (!p) throw ConfigError(where + ": " + p.error());
     b.fwsim.emplace(std::move(p.value()));
-    for (const auto& arm : protocol::simulated_arms()) {
+    for (const auto& arm : buses) {
       const std::string bus(arm.bus);
       auto c = dxl_config(std::string(arm.name), bus, b.link_dir + "/ttyDXL_" + bus, "", margin_ms,
                           where);
+      c.commanded = arm.role != protocol::ArmRole::kLeader;  // leaders: read only, torque off
       // In lockstep the servos' time is not the simulation's: a slow render would trip it.
       c.bus_watchdog_ms = lockstep ? 0 : cfg.bus_watchdog_ms.value_or(c.bus_watchdog_ms);
       b.dxl_arms.push_back(std::make_unique<hal::DxlArm>(std::move(c)));
@@ -247,6 +266,12 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
     b.period_s = cfg.period_ms.value_or(20.0) / 1e3;
   }
   b.clock = b.own_clock.get();
+  // Leader arms last: the episode records the loop's leading joints (the robot's), and a
+  // leader's joints are the action, not an observation.
+  std::stable_partition(b.dxl_arms.begin(), b.dxl_arms.end(), [](const auto& a) {
+    const auto* d = protocol::find_arm(a->name());
+    return !d || d->role != protocol::ArmRole::kLeader;
+  });
   for (auto& a : b.dxl_arms) {
     a->set_clock(b.clock);  // states stamped on the loop's clock
     b.arms.push_back(a.get());
@@ -301,6 +326,21 @@ class StageSink final : public host::TickSink {
   const sim::World* world_;
   host::EpisodeRecorder* all_qpos_to_;
   std::vector<int> stages_;
+};
+
+// Hands the episode only the ticks of a teleop episode (from the start gesture to the stop).
+class TeleopGate final : public host::TickSink {
+ public:
+  TeleopGate(const host::teleop::TeleopController& c, host::TickSink& inner)
+      : c_(c), inner_(inner) {}
+  void on_tick(const host::TickRecord& r) noexcept override {
+    if (c_.recording()) inner_.on_tick(r);
+  }
+  bool failed() const noexcept override { return inner_.failed(); }
+
+ private:
+  const host::teleop::TeleopController& c_;
+  host::TickSink& inner_;
 };
 
 // "data/episode_{n}.hdf5": the first n with neither the episode nor its .partial on disk, so
@@ -384,6 +424,9 @@ struct Session::Parts {
   host::LoopConfig lc;
   std::unique_ptr<host::KinSolver> ik;
   std::unique_ptr<ScriptedDemo> scripted;  // owns the waypoints the controller plays
+  std::unique_ptr<host::teleop::Source> teleop_source;
+  host::teleop::TeleopController* teleop = nullptr;  // owned by `controller`
+  std::unique_ptr<TeleopGate> teleop_gate;
   std::vector<std::shared_ptr<void>> keep;
   std::unique_ptr<host::Controller> controller;
   std::unique_ptr<host::EpisodeRecorder> episode;
@@ -404,6 +447,15 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
                       " is not in this program (a build without libtorch has no act)");
   // Read what can be wrong in files before any process or port is opened.
   std::vector<std::vector<double>> replay_rows;
+  std::vector<host::teleop::TimedMessage> teleop_trace;
+  if (ctl.type == "teleop" && !controller) {
+    if (ctl.teleop.trace.empty() && ctl.teleop.inputs_from.empty())
+      throw ConfigError(where_ +
+                        ": controller.teleop: give \"trace\" (a recorded input trace, CSV) or "
+                        "\"inputs_from\" (a teleop episode to replay)");
+    teleop_trace = ctl.teleop.trace.empty() ? read_teleop_inputs(ctl.teleop.inputs_from)
+                                            : read_teleop_trace(ctl.teleop.trace);
+  }
   if (ctl.type == "replay") try {
       replay_rows = ctl.rows.empty() ? read_number_rows(ctl.actions) : ctl.rows;
     } catch (const ConfigError& e) {
@@ -449,6 +501,16 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
   } else if (ctl.type == "wave") {
     p.controller =
         std::make_unique<host::WaveController>(ctl.amplitude, ctl.frequency_hz, b.period_s);
+  } else if (ctl.type == "teleop") {
+    std::vector<std::string> names(arm_names.begin(), arm_names.end());
+    p.teleop_source = std::make_unique<host::teleop::TraceSource>(std::move(teleop_trace));
+    // Room for every message of the trace (a live source: 10 minutes at 120 Hz).
+    auto c = std::make_unique<host::teleop::TeleopController>(
+        teleop_arms(names), teleop_params(ctl.teleop, b.period_s), *p.teleop_source,
+        std::max<std::size_t>(static_cast<host::teleop::TraceSource&>(*p.teleop_source).size() + 16,
+                              72000));
+    p.teleop = c.get();
+    p.controller = std::move(c);
   } else if (ctl.type == "scripted") {
     p.scripted = std::make_unique<ScriptedDemo>(b.sim->world(), b.period_s, ctl.tail_s);
     p.controller = p.scripted->make_controller();
@@ -475,7 +537,9 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
     info.fps = 1.0 / b.period_s;
     info.sim = b.kind != "dxl";
     info.backend = b.kind;
-    info.joint_names = b.joint_names();
+    for (hal::Arm* a : b.arms)  // the robot's joints; leader arms (last) are not recorded
+      for (int j = 0; j < a->joint_count() && !is_leader(a->name()); ++j)
+        info.joint_names.push_back(protocol::qualified_joint(a->name(), a->joint_name(j)));
     for (hal::Camera* c : b.cameras)
       info.cameras.push_back({std::string(c->name()), c->width(), c->height()});
     info.compression = config_.record.compression;
@@ -507,9 +571,14 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
   p.stages = std::make_unique<StageSink>(b.sim ? &b.sim->world() : nullptr, capacity,
                                          config_.record.all_qpos ? p.episode.get() : nullptr);
   // The stage sink runs first: it stages the tick's all_qpos row before the recorder takes it.
+  host::TickSink* episode_sink = p.episode.get();
+  if (p.teleop && p.episode) {
+    p.teleop_gate = std::make_unique<TeleopGate>(*p.teleop, *p.episode);
+    episode_sink = p.teleop_gate.get();
+  }
   p.tee = std::make_unique<host::TeeSink>(
-      std::vector<host::TickSink*>{p.stages.get(), p.memory.get(), p.episode.get(),
-                                   p.telemetry.get(), hooks_ ? hooks_->sink() : nullptr});
+      std::vector<host::TickSink*>{p.stages.get(), p.memory.get(), episode_sink, p.telemetry.get(),
+                                   hooks_ ? hooks_->sink() : nullptr});
   p.loop =
       std::make_unique<host::Loop>(p.lc, b.arms, b.cameras, *b.clock, *p.controller, p.tee.get());
   p.loop->set_cartesian_solver(p.ik.get());
@@ -522,6 +591,9 @@ Backend& Session::backend() noexcept {
 }
 const host::Loop& Session::loop() const noexcept {
   return *parts_->loop;
+}
+host::teleop::TeleopController* Session::teleop() noexcept {
+  return parts_->teleop;
 }
 
 RunReport Session::run(const std::atomic<bool>* stop) {
@@ -570,7 +642,19 @@ RunReport Session::run(const std::atomic<bool>* stop) {
                                static_cast<std::int64_t>(recorded_stage == r.max_stage ? 1 : 0));
     }
     // A scripted demonstration that did not run to its end is no demonstration: it stays .partial.
-    const bool keep = !p.scripted || r.stop == host::StopReason::kControllerFinished;
+    bool keep = !p.scripted || r.stop == host::StopReason::kControllerFinished;
+    if (p.teleop) {
+      // The operator's input as it came (rejected messages too), so the session replays from it.
+      const auto& st = p.teleop->status();
+      p.episode->add_table("teleop/messages", teleop_log_columns(),
+                           teleop_log_values(p.teleop->log()));
+      p.episode->set_attribute("teleop_phase", std::string(host::teleop::phase_name(st.phase)));
+      p.episode->set_attribute("teleop_first_tick", p.teleop->first_recorded_tick());
+      p.episode->set_attribute("teleop_dropped_messages", p.teleop->log_dropped());
+      // Nothing recorded (no start gesture) or thrown away by the operator: no episode.
+      keep = st.episode_ticks > 0 && st.phase != host::teleop::Phase::kDiscarded;
+      if (!keep) p.episode->discard();
+    }
     if (r.stop == host::StopReason::kStartFailed) {
       p.episode->discard();  // nothing ran: no 0-tick episode under the run's name
     } else if (keep) {
@@ -642,6 +726,10 @@ RunReport Session::run(const std::atomic<bool>* stop) {
                          {"partial", r.episode_path.empty() ? p.episode->partial_path() : ""}};
   }
   if (!r.black_box.empty()) report["black_box"] = r.black_box;
+  if (p.teleop) {
+    report["teleop"] = teleop_status_json(p.teleop->status());
+    report["teleop"]["first_recorded_tick"] = p.teleop->first_recorded_tick();
+  }
   if (p.telemetry)
     report["telemetry"] = {{"published_ticks", p.telemetry->published()},
                            {"dropped_ticks", p.telemetry->dropped()}};

@@ -55,6 +55,10 @@ class EpisodeRecorder final : public TickSink {
   // The next tick's row of extra dataset `index` (call before that tick's on_tick).
   void stage_extra(std::size_t index, std::span<const double> row) noexcept;
 
+  // A whole table written at finish as a float64 dataset (e.g. "teleop/messages": the operator's
+  // input stream), with its column names and SHA-256 as attributes. Not for the tick.
+  void add_table(const std::string& name, std::vector<std::string> columns,
+                 std::vector<double> values);
   // Extra root attributes, written at finish.
   void set_attribute(const std::string& name, const std::string& value);
   void set_attribute(const std::string& name, double value);
@@ -108,6 +112,13 @@ class EpisodeRecorder final : public TickSink {
   std::vector<std::pair<std::string, std::string>> text_attrs_;
   std::vector<std::pair<std::string, double>> number_attrs_;
   std::vector<std::pair<std::string, std::int64_t>> int_attrs_;
+  struct Table {
+    std::string name;
+    std::vector<std::string> columns;
+    std::vector<double> values;
+  };
+  std::vector<Table> tables_;
+  bool write_tables();
   std::string error_;
   bool finished_ = false;
 };

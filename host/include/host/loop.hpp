@@ -16,7 +16,7 @@
 
 namespace avaloha::host {
 
-inline constexpr int kMaxArms = 4;
+inline constexpr int kMaxArms = 5;  // two followers, the AV arm, two leaders
 inline constexpr int kMaxJoints = kMaxArms * hal::kMaxArmJoints;
 
 struct TickInput {
@@ -24,6 +24,9 @@ struct TickInput {
   std::int64_t now_ns = 0;
   std::span<const hal::JointState> arms;
   std::span<const hal::FrameView> frames;
+  // What each arm holds now: the loop's last targets after the guard (a controller that anchors
+  // on the commanded pose, not the sagging measured one, reads them).
+  std::span<const std::array<double, hal::kMaxArmJoints>> targets;
 };
 
 // A Cartesian goal for one arm, turned into joints by the loop's CartesianSolver (the IK stage).

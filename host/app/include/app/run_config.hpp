@@ -49,6 +49,16 @@ struct FirmwareSimConfig {
   bool physics = true;
 };
 
+struct TeleopConfig {
+  std::string trace;        // CSV: arrive_ms, then the message's 30 columns (host/teleop.hpp)
+  std::string inputs_from;  // a teleop episode: its /teleop/messages
+  std::string hands = "controllers";   // controllers | leaders | hold
+  bool head = true;                    // the headset drives the AV arm
+  std::string head_clutch = "always";  // always | grip
+  double stale_ms = 200, stop_ms = 1500;
+  double episode_s = 0;  // > 0: an episode ends (saved) after this long
+};
+
 struct ControllerConfig {
   // hold | replay | look_at | scripted | act (| wave, for the bus demo)
   std::string type = "hold";
@@ -68,6 +78,9 @@ struct ControllerConfig {
   std::optional<double> temporal_ensemble;
   // wave: amplitude (rad) and frequency (Hz) of a sine about each joint's middle
   double amplitude = 0.3, frequency_hz = 0.5;
+  // teleop (docs/TELEOP.md): the operator's input from a recorded trace (CSV), or the input
+  // stream of a recorded teleop episode (replayed bit for bit on sim); who drives the hands
+  TeleopConfig teleop;
 };
 
 // The IK stage's tuning (host::KinSolver); the defaults are the solver's own.
@@ -133,12 +146,15 @@ struct RunConfig {
 };
 
 // A CSV of numbers, one row per line ('#' lines and blank lines skipped), e.g. joint targets per
-// tick; width > 0 requires that many values a row. Throws ConfigError naming path:line.
-std::vector<std::vector<double>> read_number_rows(const std::string& path, std::size_t width = 0);
+// tick; width > 0 requires that many values a row. Throws ConfigError naming path:line. NaN and
+// inf are refused unless `non_finite` (a teleop trace keeps what a source sent, to replay it).
+std::vector<std::vector<double>> read_number_rows(const std::string& path, std::size_t width = 0,
+                                                  bool non_finite = false);
 
 // The controller types, the backends and what each needs, for messages and `--help`.
 inline constexpr const char* kBackends = "sim, hil or dxl";
-inline constexpr const char* kControllerTypes = "hold, replay, look_at, scripted, wave or act";
+inline constexpr const char* kControllerTypes =
+    "hold, replay, look_at, scripted, wave, teleop or act";
 // The one list of controller types: built into every session, or registered by the programs
 // that link them (act: libtorch).
 bool is_builtin_controller(std::string_view type) noexcept;

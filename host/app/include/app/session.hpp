@@ -21,6 +21,9 @@ class DxlArm;
 namespace avaloha::sim {
 class SimRobot;
 }
+namespace avaloha::host::teleop {
+class TeleopController;
+}
 
 namespace avaloha::app {
 
@@ -120,6 +123,8 @@ class Session {
   const RunConfig& config() const noexcept { return config_; }
   Backend& backend() noexcept;
   const host::Loop& loop() const noexcept;
+  // The teleop controller of a teleop session (nullptr otherwise): its status for a front end.
+  host::teleop::TeleopController* teleop() noexcept;
 
  private:
   struct Parts;

@@ -1,0 +1,182 @@
+// Teleoperation in sessions: traces, recorded inputs, parameters and status.
+#include "app/teleop.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+
+#include "host/episode_reader.hpp"
+#include "host/kin/chain.hpp"
+
+namespace avaloha::app {
+
+namespace tp = host::teleop;
+
+std::vector<tp::TimedMessage> read_teleop_trace(const std::string& path) {
+  const auto rows = read_number_rows(path, 1 + tp::kMessageWidth, true);
+  std::vector<tp::TimedMessage> out;
+  out.reserve(rows.size());
+  std::int64_t last = 0;
+  for (std::size_t i = 0; i < rows.size(); ++i) {
+    tp::TimedMessage m;
+    const std::string at = path + " message " + std::to_string(i + 1);
+    if (!std::isfinite(rows[i][0]) || rows[i][0] < 0 || rows[i][0] > 1e12 ||
+        (m.arrive_ns = std::llround(rows[i][0] * 1e6)) < last)
+      throw ConfigError(at +
+                        ": arrive_ms must be a time from the run's start that does not go back");
+    last = m.arrive_ns;
+    if (!tp::from_row(std::span<const double>(rows[i]).subspan(1), m.message))
+      throw ConfigError(at +
+                        ": seq, tracked and buttons must be whole numbers >= 0 (tracked 0..7)");
+    out.push_back(m);
+  }
+  return out;
+}
+
+void write_teleop_trace(const std::string& path, const std::vector<tp::TimedMessage>& messages) {
+  std::ofstream f(path);
+  f.precision(17);
+  f << "# arrive_ms";
+  const char* const* cols = tp::message_columns();
+  for (int k = 0; k < tp::kMessageWidth; ++k)
+    f << "," << cols[k];
+  f << "\n";
+  std::array<double, tp::kMessageWidth> row{};
+  for (const auto& m : messages) {
+    tp::to_row(m.message, row);
+    f << static_cast<double>(m.arrive_ns) / 1e6;
+    for (double v : row)
+      f << "," << v;
+    f << "\n";
+  }
+  f.close();
+  if (!f) throw ConfigError("cannot write " + path);
+}
+
+std::vector<std::string> teleop_log_columns() {
+  std::vector<std::string> c = {"tick", "arrive_ns", "rejection"};
+  const char* const* cols = tp::message_columns();
+  for (int k = 0; k < tp::kMessageWidth; ++k)
+    c.emplace_back(cols[k]);
+  return c;
+}
+
+std::vector<double> teleop_log_values(const std::vector<tp::LoggedMessage>& log) {
+  std::vector<double> v(log.size() * kLogWidth);
+  for (std::size_t i = 0; i < log.size(); ++i) {
+    double* row = v.data() + i * kLogWidth;
+    row[0] = static_cast<double>(log[i].tick);
+    row[1] = static_cast<double>(log[i].arrive_ns);  // exact below 2^53 ns (104 days)
+    row[2] = static_cast<double>(log[i].rejection);
+    tp::to_row(log[i].message, std::span<double>(row + 3, tp::kMessageWidth));
+  }
+  return v;
+}
+
+std::vector<tp::TimedMessage> read_teleop_inputs(const std::string& episode) {
+  std::int64_t rows = 0;
+  int cols = 0;
+  std::vector<double> v;
+  try {
+    const host::EpisodeReader r(episode);
+    v = r.matrix("teleop/messages", rows, cols);
+  } catch (const std::runtime_error& e) {
+    throw ConfigError(std::string(e.what()) + " (inputs_from needs an episode recorded by teleop)");
+  }
+  if (cols != kLogWidth)
+    throw ConfigError(episode + ": /teleop/messages has " + std::to_string(cols) +
+                      " columns, expected " + std::to_string(kLogWidth));
+  std::vector<tp::TimedMessage> out;
+  for (std::int64_t i = 0; i < rows; ++i) {
+    const double* row = v.data() + i * kLogWidth;
+    tp::TimedMessage m;
+    m.arrive_ns = static_cast<std::int64_t>(row[1]);
+    if (!tp::from_row(std::span<const double>(row + 3, tp::kMessageWidth), m.message) ||
+        (!out.empty() && m.arrive_ns < out.back().arrive_ns))
+      throw ConfigError(episode + ": /teleop/messages row " + std::to_string(i) + " is damaged");
+    out.push_back(m);  // rejected ones too: the replay must turn them away again
+  }
+  return out;
+}
+
+std::vector<tp::TimedMessage> demo_head_trace(double seconds, double rate_hz) {
+  const kin::Chain chain = kin::Chain::builtin(kin::ArmId::kMiddle);
+  const kin::Pose camera = chain.fk(kin::home_pose(kin::ArmId::kMiddle), chain.ee_frame());
+  std::vector<tp::TimedMessage> out;
+  const double dt = 1.0 / rate_hz;
+  for (int k = 0; k * dt <= seconds; ++k) {
+    const double t = k * dt;
+    // Smooth in and out of the motion, which starts after the start button.
+    const double w =
+        std::clamp((t - 0.8) / 0.8, 0.0, 1.0) * std::clamp((seconds - 0.4 - t) / 0.8, 0.0, 1.0);
+    const double yaw = w * 0.35 * std::sin(2 * M_PI * t / 4.0);
+    const double pitch = w * 0.15 * std::sin(2 * M_PI * t / 2.5);
+    const double lean = w * 0.03 * (1 - std::cos(2 * M_PI * t / 5.0));
+    kin::Pose head;
+    head.rot = Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix() * camera.rot *
+               Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitY());
+    head.pos = Eigen::Vector3d(0, 0, 1.6) + head.rot.col(0) * lean;
+    tp::TimedMessage m;
+    m.arrive_ns = std::llround(t * 1e9);
+    m.message.seq = k + 1;
+    m.message.stamp_ms = 1000.0 + t * 1e3;
+    m.message.tracked = tp::kHeadTracked;
+    m.message.head = tp::from_robot(head);
+    m.message.buttons =
+        (t >= 0.3 && t < 0.4 ? tp::kButtonA : 0u) | (t >= seconds - 0.1 ? tp::kButtonB : 0u);
+    out.push_back(m);
+  }
+  return out;
+}
+
+tp::TeleopArms teleop_arms(const std::vector<std::string>& names) {
+  tp::TeleopArms a;
+  for (std::size_t i = 0; i < names.size(); ++i) {
+    const int k = static_cast<int>(i);
+    if (names[i] == "middle") a.av = k;
+    if (names[i] == "left") a.follower[0] = k;
+    if (names[i] == "right") a.follower[1] = k;
+    if (names[i] == "leader_left") a.leader[0] = k;
+    if (names[i] == "leader_right") a.leader[1] = k;
+  }
+  return a;
+}
+
+tp::TeleopParams teleop_params(const TeleopConfig& c, double period_s) {
+  tp::TeleopParams p;
+  p.hands = c.hands == "leaders" ? tp::Hands::kLeaders
+            : c.hands == "hold"  ? tp::Hands::kHold
+                                 : tp::Hands::kControllers;
+  p.head = c.head;
+  p.head_clutch = c.head_clutch == "grip" ? tp::HeadClutch::kGrip : tp::HeadClutch::kAlways;
+  p.stale_ms = c.stale_ms;
+  p.stop_ms = c.stop_ms;
+  p.max_episode_ticks = c.episode_s > 0 ? std::llround(c.episode_s / period_s) : 0;
+  return p;
+}
+
+nlohmann::json teleop_status_json(const tp::Status& s) {
+  return {{"phase", tp::phase_name(s.phase)},
+          {"tick", s.tick},
+          {"episode_ticks", s.episode_ticks},
+          {"input", s.input},
+          {"stale", s.stale},
+          {"age_ms", s.age_ms},
+          {"head_engaged", s.head_engaged},
+          {"hands_engaged", {s.hand_engaged[0], s.hand_engaged[1]}},
+          {"head_out_of_sync", s.head_out_of_sync},
+          {"hands_out_of_sync", {s.hand_out_of_sync[0], s.hand_out_of_sync[1]}},
+          {"start_ready", s.start_ready},
+          {"head_error_m", s.head_error_m},
+          {"head_error_rad", s.head_error_rad},
+          {"accepted", s.gate.accepted},
+          {"rejected",
+           {{"non_finite", s.gate.non_finite},
+            {"out_of_order", s.gate.out_of_order},
+            {"jump", s.gate.jumps},
+            {"out_of_range", s.gate.out_of_range}}},
+          {"stale_ticks", s.stale_ticks},
+          {"reanchors", s.reanchors}};
+}
+
+}  // namespace avaloha::app

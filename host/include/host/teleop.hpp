@@ -1,0 +1,275 @@
+// Teleoperation: the operator's input as a stream of messages (head, two controllers, triggers,
+// grips, buttons) in one written-down convention, the gate that rejects bad messages, and the
+// controller that turns input and leader arms into the loop's commands (gestures, clutch,
+// deadman, pose-age watchdog, out-of-sync state). Sees hal/ interfaces and avaloha::kin only.
+#pragma once
+
+#include <array>
+#include <atomic>
+#include <cstdint>
+#include <mutex>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "host/kin/chain.hpp"
+#include "host/loop.hpp"
+
+namespace avaloha::host::teleop {
+
+// Coordinates, written down once:
+//  - A message carries poses as WebXR gives them: right-handed, metres, +x right, +y up, -z
+//    forward (the headset's own world, origin where tracking started); orientations as unit
+//    quaternions in WebXR's order (x, y, z, w). Head = the viewer pose; hands = the grip poses.
+//  - The robot's world is z-up (sim/models: the operator stands at -y looking toward +y).
+//  - to_robot() changes basis with G = [[0,0,-1],[-1,0,0],[0,1,0]] (WebXR -z -> +x forward,
+//    +x -> -y, +y -> +z): p' = G p, R' = G R G^T. A head looking straight ahead then has body
+//    axes x forward, y left, z up: the convention of the AV camera's frame (zed_camera_center).
+//    Only relative motion is used, so the yaw between the headset's world and the robot's does
+//    not matter; gravity (z) does, for levelling.
+struct XrPose {
+  std::array<double, 3> position{};
+  std::array<double, 4> orientation{0, 0, 0, 1};  // x, y, z, w
+};
+kin::Pose to_robot(const XrPose& p) noexcept;
+XrPose from_robot(const kin::Pose& p) noexcept;
+
+// Buttons as a bit set; the WebXR gamepad's A/B (right) and X/Y (left).
+inline constexpr std::uint32_t kButtonA = 1u << 0;  // start an episode (where no leaders)
+inline constexpr std::uint32_t kButtonB = 1u << 1;  // stop and save
+inline constexpr std::uint32_t kButtonX = 1u << 2;
+inline constexpr std::uint32_t kButtonY = 1u << 3;  // stop and discard (redo)
+
+inline constexpr std::uint8_t kHeadTracked = 1u << 0;
+inline constexpr std::uint8_t kLeftTracked = 1u << 1;
+inline constexpr std::uint8_t kRightTracked = 1u << 2;
+
+// One message as a source delivers it.
+struct Message {
+  std::int64_t seq = 0;  // strictly increasing per source
+  double stamp_ms = 0;   // the source's clock (performance.now()); must not go back
+  XrPose head, left, right;
+  std::uint8_t tracked = 0;                 // kHeadTracked | kLeftTracked | kRightTracked
+  std::array<double, 2> trigger{}, grip{};  // left, right; 0..1
+  std::uint32_t buttons = 0;
+};
+// A message as a row of numbers (trace files, the episode's input datasets): seq, stamp_ms,
+// head p xyz q xyzw, left (7), right (7), tracked, trigger l r, grip l r, buttons.
+inline constexpr int kMessageWidth = 30;
+void to_row(const Message& m, std::span<double> row) noexcept;
+// false when the row is not a message (width, flags or buttons that are not whole numbers).
+bool from_row(std::span<const double> row, Message& m) noexcept;
+const char* const* message_columns() noexcept;  // kMessageWidth names
+
+// Where messages come from. poll() hands over, oldest first, every message that has arrived by
+// `now_ns` on the loop's clock; false when there is none. Bounded, no allocation.
+class Source {
+ public:
+  virtual ~Source() = default;
+  virtual bool poll(std::int64_t now_ns, Message& out) noexcept = 0;
+  // True when no message will come any more (a trace played to its end; a live source never).
+  virtual bool ended() const noexcept { return false; }
+};
+
+// A recorded trace: each message with the loop time it arrives at (ns from the loop's start).
+// On the simulated clock it replays a session bit for bit.
+struct TimedMessage {
+  std::int64_t arrive_ns = 0;
+  Message message;
+};
+class TraceSource final : public Source {
+ public:
+  explicit TraceSource(std::vector<TimedMessage> messages);
+  bool poll(std::int64_t now_ns, Message& out) noexcept override;
+  bool ended() const noexcept override { return next_ >= messages_.size(); }
+  std::size_t size() const noexcept { return messages_.size(); }
+
+ private:
+  std::vector<TimedMessage> messages_;
+  std::size_t next_ = 0;
+};
+
+// Why a message was turned away (counted per reason; never reaches the IK).
+enum class Rejection : std::uint8_t {
+  kNone,
+  kNonFinite,   // NaN / inf anywhere, or a quaternion that is not unit length
+  kOutOfOrder,  // seq not above the last accepted, or stamp_ms before it
+  kJump,        // a pose moved further than a person can since the last accepted message
+  kRange,       // triggers / grips outside 0..1
+};
+const char* rejection_name(Rejection r) noexcept;
+
+struct GateLimits {
+  double max_speed = 4.0;           // m/s: a fast hand; a head moves slower
+  double max_angular_speed = 20.0;  // rad/s
+  double min_interval_ms = 8.0;     // messages closer than this are judged over this interval
+  double slack_m = 0.01, slack_rad = 0.05;  // tracking noise allowed on top
+};
+struct GateCounters {
+  std::int64_t accepted = 0, non_finite = 0, out_of_order = 0, jumps = 0, out_of_range = 0;
+  std::int64_t rejected() const noexcept {
+    return non_finite + out_of_order + jumps + out_of_range;
+  }
+};
+class InputGate {
+ public:
+  explicit InputGate(const GateLimits& limits = {}) : limits_(limits) {}
+  // Judges one message against the last accepted one; accepted messages become the reference.
+  Rejection check(const Message& m) noexcept;
+  const GateCounters& counters() const noexcept { return counters_; }
+  // True for the first accepted message after a rejected jump (the mapping re-anchors then).
+  bool discontinuity() const noexcept { return discontinuity_; }
+
+ private:
+  GateLimits limits_;
+  GateCounters counters_;
+  std::optional<Message> last_;
+  bool jumped_ = false, discontinuity_ = false;
+};
+
+// The loop arms the controller drives (loop indices; -1: absent).
+struct TeleopArms {
+  int av = -1;                          // the AV arm (middle): the head drives it
+  std::array<int, 2> follower{-1, -1};  // left, right manipulators
+  std::array<int, 2> leader{-1, -1};    // leader_left, leader_right (read only)
+};
+
+enum class Hands : std::uint8_t {
+  kLeaders,      // joint copy from the leader arms (the real robot's way)
+  kControllers,  // VR controllers through the cost IK, triggers close the grippers (the paper's
+                 // sim)
+  kHold,         // the manipulators hold (head only)
+};
+enum class HeadClutch : std::uint8_t { kAlways, kGrip };  // grip: either controller's grip held
+
+struct TeleopParams {
+  Hands hands = Hands::kControllers;
+  HeadClutch head_clutch = HeadClutch::kAlways;
+  bool head = true;      // the head drives the AV arm (false: it holds)
+  double grip_on = 0.5;  // a grip above this is held (a clutch engaged)
+  // Pose-age watchdog: no accepted message for stale_ms -> hold; for stop_ms (once an episode
+  // runs) -> a safe stop.
+  double stale_ms = 200, stop_ms = 1500;
+  // Start: both leader grippers within 10 % of closed (Hands::kLeaders), or button A, with the
+  // head's tilt within start_tilt_rad of the camera's. Out of sync while running: the measured
+  // camera (hand) further than the given bounds from its target.
+  double leader_closed = 0.1, start_tilt_rad = 0.2;
+  double head_sync_m = 0.05, head_sync_rad = 0.3;
+  double hand_sync_m = 0.04, hand_sync_rad = 0.3;
+  std::int64_t max_episode_ticks = 0;  // > 0: the episode ends (saved) after this many ticks
+  GateLimits gate;
+};
+
+enum class Phase : std::uint8_t {
+  kWaiting,    // for the start gesture: the robot holds
+  kRecording,  // the episode runs
+  kSaved,      // ended by the stop gesture, B or its length: keep it
+  kDiscarded,  // ended by Y: throw it away
+  kLost,       // the input went quiet past stop_ms: stopped safe (what ran is kept)
+};
+const char* phase_name(Phase p) noexcept;
+
+// What any front end shows the operator, every tick.
+struct Status {
+  Phase phase = Phase::kWaiting;
+  std::int64_t tick = 0, episode_ticks = 0;
+  bool input = false;  // a message has been accepted
+  bool stale = false;  // the newest is older than stale_ms
+  double age_ms = 0;   // of the newest accepted message
+  bool head_engaged = false;
+  std::array<bool, 2> hand_engaged{};
+  bool head_out_of_sync = false;
+  std::array<bool, 2> hand_out_of_sync{};
+  bool start_ready = false;  // the start gesture would be taken now (head level with the camera)
+  double head_error_m = 0, head_error_rad = 0;
+  GateCounters gate;
+  std::int64_t stale_ticks = 0, reanchors = 0;
+};
+
+// One message as the controller took it: the loop tick and time it arrived, why it was turned
+// away (kNone: accepted), the message. The session's input log, and a replay's trace.
+struct LoggedMessage {
+  std::int64_t tick = 0, arrive_ns = 0;
+  Rejection rejection = Rejection::kNone;
+  Message message;
+};
+
+class TeleopController final : public Controller {
+ public:
+  // `log_capacity`: messages kept for the episode (preallocated; later ones are counted only).
+  TeleopController(const TeleopArms& arms, const TeleopParams& params, Source& source,
+                   std::size_t log_capacity = 200000);
+  const char* name() const noexcept override { return "teleop"; }
+  void start(const TickInput& first) override;  // throws std::invalid_argument (arms, counts)
+  bool decide(const TickInput& in, Command& out) noexcept override;
+  bool finished() const noexcept override;
+
+  // The loop thread's status (call from the loop's thread, or after run()).
+  const Status& status() const noexcept { return status_; }
+  // The newest status any thread may read: published every tick the reader is not copying it
+  // (try_lock: the tick never waits for a front end).
+  Status latest_status() const {
+    std::lock_guard<std::mutex> lock(published_mutex_);
+    return published_;
+  }
+  bool recording() const noexcept { return status_.phase == Phase::kRecording; }
+  // The loop tick of the episode's first recorded tick (-1: not started).
+  std::int64_t first_recorded_tick() const noexcept { return first_tick_; }
+  const std::vector<LoggedMessage>& log() const noexcept { return log_; }
+  std::int64_t log_dropped() const noexcept { return log_dropped_; }
+  // From any thread (a front end's key or pedal): start / stop-and-save / discard.
+  void request_start() noexcept { requests_.fetch_or(kRequestStart); }
+  void request_stop() noexcept { requests_.fetch_or(kRequestStop); }
+  void request_discard() noexcept { requests_.fetch_or(kRequestDiscard); }
+
+ private:
+  static constexpr unsigned kRequestStart = 1, kRequestStop = 2, kRequestDiscard = 4;
+  // An input pose mapped onto a robot frame relative to where both were at engagement.
+  struct Anchor {
+    bool set = false;
+    kin::Pose input, robot;
+    Eigen::Matrix3d yaw = Eigen::Matrix3d::Identity();  // levelled robot · levelled input^-1
+  };
+  void take_messages(const TickInput& in) noexcept;
+  void anchor(Anchor& a, const kin::Pose& input, const kin::Pose& robot, bool level) noexcept;
+  kin::Pose map(const Anchor& a, const kin::Pose& input) const noexcept;
+  void copy_leaders(const TickInput& in, Command& out) noexcept;
+  void drive_head(const TickInput& in, Command& out, bool fresh) noexcept;
+  void drive_hands(const TickInput& in, Command& out, bool fresh) noexcept;
+  void update_phase(const TickInput& in, bool fresh) noexcept;
+  kin::Pose fk_av(std::span<const double> q) const noexcept;
+  kin::Pose commanded(const TickInput& in, int arm) const noexcept;  // FK of the held target
+  kin::Pose fk_hand(int side, std::span<const double> q) const noexcept;
+
+  TeleopArms arms_;
+  TeleopParams params_;
+  Source& source_;
+  InputGate gate_;
+  std::optional<kin::Chain> av_chain_;
+  std::array<std::optional<kin::Chain>, 2> hand_chains_;
+  std::array<kin::Pose, 2> hand_offset_;  // controller grip frame -> gripper_control site
+  Message newest_{};
+  bool have_input_ = false;
+  std::int64_t newest_arrive_ns_ = 0;
+  std::uint32_t last_buttons_ = 0;
+  bool leaders_were_closed_ = false;
+  Anchor head_anchor_;
+  std::optional<kin::Pose> head_goal_;  // the last target sent (where a re-engagement anchors)
+  std::array<std::optional<kin::Pose>, 2> hand_goal_;
+  std::array<Anchor, 2> hand_anchor_;
+  bool head_was_engaged_ = false;
+  std::array<bool, 2> hand_was_engaged_{};
+  bool uses_input() const noexcept { return params_.head || params_.hands == Hands::kControllers; }
+  bool reanchor_all_ = false;
+  std::int64_t zero_ns_ = 0, recording_since_ns_ = 0;  // the loop's clock at tick 0; at start
+  Status status_;
+  std::int64_t first_tick_ = -1;
+  std::vector<LoggedMessage> log_;
+  std::int64_t log_dropped_ = 0;
+  std::atomic<unsigned> requests_{0};
+  mutable std::mutex published_mutex_;
+  Status published_;
+};
+
+}  // namespace avaloha::host::teleop

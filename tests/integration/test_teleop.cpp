@@ -1,0 +1,329 @@
+// Teleoperation on the simulated robot: recorded head traces drive the AV arm through the
+// session (gate, gestures, clutch, watchdog, IK, recording), and a session replays from the
+// input stream its episode recorded.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <string>
+
+#include "app/session.hpp"
+#include "app/teleop.hpp"
+#include "host/episode_reader.hpp"
+#include "host/kin/chain.hpp"
+#include "host/teleop.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+namespace fs = std::filesystem;
+namespace tp = host::teleop;
+
+fs::path scratch(const std::string& name) {
+  const auto p = fs::temp_directory_path() /
+                 ("avaloha_test_teleop_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(p);
+  fs::create_directories(p);
+  return p;
+}
+
+// The ZED centre at the AV arm's start pose (what the simulation starts in).
+kin::Pose camera_at_home() {
+  const kin::Chain c = kin::Chain::builtin(kin::ArmId::kMiddle);
+  return c.fk(kin::home_pose(kin::ArmId::kMiddle), c.ee_frame());
+}
+
+// A head with the camera's tilt, somewhere in the headset's world, turned by `yaw` about gravity
+// and by `pitch` about its own left axis, moved by `offset` (robot-frame axes: x forward).
+tp::XrPose head_pose(double yaw, double pitch, const Eigen::Vector3d& offset) {
+  kin::Pose h;
+  h.rot = Eigen::AngleAxisd(0.4 + yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix() *
+          camera_at_home().rot * Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitY());
+  h.pos = Eigen::Vector3d(0.2, -0.1, 1.6) + offset;
+  return tp::from_robot(h);
+}
+
+// Messages every `dt_ms` of a head that follows `motion(t)`, with buttons from `buttons(t)`.
+template <class Motion, class Buttons>
+std::vector<tp::TimedMessage> trace(double seconds, double dt_ms, Motion motion, Buttons buttons) {
+  std::vector<tp::TimedMessage> out;
+  for (int k = 0; k * dt_ms <= seconds * 1e3; ++k) {
+    const double t = k * dt_ms / 1e3;
+    tp::TimedMessage m;
+    m.arrive_ns = std::llround(k * dt_ms * 1e6);
+    m.message.seq = k + 1;
+    m.message.stamp_ms = 5000.0 + k * dt_ms;
+    m.message.tracked = tp::kHeadTracked;
+    m.message.head = motion(t, m.message);
+    m.message.buttons = buttons(t);
+    out.push_back(m);
+  }
+  return out;
+}
+
+std::uint32_t press_a_then_b(double t, double end) {
+  return (t >= 0.2 && t < 0.3 ? tp::kButtonA : 0u) | (t >= end ? tp::kButtonB : 0u);
+}
+
+app::RunConfig teleop_config(const fs::path& dir, const std::string& trace_file) {
+  app::RunConfig c;
+  c.backend = "sim";
+  c.task = "peg_insertion";
+  c.seed = 3;
+  c.controller.type = "teleop";
+  c.controller.teleop.trace = trace_file;
+  c.controller.teleop.hands = "hold";
+  c.ik.position_integral = 0.2;  // the servos sag: the gaze is held on the measured camera
+  c.record.episode = (dir / "episode.hdf5").string();
+  c.out = (dir / "out").string();
+  return c;
+}
+
+app::RunReport run(const app::RunConfig& c) {
+  app::Session s(c, "test");
+  return s.run();
+}
+
+// The middle arm's columns of a (ticks x joints) matrix.
+kin::JointVector middle_row(const std::vector<double>& m, int joints, std::int64_t tick) {
+  kin::JointVector q(7);
+  for (int j = 0; j < 7; ++j)
+    q[j] = m[static_cast<std::size_t>(tick * joints + 14 + j)];
+  return q;
+}
+
+TEST(Teleop, AHeadTraceDrivesTheSimulatedCameraToTheMappedTarget) {
+  const auto dir = scratch("head");
+  // Start, then turn the head 0.3 rad left, pitch 0.15 rad down and move 4 cm forward in 1 s;
+  // hold there 2 s; stop.
+  const auto target_offset = Eigen::Vector3d(0.04, 0.0, 0.0);
+  const auto messages = trace(
+      4.0, 1000.0 / 72,
+      [&](double t, tp::Message&) {
+        const double s = std::clamp((t - 0.5) / 1.0, 0.0, 1.0);
+        return head_pose(0.3 * s, 0.15 * s, target_offset * s);
+      },
+      [](double t) { return press_a_then_b(t, 3.9); });
+  app::write_teleop_trace((dir / "head.csv").string(), messages);
+  const app::RunReport r = run(teleop_config(dir, (dir / "head.csv").string()));
+  ASSERT_TRUE(r.ok) << r.why << r.episode_error;
+  ASSERT_EQ(r.json["teleop"]["phase"], "saved");
+  EXPECT_GT(r.json["teleop"]["accepted"].get<int>(), 270);  // those before the stop
+  EXPECT_EQ(r.json["teleop"]["rejected"]["jump"], 0);
+  const host::EpisodeReader e(r.episode_path);
+  ASSERT_GT(e.ticks(), 80);
+  // The mapped target: the camera at the start turned by the head's motion since the start
+  // (yaw about gravity, pitch about the camera's own left axis, the offset along its heading).
+  const kin::Chain chain = kin::Chain::builtin(kin::ArmId::kMiddle);
+  // Anchored where the camera was commanded at the start: the start pose (sim starts there).
+  const kin::Pose c0 = camera_at_home();
+  const kin::Pose h0 = tp::to_robot(head_pose(0, 0, Eigen::Vector3d::Zero()));
+  const kin::Pose h1 = tp::to_robot(head_pose(0.3, 0.15, target_offset));
+  kin::Pose want;
+  want.rot = Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()).toRotationMatrix() * c0.rot *
+             Eigen::AngleAxisd(0.15, Eigen::Vector3d::UnitY());
+  // The headset's world is turned 0.4 rad from the robot's: its motion arrives turned back.
+  want.pos = c0.pos + Eigen::AngleAxisd(-0.4, Eigen::Vector3d::UnitZ()).toRotationMatrix() *
+                          (h1.pos - h0.pos);
+  // Where the camera is at the end of the 2 s hold.
+  const kin::Pose got = chain.fk(middle_row(e.qpos(), e.joints(), e.ticks() - 1), chain.ee_frame());
+  const double pos_err = (got.pos - want.pos).norm();
+  const double rot_err = kin::rotation_error(want.rot, got.rot).norm();
+  std::cout << "camera vs mapped target after the hold: " << pos_err * 1e3 << " mm, " << rot_err
+            << " rad (moved " << (want.pos - c0.pos).norm() * 1e3 << " mm, "
+            << kin::rotation_error(want.rot, c0.rot).norm() << " rad)\n";
+  // Tolerances: position servos sag under gravity (~1 cm on the AV arm at this pose without
+  // help); the IK stage's integral action on the measured camera takes it out to well under a
+  // millimetre (measured 0.1 mm), so 5 mm. Orientation: the DLS IK stops iterating within its
+  // 0.01 rad tolerance (measured 0.012 with the sag), so 0.02 rad.
+  EXPECT_LT(pos_err, 0.005);
+  EXPECT_LT(rot_err, 0.02);
+}
+
+// The largest step of the AV arm's command between consecutive recorded ticks in [from, to).
+double largest_step(const host::EpisodeReader& e, std::int64_t from, std::int64_t to) {
+  double worst = 0;
+  for (std::int64_t k = std::max<std::int64_t>(from, 1); k < std::min(to, e.ticks()); ++k)
+    worst = std::max(
+        worst, (middle_row(e.action(), e.joints(), k) - middle_row(e.action(), e.joints(), k - 1))
+                   .cwiseAbs()
+                   .maxCoeff());
+  return worst;
+}
+
+TEST(Teleop, StartNeedsTheHeadLevelWithTheCameraAndButtonA) {
+  const auto dir = scratch("start");
+  // A at 0.2 s with the head pitched 0.4 rad off the camera's tilt: refused. Level by 0.6 s,
+  // A again at 0.8 s: the episode starts there. B at 1.6 s.
+  const auto messages = trace(
+      2.0, 10.0,
+      [](double t, tp::Message&) {
+        return head_pose(0, t < 0.5 ? 0.4 : 0.0, {0, 0, 0});
+      },
+      [](double t) {
+        return (t >= 0.2 && t < 0.3) || (t >= 0.8 && t < 0.9) ? tp::kButtonA
+               : t >= 1.6                                     ? tp::kButtonB
+                                                              : 0u;
+      });
+  app::write_teleop_trace((dir / "t.csv").string(), messages);
+  const app::RunReport r = run(teleop_config(dir, (dir / "t.csv").string()));
+  ASSERT_TRUE(r.ok) << r.why;
+  EXPECT_EQ(r.json["teleop"]["phase"], "saved");
+  // 25 Hz: 0.8 s is tick 20; 1.6 s tick 40, where it stops (not recorded).
+  EXPECT_EQ(r.json["teleop"]["first_recorded_tick"], 20);
+  EXPECT_EQ(r.recorded_ticks, 20);
+}
+
+TEST(Teleop, ButtonYThrowsTheEpisodeAwayAndATraceWithoutAStartRecordsNothing) {
+  const auto dir = scratch("discard");
+  const auto level = [](double, tp::Message&) { return head_pose(0, 0, {0, 0, 0}); };
+  app::write_teleop_trace(
+      (dir / "y.csv").string(), trace(1.0, 10.0, level, [](double t) {
+        return t >= 0.2 && t < 0.3 ? tp::kButtonA : t >= 0.6 ? tp::kButtonY : 0u;
+      }));
+  const app::RunReport y = run(teleop_config(dir, (dir / "y.csv").string()));
+  EXPECT_EQ(y.json["teleop"]["phase"], "discarded");
+  EXPECT_TRUE(y.episode_path.empty());
+  EXPECT_FALSE(fs::exists(dir / "episode.hdf5"));
+  EXPECT_FALSE(fs::exists(dir / "episode.hdf5.partial"));
+  app::write_teleop_trace((dir / "none.csv").string(),
+                          trace(0.5, 10.0, level, [](double) { return 0u; }));
+  const app::RunReport none = run(teleop_config(dir, (dir / "none.csv").string()));
+  EXPECT_EQ(none.json["teleop"]["phase"], "waiting");  // the trace ended before a start
+  EXPECT_FALSE(fs::exists(dir / "episode.hdf5"));
+}
+
+TEST(Teleop, ReleasingTheClutchHoldsAndReengagingDoesNotJump) {
+  const auto dir = scratch("clutch");
+  // Engaged (grip held) 0.3-1.0 s while the head turns 0.2 rad; released 1.0-1.8 s while it
+  // turns 0.5 rad more (the camera must hold); engaged again from 1.8 s: no jump, and turning
+  // on by 0.2 rad turns the camera by 0.2 rad from where it held.
+  const auto messages = trace(
+      3.0, 10.0,
+      [](double t, tp::Message& m) {
+        m.grip = {(t < 1.0 || t >= 1.8) ? 1.0 : 0.0, 0.0};
+        const double yaw = t < 1.0   ? 0.2 * std::clamp(t - 0.3, 0.0, 0.7) / 0.7
+                           : t < 1.8 ? 0.2 + 0.5 * (t - 1.0) / 0.8
+                                     : 0.7 + 0.2 * std::clamp(t - 1.9, 0.0, 0.5) / 0.5;
+        return head_pose(yaw, 0, {0, 0, 0});
+      },
+      [](double t) {
+        return (t >= 0.1 && t < 0.2 ? tp::kButtonA : 0u) | (t >= 2.9 ? tp::kButtonB : 0u);
+      });
+  app::write_teleop_trace((dir / "c.csv").string(), messages);
+  app::RunConfig c = teleop_config(dir, (dir / "c.csv").string());
+  c.controller.teleop.head_clutch = "grip";
+  const app::RunReport r = run(c);
+  ASSERT_TRUE(r.ok) << r.why;
+  const host::EpisodeReader e(r.episode_path);
+  const std::int64_t first = r.json["teleop"]["first_recorded_tick"];
+  // Ticks of the episode: released at 1.0 s (tick 25), engaged again at 1.8 s (tick 45).
+  const std::int64_t released = 25 - first, engaged = 45 - first;
+  // Held while released (the command does not follow the head's 0.5 rad).
+  EXPECT_LT(largest_step(e, released + 1, engaged), 1e-9);
+  // No jump at re-engagement (a head 0.5 rad from where the mapping was anchored would jump the
+  // waist by about that much): the steps there are as small as when it was still.
+  EXPECT_LT(largest_step(e, engaged, engaged + 3), 0.01);
+  EXPECT_GE(r.json["teleop"]["reanchors"].get<int>(), 2);
+  // Then it follows again: the camera turns on about gravity by about the head's last 0.2 rad.
+  const kin::Chain chain = kin::Chain::builtin(kin::ArmId::kMiddle);
+  const auto heading = [&](std::int64_t k) {
+    const Eigen::Vector3d x =
+        chain.fk(middle_row(e.qpos(), e.joints(), k), chain.ee_frame()).rot.col(0);
+    return std::atan2(x.y(), x.x());
+  };
+  EXPECT_NEAR(heading(e.ticks() - 1) - heading(engaged), 0.2, 0.03);
+}
+
+TEST(Teleop, StaleNanOutOfOrderAndJumpingInputIsHeldAndCounted) {
+  const auto dir = scratch("bad");
+  auto messages = trace(
+      3.0, 10.0,
+      [](double t, tp::Message&) {
+        return head_pose(0.1 * t, 0, {0, 0, 0});
+      },
+      [](double t) {
+        return (t >= 0.1 && t < 0.2 ? tp::kButtonA : 0u) | (t >= 2.9 ? tp::kButtonB : 0u);
+      });
+  // At 1.0 s a NaN; at 1.1 s an old message again (seq and stamp of 0.5 s); at 1.2 s a head 2 m
+  // away; then 0.5 s of silence (stale: held), then on.
+  auto at = [&](double t) -> tp::Message& {
+    return messages[static_cast<std::size_t>(t * 100)].message;
+  };
+  at(1.0).head.position[1] = std::nan("");
+  at(1.1) = messages[50].message;
+  at(1.2).head.position[0] += 2.0;
+  messages.erase(messages.begin() + 150, messages.begin() + 200);
+  app::write_teleop_trace((dir / "b.csv").string(), messages);
+  const app::RunReport r = run(teleop_config(dir, (dir / "b.csv").string()));
+  ASSERT_TRUE(r.ok) << r.why;
+  const auto& t = r.json["teleop"];
+  EXPECT_EQ(t["rejected"]["non_finite"], 1);
+  EXPECT_EQ(t["rejected"]["out_of_order"], 1);
+  EXPECT_EQ(t["rejected"]["jump"], 1);
+  // 0.5 s without input, held from 200 ms on: about 7 ticks of 40 ms.
+  EXPECT_GE(t["stale_ticks"].get<int>(), 6);
+  EXPECT_LE(t["stale_ticks"].get<int>(), 9);
+  EXPECT_EQ(t["phase"], "saved");
+  // Nothing of it reached the arm: the command never stepped more than the head's slow turn.
+  const host::EpisodeReader e(r.episode_path);
+  EXPECT_LT(largest_step(e, 0, e.ticks()), 0.02);
+}
+
+TEST(Teleop, InputThatStopsForLongerThanTheStopBoundStopsTheEpisodeSafe) {
+  const auto dir = scratch("lost");
+  const auto messages = trace(
+      1.0, 10.0,
+      [](double, tp::Message&) {
+        return head_pose(0, 0, {0, 0, 0});
+      },
+      [](double t) { return t >= 0.1 && t < 0.2 ? tp::kButtonA : 0u; });
+  app::write_teleop_trace((dir / "l.csv").string(), messages);
+  app::RunConfig c = teleop_config(dir, (dir / "l.csv").string());
+  c.controller.teleop.stop_ms = 600;
+  const app::RunReport r = run(c);
+  EXPECT_EQ(r.json["teleop"]["phase"], "input lost");
+  // The trace ends at 1.0 s; 600 ms later (tick 40) the episode stops; what ran is kept.
+  EXPECT_NEAR(r.ticks, 41, 1);
+  ASSERT_FALSE(r.episode_path.empty());
+}
+
+TEST(Teleop, AnEpisodesRecordedInputReplaysTheSameEpisodeBitForBit) {
+  const auto dir = scratch("replay");
+  auto messages = trace(
+      2.5, 1000.0 / 90,
+      [](double t, tp::Message&) {
+        return head_pose(0.25 * std::sin(2.0 * t), 0.1 * std::sin(3.0 * t), {0.02 * t, 0, 0});
+      },
+      [](double t) { return press_a_then_b(t, 2.4); });
+  messages[100].message.head.orientation[0] = 3.0;  // one bad message: turned away both times
+  app::write_teleop_trace((dir / "r.csv").string(), messages);
+  app::RunConfig c = teleop_config(dir, (dir / "r.csv").string());
+  c.cameras.render = true;
+  c.cameras.width = 64;
+  c.cameras.height = 48;
+  const app::RunReport first = run(c);
+  ASSERT_TRUE(first.ok) << first.why;
+  c.controller.teleop.trace.clear();
+  c.controller.teleop.inputs_from = first.episode_path;
+  c.record.episode = (dir / "again.hdf5").string();
+  const app::RunReport again = run(c);
+  ASSERT_TRUE(again.ok) << again.why;
+  const host::EpisodeReader a(first.episode_path), b(again.episode_path);
+  ASSERT_EQ(a.ticks(), b.ticks());
+  EXPECT_EQ(a.qpos(), b.qpos());
+  EXPECT_EQ(a.action(), b.action());
+  std::int64_t rows_a = 0, rows_b = 0;
+  int cols = 0;
+  EXPECT_EQ(a.matrix("teleop/messages", rows_a, cols), b.matrix("teleop/messages", rows_b, cols));
+  // Every dataset (the six cameras too) hashes the same.
+  const auto ca = a.verify_checksums(), cb = b.verify_checksums();
+  EXPECT_EQ(ca.checked.size(), cb.checked.size());
+  EXPECT_GE(ca.checked.size(), 10u);
+  EXPECT_EQ(first.json["teleop"]["rejected"]["non_finite"], 1);
+  EXPECT_EQ(again.json["teleop"]["rejected"]["non_finite"], 1);
+}
+
+}  // namespace
+}  // namespace avaloha::testing

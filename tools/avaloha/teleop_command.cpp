@@ -1,0 +1,170 @@
+// `avaloha teleop --config FILE`: a teleoperation session (app/session.hpp with the teleop
+// controller) on any backend: waits for the start gesture, records, stops on the stop gesture,
+// saves; prints the operator's status as it changes and the episode at the end.
+#include <chrono>
+#include <condition_variable>
+#include <iostream>
+#include <mutex>
+#include <thread>
+
+#include "app/session.hpp"
+#include "app/teleop.hpp"
+#include "common.hpp"
+#include "run_command.hpp"
+
+namespace avaloha::cli {
+
+namespace {
+
+namespace tp = host::teleop;
+
+std::string status_line(const tp::Status& s) {
+  std::string line = std::string(tp::phase_name(s.phase)) + " at tick " + std::to_string(s.tick);
+  if (s.phase == tp::Phase::kWaiting)
+    line += s.start_ready ? " (ready: give the start gesture)"
+            : s.input     ? " (head out of line with the camera, or leaders out of sync)"
+                          : " (no input yet)";
+  if (s.stale && s.input) line += ", input stale";
+  if (s.head_out_of_sync) line += ", head out of sync";
+  return line;
+}
+
+// Prints the status when its phase or the operator-facing flags change; --status: every change
+// as a JSON line. Polls the controller's published status (the loop never waits for it).
+class StatusPrinter {
+ public:
+  StatusPrinter(tp::TeleopController& c, bool json_lines) : c_(c), json_(json_lines) {
+    thread_ = std::thread([this] { run(); });
+  }
+  ~StatusPrinter() {
+    {
+      std::lock_guard<std::mutex> lock(m_);
+      done_ = true;
+    }
+    cv_.notify_all();
+    thread_.join();
+  }
+
+ private:
+  void run() {
+    std::string last;
+    std::unique_lock<std::mutex> lock(m_);
+    while (!cv_.wait_for(lock, std::chrono::milliseconds(100), [this] { return done_; })) {
+      const tp::Status s = c_.latest_status();
+      const std::string line = status_line(s);
+      // What the operator needs to know changed (not the tick count).
+      const std::string key = std::string(tp::phase_name(s.phase)) + (s.start_ready ? "r" : "") +
+                              (s.input ? "i" : "") + (s.stale ? "s" : "") +
+                              (s.head_out_of_sync ? "o" : "");
+      if (key == last) continue;
+      last = key;
+      if (json_)
+        std::cout << app::teleop_status_json(s).dump() << "\n" << std::flush;
+      else
+        std::cout << "avaloha teleop: " << line << "\n" << std::flush;
+    }
+  }
+  tp::TeleopController& c_;
+  bool json_;
+  std::mutex m_;
+  std::condition_variable cv_;
+  bool done_ = false;
+  std::thread thread_;
+};
+
+int teleop(app::RunConfig config, const std::string& where, bool as_json, bool status_lines) {
+  if (config.controller.type != "teleop")
+    throw app::ConfigError(where + ": controller.type must be teleop for avaloha teleop (got " +
+                           config.controller.type + ")");
+  if (const int p = program_for(config); p >= 0) return exec_program(static_cast<Program>(p));
+  app::Session session(config, where);
+  app::RunReport r;
+  {
+    StopOnSignal stop;
+    StatusPrinter printer(*session.teleop(), status_lines);
+    r = session.run(&stop.flag());
+  }
+  const auto& st = session.teleop()->status();
+  if (as_json) {
+    print_json(r.json);
+  } else if (r.stop != host::StopReason::kStartFailed) {
+    std::cout << "avaloha teleop: " << tp::phase_name(st.phase) << " after " << r.ticks
+              << " ticks; " << st.gate.accepted << " messages taken, " << st.gate.rejected()
+              << " turned away (non-finite " << st.gate.non_finite << ", out of order "
+              << st.gate.out_of_order << ", jumps " << st.gate.jumps << ", out of range "
+              << st.gate.out_of_range << "), " << st.stale_ticks << " ticks held on stale input\n";
+    if (r.stage >= 0)
+      std::cout << "  stage " << r.stage
+                << (r.max_stage >= 0 ? " of " + std::to_string(r.max_stage) : "") << "\n";
+    if (!r.episode_path.empty())
+      std::cout << "  episode: " << r.episode_path << " (" << r.recorded_ticks
+                << " ticks, from loop tick " << session.teleop()->first_recorded_tick() << ")\n";
+  }
+  const int code = finish_run(r);
+  if (code != 0) return code;
+  if (st.phase == tp::Phase::kWaiting && !config.record.episode.empty()) {
+    std::cerr << "avaloha teleop: no episode: the start gesture never came ("
+              << (st.input
+                      ? "the head was not level with the camera, or the leaders were out of sync"
+                      : "no input arrived")
+              << ")\n";
+    return 1;
+  }
+  if (st.phase == tp::Phase::kLost) {
+    std::cerr << "avaloha teleop: the input went quiet for over "
+              << config.controller.teleop.stop_ms << " ms: stopped safe; what ran is kept\n";
+    return 1;
+  }
+  return 0;
+}
+
+}  // namespace
+
+void register_teleop(CLI::App& app) {
+  auto config = std::make_shared<std::string>();
+  auto inputs = std::make_shared<std::string>();
+  auto episode = std::make_shared<std::string>();
+  auto js = std::make_shared<bool>(false);
+  auto status = std::make_shared<bool>(false);
+  auto demo_trace = std::make_shared<std::string>();
+  auto* t = app.add_subcommand(
+      "teleop",
+      "teleoperate the robot (sim, hil or dxl) from an input source: a recorded pose trace, or "
+      "a teleop episode's input stream; waits for the start gesture, records, saves "
+      "(docs/TELEOP.md)");
+  t->add_option("--config", *config,
+                "JSON run config with controller.type teleop and controller.teleop (trace or "
+                "inputs_from, hands, head, head_clutch, stale_ms, stop_ms, episode_s); see "
+                "tools/configs/teleop_sim.json");
+  t->add_option("--write-demo-trace", *demo_trace,
+                "write a recorded head trace that looks around the table (start, 12 s, stop) to "
+                "this file and exit; a teleop config's controller.teleop.trace plays it");
+  t->add_option("--inputs-from", *inputs,
+                "replay the input stream of this teleop episode instead of the config's source "
+                "(on sim: the same episode, bit for bit)");
+  t->add_option("--episode", *episode, "record the episode here (overrides record.episode)");
+  t->add_flag("--json", *js, "print the run report as JSON");
+  t->add_flag("--status", *status, "print the operator's status as JSON lines as it changes");
+  t->callback([=] {
+    run_subcommand("teleop", [&] {
+      if (!demo_trace->empty()) {
+        const auto messages = app::demo_head_trace(12.0, 72.0);
+        app::write_teleop_trace(*demo_trace, messages);
+        std::cout << "avaloha teleop: wrote " << messages.size() << " messages (12 s at 72 Hz) to "
+                  << *demo_trace << "\n";
+        return 0;
+      }
+      if (config->empty())
+        throw app::ConfigError("give --config FILE (a run config with controller.type teleop)");
+      app::RunConfig c = app::RunConfig::load(*config);
+      if (!inputs->empty()) {
+        c.controller.teleop.trace.clear();
+        c.controller.teleop.inputs_from = *inputs;
+      }
+      if (!episode->empty()) c.record.episode = *episode;
+      return teleop(std::move(c), *config, *js, *status);
+    });
+  });
+}
+
+}  // namespace avaloha::cli
