@@ -65,6 +65,11 @@ if(TARGET avaloha_app)
   target_link_libraries(test_app PRIVATE avaloha::app avaloha::hal_dxl)
   avaloha_test(test_teleop integration/test_teleop.cpp)
   target_link_libraries(test_teleop PRIVATE avaloha::app avaloha::kin avaloha::teleop)
+  if(TARGET avaloha-firmware-sim)  # the leader arms on firmware-sim's buses
+    target_compile_definitions(test_teleop PRIVATE
+                               AVALOHA_FWSIM_EXE="$<TARGET_FILE:avaloha-firmware-sim>")
+    add_dependencies(test_teleop avaloha-firmware-sim)
+  endif()
 endif()
 if(TARGET avaloha_kin)
   avaloha_test(test_kin unit/test_kin.cpp)

@@ -511,7 +511,8 @@ bool TeleopController::decide(const TickInput& in, Command& out) noexcept {
 bool TeleopController::finished() const noexcept {
   // A trace that ended before its start gesture will never start one.
   return status_.phase == Phase::kSaved || status_.phase == Phase::kDiscarded ||
-         status_.phase == Phase::kLost || (status_.phase == Phase::kWaiting && source_.ended());
+         status_.phase == Phase::kLost ||
+         (status_.phase == Phase::kWaiting && uses_input() && source_.ended());
 }
 
 }  // namespace avaloha::host::teleop

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <filesystem>
 #include <string>
+#include <thread>
 
 #include "app/session.hpp"
 #include "app/teleop.hpp"
@@ -324,6 +325,68 @@ TEST(Teleop, AnEpisodesRecordedInputReplaysTheSameEpisodeBitForBit) {
   EXPECT_EQ(first.json["teleop"]["rejected"]["non_finite"], 1);
   EXPECT_EQ(again.json["teleop"]["rejected"]["non_finite"], 1);
 }
+
+#ifdef AVALOHA_FWSIM_EXE
+// Waits (bounded) for the loop thread's published status to satisfy `ok`: an event, not a sleep.
+template <class Pred>
+bool wait_status(const tp::TeleopController& c, Pred ok) {
+  for (int i = 0; i < 20000; ++i) {
+    if (ok(c.latest_status())) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  return false;
+}
+
+TEST(Teleop, LeaderArmsOnFirmwareSimDriveTheFollowersWithinOneEncoderTick) {
+  const auto dir = scratch("leaders");
+  app::RunConfig c;
+  c.backend = "hil";
+  c.firmware_sim.physics = false;  // the servos alone, in real time
+  c.firmware_sim.executable = AVALOHA_FWSIM_EXE;
+  c.controller.type = "teleop";
+  c.controller.teleop.hands = "leaders";
+  c.controller.teleop.head = false;
+  c.record.episode = (dir / "episode.hdf5").string();
+  c.out = (dir / "out").string();
+  app::Session s(c, "test");
+  tp::TeleopController& t = *s.teleop();
+  app::RunReport r;
+  std::thread loop([&] { r = s.run(); });
+  auto& fw = *s.backend().fwsim;
+  // The grippers start open (0 rad is 20 % of the leaders' range): squeeze both (below 10 %).
+  ASSERT_TRUE(wait_status(t, [](const tp::Status& st) { return st.start_ready; }));
+  fw.command("hand master_left 9 1930");
+  fw.command("hand master_right 9 1930");
+  ASSERT_TRUE(
+      wait_status(t, [](const tp::Status& st) { return st.phase == tp::Phase::kRecording; }));
+  // Move the leaders by hand: waist, forearm roll, wrist, wrist rotate, and open a gripper.
+  for (const char* cmd :
+       {"hand master_left 1 2248", "hand master_left 6 1948", "hand master_left 7 2348",
+        "hand master_right 1 1848", "hand master_right 8 2148", "hand master_right 9 2300"})
+    fw.command(cmd);
+  // Let the loop run 50 ticks (1 s at 50 Hz) from the last move, then stop.
+  const auto moved = t.latest_status().tick;
+  ASSERT_TRUE(wait_status(t, [&](const tp::Status& st) { return st.tick >= moved + 50; }));
+  t.request_stop();
+  loop.join();
+  ASSERT_TRUE(r.ok) << r.why;
+  ASSERT_EQ(r.json["teleop"]["phase"], "saved");
+  const host::EpisodeReader e(r.episode_path);
+  ASSERT_EQ(e.joints(), 21);  // the robot's joints; the leaders' are the action
+  const std::int64_t last = e.ticks() - 1;
+  const double tick = 2 * M_PI / 4096;
+  for (int j = 0; j < 14; ++j) {
+    const double q = e.qpos()[static_cast<std::size_t>(last * 21 + j)];
+    const double a = e.action()[static_cast<std::size_t>(last * 21 + j)];
+    // Joints: one encoder tick (float32 storage adds ~1e-7); grippers are normalised, where a
+    // tick is 1/54 of the follower's range.
+    EXPECT_NEAR(q, a, (j % 7 == 6 ? 1.0 / 54 : tick) + 1e-6) << "joint " << j;
+  }
+  // The copy moved them: the left waist by 200 ticks, the right gripper opened.
+  EXPECT_NEAR(e.action()[static_cast<std::size_t>(last * 21 + 0)], 200 * tick, 1e-6);
+  EXPECT_GT(e.action()[static_cast<std::size_t>(last * 21 + 13)], 0.5);
+}
+#endif
 
 }  // namespace
 }  // namespace avaloha::testing

@@ -449,12 +449,16 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
   std::vector<std::vector<double>> replay_rows;
   std::vector<host::teleop::TimedMessage> teleop_trace;
   if (ctl.type == "teleop" && !controller) {
-    if (ctl.teleop.trace.empty() && ctl.teleop.inputs_from.empty())
+    // Leader arms alone (no headset, no controllers) need no input stream.
+    const bool needs_input = ctl.teleop.head || ctl.teleop.hands == "controllers";
+    if (needs_input && ctl.teleop.trace.empty() && ctl.teleop.inputs_from.empty())
       throw ConfigError(where_ +
                         ": controller.teleop: give \"trace\" (a recorded input trace, CSV) or "
                         "\"inputs_from\" (a teleop episode to replay)");
-    teleop_trace = ctl.teleop.trace.empty() ? read_teleop_inputs(ctl.teleop.inputs_from)
-                                            : read_teleop_trace(ctl.teleop.trace);
+    if (!ctl.teleop.trace.empty())
+      teleop_trace = read_teleop_trace(ctl.teleop.trace);
+    else if (!ctl.teleop.inputs_from.empty())
+      teleop_trace = read_teleop_inputs(ctl.teleop.inputs_from);
   }
   if (ctl.type == "replay") try {
       replay_rows = ctl.rows.empty() ? read_number_rows(ctl.actions) : ctl.rows;
