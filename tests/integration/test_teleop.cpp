@@ -326,6 +326,22 @@ TEST(Teleop, AnEpisodesRecordedInputReplaysTheSameEpisodeBitForBit) {
   EXPECT_EQ(again.json["teleop"]["rejected"]["non_finite"], 1);
 }
 
+TEST(Teleop, AnOperatorRecordedFromTheDemonstratorReachesTheFullStageThroughTheTeleopPath) {
+  const auto dir = scratch("operator");
+  // Head and both controllers, every message through the gate, the mapping, the clutch and the
+  // IK stage: the peg goes in.
+  const auto messages = app::demonstrator_trace("peg_insertion", 1);
+  app::write_teleop_trace((dir / "op.csv").string(), messages);
+  app::RunConfig c = app::demonstrator_teleop_config("peg_insertion", 1, (dir / "op.csv").string());
+  c.record.episode = (dir / "episode.hdf5").string();
+  const app::RunReport r = run(c);
+  ASSERT_TRUE(r.ok) << r.why;
+  EXPECT_EQ(r.json["teleop"]["phase"], "saved");
+  EXPECT_EQ(r.json["teleop"]["rejected"]["jump"], 0);
+  EXPECT_EQ(r.stage, 4);
+  EXPECT_EQ(r.max_stage, 4);
+}
+
 #ifdef AVALOHA_FWSIM_EXE
 // Waits (bounded) for the loop thread's published status to satisfy `ok`: an event, not a sleep.
 template <class Pred>

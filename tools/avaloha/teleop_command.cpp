@@ -3,6 +3,8 @@
 // saves; prints the operator's status as it changes and the episode at the end.
 #include <chrono>
 #include <condition_variable>
+#include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <mutex>
 #include <thread>
@@ -17,6 +19,7 @@ namespace avaloha::cli {
 namespace {
 
 namespace tp = host::teleop;
+namespace fs = std::filesystem;
 
 std::string status_line(const tp::Status& s) {
   std::string line = std::string(tp::phase_name(s.phase)) + " at tick " + std::to_string(s.tick);
@@ -127,6 +130,8 @@ void register_teleop(CLI::App& app) {
   auto js = std::make_shared<bool>(false);
   auto status = std::make_shared<bool>(false);
   auto demo_trace = std::make_shared<std::string>();
+  auto task = std::make_shared<std::string>();
+  auto seed = std::make_shared<std::uint64_t>(0);
   auto* t = app.add_subcommand(
       "teleop",
       "teleoperate the robot (sim, hil or dxl) from an input source: a recorded pose trace, or "
@@ -139,6 +144,11 @@ void register_teleop(CLI::App& app) {
   t->add_option("--write-demo-trace", *demo_trace,
                 "write a recorded head trace that looks around the table (start, 12 s, stop) to "
                 "this file and exit; a teleop config's controller.teleop.trace plays it");
+  t->add_option("--task", *task,
+                "with --write-demo-trace: record the operator from this task's scripted "
+                "demonstrator instead (head and both controllers), and write the run config "
+                "that plays it beside the trace (.json)");
+  t->add_option("--seed", *seed, "with --task: the task's seed");
   t->add_option("--inputs-from", *inputs,
                 "replay the input stream of this teleop episode instead of the config's source "
                 "(on sim: the same episode, bit for bit)");
@@ -147,6 +157,19 @@ void register_teleop(CLI::App& app) {
   t->add_flag("--status", *status, "print the operator's status as JSON lines as it changes");
   t->callback([=] {
     run_subcommand("teleop", [&] {
+      if (!demo_trace->empty() && !task->empty()) {
+        const auto messages = app::demonstrator_trace(*task, *seed);
+        app::write_teleop_trace(*demo_trace, messages);
+        const std::string cfg = fs::path(*demo_trace).replace_extension(".json").string();
+        app::RunConfig c = app::demonstrator_teleop_config(*task, *seed, *demo_trace);
+        c.record.episode = "out/teleop/" + *task + "_{n}.hdf5";
+        c.out = "out/teleop";
+        std::ofstream(cfg) << c.to_json().dump(2) << "\n";
+        std::cout << "avaloha teleop: wrote " << messages.size() << " messages of the " << *task
+                  << " demonstrator (seed " << *seed << ") to " << *demo_trace
+                  << "; play them with avaloha teleop --config " << cfg << "\n";
+        return 0;
+      }
       if (!demo_trace->empty()) {
         const auto messages = app::demo_head_trace(12.0, 72.0);
         app::write_teleop_trace(*demo_trace, messages);

@@ -5,8 +5,12 @@
 #include <cmath>
 #include <fstream>
 
+#include "app/scripted.hpp"
+#include "app/session.hpp"
 #include "host/episode_reader.hpp"
 #include "host/kin/chain.hpp"
+#include "host/kin/ik.hpp"
+#include "sim/robot.hpp"
 
 namespace avaloha::app {
 
@@ -127,6 +131,116 @@ std::vector<tp::TimedMessage> demo_head_trace(double seconds, double rate_hz) {
     out.push_back(m);
   }
   return out;
+}
+
+namespace {
+
+// The grip frame -> gripper_control site turn the controller applies (host/teleop.cpp).
+kin::Pose hand_offset(int side) {
+  kin::Pose o;
+  o.rot = Eigen::AngleAxisd(side == 0 ? M_PI / 2 : -M_PI / 2, Eigen::Vector3d::UnitZ())
+              .toRotationMatrix();
+  return o;
+}
+
+
+// Wraps the demonstrator's controller and writes down, every tick, the operator whose poses are
+// where the demonstrator had the arms commanded: the loop's targets after its IK stage and guard
+// (continuous, as a person moves; the plan's own waypoints start away from the start pose).
+class OperatorRecorder final : public host::Controller {
+ public:
+  OperatorRecorder(std::unique_ptr<host::Controller> inner, std::vector<tp::TimedMessage>& out,
+                   double period_s)
+      : inner_(std::move(inner)),
+        out_(out),
+        period_ns_(std::llround(period_s * 1e9)),
+        chains_{kin::Chain::builtin(kin::ArmId::kLeft), kin::Chain::builtin(kin::ArmId::kRight),
+                kin::Chain::builtin(kin::ArmId::kMiddle)} {}
+  const char* name() const noexcept override { return "scripted"; }
+  void start(const host::TickInput& first) override { inner_->start(first); }
+  bool decide(const host::TickInput& in, host::Command& cmd) noexcept override {
+    // The targets the arms hold now: what the demonstrator commanded last tick (at tick 0 the
+    // start pose, where the teleop mapping anchors on button A).
+    tp::Message m;
+    m.seq = in.tick + 1;
+    m.stamp_ms = static_cast<double>(in.tick * period_ns_) / 1e6;
+    m.tracked = tp::kHeadTracked | tp::kLeftTracked | tp::kRightTracked;
+    m.grip = {1.0, 1.0};
+    m.head = tp::from_robot(fk(2, in.targets[2]));
+    m.left = tp::from_robot(fk(0, in.targets[0]) * kin::inverse(hand_offset(0)));
+    m.right = tp::from_robot(fk(1, in.targets[1]) * kin::inverse(hand_offset(1)));
+    m.trigger = {1.0 - in.targets[0][6], 1.0 - in.targets[1][6]};  // trigger pulled = closed
+    m.buttons = in.tick == 0 ? tp::kButtonA : 0u;
+    out_.push_back(tp::TimedMessage{in.tick * period_ns_, m});
+    return inner_->decide(in, cmd);
+  }
+  bool finished() const noexcept override { return inner_->finished(); }
+  void finish(std::int64_t ticks) {
+    tp::TimedMessage last = out_.back();
+    last.arrive_ns = ticks * period_ns_;
+    last.message.seq += 1;
+    last.message.stamp_ms = static_cast<double>(last.arrive_ns) / 1e6;
+    last.message.buttons = tp::kButtonB;
+    out_.push_back(last);
+  }
+
+ private:
+  kin::Pose fk(int a, const std::array<double, hal::kMaxArmJoints>& q) const {
+    const kin::Chain& c = chains_[static_cast<std::size_t>(a)];
+    kin::JointVector v(c.dof());
+    for (int j = 0; j < c.dof(); ++j)
+      v[j] = q[static_cast<std::size_t>(j)];
+    return c.fk(v, c.ee_frame());
+  }
+
+  std::unique_ptr<host::Controller> inner_;
+  std::vector<tp::TimedMessage>& out_;
+  std::int64_t period_ns_;
+  std::array<kin::Chain, 3> chains_;
+};
+
+}  // namespace
+
+std::vector<tp::TimedMessage> demonstrator_trace(const std::string& task, std::uint64_t seed) {
+  if (!sim::has_demonstrator(task))
+    throw ConfigError("task " + task + " has no scripted demonstrator to record an operator from");
+  EpisodeRequest req;
+  req.task = task;
+  req.seed = seed;
+  std::vector<tp::TimedMessage> out;
+  OperatorRecorder* recorder = nullptr;
+  std::shared_ptr<ScriptedDemo> demo;
+  Session session(scripted_run_config(req), "demonstrator " + task, nullptr,
+                  [&](const ControllerContext& ctx, std::vector<std::shared_ptr<void>>& keep) {
+                    demo = std::make_shared<ScriptedDemo>(ctx.backend.sim->world(),
+                                                          ctx.backend.period_s, req.tail_s);
+                    keep.push_back(demo);
+                    auto r = std::make_unique<OperatorRecorder>(demo->make_controller(), out,
+                                                                ctx.backend.period_s);
+                    recorder = r.get();
+                    return r;
+                  });
+  const RunReport r = session.run();
+  if (!r.ok) throw ConfigError("the demonstrator of " + task + " did not run: " + r.why);
+  recorder->finish(r.ticks);
+  return out;
+}
+
+RunConfig demonstrator_teleop_config(const std::string& task, std::uint64_t seed,
+                                     const std::string& trace) {
+  EpisodeRequest req;
+  req.task = task;
+  req.seed = seed;
+  RunConfig c = scripted_run_config(req);
+  c.controller = ControllerConfig{};
+  c.controller.type = "teleop";
+  c.controller.teleop.trace = trace;
+  c.controller.teleop.hands = "controllers";
+  c.record.all_qpos = false;
+  // The trace holds the demonstrator's commanded poses, in which its IK's sag compensation is
+  // already: a second integral would count it twice.
+  c.ik.position_integral = 0;
+  return c;
 }
 
 tp::TeleopArms teleop_arms(const std::vector<std::string>& names) {

@@ -29,6 +29,19 @@ std::vector<double> teleop_log_values(const std::vector<host::teleop::LoggedMess
 // second as a browser sends them. What `avaloha teleop --write-demo-trace` writes.
 std::vector<host::teleop::TimedMessage> demo_head_trace(double seconds, double rate_hz);
 
+// An operator recorded from a task's scripted demonstrator (a session on sim, seed `seed`): one
+// message a tick with the head where the demonstrator's gaze puts the camera and the hands where
+// it puts the grippers (grips held, trigger = 1 - gripper), each arriving one tick after the
+// demonstrator gave it; the first message (at 0, button A) has the start pose, where the teleop
+// mapping anchors; B after the end. Played by a teleop session with hands "controllers" and the
+// scripted run's IK settings, it drives the same motion through the whole teleop path. Throws
+// ConfigError (a task without a demonstrator).
+std::vector<host::teleop::TimedMessage> demonstrator_trace(const std::string& task,
+                                                           std::uint64_t seed);
+// The run config that plays such a trace (the scripted run's IK settings, hands controllers).
+RunConfig demonstrator_teleop_config(const std::string& task, std::uint64_t seed,
+                                     const std::string& trace);
+
 host::teleop::TeleopArms teleop_arms(const std::vector<std::string>& arm_names);
 host::teleop::TeleopParams teleop_params(const TeleopConfig& config, double period_s);
 
