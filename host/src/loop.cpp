@@ -185,6 +185,7 @@ bool Loop::tick(std::int64_t index) noexcept {
                      std::span(frames_.data(), cameras_.size()),
                      std::span(target_.data(), arms_.size())};
   command_.valid.fill(false);
+  command_.input_ns = -1;
   for (auto& c : command_.cartesian)
     c.kind = CartesianTarget::Kind::kNone;
   const bool decided = controller_.decide(in, command_);
@@ -230,6 +231,13 @@ bool Loop::tick(std::int64_t index) noexcept {
     }
   }
   const std::int64_t t5 = wall_ns();
+  if (decided && command_.input_ns >= 0 && command_.input_ns <= in.now_ns) {
+    // The wait on the loop's clock, the tick's work since on the wall clock: the same clock on
+    // hardware (CLOCK_MONOTONIC); in lockstep the wait is simulated time.
+    const std::int64_t waited = in.now_ns - command_.input_ns;
+    timing_[Stage::kInputWait].add(waited);
+    timing_[Stage::kInputToWrite].add(waited + (t5 - t2));
+  }
   record_.tick = index;
   record_.now_ns = in.now_ns;
   int k = 0;

@@ -122,8 +122,9 @@ TraceSource::TraceSource(std::vector<TimedMessage> messages) : messages_(std::mo
     throw std::invalid_argument("teleop trace: arrival times must not go back");
 }
 
-bool TraceSource::poll(std::int64_t now_ns, Message& out) noexcept {
+bool TraceSource::poll(std::int64_t now_ns, Message& out, std::int64_t& arrived_ns) noexcept {
   if (next_ >= messages_.size() || messages_[next_].arrive_ns > now_ns) return false;
+  arrived_ns = messages_[next_].arrive_ns;
   out = messages_[next_++].message;
   return true;
 }
@@ -315,16 +316,20 @@ kin::Pose TeleopController::map(const Anchor& a, const kin::Pose& input) const n
 void TeleopController::take_messages(const TickInput& in) noexcept {
   Message m;
   const std::int64_t now = in.now_ns - zero_ns_;
-  while (source_.poll(now, m)) {
+  std::int64_t arrived = 0;
+  while (source_.poll(now, m, arrived)) {
     const Rejection r = gate_.check(m);
+    // The arrival, not this poll: a replay delivers it at the same tick, and the age watchdog
+    // and the latency instruments count from it.
     if (log_.size() < log_.capacity())
-      log_.push_back(LoggedMessage{in.tick, now, r, m});
+      log_.push_back(LoggedMessage{in.tick, arrived, r, m});
     else
       ++log_dropped_;
     if (r != Rejection::kNone) continue;
     newest_ = m;
-    newest_arrive_ns_ = now;
+    newest_arrive_ns_ = arrived;
     have_input_ = true;
+    new_input_ = true;
     if (gate_.discontinuity()) reanchor_all_ = true;  // tracking jumped: start the mapping afresh
   }
   status_.gate = gate_.counters();
@@ -484,6 +489,7 @@ void TeleopController::update_phase(const TickInput& in, bool fresh) noexcept {
 bool TeleopController::decide(const TickInput& in, Command& out) noexcept {
   if (in.tick == 0) zero_ns_ = in.now_ns;
   status_.tick = in.tick;
+  new_input_ = false;
   take_messages(in);
   const bool fresh = have_input_ && !status_.stale;
   if (status_.stale && recording()) ++status_.stale_ticks;
@@ -499,6 +505,8 @@ bool TeleopController::decide(const TickInput& in, Command& out) noexcept {
     hand_was_engaged_ = {};
   }
   reanchor_all_ = false;
+  // A command that answers a message taken this tick: the loop times it from its arrival.
+  if (new_input_ && recording()) out.input_ns = zero_ns_ + newest_arrive_ns_;
   if (published_mutex_.try_lock()) {
     published_ = status_;
     published_mutex_.unlock();

@@ -65,6 +65,10 @@ std::string_view stage_name(Stage s) noexcept {
       return "tick_work";
     case Stage::kWait:
       return "wait";
+    case Stage::kInputWait:
+      return "input_wait";
+    case Stage::kInputToWrite:
+      return "input_to_write";
     case Stage::kInterval:
       return "interval";
     case Stage::kJitter:

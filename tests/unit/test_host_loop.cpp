@@ -113,6 +113,38 @@ TEST(HostLoopGuard, NanIsHeldLimitsAndStepsAreClippedSilenceIsWatched) {
   EXPECT_EQ(clock.now, 12 * 1000);
 }
 
+// Answers an input that arrived 300 ns before every other tick (and one from the future, which
+// is no latency to count).
+class AnsweringInput final : public host::Controller {
+ public:
+  const char* name() const noexcept override { return "answering"; }
+  bool decide(const host::TickInput& in, host::Command& out) noexcept override {
+    if (in.tick % 2 == 0) out.input_ns = in.now_ns - 300;
+    if (in.tick == 5) out.input_ns = in.now_ns + 1000;
+    return true;
+  }
+};
+
+TEST(HostLoopTiming, ACommandThatAnswersAnInputIsTimedFromItsArrivalToTheWrite) {
+  TestArm arm;
+  hal::Arm* arms[] = {&arm};
+  CountingClock clock;
+  clock.now = 1'000'000;  // inputs before it are at a time >= 0
+  AnsweringInput ctl;
+  host::LoopConfig lc;
+  lc.period_ns = 1000;
+  lc.max_ticks = 10;
+  host::Loop loop(lc, arms, {}, clock, ctl);
+  ASSERT_EQ(loop.run(), host::StopReason::kTicksDone) << loop.why();
+  const auto& wait = loop.timing()[host::Stage::kInputWait];
+  const auto& total = loop.timing()[host::Stage::kInputToWrite];
+  EXPECT_EQ(wait.count(), 5);  // ticks 0, 2, 4, 6, 8; not the input from the future
+  EXPECT_EQ(wait.max(), 300);
+  EXPECT_EQ(total.count(), 5);
+  EXPECT_GE(total.min(), 300);  // the wait plus the tick's decide, IK, guard and write
+  EXPECT_EQ(host::stage_name(host::Stage::kInputToWrite), "input_to_write");
+}
+
 TEST(HostLoopGuard, AnArmFaultStopsTheLoopAndDeactivatesEveryArm) {
   TestArm a, b;
   b.fault_at = 6;  // the start read is 1

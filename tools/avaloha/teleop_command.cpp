@@ -132,6 +132,7 @@ void register_teleop(CLI::App& app) {
   auto demo_trace = std::make_shared<std::string>();
   auto task = std::make_shared<std::string>();
   auto seed = std::make_shared<std::uint64_t>(0);
+  auto at_zero = std::make_shared<bool>(false);
   auto* t = app.add_subcommand(
       "teleop",
       "teleoperate the robot (sim, hil or dxl) from an input source: a recorded pose trace, or "
@@ -149,6 +150,9 @@ void register_teleop(CLI::App& app) {
                 "demonstrator instead (head and both controllers), and write the run config "
                 "that plays it beside the trace (.json)");
   t->add_option("--seed", *seed, "with --task: the task's seed");
+  t->add_flag("--at-zero", *at_zero,
+              "with --write-demo-trace (no --task): level the head with the AV camera at all "
+              "joints 0 (firmware-sim without physics starts there), not at the start pose");
   t->add_option("--inputs-from", *inputs,
                 "replay the input stream of this teleop episode instead of the config's source "
                 "(on sim: the same episode, bit for bit)");
@@ -171,7 +175,7 @@ void register_teleop(CLI::App& app) {
         return 0;
       }
       if (!demo_trace->empty()) {
-        const auto messages = app::demo_head_trace(12.0, 72.0);
+        const auto messages = app::demo_head_trace(12.0, 72.0, *at_zero);
         app::write_teleop_trace(*demo_trace, messages);
         std::cout << "avaloha teleop: wrote " << messages.size() << " messages (12 s at 72 Hz) to "
                   << *demo_trace << "\n";

@@ -88,6 +88,10 @@ class StageBench final : public SessionHooks {
     }
     rows.push_back({"ik", &t[host::Stage::kIk], period_ns_, period});
     rows.push_back({"decide (" + controller + ")", &t[host::Stage::kDecide], period_ns_, period});
+    // An operator's input (teleop): waiting for its tick, then until every arm was written.
+    rows.push_back({"input wait for its tick", &t[host::Stage::kInputWait], period_ns_, period});
+    rows.push_back(
+        {"input received -> bus written", &t[host::Stage::kInputToWrite], period_ns_, period});
     for (const auto& c : cameras_)
       rows.push_back({"frame age " + std::string(c->name()), &c->ages(), period_ns_, period});
     rows.push_back({"cameras latest()", &t[host::Stage::kCameras], period_ns_, period});

@@ -103,9 +103,11 @@ std::vector<tp::TimedMessage> read_teleop_inputs(const std::string& episode) {
   return out;
 }
 
-std::vector<tp::TimedMessage> demo_head_trace(double seconds, double rate_hz) {
+std::vector<tp::TimedMessage> demo_head_trace(double seconds, double rate_hz, bool at_zero) {
   const kin::Chain chain = kin::Chain::builtin(kin::ArmId::kMiddle);
-  const kin::Pose camera = chain.fk(kin::home_pose(kin::ArmId::kMiddle), chain.ee_frame());
+  const kin::Pose camera = chain.fk(at_zero ? kin::JointVector(kin::JointVector::Zero(chain.dof()))
+                                            : kin::home_pose(kin::ArmId::kMiddle),
+                                    chain.ee_frame());
   std::vector<tp::TimedMessage> out;
   const double dt = 1.0 / rate_hz;
   for (int k = 0; k * dt <= seconds; ++k) {
@@ -142,7 +144,6 @@ kin::Pose hand_offset(int side) {
               .toRotationMatrix();
   return o;
 }
-
 
 // Wraps the demonstrator's controller and writes down, every tick, the operator whose poses are
 // where the demonstrator had the arms commanded: the loop's targets after its IK stage and guard

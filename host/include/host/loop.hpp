@@ -46,6 +46,9 @@ struct Command {
   std::array<std::array<double, hal::kMaxArmJoints>, kMaxArms> q{};
   std::array<bool, kMaxArms> valid{};
   std::array<CartesianTarget, kMaxArms> cartesian{};
+  // When the input this command answers arrived, on the loop's clock (a teleop message); -1:
+  // none. The loop times it to the write (Stage::kInputWait, kInputToWrite).
+  std::int64_t input_ns = -1;
 };
 
 // The IK stage's solver, chosen by main() (host::KinSolver wraps avaloha::kin). Bounded, no

@@ -63,11 +63,12 @@ bool from_row(std::span<const double> row, Message& m) noexcept;
 const char* const* message_columns() noexcept;  // kMessageWidth names
 
 // Where messages come from. poll() hands over, oldest first, every message that has arrived by
-// `now_ns` on the loop's clock; false when there is none. Bounded, no allocation.
+// `now_ns` (the loop's clock, from the run's first tick), with the time it arrived; false when
+// there is none. Bounded, no allocation.
 class Source {
  public:
   virtual ~Source() = default;
-  virtual bool poll(std::int64_t now_ns, Message& out) noexcept = 0;
+  virtual bool poll(std::int64_t now_ns, Message& out, std::int64_t& arrived_ns) noexcept = 0;
   // True when no message will come any more (a trace played to its end; a live source never).
   virtual bool ended() const noexcept { return false; }
 };
@@ -81,7 +82,7 @@ struct TimedMessage {
 class TraceSource final : public Source {
  public:
   explicit TraceSource(std::vector<TimedMessage> messages);
-  bool poll(std::int64_t now_ns, Message& out) noexcept override;
+  bool poll(std::int64_t now_ns, Message& out, std::int64_t& arrived_ns) noexcept override;
   bool ended() const noexcept override { return next_ >= messages_.size(); }
   std::size_t size() const noexcept { return messages_.size(); }
 
@@ -250,7 +251,7 @@ class TeleopController final : public Controller {
   std::array<std::optional<kin::Chain>, 2> hand_chains_;
   std::array<kin::Pose, 2> hand_offset_;  // controller grip frame -> gripper_control site
   Message newest_{};
-  bool have_input_ = false;
+  bool have_input_ = false, new_input_ = false;
   std::int64_t newest_arrive_ns_ = 0;
   std::uint32_t last_buttons_ = 0;
   bool leaders_were_closed_ = false;

@@ -43,6 +43,10 @@ enum class Stage : std::uint8_t {
   kWait,      // sleeping to the deadline (simulation: stepping the world and rendering)
   kInterval,  // start of tick to start of the next one
   kJitter,    // |interval - period|
+  // Ticks whose command answers an operator's input (Command::input_ns): how long the input
+  // waited for its tick, and from its arrival until every arm was written.
+  kInputWait,
+  kInputToWrite,
   kCount
 };
 inline constexpr int kStageCount = static_cast<int>(Stage::kCount);

@@ -27,7 +27,10 @@ std::vector<double> teleop_log_values(const std::vector<host::teleop::LoggedMess
 // A head that looks around the table (no headset needed): level with the AV camera at its start
 // pose, A at 0.3 s, turns left and right, nods, leans in, B at the end; `rate_hz` messages a
 // second as a browser sends them. What `avaloha teleop --write-demo-trace` writes.
-std::vector<host::teleop::TimedMessage> demo_head_trace(double seconds, double rate_hz);
+// `at_zero`: level with the camera with every AV joint at 0 instead (firmware-sim's servos
+// without physics start there).
+std::vector<host::teleop::TimedMessage> demo_head_trace(double seconds, double rate_hz,
+                                                        bool at_zero = false);
 
 // An operator recorded from a task's scripted demonstrator (a session on sim, seed `seed`): one
 // message a tick with the head where the demonstrator's gaze puts the camera and the hands where
