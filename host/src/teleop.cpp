@@ -123,8 +123,8 @@ TraceSource::TraceSource(std::vector<TimedMessage> messages) : messages_(std::mo
 }
 
 bool TraceSource::poll(std::int64_t now_ns, Message& out, std::int64_t& arrived_ns) noexcept {
-  if (next_ >= messages_.size() || messages_[next_].arrive_ns > now_ns) return false;
-  arrived_ns = messages_[next_].arrive_ns;
+  if (next_ >= messages_.size() || messages_[next_].arrive_ns - base_ns_ > now_ns) return false;
+  arrived_ns = messages_[next_].arrive_ns - base_ns_;
   out = messages_[next_++].message;
   return true;
 }

@@ -9,11 +9,13 @@
 #include <string>
 #include <thread>
 
+#include "app/fwsim_process.hpp"
 #include "app/session.hpp"
 #include "app/teleop.hpp"
 #include "host/episode_reader.hpp"
 #include "host/kin/chain.hpp"
 #include "host/teleop.hpp"
+#include "protocol/robot_description.hpp"
 
 namespace avaloha::testing {
 namespace {
@@ -326,20 +328,38 @@ TEST(Teleop, AnEpisodesRecordedInputReplaysTheSameEpisodeBitForBit) {
   EXPECT_EQ(again.json["teleop"]["rejected"]["non_finite"], 1);
 }
 
-TEST(Teleop, AnOperatorRecordedFromTheDemonstratorReachesTheFullStageThroughTheTeleopPath) {
+TEST(Teleop, TwoRecordedOperatorEpisodesInARowEachReachTheFullStageAndTheSecondReplays) {
   const auto dir = scratch("operator");
-  // Head and both controllers, every message through the gate, the mapping, the clutch and the
-  // IK stage: the peg goes in.
-  const auto messages = app::demonstrator_trace("peg_insertion", 1);
-  app::write_teleop_trace((dir / "op.csv").string(), messages);
-  app::RunConfig c = app::demonstrator_teleop_config("peg_insertion", 1, (dir / "op.csv").string());
-  c.record.episode = (dir / "episode.hdf5").string();
-  const app::RunReport r = run(c);
-  ASSERT_TRUE(r.ok) << r.why;
-  EXPECT_EQ(r.json["teleop"]["phase"], "saved");
-  EXPECT_EQ(r.json["teleop"]["rejected"]["jump"], 0);
-  EXPECT_EQ(r.stage, 4);
-  EXPECT_EQ(r.max_stage, 4);
+  // An operator recorded from the demonstrator on seeds 1 and 2, one trace: head and both
+  // controllers, every message through the gate, the mapping, the clutches and the IK stage.
+  tp::TraceSource source(app::demonstrator_traces("peg_insertion", 1, 2));
+  app::RunConfig c = app::demonstrator_teleop_config("peg_insertion", 1, "");
+  c.record.episode = (dir / "episode_{n}.hdf5").string();
+  std::vector<app::RunReport> reports;
+  for (std::uint64_t seed : {1u, 2u}) {
+    c.seed = seed;
+    app::Session s(c, "test", nullptr, {}, &source);
+    reports.push_back(s.run());
+    source.rebase(source.next_arrival());  // the next episode starts at the next session's 0
+  }
+  EXPECT_TRUE(source.ended());
+  for (const auto& r : reports) {
+    ASSERT_TRUE(r.ok) << r.why;
+    EXPECT_EQ(r.json["teleop"]["phase"], "saved");
+    EXPECT_EQ(r.json["teleop"]["rejected"]["jump"], 0);
+    EXPECT_EQ(r.stage, 4);
+    EXPECT_EQ(r.max_stage, 4);
+  }
+  EXPECT_EQ(reports[1].episode_path, (dir / "episode_1.hdf5").string());
+  // The second session's input log is on its own clock: replayed alone, the same episode.
+  c.seed = 2;
+  c.controller.teleop.inputs_from = reports[1].episode_path;
+  c.record.episode = (dir / "again.hdf5").string();
+  const app::RunReport again = run(c);
+  ASSERT_TRUE(again.ok) << again.why;
+  const host::EpisodeReader a(reports[1].episode_path), b(again.episode_path);
+  EXPECT_EQ(a.qpos(), b.qpos());
+  EXPECT_EQ(a.action(), b.action());
 }
 
 #ifdef AVALOHA_FWSIM_EXE
@@ -401,6 +421,61 @@ TEST(Teleop, LeaderArmsOnFirmwareSimDriveTheFollowersWithinOneEncoderTick) {
   // The copy moved them: the left waist by 200 ticks, the right gripper opened.
   EXPECT_NEAR(e.action()[static_cast<std::size_t>(last * 21 + 0)], 200 * tick, 1e-6);
   EXPECT_GT(e.action()[static_cast<std::size_t>(last * 21 + 13)], 0.5);
+}
+TEST(Teleop, OnTheDxlBackendLeadersAreReadOnlyArmsAfterTheRobotsAndAreNotRecorded) {
+  const auto dir = scratch("dxl");
+  const std::string links = (dir / "links").string();
+  fs::create_directories(links);
+  // firmware-sim stands in for the five buses of the real robot, behind their udev-style links.
+  auto p = app::FirmwareSimProcess::start(
+      AVALOHA_FWSIM_EXE,
+      {"--bus", "puppet_left=vx300s", "--bus", "puppet_right=vx300s", "--bus", "puppet_middle=av7",
+       "--bus", "master_left=wx250s", "--bus", "master_right=wx250s", "--link-dir", links});
+  ASSERT_TRUE(p) << p.error();
+  app::FirmwareSimProcess fw = std::move(p.value());
+  nlohmann::json arms = nlohmann::json::array();
+  // Listed leaders first: the session still puts the robot's arms first.
+  for (const char* a : {"leader_right", "left", "leader_left", "middle", "right"}) {
+    const auto* d = protocol::find_arm(a);
+    arms.push_back({{"name", a}, {"port", links + "/ttyDXL_" + std::string(d->bus)}});
+  }
+  nlohmann::json j = {{"backend", "dxl"},
+                      {"period_ms", 20},
+                      {"bus_margin_ms", 20},
+                      {"controller",
+                       {{"type", "teleop"},
+                        {"teleop", {{"hands", "leaders"}, {"head", false}, {"episode_s", 0.4}}}}},
+                      {"arms", arms},
+                      {"record", {{"episode", (dir / "episode.hdf5").string()}}},
+                      {"out", (dir / "out").string()}};
+  // A leader told to be commanded is refused by name: torque on would fight the operator.
+  nlohmann::json bad = j;
+  bad["arms"][0]["commanded"] = true;
+  try {
+    app::RunConfig::from_json(bad, "cfg");
+    ADD_FAILURE() << "a commanded leader was taken";
+  } catch (const app::ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("arms[0]: leader_right is a leader arm, read only"),
+              std::string::npos)
+        << e.what();
+  }
+  app::Session s(app::RunConfig::from_json(j, "cfg"), "test");
+  std::vector<std::string> names;
+  for (hal::Arm* a : s.backend().arms)
+    names.emplace_back(a->name());
+  EXPECT_EQ(names,
+            (std::vector<std::string>{"left", "middle", "right", "leader_right", "leader_left"}));
+  tp::TeleopController& t = *s.teleop();
+  app::RunReport r;
+  std::thread loop([&] { r = s.run(); });
+  ASSERT_TRUE(wait_status(t, [](const tp::Status& st) { return st.start_ready; }));
+  t.request_start();  // a key or a pedal, as the original's
+  loop.join();        // episode_s: 0.4 s, then saved
+  ASSERT_TRUE(r.ok) << r.why;
+  EXPECT_EQ(r.json["teleop"]["phase"], "saved");
+  const host::EpisodeReader e(r.episode_path);
+  EXPECT_EQ(e.joints(), 21);
+  EXPECT_EQ(e.ticks(), 20);
 }
 #endif
 

@@ -25,24 +25,25 @@ void print_run_summary(const app::RunReport& r, const host::LoopTiming& t) {
   if (!r.black_box.empty()) std::cout << "  black box: " << r.black_box << "\n";
 }
 
-int finish_run(const app::RunReport& r) {
+int finish_run(const app::RunReport& r, const char* command) {
+  const std::string me = std::string("avaloha ") + command + ": ";
   if (r.json.contains("realtime"))
     for (const auto& line : r.json["realtime"].value("refused", nlohmann::json::array()))
-      std::cerr << "avaloha run: realtime: refused " << line.get<std::string>() << "\n";
-  if (!r.episode_error.empty()) std::cerr << "avaloha run: episode: " << r.episode_error << "\n";
+      std::cerr << me << "realtime: refused " << line.get<std::string>() << "\n";
+  if (!r.episode_error.empty()) std::cerr << me << "episode: " << r.episode_error << "\n";
   for (const auto& e : r.file_errors)
-    std::cerr << "avaloha run: " << e << "\n";
+    std::cerr << me << e << "\n";
   // What stops a run before its first tick is what it was given (a port, an arm, a checkpoint
   // that does not fit): bad input, exit 2, as for errors found while reading the config.
   if (r.stop == host::StopReason::kStartFailed) {
-    std::cerr << "avaloha run: could not start: " << r.why << "\n";
+    std::cerr << me << "could not start: " << r.why << "\n";
     return 2;
   }
   const bool loop_ok = r.stop == host::StopReason::kTicksDone ||
                        r.stop == host::StopReason::kControllerFinished ||
                        r.stop == host::StopReason::kStopRequested;
   if (!loop_ok && r.stop != host::StopReason::kSinkFailed)
-    std::cerr << "avaloha run: stopped: " << host::stop_reason_name(r.stop) << ": " << r.why
+    std::cerr << me << "stopped: " << host::stop_reason_name(r.stop) << ": " << r.why
               << (r.black_box.empty() ? "" : "; the last ticks are in " + r.black_box) << "\n";
   return r.ok ? 0 : 1;
 }

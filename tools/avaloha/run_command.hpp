@@ -18,7 +18,7 @@ int run_session(const app::RunConfig& config, const std::string& where, bool as_
 int program_for(const app::RunConfig& config);
 void print_run_summary(const app::RunReport& report, const host::LoopTiming& timing);
 // Says what went wrong (realtime refusals, the episode, an error stop); the exit code.
-int finish_run(const app::RunReport& report);
+int finish_run(const app::RunReport& report, const char* command = "run");
 // The latency bench's probes (bench_command.cpp): timed arms and cameras, a table after the run.
 std::unique_ptr<app::SessionHooks> make_bench_hooks(const std::string& out, bool as_json);
 

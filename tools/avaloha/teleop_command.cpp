@@ -7,6 +7,7 @@
 #include <fstream>
 #include <iostream>
 #include <mutex>
+#include <optional>
 #include <thread>
 
 #include "app/session.hpp"
@@ -75,23 +76,22 @@ class StatusPrinter {
   std::thread thread_;
 };
 
-int teleop(app::RunConfig config, const std::string& where, bool as_json, bool status_lines) {
-  if (config.controller.type != "teleop")
-    throw app::ConfigError(where + ": controller.type must be teleop for avaloha teleop (got " +
-                           config.controller.type + ")");
-  if (const int p = program_for(config); p >= 0) return exec_program(static_cast<Program>(p));
-  app::Session session(config, where);
+// One session: one episode. Returns the exit code of it; `phase` says how it ended.
+int one_episode(const app::RunConfig& config, const std::string& where, bool as_json,
+                bool status_lines, tp::Source* source, const std::atomic<bool>& stop,
+                const std::string& label, tp::Phase& phase) {
+  app::Session session(config, where, nullptr, {}, source);
   app::RunReport r;
   {
-    StopOnSignal stop;
     StatusPrinter printer(*session.teleop(), status_lines);
-    r = session.run(&stop.flag());
+    r = session.run(&stop);
   }
   const auto& st = session.teleop()->status();
+  phase = st.phase;
   if (as_json) {
     print_json(r.json);
   } else if (r.stop != host::StopReason::kStartFailed) {
-    std::cout << "avaloha teleop: " << tp::phase_name(st.phase) << " after " << r.ticks
+    std::cout << "avaloha teleop: " << label << tp::phase_name(st.phase) << " after " << r.ticks
               << " ticks; " << st.gate.accepted << " messages taken, " << st.gate.rejected()
               << " turned away (non-finite " << st.gate.non_finite << ", out of order "
               << st.gate.out_of_order << ", jumps " << st.gate.jumps << ", out of range "
@@ -103,9 +103,9 @@ int teleop(app::RunConfig config, const std::string& where, bool as_json, bool s
       std::cout << "  episode: " << r.episode_path << " (" << r.recorded_ticks
                 << " ticks, from loop tick " << session.teleop()->first_recorded_tick() << ")\n";
   }
-  const int code = finish_run(r);
+  const int code = finish_run(r, "teleop");
   if (code != 0) return code;
-  if (st.phase == tp::Phase::kWaiting && !config.record.episode.empty()) {
+  if (st.phase == tp::Phase::kWaiting && !config.record.episode.empty() && !stop.load()) {
     std::cerr << "avaloha teleop: no episode: the start gesture never came ("
               << (st.input
                       ? "the head was not level with the camera, or the leaders were out of sync"
@@ -121,6 +121,42 @@ int teleop(app::RunConfig config, const std::string& where, bool as_json, bool s
   return 0;
 }
 
+// `episodes` sessions in a row, the task reset between them (seed + n on sim), all fed by one
+// source: a trace of several episodes plays one a session.
+int teleop(app::RunConfig config, const std::string& where, bool as_json, bool status_lines,
+           int episodes) {
+  if (config.controller.type != "teleop")
+    throw app::ConfigError(where + ": controller.type must be teleop for avaloha teleop (got " +
+                           config.controller.type + ")");
+  if (episodes > 1 && config.controller.teleop.trace.empty())
+    throw app::ConfigError(
+        "--episodes: a replay of one episode's input is one episode; give a "
+        "config with a trace of several");
+  if (const int p = program_for(config); p >= 0) return exec_program(static_cast<Program>(p));
+  std::optional<tp::TraceSource> trace;
+  if (!config.controller.teleop.trace.empty())
+    trace.emplace(app::read_teleop_trace(config.controller.teleop.trace));
+  StopOnSignal stop;
+  const std::uint64_t seed = config.seed;
+  int saved = 0;
+  for (int n = 0; n < episodes; ++n) {
+    config.seed = seed + static_cast<std::uint64_t>(n);
+    tp::Phase phase = tp::Phase::kWaiting;
+    const std::string label =
+        episodes > 1 ? "episode " + std::to_string(n + 1) + " of " + std::to_string(episodes) + ": "
+                     : "";
+    const int code = one_episode(config, where, as_json, status_lines, trace ? &*trace : nullptr,
+                                 stop.flag(), label, phase);
+    if (phase == tp::Phase::kSaved || phase == tp::Phase::kLost) ++saved;
+    if (code != 0) return code;
+    if (stop.flag().load() || !trace || trace->ended()) break;
+    trace->rebase(trace->next_arrival());  // the next episode's messages from its tick 0
+  }
+  if (episodes > 1 && !as_json)
+    std::cout << "avaloha teleop: " << saved << " episode" << (saved == 1 ? "" : "s") << " saved\n";
+  return 0;
+}
+
 }  // namespace
 
 void register_teleop(CLI::App& app) {
@@ -133,6 +169,7 @@ void register_teleop(CLI::App& app) {
   auto task = std::make_shared<std::string>();
   auto seed = std::make_shared<std::uint64_t>(0);
   auto at_zero = std::make_shared<bool>(false);
+  auto episodes = std::make_shared<int>(1);
   auto* t = app.add_subcommand(
       "teleop",
       "teleoperate the robot (sim, hil or dxl) from an input source: a recorded pose trace, or "
@@ -153,6 +190,10 @@ void register_teleop(CLI::App& app) {
   t->add_flag("--at-zero", *at_zero,
               "with --write-demo-trace (no --task): level the head with the AV camera at all "
               "joints 0 (firmware-sim without physics starts there), not at the start pose");
+  t->add_option("--episodes", *episodes,
+                "episodes in a row, the task reset between them (the seed counts up on sim); "
+                "with --write-demo-trace --task: a trace of that many demonstrations")
+      ->check(CLI::Range(1, 10000));
   t->add_option("--inputs-from", *inputs,
                 "replay the input stream of this teleop episode instead of the config's source "
                 "(on sim: the same episode, bit for bit)");
@@ -162,7 +203,7 @@ void register_teleop(CLI::App& app) {
   t->callback([=] {
     run_subcommand("teleop", [&] {
       if (!demo_trace->empty() && !task->empty()) {
-        const auto messages = app::demonstrator_trace(*task, *seed);
+        const auto messages = app::demonstrator_traces(*task, *seed, *episodes);
         app::write_teleop_trace(*demo_trace, messages);
         const std::string cfg = fs::path(*demo_trace).replace_extension(".json").string();
         app::RunConfig c = app::demonstrator_teleop_config(*task, *seed, *demo_trace);
@@ -189,7 +230,7 @@ void register_teleop(CLI::App& app) {
         c.controller.teleop.inputs_from = *inputs;
       }
       if (!episode->empty()) c.record.episode = *episode;
-      return teleop(std::move(c), *config, *js, *status);
+      return teleop(std::move(c), *config, *js, *status, *episodes);
     });
   });
 }

@@ -2,6 +2,7 @@
 // error naming the key), so no front end parses a run config of its own.
 #include "app/run_config.hpp"
 #include "hal/json_file.hpp"
+#include "protocol/robot_description.hpp"
 
 #include <cmath>
 #include <fstream>
@@ -269,9 +270,17 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
       d.name = arm.text("name", "");
       d.port = arm.text("port", "");
       if (d.name.empty() || d.port.empty()) throw ConfigError(w + ": needs \"name\" and \"port\"");
-      d.bus = arm.text("bus", "puppet_" + d.name);
+      // The bus the robot description gives the arm (leader_left: master_left), else puppet_NAME.
+      const auto* described = protocol::find_arm(d.name);
+      d.bus = arm.text("bus", described ? std::string(described->bus) : "puppet_" + d.name);
       d.calibration = arm.text("calibration", "");
-      d.commanded = arm.boolean("commanded", true);
+      // A leader is read only: the operator moves it, torque on would fight the hand.
+      const bool leader = described && described->role == protocol::ArmRole::kLeader;
+      d.commanded = arm.boolean("commanded", !leader);
+      if (leader && d.commanded)
+        throw ConfigError(w + ": " + d.name +
+                          " is a leader arm, read only (torque stays off): drop \"commanded\": "
+                          "true");
       c.arms.push_back(std::move(d));
     }
   }

@@ -438,7 +438,7 @@ struct Session::Parts {
 };
 
 Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks,
-                 ControllerFactory controller)
+                 ControllerFactory controller, host::teleop::Source* teleop_source)
     : config_(config), where_(std::move(where)), hooks_(hooks), parts_(std::make_unique<Parts>()) {
   config_.validate(where_);
   const ControllerConfig& ctl = config_.controller;
@@ -448,7 +448,7 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
   // Read what can be wrong in files before any process or port is opened.
   std::vector<std::vector<double>> replay_rows;
   std::vector<host::teleop::TimedMessage> teleop_trace;
-  if (ctl.type == "teleop" && !controller) {
+  if (ctl.type == "teleop" && !controller && !teleop_source) {
     // Leader arms alone (no headset, no controllers) need no input stream.
     const bool needs_input = ctl.teleop.head || ctl.teleop.hands == "controllers";
     if (needs_input && ctl.teleop.trace.empty() && ctl.teleop.inputs_from.empty())
@@ -507,12 +507,15 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
         std::make_unique<host::WaveController>(ctl.amplitude, ctl.frequency_hz, b.period_s);
   } else if (ctl.type == "teleop") {
     std::vector<std::string> names(arm_names.begin(), arm_names.end());
-    p.teleop_source = std::make_unique<host::teleop::TraceSource>(std::move(teleop_trace));
-    // Room for every message of the trace (a live source: 10 minutes at 120 Hz).
+    const std::size_t trace_size = teleop_trace.size();
+    if (!teleop_source) {
+      p.teleop_source = std::make_unique<host::teleop::TraceSource>(std::move(teleop_trace));
+      teleop_source = p.teleop_source.get();
+    }
+    // Room for every message of the trace, or 10 minutes at 120 Hz.
     auto c = std::make_unique<host::teleop::TeleopController>(
-        teleop_arms(names), teleop_params(ctl.teleop, b.period_s), *p.teleop_source,
-        std::max<std::size_t>(static_cast<host::teleop::TraceSource&>(*p.teleop_source).size() + 16,
-                              72000));
+        teleop_arms(names), teleop_params(ctl.teleop, b.period_s), *teleop_source,
+        std::max<std::size_t>(trace_size + 16, 72000));
     p.teleop = c.get();
     p.controller = std::move(c);
   } else if (ctl.type == "scripted") {

@@ -227,6 +227,25 @@ std::vector<tp::TimedMessage> demonstrator_trace(const std::string& task, std::u
   return out;
 }
 
+std::vector<tp::TimedMessage> demonstrator_traces(const std::string& task, std::uint64_t seed,
+                                                  int episodes) {
+  std::vector<tp::TimedMessage> out;
+  for (int n = 0; n < episodes; ++n) {
+    const auto one = demonstrator_trace(task, seed + static_cast<std::uint64_t>(n));
+    // After the last one's B by one message interval; seq and stamps go on counting up.
+    const std::int64_t shift =
+        out.empty() ? 0 : out.back().arrive_ns + (one[1].arrive_ns - one[0].arrive_ns);
+    const std::int64_t seq = out.empty() ? 0 : out.back().message.seq;
+    for (tp::TimedMessage m : one) {
+      m.arrive_ns += shift;
+      m.message.seq += seq;
+      m.message.stamp_ms += static_cast<double>(shift) / 1e6;
+      out.push_back(m);
+    }
+  }
+  return out;
+}
+
 RunConfig demonstrator_teleop_config(const std::string& task, std::uint64_t seed,
                                      const std::string& trace) {
   EpisodeRequest req;

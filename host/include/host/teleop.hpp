@@ -85,10 +85,16 @@ class TraceSource final : public Source {
   bool poll(std::int64_t now_ns, Message& out, std::int64_t& arrived_ns) noexcept override;
   bool ended() const noexcept override { return next_ >= messages_.size(); }
   std::size_t size() const noexcept { return messages_.size(); }
+  // The next run starts at trace time `from_ns` (a trace of several episodes, one a session):
+  // arrivals are then given from there. next_arrival(): the next message's trace time, -1 at
+  // the end.
+  void rebase(std::int64_t from_ns) noexcept { base_ns_ = from_ns; }
+  std::int64_t next_arrival() const noexcept { return ended() ? -1 : messages_[next_].arrive_ns; }
 
  private:
   std::vector<TimedMessage> messages_;
   std::size_t next_ = 0;
+  std::int64_t base_ns_ = 0;
 };
 
 // Why a message was turned away (counted per reason; never reaches the IK).

@@ -23,7 +23,8 @@ class SimRobot;
 }
 namespace avaloha::host::teleop {
 class TeleopController;
-}
+class Source;
+}  // namespace avaloha::host::teleop
 
 namespace avaloha::app {
 
@@ -110,8 +111,11 @@ class Session {
   // Builds the backend, the controller, the IK stage and the sinks; throws ConfigError. A front
   // end that builds its own controller (eval reuses one loaded policy) passes `controller`; it
   // is then used whatever config.controller.type says.
+  // A teleop session takes its messages from `teleop_source` where one is given (a front end's
+  // source that outlives the session: a trace of several episodes, the browser), else from the
+  // config's trace or inputs_from.
   Session(const RunConfig& config, std::string where, SessionHooks* hooks = nullptr,
-          ControllerFactory controller = {});
+          ControllerFactory controller = {}, host::teleop::Source* teleop_source = nullptr);
   ~Session();
   Session(const Session&) = delete;
   Session& operator=(const Session&) = delete;

@@ -41,6 +41,10 @@ std::vector<host::teleop::TimedMessage> demo_head_trace(double seconds, double r
 // ConfigError (a task without a demonstrator).
 std::vector<host::teleop::TimedMessage> demonstrator_trace(const std::string& task,
                                                            std::uint64_t seed);
+// `episodes` of them in one trace (seeds seed, seed + 1, ...), each starting one tick after the
+// last one's B: `avaloha teleop --episodes N` plays one a session.
+std::vector<host::teleop::TimedMessage> demonstrator_traces(const std::string& task,
+                                                            std::uint64_t seed, int episodes);
 // The run config that plays such a trace (the scripted run's IK settings, hands controllers).
 RunConfig demonstrator_teleop_config(const std::string& task, std::uint64_t seed,
                                      const std::string& trace);
