@@ -135,6 +135,7 @@ class PtyBus {
                         {"physical", s.physical_position()},
                         {"current", s.present_current()},
                         {"torque", s.torque_on()},
+                        {"mode", s.register_value(avaloha::protocol::reg::kOperatingMode)},
                         {"goal", s.register_value(avaloha::protocol::reg::kGoalPosition)},
                         {"bus_watchdog", s.register_value(avaloha::protocol::reg::kBusWatchdog)},
                         {"hardware_error", s.hardware_error()}});

@@ -345,17 +345,19 @@ bool DxlArm::configure() {
                   "the horn screws");
     }
   }
-  if (config_.commanded) {
-    if (!write_all(p::reg::kTorqueEnable, 1, 0)) return false;
-    for (int j = 0; j < map_.size(); ++j) {
-      // Position mode; the gripper current-based position (ALOHA's choice) where it has current.
-      const auto* model = p::find_model(map_.slot(j).model);
-      const std::int32_t mode = map_.is_gripper(j) && model && model->has_current_sensing ? 5 : 3;
-      const auto r = bus_->write_value(map_.id(j), p::reg::kOperatingMode, 1, mode);
-      if (!r.ok())
-        return fail("setting the operating mode of " + slot_label(map_.slot(j)) +
-                    " failed: " + link_status_name(r.link));
-    }
+  // Torque off first (the mode is in EEPROM). A leader stays limp for the operator's hand
+  // whoever left it torqued; its gripper goes to current-based position as the original's (with
+  // torque off that is only its mode); its joints keep theirs.
+  if (!write_all(p::reg::kTorqueEnable, 1, 0)) return false;
+  for (int j = 0; j < map_.size(); ++j) {
+    if (!config_.commanded && !map_.is_gripper(j)) continue;
+    // Position mode; the gripper current-based position (ALOHA's choice) where it has current.
+    const auto* model = p::find_model(map_.slot(j).model);
+    const std::int32_t mode = map_.is_gripper(j) && model && model->has_current_sensing ? 5 : 3;
+    const auto r = bus_->write_value(map_.id(j), p::reg::kOperatingMode, 1, mode);
+    if (!r.ok())
+      return fail("setting the operating mode of " + slot_label(map_.slot(j)) +
+                  " failed: " + link_status_name(r.link));
   }
   std::vector<std::uint8_t> ids;
   for (int j = 0; j < map_.size(); ++j)

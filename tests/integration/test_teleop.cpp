@@ -403,6 +403,19 @@ TEST(Teleop, LeaderArmsOnFirmwareSimDriveTheFollowersWithinOneEncoderTick) {
   // Let the loop run 50 ticks (1 s at 50 Hz) from the last move, then stop.
   const auto moved = t.latest_status().tick;
   ASSERT_TRUE(wait_status(t, [&](const tp::Status& st) { return st.tick >= moved + 50; }));
+  // The leaders stayed limp, their grippers in current-based position (mode 5) as the original.
+  const auto st = nlohmann::json::parse(fw.command("status"));
+  int leader_servos = 0;
+  for (const auto& bus : st["buses"])
+    if (bus["name"].get<std::string>().rfind("master_", 0) == 0)
+      for (const auto& servo : bus["servos"]) {
+        ++leader_servos;
+        EXPECT_FALSE(servo["torque"].get<bool>()) << bus["name"] << " " << servo["id"];
+        if (servo["id"] == 9) {
+          EXPECT_EQ(servo["mode"], 5);
+        }
+      }
+  EXPECT_EQ(leader_servos, 18);
   t.request_stop();
   loop.join();
   ASSERT_TRUE(r.ok) << r.why;
