@@ -37,7 +37,8 @@ std::string status_line(const tp::Status& s) {
 // as a JSON line. Polls the controller's published status (the loop never waits for it).
 class StatusPrinter {
  public:
-  StatusPrinter(tp::TeleopController& c, bool json_lines) : c_(c), json_(json_lines) {
+  StatusPrinter(tp::TeleopController& c, const app::Session& s, int episode, bool json_lines)
+      : c_(c), s_(s), episode_(episode), json_(json_lines) {
     thread_ = std::thread([this] { run(); });
   }
   ~StatusPrinter() {
@@ -55,20 +56,30 @@ class StatusPrinter {
     std::unique_lock<std::mutex> lock(m_);
     while (!cv_.wait_for(lock, std::chrono::milliseconds(100), [this] { return done_; })) {
       const tp::Status s = c_.latest_status();
-      const std::string line = status_line(s);
+      const int stage = s_.latest_stage();
+      std::string line = status_line(s);
+      if (stage >= 0) line += ", stage " + std::to_string(stage);
       // What the operator needs to know changed (not the tick count).
       const std::string key = std::string(tp::phase_name(s.phase)) + (s.start_ready ? "r" : "") +
                               (s.input ? "i" : "") + (s.stale ? "s" : "") +
-                              (s.head_out_of_sync ? "o" : "");
+                              (s.head_out_of_sync ? "o" : "") + std::to_string(stage);
       if (key == last) continue;
       last = key;
-      if (json_)
-        std::cout << app::teleop_status_json(s).dump() << "\n" << std::flush;
-      else
-        std::cout << "avaloha teleop: " << line << "\n" << std::flush;
+      if (json_) {
+        auto j = app::teleop_status_json(s);
+        j["stage"] = stage;
+        j["episode"] = episode_;
+        std::cout << j.dump() << "\n" << std::flush;
+      } else {
+        std::cout << "avaloha teleop: "
+                  << (episode_ > 0 ? "[" + std::to_string(episode_) + "] " : "") << line << "\n"
+                  << std::flush;
+      }
     }
   }
   tp::TeleopController& c_;
+  const app::Session& s_;
+  int episode_;
   bool json_;
   std::mutex m_;
   std::condition_variable cv_;
@@ -78,12 +89,12 @@ class StatusPrinter {
 
 // One session: one episode. Returns the exit code of it; `phase` says how it ended.
 int one_episode(const app::RunConfig& config, const std::string& where, bool as_json,
-                bool status_lines, tp::Source* source, const std::atomic<bool>& stop,
+                bool status_lines, tp::Source* source, const std::atomic<bool>& stop, int episode,
                 const std::string& label, tp::Phase& phase) {
   app::Session session(config, where, nullptr, {}, source);
   app::RunReport r;
   {
-    StatusPrinter printer(*session.teleop(), status_lines);
+    StatusPrinter printer(*session.teleop(), session, episode, status_lines);
     r = session.run(&stop);
   }
   const auto& st = session.teleop()->status();
@@ -146,7 +157,7 @@ int teleop(app::RunConfig config, const std::string& where, bool as_json, bool s
         episodes > 1 ? "episode " + std::to_string(n + 1) + " of " + std::to_string(episodes) + ": "
                      : "";
     const int code = one_episode(config, where, as_json, status_lines, trace ? &*trace : nullptr,
-                                 stop.flag(), label, phase);
+                                 stop.flag(), episodes > 1 ? n + 1 : 0, label, phase);
     if (phase == tp::Phase::kSaved || phase == tp::Phase::kLost) ++saved;
     if (code != 0) return code;
     if (stop.flag().load() || !trace || trace->ended()) break;

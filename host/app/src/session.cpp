@@ -314,15 +314,19 @@ class StageSink final : public host::TickSink {
   }
   void on_tick(const host::TickRecord&) noexcept override {
     if (!world_) return;
-    if (stages_.size() < stages_.capacity()) stages_.push_back(world_->stage());
+    const int stage = world_->stage();
+    last_.store(stage, std::memory_order_relaxed);
+    if (stages_.size() < stages_.capacity()) stages_.push_back(stage);
     if (all_qpos_to_)
       all_qpos_to_->stage_extra(
           0, std::span<const double>(world_->data()->qpos,
                                      static_cast<std::size_t>(world_->qpos_count())));
   }
   const std::vector<int>& stages() const { return stages_; }
+  int last() const noexcept { return last_.load(std::memory_order_relaxed); }
 
  private:
+  std::atomic<int> last_{-1};
   const sim::World* world_;
   host::EpisodeRecorder* all_qpos_to_;
   std::vector<int> stages_;
@@ -601,6 +605,9 @@ const host::Loop& Session::loop() const noexcept {
 }
 host::teleop::TeleopController* Session::teleop() noexcept {
   return parts_->teleop;
+}
+int Session::latest_stage() const noexcept {
+  return parts_->stages ? parts_->stages->last() : -1;
 }
 
 RunReport Session::run(const std::atomic<bool>* stop) {

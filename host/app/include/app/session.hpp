@@ -129,6 +129,9 @@ class Session {
   const host::Loop& loop() const noexcept;
   // The teleop controller of a teleop session (nullptr otherwise): its status for a front end.
   host::teleop::TeleopController* teleop() noexcept;
+  // The task's stage at the last tick, from any thread (-1: the backend does not know it per
+  // tick, hil and dxl): what a front end shows beside the teleop status.
+  int latest_stage() const noexcept;
 
  private:
   struct Parts;
