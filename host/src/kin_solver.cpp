@@ -9,8 +9,8 @@
 namespace avaloha::host {
 
 struct KinSolver::PerArm {
-  PerArm(kin::ArmId id, const kin::ChainSpec& spec)
-      : arm(id), chain(spec), dls(chain), grad(chain) {}
+  PerArm(kin::ArmId id, const kin::ChainSpec& spec, const kin::DlsParams& dls_params = {})
+      : arm(id), chain(spec), dls(chain, dls_params), grad(chain) {}
   explicit PerArm(kin::ArmId id) : PerArm(id, kin::builtin_chain_spec(id)) {}
   kin::ArmId arm;
   kin::Chain chain;
@@ -30,6 +30,20 @@ struct KinSolver::PerArm {
 KinSolver::KinSolver(const std::vector<std::optional<kin::ArmId>>& arms) {
   for (const auto& a : arms)
     arms_.push_back(a ? std::make_unique<PerArm>(*a) : nullptr);
+}
+
+void KinSolver::set_av_gains(double gain, double dt) {
+  if (!(gain > 0 && gain <= 1) || !(dt > 0))
+    throw std::invalid_argument("set_av_gains: gain must be in (0, 1] and dt > 0");
+  for (auto& a : arms_) {
+    if (!a || a->arm != kin::ArmId::kMiddle) continue;
+    kin::DlsParams p;
+    p.k_pos = p.k_ori = gain;
+    p.dt = dt;
+    auto next = std::make_unique<PerArm>(a->arm, a->narrowed, p);
+    next->narrowed = a->narrowed;
+    a = std::move(next);
+  }
 }
 
 void KinSolver::narrow_limits(int arm, int joint, double lower, double upper) {

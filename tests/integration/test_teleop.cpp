@@ -144,6 +144,45 @@ TEST(Teleop, AHeadTraceDrivesTheSimulatedCameraToTheMappedTarget) {
   EXPECT_LT(rot_err, 0.02);
 }
 
+TEST(Teleop, TheRealRobotsGainFollowsAHeadAsTheSimulationsDoes) {
+  // The paper drove the real AV arm with DLS gains 0.3 (simulation: 0.9). With ten DLS
+  // iterations a tick, 0.3 still closes 97 % of a tick's error (1 - 0.7^10), so a head turning
+  // at a person's pace is followed the same: steps within 5 %, the camera arrives either way.
+  const auto dir = scratch("gain");
+  const auto messages = trace(
+      3.0, 1000.0 / 72,
+      [](double t, tp::Message&) {
+        return head_pose(0.3 * std::clamp((t - 0.5) / 0.3, 0.0, 1.0), 0, {0, 0, 0});
+      },
+      [](double t) { return press_a_then_b(t, 2.9); });
+  app::write_teleop_trace((dir / "g.csv").string(), messages);
+  std::vector<double> steps, final_yaw;
+  for (double gain : {0.9, 0.3}) {
+    app::RunConfig c = teleop_config(dir, (dir / "g.csv").string());
+    c.ik.av_gain = gain;
+    c.record.episode = (dir / ("g" + std::to_string(gain) + ".hdf5")).string();
+    const app::RunReport r = run(c);
+    ASSERT_TRUE(r.ok) << r.why;
+    const host::EpisodeReader e(r.episode_path);
+    double worst = 0;
+    for (std::int64_t k = 1; k < e.ticks(); ++k)
+      worst = std::max(
+          worst, (middle_row(e.action(), e.joints(), k) - middle_row(e.action(), e.joints(), k - 1))
+                     .cwiseAbs()
+                     .maxCoeff());
+    steps.push_back(worst);
+    const kin::Chain chain = kin::Chain::builtin(kin::ArmId::kMiddle);
+    const Eigen::Vector3d x =
+        chain.fk(middle_row(e.qpos(), e.joints(), e.ticks() - 1), chain.ee_frame()).rot.col(0);
+    const Eigen::Vector3d x0 = camera_at_home().rot.col(0);
+    final_yaw.push_back(std::atan2(x.y(), x.x()) - std::atan2(x0.y(), x0.x()));
+  }
+  EXPECT_NEAR(steps[1], steps[0], 0.05 * steps[0]);
+  EXPECT_GT(steps[0], 0.02);  // it did turn: ~0.04 rad a tick
+  EXPECT_NEAR(final_yaw[0], 0.3, 0.02);
+  EXPECT_NEAR(final_yaw[1], 0.3, 0.02);
+}
+
 // The largest step of the AV arm's command between consecutive recorded ticks in [from, to).
 double largest_step(const host::EpisodeReader& e, std::int64_t from, std::int64_t to) {
   double worst = 0;

@@ -216,10 +216,11 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
   }
   if (o.has("ik")) {
     const Obj ik(o.at("ik"), where + " ik",
-                 {"position_integral", "manipulator_dls", "forearm_roll_limit"});
+                 {"position_integral", "manipulator_dls", "forearm_roll_limit", "av_gain"});
     c.ik.position_integral = ik.number("position_integral", 0, 0, 10);
     c.ik.manipulator_dls = ik.boolean("manipulator_dls", false);
     c.ik.forearm_roll_limit = ik.number("forearm_roll_limit", 0, 0, 3.2);
+    c.ik.av_gain = ik.maybe_number("av_gain", 0.01, 1.0);
   }
   c.max_step_rad = o.maybe_number("max_step_rad", 1e-6, 10);
   c.max_stale_ticks = o.maybe_int("max_stale_ticks", 0, 1'000'000);
@@ -450,6 +451,7 @@ json RunConfig::to_json() const {
   j["ik"] = {{"position_integral", ik.position_integral},
              {"manipulator_dls", ik.manipulator_dls},
              {"forearm_roll_limit", ik.forearm_roll_limit}};
+  if (ik.av_gain) j["ik"]["av_gain"] = *ik.av_gain;
   if (max_step_rad) j["max_step_rad"] = *max_step_rad;
   if (max_stale_ticks) j["max_stale_ticks"] = *max_stale_ticks;
   if (watchdog_ticks) j["watchdog_ticks"] = *watchdog_ticks;

@@ -488,6 +488,7 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
   p.ik = std::make_unique<host::KinSolver>(host::KinSolver::for_arm_names(arm_names));
   p.ik->set_position_integral(config_.ik.position_integral);
   p.ik->set_manipulator_dls(config_.ik.manipulator_dls);
+  if (config_.ik.av_gain) p.ik->set_av_gains(*config_.ik.av_gain, b.period_s);
   if (config_.ik.forearm_roll_limit > 0)
     for (std::size_t a = 0; a < arm_names.size(); ++a)
       if (arm_names[a] == "left" || arm_names[a] == "right")

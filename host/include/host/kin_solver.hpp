@@ -33,6 +33,9 @@ class KinSolver final : public CartesianSolver {
   // Manipulators by DLS instead of the paper's cost-function IK (which trades pose accuracy for
   // small joint moves: a scripted grasp needs the pose).
   void set_manipulator_dls(bool on) noexcept { manipulator_dls_ = on; }
+  // The AV arm's DLS gains (k_pos = k_ori) and integration step: the paper used 0.9 at 0.04 s
+  // in simulation and 0.3 at 0.02 s on the real robot (avaloha_facts.md 5.5). Default 0.9, 0.04.
+  void set_av_gains(double gain, double dt);
   // Narrows one joint's range for the IK of a loop arm (the servo's own range is untouched): a
   // scripted grasp keeps the forearm roll near 0, so the solver takes the wrist-pitch branch.
   // Throws std::invalid_argument for an arm without a chain, a bad joint or range.

@@ -88,6 +88,9 @@ struct IkConfig {
   double position_integral = 0.0;
   bool manipulator_dls = false;
   double forearm_roll_limit = 0.0;  // > 0: the manipulators' forearm roll narrowed to +-this
+  // The AV arm's DLS gain (position and orientation), its step the control period; default the
+  // paper's simulation 0.9 (its real robot: 0.3, tools/configs/teleop_hardware.json).
+  std::optional<double> av_gain;
 };
 
 struct RecordConfig {
