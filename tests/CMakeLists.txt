@@ -12,7 +12,10 @@ function(avaloha_test name)
   add_executable(${name} ${ARGN} $<TARGET_OBJECTS:avaloha_test_tmp_cleanup>)
   target_link_libraries(${name} PRIVATE GTest::gtest_main GTest::gmock avaloha_warnings)
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120)
+  # OpenMP workers that sleep instead of spinning (libtorch's): what `avaloha` gives
+  # avaloha-learn, and what keeps a busy machine from slowing the ACT tests 6x.
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120
+                       ENVIRONMENT "OMP_WAIT_POLICY=PASSIVE")
 endfunction()
 
 avaloha_test(test_protocol unit/test_codec.cpp unit/test_parser.cpp unit/test_control_table.cpp)

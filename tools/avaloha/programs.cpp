@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <iostream>
@@ -114,6 +115,13 @@ int exec_program(Program program) {
   std::error_code ec;
   const auto self = std::filesystem::read_symlink("/proc/self/exe", ec);
   const auto path = (ec ? std::filesystem::path(".") : self.parent_path()) / program_name(program);
+  if (program == Program::kLearn)
+    // libtorch's OpenMP workers spin at every barrier by default; on a machine with more
+    // runnable processes than cores (the robot host's loop, recorder and cameras; a busy CI
+    // box) each barrier then waits a time slice: training took 48.7 s instead of 8.6 s beside
+    // two CPU-bound processes, the same idle (docs/BENCHMARKS.md). libgomp reads this when it
+    // loads, so it is set here, before the exec; a user's own setting wins.
+    ::setenv("OMP_WAIT_POLICY", "PASSIVE", 0);
   if (g_argv != nullptr && g_argc > 0) {
     std::vector<char*> args(g_argv, g_argv + g_argc);
     args.push_back(nullptr);
