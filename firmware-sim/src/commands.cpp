@@ -83,6 +83,10 @@ std::string command_help() {
          "  hwerror BUS ID overload|overheat|voltage|encoder|shock|BITS\n"
          "  load BUS ID CURRENT [FROM TO]    extra current (2.69 mA units) in a position range\n"
          "  hand BUS ID TICKS                move a torque-off servo by hand (physical pulses)\n"
+         "  play FILE                        hand moves from FILE, lines 't_ms BUS ID TICKS', "
+         "each\n"
+         "                                   at its time from now (a recorded leader-arm "
+         "operator)\n"
          "  unplug BUS [REPLUG_MS] | replug BUS   the adapter vanishes (and comes back)\n"
          "  clear BUS                        remove all faults\n"
          "  status                           print a JSON line with every bus and servo\n"
@@ -95,6 +99,11 @@ Command parse_command(const std::string& line) {
   in >> c.verb;
   if (c.verb.empty()) throw std::invalid_argument("empty command");
   if (c.verb == "status" || c.verb == "quit" || c.verb == "help") return c;
+  if (c.verb == "play") {  // the file rides in `bus`
+    if (!(in >> c.bus))
+      throw std::invalid_argument("play: give a file of 't_ms BUS ID TICKS' lines");
+    return c;
+  }
   if (!(in >> c.bus)) throw std::invalid_argument(c.verb + ": missing bus name");
   for (std::string a; in >> a;)
     c.args.push_back(a);

@@ -9,11 +9,14 @@
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <future>
 #include <iostream>
 #include <map>
@@ -474,9 +477,70 @@ int main(int argc, char** argv) {
   }
 #endif
 
+  // `play FILE`: a recorded operator's hand moves (the leader arms), each at its time from the
+  // command, on a thread of its own; `status` says how many are still to come.
+  std::vector<std::thread> players;
+  std::atomic<int> moves_pending{0};
+  auto play = [&](const std::string& path) -> std::string {
+    std::ifstream in(path);
+    if (!in) return "error play: cannot read " + path;
+    struct Move {
+      double t_ms;
+      Command hand;
+      int line;
+    };
+    std::vector<Move> moves;
+    std::string text;
+    for (int n = 1; std::getline(in, text); ++n) {
+      if (text.empty() || text[0] == '#') continue;
+      std::istringstream row(text);
+      double t = -1;
+      std::string rest;
+      row >> t;
+      std::getline(row, rest);
+      const std::string at = path + ":" + std::to_string(n);
+      if (!row.eof() && row.fail()) return "error play " + at + ": expected 't_ms BUS ID TICKS'";
+      if (!std::isfinite(t) || t < 0 || (!moves.empty() && t < moves.back().t_ms))
+        return "error play " + at + ": t_ms must be >= 0 and must not go back";
+      Command c;
+      try {
+        c = avaloha::fwsim::parse_command("hand" + rest);
+      } catch (const std::exception& e) {
+        return "error play " + at + ": " + e.what();
+      }
+      if (!by_name.count(c.bus)) return "error play " + at + ": no bus named '" + c.bus + "'";
+      if (c.args.size() != 2) return "error play " + at + ": expected 't_ms BUS ID TICKS'";
+      moves.push_back({t, c, n});
+    }
+    moves_pending += static_cast<int>(moves.size());
+    const double span = moves.empty() ? 0.0 : moves.back().t_ms;
+    const std::size_t count = moves.size();
+    players.emplace_back([&, path, moves = std::move(moves)] {
+      const auto start = Clock::now();
+      for (const Move& m : moves) {
+        // Slices, so that quit stops a long trace at once.
+        const auto when = start + std::chrono::duration_cast<Clock::duration>(
+                                      std::chrono::duration<double, std::milli>(m.t_ms));
+        while (!g_stop && Clock::now() < when)
+          std::this_thread::sleep_for(
+              std::min<Clock::duration>(std::chrono::milliseconds(5), when - Clock::now()));
+        if (g_stop) return;
+        auto fut = by_name[m.hand.bus]->post(m.hand);
+        const std::string r = fut.wait_for(std::chrono::seconds(5)) == std::future_status::ready
+                                  ? fut.get()
+                                  : "error bus " + m.hand.bus + " did not answer";
+        if (r.rfind("error", 0) == 0) say("play " + path + ":" + std::to_string(m.line) + ": " + r);
+        --moves_pending;
+      }
+    });
+    return "ok playing " + std::to_string(count) + " hand moves over " +
+           std::to_string(static_cast<long>(span)) + " ms";
+  };
+
   auto run_command = [&](const std::string& line) -> std::string {
     try {
       const Command c = avaloha::fwsim::parse_command(line);
+      if (c.verb == "play") return play(c.bus);
       if (c.verb == "quit") {
         g_stop = true;
         return "ok quit";
@@ -486,7 +550,7 @@ int main(int argc, char** argv) {
         json all = json::array();
         for (auto& b : buses)
           all.push_back(b->status());
-        json out = {{"status", all}};
+        json out = {{"status", all}, {"play", {{"pending", moves_pending.load()}}}};
 #ifdef AVALOHA_FWSIM_PHYSICS
         if (coupler) {
           const auto st = coupler->stats();
@@ -561,6 +625,8 @@ int main(int argc, char** argv) {
   for (auto& t : threads)
     t.join();
   input.join();
+  for (auto& t : players)
+    t.join();
   buses.clear();
   return 0;
 }

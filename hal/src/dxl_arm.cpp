@@ -346,8 +346,9 @@ bool DxlArm::configure() {
     }
   }
   // Torque off first (the mode is in EEPROM). A leader stays limp for the operator's hand
-  // whoever left it torqued; its gripper goes to current-based position as the original's (with
-  // torque off that is only its mode); its joints keep theirs.
+  // whoever left it torqued; its gripper gets the gripper's mode below (the original asks
+  // current-based position, which the WidowX's XL430 gripper does not have: position), its
+  // joints keep theirs.
   if (!write_all(p::reg::kTorqueEnable, 1, 0)) return false;
   for (int j = 0; j < map_.size(); ++j) {
     if (!config_.commanded && !map_.is_gripper(j)) continue;

@@ -275,6 +275,13 @@ TEST(FirmwareSimProcess, RunsInItsOwnProcessGroupAndADeadOneIsAnErrorNotASigpipe
 TEST(FirmwareSimInput, OutOfRangeCommandValuesAreRefusedByName) {
   auto sim = start_fwsim({"--bus", "arm=vx300s"});
   ASSERT_TRUE(sim);
+  // Recorded hand moves (`play`) are checked whole before any is played.
+  const auto dir =
+      std::filesystem::temp_directory_path() / ("avaloha_fwsim_play_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string bad_play = (dir / "back.txt").string(), bad_bus = (dir / "bus.txt").string();
+  std::ofstream(bad_play) << "10 arm 1 2048\n# a comment\n5 arm 1 2049\n";
+  std::ofstream(bad_bus) << "10 leg 1 2048\n";
   struct Case {
     std::string line, says;
   };
@@ -290,6 +297,10 @@ TEST(FirmwareSimInput, OutOfRangeCommandValuesAreRefusedByName) {
            Case{"load arm 1 99999", "current must be -2047..2047"},
            Case{"unplug arm -5", "replug milliseconds must be 0..600000"},
            Case{"silence arm 300", "servo ID must be 0..252"},
+           Case{"play", "play: give a file"},
+           Case{"play /nonexistent/moves.txt", "play: cannot read /nonexistent/moves.txt"},
+           Case{"play " + bad_play, ":3: t_ms must be >= 0 and must not go back"},
+           Case{"play " + bad_bus, ":1: no bus named 'leg'"},
        }) {
     const auto answer = sim->command(c.line);
     EXPECT_EQ(answer.rfind("error", 0), 0u) << c.line << ": " << answer;

@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <string>
 #include <thread>
 
@@ -434,24 +435,41 @@ TEST(Teleop, LeaderArmsOnFirmwareSimDriveTheFollowersWithinOneEncoderTick) {
   fw.command("hand master_right 9 1930");
   ASSERT_TRUE(
       wait_status(t, [](const tp::Status& st) { return st.phase == tp::Phase::kRecording; }));
-  // Move the leaders by hand: waist, forearm roll, wrist, wrist rotate, and open a gripper.
-  for (const char* cmd :
-       {"hand master_left 1 2248", "hand master_left 6 1948", "hand master_left 7 2348",
-        "hand master_right 1 1848", "hand master_right 8 2148", "hand master_right 9 2300"})
-    fw.command(cmd);
-  // Let the loop run 50 ticks (1 s at 50 Hz) from the last move, then stop.
+  // A recorded operator moves the leaders (firmware-sim plays the trace on its own clock):
+  // waist, forearm roll, wrist, wrist rotate, and opens a gripper, in steps over 0.3 s.
+  {
+    std::ofstream trace(dir / "hands.txt");
+    trace << "# t_ms BUS ID TICKS\n";
+    for (int k = 1; k <= 4; ++k) {
+      const int ms = 75 * k;
+      trace << ms << " master_left 1 " << 2048 + 50 * k << "\n"
+            << ms << " master_left 6 " << 2048 - 25 * k << "\n"
+            << ms << " master_left 7 " << 2048 + 75 * k << "\n"
+            << ms << " master_right 1 " << 2048 - 50 * k << "\n"
+            << ms << " master_right 8 " << 2048 + 25 * k << "\n"
+            << ms << " master_right 9 " << 1930 + 92 * k << "\n";
+    }
+  }
+  ASSERT_EQ(fw.command("play " + (dir / "hands.txt").string()).rfind("ok playing 24", 0), 0u);
+  // Until the last move is played (an event firmware-sim reports), then 50 ticks (1 s at 50 Hz).
+  for (int i = 0; i < 20000; ++i) {
+    if (nlohmann::json::parse(fw.command("status"))["play"]["pending"] == 0) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  ASSERT_EQ(nlohmann::json::parse(fw.command("status"))["play"]["pending"], 0);
   const auto moved = t.latest_status().tick;
   ASSERT_TRUE(wait_status(t, [&](const tp::Status& st) { return st.tick >= moved + 50; }));
-  // The leaders stayed limp, their grippers in current-based position (mode 5) as the original.
+  // The leaders stayed limp. Their grippers are XL430s, which have no current-based position
+  // mode (the original's yaml asks for it; dynamixel_facts.md 3.2): position mode (3).
   const auto st = nlohmann::json::parse(fw.command("status"));
   int leader_servos = 0;
-  for (const auto& bus : st["buses"])
+  for (const auto& bus : st["status"])
     if (bus["name"].get<std::string>().rfind("master_", 0) == 0)
       for (const auto& servo : bus["servos"]) {
         ++leader_servos;
         EXPECT_FALSE(servo["torque"].get<bool>()) << bus["name"] << " " << servo["id"];
         if (servo["id"] == 9) {
-          EXPECT_EQ(servo["mode"], 5);
+          EXPECT_EQ(servo["mode"], 3);
         }
       }
   EXPECT_EQ(leader_servos, 18);
