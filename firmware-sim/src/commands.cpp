@@ -83,10 +83,9 @@ std::string command_help() {
          "  hwerror BUS ID overload|overheat|voltage|encoder|shock|BITS\n"
          "  load BUS ID CURRENT [FROM TO]    extra current (2.69 mA units) in a position range\n"
          "  hand BUS ID TICKS                move a torque-off servo by hand (physical pulses)\n"
-         "  play FILE                        hand moves from FILE, lines 't_ms BUS ID TICKS', "
+         "  play FILE [wait]                 hand moves from FILE ('t_ms BUS ID TICKS' lines), "
          "each\n"
-         "                                   at its time from now (a recorded leader-arm "
-         "operator)\n"
+         "                                   at its time from now; wait: answer after the last\n"
          "  unplug BUS [REPLUG_MS] | replug BUS   the adapter vanishes (and comes back)\n"
          "  clear BUS                        remove all faults\n"
          "  status                           print a JSON line with every bus and servo\n"
@@ -102,6 +101,10 @@ Command parse_command(const std::string& line) {
   if (c.verb == "play") {  // the file rides in `bus`
     if (!(in >> c.bus))
       throw std::invalid_argument("play: give a file of 't_ms BUS ID TICKS' lines");
+    for (std::string a; in >> a;) {
+      if (a != "wait") throw std::invalid_argument("play FILE [wait]: unknown '" + a + "'");
+      c.args.push_back(a);
+    }
     return c;
   }
   if (!(in >> c.bus)) throw std::invalid_argument(c.verb + ": missing bus name");

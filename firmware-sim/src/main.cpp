@@ -481,7 +481,7 @@ int main(int argc, char** argv) {
   // command, on a thread of its own; `status` says how many are still to come.
   std::vector<std::thread> players;
   std::atomic<int> moves_pending{0};
-  auto play = [&](const std::string& path) -> std::string {
+  auto play = [&](const std::string& path, bool wait) -> std::string {
     std::ifstream in(path);
     if (!in) return "error play: cannot read " + path;
     struct Move {
@@ -515,7 +515,7 @@ int main(int argc, char** argv) {
     moves_pending += static_cast<int>(moves.size());
     const double span = moves.empty() ? 0.0 : moves.back().t_ms;
     const std::size_t count = moves.size();
-    players.emplace_back([&, path, moves = std::move(moves)] {
+    auto perform = [&, path, moves = std::move(moves)] {
       const auto start = Clock::now();
       for (const Move& m : moves) {
         // Slices, so that quit stops a long trace at once.
@@ -525,14 +525,20 @@ int main(int argc, char** argv) {
           std::this_thread::sleep_for(
               std::min<Clock::duration>(std::chrono::milliseconds(5), when - Clock::now()));
         if (g_stop) return;
-        auto fut = by_name[m.hand.bus]->post(m.hand);
+        auto fut = by_name.at(m.hand.bus)->post(m.hand);
         const std::string r = fut.wait_for(std::chrono::seconds(5)) == std::future_status::ready
                                   ? fut.get()
                                   : "error bus " + m.hand.bus + " did not answer";
         if (r.rfind("error", 0) == 0) say("play " + path + ":" + std::to_string(m.line) + ": " + r);
         --moves_pending;
       }
-    });
+    };
+    if (wait) {  // answered once played: what a caller synchronises on
+      perform();
+      return "ok played " + std::to_string(count) + " hand moves over " +
+             std::to_string(static_cast<long>(span)) + " ms";
+    }
+    players.emplace_back(std::move(perform));
     return "ok playing " + std::to_string(count) + " hand moves over " +
            std::to_string(static_cast<long>(span)) + " ms";
   };
@@ -540,7 +546,7 @@ int main(int argc, char** argv) {
   auto run_command = [&](const std::string& line) -> std::string {
     try {
       const Command c = avaloha::fwsim::parse_command(line);
-      if (c.verb == "play") return play(c.bus);
+      if (c.verb == "play") return play(c.bus, !c.args.empty());
       if (c.verb == "quit") {
         g_stop = true;
         return "ok quit";

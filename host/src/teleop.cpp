@@ -510,6 +510,7 @@ bool TeleopController::decide(const TickInput& in, Command& out) noexcept {
   if (published_mutex_.try_lock()) {
     published_ = status_;
     published_mutex_.unlock();
+    published_cv_.notify_all();  // bounded: no waiter, no system call
   }
   // Everything not driven holds: valid stays false and no Cartesian target, so the loop keeps
   // each arm's last target (the deadman, the stale input, the waiting phase).

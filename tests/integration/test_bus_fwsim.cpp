@@ -298,6 +298,7 @@ TEST(FirmwareSimInput, OutOfRangeCommandValuesAreRefusedByName) {
            Case{"unplug arm -5", "replug milliseconds must be 0..600000"},
            Case{"silence arm 300", "servo ID must be 0..252"},
            Case{"play", "play: give a file"},
+           Case{"play moves.txt later", "play FILE [wait]: unknown 'later'"},
            Case{"play /nonexistent/moves.txt", "play: cannot read /nonexistent/moves.txt"},
            Case{"play " + bad_play, ":3: t_ms must be >= 0 and must not go back"},
            Case{"play " + bad_bus, ":1: no bus named 'leg'"},

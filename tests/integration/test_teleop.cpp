@@ -403,14 +403,10 @@ TEST(Teleop, TwoRecordedOperatorEpisodesInARowEachReachTheFullStageAndTheSecondR
 }
 
 #ifdef AVALOHA_FWSIM_EXE
-// Waits (bounded) for the loop thread's published status to satisfy `ok`: an event, not a sleep.
+// Waits (bounded) for the loop thread's published status to satisfy `ok`: woken by each tick.
 template <class Pred>
 bool wait_status(const tp::TeleopController& c, Pred ok) {
-  for (int i = 0; i < 20000; ++i) {
-    if (ok(c.latest_status())) return true;
-    std::this_thread::sleep_for(std::chrono::milliseconds(1));
-  }
-  return false;
+  return c.wait_status(ok, std::chrono::seconds(20));
 }
 
 TEST(Teleop, LeaderArmsOnFirmwareSimDriveTheFollowersWithinOneEncoderTick) {
@@ -450,12 +446,10 @@ TEST(Teleop, LeaderArmsOnFirmwareSimDriveTheFollowersWithinOneEncoderTick) {
             << ms << " master_right 9 " << 1930 + 92 * k << "\n";
     }
   }
-  ASSERT_EQ(fw.command("play " + (dir / "hands.txt").string()).rfind("ok playing 24", 0), 0u);
-  // Until the last move is played (an event firmware-sim reports), then 50 ticks (1 s at 50 Hz).
-  for (int i = 0; i < 20000; ++i) {
-    if (nlohmann::json::parse(fw.command("status"))["play"]["pending"] == 0) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(1));
-  }
+  // `wait`: firmware-sim answers once the last move is played; then 50 ticks (1 s at 50 Hz).
+  const std::string played =
+      fw.command("play " + (dir / "hands.txt").string() + " wait", std::chrono::seconds(20));
+  ASSERT_EQ(played.rfind("ok played 24", 0), 0u) << played;
   ASSERT_EQ(nlohmann::json::parse(fw.command("status"))["play"]["pending"], 0);
   const auto moved = t.latest_status().tick;
   ASSERT_TRUE(wait_status(t, [&](const tp::Status& st) { return st.tick >= moved + 50; }));

@@ -6,6 +6,8 @@
 
 #include <array>
 #include <atomic>
+#include <chrono>
+#include <condition_variable>
 #include <cstdint>
 #include <mutex>
 #include <optional>
@@ -220,6 +222,13 @@ class TeleopController final : public Controller {
     std::lock_guard<std::mutex> lock(published_mutex_);
     return published_;
   }
+  // Blocks (at most `bound`) until a published status satisfies `ok`; false on the bound. Each
+  // tick that publishes wakes it: a front end or a test waits on the loop's own event.
+  template <class Pred>
+  bool wait_status(Pred ok, std::chrono::milliseconds bound) const {
+    std::unique_lock<std::mutex> lock(published_mutex_);
+    return published_cv_.wait_for(lock, bound, [&] { return ok(published_); });
+  }
   bool recording() const noexcept { return status_.phase == Phase::kRecording; }
   // The loop tick of the episode's first recorded tick (-1: not started).
   std::int64_t first_recorded_tick() const noexcept { return first_tick_; }
@@ -276,6 +285,7 @@ class TeleopController final : public Controller {
   std::int64_t log_dropped_ = 0;
   std::atomic<unsigned> requests_{0};
   mutable std::mutex published_mutex_;
+  mutable std::condition_variable published_cv_;
   Status published_;
 };
 
