@@ -36,6 +36,17 @@ Eigen::Matrix3d levelled(const Eigen::Matrix3d& r) noexcept {
   return Eigen::Quaterniond::FromTwoVectors(z, Eigen::Vector3d::UnitZ()).toRotationMatrix() * r;
 }
 
+// A pose goal for the IK stage (gripper < 0: keep the last).
+CartesianTarget pose_target(const kin::Pose& p, double gripper) noexcept {
+  CartesianTarget c;
+  const Eigen::Quaterniond q = kin::quaternion(p);
+  c.kind = CartesianTarget::Kind::kPose;
+  c.position = {p.pos.x(), p.pos.y(), p.pos.z()};
+  c.orientation = {q.w(), q.x(), q.y(), q.z()};
+  c.gripper = gripper;
+  return c;
+}
+
 double angle_between(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) noexcept {
   return kin::rotation_error(a, b).norm();
 }
@@ -61,6 +72,20 @@ XrPose from_robot(const kin::Pose& p) noexcept {
   const Eigen::Vector3d pos = g.transpose() * p.pos;
   const Eigen::Quaterniond q(g.transpose() * p.rot * g);
   return XrPose{{pos.x(), pos.y(), pos.z()}, {q.x(), q.y(), q.z(), q.w()}};
+}
+
+kin::Pose grip_to_site(int side) noexcept {
+  kin::Pose o;
+  o.rot = Eigen::AngleAxisd(side == 0 ? M_PI / 2 : -M_PI / 2, Eigen::Vector3d::UnitZ())
+              .toRotationMatrix();
+  return o;
+}
+
+kin::Pose end_effector(const kin::Chain& chain, std::span<const double> q) noexcept {
+  kin::JointVector v(chain.dof());
+  for (int j = 0; j < chain.dof(); ++j)
+    v[j] = q[static_cast<std::size_t>(j)];
+  return chain.fk(v, chain.ee_frame());
 }
 
 const char* const* message_columns() noexcept {
@@ -215,10 +240,6 @@ TeleopController::TeleopController(const TeleopArms& arms, const TeleopParams& p
                                    Source& source, std::size_t log_capacity)
     : arms_(arms), params_(params), source_(source), gate_(params.gate) {
   log_.reserve(log_capacity);
-  // The controller's grip frame (x forward, y left, z up once in the robot's basis) to the
-  // gripper_control site: the left gripper points along the site's -y, the right along +y.
-  hand_offset_[0].rot = Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitZ()).toRotationMatrix();
-  hand_offset_[1].rot = Eigen::AngleAxisd(-M_PI / 2, Eigen::Vector3d::UnitZ()).toRotationMatrix();
 }
 
 void TeleopController::start(const TickInput& first) {
@@ -264,22 +285,6 @@ void TeleopController::start(const TickInput& first) {
           leaders_were_closed_ &&
           first.arms[l].position[first.arms[l].count - 1] < params_.leader_closed;
   }
-}
-
-kin::Pose TeleopController::fk_av(std::span<const double> q) const noexcept {
-  const kin::Chain& c = *av_chain_;
-  kin::JointVector v(c.dof());
-  for (int j = 0; j < c.dof(); ++j)
-    v[j] = q[static_cast<std::size_t>(j)];
-  return c.fk(v, c.ee_frame());
-}
-
-kin::Pose TeleopController::fk_hand(int side, std::span<const double> q) const noexcept {
-  const kin::Chain& c = *hand_chains_[side];
-  kin::JointVector v(c.dof());
-  for (int j = 0; j < c.dof(); ++j)
-    v[j] = q[static_cast<std::size_t>(j)];
-  return c.fk(v, c.ee_frame());
 }
 
 kin::Pose TeleopController::commanded(const TickInput& in, int arm) const noexcept {
@@ -374,13 +379,7 @@ void TeleopController::drive_head(const TickInput& in, Command& out, bool fresh)
   status_.head_out_of_sync =
       status_.head_error_m > params_.head_sync_m || status_.head_error_rad > params_.head_sync_rad;
   head_goal_ = target;
-  CartesianTarget& c = out.cartesian[av];
-  const Eigen::Quaterniond q = kin::quaternion(target);
-  c.kind = CartesianTarget::Kind::kPose;
-  c.position = {target.pos.x(), target.pos.y(), target.pos.z()};
-  c.orientation = {q.w(), q.x(), q.y(), q.z()};
-  c.gripper = -1;
-  out.valid[av] = false;
+  out.cartesian[av] = pose_target(target, -1);
 }
 
 void TeleopController::drive_hands(const TickInput& in, Command& out, bool fresh) noexcept {
@@ -399,7 +398,7 @@ void TeleopController::drive_hands(const TickInput& in, Command& out, bool fresh
       hand_was_engaged_[s] = false;
       continue;
     }
-    const kin::Pose hand = to_robot(s == 0 ? newest_.left : newest_.right) * hand_offset_[s];
+    const kin::Pose hand = to_robot(s == 0 ? newest_.left : newest_.right) * grip_to_site(s);
     const kin::Pose measured = fk_hand(s, joints_of(in.arms[f]));
     // Relative to engagement, through the head's heading: moving the hand toward where the
     // operator looks moves the gripper toward where the camera looks.
@@ -412,13 +411,8 @@ void TeleopController::drive_hands(const TickInput& in, Command& out, bool fresh
     hand_goal_[s] = target;
     status_.hand_out_of_sync[s] = (target.pos - measured.pos).norm() > params_.hand_sync_m ||
                                   angle_between(target.rot, measured.rot) > params_.hand_sync_rad;
-    CartesianTarget& c = out.cartesian[f];
-    const Eigen::Quaterniond q = kin::quaternion(target);
-    c.kind = CartesianTarget::Kind::kPose;
-    c.position = {target.pos.x(), target.pos.y(), target.pos.z()};
-    c.orientation = {q.w(), q.x(), q.y(), q.z()};
-    c.gripper = 1.0 - newest_.trigger[s];  // trigger pulled = closed (the original's mapping)
-    out.valid[f] = false;
+    // Trigger pulled = closed (the original's mapping).
+    out.cartesian[f] = pose_target(target, 1.0 - newest_.trigger[s]);
   }
 }
 

@@ -268,10 +268,8 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
   b.clock = b.own_clock.get();
   // Leader arms last: the episode records the loop's leading joints (the robot's), and a
   // leader's joints are the action, not an observation.
-  std::stable_partition(b.dxl_arms.begin(), b.dxl_arms.end(), [](const auto& a) {
-    const auto* d = protocol::find_arm(a->name());
-    return !d || d->role != protocol::ArmRole::kLeader;
-  });
+  std::stable_partition(b.dxl_arms.begin(), b.dxl_arms.end(),
+                        [](const auto& a) { return !is_leader(a->name()); });
   for (auto& a : b.dxl_arms) {
     a->set_clock(b.clock);  // states stamped on the loop's clock
     b.arms.push_back(a.get());

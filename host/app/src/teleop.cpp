@@ -137,14 +137,6 @@ std::vector<tp::TimedMessage> demo_head_trace(double seconds, double rate_hz, bo
 
 namespace {
 
-// The grip frame -> gripper_control site turn the controller applies (host/teleop.cpp).
-kin::Pose hand_offset(int side) {
-  kin::Pose o;
-  o.rot = Eigen::AngleAxisd(side == 0 ? M_PI / 2 : -M_PI / 2, Eigen::Vector3d::UnitZ())
-              .toRotationMatrix();
-  return o;
-}
-
 // Wraps the demonstrator's controller and writes down, every tick, the operator whose poses are
 // where the demonstrator had the arms commanded: the loop's targets after its IK stage and guard
 // (continuous, as a person moves; the plan's own waypoints start away from the start pose).
@@ -168,8 +160,8 @@ class OperatorRecorder final : public host::Controller {
     m.tracked = tp::kHeadTracked | tp::kLeftTracked | tp::kRightTracked;
     m.grip = {1.0, 1.0};
     m.head = tp::from_robot(fk(2, in.targets[2]));
-    m.left = tp::from_robot(fk(0, in.targets[0]) * kin::inverse(hand_offset(0)));
-    m.right = tp::from_robot(fk(1, in.targets[1]) * kin::inverse(hand_offset(1)));
+    m.left = tp::from_robot(fk(0, in.targets[0]) * kin::inverse(tp::grip_to_site(0)));
+    m.right = tp::from_robot(fk(1, in.targets[1]) * kin::inverse(tp::grip_to_site(1)));
     m.trigger = {1.0 - in.targets[0][6], 1.0 - in.targets[1][6]};  // trigger pulled = closed
     m.buttons = in.tick == 0 ? tp::kButtonA : 0u;
     out_.push_back(tp::TimedMessage{in.tick * period_ns_, m});
@@ -187,11 +179,7 @@ class OperatorRecorder final : public host::Controller {
 
  private:
   kin::Pose fk(int a, const std::array<double, hal::kMaxArmJoints>& q) const {
-    const kin::Chain& c = chains_[static_cast<std::size_t>(a)];
-    kin::JointVector v(c.dof());
-    for (int j = 0; j < c.dof(); ++j)
-      v[j] = q[static_cast<std::size_t>(j)];
-    return c.fk(v, c.ee_frame());
+    return tp::end_effector(chains_[static_cast<std::size_t>(a)], q);
   }
 
   std::unique_ptr<host::Controller> inner_;

@@ -36,6 +36,12 @@ struct XrPose {
 };
 kin::Pose to_robot(const XrPose& p) noexcept;
 XrPose from_robot(const kin::Pose& p) noexcept;
+// A controller's grip frame (x forward, y left, z up once in the robot's basis) to its arm's
+// gripper_control site: a quarter turn about z (side 0 left: +90 deg, 1 right: -90 deg), since
+// the left gripper points along its site's -y and the right along +y.
+kin::Pose grip_to_site(int side) noexcept;
+// The frame a chain's IK drives (the ZED centre, gripper_control) at joints q (>= dof values).
+kin::Pose end_effector(const kin::Chain& chain, std::span<const double> q) noexcept;
 
 // Buttons as a bit set; the WebXR gamepad's A/B (right) and X/Y (left).
 inline constexpr std::uint32_t kButtonA = 1u << 0;  // start an episode (where no leaders)
@@ -254,9 +260,11 @@ class TeleopController final : public Controller {
   void drive_head(const TickInput& in, Command& out, bool fresh) noexcept;
   void drive_hands(const TickInput& in, Command& out, bool fresh) noexcept;
   void update_phase(const TickInput& in, bool fresh) noexcept;
-  kin::Pose fk_av(std::span<const double> q) const noexcept;
+  kin::Pose fk_av(std::span<const double> q) const noexcept { return end_effector(*av_chain_, q); }
   kin::Pose commanded(const TickInput& in, int arm) const noexcept;  // FK of the held target
-  kin::Pose fk_hand(int side, std::span<const double> q) const noexcept;
+  kin::Pose fk_hand(int side, std::span<const double> q) const noexcept {
+    return end_effector(*hand_chains_[static_cast<std::size_t>(side)], q);
+  }
 
   TeleopArms arms_;
   TeleopParams params_;
@@ -264,7 +272,6 @@ class TeleopController final : public Controller {
   InputGate gate_;
   std::optional<kin::Chain> av_chain_;
   std::array<std::optional<kin::Chain>, 2> hand_chains_;
-  std::array<kin::Pose, 2> hand_offset_;  // controller grip frame -> gripper_control site
   Message newest_{};
   bool have_input_ = false, new_input_ = false;
   std::int64_t newest_arrive_ns_ = 0;
