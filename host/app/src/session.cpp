@@ -205,7 +205,7 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
                                                       : b.kind == "hil" ? 20.0
                                                                         : 2.0);
   if (b.kind == "hil") {
-    // Teleop from leader arms: firmware-sim plays them too (moved by its `hand` command).
+    // Teleop from leader arms: firmware-sim plays them too (moved by its `hand` / `play`).
     std::vector<protocol::ArmDescription> buses(protocol::simulated_arms().begin(),
                                                 protocol::simulated_arms().end());
     if (needs_leaders(cfg))
@@ -657,16 +657,19 @@ RunReport Session::run(const std::atomic<bool>* stop) {
     // A scripted demonstration that did not run to its end is no demonstration: it stays .partial.
     bool keep = !p.scripted || r.stop == host::StopReason::kControllerFinished;
     if (p.teleop) {
-      // The operator's input as it came (rejected messages too), so the session replays from it.
-      const auto& st = p.teleop->status();
-      p.episode->add_table("teleop/messages", teleop_log_columns(),
-                           teleop_log_values(p.teleop->log()));
-      p.episode->set_attribute("teleop_phase", std::string(host::teleop::phase_name(st.phase)));
-      p.episode->set_attribute("teleop_first_tick", p.teleop->first_recorded_tick());
-      p.episode->set_attribute("teleop_dropped_messages", p.teleop->log_dropped());
       // Nothing recorded (no start gesture) or thrown away by the operator: no episode.
+      const auto& st = p.teleop->status();
       keep = st.episode_ticks > 0 && st.phase != host::teleop::Phase::kDiscarded;
-      if (!keep) p.episode->discard();
+      if (keep) {
+        // The operator's input as it came (rejected messages too): the session replays from it.
+        p.episode->add_table("teleop/messages", teleop_log_columns(),
+                             teleop_log_values(p.teleop->log()));
+        p.episode->set_attribute("teleop_phase", std::string(host::teleop::phase_name(st.phase)));
+        p.episode->set_attribute("teleop_first_tick", p.teleop->first_recorded_tick());
+        p.episode->set_attribute("teleop_dropped_messages", p.teleop->log_dropped());
+      } else {
+        p.episode->discard();
+      }
     }
     if (r.stop == host::StopReason::kStartFailed) {
       p.episode->discard();  // nothing ran: no 0-tick episode under the run's name
