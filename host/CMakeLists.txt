@@ -40,8 +40,9 @@ target_link_libraries(avaloha_act_core PUBLIC avaloha::hal_api nlohmann_json::nl
 # translation units (each costs ~20 s and 1.4 GB to compile).
 if(AVALOHA_ACT)
   find_package(Torch REQUIRED)
-  add_library(avaloha_act STATIC src/act/modules.cpp src/act/policy.cpp src/act/train.cpp
-              src/act/dataset.cpp src/act/policy_controller.cpp src/act/presets.cpp)
+  add_library(avaloha_act STATIC src/act/modules.cpp src/act/inference_plan.cpp src/act/policy.cpp
+              src/act/train.cpp src/act/dataset.cpp src/act/inspect.cpp
+              src/act/policy_controller.cpp src/act/presets.cpp)
   add_library(avaloha::act ALIAS avaloha_act)
   target_include_directories(avaloha_act PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                              PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src/act)

@@ -4,7 +4,10 @@ post-norm layers, the 2-D sinusoid as LeRobot computes it, FrozenBatchNorm2d), t
 checkpoint our C++ writes means the same thing to a PyTorch implementation, and to time the same
 architecture in PyTorch for the latency benchmark.
 
-  act_reference.py predict CHECKPOINT_DIR      -> JSON chunk for the fixed test inputs
+  act_reference.py predict CHECKPOINT_DIR [--avaloha]  -> JSON chunk for the fixed test inputs,
+      the checkpoint loaded as LeRobot loads one ({"refused": why} and exit 3 where LeRobot would
+      refuse it); --avaloha takes the backbone width from avaloha.json
+  act_reference.py write-lerobot DIR [SEED]   -> a checkpoint in LeRobot's layout (random weights)
   act_reference.py bench --cameras N --height H --width W [--iters K]  -> JSON timing
 Needs python3-torch (Debian) and numpy; no LeRobot, no torchvision.
 """
@@ -29,9 +32,10 @@ def load_safetensors(path):
     for name, v in header.items():
         if name == "__metadata__":
             continue
-        assert v["dtype"] == "F32", (name, v["dtype"])
         s, e = v["data_offsets"]
-        arr = np.frombuffer(data[base + s : base + e], dtype="<f4").copy()
+        # LeRobot's loader casts every statistic to float32 (count is stored as I64 by some).
+        np_type = {"F32": "<f4", "F64": "<f8", "I64": "<i8"}[v["dtype"]]
+        arr = np.frombuffer(data[base + s : base + e], dtype=np_type).astype("<f4")
         out[name] = torch.from_numpy(arr).reshape(v["shape"])
     return out
 
@@ -219,12 +223,19 @@ class ACT(nn.Module):
         return self.action_head(out.transpose(0, 1))
 
 
+def camera_keys(cfg):
+    """LeRobot's image features: every VISUAL input, in config order (observation.images.* or the
+    single-camera observation.image)."""
+    return [k for k, f in cfg["input_features"].items()
+            if f.get("type") == "VISUAL" or k.startswith("observation.images.")]
+
+
 def test_inputs(cfg):
     """The fixed inputs the C++ test builds the same way."""
     state_dim = cfg["input_features"]["observation.state"]["shape"][0]
     state = [math.sin(0.3 + k) for k in range(state_dim)]
     images = []
-    cams = [k for k in cfg["input_features"] if k.startswith("observation.images.")]
+    cams = camera_keys(cfg)
     for ci, _ in enumerate(cams):
         _, h, w = cfg["input_features"][cams[ci]]["shape"]
         y, x = np.mgrid[0:h, 0:w]
@@ -233,26 +244,147 @@ def test_inputs(cfg):
     return cams, state, images
 
 
-def predict(ckpt):
+class Refused(Exception):
+    pass
+
+
+def pipeline_state(ckpt, json_name, registry_name):
+    """The state file and eps of a pipeline's (un)normaliser step, found as LeRobot's
+    DataProcessorPipeline.from_pretrained finds it: by the step's "state_file" in the JSON."""
+    path = os.path.join(ckpt, json_name)
+    if not os.path.exists(path):
+        raise Refused(f"{json_name} is missing: make_pre_post_processors has no pipeline to read")
+    pipe = json.load(open(path))
+    for step in pipe["steps"]:
+        if step.get("registry_name") == registry_name:
+            stats = load_safetensors(os.path.join(ckpt, step["state_file"]))
+            return stats, step.get("config", {}).get("eps", 1e-8)
+    raise Refused(f"{json_name} has no {registry_name} step")
+
+
+def predict(ckpt, avaloha_width=False):
+    """The chunk for the fixed inputs, loaded as LeRobot loads a pretrained ACT: config.json must
+    be "type": "act", the backbone is torchvision's ResNet-18 (width 64; LeRobot reads no other
+    file), every tensor must match (strict), statistics come through the two pipelines. With
+    avaloha_width, avaloha.json's backbone width is taken (to check the maths of narrow models)."""
     cfg = json.load(open(os.path.join(ckpt, "config.json")))
-    extra = os.path.join(ckpt, "avaloha.json")
-    width = json.load(open(extra))["backbone_width"] if os.path.exists(extra) else 64
+    width = 64
+    if avaloha_width:
+        width = json.load(open(os.path.join(ckpt, "avaloha.json")))["backbone_width"]
+    elif cfg.get("type") != "act":
+        raise Refused(f"config.json: Couldn't find a choice class for '{cfg.get('type')}' "
+                      "(LeRobot knows act, diffusion, ...)")
     model = ACT(cfg, width).eval()
     sd = {k[len("model.") :]: v for k, v in load_safetensors(os.path.join(ckpt, "model.safetensors")).items()}
     missing, unexpected = model.load_state_dict(sd, strict=False)
-    assert not missing and not unexpected, (missing, unexpected)
-    norm = load_safetensors(os.path.join(ckpt, "policy_preprocessor_step_3_normalizer_processor.safetensors"))
-    post = load_safetensors(os.path.join(ckpt, "policy_postprocessor_step_0_unnormalizer_processor.safetensors"))
+    bad = [(k, tuple(v.shape), tuple(model.state_dict()[k].shape)) for k, v in sd.items()
+           if k in model.state_dict() and model.state_dict()[k].shape != v.shape]
+    if missing or unexpected or bad:
+        raise Refused(f"load_state_dict: {len(missing)} missing, {len(unexpected)} unexpected, "
+                      f"{len(bad)} size mismatches (first: {bad[:1]})")
+    norm, eps = pipeline_state(ckpt, "policy_preprocessor.json", "normalizer_processor")
+    post, _ = pipeline_state(ckpt, "policy_postprocessor.json", "unnormalizer_processor")
     cams, state, images = test_inputs(cfg)
-    st = (torch.tensor([state]) - norm["observation.state.mean"]) / (norm["observation.state.std"] + 1e-8)
+    st = (torch.tensor([state]) - norm["observation.state.mean"]) / (norm["observation.state.std"] + eps)
     imgs = []
     for cam, img in zip(cams, images):
         t = torch.from_numpy(img).float().div(255.0).unsqueeze(0)
-        imgs.append((t - norm[cam + ".mean"]) / (norm[cam + ".std"] + 1e-8))
+        imgs.append((t - norm[cam + ".mean"]) / (norm[cam + ".std"] + eps))
     with torch.no_grad():
         a = model(st, imgs)[0]
     a = a * post["action.std"] + post["action.mean"]
     return a.flatten().tolist()
+
+
+def save_safetensors(path, tensors):
+    """safetensors as the Rust writer lays it out: header padded with spaces to 8 bytes."""
+    header, blobs, offset = {}, [], 0
+    for name in sorted(tensors):
+        t = tensors[name].contiguous()
+        dtype = {torch.float32: "F32", torch.int64: "I64"}[t.dtype]
+        raw = t.numpy().tobytes()
+        header[name] = {"dtype": dtype, "shape": list(t.shape), "data_offsets": [offset, offset + len(raw)]}
+        blobs.append(raw)
+        offset += len(raw)
+    header["__metadata__"] = {"format": "pt"}
+    h = json.dumps(header).encode()
+    h += b" " * ((8 - len(h) % 8) % 8)
+    with open(path, "wb") as f:
+        f.write(struct.pack("<Q", len(h)) + h + b"".join(blobs))
+
+
+def write_lerobot(ckpt, seed):
+    """A checkpoint in the layout LeRobot writes, with what a C++ loader can get wrong: an int for
+    an int-typed flag, the single-camera observation.image key, a preprocessor whose normaliser is
+    at step 4 (an audio step before it), action statistics that differ between the pre- and
+    postprocessor, every statistic LeRobot computes (min, max, count as I64, quantiles)."""
+    os.makedirs(ckpt, exist_ok=True)
+    torch.manual_seed(seed)
+    d, state_dim, action_dim, chunk, h, w = 64, 14, 14, 10, 64, 96
+    feats = {"observation.state": {"type": "STATE", "shape": [state_dim]},
+             "observation.image": {"type": "VISUAL", "shape": [3, h, w]}}
+    out = {"action": {"type": "ACTION", "shape": [action_dim]}}
+    cfg = {"type": "act", "n_obs_steps": 1, "input_features": feats, "output_features": out,
+           "device": "cpu", "use_amp": False, "push_to_hub": False, "repo_id": None,
+           "normalization_mapping": {"VISUAL": "MEAN_STD", "STATE": "MEAN_STD", "ACTION": "MEAN_STD"},
+           "chunk_size": chunk, "n_action_steps": chunk, "vision_backbone": "resnet18",
+           "pretrained_backbone_weights": None, "replace_final_stride_with_dilation": 0,
+           "pre_norm": False, "dim_model": d, "n_heads": 4, "dim_feedforward": 128,
+           "feedforward_activation": "relu", "n_encoder_layers": 2, "n_decoder_layers": 1,
+           "use_vae": True, "latent_dim": 32, "n_vae_encoder_layers": 1,
+           "temporal_ensemble_coeff": None, "dropout": 0.1, "kl_weight": 10.0,
+           "optimizer_lr": 1e-05, "optimizer_weight_decay": 0.0001, "optimizer_lr_backbone": 1e-05}
+    json.dump(cfg, open(os.path.join(ckpt, "config.json"), "w"), indent=4)
+    model = ACT(cfg, 64)
+    with torch.no_grad():
+        for name, p in model.named_parameters():
+            p.copy_(torch.randn_like(p) * (0.5 / math.sqrt(max(1, p[0].numel()))) if p.dim() > 1
+                    else torch.randn_like(p) * 0.1)
+        for name, b in model.named_buffers():
+            if name.endswith("running_var"):
+                b.copy_(torch.rand_like(b) + 0.5)
+            elif name.endswith("running_mean"):
+                b.copy_(torch.randn_like(b) * 0.1)
+            elif name.endswith(".weight") or name.endswith(".bias"):  # frozen batch norm
+                b.copy_(torch.randn_like(b) * 0.1 + (1.0 if name.endswith(".weight") else 0.0))
+    save_safetensors(os.path.join(ckpt, "model.safetensors"),
+                     {"model." + k: v for k, v in model.state_dict().items()})
+    k = torch.arange(state_dim, dtype=torch.float32)
+    stats = {
+        "observation.state.mean": 0.1 * k - 0.3, "observation.state.std": 0.4 + 0.02 * k,
+        "observation.state.min": 0.1 * k - 1.3, "observation.state.max": 0.1 * k + 0.7,
+        "observation.state.count": torch.tensor([1234], dtype=torch.int64),
+        "observation.state.q01": 0.1 * k - 1.2, "observation.state.q99": 0.1 * k + 0.6,
+        "action.mean": -0.05 * k, "action.std": 0.8 + 0.01 * k,
+        "action.min": -0.05 * k - 2, "action.max": -0.05 * k + 2,
+        "action.count": torch.tensor([1234], dtype=torch.int64),
+        "observation.image.mean": torch.tensor([0.5, 0.45, 0.4]).view(3, 1, 1),
+        "observation.image.std": torch.tensor([0.2, 0.25, 0.3]).view(3, 1, 1),
+        "observation.image.min": torch.zeros(3, 1, 1), "observation.image.max": torch.ones(3, 1, 1),
+        "observation.image.count": torch.tensor([1234], dtype=torch.int64),
+    }
+    post_stats = dict(stats)
+    post_stats["action.mean"] = stats["action.mean"] + 0.05  # the unnormaliser's win
+    pre_file = "policy_preprocessor_step_4_normalizer_processor.safetensors"
+    post_file = "policy_postprocessor_step_0_unnormalizer_processor.safetensors"
+    save_safetensors(os.path.join(ckpt, pre_file), stats)
+    save_safetensors(os.path.join(ckpt, post_file), post_stats)
+    norm_map = cfg["normalization_mapping"]
+    device = {"registry_name": "device_processor", "config": {"device": "cpu", "float_dtype": None}}
+    pre = {"name": "policy_preprocessor", "steps": [
+        {"registry_name": "rename_observations_processor", "config": {"rename_map": {}}},
+        {"registry_name": "to_batch_processor", "config": {}},
+        device,
+        {"registry_name": "audio_processor", "config": {}},
+        {"registry_name": "normalizer_processor",
+         "config": {"eps": 1e-08, "features": {**feats, **out}, "norm_map": norm_map},
+         "state_file": pre_file}]}
+    post = {"name": "policy_postprocessor", "steps": [
+        {"registry_name": "unnormalizer_processor",
+         "config": {"eps": 1e-08, "features": out, "norm_map": norm_map}, "state_file": post_file},
+        device]}
+    json.dump(pre, open(os.path.join(ckpt, "policy_preprocessor.json"), "w"), indent=2)
+    json.dump(post, open(os.path.join(ckpt, "policy_postprocessor.json"), "w"), indent=2)
 
 
 def bench(cameras, height, width, iters):
@@ -279,12 +411,21 @@ def bench(cameras, height, width, iters):
 
 
 if __name__ == "__main__":
-    if len(sys.argv) >= 3 and sys.argv[1] == "predict":
-        print(json.dumps(predict(sys.argv[2])))
-    elif len(sys.argv) >= 2 and sys.argv[1] == "bench":
-        args = dict(zip(sys.argv[2::2], sys.argv[3::2]))
-        print(json.dumps(bench(int(args.get("--cameras", 1)), int(args.get("--height", 240)),
-                               int(args.get("--width", 320)), int(args.get("--iters", 5)))))
-    else:
-        print(__doc__)
-        sys.exit(2)
+    try:
+        if len(sys.argv) >= 3 and sys.argv[1] == "predict":
+            avaloha = "--avaloha" in sys.argv[2:]
+            ckpt = [a for a in sys.argv[2:] if a != "--avaloha"][0]
+            print(json.dumps(predict(ckpt, avaloha)))
+        elif len(sys.argv) >= 3 and sys.argv[1] == "write-lerobot":
+            write_lerobot(sys.argv[2], int(sys.argv[3]) if len(sys.argv) > 3 else 0)
+            print(json.dumps({"written": sys.argv[2]}))
+        elif len(sys.argv) >= 2 and sys.argv[1] == "bench":
+            args = dict(zip(sys.argv[2::2], sys.argv[3::2]))
+            print(json.dumps(bench(int(args.get("--cameras", 1)), int(args.get("--height", 240)),
+                                   int(args.get("--width", 320)), int(args.get("--iters", 5)))))
+        else:
+            print(__doc__)
+            sys.exit(2)
+    except Refused as e:
+        print(json.dumps({"refused": str(e)}))
+        sys.exit(3)

@@ -174,13 +174,18 @@ TEST(ActPolicy, SaveThenLoadGivesBitIdenticalChunksInLeRobotsLayout) {
   ASSERT_EQ(before.size(), static_cast<std::size_t>(c.chunk_size * c.action_dim));
   const auto dir = scratch("saveload");
   p.save(dir.string());
-  for (const char* f : {"config.json", "model.safetensors",
-                        "policy_preprocessor_step_3_normalizer_processor.safetensors",
-                        "policy_postprocessor_step_0_unnormalizer_processor.safetensors"})
+  for (const char* f :
+       {"config.json", "model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json",
+        "policy_preprocessor_step_3_normalizer_processor.safetensors",
+        "policy_postprocessor_step_0_unnormalizer_processor.safetensors"})
     EXPECT_TRUE(fs::exists(dir / f)) << f;
-  json cfg;
+  json cfg, extra;
   std::ifstream(dir / "config.json") >> cfg;
-  EXPECT_EQ(cfg["type"], "act");
+  std::ifstream(dir / "avaloha.json") >> extra;
+  // The tiny preset's backbone is narrower than torchvision's: LeRobot must refuse it by name.
+  EXPECT_EQ(cfg["type"], "avaloha_act");
+  EXPECT_FALSE(extra["lerobot_loadable"].get<bool>());
+  EXPECT_NE(extra["lerobot_incompatibility"].get<std::string>().find("width 8"), std::string::npos);
   EXPECT_EQ(cfg["input_features"]["observation.images.cam1"]["shape"], json::array({3, 48, 64}));
   EXPECT_EQ(cfg["output_features"]["action"]["shape"], json::array({5}));
   const auto model = SafetensorsFile::read((dir / "model.safetensors").string());
@@ -191,6 +196,48 @@ TEST(ActPolicy, SaveThenLoadGivesBitIdenticalChunksInLeRobotsLayout) {
   EXPECT_EQ(std::memcmp(after.data(), before.data(), after.size() * sizeof(float)), 0);
   EXPECT_EQ(q.stats().action_std, p.stats().action_std);
   EXPECT_NE(predict(q, 1.3), before) << "the output depends on the input";
+}
+
+TEST(ActPolicy, TheInferencePlanGivesTheTrainingModulesChunk) {
+  // Folded batch norm, one backbone batch, the constant tokens and decoder queries computed once:
+  // the same chunk as the module's forward, for the layouts a checkpoint can ask for.
+  struct Case {
+    const char* name;
+    int cameras, width, decoder_layers;
+    bool frozen, pre_norm;
+    const char* activation;
+  };
+  for (const Case k : {Case{"learned norm, 2 cameras", 2, 8, 1, false, false, "relu"},
+                       Case{"frozen norm, 1 camera", 1, 16, 1, true, false, "relu"},
+                       Case{"pre-norm, 3 cameras, gelu", 3, 8, 1, false, true, "gelu"},
+                       Case{"two decoder layers", 2, 8, 2, false, false, "relu"}}) {
+    auto c = tiny(k.cameras);
+    c.backbone_width = k.width;
+    c.frozen_backbone_norm = k.frozen;
+    c.pre_norm = k.pre_norm;
+    c.n_decoder_layers = k.decoder_layers;
+    c.feedforward_activation = k.activation;
+    auto p = ActPolicy::create(c, stats_for(c), 11);
+    {  // batch norm statistics away from (0, 1), so folding them is exercised
+      torch::NoGradGuard no_grad;
+      for (auto& [name, t] : p.impl().model->state_tensors())
+        if (name.find("running_var") != std::string::npos)
+          t.uniform_(0.5, 1.5);
+        else if (name.find("running_mean") != std::string::npos)
+          t.uniform_(-0.2, 0.2);
+    }
+    p.set_inference_plan(false);
+    const auto module = predict(p, 0.4);
+    p.set_inference_plan(true);
+    const auto planned = predict(p, 0.4);
+    ASSERT_EQ(planned.size(), module.size()) << k.name;
+    double worst = 0;
+    for (std::size_t i = 0; i < module.size(); ++i)
+      worst = std::max(worst, static_cast<double>(std::fabs(planned[i] - module[i])));
+    EXPECT_LT(worst, 1e-5) << k.name;
+    EXPECT_NE(predict(p, 1.4), planned) << k.name << ": the plan's output depends on the input";
+    EXPECT_EQ(predict(p, 0.4), planned) << k.name << ": the plan is deterministic";
+  }
 }
 
 TEST(ActPolicy, LeRobotsOlderLayoutWithStatisticsInsideTheModelLoadsTheSame) {
@@ -222,9 +269,10 @@ TEST(ActPolicy, LeRobotsOlderLayoutWithStatisticsInsideTheModelLoadsTheSame) {
   add("unnormalize_outputs.buffer_action.mean", s.action_mean, {5});
   add("unnormalize_outputs.buffer_action.std", s.action_std, {5});
   write_safetensors((dir / "model.safetensors").string(), all);
-  fs::remove(dir / "policy_preprocessor_step_3_normalizer_processor.safetensors");
-  fs::remove(dir / "policy_postprocessor_step_0_unnormalizer_processor.safetensors");
-  fs::remove(dir / "avaloha.json");
+  for (const char* f : {"policy_preprocessor_step_3_normalizer_processor.safetensors",
+                        "policy_postprocessor_step_0_unnormalizer_processor.safetensors",
+                        "policy_preprocessor.json", "policy_postprocessor.json", "avaloha.json"})
+    fs::remove(dir / f);
   const auto q = ActPolicy::load(dir.string());
   EXPECT_EQ(q.stats().state_std, s.state_std);
   EXPECT_EQ(q.stats().action_mean, s.action_mean);
@@ -580,7 +628,19 @@ namespace avaloha::act {
 namespace {
 
 TEST(ActPresets, ThePresetsAreLeRobotsModelAndTwoSmallerOnesAndABadNameIsRefused) {
-  const ActConfig lerobot = preset("lerobot"), small = preset("small"), tiny = preset("tiny");
+  const ActConfig lerobot = preset("lerobot"), small = preset("small"), tiny = preset("tiny"),
+                  compact = preset("compact");
+  EXPECT_EQ(compact.dim_model, small.dim_model);
+  EXPECT_EQ(compact.backbone_width, 64) << "compact is what LeRobot's config can express";
+  // Which of them LeRobot can build: the ones with torchvision's ResNet-18.
+  for (const char* name : {"lerobot", "compact", "small", "tiny"}) {
+    auto c = preset(name);
+    c.cameras = {"cam0"};
+    c.image_height = 64;
+    c.image_width = 64;
+    const auto p = ActPolicy::create(c, stats_for(c), 0);
+    EXPECT_EQ(p.lerobot_incompatibility().empty(), c.backbone_width == 64) << name;
+  }
   EXPECT_EQ(lerobot.dim_model, ActConfig{}.dim_model);
   EXPECT_TRUE(lerobot.frozen_backbone_norm) << "LeRobot's model keeps ImageNet batch norm frozen";
   EXPECT_EQ(small.dim_model, 256);

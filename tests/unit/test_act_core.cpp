@@ -9,6 +9,7 @@
 #include <random>
 
 #include "host/act/chunking.hpp"
+#include "host/act/lerobot_config.hpp"
 #include "host/act/safetensors.hpp"
 
 namespace avaloha::act {
@@ -99,9 +100,20 @@ TEST(Safetensors, EveryBrokenRuleIsNamed) {
             std::string::npos);
   EXPECT_NE(error_of(file_of(R"({"__metadata__":{"a":1}})", 0)).find("not a string"),
             std::string::npos);
-  const auto st = SafetensorsFile::parse(
-      file_of(R"({"i":{"dtype":"I64","shape":[1],"data_offsets":[0,8]}})", 8), "ints");
-  EXPECT_THROW(st.floats(*st.find("i")), std::runtime_error);
+  // Integer statistics (LeRobot's count) read as floats; types without a number meaning do not.
+  auto bytes = file_of(
+      R"({"i":{"dtype":"I64","shape":[1],"data_offsets":[0,8]},"c":{"dtype":"C64","shape":[1],"data_offsets":[8,16]}})",
+      16);
+  const std::int64_t count = -1234567;
+  std::memcpy(bytes.data() + bytes.size() - 16, &count, 8);
+  const auto st = SafetensorsFile::parse(bytes, "ints");
+  EXPECT_EQ(st.floats(*st.find("i")), std::vector<float>{-1234567.0f});
+  try {
+    st.floats(*st.find("c"));
+    ADD_FAILURE() << "a C64 tensor read as floats";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("'c' is C64"), std::string::npos) << e.what();
+  }
   EXPECT_THROW(SafetensorsFile::read("/nonexistent/model.safetensors"), std::runtime_error);
 }
 
@@ -165,6 +177,121 @@ TEST(TemporalEnsembler, MatchesTheOriginalActAverageOverAllPredictions) {
       }
     }
   }
+}
+
+// ---- LeRobot's config.json and processor pipelines ---------------------------------------------
+
+nlohmann::json base_config() {
+  ActConfig c;
+  c.cameras = {"top"};
+  return to_lerobot_config(c);
+}
+
+TEST(LeRobotConfig, IntTypedFlagsTheSingleCameraKeyAndOurTypeAreRead) {
+  auto j = base_config();
+  j["replace_final_stride_with_dilation"] = 0;  // LeRobot's config types it as an int
+  j["use_vae"] = 1;
+  EXPECT_TRUE(from_lerobot_config(j, "config.json").use_vae);
+  j["replace_final_stride_with_dilation"] = 1;
+  try {
+    from_lerobot_config(j, "config.json");
+    ADD_FAILURE() << "dilation accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("replace_final_stride_with_dilation is not supported"),
+              std::string::npos)
+        << e.what();
+  }
+  j["replace_final_stride_with_dilation"] = 2;
+  try {
+    from_lerobot_config(j, "config.json");
+    ADD_FAILURE() << "2 read as a flag";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(
+        std::string(e.what()).find("\"replace_final_stride_with_dilation\" has the wrong type"),
+        std::string::npos)
+        << e.what();
+  }
+  j["replace_final_stride_with_dilation"] = false;
+  j["input_features"].erase("observation.images.top");
+  j["input_features"]["observation.image"] = {{"type", "VISUAL"}, {"shape", {3, 96, 128}}};
+  const auto c = from_lerobot_config(j, "config.json");
+  ASSERT_EQ(c.cameras, std::vector<std::string>{"observation.image"});
+  EXPECT_EQ(camera_feature_key(c.cameras[0]), "observation.image");
+  EXPECT_EQ(camera_feature_key("zed_cam_left"), "observation.images.zed_cam_left");
+  EXPECT_TRUE(to_lerobot_config(c)["input_features"].contains("observation.image"));
+  EXPECT_EQ(to_lerobot_config(c, false)["type"], "avaloha_act");
+  EXPECT_EQ(from_lerobot_config(to_lerobot_config(c, false), "x").cameras, c.cameras);
+}
+
+TEST(LeRobotPipeline, OursIsLeRobotsDefaultAndTheNormaliserIsFoundWhereverItSits) {
+  ActConfig c;
+  c.cameras = {"top"};
+  const auto pre = lerobot_pipeline(c, true), post = lerobot_pipeline(c, false);
+  EXPECT_EQ(pre["name"], "policy_preprocessor");
+  std::vector<std::string> names;
+  for (const auto& st : pre["steps"])
+    names.push_back(st["registry_name"]);
+  EXPECT_EQ(names, (std::vector<std::string>{"rename_observations_processor", "to_batch_processor",
+                                             "device_processor", "normalizer_processor"}));
+  EXPECT_EQ(pre["steps"][3]["config"]["features"]["action"]["shape"], nlohmann::json({21}));
+  EXPECT_EQ(pre["steps"][3]["config"]["features"]["observation.images.top"]["type"], "VISUAL");
+  const auto n = read_normaliser_step(pre, "normalizer_processor", "pre.json");
+  EXPECT_EQ(n.state_file, "policy_preprocessor_step_3_normalizer_processor.safetensors");
+  EXPECT_EQ(n.index, 3);
+  const auto u = read_normaliser_step(post, "unnormalizer_processor", "post.json");
+  EXPECT_EQ(u.state_file, "policy_postprocessor_step_0_unnormalizer_processor.safetensors");
+  // One more step before it: the file named in the JSON is the one used.
+  auto longer = pre;
+  longer["steps"].insert(longer["steps"].begin() + 3,
+                         nlohmann::json::object({{"registry_name", "audio_processor"}}));
+  longer["steps"][4]["state_file"] = "policy_preprocessor_step_4_normalizer_processor.safetensors";
+  longer["steps"][4]["config"]["eps"] = 1e-6;
+  const auto l = read_normaliser_step(longer, "normalizer_processor", "pre.json");
+  EXPECT_EQ(l.state_file, "policy_preprocessor_step_4_normalizer_processor.safetensors");
+  EXPECT_EQ(l.index, 4);
+  EXPECT_DOUBLE_EQ(l.eps, 1e-6);
+}
+
+TEST(LeRobotPipeline, WhatAvalohaWouldNotApplyAsLeRobotDoesIsNamed) {
+  ActConfig c;
+  c.cameras = {"top"};
+  const auto pre = lerobot_pipeline(c, true);
+  auto refused = [](const nlohmann::json& j, const char* step) {
+    try {
+      read_normaliser_step(j, step, "policy_preprocessor.json");
+    } catch (const std::runtime_error& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  auto j = pre;
+  j["steps"][0]["config"]["rename_map"] = {{"observation.images.cam", "observation.images.top"}};
+  EXPECT_NE(refused(j, "normalizer_processor").find("renames observations"), std::string::npos);
+  j = pre;
+  j["steps"][1] = {{"class", "my_pkg.MyStep"}, {"config", nlohmann::json::object()}};
+  EXPECT_NE(refused(j, "normalizer_processor").find("step 1 is a custom class (my_pkg.MyStep)"),
+            std::string::npos);
+  j = pre;
+  j["steps"][1]["registry_name"] = "delta_action_processor";
+  EXPECT_NE(refused(j, "normalizer_processor").find("step 1 is delta_action_processor"),
+            std::string::npos);
+  EXPECT_NE(refused(pre, "unnormalizer_processor").find("swapped"), std::string::npos);
+  j = pre;
+  j["steps"][3]["state_file"] = "../elsewhere.safetensors";
+  EXPECT_NE(refused(j, "normalizer_processor").find("must be a file name"), std::string::npos);
+  j = pre;
+  j["steps"][3]["config"]["norm_map"]["STATE"] = "MIN_MAX";
+  EXPECT_NE(refused(j, "normalizer_processor").find("norm_map.STATE is \"MIN_MAX\""),
+            std::string::npos);
+  j = pre;
+  j["steps"][3].erase("state_file");
+  EXPECT_NE(refused(j, "normalizer_processor").find("has no \"state_file\""), std::string::npos);
+  j = pre;
+  j["steps"].erase(3);
+  EXPECT_NE(refused(j, "normalizer_processor").find("no normalizer_processor step"),
+            std::string::npos);
+  EXPECT_NE(refused(nlohmann::json::array(), "normalizer_processor").find("no \"steps\" list"),
+            std::string::npos);
 }
 
 }  // namespace

@@ -59,6 +59,7 @@ int main(int argc, char** argv) {
 #ifdef AVALOHA_WITH_ACT
   cli::register_train(app);
   cli::register_eval(app);
+  cli::register_act(app);
 #endif
   // What this program hands over is still listed, so --help shows every subcommand.
   cli::list_forwarded(app, *sim, here);

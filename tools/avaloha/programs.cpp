@@ -25,6 +25,7 @@ constexpr Forwarded kForwarded[] = {
     {"", "bench", Program::kMedia},     {"", "bringup", Program::kMedia},
     {"sim", "render", Program::kMedia}, {"sim", "gaze", Program::kMedia},
     {"", "train", Program::kLearn},     {"", "eval", Program::kLearn},
+    {"", "act", Program::kLearn},
 };
 
 const char* program_name(Program p) {
@@ -70,6 +71,9 @@ const char* summary(std::string_view subcommand) {
       {"train",
        "train ACT on a dataset of episodes (avaloha collect) for a camera configuration; "
        "checkpoints in LeRobot's layout under OUT/checkpoints/<step>/pretrained_model"},
+      {"act",
+       "look into an ACT checkpoint: predict (the raw chunk of one recorded observation, no "
+       "guard) and info (config, statistics, pipelines, whether LeRobot can load it)"},
       {"eval",
        "roll ACT checkpoints out in the simulation on seeded starts, in parallel; the stage "
        "table (per stage, % of episodes) as markdown, CSV and a plot, and rollout videos"},

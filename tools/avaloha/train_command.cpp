@@ -112,6 +112,11 @@ int run_train(const Options& o) {
     std::cerr << (resuming ? "resuming " + act::last_checkpoint(o.out) : "new model") << ": "
               << policy.parameter_count() << " parameters, " << data.episodes.size()
               << " episodes, " << data.frames() << " frames, preset " << o.preset << "\n";
+  const auto why_not = policy.lerobot_incompatibility();
+  if (!why_not.empty() && !o.json_out)
+    std::cerr << "note: LeRobot cannot load these checkpoints: " << why_not
+              << ". They are written with \"type\": \"avaloha_act\" so LeRobot says so by name; "
+                 "--preset compact or lerobot gives checkpoints LeRobot loads\n";
   StopOnSignal stop;
   std::vector<json> log;
   const auto r = act::train(
@@ -145,6 +150,7 @@ int run_train(const Options& o) {
               {"step_ms", r.step_ms},
               {"samples_per_s", r.step_ms > 0 ? o.batch * 1e3 / r.step_ms : 0.0},
               {"checkpoint", r.checkpoint},
+              {"lerobot_loadable", why_not.empty()},
               {"stopped", r.stopped},
               {"log", log}};
   fs::create_directories(o.out);
@@ -173,7 +179,8 @@ void register_train(CLI::App& app) {
   c->add_option("--out", o->out, "output folder")->capture_default_str();
   c->add_option(
        "--preset", o->preset,
-       "model size: lerobot (the paper's: d 512, ResNet-18), small (d 256, width 32), tiny")
+       "model size: lerobot (the paper's: d 512, ResNet-18), compact (d 256, ResNet-18; LeRobot "
+       "loads it), small (d 256, ResNet-18 at width 32; avaloha only), tiny (tests; avaloha only)")
       ->capture_default_str();
   c->add_option("--image", o->image, "model input HxW; frames are resized at load")
       ->capture_default_str();

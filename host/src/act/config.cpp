@@ -1,6 +1,8 @@
 // ACT's configuration without libtorch: checks, the camera configurations, and LeRobot's
-// config.json (so the sanitizer and fuzz builds cover what a user's file can hold).
+// config.json and processor pipelines (so the sanitizer and fuzz builds cover what a user's file
+// can hold).
 #include <map>
+#include <optional>
 #include <set>
 #include <stdexcept>
 
@@ -20,9 +22,13 @@ void require(bool ok, const std::string& what) {
 }
 
 std::string image_key(const std::string& cam) {
-  return "observation.images." + cam;
+  return camera_feature_key(cam);
 }
 }  // namespace
+
+std::string camera_feature_key(const std::string& camera) {
+  return camera.rfind("observation.", 0) == 0 ? camera : "observation.images." + camera;
+}
 
 void ActConfig::validate() const {
   require(state_dim > 0 && state_dim <= 64, "state_dim must be 1..64");
@@ -89,12 +95,12 @@ bool configuration_uses_av(const std::string& name) {
 
 // ---- config.json (LeRobot's draccus encoding) ------------------------------------------------
 
-json to_lerobot_config(const ActConfig& c) {
+json to_lerobot_config(const ActConfig& c, bool lerobot_loadable) {
   json in = json::object();
   in["observation.state"] = {{"type", "STATE"}, {"shape", {c.state_dim}}};
   for (const auto& cam : c.cameras)
     in[image_key(cam)] = {{"type", "VISUAL"}, {"shape", {3, c.image_height, c.image_width}}};
-  json j = {{"type", "act"},
+  json j = {{"type", lerobot_loadable ? "act" : "avaloha_act"},
             {"n_obs_steps", 1},
             {"input_features", in},
             {"output_features", {{"action", {{"type", "ACTION"}, {"shape", {c.action_dim}}}}}},
@@ -130,15 +136,25 @@ json to_lerobot_config(const ActConfig& c) {
 namespace {
 ActConfig read_lerobot_config(const json& j, const std::string& where) {
   auto bad = [&](const std::string& why) { return std::runtime_error(where + ": " + why); };
-  if (j.value("type", std::string()) != "act")
+  const auto policy_type = j.value("type", std::string());
+  if (policy_type != "act" && policy_type != "avaloha_act")
     throw bad("\"type\" is " + j.value("type", std::string("missing")) + ", not act");
   ActConfig c;
   auto num = [&](const char* key, auto& field) {
     if (!j.contains(key)) return;
+    using T = std::decay_t<decltype(field)>;
+    const auto& v = j[key];
+    // draccus types some of LeRobot's flags as int (0 / 1): read those as booleans.
+    if constexpr (std::is_same_v<T, bool>) {
+      if (v.is_number_integer() && (v.get<std::int64_t>() == 0 || v.get<std::int64_t>() == 1)) {
+        field = v.get<std::int64_t>() == 1;
+        return;
+      }
+    }
     try {
-      field = j[key].get<std::decay_t<decltype(field)>>();
+      field = v.get<T>();
     } catch (const json::exception&) {
-      throw bad(std::string("\"") + key + "\" has the wrong type");
+      throw bad(std::string("\"") + key + "\" has the wrong type (" + v.dump() + ")");
     }
   };
   num("chunk_size", c.chunk_size);
@@ -163,7 +179,9 @@ ActConfig read_lerobot_config(const json& j, const std::string& where) {
   if (j.value("vision_backbone", std::string("resnet18")) != "resnet18")
     throw bad("vision_backbone " + j["vision_backbone"].get<std::string>() +
               ": only resnet18 is built here");
-  if (j.value("replace_final_stride_with_dilation", false))
+  bool dilation = false;
+  num("replace_final_stride_with_dilation", dilation);
+  if (dilation)
     throw bad("replace_final_stride_with_dilation is not supported (stride-32 maps only)");
   if (j.value("n_obs_steps", 1) != 1) throw bad("n_obs_steps must be 1 (as LeRobot requires)");
   if (j.contains("normalization_mapping"))
@@ -209,6 +227,126 @@ ActConfig from_lerobot_config(const json& j, const std::string& where) {
   } catch (const json::exception& e) {  // a field of another type than LeRobot writes
     throw std::runtime_error(where + ": a field has the wrong type (" + hal::json_message(e) + ")");
   }
+}
+
+}  // namespace avaloha::act
+
+// ---- processor pipelines (LeRobot >= 0.4) ------------------------------------------------------
+
+namespace avaloha::act {
+
+namespace {
+json mean_std_norm_map() {
+  return {{"VISUAL", "MEAN_STD"}, {"STATE", "MEAN_STD"}, {"ACTION", "MEAN_STD"}};
+}
+}  // namespace
+
+json lerobot_pipeline(const ActConfig& c, bool preprocessor, double eps) {
+  const auto cj = to_lerobot_config(c);
+  const json device = {{"registry_name", "device_processor"},
+                       {"config", {{"device", "cpu"}, {"float_dtype", nullptr}}}};
+  if (preprocessor) {
+    json features = cj["input_features"];
+    features["action"] = cj["output_features"]["action"];
+    return {
+        {"name", "policy_preprocessor"},
+        {"steps",
+         {{{"registry_name", "rename_observations_processor"},
+           {"config", {{"rename_map", json::object()}}}},
+          {{"registry_name", "to_batch_processor"}, {"config", json::object()}},
+          device,
+          {{"registry_name", "normalizer_processor"},
+           {"config", {{"eps", eps}, {"features", features}, {"norm_map", mean_std_norm_map()}}},
+           {"state_file", "policy_preprocessor_step_3_normalizer_processor.safetensors"}}}}};
+  }
+  return {
+      {"name", "policy_postprocessor"},
+      {"steps",
+       {{{"registry_name", "unnormalizer_processor"},
+         {"config",
+          {{"eps", eps}, {"features", cj["output_features"]}, {"norm_map", mean_std_norm_map()}}},
+         {"state_file", "policy_postprocessor_step_0_unnormalizer_processor.safetensors"}},
+        device}}};
+}
+
+NormaliserStep read_normaliser_step(const json& pipeline, const std::string& registry_name,
+                                    const std::string& where) {
+  auto bad = [&](const std::string& why) { return std::runtime_error(where + ": " + why); };
+  if (!pipeline.is_object() || !pipeline.contains("steps") || !pipeline["steps"].is_array())
+    throw bad("no \"steps\" list (not a LeRobot processor pipeline)");
+  // Steps that do nothing to ACT's inputs here: renaming with an empty map, batching (predict adds
+  // the batch dimension), the device (inference runs on the CPU), audio (ACT has no audio input).
+  static const std::set<std::string> pass_through = {
+      "rename_observations_processor", "to_batch_processor", "device_processor", "audio_processor"};
+  std::optional<NormaliserStep> found;
+  const auto& steps = pipeline["steps"];
+  for (std::size_t i = 0; i < steps.size(); ++i) {
+    const auto& st = steps[i];
+    const std::string at = "step " + std::to_string(i);
+    if (!st.is_object()) throw bad(at + " is not an object");
+    if (!st.contains("registry_name") || !st["registry_name"].is_string()) {
+      const auto cls = st.contains("class") && st["class"].is_string()
+                           ? st["class"].get<std::string>()
+                           : std::string("unnamed");
+      throw bad(at + " is a custom class (" + cls +
+                "): avaloha applies only LeRobot's registered steps; remove it or save the "
+                "pipeline with registered ones");
+    }
+    const auto name = st["registry_name"].get<std::string>();
+    const json config = st.value("config", json::object());
+    if (!config.is_object()) throw bad(at + " (" + name + "): \"config\" is not an object");
+    if (name == registry_name) {
+      if (found)
+        throw bad("two " + name + " steps (" + std::to_string(found->index) + ", " +
+                  std::to_string(i) + "): avaloha applies one");
+      NormaliserStep n;
+      n.index = static_cast<int>(i);
+      if (!st.contains("state_file") || !st["state_file"].is_string())
+        throw bad(at + " (" + name + ") has no \"state_file\": its statistics are missing");
+      n.state_file = st["state_file"].get<std::string>();
+      if (n.state_file.empty() || n.state_file.find('/') != std::string::npos ||
+          n.state_file.find('\\') != std::string::npos || n.state_file.rfind("..", 0) == 0)
+        throw bad(at + " (" + name + "): state_file '" + n.state_file +
+                  "' must be a file name in the checkpoint folder");
+      if (config.contains("eps")) {
+        if (!config["eps"].is_number() || !(config["eps"].get<double>() >= 0) ||
+            config["eps"].get<double>() > 1)
+          throw bad(at + " (" + name + "): eps must be a number in [0, 1]");
+        n.eps = config["eps"].get<double>();
+      }
+      if (config.contains("norm_map")) {
+        if (!config["norm_map"].is_object())
+          throw bad(at + " (" + name + "): norm_map is not an object");
+        for (const auto& [type, mode] : config["norm_map"].items())
+          if ((type == "VISUAL" || type == "STATE" || type == "ACTION") && mode != "MEAN_STD")
+            throw bad(at + " (" + name + "): norm_map." + type + " is " + mode.dump() +
+                      "; only MEAN_STD is built");
+      }
+      if (config.contains("normalize_observation_keys") &&
+          !config["normalize_observation_keys"].is_null())
+        throw bad(at + " (" + name +
+                  "): normalize_observation_keys (normalising only some inputs) is not built");
+      found = n;
+      continue;
+    }
+    if (!pass_through.count(name)) {
+      if (name == "normalizer_processor" || name == "unnormalizer_processor")
+        throw bad(at + " is " + name + ", which does not belong in this pipeline (is " +
+                  "policy_preprocessor.json swapped with policy_postprocessor.json?)");
+      throw bad(at + " is " + name +
+                ", a step avaloha does not apply (it applies rename with an empty map, "
+                "to_batch, device, audio and the (un)normaliser)");
+    }
+    if (st.contains("state_file"))
+      throw bad(at + " (" + name + ") has a state file avaloha would not apply");
+    if (name == "rename_observations_processor" && config.contains("rename_map") &&
+        !(config["rename_map"].is_object() && config["rename_map"].empty()))
+      throw bad(at + " renames observations (" + config["rename_map"].dump() +
+                "): avaloha takes the policy's feature names as they are in config.json; "
+                "rename the cameras in config.json instead");
+  }
+  if (!found) throw bad("no " + registry_name + " step: the statistics cannot be found");
+  return *found;
 }
 
 }  // namespace avaloha::act

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
@@ -158,6 +159,8 @@ NormStats compute_stats(const Dataset& data, double min_std) {
   NormStats s = NormStats::imagenet_images(data.cameras);
   auto moments = [&](bool state, int dim, std::vector<float>& mean, std::vector<float>& std_out) {
     std::vector<double> sum(dim, 0.0), sq(dim, 0.0);
+    std::vector<float> lo(dim, std::numeric_limits<float>::infinity()),
+        hi(dim, -std::numeric_limits<float>::infinity());
     std::int64_t n = 0;
     for (const auto& e : data.episodes) {
       const auto& v = state ? e.state : e.action;
@@ -166,8 +169,17 @@ NormStats compute_stats(const Dataset& data, double min_std) {
           const double x = v[static_cast<std::size_t>(t) * dim + k];
           sum[k] += x;
           sq[k] += x * x;
+          lo[k] = std::min(lo[k], static_cast<float>(x));
+          hi[k] = std::max(hi[k], static_cast<float>(x));
         }
     }
+    // The statistics LeRobot computes besides mean and std, written with the checkpoint.
+    const std::string key = state ? "observation.state" : "action";
+    if (n > 0) {
+      s.extra[key + ".min"] = {{dim}, lo};
+      s.extra[key + ".max"] = {{dim}, hi};
+    }
+    s.extra[key + ".count"] = {{1}, {static_cast<float>(n)}};
     mean.resize(dim);
     std_out.resize(dim);
     for (int k = 0; k < dim; ++k) {

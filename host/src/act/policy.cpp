@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <set>
 #include <stdexcept>
 
@@ -24,7 +25,7 @@ const char* kNormalizerFile = "policy_preprocessor_step_3_normalizer_processor.s
 const char* kUnnormalizerFile = "policy_postprocessor_step_0_unnormalizer_processor.safetensors";
 
 std::string image_key(const std::string& cam) {
-  return "observation.images." + cam;
+  return camera_feature_key(cam);
 }
 
 // A file's tensor as a float32 torch tensor of its shape.
@@ -198,36 +199,93 @@ void write_text(const fs::path& path, const std::string& text) {
 }
 }  // namespace
 
+std::string ActPolicy::lerobot_incompatibility() const {
+  const auto& c = impl_->config;
+  if (c.backbone_width != 64)
+    return "its ResNet-18 has width " + std::to_string(c.backbone_width) +
+           ", and LeRobot's config can only build torchvision's (width 64)";
+  return "";
+}
+
+namespace {
+// Every statistic as the (un)normaliser's state file holds it: "<feature>.<stat>" -> tensor.
+std::vector<TensorToWrite> stat_tensors(const ActConfig& c, const NormStats& s) {
+  std::vector<TensorToWrite> t = {vec_write("observation.state.mean", s.state_mean, {c.state_dim}),
+                                  vec_write("observation.state.std", s.state_std, {c.state_dim}),
+                                  vec_write("action.mean", s.action_mean, {c.action_dim}),
+                                  vec_write("action.std", s.action_std, {c.action_dim})};
+  for (const auto& cam : c.cameras) {
+    const auto& m = s.image_mean.at(cam);
+    const auto& sd = s.image_std.at(cam);
+    t.push_back(vec_write(camera_feature_key(cam) + ".mean", {m.begin(), m.end()}, {3, 1, 1}));
+    t.push_back(vec_write(camera_feature_key(cam) + ".std", {sd.begin(), sd.end()}, {3, 1, 1}));
+  }
+  for (const auto& [name, e] : s.extra)
+    t.push_back(vec_write(name, e.values, e.shape));
+  return t;
+}
+}  // namespace
+
 void ActPolicy::save(const std::string& dir) const {
   fs::create_directories(dir);
   const auto& c = impl_->config;
-  const auto& s = impl_->stats;
+  const auto why_not = lerobot_incompatibility();
   std::vector<TensorToWrite> model;
   for (auto& [name, t] : impl_->model->state_tensors())
     model.push_back(to_write("model." + name, t));
   write_safetensors((fs::path(dir) / "model.safetensors").string(), model);
-  std::vector<TensorToWrite> norm = {
-      vec_write("observation.state.mean", s.state_mean, {c.state_dim}),
-      vec_write("observation.state.std", s.state_std, {c.state_dim}),
-      vec_write("action.mean", s.action_mean, {c.action_dim}),
-      vec_write("action.std", s.action_std, {c.action_dim})};
-  for (const auto& cam : c.cameras) {
-    const auto& m = s.image_mean.at(cam);
-    const auto& sd = s.image_std.at(cam);
-    norm.push_back(vec_write(image_key(cam) + ".mean", {m.begin(), m.end()}, {3, 1, 1}));
-    norm.push_back(vec_write(image_key(cam) + ".std", {sd.begin(), sd.end()}, {3, 1, 1}));
+  // Both pipelines' state files hold every statistic, as LeRobot's do (its unnormaliser is given
+  // the whole dataset_stats).
+  const auto stats = stat_tensors(c, impl_->stats);
+  for (const bool pre : {true, false}) {
+    const auto pipeline = lerobot_pipeline(c, pre, impl_->stats.eps);
+    for (const auto& step : pipeline["steps"])
+      if (step.contains("state_file"))
+        write_safetensors((fs::path(dir) / step["state_file"].get<std::string>()).string(), stats);
+    write_text(fs::path(dir) / (pre ? kPreprocessorJson : kPostprocessorJson),
+               pipeline.dump(2) + "\n");
   }
-  write_safetensors((fs::path(dir) / kNormalizerFile).string(), norm);
-  write_safetensors((fs::path(dir) / kUnnormalizerFile).string(),
-                    {vec_write("action.mean", s.action_mean, {c.action_dim}),
-                     vec_write("action.std", s.action_std, {c.action_dim})});
-  write_text(fs::path(dir) / "config.json", to_lerobot_config(c).dump(2) + "\n");
-  write_text(
-      fs::path(dir) / "avaloha.json",
-      json({{"backbone_width", c.backbone_width}, {"frozen_backbone_norm", c.frozen_backbone_norm}})
-              .dump(2) +
-          "\n");
+  write_text(fs::path(dir) / "config.json", to_lerobot_config(c, why_not.empty()).dump(2) + "\n");
+  json extra = {{"backbone_width", c.backbone_width},
+                {"frozen_backbone_norm", c.frozen_backbone_norm},
+                {"lerobot_loadable", why_not.empty()}};
+  if (!why_not.empty()) extra["lerobot_incompatibility"] = why_not;
+  write_text(fs::path(dir) / "avaloha.json", extra.dump(2) + "\n");
 }
+
+namespace {
+using StatMap = std::map<std::string, std::pair<std::vector<std::int64_t>, std::vector<float>>>;
+
+// A state file's statistics (every numeric dtype, as float32), file name checked.
+StatMap read_stat_file(const fs::path& path) {
+  StatMap m;
+  const auto f = SafetensorsFile::read(path.string());
+  for (const auto& t : f.tensors())
+    m[t.name] = {t.shape, f.floats(t)};
+  return m;
+}
+
+// The (un)normaliser's statistics of a checkpoint folder: the pipeline JSON names the file (its
+// step index may be anything); without the JSON (avaloha before it wrote one) the default name.
+std::optional<StatMap> pipeline_stats(const fs::path& d, const char* json_name,
+                                      const char* registry_name, const char* default_file,
+                                      double* eps) {
+  const auto jp = d / json_name;
+  if (fs::exists(jp)) {
+    const auto step = read_normaliser_step(hal::read_json_file(jp.string(), "processor pipeline"),
+                                           registry_name, jp.string());
+    const auto sp = d / step.state_file;
+    if (!fs::exists(sp))
+      throw std::runtime_error(jp.string() + ": step " + std::to_string(step.index) + " (" +
+                               registry_name + ") names " + step.state_file +
+                               ", which is not in the checkpoint folder");
+    if (eps) *eps = step.eps;
+    return read_stat_file(sp);
+  }
+  if (fs::exists(d / default_file)) return read_stat_file(d / default_file);
+  return std::nullopt;
+}
+}  // namespace
 
 ActPolicy ActPolicy::load(const std::string& dir) {
   const fs::path d(dir);
@@ -245,10 +303,15 @@ ActPolicy ActPolicy::load(const std::string& dir) {
   c.backbone_width = 64;
   c.frozen_backbone_norm = true;
   // Our settings LeRobot's config has no field for; absent in a checkpoint LeRobot wrote.
-  if (const auto ap = (d / "avaloha.json").string(); fs::exists(ap)) {
+  const auto ap = (d / "avaloha.json").string();
+  if (fs::exists(ap)) {
     const auto aj = hal::read_json_file(ap, "checkpoint settings");
     c.backbone_width = static_cast<int>(hal::int_field(aj, "backbone_width", 64, 1, 4096, ap));
     c.frozen_backbone_norm = hal::bool_field(aj, "frozen_backbone_norm", true, ap);
+  } else if (cj.value("type", std::string()) == "avaloha_act") {
+    throw std::runtime_error(cfg_path +
+                             ": \"type\" is avaloha_act but avaloha.json is missing beside it "
+                             "(it holds the backbone width); copy the whole checkpoint folder");
   }
   try {
     c.validate();
@@ -278,21 +341,27 @@ ActPolicy ActPolicy::load(const std::string& dir) {
                                " (not under model., not a normalisation buffer)");
     tensors[name.substr(6)] = value;
   }
-  // Statistics: the processor files (LeRobot >= 0.4) or the in-model buffers (<= 0.3).
+  // Statistics: the pipelines' state files (LeRobot >= 0.4) or the in-model buffers (<= 0.3).
+  // Inputs are normalised with the preprocessor's, actions unnormalised with the
+  // postprocessor's, as LeRobot does.
   NormStats s;
-  std::map<std::string, torch::Tensor> stat;
-  const auto norm_path = d / kNormalizerFile;
-  if (fs::exists(norm_path)) {
-    const auto nf = SafetensorsFile::read(norm_path.string());
-    for (const auto& t : nf.tensors())
-      if (t.dtype == "F32" || t.dtype == "F64") stat[t.name] = tensor_of(nf, t);
-    const auto post = d / kUnnormalizerFile;
-    if (fs::exists(post)) {
-      const auto pf = SafetensorsFile::read(post.string());
-      for (const auto& t : pf.tensors())
-        if (!stat.count(t.name)) stat[t.name] = tensor_of(pf, t);
+  StatMap stat;
+  std::string looked;
+  auto pre = pipeline_stats(d, kPreprocessorJson, "normalizer_processor", kNormalizerFile, &s.eps);
+  auto post =
+      pipeline_stats(d, kPostprocessorJson, "unnormalizer_processor", kUnnormalizerFile, nullptr);
+  if (pre) {
+    stat = *pre;
+    looked = std::string(kPreprocessorJson) + "'s normalizer state file";
+    // Inputs are normalised with the preprocessor's statistics only (LeRobot's normaliser has no
+    // others); the actions come from the postprocessor's when it has them.
+    if (post) {
+      for (const auto& [k, v] : *post)
+        if (k.rfind("action.", 0) == 0) stat[k] = v;
+      looked += " and " + std::string(kPostprocessorJson) + "'s unnormalizer state file";
     }
   } else {
+    looked = "model.safetensors (no processor files)";
     for (const auto& [name, v] : old_norm) {
       // normalize_inputs.buffer_observation_state.mean -> observation.state.mean
       auto rest = name.substr(name.find('.') + 1);
@@ -305,46 +374,58 @@ ActPolicy ActPolicy::load(const std::string& dir) {
         feature = "observation.state";
       else if (feature == "action")
         feature = "action";
+      else if (feature == "observation_image")
+        feature = "observation.image";
       else if (feature.rfind("observation_images_", 0) == 0)
         feature = "observation.images." + feature.substr(19);
-      if (!stat.count(feature + "." + statname)) stat[feature + "." + statname] = v;
+      const auto key = feature + "." + statname;
+      // The unnormaliser's action statistics win, as LeRobot unnormalises with those.
+      if (!stat.count(key) || name.rfind("unnormalize_outputs.", 0) == 0) {
+        auto t = v.contiguous();
+        stat[key] = {v.sizes().vec(),
+                     std::vector<float>(t.data_ptr<float>(), t.data_ptr<float>() + t.numel())};
+      }
     }
   }
+  std::set<std::string> used;
   auto vec = [&](const std::string& key, std::size_t n) {
     const auto it = stat.find(key);
     if (it == stat.end())
       throw std::runtime_error(dir + ": missing normalisation statistics " + key + " (looked in " +
-                               kNormalizerFile + " and in model.safetensors)");
-    if (static_cast<std::size_t>(it->second.numel()) != n)
-      throw std::runtime_error(dir + ": " + key + " has " + std::to_string(it->second.numel()) +
+                               looked + ")");
+    if (it->second.second.size() != n)
+      throw std::runtime_error(dir + ": " + key + " has " +
+                               std::to_string(it->second.second.size()) +
                                " values, the model needs " + std::to_string(n));
-    auto t = it->second.contiguous();
-    return std::vector<float>(t.data_ptr<float>(), t.data_ptr<float>() + t.numel());
+    used.insert(key);
+    return it->second.second;
   };
   s.state_mean = vec("observation.state.mean", c.state_dim);
   s.state_std = vec("observation.state.std", c.state_dim);
   s.action_mean = vec("action.mean", c.action_dim);
   s.action_std = vec("action.std", c.action_dim);
   for (const auto& cam : c.cameras) {
-    const auto m = vec(image_key(cam) + ".mean", 3);
-    const auto sd = vec(image_key(cam) + ".std", 3);
+    const auto m = vec(camera_feature_key(cam) + ".mean", 3);
+    const auto sd = vec(camera_feature_key(cam) + ".std", 3);
     s.image_mean[cam] = {m[0], m[1], m[2]};
     s.image_std[cam] = {sd[0], sd[1], sd[2]};
   }
+  for (const auto& [k, v] : stat)
+    if (!used.count(k)) s.extra[k] = {v.first, v.second};
   check_stats(c, s, dir);
   auto impl = make_impl(c, s);
-  std::set<std::string> used;
+  std::set<std::string> loaded;
   load_tensors(
       *impl->model,
       [&](const std::string& name) -> const torch::Tensor* {
         const auto it = tensors.find(name);
         if (it == tensors.end()) return nullptr;
-        used.insert(name);
+        loaded.insert(name);
         return &it->second;
       },
       model_path);
   for (const auto& [name, _] : tensors)
-    if (!used.count(name))
+    if (!loaded.count(name))
       throw std::runtime_error(model_path + ": unexpected tensor model." + name +
                                " (the config builds no such parameter: n_decoder_layers, "
                                "use_vae or an environment-state input?)");
@@ -360,12 +441,22 @@ torch::Tensor ActPolicy::Impl::normalise_frame(const hal::FrameView& f, std::siz
           .unsqueeze(0)
           .to(torch::kFloat32)
           .div(255.0);
-  return (img - image_mean[camera]) / (image_std[camera] + 1e-8);
+  return (img - image_mean[camera]) / (image_std[camera] + stats.eps);
+}
+
+void ActPolicy::set_inference_plan(bool on) {
+  impl_->use_plan = on;
 }
 
 std::vector<float> ActPolicy::predict_chunk(std::span<const float> state,
                                             std::span<const hal::FrameView> frames) const {
+  return predict(state, frames).actions;
+}
+
+ActPolicy::Chunk ActPolicy::predict(std::span<const float> state,
+                                    std::span<const hal::FrameView> frames) const {
   const auto& c = impl_->config;
+  const auto& s = impl_->stats;
   if (static_cast<int>(state.size()) != c.state_dim)
     throw std::invalid_argument("ACT: the state has " + std::to_string(state.size()) +
                                 " values, the policy was trained on " +
@@ -373,8 +464,6 @@ std::vector<float> ActPolicy::predict_chunk(std::span<const float> state,
   if (frames.size() != c.cameras.size())
     throw std::invalid_argument("ACT: " + std::to_string(frames.size()) + " frames for " +
                                 std::to_string(c.cameras.size()) + " cameras");
-  torch::NoGradGuard no_grad;
-  std::vector<torch::Tensor> images;
   for (std::size_t i = 0; i < frames.size(); ++i) {
     const auto& f = frames[i];
     if (f.rgb == nullptr || f.width != c.image_width || f.height != c.image_height)
@@ -382,13 +471,38 @@ std::vector<float> ActPolicy::predict_chunk(std::span<const float> state,
                                   std::to_string(f.width) + "x" + std::to_string(f.height) +
                                   ", the policy takes " + std::to_string(c.image_width) + "x" +
                                   std::to_string(c.image_height));
-    images.push_back(impl_->normalise_frame(f, i));
   }
-  auto st = torch::tensor(std::vector<float>(state.begin(), state.end())).unsqueeze(0);
-  st = (st - impl_->state_mean) / (impl_->state_std + 1e-8);
-  const auto out = impl_->model->forward(st, images);
-  auto actions = (out.actions.squeeze(0) * impl_->action_std + impl_->action_mean).contiguous();
-  return std::vector<float>(actions.data_ptr<float>(), actions.data_ptr<float>() + actions.numel());
+  std::vector<float> st(state.size());
+  for (std::size_t k = 0; k < st.size(); ++k)
+    st[k] = static_cast<float>((state[k] - s.state_mean[k]) / (s.state_std[k] + s.eps));
+  torch::Tensor out;  // (chunk, A), normalised
+  if (impl_->use_plan) {
+    std::lock_guard lock(impl_->plan_mutex);
+    if (!impl_->plan) {
+      std::vector<std::array<float, 3>> mean, sd;
+      for (const auto& cam : c.cameras) {
+        mean.push_back(s.image_mean.at(cam));
+        sd.push_back(s.image_std.at(cam));
+      }
+      impl_->plan = std::make_unique<detail::InferencePlan>(*impl_->model, mean, sd, s.eps);
+    }
+    out = impl_->plan->forward(st, frames);
+  } else {
+    torch::NoGradGuard no_grad;
+    std::vector<torch::Tensor> images;
+    for (std::size_t i = 0; i < frames.size(); ++i)
+      images.push_back(impl_->normalise_frame(frames[i], i));
+    out = impl_->model->forward(torch::tensor(st).unsqueeze(0), images).actions.squeeze(0);
+  }
+  Chunk chunk;
+  const auto n = static_cast<std::size_t>(out.numel());
+  const float* p = out.data_ptr<float>();
+  chunk.normalised.assign(p, p + n);
+  chunk.actions.resize(n);
+  const auto a = static_cast<std::size_t>(c.action_dim);
+  for (std::size_t i = 0; i < n; ++i)  // LeRobot's inverse: x * std + mean (no eps)
+    chunk.actions[i] = chunk.normalised[i] * s.action_std[i % a] + s.action_mean[i % a];
+  return chunk;
 }
 
 }  // namespace avaloha::act

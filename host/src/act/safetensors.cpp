@@ -186,9 +186,21 @@ std::vector<float> SafetensorsFile::floats(const TensorInfo& t) const {
         std::memcpy(&out[i], &bits, 4);
       }
     }
+  } else if (t.dtype == "I64" || t.dtype == "I32" || t.dtype == "I16" || t.dtype == "I8" ||
+             t.dtype == "U64" || t.dtype == "U32" || t.dtype == "U16" || t.dtype == "U8" ||
+             t.dtype == "BOOL") {
+    // Integer statistics (LeRobot's `count`) as float32, as LeRobot's own loader casts them.
+    const std::size_t size = dtype_size(t.dtype);
+    const bool is_signed = t.dtype[0] == 'I';
+    for (std::size_t i = 0; i < out.size(); ++i) {
+      std::uint64_t u = 0;
+      std::memcpy(&u, b.data() + size * i, size);  // little-endian host
+      if (is_signed && size < 8 && (u >> (8 * size - 1)) & 1u) u |= ~std::uint64_t{0} << (8 * size);
+      out[i] = is_signed ? static_cast<float>(static_cast<std::int64_t>(u)) : static_cast<float>(u);
+    }
   } else {
     throw std::runtime_error(name_ + ": tensor '" + t.name + "' is " + t.dtype +
-                             ", not a floating-point type");
+                             ", not a number type avaloha reads");
   }
   return out;
 }

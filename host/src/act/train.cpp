@@ -68,11 +68,11 @@ Batch make_batch(const Dataset& d, const ActPolicy::Impl& p, int batch, std::mt1
                   frames[cam].begin() + static_cast<std::ptrdiff_t>(b * frame_bytes));
   }
   Batch out;
-  out.state =
-      ((torch::tensor(state).view({batch, c.state_dim}) - p.state_mean) / (p.state_std + 1e-8))
-          .to(device);
+  out.state = ((torch::tensor(state).view({batch, c.state_dim}) - p.state_mean) /
+               (p.state_std + p.stats.eps))
+                  .to(device);
   out.actions = ((torch::tensor(actions).view({batch, chunk, c.action_dim}) - p.action_mean) /
-                 (p.action_std + 1e-8))
+                 (p.action_std + p.stats.eps))
                     .to(device);
   out.is_pad =
       torch::from_blob(pad.data(), {batch, chunk}, torch::kUInt8).to(torch::kBool).to(device);
@@ -81,7 +81,7 @@ Batch make_batch(const Dataset& d, const ActPolicy::Impl& p, int batch, std::mt1
                    .permute({0, 3, 1, 2})
                    .to(torch::kFloat32)
                    .div(255.0);
-    out.images.push_back(((img - p.image_mean[cam]) / (p.image_std[cam] + 1e-8)).to(device));
+    out.images.push_back(((img - p.image_mean[cam]) / (p.image_std[cam] + p.stats.eps)).to(device));
   }
   return out;
 }
@@ -136,6 +136,7 @@ TrainResult train(ActPolicy& policy, const Dataset& data, const TrainOptions& o,
   if (data.cameras != c.cameras || data.height != c.image_height || data.width != c.image_width)
     throw std::runtime_error("train: the dataset's cameras or image size differ from the policy's");
   p.model->to(device);
+  p.invalidate_plan();  // the weights are about to change
   p.model->train();
   std::vector<torch::Tensor> backbone, rest;
   for (const auto& np : p.model->named_parameters()) {

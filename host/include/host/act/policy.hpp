@@ -40,13 +40,24 @@ struct ActConfig {
 };
 
 // The model presets of `avaloha train`: "lerobot" (LeRobot's defaults, the paper's model),
-// "small" (the documented CPU recipe) and "tiny" (tests). Throws std::invalid_argument.
+// "compact" (d 256 on torchvision's ResNet-18: LeRobot loads it), "small" (the documented CPU
+// recipe: the same transformer on a ResNet-18 at width 32, avaloha only) and "tiny" (tests,
+// avaloha only). Throws std::invalid_argument.
 ActConfig preset(const std::string& name);
 
 // MEAN_STD statistics of the state, the action and each camera (per channel; ImageNet by default).
+// The action's are the postprocessor's (what LeRobot unnormalises with).
 struct NormStats {
   std::vector<float> state_mean, state_std, action_mean, action_std;
   std::map<std::string, std::array<float, 3>> image_mean, image_std;
+  // Every other statistic, "<feature>.<stat>" (min, max, count, q01, ...): not used to normalise,
+  // kept so that a checkpoint written back holds what it was given, as LeRobot's does.
+  struct Extra {
+    std::vector<std::int64_t> shape;
+    std::vector<float> values;
+  };
+  std::map<std::string, Extra> extra;
+  double eps = 1e-8;  // the normaliser's (x - mean) / (std + eps)
   static NormStats imagenet_images(const std::vector<std::string>& cameras);
 };
 
@@ -60,9 +71,13 @@ class ActPolicy {
   // normalisation in the processor files or, for LeRobot <= 0.3, inside the model). Throws
   // std::runtime_error naming the first missing, unexpected or mis-shaped tensor.
   static ActPolicy load(const std::string& dir);
-  // Writes config.json, model.safetensors, the processor files, and avaloha.json (what LeRobot's
-  // config does not carry: backbone width and norm).
+  // Writes config.json, model.safetensors, the processor pipelines (policy_preprocessor.json,
+  // policy_postprocessor.json) with their state files, and avaloha.json (what LeRobot's config
+  // does not carry: backbone width and norm). A model LeRobot cannot build (a backbone narrower
+  // than torchvision's ResNet-18) gets "type": "avaloha_act" so LeRobot refuses it by name.
   void save(const std::string& dir) const;
+  // Whether LeRobot's ACTPolicy can build this model (empty) or why not.
+  std::string lerobot_incompatibility() const;
 
   ActPolicy(ActPolicy&&) noexcept;
   ActPolicy& operator=(ActPolicy&&) noexcept;
@@ -77,6 +92,16 @@ class ActPolicy {
   // std::invalid_argument for a wrong state size, camera count or frame size.
   std::vector<float> predict_chunk(std::span<const float> state,
                                    std::span<const hal::FrameView> frames) const;
+  // The same chunk before unnormalisation (what the model outputs) and after.
+  struct Chunk {
+    std::vector<float> normalised, actions;
+  };
+  Chunk predict(std::span<const float> state, std::span<const hal::FrameView> frames) const;
+  // Which computation predict uses: the inference plan (batch norm folded into the convolutions
+  // at load, every camera through the backbone as one batch, the constant tokens and decoder
+  // queries computed once; the default) or the training module's forward, as LeRobot runs it.
+  // Both give the same chunk to ~1e-5.
+  void set_inference_plan(bool on);
 
   // How chunks are played at run time: n_action_steps per inference, or temporal ensembling
   // (then n_action_steps must be 1). Throws std::invalid_argument when inconsistent.

@@ -29,7 +29,7 @@ class SafetensorsFile {
   const std::vector<TensorInfo>& tensors() const noexcept { return tensors_; }
   const TensorInfo* find(std::string_view name) const noexcept;
   const std::map<std::string, std::string>& metadata() const noexcept { return metadata_; }
-  // The values of an F32, F64, F16 or BF16 tensor as float32; throws for other dtypes.
+  // The values of a floating-point or integer tensor as float32; throws for other dtypes (F8, C64).
   std::vector<float> floats(const TensorInfo& t) const;
   std::span<const std::uint8_t> bytes(const TensorInfo& t) const noexcept;
 
