@@ -36,7 +36,7 @@ target_link_libraries(bench_loop_jitter PRIVATE avaloha::host avaloha_warnings)
 
 if(TARGET avaloha_act)
   add_executable(bench_act bench_act.cpp)
-  target_link_libraries(bench_act PRIVATE avaloha::act benchmark::benchmark
+  target_link_libraries(bench_act PRIVATE avaloha::act
                         nlohmann_json::nlohmann_json avaloha_warnings)
   target_compile_definitions(bench_act PRIVATE
                              AVALOHA_ACT_REFERENCE="${PROJECT_SOURCE_DIR}/tests/integration/act_reference.py")

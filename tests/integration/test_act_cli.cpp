@@ -2,6 +2,7 @@
 // checkpoints and resume, rollouts with the stage table, and the mistakes users make.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -169,6 +170,78 @@ TEST_F(ActCli, MistakesAreNamed) {
                   "--dataset " + (dir_ / "data").string());
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find("seed 0 was a training seed"), std::string::npos) << r.out;
+}
+
+TEST_F(ActCli, PredictPrintsTheRawChunkOfARecordedTickAndInfoSaysWhatLeRobotCanLoad) {
+  const auto out = (dir_ / "predict").string();
+  ASSERT_EQ(run_avaloha(train_args(out, 5)).code, 0);
+  const auto ck = out + "/checkpoints/last/pretrained_model";
+  const auto episode = (dir_ / "data" / "episode_0.hdf5").string();
+  const auto csv = (dir_ / "chunk.csv").string();
+  auto r = run_avaloha("act predict --checkpoint " + ck + " --episode " + episode +
+                       " --tick 3 --json --out " + csv);
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto planned = json::parse(r.out);
+  ASSERT_EQ(planned["actions"].size(), 10u) << "chunk 10";
+  ASSERT_EQ(planned["actions"][0].size(), 21u);
+  ASSERT_EQ(planned["normalised"].size(), 10u);
+  EXPECT_EQ(planned["recorded_actions"].size(), 10u);
+  EXPECT_EQ(planned["computation"], "inference_plan");
+  std::ifstream f(csv);
+  std::string header, line;
+  std::getline(f, header);
+  EXPECT_EQ(header.rfind("row,action_0,", 0), 0u) << header;
+  EXPECT_NE(header.find(",normalised_20"), std::string::npos) << header;
+  int rows = 0;
+  while (std::getline(f, line))
+    ++rows;
+  EXPECT_EQ(rows, 10);
+  // The training module's forward gives the same chunk; another tick another one.
+  r = run_avaloha("act predict --checkpoint " + ck + " --episode " + episode +
+                  " --tick 3 --module --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto module = json::parse(r.out);
+  double worst = 0;
+  for (std::size_t i = 0; i < 10; ++i)
+    for (std::size_t k = 0; k < 21; ++k)
+      worst = std::max(worst, std::fabs(planned["actions"][i][k].get<double>() -
+                                        module["actions"][i][k].get<double>()));
+  EXPECT_LT(worst, 1e-4);
+  r = run_avaloha("act predict --checkpoint " + ck + " --episode " + episode + " --tick 30 --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(json::parse(r.out)["actions"], planned["actions"]);
+  r = run_avaloha("act predict --checkpoint " + ck + " --episode " + episode + " --tick 3");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("mean |chunk - recorded action| over 10 rows"), std::string::npos) << r.out;
+
+  r = run_avaloha("act info " + ck + " --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto info = json::parse(r.out);
+  EXPECT_FALSE(info["lerobot_loadable"].get<bool>()) << "tiny's backbone is narrower than 64";
+  EXPECT_EQ(info["type"], "avaloha_act");
+  EXPECT_GT(info["parameters"].get<std::int64_t>(), 0);
+  EXPECT_EQ(info["pipelines"]["policy_preprocessor.json"].size(), 4u);
+  const auto& st =
+      info["statistics"]["policy_postprocessor_step_0_unnormalizer_processor.safetensors"];
+  for (const char* k : {"observation.state.mean", "observation.state.min", "action.count",
+                        "observation.images.zed_cam_left.std"})
+    EXPECT_TRUE(st.contains(k)) << k;
+  r = run_avaloha("act info " + ck);
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("LeRobot: cannot load it: its ResNet-18 has width 16"), std::string::npos)
+      << r.out;
+
+  // Mistakes.
+  r = run_avaloha("act predict --checkpoint " + ck + " --episode " + episode + " --tick 100000");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("has ticks 0.."), std::string::npos) << r.out;
+  r = run_avaloha("act predict --checkpoint " + ck + " --episode " +
+                  (dir_ / "nocams" / "episode_0.hdf5").string());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("has no camera zed_cam_left"), std::string::npos) << r.out;
+  r = run_avaloha("act info " + (dir_ / "nothing").string());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("not a checkpoint folder"), std::string::npos) << r.out;
 }
 
 }  // namespace

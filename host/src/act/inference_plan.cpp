@@ -147,12 +147,12 @@ torch::Tensor InferencePlan::conv(const Conv& c, const torch::Tensor& x) const {
 
 torch::Tensor InferencePlan::backbone(const torch::Tensor& images) const {
   auto x = onednn_ ? images.to_mkldnn() : images;
-  x = torch::relu(conv(stem_, x));
+  x = conv(stem_, x).relu_();
   x = onednn_ ? at::mkldnn_max_pool2d(x, {3, 3}, {2, 2}, {1, 1}) : torch::max_pool2d(x, 3, 2, 1);
-  for (const auto& b : blocks_) {
+  for (const auto& b : blocks_) {  // in place where the result is new: no extra maps
     auto identity = b.downsample ? conv(*b.downsample, x) : x;
-    auto y = torch::relu(conv(b.conv1, x));
-    x = torch::relu(conv(b.conv2, y) + identity);
+    auto y = conv(b.conv1, x).relu_();
+    x = conv(b.conv2, y).add_(identity).relu_();
   }
   return onednn_ ? x.to_dense() : x;
 }
