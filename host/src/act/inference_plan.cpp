@@ -7,6 +7,7 @@
 #include <ATen/ops/mkldnn_max_pool2d.h>
 #include <ATen/ops/mkldnn_reorder_conv2d_weight.h>
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -160,12 +161,21 @@ torch::Tensor InferencePlan::backbone(const torch::Tensor& images) const {
 torch::Tensor InferencePlan::attend(const Attention& a, const torch::Tensor& q,
                                     const torch::Tensor& k, const torch::Tensor& v) const {
   const auto nq = q.size(0), nk = k.size(0), d = q.size(1), dh = d / a.heads;
-  auto qh = q.reshape({nq, a.heads, dh}).transpose(0, 1);  // (H, Nq, dh)
-  auto kh = k.reshape({nk, a.heads, dh}).transpose(0, 1);
-  auto vh = v.reshape({nk, a.heads, dh}).transpose(0, 1);
-  auto w = torch::softmax(torch::bmm(qh, kh.transpose(1, 2)), -1);
-  auto o = torch::bmm(w, vh).transpose(0, 1).reshape({nq, d});
-  return torch::linear(o, a.w_out, a.b_out);
+  auto qh = q.reshape({nq, a.heads, dh}).transpose(0, 1);                  // (H, Nq, dh)
+  auto kt = k.reshape({nk, a.heads, dh}).permute({1, 2, 0}).contiguous();  // (H, dh, Nk)
+  auto vh = v.reshape({nk, a.heads, dh}).transpose(0, 1).contiguous();     // (H, Nk, dh)
+  // Queries a block at a time, so the scores (H x block x Nk) stay in cache at thousands of
+  // tokens (6 cameras at 480x640: 1802); the softmax in place, max subtracted as torch's does.
+  constexpr std::int64_t kBlock = 256;
+  auto o = torch::empty({nq, a.heads, dh});  // token-major: (Nq, D) without another copy
+  for (std::int64_t s0 = 0; s0 < nq; s0 += kBlock) {
+    const auto b = std::min(kBlock, nq - s0);
+    auto scores = torch::bmm(qh.narrow(1, s0, b), kt);  // (H, b, Nk)
+    scores.sub_(scores.amax(-1, true)).exp_();
+    scores.div_(scores.sum(-1, true));
+    o.narrow(0, s0, b).copy_(torch::bmm(scores, vh).transpose(0, 1));
+  }
+  return torch::linear(o.view({nq, d}), a.w_out, a.b_out);
 }
 
 torch::Tensor InferencePlan::norm(const torch::Tensor& x, const torch::Tensor& w,
