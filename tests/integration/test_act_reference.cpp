@@ -82,7 +82,7 @@ double worst_difference(const json& theirs, const std::vector<float>& ours) {
   return worst;
 }
 
-ActConfig small_config(int width) {
+ActConfig small_config(int width, bool frozen) {
   ActConfig c;
   c.state_dim = c.action_dim = 21;
   c.chunk_size = c.n_action_steps = 10;
@@ -92,7 +92,7 @@ ActConfig small_config(int width) {
   c.n_encoder_layers = 2;
   c.n_vae_encoder_layers = 1;
   c.backbone_width = width;
-  c.frozen_backbone_norm = width == 64;
+  c.frozen_backbone_norm = frozen;
   c.cameras = {"cam0", "cam1"};
   c.image_height = 64;
   c.image_width = 96;
@@ -111,18 +111,30 @@ NormStats stats_of(const ActConfig& c) {
   return s;
 }
 
-class ActReference : public ::testing::TestWithParam<bool> {};
+struct Backbone {
+  int width;
+  bool frozen;
+  const char* name;
+};
+void PrintTo(const Backbone& b, std::ostream* os) {
+  *os << b.name;
+}
+class ActReference : public ::testing::TestWithParam<Backbone> {};
 
 TEST_P(ActReference, PyTorchEagerReadsOurCheckpointAndPredictsTheSameChunk) {
-  const bool lerobot_backbone = GetParam();
-  const auto c = small_config(lerobot_backbone ? 64 : 16);
-  const auto policy = ActPolicy::create(c, stats_of(c), 21);
-  const auto dir = scratch(std::string("ours_") + (lerobot_backbone ? "64" : "16"));
+  const auto b = GetParam();
+  const bool lerobot_backbone = b.width == 64;
+  const auto c = small_config(b.width, b.frozen);
+  // Saved and loaded first: the chunk compared is the loaded checkpoint's.
+  auto policy = ActPolicy::create(c, stats_of(c), 21);
+  const auto dir = scratch(std::string("ours_") + b.name);
   policy.save(dir.string());
+  policy = ActPolicy::load(dir.string());
   auto in = fixed_inputs(c);
   const auto ours = policy.predict_chunk(in.state, in.frames);
   if (lerobot_backbone) {
-    // Loaded the way LeRobot loads it: nothing but config.json, the model and the pipelines.
+    // Loaded the way LeRobot loads it: nothing but config.json, the model and the pipelines
+    // (learned batch norm is read as LeRobot's FrozenBatchNorm2d buffers).
     const auto theirs = parse_or_fail(python("predict " + dir.string()));
     EXPECT_LT(worst_difference(theirs, ours), 1e-5);
   } else {
@@ -136,10 +148,11 @@ TEST_P(ActReference, PyTorchEagerReadsOurCheckpointAndPredictsTheSameChunk) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(Backbones, ActReference, ::testing::Values(false, true),
-                         [](const auto& param_info) {
-                           return param_info.param ? "torchvision_frozen_bn" : "from_scratch";
-                         });
+INSTANTIATE_TEST_SUITE_P(Backbones, ActReference,
+                         ::testing::Values(Backbone{16, false, "narrow_learned_bn"},
+                                           Backbone{64, true, "torchvision_frozen_bn"},
+                                           Backbone{64, false, "compact_learned_bn"}),
+                         [](const auto& param_info) { return param_info.param.name; });
 
 TEST(ActReferenceLeRobotLayout, ACheckpointInLeRobotsLayoutLoadsGivesItsChunkAndGoesBackWhole) {
   // The reference writes what LeRobot writes, with each thing a loader can get wrong: an int for
