@@ -115,6 +115,7 @@ void register_bench(CLI::App& app);
 void register_train(CLI::App& app);    // needs avaloha::act (libtorch)
 void register_eval(CLI::App& app);     // needs avaloha::act and sim/
 void register_act(CLI::App& app);      // needs avaloha::act (libtorch)
+void register_sweep(CLI::App& app);    // needs avaloha::app_sweep (OpenCV plots)
 void register_bringup(CLI::App& app);  // needs OpenCV (plots, camera check)
 void register_run(CLI::App& app);      // needs sim/ and host/
 void register_teleop(CLI::App& app);   // needs sim/ and host/

@@ -53,6 +53,7 @@ int main(int argc, char** argv) {
   cli::register_replay(app);
   cli::register_bench(app);
   cli::register_bringup(app);
+  cli::register_sweep(app);
   cli::register_sim_render(sim);
   cli::register_gaze(sim);
 #endif

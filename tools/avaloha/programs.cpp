@@ -25,7 +25,7 @@ constexpr Forwarded kForwarded[] = {
     {"", "bench", Program::kMedia},     {"", "bringup", Program::kMedia},
     {"sim", "render", Program::kMedia}, {"sim", "gaze", Program::kMedia},
     {"", "train", Program::kLearn},     {"", "eval", Program::kLearn},
-    {"", "act", Program::kLearn},
+    {"", "act", Program::kLearn},       {"", "sweep", Program::kMedia},
 };
 
 const char* program_name(Program p) {
@@ -71,6 +71,9 @@ const char* summary(std::string_view subcommand) {
       {"train",
        "train ACT on a dataset of episodes (avaloha collect) for a camera configuration; "
        "checkpoints in LeRobot's layout under OUT/checkpoints/<step>/pretrained_model"},
+      {"sweep",
+       "the paper's experiment from one sweep file: tasks x camera configurations (collect, "
+       "train, eval, report), resumable, here or on Slurm; the table with 95 % intervals"},
       {"act",
        "look into an ACT checkpoint: predict (the raw chunk of one recorded observation, no "
        "guard) and info (config, statistics, pipelines, whether LeRobot can load it)"},

@@ -1,0 +1,112 @@
+// The paper's experiment as a sweep: tasks x camera configurations, each a dataset, a trained ACT
+// policy and an evaluation, as units that are `avaloha` command lines; resumable, retried, run
+// here (a process pool) or on Slurm (job arrays per stage), reported as the paper's table.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+namespace avaloha::app {
+
+struct SweepResources {
+  int cpus = 2;
+  double mem_gb = 4;
+  int gpus = 0;
+  int time_min = 60;
+};
+
+struct SweepSpec {
+  std::string file;  // where it was read from (units name it)
+  std::string name, out;
+  std::uint64_t seed = 0;  // every unit's seed derives from it
+  std::vector<std::string> tasks, configurations;
+  // collect
+  int episodes = 30;
+  std::string cameras = "96x128";
+  std::uint64_t first_seed = 0;
+  // train
+  std::string preset = "small", image = "96x128";
+  int steps = 4000, batch = 8, chunk = 50, checkpoint_every = 1000, threads = 2, ranks = 1;
+  double lr = 1e-4, lr_backbone = 1e-4;
+  double dropout = -1;  // < 0: the preset's
+  // eval
+  int eval_episodes = 30, eval_jobs = 2, eval_ticks = 0;
+  std::uint64_t eval_seed_start = 100000;
+  int retries = 2;
+  std::map<std::string, SweepResources> resources;  // collect, train, eval, report
+  std::string slurm_partition, slurm_account;
+  std::vector<std::string> slurm_extra;  // more #SBATCH lines, as written
+  double estimated_gpu_hours = 0;        // what the file says a full run costs (informational)
+
+  const SweepResources& resources_of(const std::string& stage) const;
+};
+
+// Reads a sweep file (JSON); throws ConfigError naming the file and the key.
+SweepSpec read_sweep(const std::string& path);
+
+// A unit: one `avaloha` command line that writes only into its own folder.
+struct SweepUnit {
+  std::string id;     // "train:thread_needle:AV+Static"
+  std::string stage;  // collect, train, eval, report
+  std::string task, configuration;
+  std::vector<std::string> args;  // after `avaloha`
+  std::string dir;                // its folder
+  std::vector<std::string> deps;  // ids that must be done first
+  int ranks = 1;                  // training processes (c10d) for a train unit
+};
+std::vector<SweepUnit> plan_sweep(const SweepSpec& spec);
+const std::vector<std::string>& sweep_stages();  // collect, train, eval, report, in order
+
+enum class UnitState { kPending, kDone, kFailed };
+UnitState unit_state(const SweepSpec& spec, const SweepUnit& unit);
+std::string unit_log(const SweepSpec& spec, const SweepUnit& unit);
+nlohmann::json unit_record(const SweepSpec& spec, const SweepUnit& unit);  // done/failed marker
+
+// How a unit's command is launched: `avaloha` (this program's sibling) and, for a train unit with
+// several ranks, one process per rank (local) or srun (Slurm).
+struct UnitLauncher {
+  std::string avaloha;    // path of the avaloha program
+  bool use_srun = false;  // multi-rank units through srun (inside a Slurm allocation)
+};
+
+// Runs one unit unless it is done: up to 1 + retries attempts, its output in its log; at the end
+// a done marker (written whole, then renamed) or a failed one with the log's tail. Returns
+// whether it is done. A unit whose dependencies are not done is not started (false).
+bool run_unit(const SweepSpec& spec, const SweepUnit& unit, const UnitLauncher& launcher);
+
+struct SweepProgress {
+  std::string stage;
+  int done = 0, failed = 0, skipped = 0, total = 0;
+  double elapsed_s = 0, left_s = -1;  // left_s < 0: unknown yet
+  std::string last;                   // the unit that just ended and how
+};
+// Runs what is missing, stage after stage, `jobs` units at a time (0: cores / the stage's cpus).
+// Returns the number of units that failed or could not start.
+int run_sweep_local(const SweepSpec& spec, const UnitLauncher& launcher, int jobs,
+                    const std::function<void(const SweepProgress&)>& progress);
+
+// Slurm: per stage an sbatch array of the units not yet done, each after the stage before
+// (--dependency=afterok; a unit that fails after its retries records it and exits 0, so the rest
+// goes on), resources from the file, --requeue. Returns the job ids by stage; writes them to
+// OUT/slurm/jobs.json. `sbatch` is the command (a path or "sbatch").
+std::map<std::string, std::string> submit_sweep_slurm(const SweepSpec& spec,
+                                                      const UnitLauncher& launcher,
+                                                      const std::string& sbatch = "sbatch");
+// The unit of an array task: OUT/slurm/<stage>.units, line `index`.
+SweepUnit slurm_unit(const SweepSpec& spec, const std::string& stage, int index);
+
+// Every unit's state, and for a Slurm submission what squeue / sacct say of its jobs.
+nlohmann::json sweep_status(const SweepSpec& spec, bool ask_slurm);
+
+// The paper's table: per task and configuration, every stage's success rate with a 95 % Wilson
+// interval; the sweep's cost. Writes OUT/report/{table.md, table.csv, <task>.png, report.json}.
+nlohmann::json write_sweep_report(const SweepSpec& spec);
+
+// 95 % Wilson score interval of k successes in n, in percent.
+std::pair<double, double> wilson_interval(int k, int n);
+
+}  // namespace avaloha::app
