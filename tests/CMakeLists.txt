@@ -14,7 +14,12 @@ function(avaloha_test name)
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   # OpenMP workers that sleep instead of spinning (libtorch's): what `avaloha` gives
   # avaloha-learn, and what keeps a busy machine from slowing the ACT tests 6x.
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT 120
+  # <name>_TIMEOUT: a program whose tests run whole pipelines (the sweeps) may take longer.
+  set(timeout 120)
+  if(DEFINED ${name}_TIMEOUT)
+    set(timeout ${${name}_TIMEOUT})
+  endif()
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 30 PROPERTIES TIMEOUT ${timeout}
                        ENVIRONMENT "OMP_WAIT_POLICY=PASSIVE")
 endfunction()
 
@@ -126,6 +131,11 @@ if(AVALOHA_TOOLS)
       target_link_libraries(test_act_cli PRIVATE nlohmann_json::nlohmann_json)
       target_compile_definitions(test_act_cli PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
       add_dependencies(test_act_cli avaloha)
+      set(test_sweep_TIMEOUT 290)  # two tiny sweeps: 40 s idle, ~3x beside two busy processes
+      avaloha_test(test_sweep integration/test_sweep.cpp)
+      target_link_libraries(test_sweep PRIVATE nlohmann_json::nlohmann_json)
+      target_compile_definitions(test_sweep PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
+      add_dependencies(test_sweep avaloha)
     endif()
     avaloha_test(test_bench integration/test_bench.cpp)
     target_link_libraries(test_bench PRIVATE nlohmann_json::nlohmann_json)

@@ -28,7 +28,7 @@ packages=(
   libeigen3-dev liborocos-kdl-dev
   libhdf5-dev python3-h5py libssl-dev
   liblcm-dev liblcm-bin
-  libtorch-dev libopenblas0-openmp python3-torch python3-numpy
+  libtorch-dev libgloo-dev libopenblas0-openmp python3-torch python3-numpy
 )
 
 install_packages() {

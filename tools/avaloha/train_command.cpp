@@ -19,10 +19,10 @@ using json = nlohmann::json;
 
 struct Options {
   std::string dataset, cameras = "AV", out = "out/train", preset = "small", image = "96x128";
-  std::string device = "cpu", backbone_weights;
+  std::string device = "cpu", backbone_weights, backbone_norm;
   int steps = 2000, batch = 8, chunk = 50, checkpoint_every = 500, log_every = 50, threads = 2;
   int max_episodes = 0;
-  double lr = 1e-5, lr_backbone = 1e-5;
+  double lr = 1e-5, lr_backbone = 1e-5, dropout = -1;
   std::uint64_t seed = 0;
   bool resume = false, json_out = false;
 };
@@ -92,6 +92,11 @@ int run_train(const Options& o) {
   c.lr = o.lr;
   c.lr_backbone = o.lr_backbone;
   if (!o.backbone_weights.empty()) c.frozen_backbone_norm = true;
+  if (o.backbone_norm == "frozen" || o.backbone_norm == "learned")
+    c.frozen_backbone_norm = o.backbone_norm == "frozen";
+  else if (!o.backbone_norm.empty())
+    throw UsageError("--backbone-norm " + o.backbone_norm + ": use frozen or learned");
+  if (o.dropout >= 0) c.dropout = o.dropout;
   try {
     c.validate();
   } catch (const std::invalid_argument& e) {
@@ -99,6 +104,15 @@ int run_train(const Options& o) {
   }
   auto policy = act::ActPolicy::create(c, act::compute_stats(data), o.seed, o.backbone_weights);
   act::TrainOptions t;
+  try {
+    act::ranks_from_environment(t);  // srun, torchrun or any launcher that sets them
+  } catch (const std::invalid_argument& e) {
+    throw UsageError(e.what());
+  }
+  if (o.batch % t.world != 0)
+    throw UsageError("--batch " + std::to_string(o.batch) + " is not divisible by the " +
+                     std::to_string(t.world) + " ranks (each computes batch / ranks)");
+  const bool quiet = o.json_out || t.rank != 0;  // one rank speaks
   t.steps = o.steps;
   t.batch = o.batch;
   t.seed = o.seed;
@@ -108,12 +122,13 @@ int run_train(const Options& o) {
   t.resume = o.resume;
   t.device = o.device;
   t.threads = o.threads;
-  if (!o.json_out)
+  if (!quiet)
     std::cerr << (resuming ? "resuming " + act::last_checkpoint(o.out) : "new model") << ": "
               << policy.parameter_count() << " parameters, " << data.episodes.size()
-              << " episodes, " << data.frames() << " frames, preset " << o.preset << "\n";
+              << " episodes, " << data.frames() << " frames, preset " << o.preset
+              << (t.world > 1 ? ", " + std::to_string(t.world) + " ranks" : std::string()) << "\n";
   const auto why_not = policy.lerobot_incompatibility();
-  if (!why_not.empty() && !o.json_out)
+  if (!why_not.empty() && !quiet)
     std::cerr << "note: LeRobot cannot load these checkpoints: " << why_not
               << ". They are written with \"type\": \"avaloha_act\" so LeRobot says so by name; "
                  "--preset compact or lerobot gives checkpoints LeRobot loads\n";
@@ -127,7 +142,7 @@ int run_train(const Options& o) {
                        {"l1", p.l1},
                        {"kl", p.kl},
                        {"steps_per_s", p.steps_per_s}});
-        if (o.json_out) return;
+        if (quiet) return;
         char line[200];
         std::snprintf(line, sizeof line,
                       "step %d/%d  loss %.4f (l1 %.4f, kl %.4f)  %.2f steps/s  %.1f samples/s  %s "
@@ -153,6 +168,8 @@ int run_train(const Options& o) {
               {"lerobot_loadable", why_not.empty()},
               {"stopped", r.stopped},
               {"log", log}};
+  if (t.rank != 0) return 0;  // rank 0 writes the log and speaks for all
+  out["ranks"] = t.world;
   fs::create_directories(o.out);
   std::ofstream(fs::path(o.out) / "train_log.json") << out.dump(2) << "\n";
   if (o.json_out) {
@@ -197,6 +214,11 @@ void register_train(CLI::App& app) {
   c->add_option("--device", o->device, "cpu, or cuda with a CUDA build of libtorch")
       ->capture_default_str();
   c->add_option("--threads", o->threads, "torch intra-op threads")->capture_default_str();
+  c->add_option("--dropout", o->dropout, "dropout of the transformer (the preset's: 0.1)");
+  c->add_option("--backbone-norm", o->backbone_norm,
+                "frozen (LeRobot's with ImageNet weights) or learned (the presets trained from "
+                "scratch); several ranks with learned batch norm each use their own share's "
+                "statistics");
   c->add_option("--backbone-weights", o->backbone_weights,
                 "safetensors of torchvision resnet18 names to start the backbone from");
   c->add_flag("--json", o->json_out, "print the result as JSON");

@@ -257,7 +257,8 @@ ActModelImpl::ActModelImpl(const ActConfig& c) : config(c) {
 
 ActOutput ActModelImpl::forward(const torch::Tensor& state,
                                 const std::vector<torch::Tensor>& images,
-                                const torch::Tensor& actions, const torch::Tensor& is_pad) {
+                                const torch::Tensor& actions, const torch::Tensor& is_pad,
+                                const torch::Tensor& noise) {
   const auto batch = state.size(0);
   const int d = config.dim_model;
   ActOutput out;
@@ -277,7 +278,8 @@ ActOutput ActModelImpl::forward(const torch::Tensor& state,
     auto pdf = vae_encoder_latent_output_proj->forward(cls_out);
     out.mu = pdf.narrow(1, 0, config.latent_dim);
     out.log_sigma_x2 = pdf.narrow(1, config.latent_dim, config.latent_dim);
-    z = out.mu + torch::exp(out.log_sigma_x2 / 2) * torch::randn_like(out.mu);
+    z = out.mu + torch::exp(out.log_sigma_x2 / 2) *
+                     (noise.defined() ? noise.to(out.mu.device()) : torch::randn_like(out.mu));
   } else {
     z = torch::zeros({batch, config.latent_dim}, state.options());
   }

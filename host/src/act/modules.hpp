@@ -89,8 +89,11 @@ struct ActModelImpl : torch::nn::Module {
   explicit ActModelImpl(const ActConfig& c);
   // state (B,S) and images (B,3,H,W) per camera, normalised; actions (B,chunk,A) + is_pad (B,chunk)
   // only in training with the VAE.
+  // `noise`: the CVAE's standard normal draw (B, latent); drawn here when not given (a trainer
+  // with several ranks hands each its rows of the global batch's draw).
   ActOutput forward(const torch::Tensor& state, const std::vector<torch::Tensor>& images,
-                    const torch::Tensor& actions = {}, const torch::Tensor& is_pad = {});
+                    const torch::Tensor& actions = {}, const torch::Tensor& is_pad = {},
+                    const torch::Tensor& noise = {});
   // Every tensor of the state dict (parameters and buffers, no num_batches_tracked), by name.
   std::vector<std::pair<std::string, torch::Tensor>> state_tensors();
 

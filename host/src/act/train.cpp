@@ -1,11 +1,18 @@
 // ACT's training loop in libtorch: seeded batches of (state, frames, action chunk, padding),
 // L1 + KL, AdamW with the backbone in its own group, gradient clipping, checkpoints and resume.
 #include <chrono>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <random>
 #include <stdexcept>
+
+#ifdef USE_C10D_GLOO
+#include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
+#include <torch/csrc/distributed/c10d/TCPStore.hpp>
+#endif
 
 #include "hal/json_file.hpp"
 #include "host/act/train.hpp"
@@ -37,14 +44,18 @@ namespace {
 struct Batch {
   torch::Tensor state, actions, is_pad;
   std::vector<torch::Tensor> images;
+  std::int64_t valid_global = 0;  // steps not padding in the whole global batch
 };
 
-// Samples `batch` (episode, t) pairs from the step's own generator; targets are actions t..t+chunk
-// (the last action repeated past the end and marked as padding, as LeRobot does).
-Batch make_batch(const Dataset& d, const ActPolicy::Impl& p, int batch, std::mt19937_64& rng,
-                 const torch::Device& device) {
+// Samples `global` (episode, t) pairs from the step's own generator and keeps rows [first, first
+// + batch) (every rank draws them all, so the global batch is the same whatever the ranks);
+// targets are actions t..t+chunk (the last action repeated past the end and marked as padding,
+// as LeRobot does).
+Batch make_batch(const Dataset& d, const ActPolicy::Impl& p, int global, int first, int batch,
+                 std::mt19937_64& rng, const torch::Device& device) {
   const auto& c = p.config;
   const int chunk = c.chunk_size;
+  Batch out;
   const std::size_t frame_bytes = static_cast<std::size_t>(d.height) * d.width * 3;
   std::vector<float> state(static_cast<std::size_t>(batch) * c.state_dim);
   std::vector<float> actions(static_cast<std::size_t>(batch) * chunk * c.action_dim);
@@ -52,10 +63,13 @@ Batch make_batch(const Dataset& d, const ActPolicy::Impl& p, int batch, std::mt1
   std::vector<std::vector<std::uint8_t>> frames(d.cameras.size(),
                                                 std::vector<std::uint8_t>(batch * frame_bytes));
   std::uniform_int_distribution<std::size_t> pick_episode(0, d.episodes.size() - 1);
-  for (int b = 0; b < batch; ++b) {
+  for (int g = 0; g < global; ++g) {
     const auto& e = d.episodes[pick_episode(rng)];
     std::uniform_int_distribution<std::int64_t> pick_t(0, e.length - 1);
     const auto t = pick_t(rng);
+    out.valid_global += std::min<std::int64_t>(chunk, e.length - t);
+    const int b = g - first;
+    if (b < 0 || b >= batch) continue;
     std::copy_n(e.state.begin() + t * c.state_dim, c.state_dim, state.begin() + b * c.state_dim);
     for (int k = 0; k < chunk; ++k) {
       const auto src = std::min<std::int64_t>(t + k, e.length - 1);
@@ -67,7 +81,6 @@ Batch make_batch(const Dataset& d, const ActPolicy::Impl& p, int batch, std::mt1
       std::copy_n(e.frames[cam].begin() + static_cast<std::ptrdiff_t>(t * frame_bytes), frame_bytes,
                   frames[cam].begin() + static_cast<std::ptrdiff_t>(b * frame_bytes));
   }
-  Batch out;
   out.state = ((torch::tensor(state).view({batch, c.state_dim}) - p.state_mean) /
                (p.state_std + p.stats.eps))
                   .to(device);
@@ -86,6 +99,53 @@ Batch make_batch(const Dataset& d, const ActPolicy::Impl& p, int batch, std::mt1
   return out;
 }
 
+// Sums tensors over the ranks (in place); nothing with one rank.
+struct Collective {
+#ifdef USE_C10D_GLOO
+  c10::intrusive_ptr<c10d::Store> store;
+  c10::intrusive_ptr<c10d::ProcessGroup> pg;
+#endif
+  int world = 1;
+  void sum(std::vector<torch::Tensor>& tensors) {
+    if (world == 1) return;
+#ifdef USE_C10D_GLOO
+    pg->allreduce(tensors)->wait();
+#endif
+  }
+  void max(std::vector<torch::Tensor>& tensors) {
+    if (world == 1) return;
+#ifdef USE_C10D_GLOO
+    c10d::AllreduceOptions o;
+    o.reduceOp = c10d::ReduceOp::MAX;
+    pg->allreduce(tensors, o)->wait();
+#endif
+  }
+};
+
+Collective connect(const TrainOptions& o) {
+  Collective c;
+  c.world = o.world;
+  if (o.world == 1) return c;
+#ifdef USE_C10D_GLOO
+  c10d::TCPStoreOptions so;
+  so.port = static_cast<std::uint16_t>(o.master_port);
+  so.isServer = o.rank == 0;
+  so.numWorkers = static_cast<std::size_t>(o.world);
+  so.timeout = std::chrono::minutes(5);
+  c.store = c10::make_intrusive<c10d::TCPStore>(o.master_addr, so);
+  auto opts = c10d::ProcessGroupGloo::Options::create(std::chrono::minutes(30));
+  opts->devices.push_back(o.master_addr == "127.0.0.1" || o.master_addr == "localhost"
+                              ? c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1")
+                              : c10d::ProcessGroupGloo::createDefaultDevice());
+  c.pg = c10::make_intrusive<c10d::ProcessGroupGloo>(c.store, o.rank, o.world, opts);
+#else
+  throw std::runtime_error(
+      "train: " + std::to_string(o.world) +
+      " ranks asked for, but this libtorch was built without c10d's Gloo backend");
+#endif
+  return c;
+}
+
 std::string step_dir(int step) {
   char b[16];
   std::snprintf(b, sizeof b, "%06d", step);
@@ -94,6 +154,32 @@ std::string step_dir(int step) {
 
 }  // namespace
 
+void ranks_from_environment(TrainOptions& o) {
+  auto number = [](const char* name, int lo, int hi) -> std::optional<int> {
+    const char* v = std::getenv(name);
+    if (v == nullptr || *v == '\0') return std::nullopt;
+    char* end = nullptr;
+    const long n = std::strtol(v, &end, 10);
+    if (*end != '\0' || n < lo || n > hi)
+      throw std::invalid_argument(std::string(name) + "=" + v + ": must be a whole number in " +
+                                  std::to_string(lo) + ".." + std::to_string(hi));
+    return static_cast<int>(n);
+  };
+  auto world = number("WORLD_SIZE", 1, 4096);
+  auto rank = number("RANK", 0, 4095);
+  if (!world) {  // srun
+    world = number("SLURM_NTASKS", 1, 4096);
+    rank = number("SLURM_PROCID", 0, 4095);
+  }
+  o.world = world.value_or(1);
+  o.rank = rank.value_or(0);
+  if (o.rank >= o.world)
+    throw std::invalid_argument("rank " + std::to_string(o.rank) + " of a world of " +
+                                std::to_string(o.world));
+  if (const char* a = std::getenv("MASTER_ADDR"); a && *a) o.master_addr = a;
+  if (const auto p = number("MASTER_PORT", 1, 65535)) o.master_port = *p;
+}
+
 TrainResult train(ActPolicy& policy, const Dataset& data, const TrainOptions& o,
                   const std::function<void(const TrainProgress&)>& progress,
                   const std::atomic<bool>* stop) {
@@ -101,6 +187,10 @@ TrainResult train(ActPolicy& policy, const Dataset& data, const TrainOptions& o,
   if (o.steps <= 0 || o.batch <= 0)
     throw std::invalid_argument("train: steps and batch must be > 0");
   if (o.out.empty()) throw std::invalid_argument("train: needs an output folder");
+  if (o.world < 1 || o.rank < 0 || o.rank >= o.world || o.batch % o.world != 0)
+    throw std::invalid_argument("train: " + std::to_string(o.world) +
+                                " ranks must divide the batch of " + std::to_string(o.batch) +
+                                " (each rank computes batch / ranks of the same global batch)");
   torch::set_num_threads(std::max(1, o.threads));
   torch::Device device(torch::kCPU);
   if (o.device == "cuda") {
@@ -163,6 +253,7 @@ TrainResult train(ActPolicy& policy, const Dataset& data, const TrainOptions& o,
   // Written whole under a hidden name and renamed: a checkpoint folder that has its name is
   // complete, whatever stopped the writing (a full disk, a kill).
   auto save = [&](int step) {
+    if (o.rank != 0) return;  // one writer; every rank holds the same weights
     const auto checkpoints = fs::path(o.out) / "checkpoints";
     const auto dir = checkpoints / step_dir(step);
     const auto partial = checkpoints / ("." + step_dir(step) + ".partial");
@@ -197,29 +288,62 @@ TrainResult train(ActPolicy& policy, const Dataset& data, const TrainOptions& o,
     result.checkpoint = (dir / "pretrained_model").string();
   };
 
+  auto collective = connect(o);
+  const int share = o.batch / o.world, first = o.rank * share;
   const auto t0 = Clock::now();
   double window_loss = 0, window_l1 = 0, window_kl = 0;
   int window = 0;
   int step = start;
   while (step < o.steps) {
-    if (stop && stop->load()) {
+    // Every rank stops at the same step (a Ctrl-C that reached one of them is everyone's).
+    std::vector<torch::Tensor> stopping = {torch::full({1}, stop && stop->load() ? 1.0f : 0.0f)};
+    collective.max(stopping);
+    if (stopping[0].item<float>() > 0) {
       result.stopped = true;
       break;
     }
     // Each step draws from its own (seed, step) generators: resume repeats the same sequence.
     std::mt19937_64 rng(o.seed * 0x9E3779B97F4A7C15ULL + static_cast<std::uint64_t>(step));
     torch::manual_seed(o.seed * 1000003ULL + static_cast<std::uint64_t>(step));
-    const auto batch = make_batch(data, p, o.batch, rng, device);
-    const auto out = p.model->forward(batch.state, batch.images, batch.actions, batch.is_pad);
-    const auto loss = detail::act_loss(out, batch.actions, batch.is_pad, c.kl_weight);
+    // The CVAE's draw for the whole global batch, so a rank's rows are the 1-rank run's rows.
+    const auto noise = torch::randn({o.batch, c.latent_dim}).narrow(0, first, share);
+    const auto batch = make_batch(data, p, o.batch, first, share, rng, device);
+    const auto out =
+        p.model->forward(batch.state, batch.images, batch.actions, batch.is_pad, noise);
+    auto loss = detail::act_loss(out, batch.actions, batch.is_pad, c.kl_weight);
+    if (o.world > 1) {
+      // This rank's share of the global loss (L1 over the global batch's valid steps, KL's mean
+      // over the global batch): summed over the ranks, the gradients are the global batch's.
+      const double valid = (~batch.is_pad).sum().item<double>();
+      const double l1_share = std::max(valid * c.action_dim, 1.0) /
+                              std::max(static_cast<double>(batch.valid_global) * c.action_dim, 1.0);
+      loss.l1 = loss.l1 * l1_share;
+      loss.kl = loss.kl * (static_cast<double>(share) / o.batch);
+      loss.total = loss.l1 + c.kl_weight * loss.kl;
+    }
     optimizer.zero_grad();
     loss.total.backward();
+    if (o.world > 1) {
+      std::vector<torch::Tensor> grads;
+      for (auto& prm : all_params)
+        if (prm.grad().defined()) grads.push_back(prm.grad().view(-1));
+      std::vector<torch::Tensor> flat = {torch::cat(grads)};
+      collective.sum(flat);
+      std::int64_t at = 0;
+      for (auto& g : grads) {
+        g.copy_(flat[0].narrow(0, at, g.numel()));
+        at += g.numel();
+      }
+    }
     if (o.grad_clip > 0) torch::nn::utils::clip_grad_norm_(all_params, o.grad_clip);
     optimizer.step();
     ++step;
-    window_loss += loss.total.item<double>();
-    window_l1 += loss.l1.item<double>();
-    window_kl += loss.kl.item<double>();
+    std::vector<torch::Tensor> values = {
+        torch::stack({loss.total.detach(), loss.l1.detach(), loss.kl.detach()}).to(torch::kCPU)};
+    collective.sum(values);  // the global batch's loss on every rank
+    window_loss += values[0][0].item<double>();
+    window_l1 += values[0][1].item<double>();
+    window_kl += values[0][2].item<double>();
     ++window;
     const bool log = step % std::max(1, o.log_every) == 0 || step == o.steps;
     if (log) {

@@ -53,7 +53,18 @@ struct TrainOptions {
   bool resume = false;         // continue from out/checkpoints/last
   std::string device = "cpu";  // "cpu" or "cuda" (a CUDA build of libtorch)
   int threads = 2;
+  // Several processes training one model (c10d: Gloo on the CPU, NCCL with CUDA): each rank
+  // draws the same global batch of `batch` samples and computes its share (batch / world), the
+  // gradients are summed so that they are the global batch's; only rank 0 writes checkpoints.
+  int rank = 0, world = 1;
+  std::string master_addr = "127.0.0.1";
+  int master_port = 29500;
 };
+
+// Rank, world size and rendezvous from the environment a launcher sets: RANK / WORLD_SIZE (any
+// launcher, torchrun's) or SLURM_PROCID / SLURM_NTASKS (srun), MASTER_ADDR / MASTER_PORT
+// (default 127.0.0.1:29500). Throws std::invalid_argument for values that do not fit.
+void ranks_from_environment(TrainOptions& o);
 
 struct TrainProgress {
   int step = 0, steps = 0;

@@ -1,0 +1,208 @@
+// `avaloha sweep` as a user runs it: a tiny sweep (2 tasks x 2 camera configurations, the tiny
+// model, a few steps) to its table, a rerun that changes nothing, a sweep killed mid-training that
+// finishes with the same table, a unit that always fails; and 2-rank Gloo training against 1.
+#include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "support/run_cli.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+fs::path scratch(const std::string& name) {
+  const auto d =
+      fs::temp_directory_path() / ("avaloha_sweep_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+// The tiny sweep, its output in `out`.
+fs::path write_sweep(const fs::path& dir, const fs::path& out,
+                     const std::string& file = "sweep.json") {
+  json j = {{"name", "tiny"},
+            {"out", out.string()},
+            {"seed", 7},
+            {"tasks", {"peg_insertion", "slot_insertion"}},
+            {"configurations", {"AV", "Wrist"}},
+            {"collect", {{"episodes", 1}, {"cameras", "48x64"}, {"first_seed", 0}}},
+            {"train",
+             {{"preset", "tiny"},
+              {"image", "48x64"},
+              {"steps", 10},
+              {"batch", 2},
+              {"chunk", 10},
+              {"lr", 1e-3},
+              {"lr_backbone", 1e-3},
+              {"checkpoint_every", 5},
+              {"threads", 1}}},
+            {"eval", {{"episodes", 2}, {"seed_start", 1000}, {"jobs", 1}, {"ticks", 20}}},
+            {"retries", 1},
+            {"resources",
+             {{"collect", {{"cpus", 1}}}, {"train", {{"cpus", 1}}}, {"eval", {{"cpus", 1}}}}}};
+  const auto path = dir / file;
+  std::ofstream(path) << j.dump(2);
+  return path;
+}
+
+json cells_of(const fs::path& out) {
+  json r;
+  std::ifstream(out / "report" / "report.json") >> r;
+  return r["cells"];
+}
+
+TEST(SweepCli, ATinySweepRunsToItsTableAndARerunChangesNothing) {
+  const auto dir = scratch("tiny");
+  const auto file = write_sweep(dir, dir / "out");
+  auto r = run_avaloha("sweep plan " + file.string() + " --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto plan = json::parse(r.out);
+  // collect x 2, train x 4, eval x 4, report
+  ASSERT_EQ(plan["units"].size(), 11u);
+  r = run_avaloha("sweep run " + file.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("train: 4/4 done"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("left"), std::string::npos) << "progress with time left";
+  const auto cells = cells_of(dir / "out");
+  ASSERT_EQ(cells.size(), 4u);
+  for (const auto& c : cells) {
+    ASSERT_EQ(c["stages"].size(), 4u) << c.dump();
+    EXPECT_EQ(c["stages"][0]["episodes"], 2);
+    const auto lo = c["stages"][0]["ci"][0].get<double>(),
+               hi = c["stages"][0]["ci"][1].get<double>();
+    EXPECT_LE(lo, c["stages"][0]["percent"].get<double>());
+    EXPECT_GE(hi, c["stages"][0]["percent"].get<double>());
+    EXPECT_GT(hi, 0.0) << "two episodes leave the interval wide";
+  }
+  for (const char* f : {"table.md", "table.csv", "peg_insertion.png", "slot_insertion.png"})
+    EXPECT_TRUE(fs::exists(dir / "out" / "report" / f)) << f;
+  std::ifstream md(dir / "out" / "report" / "table.md");
+  const std::string table((std::istreambuf_iterator<char>(md)), {});
+  EXPECT_NE(table.find("| Wrist |"), std::string::npos) << table;
+  EXPECT_NE(table.find("## Cost"), std::string::npos) << table;
+  // Again: nothing to do, the same table.
+  r = run_avaloha("sweep run " + file.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_EQ(r.out.find("train:"), std::string::npos) << "nothing ran again: " << r.out;
+  EXPECT_EQ(cells_of(dir / "out"), cells);
+  r = run_avaloha("sweep plan " + file.string());
+  EXPECT_NE(r.out.find("0 unit(s) to run"), std::string::npos) << r.out;
+
+  // Killed while the first training writes its checkpoints, then run again: the same table.
+  const auto out2 = dir / "out_killed";
+  const auto file2 = write_sweep(dir, out2, "sweep_killed.json");
+  const auto first_checkpoint = out2 / "train" / "peg_insertion" / "AV" / "checkpoints" / "000005";
+  r = run_command("AVALOHA_SWEEP_KILL_WHEN=" + first_checkpoint.string() + " " + AVALOHA_CLI_EXE +
+                  " sweep run " + file2.string());
+  EXPECT_EQ(r.code, 137) << r.out;
+  EXPECT_TRUE(fs::exists(first_checkpoint));
+  EXPECT_FALSE(fs::exists(out2 / "units" / "train_peg_insertion_AV.done.json"))
+      << "a unit cut off is not done";
+  r = run_avaloha("sweep run " + file2.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  json log;
+  std::ifstream(out2 / "train" / "peg_insertion" / "AV" / "train_log.json") >> log;
+  EXPECT_EQ(log["first_step"], 5) << "training resumed from its checkpoint";
+  EXPECT_EQ(cells_of(out2), cells) << "the same table as the run that was never stopped";
+}
+
+TEST(SweepCli, AUnitThatAlwaysFailsIsRetriedReportedAndTheOthersFinish) {
+  const auto dir = scratch("failing");
+  const auto file = write_sweep(dir, dir / "out");
+  auto r = run_command("AVALOHA_SWEEP_BREAK=train:slot_insertion:AV " +
+                       std::string(AVALOHA_CLI_EXE) + " sweep run " + file.string());
+  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_NE(r.out.find("FAILED train:slot_insertion:AV"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("a-flag-the-test-broke-this-unit-with"), std::string::npos)
+      << "the log's tail is shown: " << r.out;
+  r = run_avaloha("sweep status " + file.string() + " --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto st = json::parse(r.out);
+  std::map<std::string, std::string> state;
+  for (const auto& u : st["units"])
+    state[u["id"]] = u["state"];
+  EXPECT_EQ(state["train:slot_insertion:AV"], "failed");
+  EXPECT_EQ(state["eval:slot_insertion:AV"], "pending") << "what needs it did not start";
+  for (const char* id :
+       {"eval:peg_insertion:AV", "eval:peg_insertion:Wrist", "eval:slot_insertion:Wrist", "report"})
+    EXPECT_EQ(state[id], "done") << id;
+  json failed;
+  std::ifstream(dir / "out" / "units" / "train_slot_insertion_AV.failed.json") >> failed;
+  EXPECT_EQ(failed["attempts"], 2) << "1 + retries";
+  std::ifstream md(dir / "out" / "report" / "table.md");
+  const std::string table((std::istreambuf_iterator<char>(md)), {});
+  EXPECT_NE(table.find("| AV | (not evaluated)"), std::string::npos) << table;
+  // Mistakes in the file are named.
+  std::ofstream(dir / "bad.json") << R"({"tasks": ["peg_insertion"], "configurations": ["AV"],
+                                         "train": {"stepz": 3}})";
+  r = run_avaloha("sweep plan " + (dir / "bad.json").string());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("unknown key 'stepz'"), std::string::npos) << r.out;
+  std::ofstream(dir / "bad.json") << R"({"tasks": ["peg_insertion"], "configurations": ["Zed"]})";
+  r = run_avaloha("sweep plan " + (dir / "bad.json").string());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("configuration 'Zed'"), std::string::npos) << r.out;
+}
+
+int free_port() {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  socklen_t len = sizeof a;
+  ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
+  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
+  ::close(fd);
+  return ntohs(a.sin_port);
+}
+
+TEST(TrainRanks, TwoGlooRanksFollowTheOneRankLossCurve) {
+  const auto dir = scratch("ranks");
+  auto r = run_avaloha("collect --task peg_insertion --episodes 1 --cameras 48x64 --out " +
+                       (dir / "data").string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  // No dropout and frozen batch norm: with them each rank's share draws its own masks and
+  // statistics, and the curves agree only in expectation.
+  const std::string args = "train --dataset " + (dir / "data").string() +
+                           " --cameras AV --preset tiny --image 48x64 --chunk 10 --batch 4 "
+                           "--steps 6 --log-every 1 --checkpoint-every 3 --dropout 0 "
+                           "--backbone-norm frozen --threads 1 --json --out ";
+  r = run_avaloha(args + (dir / "one").string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto port = std::to_string(free_port());
+  const std::string env = "WORLD_SIZE=2 MASTER_ADDR=127.0.0.1 MASTER_PORT=" + port;
+  r = run_command("(RANK=1 " + env + " " + AVALOHA_CLI_EXE + " " + args + (dir / "two").string() +
+                  " > " + (dir / "rank1.log").string() + " 2>&1 & RANK=0 " + env + " " +
+                  AVALOHA_CLI_EXE + " " + args + (dir / "two").string() + "; code=$?; wait $!; " +
+                  "exit $((code | $?)))");
+  ASSERT_EQ(r.code, 0) << r.out;
+  json one, two;
+  std::ifstream(dir / "one" / "train_log.json") >> one;
+  std::ifstream(dir / "two" / "train_log.json") >> two;
+  EXPECT_EQ(two["ranks"], 2);
+  ASSERT_EQ(one["log"].size(), 6u);
+  ASSERT_EQ(two["log"].size(), 6u);
+  for (std::size_t i = 0; i < 6; ++i) {
+    const double a = one["log"][i]["loss"].get<double>(), b = two["log"][i]["loss"].get<double>();
+    EXPECT_NEAR(a, b, 1e-5 * std::fabs(a)) << "step " << i + 1;
+  }
+  // Only rank 0 wrote checkpoints; they hold the same model as the single rank's, to rounding.
+  EXPECT_TRUE(fs::exists(dir / "two" / "checkpoints" / "000006" / "pretrained_model"));
+  r = run_command("RANK=3 WORLD_SIZE=2 " + std::string(AVALOHA_CLI_EXE) + " " + args +
+                  (dir / "bad").string());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("rank 3 of a world of 2"), std::string::npos) << r.out;
+}
+
+}  // namespace
+}  // namespace avaloha::testing
