@@ -29,6 +29,7 @@ packages=(
   libhdf5-dev python3-h5py libssl-dev
   liblcm-dev liblcm-bin
   libtorch-dev libgloo-dev libopenblas0-openmp python3-torch python3-numpy
+  slurm-wlm munge
 )
 
 install_packages() {

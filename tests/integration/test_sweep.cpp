@@ -3,6 +3,7 @@
 // finishes with the same table, a unit that always fails; and 2-rank Gloo training against 1.
 #include <gtest/gtest.h>
 #include <netinet/in.h>
+#include <signal.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
@@ -18,6 +19,8 @@ namespace {
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
+
+int free_port();
 
 fs::path scratch(const std::string& name) {
   const auto d =
@@ -202,6 +205,114 @@ TEST(TrainRanks, TwoGlooRanksFollowTheOneRankLossCurve) {
                   (dir / "bad").string());
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find("rank 3 of a world of 2"), std::string::npos) << r.out;
+}
+
+// A one-node Slurm of our own (munge, slurmctld, slurmd from Debian's slurm-wlm) in a temporary
+// folder, on free ports, for as long as the test runs.
+class OneNodeSlurm {
+ public:
+  explicit OneNodeSlurm(const fs::path& dir) : dir_(dir) {
+    for (const char* tool :
+         {"/usr/sbin/munged", "/usr/sbin/slurmctld", "/usr/sbin/slurmd", "/usr/bin/sbatch"})
+      if (!fs::exists(tool)) {
+        why_not_ = std::string(tool) + " is missing (apt install slurm-wlm munge)";
+        return;
+      }
+    if (::geteuid() != 0) {
+      why_not_ = "slurmd runs jobs as their user only when started as root";
+      return;
+    }
+    fs::create_directories(dir_ / "state");
+    fs::create_directories(dir_ / "spool");
+    fs::permissions(dir_, fs::perms::owner_all);
+    const auto d = dir_.string();
+    auto r =
+        run_command("dd if=/dev/urandom of=" + d + "/munge.key bs=1024 count=1 && chmod 400 " + d +
+                    "/munge.key && /usr/sbin/munged --force --key-file=" + d +
+                    "/munge.key --socket=" + d + "/munge.sock --pid-file=" + d +
+                    "/munged.pid --log-file=" + d + "/munged.log --seed-file=" + d + "/munge.seed");
+    if (r.code != 0) {
+      why_not_ = "munged did not start: " + r.out;
+      return;
+    }
+    std::ifstream mem("/proc/meminfo");
+    std::string key;
+    long kb = 0;
+    mem >> key >> kb;
+    std::ofstream conf(dir_ / "slurm.conf");
+    conf << "ClusterName=avaloha\nSlurmctldHost=localhost(127.0.0.1)\nSlurmUser=root\n"
+         << "SlurmdUser=root\nAuthType=auth/munge\nAuthInfo=socket=" << d << "/munge.sock\n"
+         << "CredType=cred/munge\nStateSaveLocation=" << d << "/state\nSlurmdSpoolDir=" << d
+         << "/spool\nSlurmctldPidFile=" << d << "/slurmctld.pid\nSlurmdPidFile=" << d
+         << "/slurmd.pid\nSlurmctldPort=" << free_port() << "\nSlurmdPort=" << free_port()
+         << "\nSlurmctldLogFile=" << d << "/slurmctld.log\nSlurmdLogFile=" << d
+         << "/slurmd.log\nProctrackType=proctrack/linuxproc\nTaskPlugin=task/none\n"
+         << "SelectType=select/cons_tres\nSelectTypeParameters=CR_Core\n"
+         << "JobAcctGatherType=jobacct_gather/none\nAccountingStorageType=accounting_storage/none\n"
+         << "MpiDefault=none\nReturnToService=2\nNodeName=avnode NodeAddr=127.0.0.1 CPUs=2 "
+         << "RealMemory=" << kb / 1024 / 2 << " State=UNKNOWN\n"
+         << "PartitionName=debug Nodes=avnode Default=YES MaxTime=INFINITE State=UP\n";
+    conf.close();
+    env_ = "SLURM_CONF=" + d + "/slurm.conf ";
+    r = run_command(env_ + "/usr/sbin/slurmctld -f " + d + "/slurm.conf && " + env_ +
+                    "/usr/sbin/slurmd -f " + d + "/slurm.conf -N avnode");
+    if (r.code != 0) {
+      why_not_ = "slurmctld / slurmd did not start: " + r.out;
+      return;
+    }
+    // Ready when a job runs through it (sbatch --wait returns when the job has ended).
+    r = run_command(env_ + "sbatch --wait --quiet -o /dev/null --wrap true");
+    if (r.code != 0) why_not_ = "the Slurm did not run a job: " + r.out;
+  }
+  ~OneNodeSlurm() {
+    for (const char* pid : {"slurmd.pid", "slurmctld.pid", "munged.pid"}) {
+      std::ifstream f(dir_ / pid);
+      long p = 0;
+      if (f >> p && p > 1) ::kill(static_cast<pid_t>(p), SIGTERM);
+    }
+  }
+  const std::string& why_not() const { return why_not_; }
+  const std::string& env() const { return env_; }  // "SLURM_CONF=... "
+
+ private:
+  fs::path dir_;
+  std::string why_not_, env_;
+};
+
+TEST(SweepSlurm, TheTinySweepGivesTheSameTableThroughSlurmAsHere) {
+  const auto dir = scratch("slurm");
+  OneNodeSlurm slurm(dir / "slurm");
+  if (!slurm.why_not().empty()) GTEST_SKIP() << "no one-node Slurm here: " << slurm.why_not();
+  const auto local = write_sweep(dir, dir / "out_local", "local.json");
+  auto r = run_avaloha("sweep run " + local.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto on_slurm = write_sweep(dir, dir / "out_slurm", "slurm.json");
+  r = run_command(slurm.env() + AVALOHA_CLI_EXE + " sweep run " + on_slurm.string() +
+                  " --executor slurm --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto jobs = json::parse(r.out)["jobs"];
+  for (const char* stage : {"collect", "train", "eval", "report"})
+    ASSERT_TRUE(jobs.contains(stage)) << r.out;
+  // The array of a stage after the one before it: its dependency is the stage's job.
+  std::ifstream script(dir / "out_slurm" / "slurm" / "train.sbatch");
+  const std::string sh((std::istreambuf_iterator<char>(script)), {});
+  EXPECT_NE(sh.find("#SBATCH --array=0-3"), std::string::npos) << sh;
+  EXPECT_NE(sh.find("#SBATCH --requeue"), std::string::npos) << sh;
+  // Wait for the report's job to end: a job that depends on it, run with --wait.
+  r = run_command(slurm.env() + "sbatch --wait --quiet -o /dev/null --dependency=afterany:" +
+                  jobs["report"].get<std::string>() + " --wrap true");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_EQ(cells_of(dir / "out_slurm"), cells_of(dir / "out_local"))
+      << "the same seeds from the same file give the same table on either executor";
+  r = run_command(slurm.env() + AVALOHA_CLI_EXE + " sweep status " + on_slurm.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("eval: 4 done"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("slurm (squeue)"), std::string::npos) << r.out;
+  // Everything done: a second submission has nothing to send.
+  r = run_command(slurm.env() + AVALOHA_CLI_EXE + " sweep run " + on_slurm.string() +
+                  " --executor slurm");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("nothing submitted"), std::string::npos) << r.out;
 }
 
 }  // namespace
