@@ -120,6 +120,8 @@ TEST(Collect, AnInterruptedCollectionResumesWithoutLosingOrRepeatingEpisodes) {
   // What a crash leaves: a half-written episode (.partial) and a half-written index (.tmp).
   std::ofstream(dir / "episode_2.hdf5.partial") << "half an episode";
   std::ofstream(dir / "index.json.tmp") << "{\"attem";
+  // And an episode written whole but killed before index.json took it (during its re-render).
+  fs::copy_file(dir / "episode_1.hdf5", dir / "episode_2.hdf5");
   r = run_avaloha(common + " --episodes 4");
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("resuming"), std::string::npos) << r.out;
@@ -136,6 +138,7 @@ TEST(Collect, AnInterruptedCollectionResumesWithoutLosingOrRepeatingEpisodes) {
   EXPECT_EQ(bytes(dir / "episode_0.hdf5"), ep0) << "a finished episode is never touched again";
   EXPECT_EQ(bytes(dir / "episode_1.hdf5"), ep1);
   EXPECT_FALSE(fs::exists(dir / "episode_2.hdf5.partial"));
+  EXPECT_NE(bytes(dir / "episode_2.hdf5"), ep1) << "the unlisted file was recorded again";
   // Asking for what is already there does nothing.
   r = run_avaloha(common + " --episodes 4");
   ASSERT_EQ(r.code, 0) << r.out;

@@ -182,6 +182,19 @@ CollectReport collect_dataset(const CollectRequest& q,
   for (const auto& e : fs::directory_iterator(dir))
     if (e.path().extension() == ".partial") fs::remove(e.path());
   const fs::path two_dir = fs::path(dir.string() + "_2arms");
+  // An episode written whole but cut off before index.json took it (killed during its 2-arm
+  // re-render, say) belongs to no attempt: its seed is tried again, so the file goes.
+  std::set<std::string> listed;
+  for (const auto& a : index["attempts"])
+    if (!a["file"].is_null()) listed.insert(a["file"].get<std::string>());
+  for (const auto& d : {dir, two_dir}) {
+    if (!fs::is_directory(d)) continue;
+    for (const auto& e : fs::directory_iterator(d)) {
+      const auto name = e.path().filename().string();
+      if (name.rfind("episode_", 0) == 0 && e.path().extension() == ".hdf5" && !listed.count(name))
+        fs::remove(e.path());
+    }
+  }
   const int max_attempts = q.max_attempts > 0 ? q.max_attempts : 2 * q.episodes;
   std::uint64_t seed = q.first_seed;
   auto stopped = [&] { return q.stop && q.stop->load(); };

@@ -286,7 +286,7 @@ SweepSpec read_sweep(const std::string& path) {
     const auto where = path + ": train";
     only_keys(t,
               {"preset", "image", "steps", "batch", "chunk", "lr", "lr_backbone",
-               "checkpoint_every", "threads", "ranks", "dropout"},
+               "checkpoint_every", "threads", "ranks", "dropout", "device"},
               where);
     field(t, "preset", s.preset, where);
     field(t, "image", s.image, where);
@@ -299,6 +299,8 @@ SweepSpec read_sweep(const std::string& path) {
     field(t, "threads", s.threads, where);
     field(t, "ranks", s.ranks, where);
     field(t, "dropout", s.dropout, where);
+    field(t, "device", s.device, where);
+    if (s.device != "cpu" && s.device != "cuda") bad(where, "'device' must be cpu or cuda");
     if (s.steps < 1 || s.batch < 1 || s.chunk < 1 || s.threads < 1)
       bad(where, "steps, batch, chunk and threads must be >= 1");
     if (s.ranks < 1 || s.ranks > 64 || s.batch % s.ranks != 0)
@@ -423,6 +425,7 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
                 t.dir,
                 "--resume",
                 "--json"};
+      if (s.device != "cpu") t.args.insert(t.args.end(), {"--device", s.device});
       if (s.dropout >= 0) {
         char d[32];
         std::snprintf(d, sizeof d, "%.9g", s.dropout);

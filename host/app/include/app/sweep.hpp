@@ -32,7 +32,8 @@ struct SweepSpec {
   std::string preset = "small", image = "96x128";
   int steps = 4000, batch = 8, chunk = 50, checkpoint_every = 1000, threads = 2, ranks = 1;
   double lr = 1e-4, lr_backbone = 1e-4;
-  double dropout = -1;  // < 0: the preset's
+  double dropout = -1;         // < 0: the preset's
+  std::string device = "cpu";  // cuda with a CUDA build of libtorch
   // eval
   int eval_episodes = 30, eval_jobs = 2, eval_ticks = 0;
   std::uint64_t eval_seed_start = 100000;
