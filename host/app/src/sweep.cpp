@@ -705,6 +705,9 @@ std::map<std::string, std::string> submit_sweep_slurm(const SweepSpec& s, const 
       sh << "#SBATCH " << e << "\n";
     // The unit records its own failure after its retries and exits 0, so the stages after it
     // run for every other cell (afterok); a preempted task is requeued and continues.
+    if (stage == "train" && ranks > 1)  // the ranks' rendezvous: the allocation's first node
+      sh << "export MASTER_ADDR=$(scontrol show hostnames \"$SLURM_JOB_NODELIST\" | head -n1)\n"
+         << "export MASTER_PORT=$((20000 + SLURM_JOB_ID % 20000))\n";
     sh << "exec " << shell_quote(l.avaloha) << " sweep unit " << shell_quote(s.file) << " --stage "
        << stage << " --index \"$SLURM_ARRAY_TASK_ID\""
        << (stage == "train" && ranks > 1 ? " --srun" : "") << "\n";
