@@ -131,9 +131,9 @@ if(AVALOHA_TOOLS)
       target_link_libraries(test_act_cli PRIVATE nlohmann_json::nlohmann_json)
       target_compile_definitions(test_act_cli PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
       add_dependencies(test_act_cli avaloha)
-      set(test_sweep_TIMEOUT 290)  # two tiny sweeps: 40 s idle, ~3x beside two busy processes
+      set(test_sweep_TIMEOUT 600)  # whole tiny sweeps: 40-70 s idle, several times that when busy
       avaloha_test(test_sweep integration/test_sweep.cpp)
-      target_link_libraries(test_sweep PRIVATE nlohmann_json::nlohmann_json)
+      target_link_libraries(test_sweep PRIVATE avaloha::app_sweep nlohmann_json::nlohmann_json)
       target_compile_definitions(test_sweep PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
       add_dependencies(test_sweep avaloha)
     endif()

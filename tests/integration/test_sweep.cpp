@@ -10,8 +10,12 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
+#include <set>
 
+#include "app/run_config.hpp"
+#include "app/sweep.hpp"
 #include "support/run_cli.hpp"
 
 namespace avaloha::testing {
@@ -155,6 +159,71 @@ TEST(SweepCli, AUnitThatAlwaysFailsIsRetriedReportedAndTheOthersFinish) {
   r = run_avaloha("sweep plan " + (dir / "bad.json").string());
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find("configuration 'Zed'"), std::string::npos) << r.out;
+}
+
+TEST(SweepFile, UnitsDependOnWhatTheyNeedSeedsComeFromTheFileAndIntervalsAreWilsons) {
+  const auto dir = scratch("file");
+  const auto spec = app::read_sweep(write_sweep(dir, dir / "out").string());
+  const auto units = app::plan_sweep(spec);
+  ASSERT_EQ(units.size(), 11u);
+  std::map<std::string, app::SweepUnit> by_id;
+  for (const auto& u : units)
+    by_id[u.id] = u;
+  EXPECT_EQ(units.front().stage, "collect");
+  EXPECT_EQ(units.back().id, "report");
+  const auto& wrist = by_id.at("train:peg_insertion:Wrist");
+  EXPECT_EQ(wrist.deps, std::vector<std::string>{"collect:peg_insertion"});
+  const auto arg = [](const app::SweepUnit& u, const std::string& flag) {
+    const auto it = std::find(u.args.begin(), u.args.end(), flag);
+    return it == u.args.end() || it + 1 == u.args.end() ? std::string() : *(it + 1);
+  };
+  EXPECT_NE(arg(wrist, "--dataset").find("data_2arms"), std::string::npos)
+      << "the 2-arm configurations train on the re-render";
+  EXPECT_EQ(arg(by_id.at("eval:peg_insertion:Wrist"), "--dataset").find("data_2arms"),
+            std::string::npos)
+      << "the seed check reads the collection's own index";
+  // Seeds: the same for the same file, different per cell.
+  const auto again = app::plan_sweep(app::read_sweep(spec.file));
+  std::set<std::string> seeds;
+  for (std::size_t i = 0; i < units.size(); ++i) {
+    EXPECT_EQ(units[i].args, again[i].args);
+    if (units[i].stage == "train") seeds.insert(arg(units[i], "--seed"));
+  }
+  EXPECT_EQ(seeds.size(), 4u);
+  // 95 % Wilson score intervals (Agresti & Coull's table).
+  auto [lo, hi] = app::wilson_interval(0, 2);
+  EXPECT_NEAR(lo, 0.0, 1e-9);
+  EXPECT_NEAR(hi, 65.76, 0.01);
+  std::tie(lo, hi) = app::wilson_interval(5, 10);
+  EXPECT_NEAR(lo, 23.66, 0.01);
+  EXPECT_NEAR(hi, 76.34, 0.01);
+  std::tie(lo, hi) = app::wilson_interval(30, 30);
+  EXPECT_NEAR(lo, 88.65, 0.01);
+  EXPECT_NEAR(hi, 100.0, 1e-9);
+  // Evaluation starts that overlap the collection's seeds are refused when the file is read.
+  json j;
+  std::ifstream(spec.file) >> j;
+  j["eval"]["seed_start"] = 1;
+  std::ofstream(dir / "overlap.json") << j.dump();
+  EXPECT_THROW(app::read_sweep((dir / "overlap.json").string()), app::ConfigError);
+}
+
+TEST(SweepCli, ATrainingUnitWithTwoRanksRunsAsTwoGlooProcesses) {
+  const auto dir = scratch("ranks_unit");
+  const auto file = write_sweep(dir, dir / "out");
+  json j;
+  std::ifstream(file) >> j;
+  j["tasks"] = {"peg_insertion"};
+  j["configurations"] = {"AV"};
+  j["train"]["ranks"] = 2;
+  std::ofstream(file) << j.dump();
+  const auto r = run_avaloha("sweep run " + file.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  json log;
+  std::ifstream(dir / "out" / "train" / "peg_insertion" / "AV" / "train_log.json") >> log;
+  EXPECT_EQ(log["ranks"], 2);
+  EXPECT_EQ(log["last_step"], 10);
+  EXPECT_EQ(cells_of(dir / "out").size(), 1u);
 }
 
 int free_port() {
