@@ -301,7 +301,24 @@ TEST_F(Bringup, ThePortGoingAwayMidSweepStopsWithAClearMessage) {
   auto sweep = std::async(std::launch::async, [&] {
     return bringup(pty_, out, "--steps sweep --yes --sweep-joints wrist_2 --sweep-speed-deg-s 20");
   });
-  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  // Unplugged once the sweep is under way: the wrist servo (8) has torque and a goal away from
+  // where it started (what firmware-sim reports), however long the start took on a busy machine.
+  int first_goal = -1;
+  bool moving = false;
+  for (const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+       !moving && std::chrono::steady_clock::now() < deadline;) {
+    const auto st = nlohmann::json::parse(sim_->command("status"), nullptr, false);
+    if (!st.is_discarded() && st.contains("status"))
+      for (const auto& bus : st["status"])
+        for (const auto& sv : bus.value("servos", nlohmann::json::array()))
+          if (sv.value("id", 0) == 8 && sv.value("torque", false)) {
+            const int goal = sv.value("goal", 0);
+            if (first_goal < 0) first_goal = goal;
+            moving = std::abs(goal - first_goal) > 20;
+          }
+    if (!moving) std::this_thread::yield();
+  }
+  ASSERT_TRUE(moving) << "the sweep never moved the wrist";
   ASSERT_EQ(sim_->command("unplug puppet_middle").rfind("ok", 0), 0u);
   const auto r = sweep.get();
   EXPECT_EQ(r.code, 1) << r.out;
