@@ -126,9 +126,9 @@ struct Tally {
 };
 
 // KDL's mean time per solve on an arm's cases, measured once and shared as the reference.
+// Measured again each time a benchmark of ours runs, so that with repetitions spread over the
+// run (random interleaving) ours and KDL are timed side by side, not minutes apart.
 double kdl_ns(ArmId arm, int set) {
-  static std::map<std::pair<ArmId, int>, double> cache;
-  if (auto it = cache.find({arm, set}); it != cache.end()) return it->second;
   const Chain c = Chain::builtin(arm);
   Kdl k(c);
   const auto cases = make_cases(c, set);
@@ -144,7 +144,7 @@ double kdl_ns(ArmId arm, int set) {
     const auto t1 = std::chrono::steady_clock::now();
     best = std::min(best, std::chrono::duration<double, std::nano>(t1 - t0).count() / kTargets);
   }
-  return cache[{arm, set}] = best;
+  return best;
 }
 
 void BM_KdlWdlsNrJl(benchmark::State& state) {
