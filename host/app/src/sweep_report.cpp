@@ -37,8 +37,9 @@ bool plot_task(const std::string& task, const std::vector<std::string>& stages,
                const std::vector<Cell>& cells, const std::string& path) {
   const int groups = static_cast<int>(cells.size());
   const int per = static_cast<int>(stages.size());
-  const int bar = 12, group_w = per * bar + 30;
-  const int w = 90 + group_w * std::max(1, groups), h = 420, base = h - 90, top = 50;
+  const int bar = 14, group_w = std::max(110, per * bar + 40);
+  const int w = std::max({90 + group_w * std::max(1, groups), 90 + 110 * per, 620}), h = 420,
+            base = h - 90, top = 50;
   cv::Mat img(h, w, CV_8UC3, cv::Scalar(255, 255, 255));
   const cv::Scalar colours[] = {{180, 110, 30}, {40, 140, 240}, {60, 170, 60},
                                 {160, 60, 160}, {30, 30, 200},  {120, 120, 120}};
@@ -63,7 +64,7 @@ bool plot_task(const std::string& task, const std::vector<std::string>& stages,
       cv::line(img, {x + bar / 2 - 1, y_of(lo)}, {x + bar / 2 - 1, y_of(hi)}, cv::Scalar(0, 0, 0),
                1);
     }
-    cv::putText(img, cell.configuration, {x0, base + 18}, cv::FONT_HERSHEY_SIMPLEX, 0.38,
+    cv::putText(img, cell.configuration, {x0, base + 18}, cv::FONT_HERSHEY_SIMPLEX, 0.35,
                 cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
   }
   for (int s = 0; s < per; ++s)
