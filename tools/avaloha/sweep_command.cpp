@@ -104,15 +104,18 @@ int run_run(const Options& o) {
     return 0;
   }
   if (o.executor != "local") throw UsageError("--executor " + o.executor + ": use local or slurm");
-  const int failed =
-      app::run_sweep_local(spec, launcher(false), o.jobs, [&](const app::SweepProgress& p) {
+  // Ctrl-C reaches the units too (one process group): they stop their own way (training writes a
+  // checkpoint) and no new one starts; `avaloha sweep run` again continues.
+  StopOnSignal stop;
+  const int failed = app::run_sweep_local(
+      spec, launcher(false), o.jobs,
+      [&](const app::SweepProgress& p) {
         if (o.json_out) return;
-        std::fprintf(stderr,
-                     "%s: %d/%d done, %d failed, %d skipped, "
-                     "%s, %s left: %s\n",
+        std::fprintf(stderr, "%s: %d/%d done, %d failed, %d skipped, %s, %s left: %s\n",
                      p.stage.c_str(), p.done, p.total, p.failed, p.skipped,
                      duration(p.elapsed_s).c_str(), duration(p.left_s).c_str(), p.last.c_str());
-      });
+      },
+      &stop.flag());
   const auto status = app::sweep_status(spec, false);
   if (o.json_out) {
     print_json({{"executor", "local"}, {"not_done", failed}, {"status", status}});
@@ -122,10 +125,15 @@ int run_run(const Options& o) {
         std::cout << "FAILED " << u["id"].get<std::string>() << " (log "
                   << u.value("log", std::string()) << "):\n"
                   << u.value("log_tail", std::string());
-    std::cout << "avaloha sweep: "
-              << (failed == 0 ? "every unit done"
-                              : std::to_string(failed) + " unit(s) failed or could not run")
-              << "; report: " << (fs::path(spec.out) / "report" / "table.md").string() << "\n";
+    if (!stop.requested())
+      std::cout << "avaloha sweep: "
+                << (failed == 0 ? "every unit done"
+                                : std::to_string(failed) + " unit(s) failed or could not run")
+                << "; report: " << (fs::path(spec.out) / "report" / "table.md").string() << "\n";
+  }
+  if (stop.requested()) {
+    std::cout << "avaloha sweep: stopped; `avaloha sweep run " << o.file << "` continues\n";
+    return 130;
   }
   return failed == 0 ? 0 : 1;
 }

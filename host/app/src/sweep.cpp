@@ -110,7 +110,15 @@ void write_json_atomically(const fs::path& path, const json& j) {
 bool output_present(const SweepSpec& s, const SweepUnit& u) {
   const fs::path d(u.dir);
   if (u.stage == "collect") return fs::exists(d / "data" / "index.json");
-  if (u.stage == "train") return fs::exists(d / "checkpoints" / "last" / "pretrained_model");
+  if (u.stage == "train") {  // the last checkpoint is the last step (not one a Ctrl-C wrote)
+    const auto step = d / "checkpoints" / "last" / "training_state" / "training_step.json";
+    if (!fs::exists(step)) return false;
+    try {
+      return hal::read_json_file(step.string(), "training step").value("step", -1) == s.steps;
+    } catch (const std::exception&) {
+      return false;
+    }
+  }
   if (u.stage == "eval") return fs::exists(d / "eval.json");
   return fs::exists(fs::path(s.out) / "report" / "report.json");
 }
@@ -496,7 +504,8 @@ json unit_record(const SweepSpec& s, const SweepUnit& u) {
   return json::object();
 }
 
-bool run_unit(const SweepSpec& s, const SweepUnit& u, const UnitLauncher& l) {
+bool run_unit(const SweepSpec& s, const SweepUnit& u, const UnitLauncher& l,
+              const std::atomic<bool>* stop) {
   if (unit_state(s, u) == UnitState::kDone) return true;
   const auto units = plan_sweep(s);
   for (const auto& d : u.deps) {
@@ -538,7 +547,8 @@ bool run_unit(const SweepSpec& s, const SweepUnit& u, const UnitLauncher& l) {
                                                    {"log", log}});
       return true;
     }
-    if (code == 0) code = -1;  // exited 0 without its output
+    if (stop && stop->load()) return false;  // stopped, not failed: no marker, no retry
+    if (code == 0) code = -1;                // exited 0 without its output
   }
   const double finished = now_s();
   write_json_atomically(marker(s, u, "failed"), {{"id", u.id},
@@ -554,7 +564,8 @@ bool run_unit(const SweepSpec& s, const SweepUnit& u, const UnitLauncher& l) {
 }
 
 int run_sweep_local(const SweepSpec& s, const UnitLauncher& l, int jobs,
-                    const std::function<void(const SweepProgress&)>& progress) {
+                    const std::function<void(const SweepProgress&)>& progress,
+                    const std::atomic<bool>* stop) {
   const auto units = plan_sweep(s);
   int not_done = 0;
   bool ran_any = false;
@@ -589,10 +600,11 @@ int run_sweep_local(const SweepSpec& s, const UnitLauncher& l, int jobs,
     int ran = 0;
     auto worker = [&] {
       for (;;) {
+        if (stop && stop->load()) return;  // no new unit; the running ones finish or stop
         const std::size_t i = next++;
         if (i >= todo.size()) return;
         const auto& u = *todo[i];
-        const bool ok = run_unit(s, u, l);
+        const bool ok = run_unit(s, u, l, stop);
         std::lock_guard lock(m);
         const auto state = unit_state(s, u);
         if (ok) {
@@ -605,7 +617,8 @@ int run_sweep_local(const SweepSpec& s, const UnitLauncher& l, int jobs,
           p.last = u.id + " FAILED (log: " + unit_log(s, u) + ")";
         } else {
           ++p.skipped;
-          p.last = u.id + " skipped: what it needs did not finish";
+          p.last = u.id + (stop && stop->load() ? " stopped (Ctrl-C); it runs again next time"
+                                                : " skipped: what it needs did not finish");
         }
         p.elapsed_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
         const int left = static_cast<int>(todo.size()) - (p.done - done) - p.failed - p.skipped;
@@ -619,6 +632,11 @@ int run_sweep_local(const SweepSpec& s, const UnitLauncher& l, int jobs,
     for (auto& t : threads)
       t.join();
     not_done += p.failed + p.skipped;
+    if (stop && stop->load()) {
+      for (const auto& u : units)
+        not_done += unit_state(s, u) != UnitState::kDone && u.stage != stage;
+      break;
+    }
   }
   return not_done;
 }

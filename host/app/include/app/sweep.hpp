@@ -3,6 +3,7 @@
 // here (a process pool) or on Slurm (job arrays per stage), reported as the paper's table.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <functional>
 #include <map>
@@ -77,7 +78,10 @@ struct UnitLauncher {
 // Runs one unit unless it is done: up to 1 + retries attempts, its output in its log; at the end
 // a done marker (written whole, then renamed) or a failed one with the log's tail. Returns
 // whether it is done. A unit whose dependencies are not done is not started (false).
-bool run_unit(const SweepSpec& spec, const SweepUnit& unit, const UnitLauncher& launcher);
+// With `stop` set after an attempt (Ctrl-C), no retry and no failed marker: it is run again next
+// time.
+bool run_unit(const SweepSpec& spec, const SweepUnit& unit, const UnitLauncher& launcher,
+              const std::atomic<bool>* stop = nullptr);
 
 struct SweepProgress {
   std::string stage;
@@ -86,9 +90,11 @@ struct SweepProgress {
   std::string last;                   // the unit that just ended and how
 };
 // Runs what is missing, stage after stage, `jobs` units at a time (0: cores / the stage's cpus).
-// Returns the number of units that failed or could not start.
+// With `stop` set (Ctrl-C) no new unit starts; the running ones end as their commands do on the
+// same signal (training writes a checkpoint). Returns the number of units not done.
 int run_sweep_local(const SweepSpec& spec, const UnitLauncher& launcher, int jobs,
-                    const std::function<void(const SweepProgress&)>& progress);
+                    const std::function<void(const SweepProgress&)>& progress,
+                    const std::atomic<bool>* stop = nullptr);
 
 // Slurm: per stage an sbatch array of the units not yet done, each after the stage before
 // (--dependency=afterok; a unit that fails after its retries records it and exits 0, so the rest
