@@ -276,6 +276,56 @@ TEST(TrainRanks, TwoGlooRanksFollowTheOneRankLossCurve) {
   EXPECT_NE(r.out.find("rank 3 of a world of 2"), std::string::npos) << r.out;
 }
 
+TEST(SweepSlurm, TheScriptsAskForTheFilesResourcesAndChainTheStages) {
+  // An sbatch that records its arguments and answers a job id: the scripts and the dependencies
+  // are checked without a cluster.
+  const auto dir = scratch("sbatch");
+  const auto fake = dir / "sbatch";
+  std::ofstream(fake) << "#!/bin/sh\necho \"$@\" >> " << (dir / "calls.txt").string()
+                      << "\necho $(( $(wc -l < " << (dir / "calls.txt").string() << ") + 100 ))\n";
+  fs::permissions(fake, fs::perms::owner_all);
+  const auto file = write_sweep(dir, dir / "out");
+  json j;
+  std::ifstream(file) >> j;
+  j["train"]["ranks"] = 2;
+  j["resources"]["train"] = {{"cpus", 8}, {"mem_gb", 32}, {"gpus", 1}, {"time_min", 600}};
+  j["slurm"] = {{"partition", "gpu"}, {"account", "lab"}, {"extra", {"--qos=normal"}}};
+  std::ofstream(file) << j.dump();
+  auto r = run_avaloha("sweep run " + file.string() + " --executor slurm --sbatch " +
+                       fake.string() + " --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto jobs = json::parse(r.out)["jobs"];
+  EXPECT_EQ(jobs["collect"], "101");
+  EXPECT_EQ(jobs["train"], "102");
+  std::ifstream calls_file(dir / "calls.txt");
+  std::vector<std::string> calls;
+  for (std::string line; std::getline(calls_file, line);)
+    calls.push_back(line);
+  ASSERT_EQ(calls.size(), 4u);
+  EXPECT_EQ(calls[0].find("--dependency"), std::string::npos);
+  EXPECT_NE(calls[1].find("--dependency=afterok:101"), std::string::npos) << calls[1];
+  EXPECT_NE(calls[2].find("--dependency=afterok:102"), std::string::npos) << calls[2];
+  std::ifstream script(dir / "out" / "slurm" / "train.sbatch");
+  const std::string sh((std::istreambuf_iterator<char>(script)), {});
+  for (const char* line : {"#SBATCH --array=0-3", "#SBATCH --cpus-per-task=8",
+                           "#SBATCH --mem=32768M", "#SBATCH --time=600", "#SBATCH --gres=gpu:1",
+                           "#SBATCH --ntasks=2", "#SBATCH --partition=gpu", "#SBATCH --account=lab",
+                           "#SBATCH --qos=normal", "#SBATCH --requeue", "export MASTER_ADDR=",
+                           "--stage train --index \"$SLURM_ARRAY_TASK_ID\" "
+                           "--srun"})
+    EXPECT_NE(sh.find(line), std::string::npos) << line << " in\n" << sh;
+  std::ifstream units(dir / "out" / "slurm" / "train.units");
+  std::string first;
+  std::getline(units, first);
+  EXPECT_EQ(first, "train:peg_insertion:AV");
+  // An sbatch that refuses is named with what it said.
+  std::ofstream(fake) << "#!/bin/sh\necho 'sbatch: error: Invalid account' >&2\nexit 1\n";
+  fs::remove_all(dir / "out" / "slurm");
+  r = run_avaloha("sweep run " + file.string() + " --executor slurm --sbatch " + fake.string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("Invalid account"), std::string::npos) << r.out;
+}
+
 // A one-node Slurm of our own (munge, slurmctld, slurmd from Debian's slurm-wlm) in a temporary
 // folder, on free ports, for as long as the test runs.
 class OneNodeSlurm {
