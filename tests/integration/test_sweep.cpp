@@ -380,7 +380,7 @@ class OneNodeSlurm {
       return;
     }
     // Ready when a job runs through it (sbatch --wait returns when the job has ended).
-    r = run_command(env_ + "sbatch --wait --quiet -o /dev/null --wrap true");
+    r = run_command("timeout 120 env " + env_ + "sbatch --wait --quiet -o /dev/null --wrap true");
     if (r.code != 0) why_not_ = "the Slurm did not run a job: " + r.out;
   }
   ~OneNodeSlurm() {
@@ -418,7 +418,8 @@ TEST(SweepSlurm, TheTinySweepGivesTheSameTableThroughSlurmAsHere) {
   EXPECT_NE(sh.find("#SBATCH --array=0-3"), std::string::npos) << sh;
   EXPECT_NE(sh.find("#SBATCH --requeue"), std::string::npos) << sh;
   // Wait for the report's job to end: a job that depends on it, run with --wait.
-  r = run_command(slurm.env() + "sbatch --wait --quiet -o /dev/null --dependency=afterany:" +
+  r = run_command("timeout 540 env " + slurm.env() +
+                  "sbatch --wait --quiet -o /dev/null --dependency=afterany:" +
                   jobs["report"].get<std::string>() + " --wrap true");
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_EQ(cells_of(dir / "out_slurm"), cells_of(dir / "out_local"))
