@@ -64,8 +64,8 @@ bool plot_task(const std::string& task, const std::vector<std::string>& stages,
       cv::line(img, {x + bar / 2 - 1, y_of(lo)}, {x + bar / 2 - 1, y_of(hi)}, cv::Scalar(0, 0, 0),
                1);
     }
-    cv::putText(img, cell.configuration, {x0, base + 18}, cv::FONT_HERSHEY_SIMPLEX, 0.35,
-                cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+    cv::putText(img, cell.configuration, {x0, base + 18 + 16 * (c % 2)}, cv::FONT_HERSHEY_SIMPLEX,
+                0.35, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
   }
   for (int s = 0; s < per; ++s)
     cv::putText(img, stages[static_cast<std::size_t>(s)], {75 + 110 * s, h - 20},
