@@ -56,7 +56,7 @@ target_include_directories(avaloha_app_bench SYSTEM PRIVATE ${OpenCV_INCLUDE_DIR
 add_library(avaloha_app_sweep STATIC src/sweep.cpp src/sweep_report.cpp)
 add_library(avaloha::app_sweep ALIAS avaloha_app_sweep)
 target_link_libraries(avaloha_app_sweep PUBLIC avaloha::app
-                      PRIVATE opencv_core opencv_imgproc opencv_imgcodecs avaloha_warnings)
+                      PRIVATE avaloha::act_core opencv_core opencv_imgproc opencv_imgcodecs avaloha_warnings)
 target_include_directories(avaloha_app_sweep SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 # The act controller (ACT in libtorch) as a controller type of sessions; only the programs that

@@ -23,8 +23,12 @@
 #include <sstream>
 #include <thread>
 
+#include "app/dataset.hpp"
 #include "app/run_config.hpp"
 #include "hal/json_file.hpp"
+#include "host/act/policy.hpp"
+#include "sim/scripted.hpp"
+#include "sim/task.hpp"
 
 namespace avaloha::app {
 
@@ -32,11 +36,6 @@ namespace fs = std::filesystem;
 using json = nlohmann::json;
 
 namespace {
-
-const std::set<std::string> kConfigurations = {
-    "AV", "AV+Static", "AV+Wrist", "AV+Static+Wrist", "Static", "Static+Wrist", "Wrist"};
-const std::set<std::string> kTasks = {"peg_insertion", "slot_insertion", "hook_package",
-                                      "pour_test_tube", "thread_needle"};
 
 [[noreturn]] void bad(const std::string& where, const std::string& why) {
   throw ConfigError(where + ": " + why);
@@ -64,11 +63,19 @@ void field(const json& j, const char* key, T& out, const std::string& where) {
   }
 }
 
+// HEIGHTxWIDTH as `avaloha collect --cameras` reads it, "none" not allowed.
 bool valid_size(const std::string& s) {
-  int h = 0, w = 0;
-  char x = 0;
-  std::istringstream in(s);
-  return (in >> h >> x >> w) && x == 'x' && h >= 8 && w >= 8 && in.peek() == EOF;
+  try {
+    return parse_camera_size(s).first > 0;
+  } catch (const ConfigError&) {
+    return false;
+  }
+}
+
+std::string number(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.9g", v);
+  return b;
 }
 
 std::uint64_t fnv1a(const std::string& s) {
@@ -86,8 +93,11 @@ std::string safe_name(const std::string& id) {
   return s;
 }
 
+fs::path marker(const SweepSpec& s, const std::string& id, const char* kind) {
+  return fs::path(s.out) / "units" / (safe_name(id) + "." + kind + ".json");
+}
 fs::path marker(const SweepSpec& s, const SweepUnit& u, const char* kind) {
-  return fs::path(s.out) / "units" / (safe_name(u.id) + "." + kind + ".json");
+  return marker(s, u.id, kind);
 }
 
 double now_s() {
@@ -152,13 +162,21 @@ int free_port() {
 
 // fork + exec with the output appended to `log`; the child dies with us (PR_SET_PDEATHSIG), so a
 // killed sweep leaves no unit running on. `env` entries are added to the child's environment.
+// Everything the child needs is built before the fork: the sweep has threads, so the child may
+// only make async-signal-safe calls. Returns -1 when the fork fails.
 pid_t spawn(const std::vector<std::string>& argv, const std::string& log,
             const std::vector<std::string>& env) {
-  std::vector<std::string> args = argv;
-  std::vector<char*> cargv;
+  std::vector<std::string> args = argv, vars = env;
+  std::vector<char*> cargv, cenv;
   for (auto& a : args)
     cargv.push_back(a.data());
   cargv.push_back(nullptr);
+  for (char** e = environ; *e != nullptr; ++e)
+    cenv.push_back(*e);
+  for (auto& v : vars)
+    cenv.push_back(v.data());
+  cenv.push_back(nullptr);
+  const std::string failed = "cannot run " + args[0] + "\n";
   const pid_t parent = ::getpid();
   const pid_t pid = ::fork();
   if (pid != 0) return pid;
@@ -170,10 +188,8 @@ pid_t spawn(const std::vector<std::string>& argv, const std::string& log,
     ::dup2(fd, 2);
     ::close(fd);
   }
-  for (const auto& e : env)
-    ::putenv(const_cast<char*>(e.c_str()));
-  ::execvp(cargv[0], cargv.data());
-  std::fprintf(stderr, "cannot run %s: %s\n", cargv[0], std::strerror(errno));
+  ::execvpe(cargv[0], cargv.data(), cenv.data());
+  [[maybe_unused]] const auto n = ::write(2, failed.data(), failed.size());
   ::_exit(127);
 }
 
@@ -194,7 +210,7 @@ int attempt(const SweepUnit& u, const UnitLauncher& l, const std::string& log) {
     std::vector<std::string> argv = {"srun", "--ntasks", std::to_string(u.ranks),
                                      "--kill-on-bad-exit=1", l.avaloha};
     argv.insert(argv.end(), args.begin(), args.end());
-    pids.push_back(spawn(argv, log, {}));
+    if (const pid_t p = spawn(argv, log, {}); p > 0) pids.push_back(p);
   } else {
     std::vector<std::string> argv = {l.avaloha};
     argv.insert(argv.end(), args.begin(), args.end());
@@ -204,9 +220,18 @@ int attempt(const SweepUnit& u, const UnitLauncher& l, const std::string& log) {
       if (u.ranks > 1)
         env = {"RANK=" + std::to_string(r), "WORLD_SIZE=" + std::to_string(u.ranks),
                "MASTER_ADDR=127.0.0.1", "MASTER_PORT=" + std::to_string(port)};
-      pids.push_back(spawn(argv, log, env));
+      const pid_t p = spawn(argv, log, env);
+      if (p <= 0) {  // no process to wait for: the ranks already started cannot meet
+        for (const pid_t started : pids)
+          ::kill(started, SIGTERM);
+        for (const pid_t started : pids)
+          ::waitpid(started, nullptr, 0);
+        return 126;
+      }
+      pids.push_back(p);
     }
   }
+  if (pids.empty()) return 126;  // fork failed
   // Each of our own children by pid (other units' children belong to other threads). A rank that
   // fails takes the others down, as srun --kill-on-bad-exit does.
   const char* kill_when = std::getenv("AVALOHA_SWEEP_KILL_WHEN");
@@ -268,17 +293,17 @@ SweepSpec read_sweep(const std::string& path) {
   field(j, "tasks", s.tasks, path);
   field(j, "configurations", s.configurations, path);
   if (s.tasks.empty()) bad(path, "'tasks' must list at least one task");
-  for (const auto& t : s.tasks)
-    if (!kTasks.count(t))
-      bad(path, "task '" + t +
-                    "': use peg_insertion, slot_insertion, hook_package, pour_test_tube or "
-                    "thread_needle");
+  for (const auto& t : s.tasks)  // a sweep collects with the scripted demonstrator
+    if (!sim::has_demonstrator(t))
+      bad(path, "task '" + t + "': use " + std::string(sim::task_names()));
   if (s.configurations.empty()) bad(path, "'configurations' must list at least one");
-  for (const auto& c : s.configurations)
-    if (!kConfigurations.count(c))
-      bad(path, "configuration '" + c +
-                    "': use AV, AV+Static, AV+Wrist, AV+Static+Wrist, Static, Static+Wrist or "
-                    "Wrist");
+  for (const auto& c : s.configurations) {
+    try {
+      act::cameras_of_configuration(c);
+    } catch (const std::invalid_argument& e) {
+      bad(path, e.what());
+    }
+  }
   if (j.contains("collect")) {
     const auto& c = j["collect"];
     const auto where = path + ": collect";
@@ -364,9 +389,9 @@ SweepSpec read_sweep(const std::string& path) {
 std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
   std::vector<SweepUnit> units;
   const fs::path out(s.out);
-  const bool any_two_arm = std::any_of(s.configurations.begin(), s.configurations.end(),
-                                       [](const std::string& c) { return c.rfind("AV", 0) != 0; });
-  std::vector<std::string> evals;
+  const bool any_two_arm =
+      std::any_of(s.configurations.begin(), s.configurations.end(),
+                  [](const std::string& c) { return !act::configuration_uses_av(c); });
   for (const auto& task : s.tasks) {
     SweepUnit c;
     c.id = "collect:" + task;
@@ -389,7 +414,7 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
     if (any_two_arm) c.args.push_back("--two-arm");
     units.push_back(c);
     for (const auto& cfg : s.configurations) {
-      const bool av = cfg.rfind("AV", 0) == 0;
+      const bool av = act::configuration_uses_av(cfg);
       const auto data = c.dir + (av ? "/data" : "/data_2arms");
       SweepUnit t;
       t.id = "train:" + task + ":" + cfg;
@@ -401,9 +426,6 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
       t.ranks = s.ranks;
       // The same file gives the same seed for the cell on any executor.
       const auto seed = fnv1a(std::to_string(s.seed) + "/" + task + "/" + cfg) % 1000000007ULL;
-      char lr[32], lrb[32];
-      std::snprintf(lr, sizeof lr, "%.9g", s.lr);
-      std::snprintf(lrb, sizeof lrb, "%.9g", s.lr_backbone);
       t.args = {"train",
                 "--dataset",
                 data,
@@ -420,9 +442,9 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
                 "--batch",
                 std::to_string(s.batch),
                 "--lr",
-                lr,
+                number(s.lr),
                 "--lr-backbone",
-                lrb,
+                number(s.lr_backbone),
                 "--seed",
                 std::to_string(seed),
                 "--checkpoint-every",
@@ -434,11 +456,7 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
                 "--resume",
                 "--json"};
       if (s.device != "cpu") t.args.insert(t.args.end(), {"--device", s.device});
-      if (s.dropout >= 0) {
-        char d[32];
-        std::snprintf(d, sizeof d, "%.9g", s.dropout);
-        t.args.insert(t.args.end(), {"--dropout", d});
-      }
+      if (s.dropout >= 0) t.args.insert(t.args.end(), {"--dropout", number(s.dropout)});
       units.push_back(t);
       SweepUnit e;
       e.id = "eval:" + task + ":" + cfg;
@@ -467,15 +485,14 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
                 "--json"};
       if (s.eval_ticks > 0) e.args.insert(e.args.end(), {"--ticks", std::to_string(s.eval_ticks)});
       units.push_back(e);
-      evals.push_back(e.id);
     }
   }
   SweepUnit r;
   r.id = "report";
   r.stage = "report";
   r.dir = (out / "report").string();
-  (void)
-      evals;  // the report runs after the evaluations whatever became of them: it names the missing
+  // No dependencies: the report runs after the evaluations whatever became of them, and names
+  // the cells that are missing.
   r.args = {"sweep", "report", s.file};
   units.push_back(r);
   // Stage order: collect, train, eval, report.
@@ -507,12 +524,8 @@ json unit_record(const SweepSpec& s, const SweepUnit& u) {
 bool run_unit(const SweepSpec& s, const SweepUnit& u, const UnitLauncher& l,
               const std::atomic<bool>* stop) {
   if (unit_state(s, u) == UnitState::kDone) return true;
-  const auto units = plan_sweep(s);
-  for (const auto& d : u.deps) {
-    const auto it =
-        std::find_if(units.begin(), units.end(), [&](const SweepUnit& x) { return x.id == d; });
-    if (it == units.end() || unit_state(s, *it) != UnitState::kDone) return false;
-  }
+  for (const auto& d : u.deps)
+    if (!fs::exists(marker(s, d, "done"))) return false;
   std::error_code ec;
   fs::remove(marker(s, u, "failed"), ec);
   // An evaluation killed half-way is redone from nothing, never half-used; collection and
@@ -571,9 +584,7 @@ int run_sweep_local(const SweepSpec& s, const UnitLauncher& l, int jobs,
   bool ran_any = false;
   for (const auto& stage : sweep_stages()) {
     // The report is made again whenever anything before it ran (it is cheap and must be of now).
-    if (stage == "report" && ran_any)
-      for (const auto& u : units)
-        if (u.stage == "report") fs::remove(marker(s, u, "done"));
+    if (stage == "report" && ran_any) fs::remove(marker(s, "report", "done"));
     std::vector<const SweepUnit*> todo;
     int total = 0, done = 0;
     for (const auto& u : units) {
@@ -689,8 +700,7 @@ std::map<std::string, std::string> submit_sweep_slurm(const SweepSpec& s, const 
   std::string previous;
   for (const auto& stage : sweep_stages()) {
     if (stage == "report" && !previous.empty())  // made again after what runs before it
-      for (const auto& u : units)
-        if (u.stage == "report") fs::remove(marker(s, u, "done"));
+      fs::remove(marker(s, "report", "done"));
     std::vector<std::string> ids;
     int ranks = 1;
     for (const auto& u : units)
