@@ -257,7 +257,7 @@ json lerobot_pipeline(const ActConfig& c, bool preprocessor, double eps) {
           device,
           {{"registry_name", "normalizer_processor"},
            {"config", {{"eps", eps}, {"features", features}, {"norm_map", mean_std_norm_map()}}},
-           {"state_file", "policy_preprocessor_step_3_normalizer_processor.safetensors"}}}}};
+           {"state_file", kNormalizerStateFile}}}}};
   }
   return {
       {"name", "policy_postprocessor"},
@@ -265,7 +265,7 @@ json lerobot_pipeline(const ActConfig& c, bool preprocessor, double eps) {
        {{{"registry_name", "unnormalizer_processor"},
          {"config",
           {{"eps", eps}, {"features", cj["output_features"]}, {"norm_map", mean_std_norm_map()}}},
-         {"state_file", "policy_postprocessor_step_0_unnormalizer_processor.safetensors"}},
+         {"state_file", kUnnormalizerStateFile}},
         device}}};
 }
 

@@ -93,32 +93,22 @@ json describe_checkpoint(const std::string& dir) {
                     {"feature", camera_feature_key(cam)},
                     {"mean", policy.stats().image_mean.at(cam)},
                     {"std", policy.stats().image_std.at(cam)}});
-  return {{"checkpoint", dir},
-          {"type", why_not.empty() ? "act" : "avaloha_act"},
-          {"lerobot_loadable", why_not.empty()},
-          {"lerobot_incompatibility", why_not},
-          {"parameters", policy.parameter_count()},
-          {"state_dim", c.state_dim},
-          {"action_dim", c.action_dim},
-          {"chunk_size", c.chunk_size},
-          {"n_action_steps", c.n_action_steps},
-          {"temporal_ensemble_coeff",
-           c.temporal_ensemble_coeff ? json(*c.temporal_ensemble_coeff) : json(nullptr)},
-          {"dim_model", c.dim_model},
-          {"n_heads", c.n_heads},
-          {"dim_feedforward", c.dim_feedforward},
-          {"n_encoder_layers", c.n_encoder_layers},
-          {"n_decoder_layers", c.n_decoder_layers},
-          {"n_vae_encoder_layers", c.n_vae_encoder_layers},
-          {"use_vae", c.use_vae},
-          {"pre_norm", c.pre_norm},
-          {"backbone_width", c.backbone_width},
-          {"frozen_backbone_norm", c.frozen_backbone_norm},
-          {"image", {c.image_height, c.image_width}},
-          {"cameras", cams},
-          {"eps", policy.stats().eps},
-          {"pipelines", steps},
-          {"statistics", stats}};
+  // config.json's fields as LeRobot names them, and what only avaloha knows beside them.
+  json out = to_lerobot_config(c, why_not.empty());
+  out.update({{"checkpoint", dir},
+              {"lerobot_loadable", why_not.empty()},
+              {"lerobot_incompatibility", why_not},
+              {"parameters", policy.parameter_count()},
+              {"state_dim", c.state_dim},
+              {"action_dim", c.action_dim},
+              {"backbone_width", c.backbone_width},
+              {"frozen_backbone_norm", c.frozen_backbone_norm},
+              {"image", {c.image_height, c.image_width}},
+              {"cameras", cams},
+              {"eps", policy.stats().eps},
+              {"pipelines", steps},
+              {"statistics", stats}});
+  return out;
 }
 
 }  // namespace avaloha::act

@@ -21,8 +21,6 @@ namespace fs = std::filesystem;
 using json = nlohmann::json;
 
 namespace {
-const char* kNormalizerFile = "policy_preprocessor_step_3_normalizer_processor.safetensors";
-const char* kUnnormalizerFile = "policy_postprocessor_step_0_unnormalizer_processor.safetensors";
 
 std::string image_key(const std::string& cam) {
   return camera_feature_key(cam);
@@ -347,9 +345,10 @@ ActPolicy ActPolicy::load(const std::string& dir) {
   NormStats s;
   StatMap stat;
   std::string looked;
-  auto pre = pipeline_stats(d, kPreprocessorJson, "normalizer_processor", kNormalizerFile, &s.eps);
-  auto post =
-      pipeline_stats(d, kPostprocessorJson, "unnormalizer_processor", kUnnormalizerFile, nullptr);
+  auto pre =
+      pipeline_stats(d, kPreprocessorJson, "normalizer_processor", kNormalizerStateFile, &s.eps);
+  auto post = pipeline_stats(d, kPostprocessorJson, "unnormalizer_processor",
+                             kUnnormalizerStateFile, nullptr);
   if (pre) {
     stat = *pre;
     looked = std::string(kPreprocessorJson) + "'s normalizer state file";

@@ -24,6 +24,11 @@ std::string camera_feature_key(const std::string& camera);
 nlohmann::json lerobot_pipeline(const ActConfig& c, bool preprocessor, double eps = 1e-8);
 inline const char* kPreprocessorJson = "policy_preprocessor.json";
 inline const char* kPostprocessorJson = "policy_postprocessor.json";
+// The state files of LeRobot's default ACT pipelines (pipeline name + step index + registry name).
+inline const char* kNormalizerStateFile =
+    "policy_preprocessor_step_3_normalizer_processor.safetensors";
+inline const char* kUnnormalizerStateFile =
+    "policy_postprocessor_step_0_unnormalizer_processor.safetensors";
 
 // What a pipeline file says about the (un)normaliser: its state file, its eps, its position.
 struct NormaliserStep {
