@@ -59,10 +59,16 @@ int run_plan(const Options& o) {
                      {"dir", u.dir},
                      {"deps", u.deps},
                      {"ranks", u.ranks}});
-    print_json({{"sweep", spec.file}, {"out", spec.out}, {"units", out}});
+    print_json({{"sweep", spec.file},
+                {"out", spec.out},
+                {"estimated_gpu_hours", spec.estimated_gpu_hours},
+                {"units", out}});
     return 0;
   }
   std::cout << "sweep " << spec.name << " (" << spec.file << ") -> " << spec.out << "\n";
+  if (spec.estimated_gpu_hours > 0)
+    std::cout << "  the file estimates " << spec.estimated_gpu_hours
+              << " GPU-hours for all of it\n";
   int todo = 0;
   for (const auto& stage : app::sweep_stages()) {
     int n = 0, done = 0;
