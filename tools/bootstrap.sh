@@ -30,6 +30,10 @@ packages=(
   liblcm-dev liblcm-bin
   libtorch-dev libgloo-dev libopenblas0-openmp python3-torch python3-numpy
   slurm-wlm munge
+  libboost1.81-dev libqrencode-dev libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev
+  libgstreamer-plugins-bad1.0-dev gstreamer1.0-plugins-base gstreamer1.0-plugins-good
+  gstreamer1.0-plugins-bad gstreamer1.0-plugins-ugly gstreamer1.0-nice
+  chromium
 )
 
 install_packages() {
@@ -53,6 +57,13 @@ configure() {  # dir, extra cmake args...
 }
 
 install_packages
+# The browser test's npm packages (playwright-core drives Debian's chromium, IWER emulates a
+# Quest): test time only, pinned by tests/browser/package-lock.json, no browser download.
+if [ "$mode" != demo ]; then
+  command -v npm >/dev/null || { sudo_=""; [ "$(id -u)" -ne 0 ] && sudo_="sudo"; $sudo_ apt-get install -y -q nodejs npm; }
+  [ -d tests/browser/node_modules/playwright-core ] ||
+    (cd tests/browser && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund >/dev/null)
+fi
 [ "$mode" = deps ] && exit 0
 
 if [ "$mode" = demo ]; then
@@ -84,7 +95,7 @@ ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
   ctest --test-dir build-asan -j "$jobs" --output-on-failure --timeout 300 | tee build-asan/ctest.log
 
 fuzz_targets=(status_parser fwsim_chain fwsim_commands calibration safetensors lerobot_config
-  episode_reader run_config)
+  episode_reader run_config browser_messages)
 echo "== libFuzzer, ${AVALOHA_FUZZ_SECONDS:=30} s per target, ${#fuzz_targets[@]} targets"
 CXX=clang++ configure build-fuzz -DAVALOHA_FUZZ=ON -DAVALOHA_TOOLS=OFF -DAVALOHA_BENCH=OFF -DAVALOHA_SIM=OFF \
   -DAVALOHA_ACT=OFF

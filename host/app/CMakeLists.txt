@@ -12,6 +12,14 @@ target_include_directories(avaloha_fwsim_process PUBLIC ${CMAKE_CURRENT_SOURCE_D
 target_link_libraries(avaloha_fwsim_process PUBLIC avaloha::hal_dxl
                       PRIVATE nlohmann_json::nlohmann_json avaloha_warnings)
 
+# The headset page's messages (JSON, schema-checked): no backend, no network; fuzzed on its own.
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+add_library(avaloha_browser_messages STATIC src/browser/messages.cpp)
+add_library(avaloha::browser_messages ALIAS avaloha_browser_messages)
+target_include_directories(avaloha_browser_messages PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(avaloha_browser_messages PUBLIC avaloha::host Eigen3::Eigen
+                      PRIVATE nlohmann_json::nlohmann_json avaloha_warnings)
+
 if(NOT (TARGET avaloha_sim AND TARGET avaloha_kin))
   message(STATUS "host/app skipped: it needs sim/ and host/kin")
   return()
@@ -42,6 +50,37 @@ target_include_directories(avaloha_app_media PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/
 target_include_directories(avaloha_app_media SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(avaloha_app_media PUBLIC avaloha::record opencv_core opencv_videoio
                       PRIVATE opencv_imgproc opencv_imgcodecs avaloha_warnings)
+
+# The headset in the browser (docs/TELEOP.md): the page's server (Boost.Beast + OpenSSL), the eyes
+# over WebRTC (GStreamer's webrtcbin), the certificate and QR code, and the page itself
+# (host/app/web, built into the binary: nothing is fetched at run time).
+find_package(Boost 1.81 CONFIG REQUIRED COMPONENTS headers)
+find_package(OpenSSL REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(GST REQUIRED IMPORTED_TARGET gstreamer-1.0 gstreamer-app-1.0
+                  gstreamer-webrtc-1.0 gstreamer-sdp-1.0)
+pkg_check_modules(QRENCODE REQUIRED IMPORTED_TARGET libqrencode)
+file(GLOB web_files CONFIGURE_DEPENDS RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}/web
+     ${CMAKE_CURRENT_SOURCE_DIR}/web/*.html ${CMAKE_CURRENT_SOURCE_DIR}/web/*.js
+     ${CMAKE_CURRENT_SOURCE_DIR}/web/*.css)
+set(web_assets ${CMAKE_CURRENT_BINARY_DIR}/generated/web_assets.cpp)
+list(TRANSFORM web_files PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/web/ OUTPUT_VARIABLE web_paths)
+string(REPLACE ";" "," web_list "${web_files}")
+add_custom_command(
+  OUTPUT ${web_assets}
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${CMAKE_CURRENT_BINARY_DIR}/generated
+  COMMAND ${CMAKE_COMMAND} -DFILES=${web_list} -DDIR=${CMAKE_CURRENT_SOURCE_DIR}/web
+          -DOUT=${web_assets} -P ${CMAKE_CURRENT_SOURCE_DIR}/web/embed.cmake
+  DEPENDS ${web_paths} ${CMAKE_CURRENT_SOURCE_DIR}/web/embed.cmake
+  COMMENT "The headset page into the binary")
+add_library(avaloha_app_browser STATIC src/browser/server.cpp src/browser/certificate.cpp
+            src/browser/webrtc.cpp src/browser/headset.cpp ${web_assets})
+add_library(avaloha::app_browser ALIAS avaloha_app_browser)
+target_link_libraries(avaloha_app_browser PUBLIC avaloha::app avaloha::browser_messages
+                      PRIVATE Boost::headers OpenSSL::SSL OpenSSL::Crypto PkgConfig::GST
+                              PkgConfig::QRENCODE opencv_core opencv_imgproc opencv_imgcodecs
+                              avaloha_warnings)
+target_include_directories(avaloha_app_browser SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 # The bench's per-stage timing of a session (app/stage_bench.hpp), with its histogram plot.
 add_library(avaloha_app_bench STATIC src/stage_bench.cpp)

@@ -6,6 +6,7 @@
 #include "common.hpp"
 #ifdef AVALOHA_WITH_MEDIA
 #include "app/uvc_cameras.hpp"
+#include "teleop_command.hpp"
 #endif
 #ifdef AVALOHA_WITH_ACT
 #include "app/act_controller.hpp"
@@ -17,6 +18,7 @@ int main(int argc, char** argv) {
   cli::set_program_args(argc, argv);
 #ifdef AVALOHA_WITH_MEDIA
   avaloha::app::register_uvc_cameras();
+  cli::register_browser_teleop();
 #endif
 #ifdef AVALOHA_WITH_ACT
   avaloha::app::register_act_controller();

@@ -14,6 +14,7 @@
 #include "app/teleop.hpp"
 #include "common.hpp"
 #include "run_command.hpp"
+#include "teleop_command.hpp"
 
 namespace avaloha::cli {
 
@@ -21,6 +22,11 @@ namespace {
 
 namespace tp = host::teleop;
 namespace fs = std::filesystem;
+
+BrowserFactory& browser_factory() {
+  static BrowserFactory f;
+  return f;
+}
 
 std::string status_line(const tp::Status& s) {
   std::string line = std::string(tp::phase_name(s.phase)) + " at tick " + std::to_string(s.tick);
@@ -90,12 +96,16 @@ class StatusPrinter {
 // One session: one episode. Returns the exit code of it; `phase` says how it ended.
 int one_episode(const app::RunConfig& config, const std::string& where, bool as_json,
                 bool status_lines, tp::Source* source, const std::atomic<bool>& stop, int episode,
-                const std::string& label, tp::Phase& phase) {
-  app::Session session(config, where, nullptr, {}, source);
+                const std::string& label, tp::Phase& phase, BrowserFrontEnd* browser = nullptr) {
+  // A headset page that closes mid-episode is the browser's way to end: a safe stop, not an
+  // error (the episode is kept either way).
+  app::Session session(config, where, browser ? &browser->hooks() : nullptr, {}, source);
   app::RunReport r;
   {
     StatusPrinter printer(*session.teleop(), session, episode, status_lines);
+    if (browser) browser->attach(&session, episode);
     r = session.run(&stop);
+    if (browser) browser->attach(nullptr, 0);
   }
   const auto& st = session.teleop()->status();
   phase = st.phase;
@@ -113,10 +123,20 @@ int one_episode(const app::RunConfig& config, const std::string& where, bool as_
     if (!r.episode_path.empty())
       std::cout << "  episode: " << r.episode_path << " (" << r.recorded_ticks
                 << " ticks, from loop tick " << session.teleop()->first_recorded_tick() << ")\n";
+    if (browser && r.json.contains("browser")) {
+      const auto& b = r.json["browser"];
+      const auto& v = b["video"]["capture_to_decoded_ms"];
+      const auto& p = b["pose"]["sent_to_received_ms"];
+      std::cout << "  headset: " << b["video"]["frames_reported"].get<std::int64_t>()
+                << " frames shown, capture->decoded p50 " << v["p50"].get<double>() << " ms p99 "
+                << v["p99"].get<double>() << " ms; " << p["n"].get<std::int64_t>()
+                << " poses, sent->received p50 " << p["p50"].get<double>() << " ms\n";
+    }
   }
   const int code = finish_run(r, "teleop");
   if (code != 0) return code;
-  if (st.phase == tp::Phase::kWaiting && !config.record.episode.empty() && !stop.load()) {
+  if (st.phase == tp::Phase::kWaiting && !config.record.episode.empty() && !stop.load() &&
+      !(browser && browser->page_gone())) {
     std::cerr << "avaloha teleop: no episode: the start gesture never came ("
               << (st.input
                       ? "the head was not level with the camera, or the leaders were out of sync"
@@ -124,11 +144,56 @@ int one_episode(const app::RunConfig& config, const std::string& where, bool as_
               << ")\n";
     return 1;
   }
+  if (st.phase == tp::Phase::kLost && browser && browser->page_gone()) {
+    std::cerr << "avaloha teleop: the headset page closed mid-episode: stopped safe, the arms "
+                 "deactivated; what ran is kept\n";
+    return 0;
+  }
   if (st.phase == tp::Phase::kLost) {
     std::cerr << "avaloha teleop: the input went quiet for over "
               << config.controller.teleop.stop_ms << " ms: stopped safe; what ran is kept\n";
     return 1;
   }
+  return 0;
+}
+
+// The headset in the browser: one page, `episodes` sessions in a row (the task reset between
+// them), until the episodes are done, Ctrl-C, or the page has gone for stop_ms.
+int teleop_browser(app::RunConfig config, const std::string& where, bool as_json, bool status_lines,
+                   int episodes, const std::string& token) {
+  if (!browser_factory()) return exec_program(Program::kMedia);
+  if (!config.controller.teleop.trace.empty() || !config.controller.teleop.inputs_from.empty())
+    throw app::ConfigError(where +
+                           ": --browser takes the input from the headset: drop "
+                           "controller.teleop.trace / inputs_from");
+  config.wall_paced = true;  // a person in the loop sees the simulation in real time
+  if (config.backend == "sim" && !config.cameras.render &&
+      config.controller.teleop.browser.value_or(app::BrowserConfig{}).synthetic_width == 0)
+    config.cameras.render = true;  // the eyes are rendered cameras
+  const app::BrowserConfig b = config.controller.teleop.browser.value_or(app::BrowserConfig{});
+  std::unique_ptr<BrowserFrontEnd> browser =
+      browser_factory()(b, token, config.controller.teleop.stop_ms, as_json);
+  StopOnSignal stop;
+  const std::uint64_t seed = config.seed;
+  int saved = 0;
+  for (int n = 0; n < episodes; ++n) {
+    config.seed = seed + static_cast<std::uint64_t>(n);
+    tp::Phase phase = tp::Phase::kWaiting;
+    const std::string label = "episode " + std::to_string(n + 1) + ": ";
+    const int code = one_episode(config, where, as_json, status_lines, &browser->source(),
+                                 stop.flag(), n + 1, label, phase, browser.get());
+    if (phase == tp::Phase::kSaved || phase == tp::Phase::kLost) ++saved;
+    if (stop.flag().load()) break;
+    if (browser->page_gone()) {
+      if (!as_json)
+        std::cout << "avaloha teleop: the headset page has gone: stopped, the arms deactivated\n";
+      if (phase == tp::Phase::kWaiting) return 0;  // nothing started: nothing lost
+      return code;
+    }
+    if (code != 0) return code;
+  }
+  if (!as_json)
+    std::cout << "avaloha teleop: " << saved << " episode" << (saved == 1 ? "" : "s") << " saved\n";
   return 0;
 }
 
@@ -170,6 +235,10 @@ int teleop(app::RunConfig config, const std::string& where, bool as_json, bool s
 
 }  // namespace
 
+void set_browser_factory(BrowserFactory factory) {
+  browser_factory() = std::move(factory);
+}
+
 void register_teleop(CLI::App& app) {
   auto config = std::make_shared<std::string>();
   auto inputs = std::make_shared<std::string>();
@@ -181,6 +250,13 @@ void register_teleop(CLI::App& app) {
   auto seed = std::make_shared<std::uint64_t>(0);
   auto at_zero = std::make_shared<bool>(false);
   auto episodes = std::make_shared<int>(1);
+  auto browser = std::make_shared<bool>(false);
+  auto listen = std::make_shared<std::string>();
+  auto port = std::make_shared<int>(-1);
+  auto token = std::make_shared<std::string>();
+  auto cert_dir = std::make_shared<std::string>();
+  auto codec = std::make_shared<std::string>();
+  auto bitrate = std::make_shared<int>(0);
   auto* t = app.add_subcommand(
       "teleop",
       "teleoperate the robot (sim, hil or dxl) from an input source: a recorded pose trace, or "
@@ -209,6 +285,25 @@ void register_teleop(CLI::App& app) {
                 "replay the input stream of this teleop episode instead of the config's source "
                 "(on sim: the same episode, bit for bit)");
   t->add_option("--episode", *episode, "record the episode here (overrides record.episode)");
+  t->add_flag("--browser", *browser,
+              "take the input from the headset page this serves (HTTPS + WebSocket on one port; "
+              "WebXR in the headset's browser, or a desktop browser with mouse and keys); the "
+              "eyes go to it over WebRTC (docs/TELEOP.md)");
+  t->add_option("--listen", *listen,
+                "with --browser: the address to serve on (default 127.0.0.1; 0.0.0.0 for a "
+                "headset on the LAN)");
+  t->add_option("--port", *port, "with --browser: the port (default 8443; 0: any free one)")
+      ->check(CLI::Range(0, 65535));
+  t->add_option("--token", *token,
+                "with --browser: the session token the URL must carry (default: 128 random "
+                "bits; at least 16 characters)");
+  t->add_option("--cert-dir", *cert_dir,
+                "with --browser: where the self-signed certificate is kept (default "
+                "~/.config/avaloha/teleop)");
+  t->add_option("--codec", *codec, "with --browser: h264 (default) or vp8")
+      ->check(CLI::IsMember({"h264", "vp8"}));
+  t->add_option("--bitrate-kbps", *bitrate, "with --browser: the video bitrate (default 4000)")
+      ->check(CLI::Range(100, 100000));
   t->add_flag("--json", *js, "print the run report as JSON");
   t->add_flag("--status", *status, "print the operator's status as JSON lines as it changes");
   t->callback([=] {
@@ -241,6 +336,24 @@ void register_teleop(CLI::App& app) {
         c.controller.teleop.inputs_from = *inputs;
       }
       if (!episode->empty()) c.record.episode = *episode;
+      if (*browser) {
+        app::BrowserConfig b = c.controller.teleop.browser.value_or(app::BrowserConfig{});
+        if (!listen->empty()) b.listen = *listen;
+        if (*port >= 0) b.port = *port;
+        if (!cert_dir->empty()) b.cert_dir = *cert_dir;
+        if (!codec->empty()) b.codec = *codec;
+        if (*bitrate > 0) b.bitrate_kbps = *bitrate;
+        c.controller.teleop.browser = b;
+        if (c.controller.type != "teleop")
+          throw app::ConfigError(*config + ": controller.type must be teleop for avaloha teleop");
+        return teleop_browser(std::move(c), *config, *js, *status, *episodes, *token);
+      }
+      for (const bool given : {!listen->empty(), *port >= 0, !token->empty(), !cert_dir->empty(),
+                               !codec->empty(), *bitrate > 0})
+        if (given)
+          throw app::ConfigError(
+              "--listen, --port, --token, --cert-dir, --codec and --bitrate-kbps go with "
+              "--browser");
       return teleop(std::move(c), *config, *js, *status, *episodes);
     });
   });

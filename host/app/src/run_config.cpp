@@ -119,7 +119,7 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
   if (o.has("teleop")) {
     const Obj t(o.at("teleop"), where + " teleop",
                 {"trace", "inputs_from", "hands", "head", "head_clutch", "stale_ms", "stop_ms",
-                 "episode_s"});
+                 "episode_s", "browser"});
     TeleopConfig& tc = c.teleop;
     tc.trace = t.text("trace", "");
     tc.inputs_from = t.text("inputs_from", "");
@@ -136,6 +136,27 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
     if (tc.stop_ms < tc.stale_ms)
       throw ConfigError(where +
                         " teleop: stop_ms must not be below stale_ms (hold first, then stop)");
+    if (t.has("browser")) {
+      const Obj b(t.at("browser"), where + " teleop browser",
+                  {"listen", "port", "codec", "bitrate_kbps", "synthetic_width", "synthetic_height",
+                   "fps", "cert_dir"});
+      BrowserConfig bc;
+      bc.listen = b.text("listen", bc.listen);
+      bc.port = static_cast<int>(b.integer("port", bc.port, 0, 65535));
+      bc.codec = b.text("codec", bc.codec);
+      if (bc.codec != "h264" && bc.codec != "vp8") b.wrong("codec", "must be h264 or vp8");
+      bc.bitrate_kbps = static_cast<int>(b.integer("bitrate_kbps", bc.bitrate_kbps, 100, 100'000));
+      bc.synthetic_width = static_cast<int>(b.integer("synthetic_width", 0, 0, 3840));
+      bc.synthetic_height = static_cast<int>(b.integer("synthetic_height", 0, 0, 2160));
+      if ((bc.synthetic_width > 0) != (bc.synthetic_height > 0) || bc.synthetic_width % 2 ||
+          bc.synthetic_height % 2)
+        throw ConfigError(where +
+                          " teleop browser: synthetic_width and synthetic_height go "
+                          "together, both even (an eye's size in pixels)");
+      bc.fps = static_cast<int>(b.integer("fps", bc.fps, 1, 120));
+      bc.cert_dir = b.text("cert_dir", "");
+      tc.browser = bc;
+    }
   }
   c.type = o.text("type", c.type);
   c.actions = o.text("actions", "");
@@ -424,6 +445,17 @@ json RunConfig::to_json() const {
                {"stale_ms", t.stale_ms}, {"stop_ms", t.stop_ms}, {"episode_s", t.episode_s}};
     if (!t.trace.empty()) tj["trace"] = t.trace;
     if (!t.inputs_from.empty()) tj["inputs_from"] = t.inputs_from;
+    if (t.browser) {
+      const auto& b = *t.browser;
+      tj["browser"] = {{"listen", b.listen},
+                       {"port", b.port},
+                       {"codec", b.codec},
+                       {"bitrate_kbps", b.bitrate_kbps},
+                       {"synthetic_width", b.synthetic_width},
+                       {"synthetic_height", b.synthetic_height},
+                       {"fps", b.fps}};
+      if (!b.cert_dir.empty()) tj["browser"]["cert_dir"] = b.cert_dir;
+    }
     ctl["teleop"] = tj;
   }
   if (c.type == "wave") {

@@ -175,6 +175,30 @@ bool is_leader(std::string_view arm) {
 }
 }  // namespace
 
+namespace {
+// The simulation's clock held to the wall clock: a tick steps the world as in lockstep, then
+// waits (absolute deadline) until as much wall time has passed as simulated time. The steps are
+// the same as lockstep's; only the person watching sees real time.
+class WallPacedClock final : public hal::Clock {
+ public:
+  explicit WallPacedClock(hal::Clock& sim) : sim_(sim) {}
+  std::int64_t now_ns() const noexcept override { return sim_.now_ns(); }
+  hal::WaitResult sleep_until(std::int64_t deadline_ns) noexcept override {
+    const hal::WaitResult r = sim_.sleep_until(deadline_ns);
+    if (r == hal::WaitResult::kFailed) return r;
+    if (start_ns_ < 0) start_ns_ = wall_.now_ns() - deadline_ns;
+    const hal::WaitResult w = wall_.sleep_until(start_ns_ + deadline_ns);
+    return r == hal::WaitResult::kLate ? r : w;
+  }
+  bool simulated() const noexcept override { return true; }
+
+ private:
+  hal::Clock& sim_;
+  hal::MonotonicClock wall_;
+  std::int64_t start_ns_ = -1;
+};
+}  // namespace
+
 Backend make_backend(const RunConfig& cfg, const std::string& where) {
   Backend b;
   b.kind = cfg.backend;
@@ -191,6 +215,10 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
     b.arms.assign(b.sim->arms().begin(), b.sim->arms().end());
     b.cameras.assign(b.sim->cameras().begin(), b.sim->cameras().end());
     b.clock = &b.sim->clock();
+    if (cfg.wall_paced) {
+      b.own_clock = std::make_unique<WallPacedClock>(*b.clock);
+      b.clock = b.own_clock.get();
+    }
     b.period_s = b.sim->control_period();
     return b;
   }

@@ -49,6 +49,20 @@ struct FirmwareSimConfig {
   bool physics = true;
 };
 
+// The headset page (docs/TELEOP.md, `avaloha teleop --browser`): where it is served and how the
+// eyes are encoded.
+struct BrowserConfig {
+  std::string listen = "127.0.0.1";  // loopback unless told: a LAN headset needs 0.0.0.0 or an IP
+  int port = 8443;
+  std::string codec = "h264";  // h264 | vp8 (the page's choice wins when it decodes only one)
+  int bitrate_kbps = 4000;
+  // A test pattern as the two eyes at this size and rate instead of the cameras (benchmarks, and
+  // backends without eye cameras); 0: the eye cameras (zed_cam_left / zed_cam_right).
+  int synthetic_width = 0, synthetic_height = 0;
+  int fps = 30;
+  std::string cert_dir;  // empty: ~/.config/avaloha/teleop
+};
+
 struct TeleopConfig {
   std::string trace;        // CSV: arrive_ms, then the message's 30 columns (host/teleop.hpp)
   std::string inputs_from;  // a teleop episode: its /teleop/messages
@@ -57,6 +71,7 @@ struct TeleopConfig {
   std::string head_clutch = "always";  // always | grip
   double stale_ms = 200, stop_ms = 1500;
   double episode_s = 0;  // > 0: an episode ends (saved) after this long
+  std::optional<BrowserConfig> browser;
 };
 
 struct ControllerConfig {
@@ -138,6 +153,9 @@ struct RunConfig {
   // host's last instruction. Default 200 ms; 0 turns it off; never armed in lockstep.
   std::optional<int> bus_watchdog_ms;
   std::string out = "out/run";  // empty: write nothing but the episode
+  // sim: hold every tick to the wall clock (a person in the loop sees real time). A front end's
+  // setting (the browser teleop), not in JSON: every file-driven sim run stays lockstep.
+  bool wall_paced = false;
 
   // `where` names the source in errors ("run.json"). Throws ConfigError naming the key.
   static RunConfig from_json(const nlohmann::json& j, const std::string& where);
