@@ -33,8 +33,9 @@ packages=(
   libboost1.81-dev libqrencode-dev libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev
   libgstreamer-plugins-bad1.0-dev gstreamer1.0-plugins-base gstreamer1.0-plugins-good
   gstreamer1.0-plugins-bad gstreamer1.0-plugins-ugly gstreamer1.0-nice
-  chromium
 )
+# The browser the headset page is tested in: tests only.
+[ "$mode" != demo ] && packages+=(chromium)
 
 install_packages() {
   local missing=()
@@ -60,7 +61,11 @@ install_packages
 # The browser test's npm packages (playwright-core drives Debian's chromium, IWER emulates a
 # Quest): test time only, pinned by tests/browser/package-lock.json, no browser download.
 if [ "$mode" != demo ]; then
-  command -v npm >/dev/null || { sudo_=""; [ "$(id -u)" -ne 0 ] && sudo_="sudo"; $sudo_ apt-get install -y -q nodejs npm; }
+  if ! command -v npm >/dev/null; then
+    sudo_=""
+    [ "$(id -u)" -ne 0 ] && sudo_="sudo"
+    DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -q --no-install-recommends nodejs npm
+  fi
   [ -d tests/browser/node_modules/playwright-core ] ||
     (cd tests/browser && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund >/dev/null)
 fi

@@ -92,7 +92,9 @@ const waitFor = (page, fn, arg, ms, what) => page.waitForFunction(fn, arg, { tim
   .then(() => true, () => { result.notes.push(`timed out waiting for ${what}`); return false; });
 
 async function videoChecks(page, expect, minFrames) {
-  const ok = await waitFor(page, (n) => avaloha.framesDecoded >= n, minFrames, 60000, `${minFrames} frames`);
+  // Frames decoded, and two ids read from them (WebRTC frames are read one in 15).
+  const ok = await waitFor(page, (n) => avaloha.framesDecoded >= n && avaloha.lastId > avaloha.firstId,
+    minFrames, 60000, `${minFrames} frames`);
   const s = await state(page);
   check('video_path', s.video === expect, `${s.video} ${s.codec} ${s.why}`);
   check('frames_decoded', ok && s.decoded >= minFrames, s.decoded);

@@ -22,7 +22,8 @@ window.avaloha = state;
 // ---- the socket ------------------------------------------------------------------------------
 let ws = null;
 let pc = null, channel = null, fallbackTimer = 0;
-const timings = [];  // [id, decoded_ms, drawn_ms]
+const timings = [], rtpTimings = [];  // [id or RTP timestamp, decoded_ms, drawn_ms]
+const anchors = [];  // [RTP timestamp, id read from the image]: ties RTP time to capture ticks
 
 function send(obj) {
   if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(obj));
@@ -62,7 +63,11 @@ function connect() {
       case 'welcome': onWelcome(m); break;
       case 'offer': onOffer(m.sdp); break;
       case 'ice': if (pc) pc.addIceCandidate({ candidate: m.candidate, sdpMLineIndex: m.mline }).catch(() => {}); break;
-      case 'ping': send({ type: 'pong', ping: m.ping, t: performance.now() }); break;
+      case 'ping': {
+        const t = performance.now();
+        send({ type: 'pong', ping: m.ping, t, epoch: performance.timeOrigin + t });
+        break;
+      }
       case 'status': onStatus(m); break;
       case 'reset': hello(); break;
     }
@@ -79,7 +84,6 @@ function showConnection() {
 const video = $('video');
 let jpegFrame = null;  // {bitmap, id, decoded}
 let rvfcSeen = false;
-const decodedAt = new Map();  // id -> decoded_ms (WebRTC frames, from the frame callback)
 
 function onWelcome(m) {
   state.welcome = m;
@@ -164,16 +168,20 @@ function readCode(source, height) {
   return v;
 }
 
-function noteDecoded(id, decoded) {
-  if (id < 0) return;
-  if (id === state.lastId) return;
+// The frame ids read from the images: increasing, or counted as going back.
+function noteId(id) {
+  if (id < 0 || id === state.lastId) return;
   if (id < state.lastId) state.idsBackwards++;
   if (state.firstId < 0) state.firstId = id;
   state.lastId = id;
+}
+
+// The newest decoded frame: its key (RTP timestamp, or the id drawn into it), when decoded.
+let current = null;
+function decodedFrame(key, rtp, decoded) {
   state.framesDecoded++;
   clearTimeout(fallbackTimer);
-  decodedAt.set(id, decoded);
-  if (decodedAt.size > 256) decodedAt.delete(decodedAt.keys().next().value);
+  current = { key, rtp, decoded };
 }
 
 function onVideoFrame(now, meta) {
@@ -182,7 +190,21 @@ function onVideoFrame(now, meta) {
   // otherwise when the frame was handed to the compositor.
   const decoded = (meta.receiveTime !== undefined && meta.processingDuration !== undefined)
     ? meta.receiveTime + meta.processingDuration * 1000 : meta.presentationTime;
-  noteDecoded(readCode(video, meta.height || video.videoHeight), decoded);
+  const height = meta.height || video.videoHeight;
+  if (meta.rtpTimestamp !== undefined) {
+    // The RTP timestamp names the frame (the host maps it to its capture); the id drawn into
+    // the image is read on every 15th frame only: reading pixels back costs a GPU stall.
+    decodedFrame(meta.rtpTimestamp >>> 0, true, decoded);
+    if (state.framesDecoded % 15 === 1) {
+      const id = readCode(video, height);
+      noteId(id);
+      if (id >= 0 && anchors.length < 16) anchors.push([meta.rtpTimestamp >>> 0, id]);
+    }
+  } else {
+    const id = readCode(video, height);
+    noteId(id);
+    if (id >= 0) decodedFrame(id, false, decoded);
+  }
   video.requestVideoFrameCallback(onVideoFrame);
 }
 if ('requestVideoFrameCallback' in HTMLVideoElement.prototype) video.requestVideoFrameCallback(onVideoFrame);
@@ -196,14 +218,16 @@ async function onJpeg(buffer) {
     const bitmap = await createImageBitmap(new Blob([new Uint8Array(buffer, 8)], { type: 'image/jpeg' }));
     if (jpegFrame) jpegFrame.bitmap.close();
     jpegFrame = { bitmap, id, decoded: performance.now() };
-    noteDecoded(id, jpegFrame.decoded);
+    noteId(id);
+    decodedFrame(id, false, jpegFrame.decoded);
   } catch (e) {
     state.errors.push(`jpeg: ${e}`);
   }
 }
 
 setInterval(() => {  // the page's timings, twice a second
-  if (timings.length) send({ type: 'timings', frames: timings.splice(0, 256) });
+  if (timings.length || rtpTimings.length)
+    send({ type: 'timings', frames: timings.splice(0, 256), rtp: rtpTimings.splice(0, 256), anchors: anchors.splice(0, 16) });
 }, 500);
 
 // ---- drawing (WebGL2: one textured quad per eye, head-locked, and the status panel) ----------
@@ -214,7 +238,7 @@ const statusCanvas = document.createElement('canvas');
 statusCanvas.width = 1024;
 statusCanvas.height = 160;
 let statusDirty = true;
-let drawnId = -1;
+let drawnKey = -1;
 
 function setupGl() {
   const vs = `#version 300 es
@@ -255,26 +279,25 @@ function setupGl() {
 
 // The newest frame into the eye texture, once per new frame; its timing once it is drawn.
 function uploadEyes(now) {
-  let source = null, id = -1, decoded = now;
+  let source = null;
   if (state.video === 'jpeg' && jpegFrame) {
-    source = jpegFrame.bitmap; id = jpegFrame.id; decoded = jpegFrame.decoded;
+    source = jpegFrame.bitmap;
   } else if (state.video === 'webrtc' && video.readyState >= 2) {
     source = video;
-    if (rvfcSeen) {
-      id = state.lastId;
-      decoded = decodedAt.get(id) ?? now;
-    } else {  // immersive sessions where the frame callback does not fire: read it here
-      id = readCode(video, video.videoHeight);
-      noteDecoded(id, now);
+    if (!rvfcSeen) {  // immersive sessions where the frame callback does not fire: read it here
+      const id = readCode(video, video.videoHeight);
+      noteId(id);
+      if (id >= 0 && (!current || current.key !== id)) decodedFrame(id, false, now);
     }
   }
-  if (!source || id < 0 || id === drawnId) return;
+  if (!source || !current || current.key === drawnKey) return;
   gl.bindTexture(gl.TEXTURE_2D, videoTex);
   gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, source);
-  drawnId = id;
+  drawnKey = current.key;
   state.framesDrawn++;
-  timings.push([id, decoded, now]);
-  if (timings.length > 1024) timings.splice(0, timings.length - 1024);
+  const list = current.rtp ? rtpTimings : timings;
+  list.push([current.key, current.decoded, now]);
+  if (list.length > 1024) list.splice(0, list.length - 1024);
 }
 
 function drawStatusTexture() {

@@ -18,6 +18,8 @@
 #include "app/browser/server.hpp"
 #include "app/browser/webrtc.hpp"
 #include "app/teleop.hpp"
+#include "avaloha_lcm/teleop_latency_t.hpp"
+#include "lcm/lcm-cpp.hpp"
 
 namespace avaloha::app::browser {
 
@@ -147,10 +149,31 @@ struct Headset::Impl {
   mutable std::mutex stats_mutex;
   static constexpr std::size_t kIds = 4096;
   std::array<std::int64_t, kIds> capture_id{}, capture_at{};
+  // The WebRTC frames' RTP timestamps (90 kHz from the first frame's capture) -> capture time.
+  static constexpr std::size_t kRtp = 512;
+  std::array<std::uint32_t, kRtp> rtp_ts{};
+  std::array<std::int64_t, kRtp> rtp_capture{};
+  std::size_t rtp_next = 0;
+  std::array<std::int64_t, kRtp> rtp_id{};
+  std::uint32_t rtp_offset = 0;  // the page's RTP timestamps less ours (from anchors)
+  bool rtp_anchored = false;
+  std::int64_t rtp_anchor_mismatch = 0;
+  std::int64_t first_capture_ns = 0, warmup_frames = 0;  // of the current stream
   std::vector<double> pose_latency, decoded_latency, drawn_latency, jpeg_ms;
+  std::vector<double> pose_to_bus;  // filled by the tick: preallocated, try-locked
+  std::vector<double> encode_kept;  // the encoder times of peers that have ended
+  static constexpr std::size_t kBusSamples = 200000;          // 66 min at 50 Hz
+  std::size_t mark_decoded = 0, mark_pose = 0, mark_bus = 0;  // the telemetry's window
+  // The tick's own (the loop thread): the controller, the newest pose it polled.
+  tp::TeleopController* loop_teleop = nullptr;
+  bool polled = false;
+  double polled_stamp_ms = 0;
+  std::unique_ptr<lcm::LCM> lcm;
+  std::string lcm_channel;
   std::int64_t frames_sent = 0, frames_reported = 0, frames_unknown = 0, ids_backwards = 0;
   std::int64_t last_reported_id = -1, poses_websocket = 0, poses_channel = 0, bad_channel = 0;
-  double offset_ms = 0, best_rtt_ms = -1;
+  double offset_ms = 0, best_rtt_ms = -1, ping_offset_ms = 0;
+  std::string clock_source = "none";
   std::array<std::int64_t, 16> ping_sent{};
   std::int64_t next_ping = 1;
 
@@ -166,6 +189,16 @@ struct Headset::Impl {
   std::condition_variable status_wake;
 
   void on_message(const PageMessage& m, std::int64_t at, bool channel);
+  // Ends the WebRTC peer, keeping its encoder times (peer_mutex held).
+  void drop_peer() {
+    if (!peer) return;
+    const std::vector<double> e = peer->encode_ms();
+    {
+      std::lock_guard<std::mutex> lock(stats_mutex);
+      encode_kept.insert(encode_kept.end(), e.begin(), e.end());
+    }
+    peer.reset();
+  }
   void on_hello(const PageMessage& m);
   void push_pose(const tp::Message& m, std::int64_t at, bool channel);
   void start_peer(const std::string& codec);
@@ -173,13 +206,26 @@ struct Headset::Impl {
   void status_main();
   void send_frame(const std::uint8_t* rgb, std::int64_t id, std::int64_t capture_ns);
   json status_json();
-  json timings_json() const;
+  json timings_json();
+  void publish_latency();
   double page_to_mono_ms(double page_ms) const { return page_ms - offset_ms; }
 };
 
 struct Headset::Impl::TickSinkImpl final : host::TickSink {
+  static constexpr std::size_t kBusSamples = Impl::kBusSamples;
   explicit TickSinkImpl(Impl& m) : m_(m) {}
   void on_tick(const host::TickRecord& r) noexcept override {
+    // After the tick's write: the newest pose it took, from the page's send to the bus.
+    if (m_.polled && m_.loop_teleop && m_.loop_teleop->recording()) {
+      m_.polled = false;
+      std::unique_lock<std::mutex> lock(m_.stats_mutex, std::try_to_lock);
+      if (lock.owns_lock() && m_.best_rtt_ms >= 0 && m_.pose_to_bus.size() < kBusSamples)
+        m_.pose_to_bus.push_back(static_cast<double>(mono_ns()) / 1e6 -
+                                 m_.page_to_mono_ms(m_.polled_stamp_ms));
+    }
+    eyes(r);
+  }
+  void eyes(const host::TickRecord& r) noexcept {
     const int l = m_.left_cam.load(), rc = m_.right_cam.load();
     if (m_.synthetic || l < 0 || rc < 0 ||
         r.frames.size() <= static_cast<std::size_t>(std::max(l, rc)))
@@ -250,12 +296,16 @@ void Headset::Impl::start_peer(const std::string& codec) {
   video_codec = codec;
   video_why.clear();
   stream_start_ns = -1;
+  std::lock_guard<std::mutex> s(stats_mutex);
+  rtp_next = 0;
+  rtp_anchored = false;
+  first_capture_ns = 0;
 }
 
 void Headset::Impl::on_hello(const PageMessage& m) {
   had_page = true;  // a page, not just a socket: from now on its going away ends a session
   std::lock_guard<std::mutex> lock(peer_mutex);
-  peer.reset();
+  drop_peer();
   video_codec.clear();
   std::string codec;
   if (std::find(m.codecs.begin(), m.codecs.end(), o.browser.codec) != m.codecs.end())
@@ -313,29 +363,85 @@ void Headset::Impl::on_message(const PageMessage& m, std::int64_t at, bool chann
       const std::int64_t sent = ping_sent[static_cast<std::size_t>(m.ping) % ping_sent.size()];
       if (sent <= 0) break;
       const double rtt = static_cast<double>(at - sent) / 1e6;
-      // The sample with the shortest round trip bounds the offset best (NTP's rule).
+      // The sample with the shortest round trip bounds the offset best (NTP's rule): the true
+      // offset is within rtt / 2 of it.
       if (best_rtt_ms < 0 || rtt <= best_rtt_ms) {
         best_rtt_ms = rtt;
-        offset_ms = m.page_ms - (static_cast<double>(sent) / 1e6 + rtt / 2);
+        ping_offset_ms = m.page_ms - (static_cast<double>(sent) / 1e6 + rtt / 2);
       }
+      // The page's Unix time of the same instant gives the offset with no transit in it when
+      // both clocks are this machine's (loopback); it is taken only where it lies within the
+      // ping's bound, so a headset with another clock falls back to the ping's.
+      double epoch_offset = 0;
+      bool epoch_ok = false;
+      if (m.epoch_ms > 0) {
+        const double realtime_ms =
+            static_cast<double>(std::chrono::duration_cast<std::chrono::nanoseconds>(
+                                    std::chrono::system_clock::now().time_since_epoch())
+                                    .count()) /
+            1e6;
+        const double mono_ms = static_cast<double>(mono_ns()) / 1e6;
+        epoch_offset = m.page_ms - (m.epoch_ms - (realtime_ms - mono_ms));
+        epoch_ok = std::abs(epoch_offset - ping_offset_ms) <= best_rtt_ms / 2 + 0.5;
+      }
+      offset_ms = epoch_ok ? epoch_offset : ping_offset_ms;
+      clock_source = epoch_ok ? "same clock" : "ping";
       break;
     }
     case PageKind::kTimings: {
       std::lock_guard<std::mutex> lock(stats_mutex);
-      for (const FrameTiming& f : m.frames) {
-        const std::size_t k = static_cast<std::size_t>(f.id) % kIds;
-        if (capture_id[k] != f.id || capture_at[k] == 0 || best_rtt_ms < 0) {
-          ++frames_unknown;
-          continue;
+      auto add = [&](std::int64_t capture, const FrameTiming& f) {
+        // The stream's first 2 s (ICE, the jitter buffer settling, the first key frame) are
+        // counted apart: they say how a connection starts, not how it runs.
+        if (capture - first_capture_ns < 2'000'000'000LL) {
+          ++warmup_frames;
+          return;
         }
+        const double cap = static_cast<double>(capture) / 1e6;
         ++frames_reported;
-        if (f.id <= last_reported_id) ++ids_backwards;
-        last_reported_id = f.id;
-        const double cap = static_cast<double>(capture_at[k]) / 1e6;
         if (decoded_latency.size() < 1'000'000) {
           decoded_latency.push_back(page_to_mono_ms(f.decoded_ms) - cap);
           drawn_latency.push_back(page_to_mono_ms(f.drawn_ms) - cap);
         }
+      };
+      if (best_rtt_ms < 0) break;  // no clock yet
+      for (const FrameTiming& f : m.frames) {
+        const std::size_t k = static_cast<std::size_t>(f.id) % kIds;
+        if (capture_id[k] != f.id || capture_at[k] == 0) {
+          ++frames_unknown;
+          continue;
+        }
+        if (f.id <= last_reported_id) ++ids_backwards;
+        last_reported_id = f.id;
+        add(capture_at[k], f);
+      }
+      const std::size_t have = std::min(rtp_next, kRtp);
+      for (const auto& [rtp, id] : m.anchors) {
+        for (std::size_t i = 0; i < have; ++i) {
+          const std::size_t k = (rtp_next - 1 - i) % kRtp;
+          if (rtp_id[k] != id) continue;
+          const std::uint32_t offset = rtp - rtp_ts[k];
+          // One base for the whole stream: a different one means a misread or a new stream.
+          if (rtp_anchored && offset != rtp_offset) ++rtp_anchor_mismatch;
+          rtp_offset = offset;
+          rtp_anchored = true;
+          break;
+        }
+      }
+      for (const FrameTiming& f : m.rtp_frames) {
+        // The frame sent with this timestamp (within a millisecond: 90 ticks).
+        std::int64_t capture = 0;
+        const std::uint32_t ours = static_cast<std::uint32_t>(f.id) - rtp_offset;
+        for (std::size_t i = 0; rtp_anchored && i < have && !capture; ++i) {
+          const std::size_t k = (rtp_next - 1 - i) % kRtp;
+          const auto d = static_cast<std::int32_t>(rtp_ts[k] - ours);
+          if (d > -90 && d < 90) capture = rtp_capture[k];
+        }
+        if (!capture) {
+          ++frames_unknown;
+          continue;
+        }
+        add(capture, f);
       }
       break;
     }
@@ -351,9 +457,11 @@ void Headset::Impl::on_message(const PageMessage& m, std::int64_t at, bool chann
     case PageKind::kVideo: {
       std::lock_guard<std::mutex> lock(peer_mutex);
       if (m.mode == "jpeg") {
-        peer.reset();
+        drop_peer();
         video_mode = eye_w > 0 ? "jpeg" : "none";
         video_why = "WebRTC did not connect (the page asked for the fallback)";
+        std::lock_guard<std::mutex> s(stats_mutex);
+        first_capture_ns = 0;  // a new stream
       }
       break;
     }
@@ -367,6 +475,7 @@ void Headset::Impl::send_frame(const std::uint8_t* rgb, std::int64_t id, std::in
   if (mode == "none") return;
   {
     std::lock_guard<std::mutex> s(stats_mutex);
+    if (first_capture_ns == 0) first_capture_ns = capture_ns;
     const std::size_t k = static_cast<std::size_t>(id) % kIds;
     capture_id[k] = id;
     capture_at[k] = capture_ns;
@@ -374,11 +483,21 @@ void Headset::Impl::send_frame(const std::uint8_t* rgb, std::int64_t id, std::in
   }
   if (mode == "webrtc" && peer) {
     if (stream_start_ns < 0) stream_start_ns = capture_ns;
+    {
+      // Our RTP clock (90 kHz from the first frame); the payloader adds a random base, which
+      // the page's anchors measure.
+      std::lock_guard<std::mutex> s(stats_mutex);
+      const std::size_t k = rtp_next++ % kRtp;
+      rtp_ts[k] = static_cast<std::uint32_t>(
+          static_cast<std::uint64_t>(capture_ns - stream_start_ns) * 9 / 100000);
+      rtp_capture[k] = capture_ns;
+      rtp_id[k] = id;
+    }
     // RTP timestamps follow the capture clock (90 kHz from the first frame's capture).
     if (!peer->push(rgb, capture_ns - stream_start_ns)) {
       video_why = "WebRTC failed: " + peer->error() + "; JPEG over the WebSocket instead";
       video_mode = "jpeg";
-      peer.reset();
+      drop_peer();
     }
     return;
   }
@@ -451,23 +570,37 @@ void Headset::Impl::video_main() {
   }
 }
 
-json Headset::Impl::timings_json() const {
+json Headset::Impl::timings_json() {
+  std::vector<double> encode;
+  {
+    std::lock_guard<std::mutex> lock(peer_mutex);
+    if (peer) encode = peer->encode_ms();
+  }
   std::lock_guard<std::mutex> lock(stats_mutex);
+  encode.insert(encode.end(), encode_kept.begin(), encode_kept.end());
   return {{"video",
            {{"frames_sent", frames_sent},
             {"frames_reported", frames_reported},
             {"frames_unknown", frames_unknown},
             {"ids_backwards", ids_backwards},
+            {"rtp_anchor_mismatch", rtp_anchor_mismatch},
+            {"warmup_frames", warmup_frames},
             {"capture_to_decoded_ms", summary_json(decoded_latency)},
             {"capture_to_drawn_ms", summary_json(drawn_latency)},
+            {"encode_ms", summary_json(encode)},
             {"jpeg_encode_ms", summary_json(jpeg_ms)}}},
           {"pose",
            {{"websocket", poses_websocket},
             {"data_channel", poses_channel},
             {"bad_data_channel", bad_channel},
             {"dropped", poses_dropped.load()},
-            {"sent_to_received_ms", summary_json(pose_latency)}}},
-          {"clock", {{"offset_ms", offset_ms}, {"best_rtt_ms", best_rtt_ms}}}};
+            {"sent_to_received_ms", summary_json(pose_latency)},
+            {"sent_to_bus_ms", summary_json(pose_to_bus)}}},
+          {"clock",
+           {{"offset_ms", offset_ms},
+            {"ping_offset_ms", ping_offset_ms},
+            {"best_rtt_ms", best_rtt_ms},
+            {"source", clock_source}}}};
 }
 
 json Headset::Impl::status_json() {
@@ -503,6 +636,45 @@ json Headset::Impl::status_json() {
   return j;
 }
 
+void Headset::Impl::publish_latency() {
+  avaloha_lcm::teleop_latency_t t{};
+  t.utime = std::chrono::duration_cast<std::chrono::microseconds>(
+                std::chrono::system_clock::now().time_since_epoch())
+                .count();
+  {
+    std::lock_guard<std::mutex> lock(peer_mutex);
+    t.video = video_mode;
+    t.codec = video_codec;
+  }
+  {
+    std::lock_guard<std::mutex> lock(stats_mutex);
+    auto window = [](const std::vector<double>& v, std::size_t& mark) {
+      std::vector<double> w(v.begin() + static_cast<std::ptrdiff_t>(std::min(mark, v.size())),
+                            v.end());
+      mark = v.size();
+      return summary_of(std::move(w));
+    };
+    const std::size_t drawn_mark = mark_decoded;
+    std::size_t dm = drawn_mark;
+    const auto d = window(decoded_latency, mark_decoded);
+    const auto dr = window(drawn_latency, dm);
+    const auto p = window(pose_latency, mark_pose);
+    const auto b = window(pose_to_bus, mark_bus);
+    t.frames = static_cast<std::int32_t>(d.n);
+    t.capture_to_decoded_p50 = d.p50;
+    t.capture_to_decoded_p99 = d.p99;
+    t.capture_to_drawn_p50 = dr.p50;
+    t.capture_to_drawn_p99 = dr.p99;
+    t.poses = static_cast<std::int32_t>(p.n);
+    t.pose_sent_to_received_p50 = p.p50;
+    t.pose_sent_to_received_p99 = p.p99;
+    t.pose_sent_to_bus_p50 = b.p50;
+    t.pose_sent_to_bus_p99 = b.p99;
+    t.rtt_ms = best_rtt_ms;
+  }
+  lcm->publish(lcm_channel, &t);
+}
+
 void Headset::Impl::status_main() {
   int n = 0;
   std::unique_lock<std::mutex> lock(status_mutex);
@@ -510,7 +682,13 @@ void Headset::Impl::status_main() {
                                [&] { return !running.load(); })) {
     if (!server->connected()) continue;
     server->send_text(status_json().dump());
-    if (++n % 10 == 1) {  // a ping a second; the page answers at once
+    if (n % 10 == 9) {
+      std::lock_guard<std::mutex> s(session_mutex);  // attach() sets lcm under it
+      if (lcm) publish_latency();
+    }
+    // Five pings a second: the clock offset is the one of the shortest round trip of the page's
+    // life, and a busy page answers some pings late (its main thread decodes and draws).
+    if (++n % 2 == 1) {
       std::int64_t id;
       {
         std::lock_guard<std::mutex> s(stats_mutex);
@@ -541,17 +719,19 @@ Headset::Headset(HeadsetOptions options) : impl_(std::make_unique<Impl>()) {
   h.opened = [&m] {
     std::lock_guard<std::mutex> lock(m.stats_mutex);
     m.best_rtt_ms = -1;  // a new page: a new clock
+    m.clock_source = "none";
   };
   h.closed = [&m] {
     m.closed_at_ns = mono_ns();
     std::lock_guard<std::mutex> lock(m.peer_mutex);
-    m.peer.reset();
+    m.drop_peer();
     m.video_mode = "none";
     m.video_why = "the page closed";
   };
   h.message = [&m](const PageMessage& msg, std::int64_t at) { m.on_message(msg, at, false); };
   m.server = std::make_unique<Server>(std::move(so), std::move(h));
   m.sink = std::make_unique<Impl::TickSinkImpl>(m);
+  m.pose_to_bus.reserve(Impl::kBusSamples);
   if (m.o.browser.synthetic_width > 0) {
     m.synthetic = true;
     m.eye_w = m.o.browser.synthetic_width;
@@ -572,7 +752,7 @@ Headset::~Headset() {
   if (m.status_thread.joinable()) m.status_thread.join();
   {
     std::lock_guard<std::mutex> lock(m.peer_mutex);
-    m.peer.reset();
+    m.drop_peer();
   }
   m.server.reset();
 }
@@ -616,6 +796,19 @@ void Headset::attach(Session* session, int episode) {
     m.session = session;
     m.episode = episode;
   }
+  m.loop_teleop = session ? session->teleop() : nullptr;
+  m.polled = false;
+  std::unique_lock<std::mutex> telemetry_lock(m.session_mutex);
+  if (session && session->config().telemetry && !m.lcm) {
+    // The latencies beside the loop's own telemetry, on its bus, once a second.
+    const auto& t = *session->config().telemetry;
+    auto l = std::make_unique<lcm::LCM>(t.url);
+    if (l->good()) {
+      m.lcm = std::move(l);
+      m.lcm_channel = t.prefix + "TELEOP_LATENCY";
+    }
+  }
+  telemetry_lock.unlock();
   if (session) {
     // A new session's loop clock starts at 0, and poses queued between sessions are old.
     std::lock_guard<std::mutex> lock(m.pose_mutex);
@@ -626,7 +819,11 @@ void Headset::attach(Session* session, int episode) {
     m.decoded_latency.clear();
     m.drawn_latency.clear();
     m.jpeg_ms.clear();
+    m.pose_to_bus.clear();
+    m.encode_kept.clear();
+    m.mark_decoded = m.mark_pose = m.mark_bus = 0;
     m.frames_sent = m.frames_reported = m.frames_unknown = m.ids_backwards = 0;
+    m.warmup_frames = 0;
     m.poses_websocket = m.poses_channel = m.bad_channel = 0;
     m.last_reported_id = -1;
   }
@@ -644,6 +841,8 @@ bool Headset::poll(std::int64_t now_ns, tp::Message& out, std::int64_t& arrived_
   const std::int64_t waited = std::max<std::int64_t>(0, mono_ns() - in.received_ns);
   arrived_ns = std::clamp(now_ns - waited, m.last_arrived_ns, now_ns);
   m.last_arrived_ns = arrived_ns;
+  m.polled = true;
+  m.polled_stamp_ms = out.stamp_ms;
   return true;
 }
 
@@ -666,7 +865,7 @@ void Headset::wrap(Backend& backend) {
     const int h = backend.cameras[static_cast<std::size_t>(l)]->height();
     if (w != m.eye_w || h != m.eye_h) {
       std::lock_guard<std::mutex> lock(m.peer_mutex);
-      m.peer.reset();  // the page says hello again when its stream ends
+      m.drop_peer();  // the page says hello again when its stream ends
       m.eye_w = w;
       m.eye_h = h;
       m.cell = code_cell(w);

@@ -121,22 +121,38 @@ PageMessage parse(const json& j) {
     if (j.contains("mid")) m.sdp_mid = text(j["mid"], "ice", "mid", 64);
   } else if (type == "pong") {
     m.kind = PageKind::kPong;
-    keys(j, "pong", {"ping", "t"});
+    keys(j, "pong", {"ping", "t"}, {"epoch"});
     m.ping = integer(j["ping"], "pong", "ping", 0, 9007199254740991);
     m.page_ms = number(j["t"], "pong", "t");
+    if (j.contains("epoch")) m.epoch_ms = number(j["epoch"], "pong", "epoch");
   } else if (type == "timings") {
     m.kind = PageKind::kTimings;
-    keys(j, "timings", {"frames"});
-    const json& f = j["frames"];
-    if (!f.is_array() || f.size() > kMaxTimingsPerReport)
-      throw Refusal{"timings: frames must be a list of at most " +
-                    std::to_string(kMaxTimingsPerReport)};
-    for (const auto& row : f) {
-      if (!row.is_array() || row.size() != 3)
-        throw Refusal{"timings: each frame is [id, decoded_ms, drawn_ms]"};
-      m.frames.push_back({integer(row[0], "timings", "id", 0, 0xFFFFFF),
-                          number(row[1], "timings", "decoded_ms"),
-                          number(row[2], "timings", "drawn_ms")});
+    keys(j, "timings", {"frames"}, {"rtp", "anchors"});
+    auto rows = [&](const char* key, std::int64_t max_id, std::vector<FrameTiming>& out) {
+      const json& f = j[key];
+      if (!f.is_array() || f.size() > kMaxTimingsPerReport)
+        throw Refusal{std::string("timings: ") + key + " must be a list of at most " +
+                      std::to_string(kMaxTimingsPerReport)};
+      for (const auto& row : f) {
+        if (!row.is_array() || row.size() != 3)
+          throw Refusal{"timings: each frame is [id, decoded_ms, drawn_ms]"};
+        out.push_back({integer(row[0], "timings", "id", 0, max_id),
+                       number(row[1], "timings", "decoded_ms"),
+                       number(row[2], "timings", "drawn_ms")});
+      }
+    };
+    rows("frames", 0xFFFFFF, m.frames);
+    if (j.contains("rtp")) rows("rtp", 0xFFFFFFFFll, m.rtp_frames);
+    if (j.contains("anchors")) {
+      const json& a = j["anchors"];
+      if (!a.is_array() || a.size() > 16)
+        throw Refusal{"timings: anchors must be a list of at most 16 [rtp, id]"};
+      for (const auto& row : a) {
+        if (!row.is_array() || row.size() != 2) throw Refusal{"timings: an anchor is [rtp, id]"};
+        m.anchors.emplace_back(
+            static_cast<std::uint32_t>(integer(row[0], "timings", "anchor rtp", 0, 0xFFFFFFFFll)),
+            integer(row[1], "timings", "anchor id", 0, 0xFFFFFF));
+      }
     }
   } else if (type == "request") {
     m.kind = PageKind::kRequest;

@@ -8,9 +8,11 @@
 #include <gst/sdp/sdp.h>
 #include <gst/webrtc/webrtc.h>
 
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <mutex>
+#include <vector>
 
 #include "app/run_config.hpp"
 
@@ -62,6 +64,31 @@ struct WebRtcPeer::Impl {
   std::atomic<bool> open{false};
   mutable std::mutex mutex;
   std::string error;
+  // Encode time per frame: a probe on each side of the encoder, matched in order (zerolatency:
+  // one frame in, one out, none reordered; x264enc re-stamps its output, so PTS cannot match).
+  std::array<std::int64_t, 64> entered{};
+  std::uint64_t entered_in = 0, entered_out = 0;
+  std::vector<double> encode_ms;
+
+  static GstPadProbeReturn on_encoder_in(GstPad*, GstPadProbeInfo*, gpointer user) {
+    auto* self = static_cast<Impl*>(user);
+    std::lock_guard<std::mutex> lock(self->mutex);
+    self->entered[self->entered_in++ % self->entered.size()] = mono_ns();
+    if (self->entered_in - self->entered_out > self->entered.size())
+      self->entered_out = self->entered_in - self->entered.size();
+    return GST_PAD_PROBE_OK;
+  }
+  static GstPadProbeReturn on_encoder_out(GstPad*, GstPadProbeInfo*, gpointer user) {
+    auto* self = static_cast<Impl*>(user);
+    const std::int64_t now = mono_ns();
+    std::lock_guard<std::mutex> lock(self->mutex);
+    if (self->entered_out < self->entered_in) {
+      const std::int64_t at = self->entered[self->entered_out++ % self->entered.size()];
+      if (self->encode_ms.size() < 1'000'000)
+        self->encode_ms.push_back(static_cast<double>(now - at) / 1e6);
+    }
+    return GST_PAD_PROBE_OK;
+  }
 
   void fail(std::string why) {
     std::lock_guard<std::mutex> lock(mutex);
@@ -151,7 +178,7 @@ WebRtcPeer::WebRtcPeer(const VideoOptions& o, Callbacks callbacks)
   std::string encoder;
   if (o.codec == "vp8") {
     encoder =
-        "vp8enc deadline=1 cpu-used=16 threads=2 end-usage=cbr lag-in-frames=0 "
+        "vp8enc name=enc deadline=1 cpu-used=16 threads=2 end-usage=cbr lag-in-frames=0 "
         "error-resilient=partitions keyframe-max-dist=" +
         std::to_string(gop) + " target-bitrate=" + std::to_string(o.bitrate_kbps * 1000) +
         " ! rtpvp8pay picture-id-mode=15-bit mtu=1200 ! "
@@ -159,7 +186,7 @@ WebRtcPeer::WebRtcPeer(const VideoOptions& o, Callbacks callbacks)
   } else {
     // ultrafast + zerolatency: no B-frames, no lookahead, one frame in, one frame out.
     encoder =
-        "x264enc tune=zerolatency speed-preset=ultrafast threads=2 sliced-threads=true "
+        "x264enc name=enc tune=zerolatency speed-preset=ultrafast threads=2 sliced-threads=true "
         "key-int-max=" +
         std::to_string(gop) + " bitrate=" + std::to_string(o.bitrate_kbps) +
         " ! video/x-h264,profile=constrained-baseline ! rtph264pay config-interval=-1 "
@@ -183,6 +210,15 @@ WebRtcPeer::WebRtcPeer(const VideoOptions& o, Callbacks callbacks)
     throw ConfigError("teleop video: the GStreamer pipeline does not build: " + why);
   }
   m.webrtc = gst_bin_get_by_name(GST_BIN(m.pipeline), "peer");
+  if (GstElement* enc = gst_bin_get_by_name(GST_BIN(m.pipeline), "enc")) {
+    GstPad* in = gst_element_get_static_pad(enc, "sink");
+    GstPad* out = gst_element_get_static_pad(enc, "src");
+    gst_pad_add_probe(in, GST_PAD_PROBE_TYPE_BUFFER, Impl::on_encoder_in, &m, nullptr);
+    gst_pad_add_probe(out, GST_PAD_PROBE_TYPE_BUFFER, Impl::on_encoder_out, &m, nullptr);
+    gst_object_unref(in);
+    gst_object_unref(out);
+    gst_object_unref(enc);
+  }
   m.source = gst_bin_get_by_name(GST_BIN(m.pipeline), "eyes");
   g_signal_connect(m.webrtc, "on-negotiation-needed", G_CALLBACK(Impl::on_negotiation_needed), &m);
   g_signal_connect(m.webrtc, "on-ice-candidate", G_CALLBACK(Impl::on_ice_candidate), &m);
@@ -269,6 +305,10 @@ bool WebRtcPeer::channel_open() const noexcept {
 std::string WebRtcPeer::error() const {
   std::lock_guard<std::mutex> lock(impl_->mutex);
   return impl_->error;
+}
+std::vector<double> WebRtcPeer::encode_ms() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  return impl_->encode_ms;
 }
 const VideoOptions& WebRtcPeer::options() const noexcept {
   return impl_->options;

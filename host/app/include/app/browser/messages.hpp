@@ -46,8 +46,13 @@ struct PageMessage {
   int mline = 0;                    // kIce
   std::int64_t ping = 0;            // kPong: the ping's id
   double page_ms = 0;               // kPong: the page's clock when it answered
-  std::vector<FrameTiming> frames;  // kTimings
-  std::string request;              // kRequest: start | stop | discard
+  double epoch_ms = -1;  // kPong: the same instant as Unix time (performance.timeOrigin + now)
+  std::vector<FrameTiming> frames;      // kTimings: by the id read from the image (JPEG)
+  std::vector<FrameTiming> rtp_frames;  // kTimings: by RTP timestamp (WebRTC)
+  // kTimings: [RTP timestamp, id read from the image] of frames the page read both of: what
+  // ties the sender's RTP clock (random base) to the capture ticks.
+  std::vector<std::pair<std::uint32_t, std::int64_t>> anchors;
+  std::string request;  // kRequest: start | stop | discard
 };
 
 // One message of text; nullopt with `why` set ("pose: head needs 7 numbers") when it is not one

@@ -8,6 +8,7 @@
 #include <memory>
 #include <string>
 #include <string_view>
+#include <vector>
 
 namespace avaloha::app::browser {
 
@@ -41,6 +42,8 @@ class WebRtcPeer {
   bool channel_open() const noexcept;  // the pose data channel
   std::string error() const;
   const VideoOptions& options() const noexcept;
+  // Each frame's time in the encoder (ms), measured by probes on its two pads.
+  std::vector<double> encode_ms() const;
 
   // The elements this needs, checked once: empty when all are there, else what to install.
   static std::string missing_elements(const std::string& codec);
