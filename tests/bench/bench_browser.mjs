@@ -21,7 +21,10 @@ const args = process.argv.slice(2);
 const opt = (n, d) => { const i = args.indexOf(n); return i < 0 ? d : args[i + 1]; };
 const rounds = Number(opt('--rounds', 3));
 const seconds = Number(opt('--seconds', 15));
-const codecs = ['h264', 'vp8'];
+// Variants: H.264 as the page runs it (no jitter buffer beyond decoding), H.264 with the
+// browser's default jitter buffer (what the hint buys), VP8.
+const codecs = ['h264', 'h264-jitter', 'vp8'];
+const codecOf = (v) => v.split('-')[0];
 const exe = path.join(root, 'build/bin/avaloha');
 const config = path.join(root, 'tools/configs/bench_teleop_browser.json');
 
@@ -46,14 +49,25 @@ function host(codec) {
   return { url, report, child, err: () => err };
 }
 
-async function round(browser, codec) {
-  const h = host(codec);
+async function round(codec) {
+  const browser = await launch();
+  const h = host(codecOf(codec));
+  try {
+    return await measure(browser, h, codec);
+  } finally {
+    await browser.close();
+    // A round that failed leaves no host behind to eat the next round's CPU.
+    if (h.child.exitCode === null) h.child.kill('SIGKILL');
+  }
+}
+
+async function measure(browser, h, codec) {
   const url = await h.url;
   h.child.on('exit', (code, signal) => {
     if (code || signal) console.error(`avaloha (${codec}) exited ${code} ${signal}: ${h.err().slice(-600)}`);
   });
   const page = await browser.newPage({ viewport: { width: 1300, height: 700 } });
-  await page.goto(`${url}&codec=${codec}`);
+  await page.goto(`${url}&codec=${codecOf(codec)}${codec.endsWith('-jitter') ? '&jitter=default' : ''}`);
   await page.waitForFunction(() => avaloha.framesDecoded > 10, null, { timeout: 60000 });
   // Level the head with the camera (drag), then start: the loop drives the AV arm from here.
   const box = await page.locator('#view').boundingBox();
@@ -101,11 +115,12 @@ async function round(browser, codec) {
   };
 }
 
+
 const median = (v) => { const s = [...v].sort((a, b) => a - b); return s[Math.floor(s.length / 2)]; };
 const f = (x) => (x === undefined ? '-' : x.toFixed(1));
 
-const browser = await chromium.launch({
-  executablePath: '/usr/bin/chromium', headless: true,
+const launch = () => chromium.launch({
+  executablePath: path.join(root, 'tests/browser/chromium'), headless: true,  // nice 5, see the script
   args: ['--no-sandbox', '--disable-gpu', '--use-angle=swiftshader', '--enable-unsafe-swiftshader',
     '--ignore-certificate-errors', '--disable-quic', '--no-first-run', '--disable-background-networking',
     '--disable-component-update', '--disable-sync', '--autoplay-policy=no-user-gesture-required',
@@ -115,20 +130,22 @@ const results = [];
 for (let i = 0; i < rounds; ++i) {
   for (const c of codecs) {
     let r;
-    try {
-      r = await round(browser, c);
-    } catch (e) {
-      console.error(`round ${i + 1} ${c} failed: ${e.message.split('\n')[0]}`);
-      continue;
+    for (let attempt = 0; attempt < 2 && !r; ++attempt) {
+      // A round whose start fails on a starved machine (a servo that timed out at configure)
+      // is run once more; both failures are said.
+      try {
+        r = await round(c);
+      } catch (e) {
+        console.error(`round ${i + 1} ${c} failed: ${e.message.split('\n')[0]}`);
+      }
     }
+    if (!r) continue;
     if (r.error) { console.error(`round ${i + 1} ${c}: ${r.error}`); continue; }
     results.push(r);
     console.error(`round ${i + 1} ${c}: frames ${r.seen.decoded}, capture->decoded p50 ${f(r.decoded?.p50)} p99 ${f(r.decoded?.p99)} ms, ` +
       `->drawn p50 ${f(r.drawn?.p50)}, encode p50 ${f(r.encode?.p50)}, pose sent->received p50 ${f(r.sent_received?.p50)}, sent->bus p50 ${f(r.sent_bus?.p50)} p99 ${f(r.sent_bus?.p99)} ms, clock ${r.clock} (rtt ${f(r.rtt)})`);
   }
 }
-await browser.close();
-
 const summary = {};
 for (const c of codecs) {
   const rs = results.filter((r) => r.codec === c);

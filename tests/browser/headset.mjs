@@ -71,7 +71,8 @@ async function refusals() {
 // ---- the browser ----
 async function launch() {
   return chromium.launch({
-    executablePath: process.env.AVALOHA_CHROMIUM || '/usr/bin/chromium',
+    // The wrapper: nice 5, no CAP_SYS_NICE (see the script).
+    executablePath: new URL('./chromium', import.meta.url).pathname,
     headless: true,
     args: ['--no-sandbox', '--disable-gpu', '--use-angle=swiftshader', '--enable-unsafe-swiftshader',
       '--ignore-certificate-errors', '--disable-quic', '--no-first-run', '--disable-background-networking',
@@ -80,6 +81,7 @@ async function launch() {
       '--disable-features=WebRtcHideLocalIpsWithMdns'],
   });
 }
+
 
 const state = (page) => page.evaluate(() => ({
   connected: avaloha.connected, video: avaloha.video, why: avaloha.videoWhy, codec: avaloha.codec,

@@ -5,10 +5,12 @@
 #include <sys/file.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <tuple>
 
 #include "app/dataset.hpp"
 #include "app/run_config.hpp"
@@ -192,6 +194,34 @@ TEST(Session, TheWaveControllerStartsFromThePresentPoseAndMovesEveryJoint) {
     if (j == 6 || j == 13) continue;
     EXPECT_GT(std::abs(rows[10][cmd + j] - rows[0][cmd + j]), 1e-3) << "joint " << j;
   }
+}
+
+TEST(Session, AWallPacedSimulationStepsAsLockstepDoesAndTakesAtLeastItsSimulatedTime) {
+  // What `avaloha teleop --browser` runs: the same fixed steps, only held to the wall clock.
+  auto run = [](bool paced, const std::string& name) {
+    app::RunConfig c;
+    c.ticks = 25;  // 1 s simulated
+    c.controller.type = "wave";
+    c.controller.amplitude = 0.05;
+    c.wall_paced = paced;
+    c.out = scratch(name).string();
+    app::Session s(c, "test");
+    const auto t0 = std::chrono::steady_clock::now();
+    app::RunReport r = s.run();
+    const double wall =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::ifstream f(r.trajectory);
+    std::stringstream text;
+    text << f.rdbuf();
+    return std::make_tuple(r.ok, wall, text.str());
+  };
+  const auto [ok_a, wall_a, lockstep] = run(false, "lockstep");
+  const auto [ok_b, wall_b, paced] = run(true, "paced");
+  ASSERT_TRUE(ok_a && ok_b);
+  EXPECT_EQ(paced, lockstep);  // bit for bit: the clock only waits
+  // A lower bound only (a busy machine makes it longer, never shorter): 24 periods of 40 ms.
+  EXPECT_GE(wall_b, 0.96 - 1e-3);
+  (void)wall_a;
 }
 
 TEST(Session, AScriptedDemonstrationIsTheSameEveryTimeAndReachesItsStage) {

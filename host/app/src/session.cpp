@@ -187,8 +187,10 @@ class WallPacedClock final : public hal::Clock {
     const hal::WaitResult r = sim_.sleep_until(deadline_ns);
     if (r == hal::WaitResult::kFailed) return r;
     if (start_ns_ < 0) start_ns_ = wall_.now_ns() - deadline_ns;
-    const hal::WaitResult w = wall_.sleep_until(start_ns_ + deadline_ns);
-    return r == hal::WaitResult::kLate ? r : w;
+    // Behind the wall clock (a slow render): no wait, and not "late" either, which would make
+    // the loop skip a tick: the steps stay lockstep's, only real time is not kept then.
+    wall_.sleep_until(start_ns_ + deadline_ns);
+    return r;
   }
   bool simulated() const noexcept override { return true; }
 

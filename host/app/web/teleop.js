@@ -8,6 +8,7 @@ const params = new URLSearchParams(location.search);
 const token = params.get('token') || '';
 const wantJpeg = params.get('video') === 'jpeg';  // force the fallback (tests, odd networks)
 const onlyCodec = params.get('codec');             // h264 | vp8: offer the host only this one
+const defaultJitter = params.get('jitter') === 'default';  // keep the browser's jitter buffer
 const $ = (id) => document.getElementById(id);
 
 // What a test (or a curious operator in the console) can read.
@@ -94,6 +95,12 @@ function onWelcome(m) {
   if (m.video !== 'webrtc') return;
   pc = new RTCPeerConnection({ iceServers: [] });  // LAN only: no STUN, no TURN
   pc.ontrack = (e) => {
+    // Show each frame as soon as it is decoded: no jitter buffer beyond what decoding needs
+    // (jitterBufferTarget is the standard name, playoutDelayHint Chrome's older one).
+    if (!defaultJitter) {
+      try { e.receiver.jitterBufferTarget = 0; } catch { /* not in this browser */ }
+      try { e.receiver.playoutDelayHint = 0; } catch { /* not in this browser */ }
+    }
     video.srcObject = e.streams[0] || new MediaStream([e.track]);
     video.play().catch(() => {});
   };
@@ -216,6 +223,12 @@ async function onJpeg(buffer) {
   const id = head.getUint32(4, true);
   try {
     const bitmap = await createImageBitmap(new Blob([new Uint8Array(buffer, 8)], { type: 'image/jpeg' }));
+    // Decodes run side by side and may finish out of order: never show an older frame after a
+    // newer one (a new session's ticks start again from 0, hence the margin).
+    if (jpegFrame && id <= jpegFrame.id && jpegFrame.id - id < 1000) {
+      bitmap.close();
+      return;
+    }
     if (jpegFrame) jpegFrame.bitmap.close();
     jpegFrame = { bitmap, id, decoded: performance.now() };
     noteId(id);
