@@ -3,6 +3,7 @@
 // thread (frames, encoding hand-off), the status thread (10 Hz status, 1 Hz pings). The control
 // tick only copies the eyes into a triple buffer and try-locks the pose ring.
 #include "app/browser/headset.hpp"
+#include "mono_clock.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -28,11 +29,7 @@ using nlohmann::json;
 
 namespace {
 
-std::int64_t mono_ns() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(
-             std::chrono::steady_clock::now().time_since_epoch())
-      .count();
-}
+using detail::mono_ns;
 
 // The frame id drawn into the image: 2 rows of 16 cells at the left eye's bottom-left corner,
 // 24 bits of the capture tick and an 8-bit check (the page refuses a misread).

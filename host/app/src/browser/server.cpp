@@ -1,6 +1,7 @@
 // HTTPS + WSS on one port with Boost.Beast, C++20 coroutines on one io thread. Every request
 // carries the token; the WebSocket also a same-origin Origin; one page at a time.
 #include "app/browser/server.hpp"
+#include "mono_clock.hpp"
 
 #include <openssl/crypto.h>
 
@@ -34,11 +35,7 @@ using asio::use_awaitable;
 
 namespace {
 
-std::int64_t mono_ns() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(
-             std::chrono::steady_clock::now().time_since_epoch())
-      .count();
-}
+using detail::mono_ns;
 
 // The token of a target "/path?token=...&x=y"; empty when there is none.
 std::string query_value(std::string_view target, std::string_view key) {

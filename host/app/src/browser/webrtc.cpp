@@ -1,6 +1,7 @@
 // webrtcbin with an appsrc: the pipeline, its offer, the page's answer and candidates, the data
 // channel. GStreamer's own threads call back into here; nothing here runs in the control tick.
 #include "app/browser/webrtc.hpp"
+#include "mono_clock.hpp"
 
 #define GST_USE_UNSTABLE_API 1
 #include <gst/app/gstappsrc.h>
@@ -25,11 +26,7 @@ void init_gstreamer() {
   std::call_once(once, [] { gst_init(nullptr, nullptr); });
 }
 
-std::int64_t mono_ns() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(
-             std::chrono::steady_clock::now().time_since_epoch())
-      .count();
-}
+using detail::mono_ns;
 
 std::string json_string(std::string_view s) {
   std::string out = "\"";
