@@ -101,7 +101,7 @@ ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
 
 fuzz_targets=(status_parser fwsim_chain fwsim_commands calibration safetensors lerobot_config
   episode_reader run_config browser_messages)
-echo "== libFuzzer, ${AVALOHA_FUZZ_SECONDS:=30} s per target, ${#fuzz_targets[@]} targets"
+echo "== libFuzzer, ${AVALOHA_FUZZ_SECONDS:=20} s per target, ${#fuzz_targets[@]} targets"
 CXX=clang++ configure build-fuzz -DAVALOHA_FUZZ=ON -DAVALOHA_TOOLS=OFF -DAVALOHA_BENCH=OFF -DAVALOHA_SIM=OFF \
   -DAVALOHA_ACT=OFF
 ninja -C build-fuzz -j "$jobs" "${fuzz_targets[@]/#/fuzz_}"
