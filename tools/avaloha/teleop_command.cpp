@@ -1,20 +1,17 @@
 // `avaloha teleop --config FILE`: a teleoperation session (app/session.hpp with the teleop
 // controller) on any backend: waits for the start gesture, records, stops on the stop gesture,
 // saves; prints the operator's status as it changes and the episode at the end.
-#include <chrono>
-#include <condition_variable>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
-#include <mutex>
 #include <optional>
-#include <thread>
 
 #include "app/session.hpp"
 #include "app/teleop.hpp"
 #include "common.hpp"
 #include "run_command.hpp"
 #include "teleop_command.hpp"
+#include "teleop_status.hpp"
 
 namespace avaloha::cli {
 
@@ -27,71 +24,6 @@ BrowserFactory& browser_factory() {
   static BrowserFactory f;
   return f;
 }
-
-std::string status_line(const tp::Status& s) {
-  std::string line = std::string(tp::phase_name(s.phase)) + " at tick " + std::to_string(s.tick);
-  if (s.phase == tp::Phase::kWaiting)
-    line += s.start_ready ? " (ready: give the start gesture)"
-            : s.input     ? " (head out of line with the camera, or leaders out of sync)"
-                          : " (no input yet)";
-  if (s.stale && s.input) line += ", input stale";
-  if (s.head_out_of_sync) line += ", head out of sync";
-  return line;
-}
-
-// Prints the status when its phase or the operator-facing flags change; --status: every change
-// as a JSON line. Polls the controller's published status (the loop never waits for it).
-class StatusPrinter {
- public:
-  StatusPrinter(tp::TeleopController& c, const app::Session& s, int episode, bool json_lines)
-      : c_(c), s_(s), episode_(episode), json_(json_lines) {
-    thread_ = std::thread([this] { run(); });
-  }
-  ~StatusPrinter() {
-    {
-      std::lock_guard<std::mutex> lock(m_);
-      done_ = true;
-    }
-    cv_.notify_all();
-    thread_.join();
-  }
-
- private:
-  void run() {
-    std::string last;
-    std::unique_lock<std::mutex> lock(m_);
-    while (!cv_.wait_for(lock, std::chrono::milliseconds(100), [this] { return done_; })) {
-      const tp::Status s = c_.latest_status();
-      const int stage = s_.latest_stage();
-      std::string line = status_line(s);
-      if (stage >= 0) line += ", stage " + std::to_string(stage);
-      // What the operator needs to know changed (not the tick count).
-      const std::string key = std::string(tp::phase_name(s.phase)) + (s.start_ready ? "r" : "") +
-                              (s.input ? "i" : "") + (s.stale ? "s" : "") +
-                              (s.head_out_of_sync ? "o" : "") + std::to_string(stage);
-      if (key == last) continue;
-      last = key;
-      if (json_) {
-        auto j = app::teleop_status_json(s);
-        j["stage"] = stage;
-        j["episode"] = episode_;
-        std::cout << j.dump() << "\n" << std::flush;
-      } else {
-        std::cout << "avaloha teleop: "
-                  << (episode_ > 0 ? "[" + std::to_string(episode_) + "] " : "") << line << "\n"
-                  << std::flush;
-      }
-    }
-  }
-  tp::TeleopController& c_;
-  const app::Session& s_;
-  int episode_;
-  bool json_;
-  std::mutex m_;
-  std::condition_variable cv_;
-  bool done_ = false;
-  std::thread thread_;
-};
 
 // One session: one episode. Returns the exit code of it; `phase` says how it ended.
 int one_episode(const app::RunConfig& config, const std::string& where, bool as_json,
@@ -157,48 +89,51 @@ int one_episode(const app::RunConfig& config, const std::string& where, bool as_
   return 0;
 }
 
-// The headset in the browser: one page, `episodes` sessions in a row (the task reset between
-// them), until the episodes are done, Ctrl-C, or the page has gone for stop_ms.
-int teleop_browser(app::RunConfig config, const std::string& where, bool as_json, bool status_lines,
-                   int episodes, const std::string& token) {
-  if (!browser_factory()) return exec_program(Program::kMedia);
-  if (!config.controller.teleop.trace.empty() || !config.controller.teleop.inputs_from.empty())
-    throw app::ConfigError(where +
-                           ": --browser takes the input from the headset: drop "
-                           "controller.teleop.trace / inputs_from");
-  config.wall_paced = true;  // a person in the loop sees the simulation in real time
-  if (config.backend == "sim" && !config.cameras.render &&
-      config.controller.teleop.browser.value_or(app::BrowserConfig{}).synthetic_width == 0)
-    config.cameras.render = true;  // the eyes are rendered cameras
-  const app::BrowserConfig b = config.controller.teleop.browser.value_or(app::BrowserConfig{});
-  std::unique_ptr<BrowserFrontEnd> browser =
-      browser_factory()(b, token, config.controller.teleop.stop_ms, as_json);
+// `episodes` sessions in a row from one source, the task reset between them (seed + n on sim):
+// a trace of several episodes plays one a session; the browser's page drives them until they
+// are done, Ctrl-C, or the page has gone.
+int run_episodes(app::RunConfig config, const std::string& where, bool as_json, bool status_lines,
+                 int episodes, tp::Source* source, tp::TraceSource* trace,
+                 BrowserFrontEnd* browser) {
   StopOnSignal stop;
   const std::uint64_t seed = config.seed;
+  const bool numbered = episodes > 1 || browser;
   int saved = 0;
   for (int n = 0; n < episodes; ++n) {
     config.seed = seed + static_cast<std::uint64_t>(n);
     tp::Phase phase = tp::Phase::kWaiting;
-    const std::string label = "episode " + std::to_string(n + 1) + ": ";
-    const int code = one_episode(config, where, as_json, status_lines, &browser->source(),
-                                 stop.flag(), n + 1, label, phase, browser.get());
+    const std::string label =
+        !numbered ? ""
+        : browser ? "episode " + std::to_string(n + 1) + ": "
+                  : "episode " + std::to_string(n + 1) + " of " + std::to_string(episodes) + ": ";
+    const int code = one_episode(config, where, as_json, status_lines, source, stop.flag(),
+                                 numbered ? n + 1 : 0, label, phase, browser);
     if (phase == tp::Phase::kSaved || phase == tp::Phase::kLost) ++saved;
-    if (stop.flag().load()) break;
-    if (browser->page_gone()) {
+    if (browser && browser->page_gone()) {
       if (!as_json)
         std::cout << "avaloha teleop: the headset page has gone: stopped, the arms deactivated\n";
-      if (phase == tp::Phase::kWaiting) return 0;  // nothing started: nothing lost
-      return code;
+      return phase == tp::Phase::kWaiting ? 0 : code;  // nothing started: nothing lost
     }
     if (code != 0) return code;
+    if (stop.flag().load() || (!browser && (!trace || trace->ended()))) break;
+    if (trace) trace->rebase(trace->next_arrival());  // the next episode from its tick 0
   }
-  if (!as_json)
+  if (numbered && !as_json)
     std::cout << "avaloha teleop: " << saved << " episode" << (saved == 1 ? "" : "s") << " saved\n";
   return 0;
 }
 
-// `episodes` sessions in a row, the task reset between them (seed + n on sim), all fed by one
-// source: a trace of several episodes plays one a session.
+// The headset in the browser: one page serves every episode.
+int teleop_browser(app::RunConfig config, const std::string& where, bool as_json, bool status_lines,
+                   int episodes, const std::string& token) {
+  if (!browser_factory()) return exec_program(Program::kMedia);
+  app::prepare_browser_session(config, where);
+  std::unique_ptr<BrowserFrontEnd> browser = browser_factory()(
+      *config.controller.teleop.browser, token, config.controller.teleop.stop_ms, as_json);
+  return run_episodes(std::move(config), where, as_json, status_lines, episodes, &browser->source(),
+                      nullptr, browser.get());
+}
+
 int teleop(app::RunConfig config, const std::string& where, bool as_json, bool status_lines,
            int episodes) {
   if (config.controller.type != "teleop")
@@ -212,25 +147,8 @@ int teleop(app::RunConfig config, const std::string& where, bool as_json, bool s
   std::optional<tp::TraceSource> trace;
   if (!config.controller.teleop.trace.empty())
     trace.emplace(app::read_teleop_trace(config.controller.teleop.trace));
-  StopOnSignal stop;
-  const std::uint64_t seed = config.seed;
-  int saved = 0;
-  for (int n = 0; n < episodes; ++n) {
-    config.seed = seed + static_cast<std::uint64_t>(n);
-    tp::Phase phase = tp::Phase::kWaiting;
-    const std::string label =
-        episodes > 1 ? "episode " + std::to_string(n + 1) + " of " + std::to_string(episodes) + ": "
-                     : "";
-    const int code = one_episode(config, where, as_json, status_lines, trace ? &*trace : nullptr,
-                                 stop.flag(), episodes > 1 ? n + 1 : 0, label, phase);
-    if (phase == tp::Phase::kSaved || phase == tp::Phase::kLost) ++saved;
-    if (code != 0) return code;
-    if (stop.flag().load() || !trace || trace->ended()) break;
-    trace->rebase(trace->next_arrival());  // the next episode's messages from its tick 0
-  }
-  if (episodes > 1 && !as_json)
-    std::cout << "avaloha teleop: " << saved << " episode" << (saved == 1 ? "" : "s") << " saved\n";
-  return 0;
+  return run_episodes(std::move(config), where, as_json, status_lines, episodes,
+                      trace ? &*trace : nullptr, trace ? &*trace : nullptr, nullptr);
 }
 
 }  // namespace

@@ -277,6 +277,18 @@ tp::TeleopParams teleop_params(const TeleopConfig& c, double period_s) {
   return p;
 }
 
+void prepare_browser_session(RunConfig& config, const std::string& where) {
+  TeleopConfig& t = config.controller.teleop;
+  if (!t.trace.empty() || !t.inputs_from.empty())
+    throw ConfigError(where +
+                      ": --browser takes the input from the headset: drop "
+                      "controller.teleop.trace / inputs_from");
+  if (!t.browser) t.browser = BrowserConfig{};
+  config.wall_paced = true;  // a person in the loop sees the simulation in real time
+  if (config.backend == "sim" && t.browser->synthetic_width == 0)
+    config.cameras.render = true;  // the eyes are rendered cameras
+}
+
 nlohmann::json teleop_status_json(const tp::Status& s) {
   return {{"phase", tp::phase_name(s.phase)},
           {"tick", s.tick},

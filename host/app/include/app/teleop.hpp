@@ -52,6 +52,11 @@ RunConfig demonstrator_teleop_config(const std::string& task, std::uint64_t seed
 host::teleop::TeleopArms teleop_arms(const std::vector<std::string>& arm_names);
 host::teleop::TeleopParams teleop_params(const TeleopConfig& config, double period_s);
 
+// A teleop config made ready for the headset page: its input is the page (a trace or
+// inputs_from is refused, ConfigError naming `where`), the sim is held to the wall clock, the
+// eye cameras are rendered unless synthetic eyes stand in, and browser settings are there.
+void prepare_browser_session(RunConfig& config, const std::string& where);
+
 // The status a front end shows, as JSON (phase, engaged, out of sync, stale, counters).
 nlohmann::json teleop_status_json(const host::teleop::Status& s);
 
