@@ -177,8 +177,9 @@ void register_teleop(CLI::App& app) {
   auto bitrate = std::make_shared<int>(0);
   auto* t = app.add_subcommand(
       "teleop",
-      "teleoperate the robot (sim, hil or dxl) from an input source: a recorded pose trace, or "
-      "a teleop episode's input stream; waits for the start gesture, records, saves "
+      "teleoperate the robot (sim, hil or dxl) from an input source: a recorded pose trace, "
+      "a teleop episode's input stream, or the headset page it serves (--browser); waits for the "
+      "start gesture, records, saves "
       "(docs/TELEOP.md)");
   t->add_option("--config", *config,
                 "JSON run config with controller.type teleop and controller.teleop (trace or "
