@@ -185,11 +185,7 @@ class PtyBus {
     while (!g_stop) {
       apply_pending();
       const auto now = Clock::now();
-      {
-        std::lock_guard<std::mutex> lock(chain_mutex_);
-        chain_->advance(std::chrono::duration<double>(now - last_step).count());
-      }
-      last_step = now;
+      advance_to(now, last_step);
       if (master_ < 0) {
         if (replug_at_ && now >= *replug_at_) {
           replug_at_.reset();
@@ -207,6 +203,9 @@ class PtyBus {
       const ssize_t n = ::read(master_, buf, sizeof buf);
       if (n <= 0) continue;
       const auto t = Clock::now();
+      // The model is brought up to the bytes' arrival before they are handled: time spent waiting
+      // for them belongs before the instruction (else a watchdog counts it after, and trips early).
+      advance_to(t, last_step);
       if (t - last_byte > kByteGap) parser.reset();
       last_byte = t;
       std::span<const std::uint8_t> in(buf, static_cast<std::size_t>(n));
@@ -235,6 +234,13 @@ class PtyBus {
   }
 
  private:
+  void advance_to(Clock::time_point now, Clock::time_point& last_step) {
+    {
+      std::lock_guard<std::mutex> lock(chain_mutex_);
+      chain_->advance(std::chrono::duration<double>(now - last_step).count());
+    }
+    last_step = now;
+  }
   std::uint32_t port_baud() const {
     std::uint32_t b = 0;
     avaloha::hal::detail::get_baud_termios2(slave_, &b);

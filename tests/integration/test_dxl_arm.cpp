@@ -177,8 +177,10 @@ TEST_F(ArmOverPty, ASilentHostLeavesTheArmStoppedByItsServosWithinTheWatchdogTim
   EXPECT_EQ(servo(1)["bus_watchdog"], 0) << "armed with the first command, not before";
   // One command toward a far waist angle, then the host falls silent (as when it is killed).
   const std::array<double, 7> far = {2.5, 0, 0, 0, 0, 0, 0.5};
-  ASSERT_EQ(arm->write(far), hal::IoStatus::kOk);
+  // Taken before the write: the servo cannot hear the command earlier, so the trip cannot come
+  // less than the watchdog time after this, however the test thread is scheduled.
   const auto sent = std::chrono::steady_clock::now();
+  ASSERT_EQ(arm->write(far), hal::IoStatus::kOk);
   const int target = protocol::rad_to_position(2.5);
   ASSERT_TRUE(wait_for_servo(1, [](const nlohmann::json& s) { return s["bus_watchdog"] == -1; }))
       << "the watchdog never tripped: " << servo(1).dump();
