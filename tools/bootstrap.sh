@@ -91,8 +91,7 @@ echo "== tests"
 ctest --test-dir build -j "$jobs" --output-on-failure --timeout 300 | tee build/ctest.log
 
 echo "== AddressSanitizer + UndefinedBehaviorSanitizer: protocol, hal, firmware-sim, kinematics, bus tests"
-# Optimised (-O2 -g): Eigen at -O0 under ASan runs the IK tests 100x slower. No MuJoCo here, so
-# the kinematic chains come from the build above.
+# -O1 (CMakeLists.txt says why). No MuJoCo here, so the kinematic chains come from the build above.
 configure build-asan -DAVALOHA_SANITIZE=ON -DAVALOHA_BENCH=OFF -DAVALOHA_SIM=OFF -DAVALOHA_ACT=OFF \
   -DCMAKE_BUILD_TYPE=RelWithDebInfo -DAVALOHA_KIN_CHAINS="$PWD/build/host/generated/kin_chains.cpp"
 ninja -C build-asan -j "$jobs"
