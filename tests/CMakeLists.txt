@@ -86,7 +86,7 @@ if(TARGET avaloha_app_browser AND AVALOHA_TOOLS)
   set(test_browser_TIMEOUT 400)
   avaloha_test(test_browser integration/test_browser.cpp)
   target_link_libraries(test_browser PRIVATE avaloha::app_browser avaloha::record avaloha::kin
-                        nlohmann_json::nlohmann_json)
+                        avaloha::lcmtypes nlohmann_json::nlohmann_json)
   target_compile_definitions(test_browser PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>"
                              AVALOHA_BROWSER_TESTS="${PROJECT_SOURCE_DIR}/tests/browser")
   add_dependencies(test_browser avaloha avaloha-media)

@@ -78,7 +78,7 @@ add_library(avaloha_app_browser STATIC src/browser/server.cpp src/browser/certif
 add_library(avaloha::app_browser ALIAS avaloha_app_browser)
 target_link_libraries(avaloha_app_browser PUBLIC avaloha::app avaloha::browser_messages
                       PRIVATE Boost::headers OpenSSL::SSL OpenSSL::Crypto PkgConfig::GST
-                              avaloha::lcmtypes
+                              avaloha::lcmtypes avaloha::telemetry
                               PkgConfig::QRENCODE opencv_core opencv_imgproc opencv_imgcodecs
                               avaloha_warnings)
 target_include_directories(avaloha_app_browser SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})

@@ -46,7 +46,31 @@ void LcmTelemetry::finish() {
   if (!publisher_.joinable()) return;
   cursor_.close();
   publisher_.join();
+  std::lock_guard<std::mutex> lock(out_mutex_);
+  finished_ = true;
   if (log_) log_.reset();  // closes and flushes the log
+}
+
+bool LcmTelemetry::send_locked(const std::string& ch, const std::uint8_t* data, int size,
+                               std::int64_t utime) {
+  const bool sent = lcm_->publish(ch, data, static_cast<unsigned>(size)) == 0;
+  if (log_) {
+    lcm::LogEvent e{};
+    e.eventnum = event_++;
+    e.timestamp = utime;
+    e.channel = ch;
+    e.datalen = size;
+    e.data = const_cast<std::uint8_t*>(data);  // LogEvent's field is not const; it is only read
+    log_->writeEvent(&e);
+  }
+  return sent;
+}
+
+bool LcmTelemetry::publish_beside(const char* name, const std::uint8_t* data, int size) {
+  const std::string ch = channel(name);
+  std::lock_guard<std::mutex> lock(out_mutex_);
+  if (finished_) return false;
+  return send_locked(ch, data, size, last_utime_);
 }
 
 void LcmTelemetry::publisher_main() {
@@ -56,21 +80,13 @@ void LcmTelemetry::publisher_main() {
   const std::string ch_state = channel("JOINT_STATE"), ch_command = channel("JOINT_COMMAND"),
                     ch_timing = channel("TICK_TIMING");
   std::vector<std::uint8_t> buf(8192);
-  std::int64_t event = 0;
   auto send = [&](const std::string& ch, const auto& msg, std::int64_t utime) {
     const int n = msg.getEncodedSize();
     if (static_cast<std::size_t>(n) > buf.size()) buf.resize(static_cast<std::size_t>(n));
     msg.encode(buf.data(), 0, n);
-    lcm_->publish(ch, buf.data(), static_cast<unsigned>(n));
-    if (log_) {
-      lcm::LogEvent e{};
-      e.eventnum = event++;
-      e.timestamp = utime;
-      e.channel = ch;
-      e.datalen = n;
-      e.data = buf.data();
-      log_->writeEvent(&e);
-    }
+    std::lock_guard<std::mutex> lock(out_mutex_);  // uncontended but for publish_beside's
+    last_utime_ = utime;
+    send_locked(ch, buf.data(), n, utime);
   };
   std::uint64_t h = 0;
   while (cursor_.wait(h)) {

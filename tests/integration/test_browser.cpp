@@ -9,10 +9,12 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <avaloha_lcm/teleop_latency_t.hpp>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <lcm/lcm-cpp.hpp>
 #include <nlohmann/json.hpp>
 #include <regex>
 #include <string>
@@ -154,6 +156,7 @@ fs::path write_config(const fs::path& dir) {
             {"ik", {{"position_integral", 0.2}}},
             {"cameras", {{"render", true}, {"width", 320}, {"height", 240}}},
             {"record", {{"episode", (dir / "episode_{n}.hdf5").string()}}},
+            {"telemetry", {{"url", "memq://"}, {"log", (dir / "telemetry_{n}.lcmlog").string()}}},
             {"out", (dir / "run").string()}};
   std::ofstream(dir / "teleop.json") << c.dump(2);
   return dir / "teleop.json";
@@ -246,6 +249,36 @@ TEST(Browser, AnEmulatedQuestDrivesTheSimulatedRobotAndAClosedPageStopsItSafe) {
   EXPECT_EQ(e2.text_attribute("teleop_phase"), "input lost");
   EXPECT_GT(e2.ticks(), 0);
   EXPECT_FALSE(fs::exists(dir / "episode_2.hdf5"));
+
+  // The page's latencies went beside the loop's telemetry, into each episode's own log.
+  EXPECT_TRUE(fs::exists(dir / "telemetry_1.lcmlog")) << "the second episode's log";
+  lcm::LogFile in((dir / "telemetry_0.lcmlog").string(), "r");
+  ASSERT_TRUE(in.good());
+  int summaries = 0, frames = 0, poses = 0, ticks = 0;
+  double decoded_p50 = 0, bus_p50 = 0;
+  std::int64_t last_tick_stamp = -1;
+  while (const lcm::LogEvent* ev = in.readNextEvent()) {
+    if (ev->channel == "AVALOHA_JOINT_STATE") {
+      ++ticks;
+      last_tick_stamp = ev->timestamp;
+    }
+    if (ev->channel != "AVALOHA_TELEOP_LATENCY") continue;
+    avaloha_lcm::teleop_latency_t t;
+    ASSERT_EQ(t.decode(ev->data, 0, ev->datalen), ev->datalen);
+    ++summaries;
+    EXPECT_EQ(ev->timestamp, last_tick_stamp) << "stamped with the tick before it, in its place";
+    EXPECT_EQ(t.codec, "h264");
+    frames += t.frames;
+    poses += t.poses;
+    if (t.frames > 0) decoded_p50 = std::max(decoded_p50, t.capture_to_decoded_p50);
+    if (t.poses > 0) bus_p50 = std::max(bus_p50, t.pose_sent_to_bus_p50);
+  }
+  EXPECT_GT(ticks, 0);
+  EXPECT_GE(summaries, 1);
+  EXPECT_GT(frames, 0);
+  EXPECT_GT(poses, 0);
+  EXPECT_GT(decoded_p50, 0.0);
+  EXPECT_GT(bus_p50, 0.0);
 }
 
 TEST(Browser, WithoutWebRtcThePageFallsBackToJpegOverTheSocketAndSaysSo) {

@@ -264,6 +264,32 @@ TEST(Hil, ABadServoOrConfigIsRefusedBeforeAnythingMoves) {
   EXPECT_NE(r.out.find("realtime.mode"), std::string::npos) << r.out;
 }
 
+TEST(Hil, ATelemetryLogIsNeverOverwrittenAndBraceNNumbersOnePerRun) {
+  const auto dir = scratch("telemetry_n");
+  auto run_with = [&](const std::string& name, const std::string& log) {
+    return run_avaloha("run --config " +
+                       config(dir, name, "hil",
+                              ", \"ticks\": 5, \"telemetry\": {\"url\": \"memq://\", \"log\": \"" +
+                                  (dir / log).string() + "\"}")
+                           .string());
+  };
+  ASSERT_EQ(run_with("fixed", "fixed.lcmlog").code, 0);
+  const auto size = fs::file_size(dir / "fixed.lcmlog");
+  ASSERT_GT(size, 0u);
+  // The same name again: refused before the loop starts, the first log as it was.
+  const auto again = run_with("fixed", "fixed.lcmlog");
+  EXPECT_EQ(again.code, 2) << again.out;
+  EXPECT_NE(again.out.find("fixed.lcmlog already exists"), std::string::npos) << again.out;
+  EXPECT_NE(again.out.find("{n}"), std::string::npos) << again.out;
+  EXPECT_EQ(fs::file_size(dir / "fixed.lcmlog"), size);
+  // {n}: each run its own log, the first free number.
+  ASSERT_EQ(run_with("numbered", "t_{n}.lcmlog").code, 0);
+  ASSERT_EQ(run_with("numbered", "t_{n}.lcmlog").code, 0);
+  EXPECT_TRUE(fs::exists(dir / "t_0.lcmlog"));
+  EXPECT_TRUE(fs::exists(dir / "t_1.lcmlog"));
+  EXPECT_FALSE(fs::exists(dir / "t_2.lcmlog"));
+}
+
 TEST(Hil, TelemetryIsPublishedEveryTickAndItsLogPlaysInLcmLogplayer) {
   const auto dir = scratch("telemetry");
   const auto log = dir / "run.lcmlog";

@@ -1,5 +1,6 @@
 // LCM telemetry over memq:// (never the machine's network): every tick arrives on its three
-// channels with the loop's values, the event log holds the same events, and bad URLs say so.
+// channels with the loop's values, the event log holds the same events, another thread's message
+// goes beside them, and bad URLs say so.
 #include <gtest/gtest.h>
 
 #include <avaloha_lcm/joint_command_t.hpp>
@@ -7,6 +8,7 @@
 #include <avaloha_lcm/tick_timing_t.hpp>
 #include <filesystem>
 #include <lcm/lcm-cpp.hpp>
+#include <thread>
 #include <type_traits>
 
 #include "host/lcm_telemetry.hpp"
@@ -102,6 +104,54 @@ TEST(Telemetry, EveryTickArrivesOnItsChannelsAndInTheLog) {
   }
   EXPECT_EQ(events, 150);
   EXPECT_EQ(last_tick, 49);
+}
+
+TEST(Telemetry, AMessageFromAnotherThreadGoesBesideTheTicksStampedWithTheLastTick) {
+  const auto log = std::filesystem::path(::testing::TempDir()) /
+                   ("avaloha_telemetry_beside_" + std::to_string(getpid()) + ".lcmlog");
+  host::TelemetryConfig c;
+  c.url = "memq://";
+  c.prefix = "TEST_";
+  c.log_path = log.string();
+  host::LcmTelemetry tel(c);
+  struct Got {
+    std::vector<std::uint8_t> bytes;
+    static void on(const lcm_recv_buf_t* rbuf, const char*, void* user) {
+      const auto* d = static_cast<const std::uint8_t*>(rbuf->data);
+      static_cast<Got*>(user)->bytes.assign(d, d + rbuf->data_size);
+    }
+  } got;
+  lcm_subscribe(tel.lcm().getUnderlyingLCM(), "TEST_SIDE", &Got::on, &got);
+  for (int t = 0; t < 10; ++t)
+    tel.on_tick(record(t));
+  // The event: the publisher thread has sent all ten (a bounded wait on its counter).
+  for (int spins = 0; tel.published() < 10 && spins < 20'000'000; ++spins)
+    std::this_thread::yield();
+  ASSERT_EQ(tel.published(), 10);
+  const std::vector<std::uint8_t> side = {1, 2, 3, 250};
+  std::thread other([&] { EXPECT_TRUE(tel.publish_beside("SIDE", side.data(), 4)); });
+  other.join();
+  tel.finish();
+  EXPECT_FALSE(tel.publish_beside("SIDE", side.data(), 4)) << "accepted after finish";
+  while (tel.lcm().handleTimeout(0) > 0) {
+  }
+  EXPECT_EQ(got.bytes, side);
+  lcm::LogFile in(log.string(), "r");
+  ASSERT_TRUE(in.good());
+  int events = 0, sides = 0;
+  std::int64_t last_number = -1;
+  while (const lcm::LogEvent* e = in.readNextEvent()) {
+    ++events;
+    EXPECT_EQ(e->eventnum, last_number + 1) << "one numbering for both threads";
+    last_number = e->eventnum;
+    if (e->channel != "TEST_SIDE") continue;
+    ++sides;
+    EXPECT_EQ(e->timestamp, 9 * 40'000) << "the last tick's time, not the wall clock";
+    const auto* d = static_cast<const std::uint8_t*>(e->data);
+    EXPECT_EQ(std::vector<std::uint8_t>(d, d + e->datalen), side);
+  }
+  EXPECT_EQ(events, 31);
+  EXPECT_EQ(sides, 1);
 }
 
 TEST(Telemetry, AFullQueueDropsInsteadOfWaiting) {

@@ -375,9 +375,9 @@ class TeleopGate final : public host::TickSink {
   host::TickSink& inner_;
 };
 
-// "data/episode_{n}.hdf5": the first n with neither the episode nor its .partial on disk, so
-// running a config again adds an episode instead of refusing to overwrite one.
-std::string episode_path_for(const std::string& pattern) {
+// "data/episode_{n}.hdf5" (or a telemetry log's name): the first n with neither the file nor its
+// .partial on disk, so running a config again adds a file instead of refusing to overwrite one.
+std::string numbered_path_for(const std::string& pattern) {
   const auto at = pattern.find("{n}");
   if (at == std::string::npos) return pattern;
   for (int n = 0;; ++n) {
@@ -571,7 +571,7 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
   }
   if (!config_.record.episode.empty()) {
     host::EpisodeInfo info;
-    info.path = episode_path_for(config_.record.episode);
+    info.path = numbered_path_for(config_.record.episode);
     info.task = config_.task;
     info.seed = config_.seed;
     info.fps = 1.0 / b.period_s;
@@ -596,7 +596,12 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
     host::TelemetryConfig tc;
     tc.url = config_.telemetry->url;
     tc.prefix = config_.telemetry->prefix;
-    tc.log_path = config_.telemetry->log;
+    tc.log_path = numbered_path_for(config_.telemetry->log);
+    std::error_code ec;
+    if (!tc.log_path.empty() && fs::exists(tc.log_path, ec))
+      throw ConfigError(where_ + ": telemetry: the LCM log " + tc.log_path +
+                        " already exists; a recorded log is never overwritten: choose another "
+                        "name or put {n} in 'log' (one log per run)");
     try {
       p.telemetry = std::make_unique<host::LcmTelemetry>(tc);
     } catch (const std::runtime_error& e) {
@@ -634,6 +639,9 @@ const host::Loop& Session::loop() const noexcept {
 }
 host::teleop::TeleopController* Session::teleop() noexcept {
   return parts_->teleop;
+}
+host::LcmTelemetry* Session::telemetry() noexcept {
+  return parts_->telemetry.get();
 }
 int Session::latest_stage() const noexcept {
   return parts_->stages ? parts_->stages->last() : -1;

@@ -230,7 +230,7 @@ RunConfig bench_run_config(json cfg, const std::string& config_path, double dura
   if (cfg.contains("record") && cfg["record"].contains("episode") && !out.empty())
     cfg["record"]["episode"] = (fs::path(out) / "episode_{n}.hdf5").string();
   if (cfg.contains("telemetry") && cfg["telemetry"].is_object() && cfg["telemetry"].contains("log"))
-    cfg["telemetry"]["log"] = (fs::path(out) / "telemetry.lcmlog").string();
+    cfg["telemetry"]["log"] = (fs::path(out) / "telemetry_{n}.lcmlog").string();
   fs::create_directories(out);
   return RunConfig::from_json(cfg, config_path);
 }

@@ -6,6 +6,7 @@
 #include <atomic>
 #include <cstdint>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -40,6 +41,12 @@ class LcmTelemetry final : public TickSink {
   // Publishes what is queued and stops the thread (the destructor does it too).
   void finish();
 
+  // A message from another thread than the loop's (the headset's latency summary), already
+  // encoded: published on the same LCM as the ticks and written to the same log, stamped with the
+  // last published tick's time so that a replay keeps its place. Takes a lock: never call it from
+  // the tick. False once finished (the log is closed) or when LCM refuses it.
+  bool publish_beside(const char* name, const std::uint8_t* data, int size);
+
   lcm::LCM& lcm() noexcept { return *lcm_; }  // for subscribers sharing a memq:// instance
   std::string channel(const char* name) const { return config_.prefix + name; }
   std::int64_t published() const noexcept { return published_.load(); }
@@ -47,11 +54,17 @@ class LcmTelemetry final : public TickSink {
 
  private:
   void publisher_main();
+  // Publishes and logs one encoded message; the caller holds out_mutex_.
+  bool send_locked(const std::string& channel, const std::uint8_t* data, int size,
+                   std::int64_t utime);
 
   TelemetryConfig config_;
   SpscCursor cursor_;  // over ring_
   std::unique_ptr<lcm::LCM> lcm_;
+  std::mutex out_mutex_;  // the publisher thread and publish_beside share the LCM and the log
   std::unique_ptr<lcm::LogFile> log_;
+  std::int64_t event_ = 0, last_utime_ = 0;
+  bool finished_ = false;
   std::vector<TickRecord> ring_;
   std::atomic<std::int64_t> published_{0}, dropped_{0};
   std::thread publisher_;

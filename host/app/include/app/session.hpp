@@ -21,6 +21,9 @@ class DxlArm;
 namespace avaloha::sim {
 class SimRobot;
 }
+namespace avaloha::host {
+class LcmTelemetry;
+}  // namespace avaloha::host
 namespace avaloha::host::teleop {
 class TeleopController;
 class Source;
@@ -129,6 +132,9 @@ class Session {
   const host::Loop& loop() const noexcept;
   // The teleop controller of a teleop session (nullptr otherwise): its status for a front end.
   host::teleop::TeleopController* teleop() noexcept;
+  // The session's LCM telemetry (nullptr without a `telemetry` section): where a front end
+  // publishes its own messages beside the loop's (LcmTelemetry::publish_beside).
+  host::LcmTelemetry* telemetry() noexcept;
   // The task's stage at the last tick, from any thread (-1: the backend does not know it per
   // tick, hil and dxl): what a front end shows beside the teleop status.
   int latest_stage() const noexcept;

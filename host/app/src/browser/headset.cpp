@@ -20,7 +20,7 @@
 #include "app/browser/webrtc.hpp"
 #include "app/teleop.hpp"
 #include "avaloha_lcm/teleop_latency_t.hpp"
-#include "lcm/lcm-cpp.hpp"
+#include "host/lcm_telemetry.hpp"
 
 namespace avaloha::app::browser {
 
@@ -165,8 +165,8 @@ struct Headset::Impl {
   tp::TeleopController* loop_teleop = nullptr;
   bool polled = false;
   double polled_stamp_ms = 0;
-  std::unique_ptr<lcm::LCM> lcm;
-  std::string lcm_channel;
+  host::LcmTelemetry* telemetry = nullptr;  // the attached session's, under session_mutex
+  std::vector<std::uint8_t> latency_bytes;  // the status thread's encode buffer
   std::int64_t frames_sent = 0, frames_reported = 0, frames_unknown = 0, ids_backwards = 0;
   std::int64_t last_reported_id = -1, poses_websocket = 0, poses_channel = 0, bad_channel = 0;
   double offset_ms = 0, best_rtt_ms = -1, ping_offset_ms = 0;
@@ -669,7 +669,10 @@ void Headset::Impl::publish_latency() {
     t.pose_sent_to_bus_p99 = b.p99;
     t.rtt_ms = best_rtt_ms;
   }
-  lcm->publish(lcm_channel, &t);
+  const int n = t.getEncodedSize();
+  latency_bytes.resize(static_cast<std::size_t>(n));
+  t.encode(latency_bytes.data(), 0, n);
+  telemetry->publish_beside("TELEOP_LATENCY", latency_bytes.data(), n);
 }
 
 void Headset::Impl::status_main() {
@@ -680,8 +683,8 @@ void Headset::Impl::status_main() {
     if (!server->connected()) continue;
     server->send_text(status_json().dump());
     if (n % 10 == 9) {
-      std::lock_guard<std::mutex> s(session_mutex);  // attach() sets lcm under it
-      if (lcm) publish_latency();
+      std::lock_guard<std::mutex> s(session_mutex);  // attach() sets telemetry under it
+      if (telemetry) publish_latency();
     }
     // Five pings a second: the clock offset is the one of the shortest round trip of the page's
     // life, and a busy page answers some pings late (its main thread decodes and draws).
@@ -789,23 +792,14 @@ std::string Headset::certificate_file() const {
 void Headset::attach(Session* session, int episode) {
   Impl& m = *impl_;
   {
+    // The latencies go beside the loop's own telemetry, once a second: on its LCM, in its log.
     std::lock_guard<std::mutex> lock(m.session_mutex);
     m.session = session;
     m.episode = episode;
+    m.telemetry = session ? session->telemetry() : nullptr;
   }
   m.loop_teleop = session ? session->teleop() : nullptr;
   m.polled = false;
-  std::unique_lock<std::mutex> telemetry_lock(m.session_mutex);
-  if (session && session->config().telemetry && !m.lcm) {
-    // The latencies beside the loop's own telemetry, on its bus, once a second.
-    const auto& t = *session->config().telemetry;
-    auto l = std::make_unique<lcm::LCM>(t.url);
-    if (l->good()) {
-      m.lcm = std::move(l);
-      m.lcm_channel = t.prefix + "TELEOP_LATENCY";
-    }
-  }
-  telemetry_lock.unlock();
   if (session) {
     // A new session's loop clock starts at 0, and poses queued between sessions are old.
     std::lock_guard<std::mutex> lock(m.pose_mutex);
