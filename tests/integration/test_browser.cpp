@@ -219,14 +219,19 @@ TEST(Browser, AnEmulatedQuestDrivesTheSimulatedRobotAndAClosedPageStopsItSafe) {
   const std::vector<double> log = e.matrix("teleop/messages", rows, cols);
   ASSERT_EQ(cols, 33);
   const auto first = static_cast<std::int64_t>(e.number_attribute("teleop_first_tick", -1));
+  // Accepted messages only, and only after the grip was held: on a busy machine the messages
+  // sent before the squeeze can be taken in the episode's first tick.
   std::int64_t released_from = -1, released_to = -1;
   double z_released_from = 0, z_released_to = 0;
+  bool held = false;
   for (std::int64_t i = 0; i < rows; ++i) {
     const double grip = log[static_cast<std::size_t>(i * cols + 3 + 27)];  // grip_right
     const double z = log[static_cast<std::size_t>(i * cols + 3 + 18)];     // right_pz
     const auto tick = static_cast<std::int64_t>(log[static_cast<std::size_t>(i * cols)]) - first;
-    if (tick < 0 || tick >= e.ticks()) continue;
-    if (grip < 0.5) {
+    const bool accepted = log[static_cast<std::size_t>(i * cols + 2)] == 0;  // rejection
+    if (tick < 0 || tick >= e.ticks() || !accepted) continue;
+    if (grip >= 0.5 && released_from < 0) held = true;
+    if (grip < 0.5 && held) {
       if (released_from < 0) {
         released_from = tick;
         z_released_from = z;
