@@ -57,6 +57,20 @@ std::span<const double> joints_of(const hal::JointState& s) noexcept {
 
 }  // namespace
 
+// `from` moved toward `to` by at most `max_rad` of rotation and `max_m` of travel.
+kin::Pose step_toward(const kin::Pose& from, const kin::Pose& to, double max_rad,
+                      double max_m) noexcept {
+  kin::Pose out = to;
+  const Eigen::Vector3d d = to.pos - from.pos;
+  if (d.norm() > max_m) out.pos = from.pos + d * (max_m / d.norm());
+  const double angle = angle_between(from.rot, to.rot);
+  if (angle > max_rad) {
+    const Eigen::Quaterniond a(from.rot), b(to.rot);
+    out.rot = a.slerp(max_rad / angle, b).toRotationMatrix();
+  }
+  return out;
+}
+
 kin::Pose to_robot(const XrPose& p) noexcept {
   const Eigen::Matrix3d g = basis();
   const Eigen::Quaterniond q(p.orientation[3], p.orientation[0], p.orientation[1],
@@ -362,20 +376,46 @@ void TeleopController::drive_head(const TickInput& in, Command& out, bool fresh)
   const bool engaged = params_.head && fresh && tracked && clutch && recording();
   status_.head_engaged = engaged;
   if (!engaged) {
-    head_was_engaged_ = false;
-    return;  // the arm holds its last target
+    // The arm holds its last target. A gap in the input alone (stale, the clutch still held)
+    // keeps the anchor: when poses come again the camera goes back to where the head points, at
+    // most head_catchup_rad_s / _m_s fast (a gap longer than stop_ms stops the episode).
+    // Re-anchoring there would leave the camera turned away from the head by what the head
+    // turned during the gap, and every Wi-Fi hiccup would add to it. A released clutch or lost
+    // tracking re-anchors on engaging again.
+    if (fresh || !(params_.head && tracked && clutch && recording()))
+      head_was_engaged_ = false;
+    else
+      head_gap_ = head_was_engaged_;
+    return;
   }
   const kin::Pose head = to_robot(newest_.head);
   const kin::Pose measured = fk_av(joints_of(in.arms[av]));
   // Anchored on the goal the arm holds: the last target sent (the IK stage's integral action
   // already holds it there against the sag), or at the first engagement the commanded pose (as
   // the original; the measured one sags, and anchoring there drops the arm by its sag).
-  if (!head_was_engaged_ || reanchor_all_)
+  if (!head_was_engaged_ || reanchor_all_) {
     anchor(head_anchor_, head, head_goal_ ? *head_goal_ : commanded(in, av), true);
+    head_gap_ = head_catching_up_ = false;  // anchored afresh: nothing to catch up
+  }
   head_was_engaged_ = true;
-  const kin::Pose target = map(head_anchor_, head);
-  status_.head_error_m = (target.pos - measured.pos).norm();
-  status_.head_error_rad = angle_between(target.rot, measured.rot);
+  const kin::Pose mapped = map(head_anchor_, head);
+  kin::Pose target = mapped;
+  if (head_gap_) {
+    head_gap_ = false;
+    head_catching_up_ = true;
+    ++status_.head_catchups;
+  }
+  if (head_catching_up_ && head_goal_) {
+    const double dt = last_now_ns_ >= 0 ? static_cast<double>(in.now_ns - last_now_ns_) * 1e-9 : 0;
+    const kin::Pose stepped = step_toward(*head_goal_, target, params_.head_catchup_rad_s * dt,
+                                          params_.head_catchup_m_s * dt);
+    head_catching_up_ =
+        (stepped.pos - target.pos).norm() > 1e-9 || angle_between(stepped.rot, target.rot) > 1e-9;
+    target = stepped;
+  }
+  // Out of sync against where the head points, so a catch-up shows as such.
+  status_.head_error_m = (mapped.pos - measured.pos).norm();
+  status_.head_error_rad = angle_between(mapped.rot, measured.rot);
   status_.head_out_of_sync =
       status_.head_error_m > params_.head_sync_m || status_.head_error_rad > params_.head_sync_rad;
   head_goal_ = target;
@@ -495,10 +535,11 @@ bool TeleopController::decide(const TickInput& in, Command& out) noexcept {
     if (arms_.av >= 0) drive_head(in, out, fresh);
     drive_hands(in, out, fresh);
   } else {
-    head_was_engaged_ = false;
+    head_was_engaged_ = head_gap_ = head_catching_up_ = false;
     hand_was_engaged_ = {};
   }
   reanchor_all_ = false;
+  last_now_ns_ = in.now_ns;
   // A command that answers a message taken this tick: the loop times it from its arrival.
   if (new_input_ && recording()) out.input_ns = zero_ns_ + newest_arrive_ns_;
   if (published_mutex_.try_lock()) {

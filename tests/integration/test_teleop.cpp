@@ -309,9 +309,45 @@ TEST(Teleop, StaleNanOutOfOrderAndJumpingInputIsHeldAndCounted) {
   EXPECT_GE(t["stale_ticks"].get<int>(), 6);
   EXPECT_LE(t["stale_ticks"].get<int>(), 9);
   EXPECT_EQ(t["phase"], "saved");
-  // Nothing of it reached the arm: the command never stepped more than the head's slow turn.
+  // After the silence the camera went back to the head (anchor kept), once.
+  EXPECT_EQ(t["head_catchups"], 1);
+  // Nothing of it reached the arm: the command never stepped more than that catch-up (0.5 rad/s,
+  // 0.02 rad a tick) on top of the head's slow turn (0.004 rad a tick).
   const host::EpisodeReader e(r.episode_path);
-  EXPECT_LT(largest_step(e, 0, e.ticks()), 0.02);
+  EXPECT_LT(largest_step(e, 0, e.ticks()), 0.02 + 0.004 + 0.002);
+}
+
+TEST(Teleop, AGapInTheInputDoesNotLeaveTheCameraTurnedAwayFromTheHead) {
+  const auto dir = scratch("gap");
+  // The head turns 0.4 rad over 2 s; from 1.0 s to 1.4 s no message arrives (a Wi-Fi hiccup:
+  // stale after 200 ms, the arm holds). The camera must end turned by the head's 0.4 rad, not by
+  // 0.4 less what the head turned while the input was stale (as a re-anchoring would leave it).
+  auto messages = trace(
+      3.5, 10.0,
+      [](double t, tp::Message&) {
+        return head_pose(0.4 * std::clamp(t - 0.3, 0.0, 2.0) / 2.0, 0, {0, 0, 0});
+      },
+      [](double t) {
+        return (t >= 0.1 && t < 0.2 ? tp::kButtonA : 0u) | (t >= 3.4 ? tp::kButtonB : 0u);
+      });
+  messages.erase(messages.begin() + 100, messages.begin() + 140);
+  app::write_teleop_trace((dir / "g.csv").string(), messages);
+  const app::RunReport r = run(teleop_config(dir, (dir / "g.csv").string()));
+  ASSERT_TRUE(r.ok) << r.why;
+  const auto& t = r.json["teleop"];
+  EXPECT_GE(t["stale_ticks"].get<int>(), 3) << "the gap was long enough to hold";
+  EXPECT_EQ(t["head_catchups"], 1);
+  EXPECT_EQ(t["reanchors"], 1) << "only the start anchors";
+  const host::EpisodeReader e(r.episode_path);
+  const kin::Chain chain = kin::Chain::builtin(kin::ArmId::kMiddle);
+  const auto heading = [&](std::int64_t k) {
+    const Eigen::Vector3d x =
+        chain.fk(middle_row(e.qpos(), e.joints(), k), chain.ee_frame()).rot.col(0);
+    return std::atan2(x.y(), x.x());
+  };
+  EXPECT_NEAR(heading(e.ticks() - 1) - heading(0), 0.4, 0.03);
+  // The catch-up is a slew, not a lurch: at most 0.5 rad/s (0.02 rad a tick) and the turn's own.
+  EXPECT_LT(largest_step(e, 0, e.ticks()), 0.02 + 0.008 + 0.002);
 }
 
 TEST(Teleop, InputThatStopsForLongerThanTheStopBoundStopsTheEpisodeSafe) {

@@ -119,7 +119,7 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
   if (o.has("teleop")) {
     const Obj t(o.at("teleop"), where + " teleop",
                 {"trace", "inputs_from", "hands", "head", "head_clutch", "stale_ms", "stop_ms",
-                 "episode_s", "browser"});
+                 "head_catchup_rad_s", "head_catchup_m_s", "episode_s", "browser"});
     TeleopConfig& tc = c.teleop;
     tc.trace = t.text("trace", "");
     tc.inputs_from = t.text("inputs_from", "");
@@ -133,6 +133,8 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
     tc.stale_ms = t.number("stale_ms", tc.stale_ms, 1, 10'000);
     tc.stop_ms = t.number("stop_ms", tc.stop_ms, 1, 600'000);
     tc.episode_s = t.number("episode_s", tc.episode_s, 0, 86'400);
+    tc.head_catchup_rad_s = t.number("head_catchup_rad_s", tc.head_catchup_rad_s, 0.01, 10);
+    tc.head_catchup_m_s = t.number("head_catchup_m_s", tc.head_catchup_m_s, 0.001, 2);
     if (tc.stop_ms < tc.stale_ms)
       throw ConfigError(where +
                         " teleop: stop_ms must not be below stale_ms (hold first, then stop)");
@@ -441,8 +443,14 @@ json RunConfig::to_json() const {
   }
   if (c.type == "teleop") {
     const auto& t = c.teleop;
-    json tj = {{"hands", t.hands},       {"head", t.head},       {"head_clutch", t.head_clutch},
-               {"stale_ms", t.stale_ms}, {"stop_ms", t.stop_ms}, {"episode_s", t.episode_s}};
+    json tj = {{"hands", t.hands},
+               {"head", t.head},
+               {"head_clutch", t.head_clutch},
+               {"stale_ms", t.stale_ms},
+               {"stop_ms", t.stop_ms},
+               {"episode_s", t.episode_s},
+               {"head_catchup_rad_s", t.head_catchup_rad_s},
+               {"head_catchup_m_s", t.head_catchup_m_s}};
     if (!t.trace.empty()) tj["trace"] = t.trace;
     if (!t.inputs_from.empty()) tj["inputs_from"] = t.inputs_from;
     if (t.browser) {

@@ -273,6 +273,8 @@ tp::TeleopParams teleop_params(const TeleopConfig& c, double period_s) {
   p.head_clutch = c.head_clutch == "grip" ? tp::HeadClutch::kGrip : tp::HeadClutch::kAlways;
   p.stale_ms = c.stale_ms;
   p.stop_ms = c.stop_ms;
+  p.head_catchup_rad_s = c.head_catchup_rad_s;
+  p.head_catchup_m_s = c.head_catchup_m_s;
   p.max_episode_ticks = c.episode_s > 0 ? std::llround(c.episode_s / period_s) : 0;
   return p;
 }
@@ -310,7 +312,8 @@ nlohmann::json teleop_status_json(const tp::Status& s) {
             {"jump", s.gate.jumps},
             {"out_of_range", s.gate.out_of_range}}},
           {"stale_ticks", s.stale_ticks},
-          {"reanchors", s.reanchors}};
+          {"reanchors", s.reanchors},
+          {"head_catchups", s.head_catchups}};
 }
 
 }  // namespace avaloha::app

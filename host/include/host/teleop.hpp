@@ -171,6 +171,9 @@ struct TeleopParams {
   // camera (hand) further than the given bounds from its target.
   double leader_closed = 0.1, start_tilt_rad = 0.2;
   double head_sync_m = 0.05, head_sync_rad = 0.3;
+  // After a gap in the input (stale, the clutch held) the camera goes back to where the head
+  // points at most this fast, then follows directly again: no lurch, and no lasting offset.
+  double head_catchup_rad_s = 0.5, head_catchup_m_s = 0.1;
   double hand_sync_m = 0.04, hand_sync_rad = 0.3;
   std::int64_t max_episode_ticks = 0;  // > 0: the episode ends (saved) after this many ticks
   GateLimits gate;
@@ -200,6 +203,7 @@ struct Status {
   double head_error_m = 0, head_error_rad = 0;
   GateCounters gate;
   std::int64_t stale_ticks = 0, reanchors = 0;
+  std::int64_t head_catchups = 0;  // gaps after which the camera went back to the head
 };
 
 // One message as the controller took it: the loop tick and time it arrived, why it was turned
@@ -282,6 +286,9 @@ class TeleopController final : public Controller {
   std::array<std::optional<kin::Pose>, 2> hand_goal_;
   std::array<Anchor, 2> hand_anchor_;
   bool head_was_engaged_ = false;
+  bool head_gap_ = false;          // held for a gap in the input, anchor kept
+  bool head_catching_up_ = false;  // after a gap: the goal slews to the mapped head
+  std::int64_t last_now_ns_ = -1;  // the previous tick's time (the catch-up's step)
   std::array<bool, 2> hand_was_engaged_{};
   bool uses_input() const noexcept { return params_.head || params_.hands == Hands::kControllers; }
   bool reanchor_all_ = false;

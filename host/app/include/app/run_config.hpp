@@ -70,6 +70,8 @@ struct TeleopConfig {
   bool head = true;                    // the headset drives the AV arm
   std::string head_clutch = "always";  // always | grip
   double stale_ms = 200, stop_ms = 1500;
+  // After a gap in the input, the camera goes back to the head at most this fast.
+  double head_catchup_rad_s = 0.5, head_catchup_m_s = 0.1;
   double episode_s = 0;  // > 0: an episode ends (saved) after this long
   std::optional<BrowserConfig> browser;
 };
