@@ -42,11 +42,16 @@ void LcmTelemetry::on_tick(const TickRecord& r) noexcept {
   cursor_.publish();
 }
 
-void LcmTelemetry::finish() {
+void LcmTelemetry::drain() {
   if (!publisher_.joinable()) return;
   cursor_.close();
   publisher_.join();
+}
+
+void LcmTelemetry::finish() {
+  drain();
   std::lock_guard<std::mutex> lock(out_mutex_);
+  if (finished_) return;
   finished_ = true;
   if (log_) log_.reset();  // closes and flushes the log
 }

@@ -262,7 +262,9 @@ TEST(Browser, AnEmulatedQuestDrivesTheSimulatedRobotAndAClosedPageStopsItSafe) {
   int summaries = 0, frames = 0, poses = 0, ticks = 0;
   double decoded_p50 = 0, bus_p50 = 0;
   std::int64_t last_tick_stamp = -1;
+  std::string last_channel;
   while (const lcm::LogEvent* ev = in.readNextEvent()) {
+    last_channel = ev->channel;
     if (ev->channel == "AVALOHA_JOINT_STATE") {
       ++ticks;
       last_tick_stamp = ev->timestamp;
@@ -279,6 +281,7 @@ TEST(Browser, AnEmulatedQuestDrivesTheSimulatedRobotAndAClosedPageStopsItSafe) {
     if (t.poses > 0) bus_p50 = std::max(bus_p50, t.pose_sent_to_bus_p50);
   }
   EXPECT_GT(ticks, 0);
+  EXPECT_EQ(last_channel, "AVALOHA_TELEOP_LATENCY") << "the episode's last partial second, last";
   EXPECT_GE(summaries, 1);
   EXPECT_GT(frames, 0);
   EXPECT_GT(poses, 0);

@@ -131,6 +131,12 @@ TEST(Telemetry, AMessageFromAnotherThreadGoesBesideTheTicksStampedWithTheLastTic
   const std::vector<std::uint8_t> side = {1, 2, 3, 250};
   std::thread other([&] { EXPECT_TRUE(tel.publish_beside("SIDE", side.data(), 4)); });
   other.join();
+  // Drained, the thread is gone but the log is open: a last word lands after every tick.
+  for (int t = 10; t < 20; ++t)
+    tel.on_tick(record(t));
+  tel.drain();
+  EXPECT_EQ(tel.published(), 20);
+  EXPECT_TRUE(tel.publish_beside("SIDE", side.data(), 4));
   tel.finish();
   EXPECT_FALSE(tel.publish_beside("SIDE", side.data(), 4)) << "accepted after finish";
   while (tel.lcm().handleTimeout(0) > 0) {
@@ -138,20 +144,23 @@ TEST(Telemetry, AMessageFromAnotherThreadGoesBesideTheTicksStampedWithTheLastTic
   EXPECT_EQ(got.bytes, side);
   lcm::LogFile in(log.string(), "r");
   ASSERT_TRUE(in.good());
-  int events = 0, sides = 0;
+  int events = 0;
   std::int64_t last_number = -1;
+  std::vector<std::pair<int, std::int64_t>> sides;  // (position in the log, stamp)
   while (const lcm::LogEvent* e = in.readNextEvent()) {
     ++events;
     EXPECT_EQ(e->eventnum, last_number + 1) << "one numbering for both threads";
     last_number = e->eventnum;
     if (e->channel != "TEST_SIDE") continue;
-    ++sides;
-    EXPECT_EQ(e->timestamp, 9 * 40'000) << "the last tick's time, not the wall clock";
+    sides.emplace_back(events, e->timestamp);
     const auto* d = static_cast<const std::uint8_t*>(e->data);
     EXPECT_EQ(std::vector<std::uint8_t>(d, d + e->datalen), side);
   }
-  EXPECT_EQ(events, 31);
-  EXPECT_EQ(sides, 1);
+  EXPECT_EQ(events, 62);
+  ASSERT_EQ(sides.size(), 2u);
+  // Each stamped with the last tick before it (the loop's time, not the wall clock).
+  EXPECT_EQ(sides[0], std::make_pair(31, std::int64_t{9 * 40'000}));
+  EXPECT_EQ(sides[1], std::make_pair(62, std::int64_t{19 * 40'000}));
 }
 
 TEST(Telemetry, AFullQueueDropsInsteadOfWaiting) {

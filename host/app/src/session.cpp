@@ -676,6 +676,8 @@ RunReport Session::run(const std::atomic<bool>* stop) {
   const bool loop_ok = r.stop == host::StopReason::kTicksDone ||
                        r.stop == host::StopReason::kControllerFinished ||
                        r.stop == host::StopReason::kStopRequested;
+  if (p.telemetry) p.telemetry->drain();  // every tick out, so a hook's last words come after
+  if (hooks_) hooks_->stopping();
   if (p.telemetry) p.telemetry->finish();
   r.stages = p.stages->stages();
   // The stage of a run is the stage at its last recorded tick, where the backend knows it every

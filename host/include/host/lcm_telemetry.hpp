@@ -38,7 +38,10 @@ class LcmTelemetry final : public TickSink {
   LcmTelemetry& operator=(const LcmTelemetry&) = delete;
 
   void on_tick(const TickRecord& r) noexcept override;  // never waits; a full queue drops
-  // Publishes what is queued and stops the thread (the destructor does it too).
+  // Publishes what is queued and stops the thread; publish_beside still works (a front end's
+  // last words land after the last tick).
+  void drain();
+  // drain(), then closes the log (the destructor does it too).
   void finish();
 
   // A message from another thread than the loop's (the headset's latency summary), already

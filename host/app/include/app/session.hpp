@@ -79,6 +79,9 @@ class SessionHooks {
   virtual host::TickSink* sink() = 0;
   virtual void report(const host::Loop& loop, const std::string& controller,
                       nlohmann::json& report) = 0;
+  // The loop has stopped and the telemetry is still open (Session::telemetry()): a front end's
+  // last messages beside the loop's (the headset's last, partial second of latencies).
+  virtual void stopping() {}
 };
 
 // A controller type that lives outside this library (ACT: libtorch stays out of the processes

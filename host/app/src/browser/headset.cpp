@@ -166,7 +166,7 @@ struct Headset::Impl {
   bool polled = false;
   double polled_stamp_ms = 0;
   host::LcmTelemetry* telemetry = nullptr;  // the attached session's, under session_mutex
-  std::vector<std::uint8_t> latency_bytes;  // the status thread's encode buffer
+  std::vector<std::uint8_t> latency_bytes;  // publish_latency's, under session_mutex
   std::int64_t frames_sent = 0, frames_reported = 0, frames_unknown = 0, ids_backwards = 0;
   std::int64_t last_reported_id = -1, poses_websocket = 0, poses_channel = 0, bad_channel = 0;
   double offset_ms = 0, best_rtt_ms = -1, ping_offset_ms = 0;
@@ -867,6 +867,12 @@ void Headset::wrap(Backend& backend) {
   }
   m.left_cam = l;
   m.right_cam = r;
+}
+
+void Headset::stopping() {
+  Impl& m = *impl_;
+  std::lock_guard<std::mutex> s(m.session_mutex);
+  if (m.telemetry) m.publish_latency();
 }
 
 host::TickSink* Headset::sink() {

@@ -60,6 +60,7 @@ class Headset final : public host::teleop::Source, public SessionHooks {
   host::TickSink* sink() override;
   void report(const host::Loop& loop, const std::string& controller,
               nlohmann::json& report) override;
+  void stopping() override;  // publishes the last window of latencies
 
   bool page_connected() const noexcept;
   // A page was connected and is not now (ended() waits stop_ms more).
