@@ -55,8 +55,6 @@ std::span<const double> joints_of(const hal::JointState& s) noexcept {
   return std::span<const double>(s.position.data(), static_cast<std::size_t>(s.count));
 }
 
-}  // namespace
-
 // `from` moved toward `to` by at most `max_rad` of rotation and `max_m` of travel.
 kin::Pose step_toward(const kin::Pose& from, const kin::Pose& to, double max_rad,
                       double max_m) noexcept {
@@ -70,6 +68,8 @@ kin::Pose step_toward(const kin::Pose& from, const kin::Pose& to, double max_rad
   }
   return out;
 }
+
+}  // namespace
 
 kin::Pose to_robot(const XrPose& p) noexcept {
   const Eigen::Matrix3d g = basis();
@@ -382,10 +382,12 @@ void TeleopController::drive_head(const TickInput& in, Command& out, bool fresh)
     // Re-anchoring there would leave the camera turned away from the head by what the head
     // turned during the gap, and every Wi-Fi hiccup would add to it. A released clutch or lost
     // tracking re-anchors on engaging again.
-    if (fresh || !(params_.head && tracked && clutch && recording()))
-      head_was_engaged_ = false;
-    else
-      head_gap_ = head_was_engaged_;
+    if (fresh || !(params_.head && tracked && clutch && recording())) {
+      head_was_engaged_ = head_catching_up_ = false;
+    } else if (head_was_engaged_ && !head_catching_up_) {
+      head_catching_up_ = true;  // from the first pose after the gap
+      ++status_.head_catchups;
+    }
     return;
   }
   const kin::Pose head = to_robot(newest_.head);
@@ -395,16 +397,11 @@ void TeleopController::drive_head(const TickInput& in, Command& out, bool fresh)
   // the original; the measured one sags, and anchoring there drops the arm by its sag).
   if (!head_was_engaged_ || reanchor_all_) {
     anchor(head_anchor_, head, head_goal_ ? *head_goal_ : commanded(in, av), true);
-    head_gap_ = head_catching_up_ = false;  // anchored afresh: nothing to catch up
+    head_catching_up_ = false;  // anchored afresh: nothing to catch up
   }
   head_was_engaged_ = true;
   const kin::Pose mapped = map(head_anchor_, head);
   kin::Pose target = mapped;
-  if (head_gap_) {
-    head_gap_ = false;
-    head_catching_up_ = true;
-    ++status_.head_catchups;
-  }
   if (head_catching_up_ && head_goal_) {
     const double dt = last_now_ns_ >= 0 ? static_cast<double>(in.now_ns - last_now_ns_) * 1e-9 : 0;
     const kin::Pose stepped = step_toward(*head_goal_, target, params_.head_catchup_rad_s * dt,
@@ -535,7 +532,7 @@ bool TeleopController::decide(const TickInput& in, Command& out) noexcept {
     if (arms_.av >= 0) drive_head(in, out, fresh);
     drive_hands(in, out, fresh);
   } else {
-    head_was_engaged_ = head_gap_ = head_catching_up_ = false;
+    head_was_engaged_ = head_catching_up_ = false;
     hand_was_engaged_ = {};
   }
   reanchor_all_ = false;

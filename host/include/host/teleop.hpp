@@ -203,7 +203,7 @@ struct Status {
   double head_error_m = 0, head_error_rad = 0;
   GateCounters gate;
   std::int64_t stale_ticks = 0, reanchors = 0;
-  std::int64_t head_catchups = 0;  // gaps after which the camera went back to the head
+  std::int64_t head_catchups = 0;  // gaps in the input the head's camera caught up after
 };
 
 // One message as the controller took it: the loop tick and time it arrived, why it was turned
@@ -286,8 +286,7 @@ class TeleopController final : public Controller {
   std::array<std::optional<kin::Pose>, 2> hand_goal_;
   std::array<Anchor, 2> hand_anchor_;
   bool head_was_engaged_ = false;
-  bool head_gap_ = false;          // held for a gap in the input, anchor kept
-  bool head_catching_up_ = false;  // after a gap: the goal slews to the mapped head
+  bool head_catching_up_ = false;  // a gap held the head, anchor kept: the goal slews back
   std::int64_t last_now_ns_ = -1;  // the previous tick's time (the catch-up's step)
   std::array<bool, 2> hand_was_engaged_{};
   bool uses_input() const noexcept { return params_.head || params_.hands == Hands::kControllers; }
