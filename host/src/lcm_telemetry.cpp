@@ -5,6 +5,7 @@
 #include <avaloha_lcm/joint_command_t.hpp>
 #include <avaloha_lcm/joint_state_t.hpp>
 #include <avaloha_lcm/tick_timing_t.hpp>
+#include <filesystem>
 #include <lcm/lcm-cpp.hpp>
 #include <stdexcept>
 
@@ -19,6 +20,12 @@ LcmTelemetry::LcmTelemetry(TelemetryConfig config)
                              "' (udpm:// needs a multicast route, e.g. `ip route add 224.0.0.0/4 "
                              "dev lo`; memq:// always works in-process)");
   if (!config_.log_path.empty()) {
+    // As an episode: a recorded log is never overwritten ("w" would truncate it).
+    std::error_code ec;
+    if (std::filesystem::exists(config_.log_path, ec))
+      throw std::runtime_error("telemetry: the LCM log " + config_.log_path +
+                               " already exists; a recorded log is never overwritten: choose "
+                               "another name or put {n} in a run config's 'log' (one per run)");
     log_ = std::make_unique<lcm::LogFile>(config_.log_path, "w");
     if (!log_->good())
       throw std::runtime_error("telemetry: cannot write the LCM log " + config_.log_path);

@@ -597,11 +597,6 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
     tc.url = config_.telemetry->url;
     tc.prefix = config_.telemetry->prefix;
     tc.log_path = numbered_path_for(config_.telemetry->log);
-    std::error_code ec;
-    if (!tc.log_path.empty() && fs::exists(tc.log_path, ec))
-      throw ConfigError(where_ + ": telemetry: the LCM log " + tc.log_path +
-                        " already exists; a recorded log is never overwritten: choose another "
-                        "name or put {n} in 'log' (one log per run)");
     try {
       p.telemetry = std::make_unique<host::LcmTelemetry>(tc);
     } catch (const std::runtime_error& e) {

@@ -31,7 +31,8 @@ struct TelemetryConfig {
 
 class LcmTelemetry final : public TickSink {
  public:
-  // Throws std::runtime_error naming the URL or the log file when they cannot be opened.
+  // Throws std::runtime_error naming the URL or the log file when they cannot be opened, or
+  // when the log file exists already (it is never overwritten).
   explicit LcmTelemetry(TelemetryConfig config);
   ~LcmTelemetry() override;
   LcmTelemetry(const LcmTelemetry&) = delete;
