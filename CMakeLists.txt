@@ -26,8 +26,9 @@ if(AVALOHA_WERROR)
   target_compile_options(avaloha_warnings INTERFACE -Werror)
 endif()
 
-# RelWithDebInfo (the default): line tables are what backtraces, sanitizer reports and perf need; full debug info (variables,
-# for a debugger) costs a third more compile time on every build, CI's included.
+# RelWithDebInfo (the default): line tables are what backtraces, sanitizer reports and perf
+# need; full debug info (variables, for a debugger) costs a third more compile time on every
+# build, CI's included.
 set(AVALOHA_DEBUG_INFO lines CACHE STRING "Debug info: lines (-g1) or full (-g)")
 set_property(CACHE AVALOHA_DEBUG_INFO PROPERTY STRINGS lines full)
 if(AVALOHA_DEBUG_INFO STREQUAL "lines")

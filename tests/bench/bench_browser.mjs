@@ -115,7 +115,6 @@ async function measure(browser, h, codec) {
   };
 }
 
-
 const median = (v) => { const s = [...v].sort((a, b) => a - b); return s[Math.floor(s.length / 2)]; };
 const f = (x) => (x === undefined ? '-' : x.toFixed(1));
 

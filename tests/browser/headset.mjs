@@ -82,7 +82,6 @@ async function launch() {
   });
 }
 
-
 const state = (page) => page.evaluate(() => ({
   connected: avaloha.connected, video: avaloha.video, why: avaloha.videoWhy, codec: avaloha.codec,
   decoded: avaloha.framesDecoded, drawn: avaloha.framesDrawn, firstId: avaloha.firstId, lastId: avaloha.lastId,
