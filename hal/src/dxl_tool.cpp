@@ -207,16 +207,65 @@ Result<std::vector<RegisterValue>> dump(DxlBus& bus, const p::ModelInfo& model, 
   return out;
 }
 
+Result<p::RegisterRef> resolve_register(const p::ModelInfo& model,
+                                        std::string_view name_or_address) {
+  if (const auto ref = p::find_register(model, name_or_address)) return *ref;
+  // An address: whole decimal or 0x digits and nothing else.
+  const std::string text(name_or_address);
+  const bool hex = text.size() > 2 && (text.rfind("0x", 0) == 0 || text.rfind("0X", 0) == 0);
+  const bool digits =
+      !text.empty() && text.find_first_not_of(hex ? "0123456789abcdefABCDEF" : "0123456789",
+                                              hex ? 2 : 0) == std::string::npos;
+  if (digits && text.size() <= 8) {
+    const long address = std::strtol(text.c_str(), nullptr, hex ? 16 : 10);
+    if (const auto ref = p::register_at(model, static_cast<std::uint16_t>(address));
+        ref && address <= 0xFFFF)
+      return *ref;
+    return usage(std::string(model.name) + " has no register at address " + text +
+                 " (avaloha dxl dump lists them with their addresses)");
+  }
+  return usage(std::string(model.name) + " has no register '" + text +
+               "' (avaloha dxl dump lists them)");
+}
+
+const char* safety_register_role(const p::RegisterInfo& reg) noexcept {
+  switch (reg.address) {
+    case p::reg::kId:
+      return "the servo's ID (two servos on one ID garble every reply)";
+    case p::reg::kBaudRate:
+      return "the bus speed (a servo at another baud drops off the bus)";
+    case p::reg::kDriveMode:
+      return "the direction and profile the joint map's calibration assumes";
+    case p::reg::kOperatingMode:
+      return "the control mode the arm's driver sets and expects";
+    case p::reg::kSecondaryId:
+      return "the shadow servo's pairing with its master";
+    case 13:  // Protocol Type
+      return "the protocol (a servo on Protocol 1.0 no longer answers this stack)";
+    case p::reg::kHomingOffset:
+      return "the zero the calibration's offsets are measured from";
+    case 31:  // Temperature Limit
+    case 32:  // Max Voltage Limit
+    case 34:  // Min Voltage Limit
+    case 36:  // PWM Limit
+    case p::reg::kCurrentLimit:
+    case 40:  // Acceleration Limit (older tables)
+    case p::reg::kVelocityLimit:
+    case p::reg::kMaxPositionLimit:
+    case p::reg::kMinPositionLimit:
+      return "a limit the servo enforces below the host's safety envelope";
+    default:
+      return nullptr;
+  }
+}
+
 namespace {
 
 // The checked write behind write_register, set_id and set_baud.
 Result<WriteReport> write_checked(DxlBus& bus, const p::ModelInfo& model, std::uint8_t id,
-                                  const std::string& name, std::int64_t value) {
-  const auto ref = p::find_register(model, name);
-  if (!ref)
-    return usage(std::string(model.name) + " has no register '" + name +
-                 "' (avaloha dxl dump lists them)");
-  const auto& info = *ref->info;
+                                  const p::RegisterRef& ref, std::int64_t value) {
+  const auto& info = *ref.info;
+  const std::string name(info.name);
   if (!info.writable()) return usage(name + " is read-only");
   if (!p::value_in_range(model, info, value))
     return usage(std::to_string(value) + " is out of range for " + name + " (" +
@@ -231,25 +280,41 @@ Result<WriteReport> write_checked(DxlBus& bus, const p::ModelInfo& model, std::u
   }
   WriteReport report;
   report.value = value;
-  if (const auto old = bus.read(id, ref->address, info.size); old.ok())
+  if (const auto old = bus.read(id, ref.address, info.size); old.ok())
     report.old = decode(info, old.data);
-  const auto r = bus.write_value(id, ref->address, info.size, static_cast<std::int32_t>(value));
+  const auto r = bus.write_value(id, ref.address, info.size, static_cast<std::int32_t>(value));
   if (!r.ok()) return failure(bus, r);
   return report;
+}
+
+Result<WriteReport> write_named(DxlBus& bus, const p::ModelInfo& model, std::uint8_t id,
+                                std::string_view name, std::int64_t value) {
+  const auto ref = resolve_register(model, name);
+  if (!ref) return unexpected(ref.error());
+  return write_checked(bus, model, id, *ref, value);
 }
 
 }  // namespace
 
 Result<WriteReport> write_register(DxlBus& bus, const p::ModelInfo& model, std::uint8_t id,
-                                   const std::string& name, std::int64_t value) {
-  if (name == "id")
+                                   const std::string& name, std::int64_t value,
+                                   WriteOptions options) {
+  const auto ref = resolve_register(model, name);
+  if (!ref) return unexpected(ref.error());
+  const std::uint16_t address = ref->info->address;
+  if (address == p::reg::kId)
     return usage("the ID is changed with avaloha dxl set-id --id " + std::to_string(id) +
                  " --new-id " + std::to_string(value) +
                  ", which checks the new ID is free and that the servo answers there");
-  if (name == "baud_rate")
+  if (address == p::reg::kBaudRate)
     return usage("the baud rate is changed with avaloha dxl set-baud --id " + std::to_string(id) +
                  " --new-baud BPS, which checks the servo answers at the new rate");
-  return write_checked(bus, model, id, name, value);
+  if (const char* role = safety_register_role(*ref->info); role && !options.override_safety)
+    return usage(std::string(ref->info->name) + " is " + role +
+                 "; bring-up and calibration set it (avaloha bringup). To write it anyway, add "
+                 "--override-safety-register: nothing then checks the arm still matches its "
+                 "calibration and limits");
+  return write_checked(bus, model, id, *ref, value);
 }
 
 Result<WriteReport> set_id(DxlBus& bus, std::uint8_t id, int new_id) {
@@ -262,7 +327,7 @@ Result<WriteReport> set_id(DxlBus& bus, std::uint8_t id, int new_id) {
     return bus_error("ID " + std::to_string(new_id) +
                      " is already taken on this bus; two servos with one ID garble every reply. "
                      "Pick another or move that one first");
-  auto report = write_checked(bus, **model, id, "id", new_id);
+  auto report = write_named(bus, **model, id, "id", new_id);
   if (!report) return report;
   if (bus.ping(target).link != LinkStatus::kOk)
     return bus_error("the servo did not answer at its new ID " + std::to_string(new_id));
@@ -274,7 +339,7 @@ Result<WriteReport> set_baud(DxlBus& bus, std::uint8_t id, std::uint32_t new_bau
   if (!reg_value) return usage(std::to_string(new_baud) + " is not a Dynamixel baud rate");
   auto model = probe_model(bus, id);
   if (!model) return unexpected(model.error());
-  auto report = write_checked(bus, **model, id, "baud_rate", *reg_value);
+  auto report = write_named(bus, **model, id, "baud_rate", *reg_value);
   if (!report) return report;
   if (bus.set_baud(new_baud) != PortErrorKind::kNone)
     return bus_error("the servo moved to " + std::to_string(new_baud) +
@@ -289,7 +354,7 @@ Result<WriteReport> set_return_delay(DxlBus& bus, std::uint8_t id, int us) {
     return usage("--us must be an even number of microseconds, 0..508");
   auto model = probe_model(bus, id);
   if (!model) return unexpected(model.error());
-  return write_checked(bus, **model, id, "return_delay_time", us / 2);
+  return write_named(bus, **model, id, "return_delay_time", us / 2);
 }
 
 Monitor::Monitor(std::vector<std::uint8_t> ids, bool fast)

@@ -118,8 +118,14 @@ TEST_F(Bringup, FullBringUpFromAFactoryServoEndsWithACalibrationTheHostLoopLoads
   // (ID 9) was the gripper: current-based position mode, ALOHA's low current limit. The bracket
   // stops the pan at tick 3000 (a current spike there).
   start({"--bus", "puppet_middle=av7,factory=8", "--fault", "load puppet_middle 9 700 3000 4095"});
-  ASSERT_EQ(run_avaloha("dxl write --port " + pty_ + " --id 9 operating_mode 5").code, 0);
-  ASSERT_EQ(run_avaloha("dxl write --port " + pty_ + " --id 9 current_limit 200").code, 0);
+  ASSERT_EQ(run_avaloha("dxl write --port " + pty_ +
+                        " --id 9 operating_mode 5 --override-safety-register")
+                .code,
+            0);
+  ASSERT_EQ(run_avaloha("dxl write --port " + pty_ +
+                        " --id 9 current_limit 200 --override-safety-register")
+                .code,
+            0);
   const auto out = fresh_dir("full");
 
   auto r = bringup(pty_, out, "--steps discover,configure --yes");
@@ -229,7 +235,10 @@ TEST_F(Bringup, AMissingServoStopsDiscoveryNamingItAndWritesNothing) {
 
 TEST_F(Bringup, AServoErrorStopsConfigureBeforeAnyWrite) {
   start({"--bus", "puppet_middle=av7", "--fault", "hwerror puppet_middle 8 overload"});
-  ASSERT_EQ(run_avaloha("dxl write --port " + pty_ + " --id 9 operating_mode 5").code, 0);
+  ASSERT_EQ(run_avaloha("dxl write --port " + pty_ +
+                        " --id 9 operating_mode 5 --override-safety-register")
+                .code,
+            0);
   const auto out = fresh_dir("hwerror");
   const auto r = bringup(pty_, out, "--steps discover,configure --yes --bauds 1000000,57600");
   EXPECT_EQ(r.code, 1) << r.out;
@@ -240,7 +249,10 @@ TEST_F(Bringup, AServoErrorStopsConfigureBeforeAnyWrite) {
 
 TEST_F(Bringup, WithoutYesAChangeIsShownAndNotWritten) {
   start({"--bus", "puppet_middle=av7"});
-  ASSERT_EQ(run_avaloha("dxl write --port " + pty_ + " --id 9 operating_mode 5").code, 0);
+  ASSERT_EQ(run_avaloha("dxl write --port " + pty_ +
+                        " --id 9 operating_mode 5 --override-safety-register")
+                .code,
+            0);
   const auto out = fresh_dir("noyes");
   auto r = bringup(pty_, out, "--steps configure");
   EXPECT_EQ(r.code, 3) << r.out;
@@ -274,7 +286,10 @@ class ScriptedOperator final : public app::Operator {
 
 TEST_F(Bringup, TheLibraryShowsItsPlanToAnyOperatorAndWritesOnlyWhatItApproves) {
   start({"--bus", "puppet_middle=av7"});
-  ASSERT_EQ(run_avaloha("dxl write --port " + pty_ + " --id 9 operating_mode 5").code, 0);
+  ASSERT_EQ(run_avaloha("dxl write --port " + pty_ +
+                        " --id 9 operating_mode 5 --override-safety-register")
+                .code,
+            0);
   app::BringupOptions o;
   o.bus.port = pty_;
   o.bus.margin_ms = 50;

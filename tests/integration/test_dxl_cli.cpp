@@ -110,6 +110,14 @@ TEST(DxlCli, AValueThatIsNotExactlyANumberIsRefusedAndNothingMoves) {
   EXPECT_EQ(id.code, 2);
   EXPECT_NE(id.out.find("dxl set-id"), std::string::npos) << id.out;
   EXPECT_EQ(avaloha("dxl ping" + port + " --id 9").code, 0);
+  // Other spellings of the same registers are the same registers.
+  for (const char* cmd : {" --id 1 ID 8", " --id 1 Id 8", " --id 1 7 8", " --id 9 Baud_Rate 1",
+                          " --id 9 baud-rate 1", " --id 9 0x08 1"}) {
+    const auto refused = avaloha("dxl write" + port + cmd);
+    EXPECT_EQ(refused.code, 2) << cmd << ": " << refused.out;
+  }
+  EXPECT_EQ(avaloha("dxl ping" + port + " --id 1").code, 0);
+  EXPECT_EQ(avaloha("dxl ping" + port + " --id 9").code, 0);
 }
 
 TEST(DxlCli, SetIdRefusesATakenIdAndMovesToAFreeOne) {

@@ -73,6 +73,61 @@ TEST_F(DxlToolBus, AnIdWriteIsRefusedAndSetIdRefusesATakenId) {
   EXPECT_EQ(bus->ping(12).link, hal::LinkStatus::kOk);
 }
 
+TEST_F(DxlToolBus, EverySpellingAndAddressOfTheIdAndBaudIsRefusedAndNothingIsWritten) {
+  auto model = t::probe_model(*bus, 1);
+  ASSERT_TRUE(model) << model.error().message;
+  // The ID: names in every form, its address in decimal and hex.
+  for (const char* name : {"id", "ID", "Id", " id", "7", "0x07", "0X7"}) {
+    const auto r = t::write_register(*bus, **model, 1, name, 8);
+    if (std::string_view(name) == " id") {
+      // Not a register name at all: refused as unknown, still nothing written.
+      ASSERT_FALSE(r) << name;
+      continue;
+    }
+    ASSERT_FALSE(r) << name;
+    EXPECT_NE(r.error().message.find("set-id"), std::string::npos)
+        << name << ": " << r.error().message;
+  }
+  for (const char* name :
+       {"baud_rate", "Baud_Rate", "baud-rate", "Baud Rate", "BAUD_RATE", "8", "0x08"}) {
+    const auto r = t::write_register(*bus, **model, 9, name, 1);
+    ASSERT_FALSE(r) << name;
+    EXPECT_NE(r.error().message.find("set-baud"), std::string::npos)
+        << name << ": " << r.error().message;
+  }
+  // Nothing moved: servo 1 still answers alone at 1, servo 9 at 1 Mbps (register 8 still 3).
+  EXPECT_EQ(bus->ping(1).link, hal::LinkStatus::kOk);
+  EXPECT_EQ(bus->ping(8).link, hal::LinkStatus::kOk);
+  const std::string names[] = {"id", "baud_rate"};
+  const auto back = t::read_registers(*bus, **model, 9, names);
+  ASSERT_TRUE(back) << back.error().message;
+  EXPECT_EQ(back->at(0).raw, 9);
+  EXPECT_EQ(back->at(1).raw, 3);
+}
+
+TEST_F(DxlToolBus, SafetyRegistersNeedTheOverrideWhateverTheirSpelling) {
+  auto model = t::probe_model(*bus, 1);
+  ASSERT_TRUE(model);
+  for (const char* name : {"operating_mode", "Operating Mode", "11", "drive-mode", "Homing_Offset",
+                           "0x14", "max_position_limit", "52", "velocity_limit", "secondary_id"}) {
+    const auto r = t::write_register(*bus, **model, 1, name, 1);
+    ASSERT_FALSE(r) << name;
+    EXPECT_NE(r.error().message.find("--override-safety-register"), std::string::npos)
+        << name << ": " << r.error().message;
+  }
+  const std::string mode[] = {"operating_mode"};
+  EXPECT_EQ(t::read_registers(*bus, **model, 1, mode)->at(0).raw, 3);
+  // With the override the write goes through (and is still range-checked).
+  const auto forced = t::write_register(*bus, **model, 1, "Operating Mode", 4, {true});
+  ASSERT_TRUE(forced) << forced.error().message;
+  EXPECT_EQ(t::read_registers(*bus, **model, 1, mode)->at(0).raw, 4);
+  EXPECT_FALSE(t::write_register(*bus, **model, 1, "11", 99, {true}));
+  // An address inside a register, or past the table, is not a register.
+  EXPECT_FALSE(t::resolve_register(**model, "117"));
+  EXPECT_FALSE(t::resolve_register(**model, "70000"));
+  EXPECT_EQ(t::resolve_register(**model, "0x74")->info->address, 116);
+}
+
 TEST_F(DxlToolBus, WritesAreRangeCheckedAndEepromNeedsTorqueOff) {
   auto model = t::probe_model(*bus, 1);
   ASSERT_TRUE(model);

@@ -198,11 +198,17 @@ void register_dxl(CLI::App& app) {
   auto si = std::make_shared<bool>(false);
   add_bus_options(*write, *o);
   add_id(write);
-  write->add_option("register", *reg, "register name")->required();
+  auto override_safety = std::make_shared<bool>(false);
+  write->add_option("register", *reg, "register name (any spelling) or address")->required();
   write->add_option("value", *value, "raw value (or SI with --si)")->required();
   write->add_flag("--si", *si, "value is in SI units (rad, rad/s, mA, ...)");
+  write->add_flag("--override-safety-register", *override_safety,
+                  "write a safety register (drive / operating mode, secondary ID, protocol, "
+                  "homing offset, limits) that the calibration and the safety envelope rely on; "
+                  "nothing then re-checks them (ID and baud: set-id / set-baud)");
   write->callback([=] {
-    throw CLI::RuntimeError(cmd_write(*o, static_cast<std::uint8_t>(*id), *reg, *value, *si));
+    throw CLI::RuntimeError(
+        cmd_write(*o, static_cast<std::uint8_t>(*id), *reg, *value, *si, *override_safety));
   });
 
   auto* dump = dxl->add_subcommand("dump", "print the control table of one servo");

@@ -16,7 +16,7 @@ int fail(const hal::tool::ToolError& e);
 int cmd_ping(BusOptions& o, std::uint8_t id);
 int cmd_read(BusOptions& o, std::uint8_t id, const std::vector<std::string>& names);
 int cmd_write(BusOptions& o, std::uint8_t id, const std::string& name, const std::string& value,
-              bool si);
+              bool si, bool override_safety);
 int cmd_dump(BusOptions& o, std::uint8_t id);
 int cmd_set_id(BusOptions& o, std::uint8_t id, int new_id);
 int cmd_set_baud(BusOptions& o, std::uint8_t id, std::uint32_t new_baud);

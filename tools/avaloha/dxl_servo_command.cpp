@@ -82,20 +82,20 @@ int report_write(const BusOptions& o, std::uint8_t id, const std::string& name,
 }
 
 int cmd_write(BusOptions& o, std::uint8_t id, const std::string& name, const std::string& value,
-              bool si) {
+              bool si, bool override_safety) {
   auto bus = open_bus(o);
   if (!bus) return 2;
   auto model = t::probe_model(*bus, id);
   if (!model) return fail(model.error());
-  const auto ref = p::find_register(**model, name);
-  if (!ref) {
-    std::cerr << "avaloha: " << (*model)->name << " has no register '" << name
-              << "' (avaloha dxl dump lists them)\n";
-    return 2;
-  }
+  // The register as the model names it: every spelling and address form, then the checks.
+  const auto ref = t::resolve_register(**model, name);
+  if (!ref) return fail(ref.error());
   const auto raw = t::parse_value(*ref->info, value, si);
   if (!raw) return fail(raw.error());
-  return report_write(o, id, name, t::write_register(*bus, **model, id, name, raw.value()));
+  const std::string canonical(ref->info->name);
+  return report_write(o, id, canonical,
+                      t::write_register(*bus, **model, id, canonical, raw.value(),
+                                        t::WriteOptions{override_safety}));
 }
 
 int cmd_dump(BusOptions& o, std::uint8_t id) {

@@ -8,6 +8,7 @@
 #include <optional>
 #include <span>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "hal/dxl_bus.hpp"
@@ -81,11 +82,27 @@ struct WriteReport {
   std::optional<std::int64_t> old;  // what it held before (if it could be read)
   std::int64_t value = 0;
 };
-// Writes one register by name: refuses read-only registers, values out of range and EEPROM
-// writes with torque on. `id` and `baud_rate` are refused here: set_id and set_baud check and
-// verify those moves (a bare write can leave two servos on one ID, or one nobody can reach).
+// A register as the user named it, resolved to the model's own: any spelling find_register
+// takes ("ID", "Baud_Rate", "baud-rate"), or its address (decimal or 0x). Every check after
+// this judges the canonical register, never the text.
+Result<protocol::RegisterRef> resolve_register(const protocol::ModelInfo& model,
+                                               std::string_view name_or_address);
+// Why a register is kept from plain writes: the EEPROM registers the arm's calibration, joint
+// map and safety envelope rely on (ID, baud rate, drive and operating mode, secondary ID,
+// protocol, homing offset, the limits). nullptr for the others.
+const char* safety_register_role(const protocol::RegisterInfo& reg) noexcept;
+struct WriteOptions {
+  // Lets write_register change a safety register other than the ID and the baud rate (which
+  // set_id / set_baud always check): the caller takes over what the stack's checks guarantee.
+  bool override_safety = false;
+};
+// Writes one register (resolve_register's forms): refuses read-only registers, values out of
+// range and EEPROM writes with torque on. The ID and the baud rate are refused here: set_id and
+// set_baud check and verify those moves (a bare write can leave two servos on one ID, or one
+// nobody can reach); the other safety registers need `override_safety`.
 Result<WriteReport> write_register(DxlBus& bus, const protocol::ModelInfo& model, std::uint8_t id,
-                                   const std::string& name, std::int64_t value);
+                                   const std::string& name, std::int64_t value,
+                                   WriteOptions options = {});
 
 // Gives `id` the ID `new_id` after checking nobody answers there; verifies it answers after.
 Result<WriteReport> set_id(DxlBus& bus, std::uint8_t id, int new_id);
