@@ -18,6 +18,8 @@ namespace p = avaloha::protocol;
 using json = nlohmann::json;
 
 namespace {
+// 0.05 rad is 33 ticks: the real grippers span about 1 rad (avaloha_facts 1.7).
+constexpr double kMinGripperSpan = 0.05;
 // Present Current (or Load) 126, Present Velocity 128, Present Position 132: one 10-byte block.
 constexpr std::uint16_t kReadAddress = p::reg::kPresentCurrent;
 constexpr std::uint16_t kReadLength = 10;
@@ -184,6 +186,15 @@ JointMap::JointMap(const ArmCalibration& c) {
                                   "; joints:" + known);
     }
     const auto* slot = *it;
+    // A joint's zero lies within the servo's one turn (ticks 0..4095 are -pi..pi): an offset
+    // past that is a mistake, and a large one (1e17) loses the tick in rounding, so the arm
+    // would be sent elsewhere than where it is.
+    if (!(std::fabs(jc.offset) <= p::kPi))
+      throw std::invalid_argument("joint '" + name + "': offset " + std::to_string(jc.offset) +
+                                  " rad is outside the servo's turn (-pi..pi); measure it again "
+                                  "(avaloha bringup)");
+    if (jc.direction != 1 && jc.direction != -1)
+      throw std::invalid_argument("joint '" + name + "': direction must be 1 or -1");
     const auto lo = jc.min_position.value_or(slot->min_position);
     const auto hi = jc.max_position.value_or(slot->max_position);
     if (lo < slot->min_position || hi > slot->max_position || lo >= hi)
@@ -199,8 +210,18 @@ JointMap::JointMap(const ArmCalibration& c) {
     if (!c.gripper)
       throw std::invalid_argument("layout " + c.layout +
                                   " has a gripper: give its open and close angles");
-    if (!(std::fabs(c.gripper->open - c.gripper->close) > 1e-3))
-      throw std::invalid_argument("gripper open and close angles must differ");
+    // Both angles where the gripper servo's limits let it go, and far enough apart that the
+    // servo's own noise is not a large part of the 0..1 range.
+    const auto& gs = *slots_[static_cast<std::size_t>(gripper_index_)];
+    const double lo = p::position_to_rad(gs.min_position), hi = p::position_to_rad(gs.max_position);
+    for (const auto& [what, v] : {std::pair{"open", c.gripper->open}, {"close", c.gripper->close}})
+      if (!(v >= lo && v <= hi))
+        throw std::invalid_argument(std::string("gripper ") + what + " angle " + std::to_string(v) +
+                                    " rad is outside the servo's limits (" + std::to_string(lo) +
+                                    ".." + std::to_string(hi) + " rad)");
+    if (!(std::fabs(c.gripper->open - c.gripper->close) >= kMinGripperSpan))
+      throw std::invalid_argument("gripper open and close angles must be at least " +
+                                  std::to_string(kMinGripperSpan) + " rad apart");
     gripper_ = *c.gripper;
   }
 }

@@ -67,6 +67,23 @@ TEST(JointMap, OffsetsDirectionsAndTheGripperRoundTrip) {
   EXPECT_EQ(m.to_ticks(1, -10.0), 841);
 }
 
+TEST(Calibration, TheLargestLegalOffsetsMapEveryTickBackToItself) {
+  // Offsets at the edge of what is accepted, both directions: what is read is what is written
+  // back, tick for tick, so holding where the arm is never moves it.
+  for (const double offset : {3.14159, -3.14159, 2.5}) {
+    for (const int direction : {1, -1}) {
+      auto cal = *hal::default_calibration("puppet_middle");
+      for (const char* joint : {"waist", "elbow", "wrist_3"})
+        cal.joints.push_back({joint, {offset, direction, {}, {}}});
+      const hal::JointMap map(cal);
+      for (int j = 0; j < map.size(); ++j)
+        for (std::int32_t t = map.min_ticks(j); t <= map.max_ticks(j); ++t)
+          ASSERT_EQ(map.to_ticks(j, map.to_joint(j, t)), t)
+              << "joint " << j << " offset " << offset << " direction " << direction;
+    }
+  }
+}
+
 TEST(Calibration, FilesRoundTripAndBadOnesSayWhatIsWrong) {
   const auto dir = fs::path(::testing::TempDir()) / ("avaloha_cal_" + std::to_string(getpid()));
   fs::create_directories(dir);
@@ -109,6 +126,20 @@ TEST(Calibration, FilesRoundTripAndBadOnesSayWhatIsWrong) {
            Case{R"({"layout": "av7", "joints": {"wrist_2": {"max_position": 5000}}})",
                 "servo tick 0..4095"},
            Case{R"({"layout": "av7", "joints": {"wrist_2": {"min": 5}}})", "unknown field \"min\""},
+           // Offsets past the servo's one turn: 1e17 loses the tick in rounding (the waist
+           // swung 100 degrees at start), 3e15 14 degrees, 4 rad is simply not a zero.
+           Case{R"({"layout": "av7", "joints": {"waist": {"offset": 1e17}}})",
+                "outside the servo's turn"},
+           Case{R"({"layout": "av7", "joints": {"waist": {"offset": -3e15}}})",
+                "outside the servo's turn"},
+           Case{R"({"layout": "av7", "joints": {"elbow": {"offset": 4.0}}})",
+                "outside the servo's turn"},
+           Case{R"({"layout": "vx300s", "gripper": {"open": 5.0, "close": -1.0}})",
+                "gripper open angle 5.000000 rad is outside the servo's limits"},
+           Case{R"({"layout": "vx300s", "gripper": {"open": 0.2, "close": -1e300}})",
+                "gripper close angle"},
+           Case{R"({"layout": "vx300s", "gripper": {"open": 0.2, "close": 0.19}})",
+                "at least 0.050000 rad apart"},
        }) {
     const auto f = dir / "bad.json";
     std::ofstream(f) << c.text;
@@ -253,6 +284,37 @@ TEST_F(ArmOverPty, ActivatesWithoutMovingFollowsTargetsAndTorquesOff) {
   for (int id : {1, 2, 3, 4, 5, 6, 7, 8, 9})
     EXPECT_FALSE(servo(id)["torque"].get<bool>()) << id;
   EXPECT_EQ(arm->write(target), hal::IoStatus::kNotReady);
+}
+
+TEST_F(ArmOverPty, ALargeLegalOffsetNeitherMovesTheArmAtActivationNorWhenItHolds) {
+  start();
+  // Replace the calibration: every joint's zero far from the servo's centre.
+  hal::DxlArmConfig c;
+  c.name = "left";
+  c.bus.path = sim->pty("arm");
+  c.bus.timing.margin = 50ms;
+  c.calibration = puppet_left();
+  const char* joints[] = {"waist",        "shoulder",    "elbow",
+                          "forearm_roll", "wrist_angle", "wrist_rotate"};
+  for (int k = 0; k < 6; ++k)
+    c.calibration.joints.push_back({joints[k], {k % 2 ? -3.1 : 3.1, k % 3 ? 1 : -1, {}, {}}});
+  c.bus_watchdog_ms = 0;
+  arm = std::make_unique<hal::DxlArm>(c);
+  std::array<int, 10> before{};
+  for (int id = 1; id <= 9; ++id)
+    before[static_cast<std::size_t>(id)] = servo(id)["position"].get<int>();
+  ASSERT_TRUE(arm->configure()) << arm->why();
+  ASSERT_TRUE(arm->activate()) << arm->why();
+  for (int k = 0; k < 30; ++k) {
+    ASSERT_EQ(arm->read(state), hal::IoStatus::kOk);
+    // What a holding controller sends: where the arm is.
+    ASSERT_EQ(arm->write(std::span<const double>(state.position.data(), 7)), hal::IoStatus::kOk);
+  }
+  for (int id = 1; id <= 9; ++id) {
+    EXPECT_EQ(servo(id)["goal"].get<int>(), before[static_cast<std::size_t>(id)]) << "ID " << id;
+    EXPECT_NEAR(servo(id)["position"].get<int>(), before[static_cast<std::size_t>(id)], 1)
+        << "ID " << id;
+  }
 }
 
 TEST_F(ArmOverPty, AMissingServoIsNamedAtConfigure) {
