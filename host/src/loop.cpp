@@ -75,14 +75,27 @@ StopReason Loop::run(const std::atomic<bool>* stop) {
   }
   int joints = 0;
   for (std::size_t a = 0; a < arms_.size(); ++a) {
-    for (int j = 0; j < arms_[a]->joint_count(); ++j)
+    for (int j = 0; j < arms_[a]->joint_count(); ++j) {
       arms_[a]->limits(j, lower_[a][j], upper_[a][j]);
+      const JointEnvelope& e = config_.envelope[a][static_cast<std::size_t>(j)];
+      lower_[a][j] = std::max(lower_[a][j], e.lower);
+      upper_[a][j] = std::min(upper_[a][j], e.upper);
+      if (!(lower_[a][j] <= upper_[a][j]) || !(e.max_velocity > 0) || !(e.max_acceleration > 0)) {
+        why_ = "arm " + std::string(arms_[a]->name()) + " joint " +
+               std::string(arms_[a]->joint_name(j)) +
+               ": the safety envelope leaves no range or speed (check the calibration's limits)";
+        deactivate_all();
+        return StopReason::kStartFailed;
+      }
+    }
     if (arms_[a]->read(state_[a]) == hal::IoStatus::kFault) {
       why_ = "arm " + std::string(arms_[a]->name()) + " reports a fault at start";
       deactivate_all();
       return StopReason::kStartFailed;
     }
-    target_[a] = state_[a].position;  // hold where it is
+    target_[a] = state_[a].position;  // hold where it is, at rest: the envelope ramps from here
+    target_velocity_[a] = {};
+    goal_[a] = state_[a].position;
     joints += arms_[a]->joint_count();
   }
   record_.joints = joints;
@@ -287,28 +300,60 @@ void Loop::note_black_box(std::int64_t index, std::int64_t t0) noexcept {
 }
 
 void Loop::guard(const Command& proposed) noexcept {
+  const double dt = static_cast<double>(config_.period_ns) * 1e-9;
   for (std::size_t a = 0; a < arms_.size(); ++a) {
-    if (!proposed.valid[a]) continue;  // hold the last target
     const int n = arms_[a]->joint_count();
-    bool finite = true;
-    for (int j = 0; j < n; ++j)
-      finite = finite && std::isfinite(proposed.q[a][j]);
-    if (!finite) {
-      ++safety_.non_finite_commands;
-      continue;
-    }
+    bool finite = proposed.valid[a];
+    for (int j = 0; finite && j < n; ++j)
+      finite = std::isfinite(proposed.q[a][j]);
+    if (proposed.valid[a] && !finite) ++safety_.non_finite_commands;
     for (int j = 0; j < n; ++j) {
-      double v = proposed.q[a][j];
-      if (v < lower_[a][j] || v > upper_[a][j]) {
-        v = std::clamp(v, lower_[a][j], upper_[a][j]);
+      const JointEnvelope& e = config_.envelope[a][static_cast<std::size_t>(j)];
+      const double last = target_[a][j];
+      double& velocity = target_velocity_[a][j];
+      double& last_goal = goal_[a][j];
+      if (!finite) {
+        // Holds where the last target is (no input, stale data, a bad command): stopping is
+        // the safe answer to not knowing, and the next command ramps up from rest.
+        velocity = 0.0;
+        last_goal = last;
+        continue;
+      }
+      double goal = proposed.q[a][j];
+      if (goal < lower_[a][j] || goal > upper_[a][j]) {
+        goal = std::clamp(goal, lower_[a][j], upper_[a][j]);
         ++safety_.limit_clips;
       }
-      const double last = target_[a][j];
-      if (std::abs(v - last) > config_.max_step) {
-        v = last + std::copysign(config_.max_step, v - last);
+      if (std::abs(goal - last) > config_.max_step) {
+        goal = last + std::copysign(config_.max_step, goal - last);
         ++safety_.step_clips;
       }
-      target_[a][j] = v;
+      // A goal the envelope allows this tick is taken exactly. Otherwise the velocity wanted is
+      // the goal's own (so a moving goal is followed without lag) plus what closes the rest of
+      // the gap and can still stop at it at the acceleration limit; whatever that estimate is,
+      // the target's velocity stays within the limit and changes by at most a tick's
+      // acceleration, so the guarantee does not depend on it.
+      const double error = goal - last;
+      const double exact = error / dt;
+      double next = goal;
+      if (std::abs(exact) > e.max_velocity ||
+          std::abs(exact - velocity) > e.max_acceleration * dt) {
+        const double goal_velocity =
+            std::clamp((goal - last_goal) / dt, -e.max_velocity, e.max_velocity);
+        const double rest = error - goal_velocity * dt;
+        const double closing = std::copysign(
+            std::min(std::sqrt(2 * e.max_acceleration * std::abs(rest)), std::abs(rest) / dt),
+            rest);
+        const double wanted = std::clamp(goal_velocity + closing, -e.max_velocity, e.max_velocity);
+        velocity +=
+            std::clamp(wanted - velocity, -e.max_acceleration * dt, e.max_acceleration * dt);
+        next = last + velocity * dt;
+        ++safety_.envelope_clips;
+      }
+      next = std::clamp(next, lower_[a][j], upper_[a][j]);
+      velocity = (next - last) / dt;  // a limit that stopped it stopped its velocity too
+      target_[a][j] = next;
+      last_goal = goal;
     }
   }
 }

@@ -3,6 +3,10 @@
 namespace avaloha::protocol {
 
 namespace {
+constexpr double kPi = 3.14159265358979323846;
+}  // namespace
+
+namespace {
 using J = std::array<std::string_view, kDescribedJoints>;
 constexpr J kManipulator = {"waist",       "shoulder",     "elbow",  "forearm_roll",
                             "wrist_angle", "wrist_rotate", "gripper"};
@@ -49,6 +53,20 @@ constexpr CameraDescription kCameras[] = {
     {"zed_cam_right", "AV arm, ZED Mini right eye", true},
 };
 }  // namespace
+
+JointMotionLimits motion_limits(std::string_view joint) noexcept {
+  // Velocity: pi rad/s, the joints' URDF limit (vx300s_7dof.urdf: velocity 3.14159 on every
+  // joint) and what the servos themselves allow (Velocity_Limit 131 x 0.229 rpm = 30 rpm on
+  // every servo of the Interbotix configs). Acceleration: no specification gives one (the
+  // followers run with Profile_Acceleration 0, no profile at all); 20 rad/s^2 reaches pi rad/s
+  // in 0.16 s and stops from it within 0.25 rad, below what two XM540-W270s (2 x 10.6 N m at
+  // 12 V) give the shoulder against gravity and the model's inertia (~28 rad/s^2), and above
+  // what the scripted demonstrations need (16 rad/s^2 keeps all 100 sampled starts
+  // succeeding, 8 does not: docs/RELIABILITY.md). Gripper: the servo's pi rad/s over the
+  // fingers' ~1.05 rad span is 3 ranges a second.
+  if (joint == "gripper") return {3.0, 30.0};
+  return {kPi, 20.0};
+}
 
 std::span<const ArmDescription> arms() noexcept {
   return kArms;

@@ -69,6 +69,16 @@ class CountingClock final : public hal::Clock {
   std::int64_t now = 0;
 };
 
+// These tests run at a 1 us period to check the guard's other rules; the safety envelope's
+// speeds (pi rad/s) would hold every target near where it started, so they lift it.
+void lift_envelope(host::LoopConfig& lc) {
+  for (auto& arm : lc.envelope)
+    for (auto& j : arm) {
+      j.max_velocity = 1e18;
+      j.max_acceleration = 1e30;
+    }
+}
+
 class Scripted final : public host::Controller {
  public:
   explicit Scripted(std::vector<std::array<double, 2>> q) : q_(std::move(q)) {}
@@ -93,6 +103,7 @@ TEST(HostLoopGuard, NanIsHeldLimitsAndStepsAreClippedSilenceIsWatched) {
   Scripted ctl({{0.1, 0.1}, {nan, 0.2}, {5.0, -0.2}, {0.5, -0.2}, {0.5, -0.2}});
   host::LoopConfig lc;
   lc.period_ns = 1000;
+  lift_envelope(lc);
   lc.max_ticks = 12;
   lc.max_step = 0.25;
   lc.watchdog_ticks = 3;
@@ -111,6 +122,81 @@ TEST(HostLoopGuard, NanIsHeldLimitsAndStepsAreClippedSilenceIsWatched) {
   EXPECT_EQ(loop.safety().watchdog_holds, 12 - 5 - 3);
   EXPECT_EQ(arm.deactivations, 1);
   EXPECT_EQ(clock.now, 12 * 1000);
+}
+
+TEST(HostLoopEnvelope, AJumpAtStartIsRampedFromTheMeasuredPositionWithinSpeedAndAcceleration) {
+  TestArm arm;
+  arm.last = {0.5, -0.5};  // where the arm is when the loop starts
+  hal::Arm* arms[] = {&arm};
+  CountingClock clock;
+  // From the first tick on the controller wants the other end of the range at once.
+  Scripted ctl(std::vector<std::array<double, 2>>(100, {-0.9, 0.9}));
+  host::LoopConfig lc;
+  lc.period_ns = 20'000'000;  // 50 Hz
+  lc.max_ticks = 100;
+  lc.max_step = 10;  // the per-tick clip alone would let it jump
+  host::Loop loop(lc, arms, {}, clock, ctl);
+  ASSERT_EQ(loop.run(), host::StopReason::kTicksDone) << loop.why();
+  const double dt = 0.02, v = lc.envelope[0][0].max_velocity,
+               a = lc.envelope[0][0].max_acceleration;
+  std::array<double, 2> prev = {0.5, -0.5}, prev_v = {0, 0};
+  double fastest = 0;
+  for (const auto& w : arm.written) {
+    for (int j = 0; j < 2; ++j) {
+      const double vel = (w[j] - prev[j]) / dt;
+      EXPECT_LE(std::abs(vel), v + 1e-9);
+      EXPECT_LE(std::abs(vel - prev_v[j]), a * dt + 1e-9);
+      EXPECT_GE(w[j], -1.0);
+      EXPECT_LE(w[j], 1.0);
+      fastest = std::max(fastest, std::abs(vel));
+      prev_v[j] = vel;
+      prev[j] = w[j];
+    }
+  }
+  // It started where the arm was (the first step is one tick's acceleration) and got there.
+  EXPECT_NEAR(arm.written[0][0], 0.5, a * dt * dt + 1e-12);
+  EXPECT_DOUBLE_EQ(arm.written.back()[0], -0.9);
+  EXPECT_DOUBLE_EQ(arm.written.back()[1], 0.9);
+  EXPECT_GT(fastest, 1.0);  // it did move at speed on the way, not at a crawl
+  EXPECT_GT(loop.safety().envelope_clips, 0);
+}
+
+TEST(HostLoopEnvelope, ACommandWithinTheEnvelopeIsFollowedExactly) {
+  TestArm arm;
+  hal::Arm* arms[] = {&arm};
+  CountingClock clock;
+  // From rest, 0.3 rad either way at 0.5 Hz: at most 0.94 rad/s and 3 rad/s^2, inside pi rad/s
+  // and 8 rad/s^2.
+  std::vector<std::array<double, 2>> q;
+  for (int k = 0; k < 150; ++k) {
+    const double t = (k + 1) * 0.02, x = 0.3 * (1 - std::cos(3.14159265358979 * t));
+    q.push_back({x, -x});
+  }
+  Scripted ctl(q);
+  host::LoopConfig lc;
+  lc.period_ns = 20'000'000;
+  lc.max_ticks = 150;
+  host::Loop loop(lc, arms, {}, clock, ctl);
+  ASSERT_EQ(loop.run(), host::StopReason::kTicksDone) << loop.why();
+  ASSERT_EQ(arm.written.size(), q.size());
+  for (std::size_t k = 0; k < q.size(); ++k) {
+    EXPECT_EQ(arm.written[k][0], q[k][0]) << k;  // bit for bit: replays stay replays
+    EXPECT_EQ(arm.written[k][1], q[k][1]) << k;
+  }
+  EXPECT_EQ(loop.safety().envelope_clips, 0);
+}
+
+TEST(HostLoopEnvelope, AnEnvelopeWithNoRoomRefusesToStart) {
+  TestArm arm;
+  hal::Arm* arms[] = {&arm};
+  CountingClock clock;
+  host::HoldController hold;
+  host::LoopConfig lc;
+  lc.envelope[0][1].lower = 2.0;  // above the arm's own upper limit of 1
+  host::Loop loop(lc, arms, {}, clock, hold);
+  EXPECT_EQ(loop.run(), host::StopReason::kStartFailed);
+  EXPECT_NE(loop.why().find("joint b"), std::string::npos) << loop.why();
+  EXPECT_TRUE(arm.written.empty());
 }
 
 // Answers an input that arrived 300 ns before every other tick (and one from the future, which
@@ -133,6 +219,7 @@ TEST(HostLoopTiming, ACommandThatAnswersAnInputIsTimedFromItsArrivalToTheWrite) 
   AnsweringInput ctl;
   host::LoopConfig lc;
   lc.period_ns = 1000;
+  lift_envelope(lc);
   lc.max_ticks = 10;
   host::Loop loop(lc, arms, {}, clock, ctl);
   ASSERT_EQ(loop.run(), host::StopReason::kTicksDone) << loop.why();
@@ -153,6 +240,7 @@ TEST(HostLoopGuard, AnArmFaultStopsTheLoopAndDeactivatesEveryArm) {
   host::HoldController hold;
   host::LoopConfig lc;
   lc.period_ns = 1000;
+  lift_envelope(lc);
   lc.max_ticks = 100;
   host::Loop loop(lc, arms, {}, clock, hold);
   EXPECT_EQ(loop.run(), host::StopReason::kArmFault);
@@ -171,6 +259,7 @@ TEST(HostLoopGuard, AStaleArmHoldsThenStopsWithTheBlackBoxOfItsLastTicks) {
   Scripted ctl({{0.1, 0}, {0.2, 0}, {0.3, 0}, {0.4, 0}, {0.5, 0}, {0.6, 0}, {0.7, 0}, {0.8, 0}});
   host::LoopConfig lc;
   lc.period_ns = 1000;
+  lift_envelope(lc);
   lc.max_ticks = 8;
   lc.max_stale_ticks = 3;
   host::Loop loop(lc, arms, {}, clock, ctl);
@@ -232,6 +321,7 @@ TEST(HostLoopGuard, ACameraThatStopsDeliveringIsCountedAndTheArmsGoOn) {
   host::HoldController hold;
   host::LoopConfig lc;
   lc.period_ns = 1000;
+  lift_envelope(lc);
   lc.max_ticks = 10;
   host::Loop loop(lc, arms, cams, clock, hold);
   ASSERT_EQ(loop.run(), host::StopReason::kTicksDone) << loop.why();
@@ -268,6 +358,7 @@ TEST(HostLoopGuard, CartesianTargetsGoThroughTheIkStageAndItsFailuresHold) {
   Reaching reach;
   host::LoopConfig lc;
   lc.period_ns = 1000;
+  lift_envelope(lc);
   lc.max_ticks = 4;
   {
     host::Loop loop(lc, arms, {}, clock, reach);  // no solver: every Cartesian target holds
@@ -359,6 +450,7 @@ TEST(SweepController, FindsAHardStopBacksOffSweepsTheOtherWayAndReturnsToItsStar
   host::SweepController sweep(p);
   host::LoopConfig lc;
   lc.period_ns = 1000;
+  lift_envelope(lc);
   lc.max_ticks = 2000;
   host::Loop loop(lc, arms, {}, clock, sweep);
   EXPECT_EQ(loop.run(), host::StopReason::kControllerFinished) << loop.why();
@@ -384,6 +476,7 @@ TEST(SweepController, AJointThatStallsWithoutCurrentCountsAsStoppedThere) {
   host::SweepController sweep(p);
   host::LoopConfig lc;
   lc.period_ns = 1000;
+  lift_envelope(lc);
   lc.max_ticks = 2000;
   lc.max_step = 1.0;
   host::Loop loop(lc, arms, {}, clock, sweep);

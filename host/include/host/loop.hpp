@@ -108,14 +108,28 @@ class TeeSink final : public TickSink {
   std::vector<TickSink*> sinks_;
 };
 
+// One joint's safety envelope: where it may be commanded and how fast the command may move.
+// The guard intersects the position range with the arm's own limits (hal::Arm::limits: the
+// model's, or the servos' limit registers after calibration); velocity and acceleration bound
+// every target it lets through, from the measured position at activation on (so nothing jumps
+// at start, whatever the controller asks).
+struct JointEnvelope {
+  double lower = -1e9, upper = 1e9;              // rad (gripper: normalised 0..1)
+  double max_velocity = 3.14159265358979323846;  // rad/s (or per second)
+  double max_acceleration = 20.0;                // rad/s^2
+};
+using ArmEnvelope = std::array<JointEnvelope, hal::kMaxArmJoints>;
+
 struct LoopConfig {
   std::int64_t period_ns = 40'000'000;  // 25 Hz, the simulation's control period
   std::int64_t max_ticks = 0;           // 0: until the controller finishes or a stop
-  double max_step = 0.25;               // rad (or normalised gripper) per tick
-  int watchdog_ticks = 5;               // ticks without a command before it says so
-  int max_stale_ticks = 10;             // consecutive reads without fresh data before a safe stop
-  int black_box_ticks = 250;            // the last ticks kept for the black box
-  bool stop_on_sink_failure = false;    // a sink that failed (recording) stops the run
+  // Per arm, in the loop's arm order; the defaults above where the app sets none.
+  std::array<ArmEnvelope, kMaxArms> envelope{};
+  double max_step = 0.25;             // rad (or normalised gripper) per tick, on top
+  int watchdog_ticks = 5;             // ticks without a command before it says so
+  int max_stale_ticks = 10;           // consecutive reads without fresh data before a safe stop
+  int black_box_ticks = 250;          // the last ticks kept for the black box
+  bool stop_on_sink_failure = false;  // a sink that failed (recording) stops the run
 };
 
 // One tick as the black box keeps it: what was read, what was commanded, how long it took.
@@ -141,6 +155,7 @@ struct SafetyCounters {
   std::int64_t non_finite_commands = 0;  // commands with NaN / inf, replaced by holding
   std::int64_t limit_clips = 0;          // targets clipped into the joint range
   std::int64_t step_clips = 0;           // targets limited to max_step from the last one
+  std::int64_t envelope_clips = 0;       // targets held back to the envelope's speed or accel.
   std::int64_t watchdog_holds = 0;       // ticks held because the controller went quiet
   std::int64_t stale_reads = 0;          // arm reads without fresh data
   std::int64_t stale_frames = 0;         // cameras without a new frame for the tick
@@ -181,6 +196,9 @@ class Loop {
   std::array<hal::JointState, kMaxArms> state_{};
   std::array<hal::FrameView, 8> frames_{};
   std::array<std::array<double, hal::kMaxArmJoints>, kMaxArms> lower_{}, upper_{}, target_{};
+  // The velocity of the guarded targets (what the envelope's acceleration limit acts on).
+  std::array<std::array<double, hal::kMaxArmJoints>, kMaxArms> target_velocity_{};
+  std::array<std::array<double, hal::kMaxArmJoints>, kMaxArms> goal_{};  // the last goal given
   Command command_{};
   TickRecord record_{};
   int quiet_ticks_ = 0;

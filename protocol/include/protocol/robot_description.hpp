@@ -33,6 +33,16 @@ struct CameraDescription {
   bool on_av_arm;          // carried by the AV arm (absent from the 2-arm scene)
 };
 
+// How fast the safety envelope lets a joint be commanded to move (docs/RELIABILITY.md has the
+// sources): rad/s and rad/s^2 for a revolute joint; for a gripper, per second of its normalised
+// 0 (closed) .. 1 (open) range.
+struct JointMotionLimits {
+  double velocity;
+  double acceleration;
+};
+// By joint name as the arms name them ("waist", "gripper"); the same on every arm.
+JointMotionLimits motion_limits(std::string_view joint) noexcept;
+
 // The five arms: left, right (ViperX-300s followers), middle (the 7-DoF AV arm), leader_left,
 // leader_right (WidowX-250 leaders).
 std::span<const ArmDescription> arms() noexcept;
