@@ -184,7 +184,7 @@ const char* rejection_name(Rejection r) noexcept {
   return "?";
 }
 
-Rejection InputGate::check(const Message& m) noexcept {
+Rejection InputGate::check(const Message& m, std::int64_t arrived_ns) noexcept {
   discontinuity_ = false;
   const auto reject = [this](Rejection r) {
     switch (r) {
@@ -213,8 +213,11 @@ Rejection InputGate::check(const Message& m) noexcept {
     if (v < 0 || v > 1) return reject(Rejection::kRange);
   }
   if (last_) {
-    if (m.seq <= last_->seq || m.stamp_ms < last_->stamp_ms) return reject(Rejection::kOutOfOrder);
-    const double dt = std::max(m.stamp_ms - last_->stamp_ms, limits_.min_interval_ms) / 1e3;
+    if (m.seq <= last_->seq) return reject(Rejection::kOutOfOrder);
+    // The host's clock, not the page's (see the header).
+    const double dt = std::max(static_cast<double>(arrived_ns - last_arrived_ns_) / 1e6,
+                               limits_.min_interval_ms) /
+                      1e3;
     const std::pair<const XrPose*, const XrPose*> pairs[] = {
         {&m.head, &last_->head}, {&m.left, &last_->left}, {&m.right, &last_->right}};
     const std::uint8_t bits[] = {kHeadTracked, kLeftTracked, kRightTracked};
@@ -228,6 +231,7 @@ Rejection InputGate::check(const Message& m) noexcept {
     }
   }
   last_ = m;
+  last_arrived_ns_ = arrived_ns;
   ++counters_.accepted;
   discontinuity_ = jumped_;
   jumped_ = false;
@@ -337,7 +341,7 @@ void TeleopController::take_messages(const TickInput& in) noexcept {
   const std::int64_t now = in.now_ns - zero_ns_;
   std::int64_t arrived = 0;
   while (source_.poll(now, m, arrived)) {
-    const Rejection r = gate_.check(m);
+    const Rejection r = gate_.check(m, arrived);
     // The arrival, not this poll: a replay delivers it at the same tick, and the age watchdog
     // and the latency instruments count from it.
     if (log_.size() < log_.capacity())
@@ -410,6 +414,7 @@ void TeleopController::drive_head(const TickInput& in, Command& out, bool fresh)
         (stepped.pos - target.pos).norm() > 1e-9 || angle_between(stepped.rot, target.rot) > 1e-9;
     target = stepped;
   }
+  target = slew(head_goal_, target, in.now_ns);
   // Out of sync against where the head points, so a catch-up shows as such.
   status_.head_error_m = (mapped.pos - measured.pos).norm();
   status_.head_error_rad = angle_between(mapped.rot, measured.rot);
@@ -417,6 +422,13 @@ void TeleopController::drive_head(const TickInput& in, Command& out, bool fresh)
       status_.head_error_m > params_.head_sync_m || status_.head_error_rad > params_.head_sync_rad;
   head_goal_ = target;
   out.cartesian[av] = pose_target(target, -1);
+}
+
+kin::Pose TeleopController::slew(const std::optional<kin::Pose>& from, const kin::Pose& to,
+                                 std::int64_t now_ns) const noexcept {
+  if (!from || last_now_ns_ < 0 || now_ns <= last_now_ns_) return to;
+  const double dt = static_cast<double>(now_ns - last_now_ns_) * 1e-9;
+  return step_toward(*from, to, params_.target_max_rad_s * dt, params_.target_max_m_s * dt);
 }
 
 void TeleopController::drive_hands(const TickInput& in, Command& out, bool fresh) noexcept {
@@ -444,7 +456,7 @@ void TeleopController::drive_hands(const TickInput& in, Command& out, bool fresh
       if (head_anchor_.set) hand_anchor_[s].yaw = head_anchor_.yaw;
     }
     hand_was_engaged_[s] = true;
-    const kin::Pose target = map(hand_anchor_[s], hand);
+    const kin::Pose target = slew(hand_goal_[s], map(hand_anchor_[s], hand), in.now_ns);
     hand_goal_[s] = target;
     status_.hand_out_of_sync[s] = (target.pos - measured.pos).norm() > params_.hand_sync_m ||
                                   angle_between(target.rot, measured.rot) > params_.hand_sync_rad;

@@ -317,6 +317,56 @@ TEST(Teleop, StaleNanOutOfOrderAndJumpingInputIsHeldAndCounted) {
   EXPECT_LT(largest_step(e, 0, e.ticks()), 0.02 + 0.004 + 0.002);
 }
 
+// The largest step per tick of the right follower's six arm joints (columns 7..12).
+double largest_right_step(const host::EpisodeReader& e) {
+  double worst = 0;
+  const auto& q = e.action();
+  for (std::int64_t k = 1; k < e.ticks(); ++k)
+    for (int j = 7; j < 13; ++j)
+      worst = std::max(worst, std::abs(q[static_cast<std::size_t>(k * e.joints() + j)] -
+                                       q[static_cast<std::size_t>((k - 1) * e.joints() + j)]));
+  return worst;
+}
+
+TEST(Teleop, APageClockJumpOrAFastHandNeverMovesAnArmFasterThanItsEnvelope) {
+  const auto dir = scratch("clock");
+  // The right controller held (grip) from 0.3 s, drifting slowly; at 1.5 s one message whose
+  // stamp jumps 10 s ahead carries the hand 0.4 m away (a page's clock stepping, a headset
+  // waking up). From 2.0 s the hand really moves fast: 0.3 m in 0.1 s (3 m/s, which the gate
+  // lets through as a person's speed).
+  auto hand_x = [](double t) { return t < 2.0 ? 0.01 * t : 0.02 + std::min(0.3, 3.0 * (t - 2.0)); };
+  auto messages = trace(
+      3.5, 10.0,
+      [&](double t, tp::Message& m) {
+        m.tracked = tp::kHeadTracked | tp::kRightTracked;
+        m.right.position = {hand_x(t), 1.1, -0.35};
+        m.grip = {0.0, t >= 0.3 ? 1.0 : 0.0};
+        return head_pose(0, 0, {0, 0, 0});
+      },
+      [](double t) { return press_a_then_b(t, 3.4); });
+  auto& forged = messages[150].message;
+  forged.stamp_ms += 10'000;
+  forged.right.position[0] += 0.4;
+  app::write_teleop_trace((dir / "c.csv").string(), messages);
+  auto c = teleop_config(dir, (dir / "c.csv").string());
+  c.controller.teleop.hands = "controllers";
+  const app::RunReport r = run(c);
+  ASSERT_TRUE(r.ok) << r.why;
+  // The host's clock says 10 ms passed: the forged message is a jump, turned away.
+  EXPECT_EQ(r.json["teleop"]["rejected"]["jump"], 1);
+  EXPECT_EQ(r.json["teleop"]["rejected"]["out_of_order"], 0);  // the stamp going back is fine
+  const host::EpisodeReader e(r.episode_path);
+  // The fast hand was followed, no joint faster than the envelope (pi rad/s: 0.126 rad a tick).
+  const double bound = protocol::motion_limits("waist").velocity * 0.04 + 1e-9;
+  EXPECT_LE(largest_right_step(e), bound);
+  const auto& q = e.action();
+  double moved = 0;
+  for (int j = 7; j < 13; ++j)
+    moved = std::max(moved, std::abs(q[static_cast<std::size_t>((e.ticks() - 1) * e.joints() + j)] -
+                                     q[static_cast<std::size_t>(j)]));
+  EXPECT_GT(moved, 0.2) << "the hand's 0.3 m moved the arm";
+}
+
 TEST(Teleop, AGapInTheInputDoesNotLeaveTheCameraTurnedAwayFromTheHead) {
   const auto dir = scratch("gap");
   // The head turns 0.4 rad over 2 s; from 1.0 s to 1.4 s no message arrives (a Wi-Fi hiccup:

@@ -42,36 +42,58 @@ tp::Message at(std::int64_t seq, double stamp_ms, double x) {
   return m;
 }
 
+// The host's arrival time of a message sent at `ms` on the page's clock, when both agree.
+std::int64_t ns(double ms) {
+  return static_cast<std::int64_t>(ms * 1e6);
+}
+
 TEST(TeleopInput, TheGateTurnsAwayEachKindOfBadMessageAndCountsIt) {
   tp::InputGate gate;
-  EXPECT_EQ(gate.check(at(1, 0, 0.0)), tp::Rejection::kNone);
-  EXPECT_EQ(gate.check(at(2, 10, 0.01)), tp::Rejection::kNone);  // 1 m/s: a person
+  EXPECT_EQ(gate.check(at(1, 0, 0.0), ns(0)), tp::Rejection::kNone);
+  EXPECT_EQ(gate.check(at(2, 10, 0.01), ns(10)), tp::Rejection::kNone);  // 1 m/s: a person
   tp::Message nan = at(3, 20, 0.02);
   nan.head.orientation[3] = std::nan("");
-  EXPECT_EQ(gate.check(nan), tp::Rejection::kNonFinite);
+  EXPECT_EQ(gate.check(nan, ns(20)), tp::Rejection::kNonFinite);
   tp::Message squashed = at(3, 20, 0.02);
   squashed.head.orientation = {0, 0, 0, 0.5};  // not a unit quaternion
-  EXPECT_EQ(gate.check(squashed), tp::Rejection::kNonFinite);
-  EXPECT_EQ(gate.check(at(2, 20, 0.02)), tp::Rejection::kOutOfOrder);  // seq again
-  EXPECT_EQ(gate.check(at(3, 5, 0.02)), tp::Rejection::kOutOfOrder);   // stamp went back
+  EXPECT_EQ(gate.check(squashed, ns(20)), tp::Rejection::kNonFinite);
+  EXPECT_EQ(gate.check(at(2, 20, 0.02), ns(20)), tp::Rejection::kOutOfOrder);  // seq again
   tp::Message pressed = at(3, 20, 0.02);
   pressed.trigger[1] = 1.5;
-  EXPECT_EQ(gate.check(pressed), tp::Rejection::kRange);
-  EXPECT_EQ(gate.check(at(3, 20, 1.0)), tp::Rejection::kJump);  // 1 m in 10 ms
+  EXPECT_EQ(gate.check(pressed, ns(20)), tp::Rejection::kRange);
+  EXPECT_EQ(gate.check(at(3, 20, 1.0), ns(20)), tp::Rejection::kJump);  // 1 m in 10 ms
   EXPECT_FALSE(gate.discontinuity());
   // Half a second later the same place is reachable: accepted, and said to be a discontinuity
   // (the mapping re-anchors instead of jumping there).
-  EXPECT_EQ(gate.check(at(4, 510, 1.0)), tp::Rejection::kNone);
+  EXPECT_EQ(gate.check(at(4, 510, 1.0), ns(510)), tp::Rejection::kNone);
   EXPECT_TRUE(gate.discontinuity());
-  EXPECT_EQ(gate.check(at(5, 520, 1.0)), tp::Rejection::kNone);
+  EXPECT_EQ(gate.check(at(5, 520, 1.0), ns(520)), tp::Rejection::kNone);
   EXPECT_FALSE(gate.discontinuity());
   const auto& c = gate.counters();
   EXPECT_EQ(c.accepted, 4);
   EXPECT_EQ(c.non_finite, 2);
-  EXPECT_EQ(c.out_of_order, 2);
+  EXPECT_EQ(c.out_of_order, 1);
   EXPECT_EQ(c.out_of_range, 1);
   EXPECT_EQ(c.jumps, 1);
-  EXPECT_EQ(c.rejected(), 6);
+  EXPECT_EQ(c.rejected(), 5);
+}
+
+TEST(TeleopInput, ForgedTimestampsNeitherOpenNorCloseTheGate) {
+  // The page's clock jumps 10 s ahead while the hand jumps 0.4 m in one 20 ms message: the host
+  // received it 20 ms after the last one, so it is a jump, whatever the stamp says.
+  tp::InputGate gate;
+  tp::Message first = at(1, 1000, 0.0), forged = at(2, 11'000, 0.4);
+  EXPECT_EQ(gate.check(first, ns(0)), tp::Rejection::kNone);
+  EXPECT_EQ(gate.check(forged, ns(20)), tp::Rejection::kJump);
+  // The stamp going back (a clock stepped by NTP) is no reason to drop a good message.
+  EXPECT_EQ(gate.check(at(3, 10, 0.01), ns(40)), tp::Rejection::kNone);
+  // A burst after a gap: the messages held back arrive together; each is judged over the
+  // interval they arrived in (the first over the gap, the rest over min_interval_ms).
+  EXPECT_EQ(gate.check(at(4, 60, 0.30), ns(540)), tp::Rejection::kNone);   // 0.29 m in 0.5 s
+  EXPECT_EQ(gate.check(at(5, 80, 0.31), ns(541)), tp::Rejection::kNone);   // 1 cm: in the slack
+  EXPECT_EQ(gate.check(at(6, 100, 0.60), ns(542)), tp::Rejection::kJump);  // 0.29 m at once
+  // An old message sent again (its pose from the start, a new seq) is as far as it is.
+  EXPECT_EQ(gate.check(at(7, 120, 0.0), ns(560)), tp::Rejection::kJump);
 }
 
 TEST(TeleopInput, AMessageRoundTripsThroughItsRowAndABadRowIsNoMessage) {

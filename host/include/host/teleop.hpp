@@ -109,8 +109,8 @@ class TraceSource final : public Source {
 enum class Rejection : std::uint8_t {
   kNone,
   kNonFinite,   // NaN / inf anywhere, or a quaternion that is not unit length
-  kOutOfOrder,  // seq not above the last accepted, or stamp_ms before it
-  kJump,        // a pose moved further than a person can since the last accepted message
+  kOutOfOrder,  // seq not above the last accepted one
+  kJump,        // a pose moved further than a person can since the last accepted message arrived
   kRange,       // triggers / grips outside 0..1
 };
 const char* rejection_name(Rejection r) noexcept;
@@ -118,7 +118,8 @@ const char* rejection_name(Rejection r) noexcept;
 struct GateLimits {
   double max_speed = 4.0;           // m/s: a fast hand; a head moves slower
   double max_angular_speed = 20.0;  // rad/s
-  double min_interval_ms = 8.0;     // messages closer than this are judged over this interval
+  // Messages that arrived closer than this (a burst after a gap) are judged over this interval.
+  double min_interval_ms = 8.0;
   double slack_m = 0.01, slack_rad = 0.05;  // tracking noise allowed on top
 };
 struct GateCounters {
@@ -131,7 +132,10 @@ class InputGate {
  public:
   explicit InputGate(const GateLimits& limits = {}) : limits_(limits) {}
   // Judges one message against the last accepted one; accepted messages become the reference.
-  Rejection check(const Message& m) noexcept;
+  // Speed is measured between the times the host received them (`arrived_ns`, the loop's clock),
+  // never the sender's stamps: a page whose clock jumps, a burst after a gap or an old message
+  // sent again cannot make a large move look slow. stamp_ms is kept for latency figures only.
+  Rejection check(const Message& m, std::int64_t arrived_ns) noexcept;
   const GateCounters& counters() const noexcept { return counters_; }
   // True for the first accepted message after a rejected jump (the mapping re-anchors then).
   bool discontinuity() const noexcept { return discontinuity_; }
@@ -140,6 +144,7 @@ class InputGate {
   GateLimits limits_;
   GateCounters counters_;
   std::optional<Message> last_;
+  std::int64_t last_arrived_ns_ = 0;
   bool jumped_ = false, discontinuity_ = false;
 };
 
@@ -175,6 +180,10 @@ struct TeleopParams {
   // points at most this fast, then follows directly again: no lurch, and no lasting offset.
   double head_catchup_rad_s = 0.5, head_catchup_m_s = 0.1;
   double hand_sync_m = 0.04, hand_sync_rad = 0.3;
+  // The mapped targets (the camera's and each gripper's) move at most this fast, whatever the
+  // input does: a hand faster than the arm is followed at this speed, not in a lunge. The loop's
+  // joint envelope bounds the arm on top of it.
+  double target_max_m_s = 1.0, target_max_rad_s = 3.14159;
   std::int64_t max_episode_ticks = 0;  // > 0: the episode ends (saved) after this many ticks
   GateLimits gate;
 };
@@ -261,6 +270,9 @@ class TeleopController final : public Controller {
   void anchor(Anchor& a, const kin::Pose& input, const kin::Pose& robot, bool level) noexcept;
   kin::Pose map(const Anchor& a, const kin::Pose& input) const noexcept;
   void copy_leaders(const TickInput& in, Command& out) noexcept;
+  // `to`, or as far toward it from `from` as target_max_m_s / _rad_s allow since the last tick.
+  kin::Pose slew(const std::optional<kin::Pose>& from, const kin::Pose& to,
+                 std::int64_t now_ns) const noexcept;
   void drive_head(const TickInput& in, Command& out, bool fresh) noexcept;
   void drive_hands(const TickInput& in, Command& out, bool fresh) noexcept;
   void update_phase(const TickInput& in, bool fresh) noexcept;
