@@ -12,7 +12,8 @@ execute_process(COMMAND git describe --always --dirty --tags WORKING_DIRECTORY $
 if(NOT avaloha_git)
   set(avaloha_git "unknown")
 endif()
-add_library(avaloha_record STATIC src/episode_recorder.cpp src/episode_reader.cpp)
+add_library(avaloha_record STATIC src/episode_recorder.cpp src/episode_reader.cpp
+                               src/episode_recover.cpp)
 add_library(avaloha::record ALIAS avaloha_record)
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)  # SHA-256 of each dataset
 target_link_libraries(avaloha_record PUBLIC avaloha::host Threads::Threads

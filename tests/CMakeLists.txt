@@ -131,6 +131,13 @@ if(AVALOHA_TOOLS)
                                AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>"
                                AVALOHA_CHECK_EPISODE="${CMAKE_CURRENT_SOURCE_DIR}/integration/check_episode.py")
     add_dependencies(test_hil avaloha-firmware-sim avaloha)
+    # SIGKILL at random moments on sim and hil, recovery, a file size limit: the recording's
+    # promise that a crash loses at most a second.
+    avaloha_test(test_recording_crash integration/test_recording_crash.cpp)
+    target_link_libraries(test_recording_crash PRIVATE avaloha::record nlohmann_json::nlohmann_json
+                          avaloha::lcmtypes ${OpenCV_LIBS})
+    target_compile_definitions(test_recording_crash PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
+    add_dependencies(test_recording_crash avaloha-firmware-sim avaloha)
     # `avaloha bringup` of the AV arm against firmware-sim, and the loop's arm loading its file.
     avaloha_test(test_bringup integration/test_bringup.cpp)
     target_link_libraries(test_bringup PRIVATE avaloha::hal_dxl avaloha::fwsim_process avaloha::app_bringup

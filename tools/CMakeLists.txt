@@ -28,7 +28,7 @@ if(NOT TARGET avaloha_app)
 endif()
 
 target_sources(avaloha_cli PRIVATE avaloha/sim_info_command.cpp avaloha/run_command.cpp avaloha/teleop_command.cpp avaloha/teleop_status.cpp
-               avaloha/collect_command.cpp)
+               avaloha/collect_command.cpp avaloha/recover_command.cpp)
 target_link_libraries(avaloha_cli PUBLIC avaloha::app avaloha::sim avaloha::host avaloha::record
                       avaloha::ik_stage)
 target_link_libraries(avaloha PRIVATE avaloha_cli avaloha_warnings)

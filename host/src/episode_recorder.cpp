@@ -4,6 +4,8 @@
 #include <fcntl.h>
 #include <hdf5.h>
 #include <openssl/evp.h>
+#include <signal.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -12,6 +14,7 @@
 #include <bit>
 #include <cerrno>
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <stdexcept>
@@ -129,6 +132,7 @@ struct EpisodeRecorder::Slot {
 struct EpisodeRecorder::File {
   hid_t file = -1, observations = -1, images = -1;
   hid_t qpos = -1, qvel = -1, action = -1;
+  hid_t marker = -1;  // kFlushedRowsDataset while SWMR writing
   std::vector<hid_t> cameras;
   std::vector<hid_t> extras;
   hsize_t rows = 0;
@@ -140,7 +144,7 @@ struct EpisodeRecorder::File {
       if (c >= 0) H5Dclose(std::exchange(c, -1));
     for (hid_t& c : extras)
       if (c >= 0) H5Dclose(std::exchange(c, -1));
-    for (hid_t* d : {&qpos, &qvel, &action})
+    for (hid_t* d : {&qpos, &qvel, &action, &marker})
       if (*d >= 0) H5Dclose(std::exchange(*d, -1));
     for (hid_t* g : {&images, &observations})
       if (*g >= 0) H5Gclose(std::exchange(*g, -1));
@@ -161,6 +165,7 @@ struct EpisodeRecorder::File {
     // for the close (where a full disk would fail it).
     const hid_t access = H5Pcreate(H5P_DATASET_ACCESS);
     if (direct) H5Pset_chunk_cache(access, 0, 0, 1.0);
+    // The small per-tick rows go through a chunk cache of one chunk; flush() writes it out.
     const hid_t d = H5Dcreate2(parent, name, file_type, sp, H5P_DEFAULT, plist, access);
     H5Pclose(access);
     H5Pclose(plist);
@@ -216,10 +221,19 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info)
   partial_ = info_.path + ".partial";
 
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // errors come back as return codes
+  // A file size limit (ulimit -f) must fail a write with EFBIG, which ends recording as a full
+  // disk does, rather than kill the process with SIGXFSZ and lose the episode.
+  ::signal(SIGXFSZ, SIG_IGN);
   file_ = std::make_unique<File>();
   File& f = *file_;
   f.joints = static_cast<int>(info_.joint_names.size());
-  f.file = H5Fcreate(partial_.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+  // The newest format, which single-writer / multi-reader (SWMR) writing needs: the file on disk
+  // is then consistent at every moment, so a process killed mid-episode leaves a file that
+  // opens (with SWMR read) and holds every row up to the last flush (recover_episode).
+  const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+  H5Pset_libver_bounds(fapl, H5F_LIBVER_LATEST, H5F_LIBVER_LATEST);
+  f.file = H5Fcreate(partial_.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl);
+  H5Pclose(fapl);
   if (f.file < 0) throw fail("cannot create " + partial_ + " (is the folder writable?)");
   f.observations = H5Gcreate2(f.file, "observations", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
   f.images = H5Gcreate2(f.observations, "images", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
@@ -266,9 +280,36 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info)
   for (const auto& e : info_.extras)
     tick_bytes += 4 * static_cast<std::int64_t>(std::max(1, e.second));
   reserve_bytes_ = (1 << 20) + tick_bytes + tick_bytes / 64 + (64 << 10);
+  // How many rows the last flush point holds: advanced only after that flush has completed, so
+  // a recovery never trusts a row a killed flush may have left half written.
+  if (info_.durable) {
+    const hsize_t one = 1;
+    const hid_t sp = H5Screate_simple(1, &one, nullptr);
+    f.marker = H5Dcreate2(f.file, kFlushedRowsDataset, H5T_STD_I64LE, sp, H5P_DEFAULT, H5P_DEFAULT,
+                          H5P_DEFAULT);
+    H5Sclose(sp);
+    const std::int64_t zero = 0;
+    if (f.marker < 0 ||
+        H5Dwrite(f.marker, H5T_NATIVE_INT64, H5S_ALL, H5S_ALL, H5P_DEFAULT, &zero) < 0 ||
+        H5Fflush(f.file, H5F_SCOPE_LOCAL) < 0) {
+      file_.reset();
+      std::filesystem::remove(partial_, ec);
+      throw fail("cannot lay out the HDF5 file (disk full?)");
+    }
+  }
+  // Groups are closed before SWMR writing starts (it takes open datasets only); the layout is
+  // complete, so the file is flushed whole once before the first row.
+  for (hid_t* g : {&f.images, &f.observations})
+    H5Gclose(std::exchange(*g, -1));
+  if (info_.durable && H5Fstart_swmr_write(f.file) < 0) {
+    file_.reset();
+    std::filesystem::remove(partial_, ec);
+    throw fail("cannot start crash-safe (SWMR) writing of " + partial_);
+  }
   int* handle = nullptr;
   if (H5Fget_vfd_handle(f.file, H5P_DEFAULT, reinterpret_cast<void**>(&handle)) >= 0 && handle)
     fd_ = *handle;
+  sync_fd_ = fd_;
   if (std::string why; !keep_reserve(why)) {
     file_.reset();
     std::filesystem::remove(partial_, ec);
@@ -358,7 +399,13 @@ void EpisodeRecorder::on_tick(const TickRecord& r) noexcept {
 }
 
 void EpisodeRecorder::writer_main() {
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // the error stack is per thread
   File& f = *file_;
+  const auto flush_every_rows =
+      static_cast<hsize_t>(std::max<std::int64_t>(1, std::llround(info_.flush_s * info_.fps)));
+  const auto flush_every_ns = static_cast<std::int64_t>(info_.flush_s * 1e9);
+  hsize_t flushed_rows = 0;
+  std::int64_t flushed_at = MonotonicNow();
   const hsize_t n = static_cast<hsize_t>(f.joints);
   std::vector<std::array<hsize_t, 3>> img;
   for (const auto& c : info_.cameras)
@@ -397,6 +444,25 @@ void EpisodeRecorder::writer_main() {
         if (std::string why; !keep_reserve(why)) {
           failure_ = why;
           write_failed_.store(true);
+        } else if (info_.durable && (f.rows - flushed_rows >= flush_every_rows ||
+                                     MonotonicNow() - flushed_at >= flush_every_ns)) {
+          // A flush point: every row so far is in the file, in an order a reader (and so a
+          // process killed after this) sees consistent. fdatasync puts it on the disk too.
+          const std::int64_t f0 = MonotonicNow();
+          const std::int64_t rows = static_cast<std::int64_t>(f.rows);
+          if (H5Fflush(f.file, H5F_SCOPE_LOCAL) < 0 ||
+              H5Dwrite(f.marker, H5T_NATIVE_INT64, H5S_ALL, H5S_ALL, H5P_DEFAULT, &rows) < 0 ||
+              H5Fflush(f.file, H5F_SCOPE_LOCAL) < 0) {
+            failure_ = "flushing " + partial_ + " failed";
+            write_failed_.store(true);
+          } else {
+            if (sync_fd_ >= 0) (void)::fdatasync(sync_fd_);
+            flushed_rows = f.rows;
+            flushed_at = MonotonicNow();
+            flushes_.fetch_add(1, std::memory_order_relaxed);
+            flushed_rows_.store(static_cast<std::int64_t>(f.rows), std::memory_order_relaxed);
+          }
+          flush_ns_.fetch_add(MonotonicNow() - f0, std::memory_order_relaxed);
         }
       } else {
         failure_ = "writing to " + partial_ + " failed";
@@ -405,6 +471,34 @@ void EpisodeRecorder::writer_main() {
     }
     cursor_.release(h);
   }
+}
+
+// SWMR writing takes no new attributes or datasets: the file is closed (the close writes the
+// last rows) and opened again as an ordinary file for the attributes, checksums and tables.
+bool EpisodeRecorder::reopen_for_finish() {
+  File& f = *file_;
+  f.close();
+  const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+  H5Pset_libver_bounds(fapl, H5F_LIBVER_LATEST, H5F_LIBVER_LATEST);
+  f.file = H5Fopen(partial_.c_str(), H5F_ACC_RDWR, fapl);
+  H5Pclose(fapl);
+  if (f.file < 0) return false;
+  // A finished episode needs no recovery marker.
+  if (H5Ldelete(f.file, kFlushedRowsDataset, H5P_DEFAULT) < 0) return false;
+  f.qpos = H5Dopen2(f.file, "observations/qpos", H5P_DEFAULT);
+  f.qvel = H5Dopen2(f.file, "observations/qvel", H5P_DEFAULT);
+  f.action = H5Dopen2(f.file, "action", H5P_DEFAULT);
+  bool ok = f.qpos >= 0 && f.qvel >= 0 && f.action >= 0;
+  for (std::size_t c = 0; c < f.cameras.size(); ++c) {
+    f.cameras[c] =
+        H5Dopen2(f.file, ("observations/images/" + info_.cameras[c].name).c_str(), H5P_DEFAULT);
+    ok = ok && f.cameras[c] >= 0;
+  }
+  for (std::size_t e = 0; e < f.extras.size(); ++e) {
+    f.extras[e] = H5Dopen2(f.file, ("observations/" + info_.extras[e].first).c_str(), H5P_DEFAULT);
+    ok = ok && f.extras[e] >= 0;
+  }
+  return ok;
 }
 
 void EpisodeRecorder::set_attribute(const std::string& name, const std::string& value) {
@@ -421,18 +515,34 @@ void EpisodeRecorder::set_attribute(const std::string& name, std::int64_t value)
 // unchanged). Fails once the disk cannot give the next tick's worth: the part reserved before
 // (more than 1 MiB) is still there for the close.
 bool EpisodeRecorder::keep_reserve(std::string& why) noexcept {
-  if (fd_ < 0) return true;
   struct stat st {};
-  if (::fstat(fd_, &st) != 0) return true;
-  if (::fallocate(fd_, FALLOC_FL_KEEP_SIZE, st.st_size, reserve_bytes_) == 0) return true;
-  if (errno == EOPNOTSUPP || errno == ENOSYS || errno == EINVAL) {
-    fd_ = -1;  // this file system cannot reserve: record without (a full disk fails a write)
-    return true;
+  if (::stat(partial_.c_str(), &st) != 0) return true;
+  int err = 0;
+  // A file size limit (ulimit -f) is a disk that ends at the limit: the same reserve below it.
+  struct rlimit limit {};
+  if (::getrlimit(RLIMIT_FSIZE, &limit) == 0 && limit.rlim_cur != RLIM_INFINITY &&
+      static_cast<rlim_t>(st.st_size + reserve_bytes_) > limit.rlim_cur) {
+    err = EFBIG;
+  } else {
+    if (fd_ < 0) return true;
+    if (::fallocate(fd_, FALLOC_FL_KEEP_SIZE, st.st_size, reserve_bytes_) == 0) return true;
+    if (errno == EOPNOTSUPP || errno == ENOSYS || errno == EINVAL) {
+      fd_ = -1;  // this file system cannot reserve: record without (a full disk fails a write)
+      return true;
+    }
+    err = errno;
   }
   try {
-    why = "the disk is full: recording needs " +
-          std::to_string((reserve_bytes_ + (1 << 20) - 1) >> 20) + " MiB free beside " + partial_ +
-          " (" + std::strerror(errno) + ")";
+    const std::string need = std::to_string((reserve_bytes_ + (1 << 20) - 1) >> 20) + " MiB";
+    if (err == EFBIG)
+      why = "the file size limit (ulimit -f) is reached: recording needs " + need +
+            " more room for " + partial_ + " (" + std::strerror(err) + ")";
+    else if (err == ENOSPC || err == EDQUOT)
+      why = "the disk is full: recording needs " + need + " free beside " + partial_ + " (" +
+            std::strerror(err) + ")";
+    else
+      why = "space for the next tick cannot be kept beside " + partial_ + " (" +
+            std::strerror(err) + ")";
   } catch (...) {
   }
   return false;
@@ -495,6 +605,15 @@ bool EpisodeRecorder::finish() {
   if (writer_.joinable()) writer_.join();
   File& f = *file_;
   const bool stopped = write_failed_.load();
+  if (info_.durable && !reopen_for_finish()) {
+    error_ = "cannot finish " + partial_ +
+             " (closing or reopening it failed; the rows written "
+             "are in it: avaloha recover " +
+             partial_ + ")";
+    file_.reset();
+    release_reserve();
+    return false;
+  }
   if (stopped) {
     // A failed append may have grown some datasets by a row: back to the rows written whole.
     const hsize_t n = static_cast<hsize_t>(f.joints);

@@ -1,6 +1,8 @@
 // LCM telemetry: encode and publish on the publisher thread, log with lcm::LogFile.
 #include "host/lcm_telemetry.hpp"
 
+#include <cstdio>
+
 #include <algorithm>
 #include <avaloha_lcm/joint_command_t.hpp>
 #include <avaloha_lcm/joint_state_t.hpp>
@@ -129,6 +131,11 @@ void LcmTelemetry::publisher_main() {
     send(ch_state, state, utime);
     send(ch_command, command, utime);
     send(ch_timing, timing, utime);
+    if (log_) {
+      // Each tick reaches the file when it is published: a killed run keeps its log up to it.
+      std::lock_guard<std::mutex> lock(out_mutex_);
+      if (log_) std::fflush(log_->getFilePtr());
+    }
     published_.fetch_add(1);
   }
 }

@@ -50,6 +50,7 @@ int main(int argc, char** argv) {
   cli::register_run(app);
   cli::register_teleop(app);
   cli::register_collect(app);
+  cli::register_recover(app);
 #ifdef AVALOHA_WITH_MEDIA
   cli::register_demo(app);
   cli::register_replay(app);

@@ -192,10 +192,10 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
 RunConfig RunConfig::from_json(const json& j, const std::string& where) {
   const Obj o(
       j, where,
-      {"backend",    "task",     "seed", "two_arm",      "ticks",           "period_ms",
-       "controller", "cameras",  "ik",   "max_step_rad", "max_stale_ticks", "watchdog_ticks",
-       "record",     "realtime", "arms", "firmware_sim", "bus_margin_ms",   "bus_watchdog_ms",
-       "telemetry",  "out"});
+      {"backend",    "task",     "seed",       "two_arm",      "ticks",           "period_ms",
+       "controller", "cameras",  "ik",         "max_step_rad", "max_stale_ticks", "watchdog_ticks",
+       "record",     "realtime", "arms",       "firmware_sim", "bus_margin_ms",   "bus_watchdog_ms",
+       "telemetry",  "out",      "speed_scale"});
   RunConfig c;
   c.backend = o.text("backend", c.backend);
   c.task = o.text("task", c.task);
@@ -246,11 +246,14 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
     c.ik.av_gain = ik.maybe_number("av_gain", 0.01, 1.0);
   }
   c.max_step_rad = o.maybe_number("max_step_rad", 1e-6, 10);
+  // Slower than the safety envelope, never faster: 1 is the envelope itself.
+  c.speed_scale = o.number("speed_scale", 1.0, 0.01, 1.0);
   c.max_stale_ticks = o.maybe_int("max_stale_ticks", 0, 1'000'000);
   c.watchdog_ticks = o.maybe_int("watchdog_ticks", 0, 1'000'000);
   if (o.has("record")) {
-    const Obj r(o.at("record"), where + " record",
-                {"episode", "compression", "queue_ticks", "all_qpos", "on_error"});
+    const Obj r(
+        o.at("record"), where + " record",
+        {"episode", "compression", "queue_ticks", "all_qpos", "on_error", "durable", "flush_s"});
     c.record.episode = r.text("episode", "");
     if (r.has("episode") && c.record.episode.empty())
       throw ConfigError(where + " record: 'episode' must name a file, e.g. data/episode_{n}.hdf5");
@@ -259,6 +262,8 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
     c.record.queue_ticks = static_cast<int>(r.integer("queue_ticks", 16, 1, 256));
     c.record.all_qpos = r.boolean("all_qpos", false);
     c.record.on_error = r.text("on_error", "stop");
+    c.record.durable = r.boolean("durable", true);
+    c.record.flush_s = r.number("flush_s", 0.25, 0.02, 1.0);
     if (c.record.on_error != "stop" && c.record.on_error != "continue")
       throw ConfigError(where + " record: 'on_error' must be \"stop\" or \"continue\" (got \"" +
                         c.record.on_error + "\")");
@@ -493,14 +498,14 @@ json RunConfig::to_json() const {
              {"forearm_roll_limit", ik.forearm_roll_limit}};
   if (ik.av_gain) j["ik"]["av_gain"] = *ik.av_gain;
   if (max_step_rad) j["max_step_rad"] = *max_step_rad;
+  if (speed_scale != 1.0) j["speed_scale"] = speed_scale;
   if (max_stale_ticks) j["max_stale_ticks"] = *max_stale_ticks;
   if (watchdog_ticks) j["watchdog_ticks"] = *watchdog_ticks;
   if (!record.episode.empty())
-    j["record"] = {{"episode", record.episode},
-                   {"compression", record.compression},
-                   {"queue_ticks", record.queue_ticks},
-                   {"all_qpos", record.all_qpos},
-                   {"on_error", record.on_error}};
+    j["record"] = {{"episode", record.episode},         {"compression", record.compression},
+                   {"queue_ticks", record.queue_ticks}, {"all_qpos", record.all_qpos},
+                   {"on_error", record.on_error},       {"durable", record.durable},
+                   {"flush_s", record.flush_s}};
   if (telemetry)
     j["telemetry"] = {
         {"url", telemetry->url}, {"prefix", telemetry->prefix}, {"log", telemetry->log}};

@@ -505,6 +505,15 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
   p.lc.period_ns = static_cast<std::int64_t>(std::llround(b.period_s * 1e9));
   p.lc.max_ticks = config_.ticks;
   p.lc.max_step = config_.max_step_rad.value_or(p.lc.max_step);
+  // The safety envelope's speeds, joint by joint from the robot description (the positions come
+  // from each arm's own limits: the model's in simulation, the servos' after calibration).
+  for (std::size_t a = 0; a < b.arms.size() && a < p.lc.envelope.size(); ++a)
+    for (int j = 0; j < b.arms[a]->joint_count() && j < hal::kMaxArmJoints; ++j) {
+      const auto m = protocol::motion_limits(b.arms[a]->joint_name(j));
+      auto& e = p.lc.envelope[a][static_cast<std::size_t>(j)];
+      e.max_velocity = m.velocity * config_.speed_scale;
+      e.max_acceleration = m.acceleration * config_.speed_scale;
+    }
   p.lc.max_stale_ticks = config_.max_stale_ticks.value_or(p.lc.max_stale_ticks);
   p.lc.watchdog_ticks = config_.watchdog_ticks.value_or(p.lc.watchdog_ticks);
   p.lc.stop_on_sink_failure = config_.record.on_error == "stop";
@@ -585,6 +594,8 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
     info.compression = config_.record.compression;
     info.queue_ticks = config_.record.queue_ticks;
     info.wait_when_full = b.clock->simulated();
+    info.durable = config_.record.durable;
+    info.flush_s = config_.record.flush_s;
     if (config_.record.all_qpos && b.sim) info.extras = {{"all_qpos", b.sim->world().qpos_count()}};
     try {
       p.episode = std::make_unique<host::EpisodeRecorder>(info);

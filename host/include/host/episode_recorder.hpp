@@ -38,7 +38,27 @@ struct EpisodeInfo {
   // episode; hardware: it never waits and counts the drop.
   bool wait_when_full = true;
   std::int64_t wait_bound_ns = 5'000'000'000;
+  // Crash-safe writing (HDF5 SWMR): a flush point at least every flush_s of the episode and of
+  // the writer's wall clock, so a process killed at any moment (SIGKILL, OOM) leaves a file
+  // recover_episode opens with every row up to the last flush point. false: written whole only
+  // when finished (a killed run leaves nothing readable).
+  bool durable = true;
+  double flush_s = 0.25;
 };
+
+// The dataset a crash-safe recording keeps its last flush point in (rows); removed at finish.
+inline constexpr const char* kFlushedRowsDataset = "recording_flushed_rows";
+
+// What recover_episode found and wrote.
+struct RecoveredEpisode {
+  std::string path;           // the episode written
+  std::int64_t ticks = 0;     // rows recovered (the last flush point, or more)
+  bool was_finished = false;  // the file was a finished episode (nothing to recover)
+};
+// Turns what a killed recording left (`partial`, usually <episode>.partial) into an episode at
+// `out` (must not exist): every dataset cut to the rows all of them hold, checksums computed
+// afresh, root attribute "recording_cut" saying so. Throws std::runtime_error naming the file.
+RecoveredEpisode recover_episode(const std::string& partial, const std::string& out);
 
 class EpisodeRecorder final : public TickSink {
  public:
@@ -75,6 +95,10 @@ class EpisodeRecorder final : public TickSink {
   // Writer-thread time spent in HDF5 (compression included), and the copy in on_tick.
   std::int64_t write_ns() const noexcept { return write_ns_.load(); }
   std::int64_t copy_ns() const noexcept { return copy_ns_.load(); }
+  // Flush points so far, the rows at the last one, and the writer's time spent in them.
+  std::int64_t flushes() const noexcept { return flushes_.load(); }
+  std::int64_t flushed_rows() const noexcept { return flushed_rows_.load(); }
+  std::int64_t flush_ns() const noexcept { return flush_ns_.load(); }
   const std::string& error() const noexcept { return error_; }
   const std::string& partial_path() const noexcept { return partial_; }
   const std::string& path() const noexcept { return info_.path; }
@@ -86,6 +110,7 @@ class EpisodeRecorder final : public TickSink {
   struct Slot;
   struct File;
   void writer_main();
+  bool reopen_for_finish();
   bool keep_reserve(std::string& why) noexcept;
   void release_reserve() noexcept;
 
@@ -97,6 +122,8 @@ class EpisodeRecorder final : public TickSink {
   std::vector<std::vector<double>> extra_staging_;
   std::atomic<std::int64_t> written_{0}, dropped_{0}, write_ns_{0}, copy_ns_{0};
   std::atomic<bool> write_failed_{false};
+  std::atomic<std::int64_t> flushes_{0}, flushed_rows_{0}, flush_ns_{0};
+  int sync_fd_ = -1;  // the file's descriptor for fdatasync at flush points
   // Space held past the end of the file (fallocate, KEEP_SIZE) so that a disk that fills never
   // fails an HDF5 write: recording stops when the next tick's reserve cannot be had, with room
   // left to close the file whole. -1: the file system cannot reserve (writes may then fail).

@@ -118,6 +118,10 @@ struct RecordConfig {
   // When recording stops (the disk filled): "stop" ends the run there, "continue" runs on
   // unrecorded. Either way what was recorded stays a readable episode.
   std::string on_error = "stop";
+  // Crash-safe writing (SWMR, a flush point every flush_s): a killed run leaves a file that
+  // `avaloha recover` turns into an episode holding every tick up to 1 s before the kill.
+  bool durable = true;
+  double flush_s = 0.25;
 };
 
 struct TelemetryConfig {
@@ -144,6 +148,9 @@ struct RunConfig {
   CameraConfig cameras;
   IkConfig ik;
   std::optional<double> max_step_rad;
+  // The safety envelope's velocities and accelerations scaled by this (0.01..1): a slower run,
+  // never a faster one.
+  double speed_scale = 1.0;
   std::optional<int> max_stale_ticks, watchdog_ticks;
   RecordConfig record;
   std::optional<TelemetryConfig> telemetry;
