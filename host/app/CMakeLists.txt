@@ -26,7 +26,7 @@ if(NOT (TARGET avaloha_sim AND TARGET avaloha_kin))
 endif()
 add_library(avaloha_app STATIC src/run_config.cpp src/session.cpp src/scripted.cpp src/replay.cpp
             src/gaze.cpp src/teleop.cpp
-            src/stage_table.cpp src/dataset.cpp src/rerender.cpp)
+            src/stage_table.cpp src/dataset.cpp src/rerender.cpp src/folder_lock.cpp)
 add_library(avaloha::app ALIAS avaloha_app)
 target_include_directories(avaloha_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(avaloha_app

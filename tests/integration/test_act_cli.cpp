@@ -1,11 +1,16 @@
 // `avaloha train` and `avaloha eval` as a user runs them: a tiny model on a collected episode,
 // checkpoints and resume, rollouts with the stage table, and the mistakes users make.
 #include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <thread>
 
 #include "support/run_cli.hpp"
 
@@ -142,6 +147,69 @@ TEST_F(ActCli, ADiskThatFillsDuringACheckpointLeavesOnlyWholeCheckpoints) {
   std::ifstream(fs::path(out) / "train_log.json") >> log;
   EXPECT_EQ(log["first_step"], 5) << "resumed from the last whole checkpoint";
   EXPECT_TRUE(fs::exists(ckpts / "000010" / "training_state" / "optimizer.pt"));
+}
+
+TEST_F(ActCli, AFullDiskADamagedStateAndASecondTrainingAreEachOneLineAndExitTwo) {
+  // A real full disk (a small tmpfs in a private mount namespace), not a file size limit: the
+  // optimizer's state is what does not fit. libtorch's own file writer threw from its
+  // destructor there and ended in std::terminate with a backtrace.
+  const auto out = (dir_ / "tmpfs_probe").string();
+  auto r = run_avaloha(train_args(out, 5));
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto ckpt = fs::path(out) / "checkpoints" / "000005";
+  const auto opt = fs::file_size(ckpt / "training_state" / "optimizer.pt");
+  std::uintmax_t model = 0;
+  for (const auto& e : fs::recursive_directory_iterator(ckpt / "pretrained_model"))
+    if (e.is_regular_file()) model += e.file_size();
+  const auto mnt = dir_ / "small";
+  fs::create_directories(mnt);
+  if (run_command("unshare -rm sh -c 'mount -t tmpfs -o size=4m tmpfs " + mnt.string() + "'")
+          .code != 0) {
+    GTEST_SKIP() << "needs unshare -rm (user and mount namespaces) to mount a small tmpfs";
+  }
+  // Leave room for the model and half the optimizer's state.
+  const auto room = model + opt / 2 + 64 * 1024;
+  const auto fill = (4u << 20) > room ? (4u << 20) - room : 0;
+  r = run_command("unshare -rm sh -c 'mount -t tmpfs -o size=4m tmpfs " + mnt.string() +
+                  " && fallocate -l " + std::to_string(fill) + " " + mnt.string() + "/filler && " +
+                  AVALOHA_CLI_EXE + " " + train_args((mnt / "run").string(), 5) + "'");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("checkpoint 000005 could not be written"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("terminate called"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("frame #"), std::string::npos) << "no backtrace: " << r.out;
+
+  // A damaged optimizer state to resume from: named, one line.
+  const auto damaged = (dir_ / "damaged").string();
+  ASSERT_EQ(run_avaloha(train_args(damaged, 5)).code, 0);
+  std::ofstream(fs::path(damaged) / "checkpoints" / "000005" / "training_state" / "optimizer.pt",
+                std::ios::trunc)
+      << "not a torch archive";
+  r = run_avaloha(train_args(damaged, 10) + " --resume");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_EQ(r.out.find("terminate called"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("frame #"), std::string::npos) << "no backtrace: " << r.out;
+  EXPECT_NE(r.out.find("optimizer.pt"), std::string::npos) << r.out;
+
+  // A second training on the same --out while the first runs: refused by name, nothing touched.
+  const auto busy = (dir_ / "busy").string();
+  const auto lock = fs::path(busy) / ".train.lock";
+  const pid_t first = fork();
+  if (first == 0) {
+    const std::string cmd = "exec " + std::string(AVALOHA_CLI_EXE) + " " +
+                            train_args(busy, 100000) + " > /dev/null 2>&1";
+    ::execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  // The first holds the lock once its pid is in the file.
+  for (int i = 0; i < 6000 && !(fs::exists(lock) && fs::file_size(lock) > 0); ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  ASSERT_TRUE(fs::exists(lock));
+  r = run_avaloha(train_args(busy, 5));
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("is being trained by another avaloha train (pid "), std::string::npos)
+      << r.out;
+  ::kill(first, SIGKILL);
+  ::waitpid(first, nullptr, 0);
 }
 
 TEST_F(ActCli, MistakesAreNamed) {

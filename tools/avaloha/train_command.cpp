@@ -6,7 +6,9 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <optional>
 
+#include "app/folder_lock.hpp"
 #include "common.hpp"
 #include "host/act/policy.hpp"
 #include "host/act/train.hpp"
@@ -109,6 +111,10 @@ int run_train(const Options& o) {
   } catch (const std::invalid_argument& e) {
     throw UsageError(e.what());
   }
+  // One training per folder: a second would write the same checkpoints (rank 0 writes; the
+  // other ranks of this run share the folder).
+  std::optional<app::FolderLock> lock;
+  if (t.rank == 0) lock.emplace(o.out, ".train.lock", "trained by another avaloha train");
   if (o.batch % t.world != 0)
     throw UsageError("--batch " + std::to_string(o.batch) + " is not divisible by the " +
                      std::to_string(t.world) + " ranks (each computes batch / ranks)");
@@ -171,7 +177,14 @@ int run_train(const Options& o) {
   if (t.rank != 0) return 0;  // rank 0 writes the log and speaks for all
   out["ranks"] = t.world;
   fs::create_directories(o.out);
-  std::ofstream(fs::path(o.out) / "train_log.json") << out.dump(2) << "\n";
+  {
+    std::ofstream log_file(fs::path(o.out) / "train_log.json");
+    log_file << out.dump(2) << "\n";
+    log_file.close();
+    if (!log_file)
+      throw std::runtime_error("could not write " + (fs::path(o.out) / "train_log.json").string() +
+                               " (disk full?); the checkpoints are whole: " + r.checkpoint);
+  }
   if (o.json_out) {
     print_json(out);
   } else {

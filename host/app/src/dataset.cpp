@@ -11,6 +11,7 @@
 #include <limits>
 #include <set>
 
+#include "app/folder_lock.hpp"
 #include "app/rerender.hpp"
 #include "app/run_config.hpp"
 #include "hal/json_file.hpp"
@@ -33,36 +34,6 @@ void save_index(const fs::path& dir, const json& index) {
   }
   fs::rename(tmp, dir / "index.json");
 }
-
-// An exclusive lock on the folder for the life of this object (flock: the kernel drops it when
-// the process ends, however it ends, so a killed collection never leaves the folder locked).
-class FolderLock {
- public:
-  explicit FolderLock(const fs::path& dir) {
-    const auto path = dir / ".collect.lock";
-    fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
-    if (fd_ < 0) throw ConfigError("cannot open " + path.string() + ": " + std::strerror(errno));
-    if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
-      char pid[32] = {0};
-      const auto n = ::pread(fd_, pid, sizeof pid - 1, 0);
-      ::close(fd_);
-      throw ConfigError(
-          dir.string() + " is being collected by another avaloha collect" +
-          (n > 0 ? " (pid " + std::string(pid, static_cast<std::size_t>(n)) + ")" : std::string()) +
-          "; wait for it to finish, or give this one another --out");
-    }
-    const auto me = std::to_string(::getpid());
-    if (::ftruncate(fd_, 0) == 0 && ::pwrite(fd_, me.data(), me.size(), 0) < 0) {
-      // The pid is only for the message of a second collection; the lock holds without it.
-    }
-  }
-  ~FolderLock() { ::close(fd_); }
-  FolderLock(const FolderLock&) = delete;
-  FolderLock& operator=(const FolderLock&) = delete;
-
- private:
-  int fd_ = -1;
-};
 
 json read_index(const fs::path& dir, const CollectRequest& q) {
   json index = {{"task", q.task}, {"cameras", q.cameras}, {"attempts", json::array()}};
@@ -159,7 +130,7 @@ CollectReport collect_dataset(const CollectRequest& q,
   if (q.out.empty()) throw ConfigError("--out: give the dataset folder");
   const fs::path dir(q.out);
   fs::create_directories(dir);
-  const FolderLock lock(dir);
+  const FolderLock lock(dir, ".collect.lock", "collected by another avaloha collect");
   json index = read_index(dir, q);
   // Resume: seeds already tried are not tried again; kept episodes are counted.
   std::set<std::uint64_t> tried;

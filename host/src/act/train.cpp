@@ -146,6 +146,23 @@ Collective connect(const TrainOptions& o) {
   return c;
 }
 
+// The optimizer's state into memory first, then to the file with checked writes: libtorch's
+// file writer throws from its destructor when a write fails (a full disk), which ends the
+// process in std::terminate instead of reaching our error.
+void write_optimizer(torch::optim::Optimizer& optimizer, const fs::path& path) {
+  torch::serialize::OutputArchive archive;
+  optimizer.save(archive);
+  std::string bytes;
+  archive.save_to([&bytes](const void* data, std::size_t n) {
+    bytes.append(static_cast<const char*>(data), n);
+    return n;
+  });
+  std::ofstream f(path, std::ios::binary);
+  f.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  f.close();
+  if (!f) throw std::runtime_error(path.filename().string() + ": write failed");
+}
+
 std::string step_dir(int step) {
   char b[16];
   std::snprintf(b, sizeof b, "%06d", step);
@@ -264,7 +281,7 @@ TrainResult train(ActPolicy& policy, const Dataset& data, const TrainOptions& o,
     try {
       policy.save((partial / "pretrained_model").string());
       fs::create_directories(partial / "training_state");
-      torch::save(optimizer, (partial / "training_state" / "optimizer.pt").string());
+      write_optimizer(optimizer, partial / "training_state" / "optimizer.pt");
       std::ofstream step_file(partial / "training_state" / "training_step.json");
       step_file << json({{"step", step}, {"seed", o.seed}}).dump() << "\n";
       step_file.close();
