@@ -116,7 +116,10 @@ EpisodeReader::EpisodeReader(const std::string& path)
   for (const auto& c : cameras_) {
     const std::string what = path + ": /observations/images/" + c;
     const Id d{H5Dopen2(file_->file, ("observations/images/" + c).c_str(), H5P_DEFAULT), H5Dclose};
-    if (d.id < 0) throw std::runtime_error(what + " is not a dataset");
+    if (d.id < 0)
+      throw std::runtime_error(what +
+                               " cannot be opened as a dataset (damaged file: its header fails "
+                               "HDF5's checksum, or it is no dataset)");
     const auto dims = checked_dims(d.id, 4, what + " (ticks x height x width x 3)");
     if (dims[3] != 3) throw std::runtime_error(what + " must hold RGB frames (last dimension 3)");
     if (static_cast<std::int64_t>(dims[0]) != ticks_)

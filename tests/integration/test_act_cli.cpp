@@ -163,16 +163,15 @@ TEST_F(ActCli, AFullDiskADamagedStateAndASecondTrainingAreEachOneLineAndExitTwo)
     if (e.is_regular_file()) model += e.file_size();
   const auto mnt = dir_ / "small";
   fs::create_directories(mnt);
-  if (run_command("unshare -rm sh -c 'mount -t tmpfs -o size=4m tmpfs " + mnt.string() + "'")
+  if (run_command("unshare -rm sh -c 'mount -t tmpfs -o size=1m tmpfs " + mnt.string() + "'")
           .code != 0) {
     GTEST_SKIP() << "needs unshare -rm (user and mount namespaces) to mount a small tmpfs";
   }
-  // Leave room for the model and half the optimizer's state.
-  const auto room = model + opt / 2 + 64 * 1024;
-  const auto fill = (4u << 20) > room ? (4u << 20) - room : 0;
-  r = run_command("unshare -rm sh -c 'mount -t tmpfs -o size=4m tmpfs " + mnt.string() +
-                  " && fallocate -l " + std::to_string(fill) + " " + mnt.string() + "/filler && " +
-                  AVALOHA_CLI_EXE + " " + train_args((mnt / "run").string(), 5) + "'");
+  // A disk with room for the model and half the optimizer's state.
+  const auto room_k = (model + opt / 2) / 1024 + 256;
+  r = run_command("unshare -rm sh -c 'mount -t tmpfs -o size=" + std::to_string(room_k) + "k tmpfs " +
+                  mnt.string() + " && " + AVALOHA_CLI_EXE + " " +
+                  train_args((mnt / "run").string(), 5) + "'");
   EXPECT_EQ(r.code, 2) << r.out;
   EXPECT_NE(r.out.find("checkpoint 000005 could not be written"), std::string::npos) << r.out;
   EXPECT_EQ(r.out.find("terminate called"), std::string::npos) << r.out;

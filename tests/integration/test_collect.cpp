@@ -189,19 +189,25 @@ TEST(Collect, ReplayReproducesTheRecordedStageAndExportsTheCameras) {
   r = run_avaloha("replay --check --episode " + changed.string());
   EXPECT_EQ(r.code, 1) << r.out;
   EXPECT_NE(r.out.find("/action does not match its checksum"), std::string::npos) << r.out;
-  // One bit flipped in a camera's chunk shape (width 64 -> 8256: HDF5 would read past its
-  // buffers on it): refused by name when the episode is opened.
+  // One bit flipped in a camera's chunk shape (width 64 -> 96: HDF5 would read past its
+  // buffers on it): refused by name when the episode is opened. The episodes are in HDF5's
+  // newest format (crash-safe SWMR writing needs it), whose layout message (version 4) gives
+  // the rank + 1 dimensions, their byte width, then the dimensions: 5, 1, then 1 48 64 3 1; its
+  // object headers carry checksums, so HDF5 itself now catches the flip (the reader's own
+  // shape checks guard files in the older formats: fuzz_episode_reader).
   std::string file = bytes(ep);
-  const std::uint32_t layout[5] = {1, 48, 64, 3, 1};  // chunk 1x48x64x3 of 1-byte values
-  const auto at = file.find(std::string(reinterpret_cast<const char*>(layout), sizeof layout));
+  const char layout[] = {5, 1, 1, 48, 64, 3, 1};  // chunk 1x48x64x3 of 1-byte values
+  const auto at = file.find(std::string(layout, sizeof layout));
   ASSERT_NE(at, std::string::npos);
-  file[at + 9] = static_cast<char>(file[at + 9] ^ 0x20);
+  file[at + 4] = static_cast<char>(file[at + 4] ^ 0x20);
   std::ofstream(dir / "flipped.hdf5", std::ios::binary) << file;
   r = run_avaloha("replay --check --episode " + (dir / "flipped.hdf5").string());
   EXPECT_EQ(r.code, 2) << r.out;
-  EXPECT_NE(r.out.find("chunk dimension 2 is 8256 for a dataset of 64 (damaged file)"),
+  EXPECT_NE(r.out.find("/observations/images/overhead_cam cannot be opened as a dataset (damaged "
+                       "file"),
             std::string::npos)
       << r.out;
+  EXPECT_EQ(r.out.find("HDF5-DIAG"), std::string::npos) << r.out;
 }
 
 TEST(Collect, EpisodesKeepTheFullStateAndReRenderInTheTwoArmScene) {

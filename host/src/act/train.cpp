@@ -260,7 +260,15 @@ TrainResult train(ActPolicy& policy, const Dataset& data, const TrainOptions& o,
                                 torch::optim::AdamWOptions(c.lr).weight_decay(c.weight_decay));
   if (!resume_from.empty()) {
     const auto opt_path = fs::path(resume_from).parent_path() / "training_state" / "optimizer.pt";
-    torch::load(optimizer, opt_path.string());
+    try {
+      torch::load(optimizer, opt_path.string());
+    } catch (const std::exception& e) {
+      std::string why = e.what();
+      why = why.substr(0, why.find('\n'));  // libtorch appends a backtrace
+      throw std::runtime_error("cannot resume from " + resume_from + ": " + opt_path.string() +
+                               " is damaged or not an optimizer state (" + why +
+                               "); resume from an earlier checkpoint, or train afresh");
+    }
   }
   std::vector<torch::Tensor> all_params = rest;
   all_params.insert(all_params.end(), backbone.begin(), backbone.end());
