@@ -258,6 +258,14 @@ std::int32_t JointMap::to_ticks(int j, double value) const noexcept {
   return static_cast<std::int32_t>(std::clamp<double>(t, min_ticks_[j], max_ticks_[j]));
 }
 
+bool JointMap::narrow_ticks(int j, std::int32_t lo, std::int32_t hi) noexcept {
+  const std::int32_t a = std::max(min_ticks_[j], lo), b = std::min(max_ticks_[j], hi);
+  if (a >= b) return false;
+  min_ticks_[j] = a;
+  max_ticks_[j] = b;
+  return true;
+}
+
 void JointMap::limits(int j, double& lower, double& upper) const noexcept {
   if (j == gripper_index_) {
     lower = 0.0;
@@ -364,6 +372,24 @@ bool DxlArm::configure() {
                   std::to_string(master_ticks) +
                   ": set the shadow's Homing Offset (register 20) to the difference, or check "
                   "the horn screws");
+    }
+  }
+  // The servos' own limit registers bound the joint too: a limit narrowed in the servo (at
+  // bring-up, or by hand) is the safety envelope's as well. Position mode only: a gripper in
+  // current-based position mode does not clamp to them.
+  for (int j = 0; j < map_.size(); ++j) {
+    if (map_.is_gripper(j)) continue;
+    const auto r = bus_->read(map_.id(j), p::reg::kMaxPositionLimit, 8);  // max 48, min 52
+    if (!r.ok()) continue;
+    const std::int32_t hi = p::get_le_signed(r.data.subspan(0, 4));
+    const std::int32_t lo = p::get_le_signed(r.data.subspan(4, 4));
+    if (!map_.narrow_ticks(j, lo, hi)) {
+      state_ = ArmState::kUnconfigured;
+      return fail(slot_label(map_.slot(j)) + "'s position limit registers (" + std::to_string(lo) +
+                  ".." + std::to_string(hi) + ") leave nothing of the joint's range (" +
+                  std::to_string(map_.min_ticks(j)) + ".." + std::to_string(map_.max_ticks(j)) +
+                  " ticks): set Min/Max Position Limit (registers 52 / 48) again, or bring it up "
+                  "(avaloha bringup)");
     }
   }
   // Torque off first (the mode is in EEPROM). A leader stays limp for the operator's hand

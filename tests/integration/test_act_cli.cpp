@@ -169,8 +169,8 @@ TEST_F(ActCli, AFullDiskADamagedStateAndASecondTrainingAreEachOneLineAndExitTwo)
   }
   // A disk with room for the model and half the optimizer's state.
   const auto room_k = (model + opt / 2) / 1024 + 256;
-  r = run_command("unshare -rm sh -c 'mount -t tmpfs -o size=" + std::to_string(room_k) + "k tmpfs " +
-                  mnt.string() + " && " + AVALOHA_CLI_EXE + " " +
+  r = run_command("unshare -rm sh -c 'mount -t tmpfs -o size=" + std::to_string(room_k) +
+                  "k tmpfs " + mnt.string() + " && " + AVALOHA_CLI_EXE + " " +
                   train_args((mnt / "run").string(), 5) + "'");
   EXPECT_EQ(r.code, 2) << r.out;
   EXPECT_NE(r.out.find("checkpoint 000005 could not be written"), std::string::npos) << r.out;

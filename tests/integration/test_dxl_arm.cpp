@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "hal/dxl_arm.hpp"
+#include "protocol/control_table.hpp"
 #include "protocol/units.hpp"
 #include "support/count_allocations.hpp"
 #include "support/fwsim_fixture.hpp"
@@ -315,6 +316,43 @@ TEST_F(ArmOverPty, ALargeLegalOffsetNeitherMovesTheArmAtActivationNorWhenItHolds
     EXPECT_NEAR(servo(id)["position"].get<int>(), before[static_cast<std::size_t>(id)], 1)
         << "ID " << id;
   }
+}
+
+TEST_F(ArmOverPty, TheServosOwnLimitRegistersNarrowTheJointsRange) {
+  start();
+  {
+    // Someone narrowed the waist in the servo itself (its EEPROM), and ruined the shoulder's.
+    auto bus = open_bus(sim->pty("arm"));
+    ASSERT_TRUE(bus);
+    ASSERT_TRUE(bus->write_value(1, protocol::reg::kMaxPositionLimit, 4, 3000).ok());
+    ASSERT_TRUE(bus->write_value(1, protocol::reg::kMinPositionLimit, 4, 1000).ok());
+  }
+  ASSERT_TRUE(arm->configure()) << arm->why();
+  double lo = 0, hi = 0;
+  arm->limits(0, lo, hi);
+  EXPECT_NEAR(lo, (1000 - 2048) * kTick, 1e-12);
+  EXPECT_NEAR(hi, (3000 - 2048) * kTick, 1e-12);
+  arm->limits(1, lo, hi);  // the shoulder keeps the layout's 841..2867
+  EXPECT_NEAR(lo, (841 - 2048) * kTick, 1e-12);
+  ASSERT_TRUE(arm->deactivate());
+  arm.reset();
+  {
+    auto bus = open_bus(sim->pty("arm"));
+    ASSERT_TRUE(bus);
+    ASSERT_TRUE(bus->write_value(2, protocol::reg::kMinPositionLimit, 4, 3000).ok());
+    ASSERT_TRUE(bus->write_value(2, protocol::reg::kMaxPositionLimit, 4, 3100).ok());
+  }
+  hal::DxlArmConfig c;
+  c.name = "left";
+  c.bus.path = sim->pty("arm");
+  c.bus.timing.margin = 50ms;
+  c.calibration = puppet_left();
+  hal::DxlArm again(c);
+  EXPECT_FALSE(again.configure());
+  EXPECT_NE(
+      std::string(again.why()).find("ID 2 (shoulder)'s position limit registers (3000..3100)"),
+      std::string::npos)
+      << again.why();
 }
 
 TEST_F(ArmOverPty, AMissingServoIsNamedAtConfigure) {

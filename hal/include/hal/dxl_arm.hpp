@@ -67,6 +67,9 @@ class JointMap {
   double velocity_to_ticks(int j, double joint_velocity) const noexcept;  // pulses/s
   // The joint range the servo limits allow (gripper: 0..1).
   void limits(int j, double& lower, double& upper) const noexcept;
+  // Narrows joint j's tick limits to lo..hi (what the servo's own limit registers hold); false,
+  // unchanged, when that leaves no range.
+  bool narrow_ticks(int j, std::int32_t lo, std::int32_t hi) noexcept;
 
  private:
   double servo_angle(int j, double value) const noexcept;

@@ -764,6 +764,7 @@ RunReport Session::run(const std::atomic<bool>* stop) {
                   {{"non_finite_commands", sc.non_finite_commands},
                    {"limit_clips", sc.limit_clips},
                    {"step_clips", sc.step_clips},
+                   {"envelope_clips", sc.envelope_clips},
                    {"watchdog_holds", sc.watchdog_holds},
                    {"stale_reads", sc.stale_reads},
                    {"stale_frames", sc.stale_frames},
