@@ -218,7 +218,10 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info)
   if (info_.compression < 0 || info_.compression > 9) throw fail("compression must be 0..9");
   const auto parent = fs::path(info_.path).parent_path();
   if (!parent.empty()) fs::create_directories(parent, ec);
-  partial_ = info_.path + ".partial";
+  // Laid out under a name of its own and renamed once SWMR writing has started: a `.partial`
+  // is always a file a recovery can open (a kill during the layout leaves only `.creating`).
+  const std::string partial_name = info_.path + ".partial";
+  partial_ = info_.path + ".creating";
 
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // errors come back as return codes
   // A file size limit (ulimit -f) must fail a write with EFBIG, which ends recording as a full
@@ -306,6 +309,12 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info)
     std::filesystem::remove(partial_, ec);
     throw fail("cannot start crash-safe (SWMR) writing of " + partial_);
   }
+  if (::rename(partial_.c_str(), partial_name.c_str()) != 0) {
+    file_.reset();
+    std::filesystem::remove(partial_, ec);
+    throw fail("cannot name " + partial_name + ": " + std::strerror(errno));
+  }
+  partial_ = partial_name;
   int* handle = nullptr;
   if (H5Fget_vfd_handle(f.file, H5P_DEFAULT, reinterpret_cast<void**>(&handle)) >= 0 && handle)
     fd_ = *handle;

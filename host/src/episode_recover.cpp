@@ -166,6 +166,10 @@ RecoveredEpisode recover_episode(const std::string& partial, const std::string& 
     rows = std::min<hsize_t>(rows, static_cast<hsize_t>(std::max<std::int64_t>(0, flushed)));
   }
 
+  if (rows == 0)
+    throw fail(
+        "holds no tick yet (the recording ended before its first flush point): nothing "
+        "to recover");
   const std::string tmp = out + ".recovering";
   fs::remove(tmp, ec);
   if (const auto parent = fs::path(out).parent_path(); !parent.empty())
