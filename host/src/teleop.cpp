@@ -349,6 +349,8 @@ void TeleopController::take_messages(const TickInput& in) noexcept {
     else
       ++log_dropped_;
     if (r != Rejection::kNone) continue;
+    pressed_ |= m.buttons & ~last_buttons_;
+    last_buttons_ = m.buttons;
     newest_ = m;
     newest_arrive_ns_ = arrived;
     have_input_ = true;
@@ -467,8 +469,10 @@ void TeleopController::drive_hands(const TickInput& in, Command& out, bool fresh
 
 void TeleopController::update_phase(const TickInput& in, bool fresh) noexcept {
   const unsigned requests = requests_.exchange(0);
-  const std::uint32_t pressed = newest_.buttons & ~last_buttons_;
-  last_buttons_ = newest_.buttons;
+  // Every press of the tick's messages, not only the newest's: a page faster than the loop
+  // delivers several a tick, and a press in one that is released by the next is still a press.
+  const std::uint32_t pressed = pressed_;
+  pressed_ = 0;
   if (status_.phase == Phase::kWaiting) {
     // Ready: the head looks with the camera's tilt (so the mapping is the original's), and the
     // leaders are where their followers are (so the copy does not jump).
@@ -506,6 +510,7 @@ void TeleopController::update_phase(const TickInput& in, bool fresh) noexcept {
     const bool squeeze = closed && !leaders_were_closed_;
     leaders_were_closed_ = closed;
     const bool asked = (requests & kRequestStart) || (pressed & kButtonA) || squeeze;
+    if (asked && !ready) ++status_.starts_refused;
     if (asked && ready) {
       status_.phase = Phase::kRecording;
       first_tick_ = in.tick;

@@ -216,6 +216,30 @@ TEST(Teleop, StartNeedsTheHeadLevelWithTheCameraAndButtonA) {
   // 25 Hz: 0.8 s is tick 20; 1.6 s tick 40, where it stops (not recorded).
   EXPECT_EQ(r.json["teleop"]["first_recorded_tick"], 20);
   EXPECT_EQ(r.recorded_ticks, 20);
+  EXPECT_EQ(r.json["teleop"]["starts_refused"], 1) << "the A at 0.2 s, head not level";
+}
+
+TEST(Teleop, APressInAnyMessageOfATickIsTakenNotOnlyInTheNewest) {
+  // A page at 100 Hz against the 25 Hz loop: four messages a tick. A is held in exactly one
+  // message (each of the four positions in turn), B likewise later: each press starts or stops.
+  for (int position = 0; position < 4; ++position) {
+    const auto dir = scratch("press_" + std::to_string(position));
+    auto messages = trace(
+        2.0, 10.0,
+        [](double, tp::Message&) {
+          return head_pose(0, 0, {0, 0, 0});
+        },
+        [](double) { return 0u; });
+    // Tick 10 takes the messages that arrived in (0.36 s, 0.40 s]: rows 37..40.
+    messages[static_cast<std::size_t>(37 + position)].message.buttons = tp::kButtonA;
+    messages[static_cast<std::size_t>(117 + position)].message.buttons = tp::kButtonB;
+    app::write_teleop_trace((dir / "p.csv").string(), messages);
+    const app::RunReport r = run(teleop_config(dir, (dir / "p.csv").string()));
+    ASSERT_TRUE(r.ok) << r.why;
+    EXPECT_EQ(r.json["teleop"]["phase"], "saved") << "position " << position;
+    EXPECT_EQ(r.json["teleop"]["first_recorded_tick"], 10) << "position " << position;
+    EXPECT_EQ(r.recorded_ticks, 20) << "position " << position;
+  }
 }
 
 TEST(Teleop, ButtonYThrowsTheEpisodeAwayAndATraceWithoutAStartRecordsNothing) {

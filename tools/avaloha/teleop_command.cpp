@@ -69,11 +69,16 @@ int one_episode(const app::RunConfig& config, const std::string& where, bool as_
   if (code != 0) return code;
   if (st.phase == tp::Phase::kWaiting && !config.record.episode.empty() && !stop.load() &&
       !(browser && browser->page_gone())) {
-    std::cerr << "avaloha teleop: no episode: the start gesture never came ("
-              << (st.input
-                      ? "the head was not level with the camera, or the leaders were out of sync"
-                      : "no input arrived")
-              << ")\n";
+    if (st.starts_refused > 0)
+      std::cerr << "avaloha teleop: no episode: the start was asked " << st.starts_refused
+                << " times while not ready (the head not level with the camera, or the leaders "
+                   "out of sync with their followers; the status shows which and by how much)\n";
+    else
+      std::cerr << "avaloha teleop: no episode: the start gesture never came ("
+                << (st.input ? "press A (Enter on the desktop page), or squeeze both leader "
+                               "grippers"
+                             : "no input arrived")
+                << ")\n";
     return 1;
   }
   if (st.phase == tp::Phase::kLost && browser && browser->page_gone()) {

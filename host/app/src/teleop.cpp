@@ -313,7 +313,8 @@ nlohmann::json teleop_status_json(const tp::Status& s) {
             {"out_of_range", s.gate.out_of_range}}},
           {"stale_ticks", s.stale_ticks},
           {"reanchors", s.reanchors},
-          {"head_catchups", s.head_catchups}};
+          {"head_catchups", s.head_catchups},
+          {"starts_refused", s.starts_refused}};
 }
 
 }  // namespace avaloha::app

@@ -400,7 +400,7 @@ canvas.addEventListener('pointermove', (e) => {
 addEventListener('keydown', (e) => {
   if (e.target.tagName === 'BUTTON') return;
   desk.keys.add(e.code);
-  if (e.code === 'Enter') desk.press |= kA;
+  if (e.code === 'Enter' || e.code === 'NumpadEnter') desk.press |= kA;
   if (e.code === 'Backspace') desk.press |= kB;
   if (e.code === 'Delete') desk.press |= kY;
   if (e.code === 'KeyR') Object.assign(desk, { yaw: 0, pitch: 0, x: 0, y: 1.6, z: 0 });

@@ -209,6 +209,7 @@ struct Status {
   bool head_out_of_sync = false;
   std::array<bool, 2> hand_out_of_sync{};
   bool start_ready = false;  // the start gesture would be taken now (head level with the camera)
+  std::int64_t starts_refused = 0;  // start gestures that came while it was not ready
   double head_error_m = 0, head_error_rad = 0;
   GateCounters gate;
   std::int64_t stale_ticks = 0, reanchors = 0;
@@ -291,7 +292,8 @@ class TeleopController final : public Controller {
   Message newest_{};
   bool have_input_ = false, new_input_ = false;
   std::int64_t newest_arrive_ns_ = 0;
-  std::uint32_t last_buttons_ = 0;
+  std::uint32_t last_buttons_ = 0;  // of the last accepted message
+  std::uint32_t pressed_ = 0;       // buttons pressed in the messages taken since the last tick
   bool leaders_were_closed_ = false;
   Anchor head_anchor_;
   std::optional<kin::Pose> head_goal_;  // the last target sent (where a re-engagement anchors)
