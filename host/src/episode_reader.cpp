@@ -5,6 +5,7 @@
 #include <openssl/evp.h>
 
 #include <algorithm>
+#include <cmath>
 #include <stdexcept>
 
 #include "digest_hex.hpp"
@@ -48,21 +49,41 @@ std::vector<hsize_t> checked_dims(hid_t d, int rank, const std::string& what,
   if (values > static_cast<double>(1ULL << 33))
     throw std::runtime_error(what + " claims " + std::to_string(values) + " values (damaged file)");
   const Id plist{H5Dget_create_plist(d), H5Pclose};
+  // Only the types episodes hold: uint8 frames, float32 rows, float64 tables. Anything else
+  // (a flipped byte once made a frame's type 25,601 bytes wide) is never converted.
+  const Id type{H5Dget_type(d), H5Tclose};
+  const auto cls = H5Tget_class(type.id);
+  const std::size_t elem = H5Tget_size(type.id);
+  if (!((cls == H5T_INTEGER && elem == 1) || (cls == H5T_FLOAT && (elem == 4 || elem == 8))))
+    throw std::runtime_error(what + " has values of " + std::to_string(elem) +
+                             " bytes that are neither uint8 nor float32 / float64 (damaged file)");
   if (H5Pget_layout(plist.id) == H5D_CHUNKED) {
     std::vector<hsize_t> chunk(dims.size());
     if (H5Pget_chunk(plist.id, rank, chunk.data()) != rank)
       throw std::runtime_error(what + ": its chunks have another rank than the dataset (damaged)");
-    double bytes = static_cast<double>(H5Tget_size(Id{H5Dget_type(d), H5Tclose}.id));
+    double bytes = static_cast<double>(elem), needed = 1;
     for (int i = 0; i < rank; ++i) {
       if (chunk[i] == 0 || (max[i] != H5S_UNLIMITED && chunk[i] > max[i]))
         throw std::runtime_error(what + ": chunk dimension " + std::to_string(i) + " is " +
                                  std::to_string(chunk[i]) + " for a dataset of " +
                                  std::to_string(max[i]) + " (damaged file)");
       bytes *= static_cast<double>(chunk[i]);
+      needed *= std::ceil(static_cast<double>(dims[i]) / static_cast<double>(chunk[i]));
     }
     if (bytes > static_cast<double>(1ULL << 30))
       throw std::runtime_error(what + ": chunks of " + std::to_string(bytes) +
                                " bytes (damaged file)");
+    // Every row of an episode was written: an extent that needs more chunks than the file
+    // holds claims rows that are not there (a flipped byte once claimed 17 billion of them,
+    // which would then be read as fill for hours).
+    hsize_t stored = 0;
+    if (H5Dget_num_chunks(d, sp.id, &stored) < 0 || static_cast<double>(stored) < needed)
+      throw std::runtime_error(what + " claims " + std::to_string(dims[0]) +
+                               " rows, more than the file holds (" + std::to_string(stored) +
+                               " of " + std::to_string(static_cast<std::uint64_t>(needed)) +
+                               " chunks; damaged file)");
+  } else if (static_cast<double>(H5Dget_storage_size(d)) < values * static_cast<double>(elem)) {
+    throw std::runtime_error(what + " claims more values than the file holds (damaged file)");
   }
   return dims;
 }
@@ -197,7 +218,8 @@ std::string dataset_sha256(hid_t d, const std::string& what) {
   const int rank = H5Sget_simple_extent_ndims(sp.id);
   if (rank < 1 || rank > 4) throw std::runtime_error(what + ": unexpected rank");
   hsize_t dims[4] = {0, 1, 1, 1};
-  H5Sget_simple_extent_dims(sp.id, dims, nullptr);
+  const auto checked = checked_dims(d, rank, what);  // sizes and type against the file first
+  std::copy(checked.begin(), checked.end(), dims);
   const Id type{H5Dget_type(d), H5Tclose};
   const bool bytes = H5Tget_class(type.id) == H5T_INTEGER && H5Tget_size(type.id) == 1;
   // Joint rows are float32; whole tables (the teleop input) float64: each hashed as stored.

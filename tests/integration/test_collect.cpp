@@ -7,6 +7,8 @@
 
 #include <gtest/gtest.h>
 
+#include <chrono>
+
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -208,6 +210,38 @@ TEST(Collect, ReplayReproducesTheRecordedStageAndExportsTheCameras) {
             std::string::npos)
       << r.out;
   EXPECT_EQ(r.out.find("HDF5-DIAG"), std::string::npos) << r.out;
+  // Sizes and types against the file before anything is read (issue 29 item 9): an extent of 50
+  // million rows the file does not hold (it was read as fill, for minutes to hours), and a
+  // camera whose values are 25,601 bytes wide (a conversion that read past its buffers).
+  struct Damage {
+    const char* name;
+    const char* python;
+    const char* says;
+    int code;  // 1: found by --check (qvel is not read to open); 2: found when opened
+  };
+  for (const Damage& dmg : {
+           Damage{"rows", "f['observations/qvel'].resize(50_000_000, axis=0)",
+                  "/observations/qvel claims 50000000 rows, more than the file holds", 1},
+           Damage{"type",
+                  "n = f['action'].shape[0]; del f['observations/images/overhead_cam']; "
+                  "d = f.create_dataset('observations/images/overhead_cam', (n, 48, 64, 3), "
+                  "dtype='V25601', chunks=(1, 48, 64, 3)); d.attrs['sha256'] = '0' * 64",
+                  "has values of 25601 bytes", 2},
+       }) {
+    const auto damaged = dir / (std::string("damaged_") + dmg.name + ".hdf5");
+    fs::copy_file(ep, damaged);
+    ASSERT_EQ(run_command("/usr/bin/python3 -c \"import h5py; f = h5py.File('" + damaged.string() +
+                          "', 'r+'); " + dmg.python + "\"")
+                  .code,
+              0)
+        << dmg.name;
+    const auto t0 = std::chrono::steady_clock::now();
+    r = run_avaloha("replay --check --episode " + damaged.string());
+    EXPECT_EQ(r.code, dmg.code) << dmg.name << ": " << r.out;
+    EXPECT_NE(r.out.find(dmg.says), std::string::npos) << dmg.name << ": " << r.out;
+    // Refused from the header, not after reading: well within a minute on any machine.
+    EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(60)) << dmg.name;
+  }
 }
 
 TEST(Collect, EpisodesKeepTheFullStateAndReRenderInTheTwoArmScene) {
