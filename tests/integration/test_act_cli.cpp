@@ -1,16 +1,14 @@
 // `avaloha train` and `avaloha eval` as a user runs them: a tiny model on a collected episode,
 // checkpoints and resume, rollouts with the stage table, and the mistakes users make.
+#include <fcntl.h>
 #include <gtest/gtest.h>
-#include <signal.h>
-#include <sys/wait.h>
+#include <sys/file.h>
 #include <unistd.h>
 
-#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
-#include <thread>
 
 #include "support/run_cli.hpp"
 
@@ -189,26 +187,23 @@ TEST_F(ActCli, AFullDiskADamagedStateAndASecondTrainingAreEachOneLineAndExitTwo)
   EXPECT_EQ(r.out.find("frame #"), std::string::npos) << "no backtrace: " << r.out;
   EXPECT_NE(r.out.find("optimizer.pt"), std::string::npos) << r.out;
 
-  // A second training on the same --out while the first runs: refused by name, nothing touched.
-  const auto busy = (dir_ / "busy").string();
-  const auto lock = fs::path(busy) / ".train.lock";
-  const pid_t first = fork();
-  if (first == 0) {
-    const std::string cmd = "exec " + std::string(AVALOHA_CLI_EXE) + " " +
-                            train_args(busy, 100000) + " > /dev/null 2>&1";
-    ::execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
-    ::_exit(127);
-  }
-  // The first holds the lock once its pid is in the file.
-  for (int i = 0; i < 6000 && !(fs::exists(lock) && fs::file_size(lock) > 0); ++i)
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  ASSERT_TRUE(fs::exists(lock));
-  r = run_avaloha(train_args(busy, 5));
+  // A second training on the same --out while another holds it: refused by name. The other is
+  // this test, holding the folder's lock as a running `avaloha train` does (flock, its pid).
+  const auto busy = dir_ / "busy";
+  fs::create_directories(busy);
+  const int fd = ::open((busy / ".train.lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  ASSERT_GE(fd, 0);
+  ASSERT_EQ(::flock(fd, LOCK_EX | LOCK_NB), 0);
+  const auto me = std::to_string(::getpid());
+  ASSERT_EQ(::pwrite(fd, me.data(), me.size(), 0), static_cast<ssize_t>(me.size()));
+  r = run_avaloha(train_args(busy.string(), 5));
   EXPECT_EQ(r.code, 2) << r.out;
-  EXPECT_NE(r.out.find("is being trained by another avaloha train (pid "), std::string::npos)
+  EXPECT_NE(r.out.find("is being trained by another avaloha train (pid " + me + ")"),
+            std::string::npos)
       << r.out;
-  ::kill(first, SIGKILL);
-  ::waitpid(first, nullptr, 0);
+  EXPECT_FALSE(fs::exists(busy / "checkpoints")) << "nothing written";
+  ::close(fd);  // the lock goes with its holder: now it trains
+  EXPECT_EQ(run_avaloha(train_args(busy.string(), 5)).code, 0);
 }
 
 TEST_F(ActCli, MistakesAreNamed) {

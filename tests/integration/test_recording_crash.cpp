@@ -4,8 +4,10 @@
 // size limit (EFBIG) ends recording as a full disk does.
 #include <fcntl.h>
 #include <gtest/gtest.h>
+#include <poll.h>
 #include <signal.h>
 #include <spawn.h>
+#include <sys/inotify.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -71,6 +73,33 @@ int ticks_in_log(const fs::path& path) {
   return n;
 }
 
+// Renames into a folder, as the kernel reports them (inotify): the recording's file appearing is
+// an event the test waits on, not a moment it guesses.
+struct Inotify {
+  int fd = -1;
+  explicit Inotify(const fs::path& dir) : fd(inotify_init1(IN_CLOEXEC | IN_NONBLOCK)) {
+    if (fd >= 0) inotify_add_watch(fd, dir.c_str(), IN_MOVED_TO | IN_CREATE);
+  }
+  ~Inotify() {
+    if (fd >= 0) ::close(fd);
+  }
+  Inotify(const Inotify&) = delete;
+  Inotify& operator=(const Inotify&) = delete;
+};
+
+// Until `file` exists (its rename reported), at most 60 s.
+void wait_for_partial(const Inotify& watch, const fs::path& file) {
+  const auto until = std::chrono::steady_clock::now() + 60s;
+  while (!fs::exists(file) && std::chrono::steady_clock::now() < until) {
+    pollfd p{watch.fd, POLLIN, 0};
+    if (::poll(&p, 1, 1000) > 0) {
+      char buf[4096];
+      while (::read(watch.fd, buf, sizeof buf) > 0) {
+      }
+    }
+  }
+}
+
 struct Backend {
   std::string name;  // sim | hil
   std::string config_extra;
@@ -113,6 +142,8 @@ Figures campaign(const Backend& b, int kills, unsigned seed) {
   for (int k = 0; k < kills; ++k) {
     const auto dir = base / std::to_string(k);
     fs::create_directories(dir);
+    // Watched before the run starts, so its rename to .partial cannot be missed.
+    const Inotify watch(dir);
     const pid_t pid =
         spawn_avaloha({"run", "--config", write_config(dir, b, 1000000).string()}, dir / "log.txt");
     EXPECT_GT(pid, 0);
@@ -121,11 +152,7 @@ Figures campaign(const Backend& b, int kills, unsigned seed) {
     // layout, the first ticks), from when the recording exists for the others (so that, however
     // slow the machine, half the kills come while it records). The wait is on the file: an
     // event, bounded.
-    if (k % 2 == 0) {
-      const auto until = std::chrono::steady_clock::now() + 60s;
-      while (!fs::exists(dir / "episode.hdf5.partial") && std::chrono::steady_clock::now() < until)
-        std::this_thread::sleep_for(5ms);
-    }
+    if (k % 2 == 0) wait_for_partial(watch, dir / "episode.hdf5.partial");
     std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms(rng)));
     ::kill(pid, SIGKILL);
     int status = 0;
