@@ -65,6 +65,25 @@ async function refusals() {
   check('socket_without_token_refused', noToken.status === 403, noToken.status);
   const ok = await ws(token, base);
   check('socket_same_origin_accepted', ok.status === 101, ok.status);
+  // An accepted socket that never says hello is not a page: held open through a dozen of the
+  // host's statuses (over a second of them), it must leave nothing in the episode's telemetry.
+  const held = await new Promise((resolve) => {
+    const req = https.request({ host: u.hostname, port: u.port, path: `/ws?token=${token}`, agent: false,
+      rejectUnauthorized: false, headers: { Connection: 'Upgrade', Upgrade: 'websocket',
+        'Sec-WebSocket-Version': '13', 'Sec-WebSocket-Key': 'dGhlIHNhbXBsZSBub25jZQ==', Origin: base, Host: u.host } });
+    req.on('upgrade', (res, socket) => {
+      let text = '', statuses = 0;
+      const timer = setTimeout(() => { socket.destroy(); resolve(statuses); }, 30000);
+      socket.on('data', (d) => {
+        text += d.toString('latin1');  // the host's frames are unmasked: its JSON reads as is
+        statuses = text.split('"type":"status"').length - 1;
+        if (statuses >= 12) { clearTimeout(timer); socket.destroy(); resolve(statuses); }
+      });
+    });
+    req.on('error', () => resolve(-1));
+    req.end();
+  });
+  check('silent_socket_held_through_statuses', held >= 12, held);
   done(Object.values(result.checks).every((c) => c.ok) ? 0 : 1);
 }
 

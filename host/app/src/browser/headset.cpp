@@ -140,6 +140,9 @@ struct Headset::Impl {
 
   // The page's presence.
   std::atomic<bool> had_page{false};
+  // A page has said hello on the socket now open: a socket alone (a probe, a page still
+  // loading) has no video and no poses, so no latency summary goes out for it.
+  std::atomic<bool> page_live{false};
   std::atomic<std::int64_t> closed_at_ns{0};
 
   // Timings.
@@ -335,6 +338,7 @@ void Headset::Impl::on_hello(const PageMessage& m) {
             // sizes each eye's quad so the scene keeps its angular size.
             {"fovy_deg", 66.21}};
   server->send_text(w.dump());
+  page_live = true;  // after its codec is set: a summary never sees a page without one
 }
 
 void Headset::Impl::on_message(const PageMessage& m, std::int64_t at, bool channel) {
@@ -684,7 +688,7 @@ void Headset::Impl::status_main() {
     server->send_text(status_json().dump());
     if (n % 10 == 9) {
       std::lock_guard<std::mutex> s(session_mutex);  // attach() sets telemetry under it
-      if (telemetry) publish_latency();
+      if (telemetry && page_live.load()) publish_latency();
     }
     // Five pings a second: the clock offset is the one of the shortest round trip of the page's
     // life, and a busy page answers some pings late (its main thread decodes and draws).
@@ -723,6 +727,7 @@ Headset::Headset(HeadsetOptions options) : impl_(std::make_unique<Impl>()) {
   };
   h.closed = [&m] {
     m.closed_at_ns = mono_ns();
+    m.page_live = false;
     std::lock_guard<std::mutex> lock(m.peer_mutex);
     m.drop_peer();
     m.video_mode = "none";
