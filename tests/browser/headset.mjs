@@ -4,9 +4,11 @@
 // bounded so a failure fails instead of hanging. Prints one JSON object of what it saw.
 //
 //   node headset.mjs refusals URL                  token and Origin checks (no browser)
+//   node headset.mjs race URL                      two upgrades at one instant, 20 times
 //   node headset.mjs xr URL [--screenshot F]       the whole operator's session, in XR
 //   node headset.mjs desktop URL [--jpeg] [--codec C] [--seconds S] [--screenshot F]
 import https from 'node:https';
+import tls from 'node:tls';
 import { readFileSync } from 'node:fs';
 import { createRequire } from 'node:module';
 import { chromium } from 'playwright-core';
@@ -84,6 +86,52 @@ async function refusals() {
     req.end();
   });
   check('silent_socket_held_through_statuses', held >= 12, held);
+  done(Object.values(result.checks).every((c) => c.ok) ? 0 : 1);
+}
+
+// ---- race: two upgrades written at one instant, twenty times; one page at a time ----
+async function race() {
+  const u = new URL(url);
+  const token = u.searchParams.get('token');
+  const upgrade = `GET /ws?token=${token} HTTP/1.1\r\nHost: ${u.host}\r\nOrigin: ${u.origin}\r\n` +
+    'Connection: Upgrade\r\nUpgrade: websocket\r\nSec-WebSocket-Version: 13\r\n' +
+    'Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\r\n';
+  const open = () => new Promise((resolve) => {
+    const s = tls.connect({ host: u.hostname, port: Number(u.port), rejectUnauthorized: false },
+      () => resolve(s));
+    s.on('error', () => resolve(null));
+  });
+  // The status code of the reply's first line, or -1 when the socket ends without one.
+  const status = (s) => new Promise((resolve) => {
+    let text = '';
+    const timer = setTimeout(() => resolve(-1), 30000);
+    s.on('data', (d) => {
+      text += d.toString('latin1');
+      const m = /^HTTP\/1\.1 (\d{3})/.exec(text);
+      if (m) { clearTimeout(timer); resolve(Number(m[1])); }
+    });
+    s.on('close', () => { clearTimeout(timer); resolve(-1); });
+  });
+  let single = 0, double = 0, tries = 0;
+  const seen = [];
+  while (single < 20 && tries < 200) {
+    ++tries;
+    const [a, b] = await Promise.all([open(), open()]);
+    if (!a || !b) { seen.push('no connection'); break; }
+    const replies = [status(a), status(b)];
+    a.write(upgrade);  // back to back, in one turn of node's loop
+    b.write(upgrade);
+    const codes = await Promise.all(replies);
+    a.destroy();
+    b.destroy();
+    const ok = codes.filter((c) => c === 101).length;
+    if (ok === 2) ++double;
+    if (ok === 1 && codes.includes(409)) ++single;
+    // Both 409: the last trial's page is still being closed on the host; try again.
+    if (seen.length < 40) seen.push(codes.join('/'));
+  }
+  check('never_two_pages', double === 0, `${double} of ${tries} trials gave two 101s`);
+  check('one_page_and_one_refusal', single === 20, `${single} of ${tries}: ${seen.join(' ')}`);
   done(Object.values(result.checks).every((c) => c.ok) ? 0 : 1);
 }
 
@@ -274,9 +322,9 @@ async function xr() {
   done(Object.values(result.checks).every((c) => c.ok) ? 0 : 1);
 }
 
-const run = { refusals, desktop, xr }[mode];
+const run = { refusals, race, desktop, xr }[mode];
 if (!run || !url) {
-  console.error('usage: node headset.mjs refusals|desktop|xr URL [options]');
+  console.error('usage: node headset.mjs refusals|race|desktop|xr URL [options]');
   process.exit(2);
 }
 run().catch((e) => { result.notes.push(`error: ${e.stack || e}`); done(1); });

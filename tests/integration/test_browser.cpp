@@ -1,17 +1,22 @@
 // The headset page in a real browser: `avaloha teleop --browser` on the simulated robot, driven
 // by Debian's chromium (headless, software GL) with Meta's IWER emulating a Quest 3
 // (tests/browser/headset.mjs). The host is checked by what it recorded; the page by what it saw.
+#include <arpa/inet.h>
 #include <fcntl.h>
 #include <gtest/gtest.h>
+#include <netinet/in.h>
 #include <poll.h>
 #include <signal.h>
 #include <spawn.h>
+#include <sys/resource.h>
+#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <avaloha_lcm/teleop_latency_t.hpp>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <lcm/lcm-cpp.hpp>
@@ -95,6 +100,7 @@ class Host {
     return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
   }
   const std::string& output() const { return out_; }
+  pid_t pid() const { return pid_; }
 
  private:
   bool read_some(std::chrono::steady_clock::time_point until) {
@@ -306,6 +312,65 @@ TEST(Browser, WithoutWebRtcThePageFallsBackToJpegOverTheSocketAndSaysSo) {
   EXPECT_EQ(host.finish(std::chrono::seconds(60)), 0) << host.output();
   EXPECT_NE(host.output().find("the headset page has gone"), std::string::npos) << host.output();
   EXPECT_FALSE(fs::exists(dir / "episode_0.hdf5"));
+}
+
+TEST(Browser, TwoUpgradesAtOneInstantGiveOnePageAndOneRefusal) {
+  if (const std::string missing = requirements(); !missing.empty())
+    FAIL() << "this test needs " << missing << ": bash tools/bootstrap.sh deps installs both";
+  const fs::path dir = scratch("race");
+  Host host({AVALOHA_CLI_EXE, "teleop", "--browser", "--config", write_config(dir).string(),
+             "--token", "test-token-race-0123456789"});
+  std::smatch m;
+  ASSERT_TRUE(host.wait_for(std::regex(R"((https://localhost:\d+/\?token=\S+))"), m,
+                            std::chrono::seconds(60)))
+      << host.output();
+  // Twenty trials of two TLS connections writing their upgrade in one turn of the client's
+  // loop: one 101 and one 409 each time, never two pages.
+  expect_all_checks(drive("race", m[1]));
+}
+
+TEST(Browser, AServerOutOfFileDescriptorsAcceptsAgainOnceTheyAreFree) {
+  if (const std::string missing = requirements(); !missing.empty())
+    FAIL() << "this test needs " << missing << ": bash tools/bootstrap.sh deps installs both";
+  const fs::path dir = scratch("emfile");
+  Host host({AVALOHA_CLI_EXE, "teleop", "--browser", "--config", write_config(dir).string(),
+             "--token", "test-token-emfile-0123456789"});
+  std::smatch m;
+  ASSERT_TRUE(host.wait_for(std::regex(R"((https://localhost:(\d+)/\?token=\S+))"), m,
+                            std::chrono::seconds(60)))
+      << host.output();
+  const std::string url = m[1];
+  const int port = std::stoi(m[2]);
+  // The host's descriptor limit set 24 above what it has open now: a burst of connections
+  // exhausts it, as 400 connects against `ulimit -n 256` did.
+  int open_now = 0;
+  for ([[maybe_unused]] const auto& e :
+       fs::directory_iterator("/proc/" + std::to_string(host.pid()) + "/fd"))
+    ++open_now;
+  const rlimit low{static_cast<rlim_t>(open_now + 24), static_cast<rlim_t>(open_now + 24)};
+  ASSERT_EQ(prlimit(host.pid(), RLIMIT_NOFILE, &low, nullptr), 0) << std::strerror(errno);
+  std::vector<int> held;
+  for (int i = 0; i < 120; ++i) {
+    const int fd = socket(AF_INET, SOCK_STREAM, 0);
+    ASSERT_GE(fd, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(static_cast<std::uint16_t>(port));
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ASSERT_EQ(connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0) << std::strerror(errno);
+    held.push_back(fd);
+  }
+  std::smatch said;
+  ASSERT_TRUE(host.wait_for(std::regex("cannot accept a connection \\(([^)]*)\\)"), said,
+                            std::chrono::seconds(60)))
+      << host.output();
+  EXPECT_EQ(said[1], "Too many open files");
+  for (const int fd : held)
+    close(fd);
+  // The same server takes the page, its script and its socket again.
+  expect_all_checks(drive("refusals", url));
+  EXPECT_TRUE(host.wait_for(std::regex("accepts connections again"), said, std::chrono::seconds(5)))
+      << host.output();
 }
 
 TEST(Browser, BadBrowserSettingsAreOneLineErrorsNamingTheKey) {

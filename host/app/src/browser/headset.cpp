@@ -902,6 +902,7 @@ json Headset::timings() const {
                  {"refused_token", c.refused_token},
                  {"refused_origin", c.refused_origin},
                  {"refused_busy", c.refused_busy},
+                 {"accept_failures", c.accept_failures},
                  {"bad_messages", c.bad_messages},
                  {"last_refusal", impl_->server->last_refusal()}};
   return j;

@@ -10,6 +10,7 @@
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/redirect_error.hpp>
 #include <boost/asio/ssl.hpp>
+#include <boost/asio/steady_timer.hpp>
 #include <boost/asio/use_awaitable.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
@@ -17,6 +18,7 @@
 #include <boost/beast/websocket.hpp>
 #include <boost/beast/websocket/ssl.hpp>
 #include <chrono>
+#include <cstdio>
 #include <deque>
 #include <mutex>
 #include <thread>
@@ -83,6 +85,10 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   std::shared_ptr<Socket> page;
   std::deque<std::pair<bool, std::string>> queue;  // (binary, bytes)
   bool writing = false, binary_queued = false;
+  // The page's slot, taken before the upgrade's reply is written: two upgrades at one instant
+  // both passed `page` (set only after the handshake) and both got 101.
+  bool slot_taken = false;
+  bool accept_trouble = false;  // said once per run of failed accepts
   std::atomic<bool> connected{false};
 
   void refuse(std::int64_t ServerCounters::*counter, std::string why) {
@@ -172,12 +178,13 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
                                "Origin)\n");
           co_return;
         }
-        if (page) {
+        if (slot_taken) {
           refuse(&ServerCounters::refused_busy, "a second page while one is connected");
           co_await refuse_with(stream, req, http::status::conflict,
                                "avaloha: another headset is connected; close it first\n");
           co_return;
         }
+        slot_taken = true;  // on the io thread, before any co_await: no other upgrade between
         co_await run_socket(std::move(stream), std::move(req));
         co_return;
       }
@@ -207,6 +214,11 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   }
 
   asio::awaitable<void> run_socket(Stream stream, http::request<http::empty_body> req) {
+    // The slot is given back however this ends: a failed handshake, a close, an error.
+    struct Release {
+      bool& taken;
+      ~Release() { taken = false; }
+    } release{slot_taken};
     auto sock = std::make_shared<Socket>(std::move(stream));
     beast::get_lowest_layer(*sock).expires_never();
     sock->set_option(ws::stream_base::timeout::suggested(beast::role_type::server));
@@ -278,8 +290,33 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
 
   asio::awaitable<void> accept_loop() {
     auto self = shared_from_this();
+    asio::steady_timer pause(io);
     for (;;) {
-      tcp::socket s = co_await acceptor.async_accept(use_awaitable);
+      boost::system::error_code ec;
+      tcp::socket s = co_await acceptor.async_accept(asio::redirect_error(use_awaitable, ec));
+      if (!acceptor.is_open() || ec == asio::error::operation_aborted) co_return;
+      if (ec) {
+        // Out of descriptors (EMFILE, ENFILE), of buffers, a connection reset before it was
+        // taken: none of them ends the listener. The pending connection stays queued, so wait
+        // a little instead of spinning on it, and try again.
+        {
+          std::lock_guard<std::mutex> lock(mutex);
+          ++counts.accept_failures;
+          refusal = "a connection not accepted (" + ec.message() + ")";
+        }
+        if (!accept_trouble)
+          std::fprintf(stderr,
+                       "avaloha teleop: the headset server cannot accept a connection (%s); it "
+                       "tries again every 0.1 s (raise `ulimit -n` if this lasts)\n",
+                       ec.message().c_str());
+        accept_trouble = true;
+        pause.expires_after(std::chrono::milliseconds(100));
+        co_await pause.async_wait(asio::redirect_error(use_awaitable, ec));
+        continue;
+      }
+      if (accept_trouble)
+        std::fprintf(stderr, "avaloha teleop: the headset server accepts connections again\n");
+      accept_trouble = false;
       asio::co_spawn(io, serve(std::move(s)), asio::detached);
     }
   }

@@ -25,7 +25,7 @@ struct ServerOptions {
 
 struct ServerCounters {
   std::int64_t pages = 0, refused_token = 0, refused_origin = 0, refused_busy = 0, bad_messages = 0,
-               not_found = 0;
+               not_found = 0, accept_failures = 0;
 };
 
 class Server {
