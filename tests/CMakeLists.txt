@@ -90,6 +90,12 @@ if(TARGET avaloha_app_browser AND AVALOHA_TOOLS)
   target_compile_definitions(test_browser PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>"
                              AVALOHA_BROWSER_TESTS="${PROJECT_SOURCE_DIR}/tests/browser")
   add_dependencies(test_browser avaloha avaloha-media)
+  # The WebRTC peer alone: its stream decoded by OpenH264, its sockets read from /proc/net.
+  find_package(PkgConfig REQUIRED)
+  pkg_check_modules(GST_TEST REQUIRED IMPORTED_TARGET gstreamer-1.0 gstreamer-app-1.0)
+  avaloha_test(test_webrtc_peer integration/test_webrtc_peer.cpp)
+  target_link_libraries(test_webrtc_peer PRIVATE avaloha::app_browser PkgConfig::GST_TEST
+                        nlohmann_json::nlohmann_json)
 endif()
 if(TARGET avaloha_kin)
   avaloha_test(test_kin unit/test_kin.cpp)

@@ -32,7 +32,7 @@ packages=(
   slurm-wlm munge
   libboost1.81-dev libqrencode-dev libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev
   libgstreamer-plugins-bad1.0-dev gstreamer1.0-plugins-base gstreamer1.0-plugins-good
-  gstreamer1.0-plugins-bad gstreamer1.0-plugins-ugly gstreamer1.0-nice
+  gstreamer1.0-plugins-bad gstreamer1.0-plugins-ugly gstreamer1.0-nice libnice-dev
 )
 # The browser the headset page is tested in: tests only.
 [ "$mode" != demo ] && packages+=(chromium)

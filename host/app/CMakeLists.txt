@@ -58,7 +58,7 @@ find_package(Boost 1.81 CONFIG REQUIRED COMPONENTS headers)
 find_package(OpenSSL REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(GST REQUIRED IMPORTED_TARGET gstreamer-1.0 gstreamer-app-1.0
-                  gstreamer-webrtc-1.0 gstreamer-sdp-1.0)
+                  gstreamer-webrtc-1.0 gstreamer-sdp-1.0 nice)
 pkg_check_modules(QRENCODE REQUIRED IMPORTED_TARGET libqrencode)
 file(GLOB web_files CONFIGURE_DEPENDS RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}/web
      ${CMAKE_CURRENT_SOURCE_DIR}/web/*.html ${CMAKE_CURRENT_SOURCE_DIR}/web/*.js

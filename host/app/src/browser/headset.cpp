@@ -278,6 +278,7 @@ void Headset::Impl::start_peer(const std::string& codec) {
   vo.eye_height = eye_h;
   vo.fps = o.browser.fps;
   vo.bitrate_kbps = o.browser.bitrate_kbps;
+  vo.address = o.browser.listen;
   WebRtcPeer::Callbacks cb;
   Server* srv = server.get();
   cb.signal = [srv](std::string text) { srv->send_text(std::move(text)); };

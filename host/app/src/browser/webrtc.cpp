@@ -8,6 +8,7 @@
 #include <gst/gst.h>
 #include <gst/sdp/sdp.h>
 #include <gst/webrtc/webrtc.h>
+#include <nice/agent.h>
 
 #include <array>
 #include <atomic>
@@ -47,6 +48,30 @@ std::string json_string(std::string_view s) {
     }
   }
   return out + "\"";
+}
+
+// ICE where the server listens and nowhere else: UDP only (the page's candidates are UDP; ICE-
+// TCP only opened listeners on every address), no UPnP port mapping (libnice asks the router by
+// default), and host candidates from the one address when the server has one.
+void restrict_ice(GstElement* webrtc, const std::string& address) {
+  GObject* ice = nullptr;
+  g_object_get(webrtc, "ice-agent", &ice, nullptr);
+  if (!ice) return;
+  g_object_set(ice, "ice-tcp", FALSE, nullptr);
+  NiceAgent* agent = nullptr;
+  if (g_object_class_find_property(G_OBJECT_GET_CLASS(ice), "agent"))
+    g_object_get(ice, "agent", &agent, nullptr);
+  if (agent) {
+    g_object_set(agent, "upnp", FALSE, "ice-tcp", FALSE, nullptr);
+    if (!address.empty() && address != "0.0.0.0" && address != "::") {
+      NiceAddress a;
+      nice_address_init(&a);
+      if (nice_address_set_from_string(&a, address.c_str()))
+        nice_agent_add_local_address(agent, &a);
+    }
+    g_object_unref(agent);
+  }
+  g_object_unref(ice);
 }
 
 }  // namespace
@@ -162,6 +187,41 @@ std::string WebRtcPeer::missing_elements(const std::string& codec) {
   return missing;
 }
 
+std::string WebRtcPeer::encoder_description(const VideoOptions& o) {
+  const int gop = std::max(1, o.fps * 2);
+  if (o.codec == "vp8")
+    return "vp8enc name=enc deadline=1 cpu-used=16 threads=2 end-usage=cbr lag-in-frames=0 "
+           "error-resilient=partitions keyframe-max-dist=" +
+           std::to_string(gop) + " target-bitrate=" + std::to_string(o.bitrate_kbps * 1000) +
+           " ! rtpvp8pay picture-id-mode=15-bit mtu=1200 ! "
+           "application/x-rtp,media=video,encoding-name=VP8,payload=97,clock-rate=90000";
+  // ultrafast + zerolatency: no B-frames, no lookahead, one frame in, one frame out. One slice
+  // a frame: zerolatency's sliced threads cut each frame in as many slices as threads, and
+  // OpenH264 (Firefox's WebRTC H.264 decoder) decoded none of those (0 of 30; 30 of 30 in one
+  // slice). Two frame threads encode 2x1280x720 as fast as two sliced ones (median 7.2 vs
+  // 7.6 ms a frame, five rounds) and each frame still comes out before the next goes in.
+  return "x264enc name=enc tune=zerolatency speed-preset=ultrafast threads=2 sliced-threads=false "
+         "key-int-max=" +
+         std::to_string(gop) + " bitrate=" + std::to_string(o.bitrate_kbps) +
+         " ! video/x-h264,profile=constrained-baseline ! rtph264pay config-interval=-1 "
+         "aggregate-mode=zero-latency mtu=1200 ! "
+         "application/x-rtp,media=video,encoding-name=H264,payload=96,clock-rate=90000";
+}
+
+std::string WebRtcPeer::gathering_state() const {
+  GstWebRTCICEGatheringState s = GST_WEBRTC_ICE_GATHERING_STATE_NEW;
+  g_object_get(impl_->webrtc, "ice-gathering-state", &s, nullptr);
+  switch (s) {
+    case GST_WEBRTC_ICE_GATHERING_STATE_NEW:
+      return "new";
+    case GST_WEBRTC_ICE_GATHERING_STATE_GATHERING:
+      return "gathering";
+    case GST_WEBRTC_ICE_GATHERING_STATE_COMPLETE:
+      return "complete";
+  }
+  return "unknown";
+}
+
 WebRtcPeer::WebRtcPeer(const VideoOptions& o, Callbacks callbacks)
     : impl_(std::make_unique<Impl>()) {
   Impl& m = *impl_;
@@ -171,32 +231,13 @@ WebRtcPeer::WebRtcPeer(const VideoOptions& o, Callbacks callbacks)
     throw ConfigError("teleop video: GStreamer elements missing: " + missing +
                       "; install those packages (bash tools/bootstrap.sh deps)");
   const int w = 2 * o.eye_width, h = o.eye_height;
-  const int gop = std::max(1, o.fps * 2);
-  std::string encoder;
-  if (o.codec == "vp8") {
-    encoder =
-        "vp8enc name=enc deadline=1 cpu-used=16 threads=2 end-usage=cbr lag-in-frames=0 "
-        "error-resilient=partitions keyframe-max-dist=" +
-        std::to_string(gop) + " target-bitrate=" + std::to_string(o.bitrate_kbps * 1000) +
-        " ! rtpvp8pay picture-id-mode=15-bit mtu=1200 ! "
-        "application/x-rtp,media=video,encoding-name=VP8,payload=97,clock-rate=90000";
-  } else {
-    // ultrafast + zerolatency: no B-frames, no lookahead, one frame in, one frame out.
-    encoder =
-        "x264enc name=enc tune=zerolatency speed-preset=ultrafast threads=2 sliced-threads=true "
-        "key-int-max=" +
-        std::to_string(gop) + " bitrate=" + std::to_string(o.bitrate_kbps) +
-        " ! video/x-h264,profile=constrained-baseline ! rtph264pay config-interval=-1 "
-        "aggregate-mode=zero-latency mtu=1200 ! "
-        "application/x-rtp,media=video,encoding-name=H264,payload=96,clock-rate=90000";
-  }
   const std::string description =
       "appsrc name=eyes is-live=true format=time do-timestamp=false block=false "
       "caps=video/x-raw,format=RGB,width=" +
       std::to_string(w) + ",height=" + std::to_string(h) + ",framerate=" + std::to_string(o.fps) +
       "/1 ! queue max-size-buffers=1 leaky=downstream ! "
       "videoconvert n-threads=2 ! video/x-raw,format=I420 ! " +
-      encoder + " ! webrtcbin name=peer bundle-policy=max-bundle latency=0";
+      encoder_description(o) + " ! webrtcbin name=peer bundle-policy=max-bundle latency=0";
   GError* err = nullptr;
   m.pipeline = gst_parse_launch(description.c_str(), &err);
   if (!m.pipeline || err) {
@@ -216,6 +257,7 @@ WebRtcPeer::WebRtcPeer(const VideoOptions& o, Callbacks callbacks)
     gst_object_unref(out);
     gst_object_unref(enc);
   }
+  restrict_ice(m.webrtc, o.address);
   m.source = gst_bin_get_by_name(GST_BIN(m.pipeline), "eyes");
   g_signal_connect(m.webrtc, "on-negotiation-needed", G_CALLBACK(Impl::on_negotiation_needed), &m);
   g_signal_connect(m.webrtc, "on-ice-candidate", G_CALLBACK(Impl::on_ice_candidate), &m);

@@ -17,6 +17,9 @@ struct VideoOptions {
   int eye_width = 1280, eye_height = 720;
   int fps = 30;
   int bitrate_kbps = 6000;
+  // The one local address ICE may gather on (the server's --listen); empty, 0.0.0.0 or ::
+  // mean every interface. ICE is UDP only and never asks a router for a port (no UPnP).
+  std::string address;
 };
 
 class WebRtcPeer {
@@ -47,6 +50,11 @@ class WebRtcPeer {
 
   // The elements this needs, checked once: empty when all are there, else what to install.
   static std::string missing_elements(const std::string& codec);
+  // The encoder and payloader of the stream (a gst-launch fragment from I420 in to RTP out):
+  // the same text the peer's pipeline is built from, so a test can decode exactly it.
+  static std::string encoder_description(const VideoOptions& options);
+  // webrtcbin's "ice-gathering-state" as its nick (new, gathering, complete).
+  std::string gathering_state() const;
 
  private:
   struct Impl;
