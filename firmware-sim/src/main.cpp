@@ -11,6 +11,7 @@
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <cmath>
 #include <csignal>
 #include <cstdio>
@@ -26,6 +27,7 @@
 #include <queue>
 #include <sstream>
 #include <thread>
+#include <utility>
 
 #include "fwsim/chain.hpp"
 #include "fwsim/commands.hpp"
@@ -617,15 +619,36 @@ int main(int argc, char** argv) {
   }
 
   // Commands on stdin; EOF (no stdin, as in CI) just stops listening.
+  // Read with read(2), not std::getline: one read may carry several lines (each is answered
+  // now, not when more input comes), or half of one (which must not block a stop).
   std::thread input([&] {
-    std::string line;
+    constexpr std::size_t kMaxLine = 64 * 1024;
+    std::string pending;
+    bool skipping = false;  // the rest of a line over kMaxLine, already refused
+    char buf[4096];
     while (!g_stop) {
       pollfd p{STDIN_FILENO, POLLIN, 0};
-      const int r = poll(&p, 1, 100);
-      if (r <= 0) continue;
-      if (!std::getline(std::cin, line)) break;
-      if (line.empty() || line[0] == '#') continue;
-      say(run_command(line));
+      if (poll(&p, 1, 100) <= 0) continue;
+      const ssize_t n = read(STDIN_FILENO, buf, sizeof buf);
+      if (n == 0) break;  // EOF: stop listening
+      if (n < 0) {
+        if (errno == EINTR || errno == EAGAIN) continue;
+        break;
+      }
+      pending.append(buf, static_cast<std::size_t>(n));
+      for (std::size_t nl; (nl = pending.find('\n')) != std::string::npos;) {
+        std::string line = pending.substr(0, nl);
+        pending.erase(0, nl + 1);
+        if (std::exchange(skipping, false)) continue;
+        if (!line.empty() && line.back() == '\r') line.pop_back();
+        if (line.empty() || line[0] == '#') continue;
+        say(run_command(line));
+      }
+      if (pending.size() > kMaxLine && !skipping) {
+        say("error a command line longer than 64 KiB: refused (commands are one short line each)");
+        skipping = true;
+      }
+      if (skipping) pending.clear();
     }
   });
   const auto start = Clock::now();

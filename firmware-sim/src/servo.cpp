@@ -119,10 +119,12 @@ std::uint8_t Servo::read(std::uint16_t address, std::uint16_t length,
 
 std::uint8_t Servo::check_value(const p::RegisterInfo& r, std::int64_t v) const {
   using E = p::StatusError;
-  if (!p::value_in_range(*model_, r, v)) return static_cast<std::uint8_t>(E::kDataRangeError);
   if (is_goal(r.address) && get(reg::kBusWatchdog) == -1) {
     return static_cast<std::uint8_t>(E::kDataRangeError);  // watchdog tripped: goals locked
   }
+  // A goal whose range is set by a limit register (the e-manual: Goal PWM is -PWM Limit(36) ..
+  // PWM Limit(36), and so on) answers Data Limit Error (0x06) past it, even where the value is
+  // also past the table's widest range: that is what a servo returns, and what clients check.
   const auto limit = [&](std::int64_t lim) {
     return std::llabs(v) > lim ? static_cast<std::uint8_t>(E::kDataLimitError) : std::uint8_t{0};
   };
@@ -132,7 +134,7 @@ std::uint8_t Servo::check_value(const p::RegisterInfo& r, std::int64_t v) const 
           (v < get(reg::kMinPositionLimit) || v > get(reg::kMaxPositionLimit))) {
         return static_cast<std::uint8_t>(E::kDataLimitError);
       }
-      return 0;
+      break;
     case reg::kGoalVelocity:
       return limit(get(reg::kVelocityLimit));
     case reg::kGoalCurrent:
@@ -140,8 +142,10 @@ std::uint8_t Servo::check_value(const p::RegisterInfo& r, std::int64_t v) const 
     case reg::kGoalPwm:
       return limit(get(36));
     default:
-      return 0;
+      break;
   }
+  return p::value_in_range(*model_, r, v) ? std::uint8_t{0}
+                                          : static_cast<std::uint8_t>(E::kDataRangeError);
 }
 
 std::uint8_t Servo::write(std::uint16_t address, std::span<const std::uint8_t> data,

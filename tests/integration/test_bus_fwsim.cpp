@@ -397,6 +397,36 @@ TEST(FirmwareSimInput, ADelayHoldsUpNeitherACommandNorAStop) {
   EXPECT_TRUE(ends_cleanly_on_sigint(*sim)) << "SIGINT ended it in a delay";
 }
 
+// Commands come as a pipe gives them: several lines in one write are each answered now, not
+// when more input comes; half a line never holds up SIGTERM.
+TEST(FirmwareSimInput, SeveralLinesInOneWriteAreAllAnsweredAndHalfALineBlocksNoStop) {
+  auto sim = start_fwsim({"--bus", "arm=vx300s"});
+  ASSERT_TRUE(sim);
+  ASSERT_TRUE(sim->send("clear arm\r\n# a comment\nstatus\nclear arm\n"));
+  EXPECT_EQ(sim->next_answer(), "ok clear arm");
+  EXPECT_EQ(sim->next_answer().rfind("{", 0), 0u) << "status, the second line";
+  EXPECT_EQ(sim->next_answer(), "ok clear arm") << "the third, with no more input";
+  // A line longer than any command is refused once, and the next line is read as usual.
+  ASSERT_TRUE(sim->send(std::string(70000, 'x') + "\nclear arm\n"));
+  EXPECT_NE(sim->next_answer().find("longer than 64 KiB"), std::string::npos);
+  EXPECT_EQ(sim->next_answer(), "ok clear arm");
+  ASSERT_TRUE(sim->send("stat"));  // no newline
+  ASSERT_EQ(::kill(sim->pid(), SIGTERM), 0);
+  siginfo_t info{};
+  const auto until = hal::MonoClock::now() + 60s;  // a bound for a hang, not a timing claim
+  bool ended = false;
+  while (!ended && hal::MonoClock::now() < until) {
+    info = {};
+    ASSERT_EQ(::waitid(P_PID, static_cast<id_t>(sim->pid()), &info, WEXITED | WNOWAIT | WNOHANG),
+              0);
+    ended = info.si_pid == sim->pid();
+    if (!ended) std::this_thread::sleep_for(10ms);
+  }
+  ASSERT_TRUE(ended) << "firmware-sim did not end on SIGTERM with half a line on its stdin";
+  EXPECT_EQ(info.si_code, CLD_EXITED);
+  EXPECT_EQ(info.si_status, 0);
+}
+
 // A host that writes and never reads: the pty fills, the replies are lost as on a real adapter
 // (counted), and firmware-sim still answers its commands and stops on SIGINT.
 TEST(FirmwareSimInput, AHostThatNeverReadsNeitherWedgesNorBlocksAStop) {

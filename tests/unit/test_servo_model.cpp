@@ -261,6 +261,24 @@ TEST_F(ChainTest, StatusReturnLevelZeroAnswersOnlyPing) {
   EXPECT_EQ(send(p::encode_ping(buf, 1)).size(), 1u);
 }
 
+// The e-manual: a goal's range is set by its limit register, and a servo answers Data Limit
+// Error (0x06) past it, also past the table's widest range (ROBOTIS's SDK users check 0x06).
+TEST_F(ChainTest, AGoalPastItsLimitRegisterIsADataLimitErrorAsOnAServo) {
+  const auto limit_error = static_cast<std::uint8_t>(p::StatusError::kDataLimitError);
+  EXPECT_EQ(write(1, p::reg::kGoalPwm, 886, 2), limit_error);  // past PWM Limit 885
+  EXPECT_EQ(write(1, p::reg::kGoalPwm, -886, 2), limit_error);
+  EXPECT_EQ(write(1, 36, 500, 2), 0);  // PWM Limit lowered (EEPROM, torque off)
+  EXPECT_EQ(write(1, p::reg::kGoalPwm, 501, 2), limit_error);
+  EXPECT_EQ(write(1, p::reg::kGoalPwm, 500, 2), 0);
+  EXPECT_EQ(write(1, p::reg::kVelocityLimit, 100, 4), 0);
+  EXPECT_EQ(write(1, p::reg::kGoalVelocity, 101, 4), limit_error);
+  EXPECT_EQ(write(1, p::reg::kGoalVelocity, 2000, 4), limit_error);
+  EXPECT_EQ(write(1, p::reg::kGoalVelocity, -100, 4), 0);
+  EXPECT_EQ(write(1, p::reg::kCurrentLimit, 300, 2), 0);
+  EXPECT_EQ(write(1, p::reg::kGoalCurrent, 301, 2), limit_error);
+  EXPECT_EQ(write(1, p::reg::kGoalCurrent, 300, 2), 0);
+}
+
 TEST_F(ChainTest, BusWatchdogStopsAndLocksGoals) {
   write(1, p::reg::kTorqueEnable, 1, 1);
   write(1, p::reg::kBusWatchdog, 5, 1);  // 100 ms

@@ -139,10 +139,16 @@ std::string FirmwareSimProcess::read_line(std::chrono::milliseconds timeout) {
 std::string FirmwareSimProcess::command(const std::string& line,
                                         std::chrono::milliseconds timeout) {
   if (in_fd_ < 0) return "error firmware-sim is not running";
-  const std::string l = line + "\n";
-  if (write_quietly(in_fd_, l.data(), l.size()) != static_cast<ssize_t>(l.size())) {
-    return "error cannot write to firmware-sim (it is not running)";
-  }
+  if (!send(line + "\n")) return "error cannot write to firmware-sim (it is not running)";
+  return next_answer(timeout);
+}
+
+bool FirmwareSimProcess::send(const std::string& bytes) {
+  return in_fd_ >= 0 &&
+         write_quietly(in_fd_, bytes.data(), bytes.size()) == static_cast<ssize_t>(bytes.size());
+}
+
+std::string FirmwareSimProcess::next_answer(std::chrono::milliseconds timeout) {
   // Skip event lines (e.g. replug notices) until the answer.
   const auto deadline = std::chrono::steady_clock::now() + timeout;
   for (;;) {

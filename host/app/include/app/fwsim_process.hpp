@@ -31,6 +31,11 @@ class FirmwareSimProcess {
   // Sends a command line and returns its answer line ("ok ...", "error ...", or JSON).
   std::string command(const std::string& line,
                       std::chrono::milliseconds timeout = std::chrono::milliseconds(5000));
+  // Writes bytes to its stdin as they are (several lines at once, half of one); false when it
+  // is not running. Each whole line's answer is then read with next_answer.
+  bool send(const std::string& bytes);
+  // The next answer line, skipping event lines; "error no answer ..." when none in `timeout`.
+  std::string next_answer(std::chrono::milliseconds timeout = std::chrono::milliseconds(5000));
   // Asks it to quit, then kills it if it does not within the bound.
   void stop();
   pid_t pid() const { return pid_; }
