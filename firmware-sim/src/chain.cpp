@@ -22,6 +22,10 @@ std::uint16_t u16(std::span<const std::uint8_t> b, std::size_t at) {
 }  // namespace
 
 bool FaultTrigger::fire(std::mt19937_64& rng) {
+  if (skip > 0 && active()) {
+    --skip;
+    return false;
+  }
   if (remaining != 0) {
     if (remaining > 0) --remaining;
     return true;

@@ -35,7 +35,11 @@ constexpr long kMaxTicks = 1'048'575;
 FaultTrigger trigger(const std::vector<std::string>& args, std::size_t at) {
   FaultTrigger t;
   t.remaining = 1;
-  if (at >= args.size()) return t;
+  for (std::size_t i = at; i < args.size(); ++i)
+    if (args[i].rfind("after=", 0) == 0)
+      t.skip = static_cast<int>(
+          to_long(args[i].substr(6), "after (replies let through first)", 0, 1'000'000));
+  if (at >= args.size() || args[at].rfind("after=", 0) == 0) return t;
   const auto& a = args[at];
   if (a == "all") {
     t.remaining = -1;
@@ -76,6 +80,7 @@ std::uint8_t hw_bits(const std::string& s) {
 std::string command_help() {
   return "commands (BUS is a bus name, ID a servo ID):\n"
          "  drop BUS [N|all|rate=P]          swallow replies\n"
+         "       ... after=K                 (any fault: let K replies through first)\n"
          "  corrupt BUS [N|all|rate=P]       flip a CRC byte of replies\n"
          "  garbage BUS [N|all|rate=P] [K]   put K random bytes before replies (default 5)\n"
          "  delay BUS MS [N|all|rate=P]      hold replies back by MS milliseconds\n"
@@ -122,7 +127,7 @@ PortAction apply_command(const Command& c, Chain& chain) {
     f.corrupt = trigger(c.args, 0);
   } else if (c.verb == "garbage") {
     f.garbage = trigger(c.args, 0);
-    if (c.args.size() > 1)
+    if (c.args.size() > 1 && c.args[1].rfind("after=", 0) != 0)
       f.garbage_bytes =
           static_cast<std::uint32_t>(to_long(c.args[1], "garbage byte count", 1, 255));
   } else if (c.verb == "delay") {

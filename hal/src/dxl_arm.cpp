@@ -303,9 +303,28 @@ bool DxlArm::fail(std::string why) {
   return false;
 }
 
+ServoReply DxlArm::setup_read(std::uint8_t id, std::uint16_t address, std::uint16_t length) {
+  ServoReply r{};
+  for (int i = 0; i < std::max(1, config_.setup_attempts); ++i) {
+    r = bus_->read(id, address, length);
+    if (r.link_ok()) break;
+  }
+  return r;
+}
+
+ServoReply DxlArm::setup_write(std::uint8_t id, std::uint16_t address, std::uint8_t size,
+                               std::int32_t value) {
+  ServoReply r{};
+  for (int i = 0; i < std::max(1, config_.setup_attempts); ++i) {
+    r = bus_->write_value(id, address, size, value);
+    if (r.link_ok()) break;
+  }
+  return r;
+}
+
 bool DxlArm::write_all(std::uint16_t address, std::uint8_t size, std::int32_t value) {
   for (int j = 0; j < map_.size(); ++j) {
-    const auto r = bus_->write_value(map_.id(j), address, size, value);
+    const auto r = setup_write(map_.id(j), address, size, value);
     if (!r.ok()) {
       return fail("writing register " + std::to_string(address) + " of " +
                   slot_label(map_.slot(j)) + " failed: " + link_status_name(r.link) +
@@ -359,11 +378,20 @@ bool DxlArm::configure() {
   for (const auto& s : layout.servos) {
     if (s.commanded || s.secondary_id == 255) continue;
     const auto* master = p::find_slot(layout, s.secondary_id);
-    const auto rs = bus_->read(s.id, p::reg::kPresentPosition, 4);
-    if (!rs.ok() || master == nullptr) continue;
+    if (master == nullptr) continue;
+    const auto rs = setup_read(s.id, p::reg::kPresentPosition, 4);
+    if (!rs.ok()) {
+      state_ = ArmState::kUnconfigured;
+      return fail("cannot read the position of shadow " + slot_label(s) + " (" +
+                  link_status_name(rs.link) + "): its agreement with its master is unchecked");
+    }
     const std::int32_t shadow_ticks = p::get_le_signed(rs.data.subspan(0, 4));
-    const auto rm = bus_->read(master->id, p::reg::kPresentPosition, 4);
-    if (!rm.ok()) continue;
+    const auto rm = setup_read(master->id, p::reg::kPresentPosition, 4);
+    if (!rm.ok()) {
+      state_ = ArmState::kUnconfigured;
+      return fail("cannot read the position of " + slot_label(*master) + " (" +
+                  link_status_name(rm.link) + "): its shadow's agreement is unchecked");
+    }
     const std::int32_t master_ticks = p::get_le_signed(rm.data.subspan(0, 4));
     if (std::abs(shadow_ticks - master_ticks) > config_.shadow_tolerance_ticks) {
       state_ = ArmState::kUnconfigured;
@@ -379,8 +407,13 @@ bool DxlArm::configure() {
   // current-based position mode does not clamp to them.
   for (int j = 0; j < map_.size(); ++j) {
     if (map_.is_gripper(j)) continue;
-    const auto r = bus_->read(map_.id(j), p::reg::kMaxPositionLimit, 8);  // max 48, min 52
-    if (!r.ok()) continue;
+    const auto r = setup_read(map_.id(j), p::reg::kMaxPositionLimit, 8);  // max 48, min 52
+    if (!r.ok()) {
+      // Unread, they would bound nothing: the envelope must not lose them to a lost reply.
+      state_ = ArmState::kUnconfigured;
+      return fail("cannot read the position limit registers of " + slot_label(map_.slot(j)) + " (" +
+                  link_status_name(r.link) + ")");
+    }
     const std::int32_t hi = p::get_le_signed(r.data.subspan(0, 4));
     const std::int32_t lo = p::get_le_signed(r.data.subspan(4, 4));
     if (!map_.narrow_ticks(j, lo, hi)) {
@@ -402,7 +435,7 @@ bool DxlArm::configure() {
     // Position mode; the gripper current-based position (ALOHA's choice) where it has current.
     const auto* model = p::find_model(map_.slot(j).model);
     const std::int32_t mode = map_.is_gripper(j) && model && model->has_current_sensing ? 5 : 3;
-    const auto r = bus_->write_value(map_.id(j), p::reg::kOperatingMode, 1, mode);
+    const auto r = setup_write(map_.id(j), p::reg::kOperatingMode, 1, mode);
     if (!r.ok())
       return fail("setting the operating mode of " + slot_label(map_.slot(j)) +
                   " failed: " + link_status_name(r.link));
@@ -421,7 +454,9 @@ bool DxlArm::configure() {
 bool DxlArm::activate() {
   if (state_ == ArmState::kUnconfigured || !bus_) return fail("activate before configure");
   tick_why_[0] = '\0';
-  const auto s = bus_->read(*read_group_);
+  auto s = bus_->read(*read_group_);
+  for (int i = 1; i < config_.setup_attempts && s.link_errors > 0 && !s.port_lost; ++i)
+    s = bus_->read(*read_group_);
   if (!s.all_ok()) {
     for (const auto& r : read_group_->replies()) {
       if (!r.ok()) {
@@ -441,7 +476,7 @@ bool DxlArm::activate() {
     if (!write_all(p::reg::kBusWatchdog, 1, 0)) return false;
     // Unicast writes, not a sync write: a lockstep firmware-sim steps on sync writes only.
     for (int j = 0; j < map_.size(); ++j) {
-      const auto r = bus_->write_value(map_.id(j), p::reg::kGoalPosition, 4, ticks_[j]);
+      const auto r = setup_write(map_.id(j), p::reg::kGoalPosition, 4, ticks_[j]);
       if (!r.ok()) {
         deactivate();
         return fail("setting the goal of " + slot_label(map_.slot(j)) +
@@ -470,14 +505,15 @@ bool DxlArm::deactivate() {
   bool ok = true;
   if (config_.commanded) {
     for (int j = 0; j < map_.size(); ++j) {
-      // Twice: a torque-off lost on a noisy bus leaves an arm stiff that everyone thinks is limp.
-      auto r = bus_->write_value(map_.id(j), p::reg::kTorqueEnable, 1, 0);
-      if (!r.ok()) r = bus_->write_value(map_.id(j), p::reg::kTorqueEnable, 1, 0);
+      // Retried: a torque-off lost on a noisy bus leaves an arm stiff that everyone thinks is
+      // limp (at least twice, whatever setup_attempts says).
+      auto r = setup_write(map_.id(j), p::reg::kTorqueEnable, 1, 0);
+      if (!r.ok()) r = setup_write(map_.id(j), p::reg::kTorqueEnable, 1, 0);
       ok = ok && r.ok();
     }
     // Disarmed after torque off (it only acts with torque on), so tools find it at 0.
     for (int j = 0; j < map_.size() && bus_watchdog_units() > 0; ++j)
-      bus_->write_value(map_.id(j), p::reg::kBusWatchdog, 1, 0);
+      setup_write(map_.id(j), p::reg::kBusWatchdog, 1, 0);
   }
   arm_watchdog_ = false;
   if (state_ != ArmState::kUnconfigured) state_ = ArmState::kInactive;

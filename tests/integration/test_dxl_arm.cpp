@@ -355,6 +355,39 @@ TEST_F(ArmOverPty, TheServosOwnLimitRegistersNarrowTheJointsRange) {
       << again.why();
 }
 
+// A loaded machine loses a reply now and then (3 of 8 starts with --wire-timing): one lost at
+// any exchange of configure, activate or deactivate is asked again, not an aborted start.
+TEST_F(ArmOverPty, OneReplyLostAtAnyExchangeOfASetUpIsAskedAgain) {
+  start();
+  const auto dropped = [&] {
+    return nlohmann::json::parse(sim->command("status"))["status"][0]["dropped"].get<int>();
+  };
+  hal::DxlArmConfig c;
+  c.name = "left";
+  c.bus.path = sim->pty("arm");
+  c.bus.timing.margin = 50ms;
+  c.calibration = puppet_left();
+  int k = 0;
+  for (;; ++k) {
+    ASSERT_LT(k, 1000) << "the set-up never ran out of replies";
+    const int before = dropped();
+    ASSERT_EQ(sim->command("drop arm 1 after=" + std::to_string(k)).rfind("ok", 0), 0u);
+    hal::DxlArm fresh(c);
+    ASSERT_TRUE(fresh.configure()) << "reply " << k << " lost: " << fresh.why();
+    ASSERT_TRUE(fresh.activate()) << "reply " << k << " lost: " << fresh.why();
+    ASSERT_TRUE(fresh.deactivate()) << "reply " << k << " lost: " << fresh.why();
+    const bool fired = dropped() == before + 1;
+    ASSERT_EQ(sim->command("clear arm"), "ok clear arm");
+    if (!fired) break;  // past the last reply of the sequence
+  }
+  EXPECT_GT(k, 60) << "every exchange of a nine-servo set-up was tried";
+  // Three in a row at one exchange is a broken link, named as one.
+  ASSERT_EQ(sim->command("drop arm 3 after=12").rfind("ok", 0), 0u);
+  hal::DxlArm broken(c);
+  EXPECT_FALSE(broken.configure());
+  EXPECT_NE(std::string(broken.why()).find("timeout"), std::string::npos) << broken.why();
+}
+
 TEST_F(ArmOverPty, AMissingServoIsNamedAtConfigure) {
   start({"--fault", "silence arm 4", "--fault", "silence arm 5"});
   EXPECT_FALSE(arm->configure());

@@ -19,10 +19,12 @@ struct Reply {
   std::vector<std::uint8_t> bytes;
 };
 
-// How often a fault fires: the next `remaining` times (-1 = always), or with probability `rate`.
+// How often a fault fires: the next `remaining` times (-1 = always), or with probability `rate`;
+// after letting `skip` replies through untouched (a loss placed at one exchange of a sequence).
 struct FaultTrigger {
   int remaining = 0;
   double rate = 0.0;
+  int skip = 0;
   bool active() const noexcept { return remaining != 0 || rate > 0.0; }
   bool fire(std::mt19937_64& rng);
 };

@@ -86,8 +86,12 @@ struct DxlArmConfig {
   std::string name;  // as the loop and the recorder call it: left, right, middle
   BusConfig bus;
   ArmCalibration calibration;
-  bool commanded = true;            // false: a leader arm, read only, torque stays off
-  int ping_rounds = 3;              // configure: tries per servo before it is declared missing
+  bool commanded = true;  // false: a leader arm, read only, torque stays off
+  int ping_rounds = 3;    // configure: tries per servo before it is declared missing
+  // Tries of each other set-up exchange (configure, activate, deactivate) while its reply is
+  // lost or garbled: one lost reply on a loaded bus is not a broken arm. A servo's refusal is
+  // its answer and is not asked again. Register writes are idempotent, so a retry is safe.
+  int setup_attempts = 3;
   int shadow_tolerance_ticks = 20;  // configure: a shadow further than this from its master
   // The loop's clock, for JointState::stamp_ns (the moment the read's replies were in); nullptr:
   // CLOCK_MONOTONIC. It must outlive the arm.
@@ -139,6 +143,9 @@ class DxlArm final : public Arm {
  private:
   bool fail(std::string why);
   bool write_all(std::uint16_t address, std::uint8_t size, std::int32_t value);
+  ServoReply setup_read(std::uint8_t id, std::uint16_t address, std::uint16_t length);
+  ServoReply setup_write(std::uint8_t id, std::uint16_t address, std::uint8_t size,
+                         std::int32_t value);
 
   DxlArmConfig config_;
   JointMap map_;
