@@ -10,7 +10,7 @@ if(AVALOHA_TOOLS)
   find_package(CLI11 REQUIRED)
   find_package(nlohmann_json REQUIRED)
   add_executable(avaloha-firmware-sim src/main.cpp)
-  target_link_libraries(avaloha-firmware-sim PRIVATE avaloha::fwsim avaloha::hal_dxl CLI11::CLI11
+  target_link_libraries(avaloha-firmware-sim PRIVATE avaloha::fwsim avaloha::hal_dxl avaloha::json_file CLI11::CLI11
                         nlohmann_json::nlohmann_json Threads::Threads avaloha_warnings)
   if(AVALOHA_SIM)
     # --physics: the servos' shafts moved by the MuJoCo world (lockstep HIL).

@@ -11,7 +11,7 @@ add_library(avaloha_sim STATIC src/task.cpp src/world.cpp src/renderer.cpp src/r
             src/scripted.cpp)
 add_library(avaloha::sim ALIAS avaloha_sim)
 target_include_directories(avaloha_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(avaloha_sim PUBLIC mujoco::mujoco avaloha::hal_api avaloha::protocol PRIVATE ${CMAKE_DL_LIBS} avaloha_warnings)
+target_link_libraries(avaloha_sim PUBLIC mujoco::mujoco avaloha::hal_api avaloha::protocol PRIVATE ${CMAKE_DL_LIBS} avaloha::json_file avaloha_warnings)
 target_compile_definitions(avaloha_sim PRIVATE
                            AVALOHA_SOURCE_MODEL_DIR="${CMAKE_CURRENT_SOURCE_DIR}/models")
 

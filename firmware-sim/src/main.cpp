@@ -34,6 +34,7 @@
 #ifdef AVALOHA_FWSIM_PHYSICS
 #include "fwsim/physics.hpp"
 #endif
+#include "hal/json_file.hpp"
 #include "hal/serial_port.hpp"
 #include "protocol/parser.hpp"
 #include "protocol/robot_description.hpp"
@@ -490,6 +491,11 @@ int main(int argc, char** argv) {
   std::vector<std::thread> players;
   std::atomic<int> moves_pending{0};
   auto play = [&](const std::string& path, bool wait) -> std::string {
+    try {
+      avaloha::hal::require_regular_file(path, "play file", avaloha::hal::kMaxSettingsBytes);
+    } catch (const avaloha::hal::FileError& e) {
+      return std::string("error play: ") + e.what();
+    }
     std::ifstream in(path);
     if (!in) return "error play: cannot read " + path;
     struct Move {

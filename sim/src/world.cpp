@@ -1,11 +1,13 @@
 #include "sim/world.hpp"
 
+#include "hal/json_file.hpp"
 #include "protocol/robot_description.hpp"
 
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <random>
 #include <sstream>
@@ -34,15 +36,17 @@ struct WarningHook {
 };
 
 std::string read_file(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) {
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec)) {
     throw SimError("model file " + path +
                    " is missing; point --model-dir or AVALOHA_MODEL_DIR at "
                    "the repository's sim/models folder");
   }
-  std::ostringstream s;
-  s << f.rdbuf();
-  return s.str();
+  try {
+    return hal::read_regular_file(path, "model file", hal::kMaxSettingsBytes);
+  } catch (const hal::FileError& e) {
+    throw SimError(e.what());
+  }
 }
 
 void replace_all(std::string& s, const std::string& from, const std::string& to) {

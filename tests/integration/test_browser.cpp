@@ -25,6 +25,7 @@
 #include <string>
 #include <vector>
 
+#include "app/browser/certificate.hpp"
 #include "host/episode_reader.hpp"
 #include "host/kin/chain.hpp"
 #include "support/run_cli.hpp"
@@ -371,6 +372,27 @@ TEST(Browser, AServerOutOfFileDescriptorsAcceptsAgainOnceTheyAreFree) {
   expect_all_checks(drive("refusals", url));
   EXPECT_TRUE(host.wait_for(std::regex("accepts connections again"), said, std::chrono::seconds(5)))
       << host.output();
+}
+
+// The pair made once is reused; a key that others can read is refused, as ssh refuses one.
+TEST(Browser, APrivateKeyOthersCanReadIsRefusedNotReused) {
+  const fs::path dir = scratch("key_mode");
+  const auto made = avaloha::app::browser::ensure_certificate((dir / "cert").string(), {});
+  EXPECT_TRUE(made.created);
+  EXPECT_EQ(fs::status(made.key_file).permissions() & fs::perms::all,
+            fs::perms::owner_read | fs::perms::owner_write);
+  EXPECT_FALSE(avaloha::app::browser::ensure_certificate((dir / "cert").string(), {}).created);
+  fs::permissions(made.key_file, fs::perms::owner_read | fs::perms::owner_write |
+                                     fs::perms::group_read | fs::perms::others_read);
+  try {
+    (void)avaloha::app::browser::ensure_certificate((dir / "cert").string(), {});
+    ADD_FAILURE() << "a 0644 key was reused";
+  } catch (const std::exception& e) {
+    EXPECT_NE(std::string(e.what()).find("the headset's private key " + made.key_file +
+                                         " can be read by others (mode 0644): chmod 600 it"),
+              std::string::npos)
+        << e.what();
+  }
 }
 
 TEST(Browser, BadBrowserSettingsAreOneLineErrorsNamingTheKey) {

@@ -1,4 +1,5 @@
 // `avaloha sim render` and `avaloha sim info` as a user runs them.
+#include <sys/stat.h>
 #include <sys/wait.h>
 
 #include <gtest/gtest.h>
@@ -208,6 +209,72 @@ TEST(RunCli, BadConfigsNameWhatIsWrong) {
     const auto r = avaloha("run --config " + (out / "bad.json").string());
     EXPECT_EQ(r.out.find("[json.exception"), std::string::npos) << "nlohmann's tag: " << r.out;
   }
+}
+
+// Every whole number's lower bound, 0 and 1 included (nlohmann stores them unsigned, and that
+// path skipped the lower bound), and files that are not files: each a one-line error that
+// names the file, never a hang on a FIFO or a read of /dev/zero without end.
+TEST(RunCli, LowerBoundsHoldForZeroAndOneAndFilesThatAreNotFilesAreNamed) {
+  const auto out = scratch("bounds");
+  fs::create_directories(out);
+  struct Case {
+    std::string text, says;
+  };
+  const std::string teleop = R"("controller": {"type": "teleop", "teleop": {"browser": {)";
+  for (const Case& c : {
+           Case{R"({"ticks": 5, "cameras": {"render": true, "width": 1}})",
+                "'width' must be a whole number in 16..1280 (got 1)"},
+           Case{R"({"ticks": 5, "record": {"episode": "e.hdf5", "queue_ticks": 0}})",
+                "'queue_ticks' must be a whole number in 1..256 (got 0)"},
+           Case{"{\"ticks\": 5, " + teleop + R"("fps": 0}}}})",
+                "'fps' must be a whole number in 1..120 (got 0)"},
+           Case{"{\"ticks\": 5, " + teleop + R"("bitrate_kbps": 0}}}})",
+                "'bitrate_kbps' must be a whole number in 100..100000 (got 0)"},
+       }) {
+    std::ofstream(out / "bad.json") << c.text;
+    const auto r = avaloha("run --config " + (out / "bad.json").string());
+    EXPECT_EQ(r.code, 2) << c.text << "\n" << r.out;
+    EXPECT_NE(r.out.find(c.says), std::string::npos) << c.text << "\n" << r.out;
+  }
+  ASSERT_EQ(::mkfifo((out / "fifo.json").c_str(), 0600), 0);
+  for (const auto& [path, says] :
+       {std::pair<std::string, std::string>{"/dev/zero", "is a character device, not a file"},
+        {(out / "fifo.json").string(), "is a FIFO, not a file"}}) {
+    const auto config = avaloha("run --config " + path);
+    EXPECT_EQ(config.code, 2) << config.out;
+    EXPECT_NE(config.out.find("--config " + path + " " + says), std::string::npos) << config.out;
+    // The same file as a replay's actions (a rows file).
+    std::ofstream(out / "run.json")
+        << R"({"ticks": 5, "controller": {"type": "replay", "actions": ")" << path
+        << R"("}, "out": ")" << out.string() << R"("})";
+    const auto rows = avaloha("run --config " + (out / "run.json").string());
+    EXPECT_EQ(rows.code, 2) << rows.out;
+    EXPECT_NE(rows.out.find("rows file " + path + " " + says), std::string::npos) << rows.out;
+  }
+  // A binary file as the actions: its bytes are shown escaped, never raw to the terminal.
+  std::ofstream(out / "binary.csv", std::ios::binary) << "0.1,\x1b[2J\x01\xff,0.3\n";
+  std::ofstream(out / "run.json") << R"({"ticks": 5, "controller": {"type": "replay", "actions": ")"
+                                  << (out / "binary.csv").string() << R"("}, "out": ")"
+                                  << out.string() << R"("})";
+  const auto binary = avaloha("run --config " + (out / "run.json").string());
+  EXPECT_EQ(binary.code, 2) << binary.out;
+  EXPECT_EQ(binary.out.find('\x1b'), std::string::npos) << "an ESC reached the terminal";
+  EXPECT_NE(binary.out.find("'\\x1b[2J\\x01\\xff' is not a finite number"), std::string::npos)
+      << binary.out;
+  // Nested past any config's depth: refused as it is read, not a crash of whoever walks it.
+  {
+    std::ofstream deep(out / "deep.json");
+    deep << "{\"ticks\": ";
+    for (int i = 0; i < 100000; ++i)
+      deep << '[';
+    for (int i = 0; i < 100000; ++i)
+      deep << ']';
+    deep << "}";
+  }
+  const auto deep = avaloha("run --config " + (out / "deep.json").string());
+  EXPECT_EQ(deep.code, 2) << deep.out.substr(0, 400);
+  EXPECT_NE(deep.out.find("nests deeper than 256 levels"), std::string::npos)
+      << deep.out.substr(0, 400);
 }
 
 // Found only when the loop starts (a replay whose rows do not fit the arms): bad input, exit 2,

@@ -1,6 +1,8 @@
 // ACT's torch-free parts: the safetensors format with every rule, LeRobot's action queue and its
 // temporal ensembler against the original ACT's brute-force average.
 #include <gtest/gtest.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstring>
@@ -115,6 +117,28 @@ TEST(Safetensors, EveryBrokenRuleIsNamed) {
     EXPECT_NE(std::string(e.what()).find("'c' is C64"), std::string::npos) << e.what();
   }
   EXPECT_THROW(SafetensorsFile::read("/nonexistent/model.safetensors"), std::runtime_error);
+}
+
+// A folder or a FIFO where the weights should be: named, not "basic_filebuf::underflow", and
+// no hang on the FIFO's open.
+TEST(Safetensors, AFolderOrAFifoInTheWeightsPlaceIsNamed) {
+  const auto dir = fs::temp_directory_path() / ("avaloha_st_special_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir / "model.safetensors");
+  ASSERT_EQ(::mkfifo((dir / "fifo.safetensors").c_str(), 0600), 0);
+  for (const auto& [name, says] :
+       {std::pair<std::string, std::string>{"model.safetensors", "is a folder, not a file"},
+        {"fifo.safetensors", "is a FIFO, not a file"}}) {
+    const std::string path = (dir / name).string();
+    try {
+      (void)SafetensorsFile::read(path);
+      ADD_FAILURE() << path << " was read";
+    } catch (const std::exception& e) {
+      EXPECT_EQ(std::string(e.what()),
+                "weights file " + path + " " + says + ": give the file itself");
+    }
+  }
+  fs::remove_all(dir);
 }
 
 TEST(Safetensors, AShapeWhoseCountWrapsIsRefusedNotWrapped) {

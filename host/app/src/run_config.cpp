@@ -72,9 +72,9 @@ class Obj {
   }
   std::int64_t integer_of(const json& v, const char* key, std::int64_t lo, std::int64_t hi) const {
     // A whole number only: 3.7 ticks or a seed of -1 is a mistake to report, not to round.
-    if (v.is_number_unsigned()) {
+    if (v.is_number_unsigned()) {  // every whole number >= 0 from a file is stored unsigned
       const auto u = v.get<std::uint64_t>();
-      if (u > static_cast<std::uint64_t>(hi))
+      if (u > static_cast<std::uint64_t>(hi) || (lo > 0 && u < static_cast<std::uint64_t>(lo)))
         wrong(key, "must be a whole number in " + range(lo, hi));
       return static_cast<std::int64_t>(u);
     }
@@ -392,6 +392,11 @@ void RunConfig::validate(const std::string& where) const {
 
 std::vector<std::vector<double>> read_number_rows(const std::string& path, std::size_t width,
                                                   bool non_finite) {
+  try {
+    hal::require_regular_file(path, "rows file", 4ull << 30);
+  } catch (const hal::FileError& e) {
+    throw ConfigError(e.what());
+  }
   std::ifstream in(path);
   if (!in) throw ConfigError("cannot read " + path);
   std::vector<std::vector<double>> rows;
@@ -405,7 +410,7 @@ std::vector<std::vector<double>> read_number_rows(const std::string& path, std::
       char* end = nullptr;
       const double v = std::strtod(cell.c_str(), &end);
       if (cell.empty() || end == cell.c_str() || *end != '\0' || (!non_finite && !std::isfinite(v)))
-        throw ConfigError(at + ": '" + cell + "' is not a finite number");
+        throw ConfigError(at + ": '" + hal::printable(cell) + "' is not a finite number");
       row.push_back(v);
     }
     if (width > 0 && row.size() != width)

@@ -1,5 +1,6 @@
 // safetensors: an 8-byte little-endian header length, a JSON header, then the tensor bytes.
 #include "host/act/safetensors.hpp"
+#include "hal/json_file.hpp"
 
 #include <algorithm>
 #include <cstring>
@@ -57,6 +58,7 @@ std::int64_t TensorInfo::numel() const noexcept {
 }
 
 SafetensorsFile SafetensorsFile::read(const std::string& path) {
+  hal::require_regular_file(path, "weights file", 64ull << 30);  // a folder, a FIFO: named
   std::ifstream in(path, std::ios::binary);
   if (!in) throw std::runtime_error(path + ": cannot be read");
   std::vector<std::uint8_t> bytes((std::istreambuf_iterator<char>(in)),

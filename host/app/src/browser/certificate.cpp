@@ -118,6 +118,15 @@ Certificate ensure_certificate(const std::string& dir, const std::vector<std::st
   for (const auto& n : wanted)
     if (std::find(names.begin(), names.end(), n) == names.end()) names.push_back(n);
   if (X509Ptr old = read_cert(c.cert_file); old && fs::exists(c.key_file)) {
+    // A private key others can read is not private: refused, as ssh refuses one, not reused.
+    std::error_code pec;
+    const auto perms = fs::status(c.key_file, pec).permissions();
+    if (!pec && (perms & (fs::perms::group_all | fs::perms::others_all)) != fs::perms::none) {
+      char mode[8];
+      std::snprintf(mode, sizeof mode, "%04o", static_cast<unsigned>(perms) & 07777u);
+      fail("the headset's private key " + c.key_file + " can be read by others (mode " + mode +
+           "): chmod 600 it, or delete it and cert.pem to make a new pair");
+    }
     const auto have = san_names(old.get());
     const bool covers = std::all_of(names.begin(), names.end(), [&](const std::string& n) {
       return std::find(have.begin(), have.end(), n) != have.end();
