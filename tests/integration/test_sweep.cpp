@@ -7,6 +7,7 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -206,6 +207,63 @@ TEST(SweepFile, UnitsDependOnWhatTheyNeedSeedsComeFromTheFileAndIntervalsAreWils
   j["eval"]["seed_start"] = 1;
   std::ofstream(dir / "overlap.json") << j.dump();
   EXPECT_THROW(app::read_sweep((dir / "overlap.json").string()), app::ConfigError);
+}
+
+// What a unit would fail on later is refused when the file is read, each naming its key; the
+// plan's `out` a file and a 100,000-deep file are one-line errors, not an abort or a crash.
+TEST(SweepFile, WhatATrainingWouldRefuseIsRefusedByThePlanNamingTheKey) {
+  const auto dir = scratch("refused");
+  const auto good = write_sweep(dir, dir / "out");
+  json base;
+  std::ifstream(good) >> base;
+  struct Case {
+    std::string pointer;
+    json value;
+    std::string says;
+  };
+  for (const Case& c : {
+           Case{"/train/image", "16x16", "'image' must be at least 32x32"},
+           Case{"/collect/episodes", 2.5, "'episodes' must be a whole number"},
+           Case{"/train/lr", -1, "'lr' must be > 0"},
+           Case{"/train/lr", 0, "'lr' must be > 0"},
+           Case{"/train/checkpoint_every", 0, "'checkpoint_every' must be >= 1"},
+           Case{"/train/dropout", 1.5, "'dropout' must be in [0, 1)"},
+           Case{"/train/steps", "1e400", "not valid JSON"},
+           Case{
+               "/tasks", {"peg_insertion", "peg_insertion"}, "'tasks' lists 'peg_insertion' twice"},
+           Case{"/configurations", {"AV", "AV"}, "'configurations' lists 'AV' twice"},
+           Case{"/eval/seed_start", 18446744073709551615ull,
+                "'seed_start' must be a whole number in 0.."},
+           Case{"/out", (dir / "a_file").string(), "is a file, not a folder"},
+       }) {
+    json j = base;
+    j[json::json_pointer(c.pointer)] = c.value;
+    std::ofstream(dir / "a_file") << "x";
+    std::string text = j.dump();
+    if (c.value == "1e400") {  // past a double: no json value holds it, so written as text
+      const auto at = text.find("\"1e400\"");
+      text.replace(at, 7, "1e400");
+    }
+    std::ofstream(dir / "bad.json") << text;
+    for (const std::string verb : {"plan", "run"}) {
+      const auto r = run_avaloha("sweep " + verb + " " + (dir / "bad.json").string());
+      EXPECT_EQ(r.code, 2) << c.pointer << " " << verb << ": " << r.out;
+      EXPECT_NE(r.out.find(c.says), std::string::npos) << c.pointer << " " << verb << ": " << r.out;
+      EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 1) << "one line: " << r.out;
+    }
+  }
+  {
+    std::ofstream deep(dir / "deep.json");
+    deep << "{\"tasks\": ";
+    for (int i = 0; i < 100000; ++i)
+      deep << '[';
+    for (int i = 0; i < 100000; ++i)
+      deep << ']';
+    deep << "}";
+  }
+  const auto r = run_avaloha("sweep plan " + (dir / "deep.json").string());
+  EXPECT_EQ(r.code, 2) << r.out.substr(0, 300);
+  EXPECT_NE(r.out.find("nests deeper than 256 levels"), std::string::npos) << r.out.substr(0, 300);
 }
 
 TEST(SweepCli, ATrainingUnitWithTwoRanksRunsAsTwoGlooProcesses) {

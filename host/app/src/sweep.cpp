@@ -18,10 +18,12 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <mutex>
 #include <set>
 #include <sstream>
 #include <thread>
+#include <type_traits>
 
 #include "app/dataset.hpp"
 #include "app/run_config.hpp"
@@ -56,11 +58,36 @@ void only_keys(const json& j, const std::set<std::string>& keys, const std::stri
 template <class T>
 void field(const json& j, const char* key, T& out, const std::string& where) {
   if (!j.contains(key) || j[key].is_null()) return;
-  try {
-    out = j[key].get<T>();
-  } catch (const json::exception&) {
-    bad(where, std::string("'") + key + "' has the wrong type (" + j[key].dump() + ")");
+  const json& v = j[key];
+  if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) {
+    // Whole numbers only: 2.5 episodes is a mistake to name, not 2 to run.
+    const auto lo = static_cast<std::int64_t>(std::numeric_limits<T>::min());
+    const auto hi = static_cast<std::int64_t>(std::min<std::uint64_t>(
+        std::numeric_limits<T>::max(),
+        static_cast<std::uint64_t>(std::numeric_limits<std::int64_t>::max())));
+    try {
+      out = static_cast<T>(hal::int_field(j, key, 0, lo, hi, where));
+    } catch (const hal::JsonFileError& e) {
+      throw ConfigError(e.what());
+    }
+  } else if constexpr (std::is_floating_point_v<T>) {
+    if (!v.is_number() || !std::isfinite(v.get<double>()))
+      bad(where, std::string("'") + key + "' must be a number (got " + v.dump() + ")");
+    out = v.get<T>();
+  } else {
+    try {
+      out = v.get<T>();
+    } catch (const json::exception&) {
+      bad(where, std::string("'") + key + "' has the wrong type (" + v.dump() + ")");
+    }
   }
+}
+
+// Each name once: a second 'peg_insertion' would be a second unit writing the same folder.
+void unique(const std::vector<std::string>& names, const char* key, const std::string& where) {
+  std::set<std::string> seen;
+  for (const auto& n : names)
+    if (!seen.insert(n).second) bad(where, std::string("'") + key + "' lists '" + n + "' twice");
 }
 
 // HEIGHTxWIDTH as `avaloha collect --cameras` reads it, "none" not allowed.
@@ -297,6 +324,13 @@ SweepSpec read_sweep(const std::string& path) {
     if (!sim::has_demonstrator(t))
       bad(path, "task '" + t + "': use " + std::string(sim::task_names()));
   if (s.configurations.empty()) bad(path, "'configurations' must list at least one");
+  unique(s.tasks, "tasks", path);
+  unique(s.configurations, "configurations", path);
+  {
+    std::error_code ec;
+    if (fs::exists(s.out, ec) && !fs::is_directory(s.out, ec))
+      bad(path, "'out' " + s.out + " is a file, not a folder: give a folder for the sweep");
+  }
   for (const auto& c : s.configurations) {
     try {
       act::cameras_of_configuration(c);
@@ -339,6 +373,14 @@ SweepSpec read_sweep(const std::string& path) {
     if (s.ranks < 1 || s.ranks > 64 || s.batch % s.ranks != 0)
       bad(where, "'ranks' must be 1..64 and divide 'batch' (the global batch is split)");
     if (!valid_size(s.image)) bad(where, "'image' must be HEIGHTxWIDTH, e.g. 96x128");
+    // What `avaloha train` would refuse, refused here: before the plan, not in every unit.
+    const auto [ih, iw] = parse_camera_size(s.image);
+    if (ih < 32 || iw < 32) bad(where, "'image' must be at least 32x32 (the trainer's minimum)");
+    if (!(s.lr > 0) || !(s.lr_backbone >= 0)) bad(where, "'lr' must be > 0 and 'lr_backbone' >= 0");
+    if (t.contains("dropout") && !(s.dropout >= 0 && s.dropout < 1))
+      bad(where, "'dropout' must be in [0, 1)");
+    if (s.checkpoint_every < 1)
+      bad(where, "'checkpoint_every' must be >= 1 (a killed training resumes from the last one)");
   }
   if (j.contains("eval")) {
     const auto& e = j["eval"];
@@ -351,6 +393,7 @@ SweepSpec read_sweep(const std::string& path) {
     if (s.eval_episodes < 1 || s.eval_jobs < 1 || s.eval_ticks < 0)
       bad(where, "episodes and jobs must be >= 1, ticks >= 0");
   }
+  // Seeds are at most 2^63 - 1 (field's range) and episodes 10,000: no sum below wraps.
   // Evaluation starts must be unseen: they may not overlap the collection's seeds.
   if (s.eval_seed_start < s.first_seed + 2 * static_cast<std::uint64_t>(s.episodes) &&
       s.eval_seed_start + s.eval_episodes > s.first_seed)
