@@ -196,16 +196,29 @@ std::string string_attribute(hid_t obj, const std::string& name) {
   const hid_t a = H5Aopen(obj, name.c_str(), H5P_DEFAULT);
   const hid_t t = H5Aget_type(a);
   std::string out;
-  if (H5Tget_class(t) == H5T_STRING) {
+  if (H5Tget_class(t) == H5T_STRING && H5Tis_variable_str(t) > 0) {
+    // Files from before fixed-size strings (episode_recorder.cpp): their global heap is
+    // unchecked by HDF5, so a damaged one can still hurt this read.
     const hid_t mt = H5Tcopy(H5T_C_S1);
     H5Tset_size(mt, H5T_VARIABLE);
     H5Tset_cset(mt, H5Tget_cset(t));
     char* p = nullptr;
-    if (H5Tis_variable_str(t) > 0 && H5Aread(a, mt, &p) >= 0 && p) {
+    if (H5Aread(a, mt, &p) >= 0 && p) {
       out = p;
       H5free_memory(p);
     }
     H5Tclose(mt);
+  } else if (H5Tget_class(t) == H5T_STRING) {
+    const hid_t sp = H5Aget_space(a);
+    const std::size_t size = H5Tget_size(t);
+    // A scalar of at most 1 MB: a damaged header cannot make this allocate without bound.
+    if (H5Sget_simple_extent_type(sp) == H5S_SCALAR && size > 0 && size <= (1u << 20)) {
+      std::string buf(size, '\0');
+      const hid_t mt = H5Tcopy(t);
+      if (H5Aread(a, mt, buf.data()) >= 0) out = buf.substr(0, buf.find('\0'));
+      H5Tclose(mt);
+    }
+    H5Sclose(sp);
   }
   H5Tclose(t);
   H5Aclose(a);

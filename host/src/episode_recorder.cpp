@@ -29,19 +29,25 @@ namespace avaloha::host {
 
 namespace {
 
-hid_t vlen_string_type() {
+// Strings of a fixed size, not variable-length ones: a variable-length string lives in the
+// file's global heap, which has no checksum, and HDF5 copies a damaged heap object's length
+// unchecked (a flipped byte crashed the reader in H5HG_read). A fixed-size string sits in the
+// attribute itself, inside the object header the latest format checksums.
+hid_t fixed_string_type(std::size_t size) {
   const hid_t t = H5Tcopy(H5T_C_S1);
-  H5Tset_size(t, H5T_VARIABLE);
+  H5Tset_size(t, std::max<std::size_t>(1, size));
+  H5Tset_strpad(t, H5T_STR_NULLPAD);
   H5Tset_cset(t, H5T_CSET_UTF8);
   return t;
 }
 
 bool write_string_attr(hid_t obj, const char* name, const std::string& value) {
-  const hid_t t = vlen_string_type();
+  const hid_t t = fixed_string_type(value.size());
   const hid_t sp = H5Screate(H5S_SCALAR);
   const hid_t a = H5Acreate2(obj, name, t, sp, H5P_DEFAULT, H5P_DEFAULT);
-  const char* p = value.c_str();
-  const bool ok = a >= 0 && H5Awrite(a, t, &p) >= 0;
+  std::string buf = value;
+  buf.resize(std::max<std::size_t>(1, value.size()), '\0');
+  const bool ok = a >= 0 && H5Awrite(a, t, buf.data()) >= 0;
   if (a >= 0) H5Aclose(a);
   H5Sclose(sp);
   H5Tclose(t);
@@ -49,14 +55,17 @@ bool write_string_attr(hid_t obj, const char* name, const std::string& value) {
 }
 
 bool write_strings_attr(hid_t obj, const char* name, const std::vector<std::string>& values) {
-  const hid_t t = vlen_string_type();
+  std::size_t width = 1;
+  for (const auto& v : values)
+    width = std::max(width, v.size());
+  const hid_t t = fixed_string_type(width);
   const hsize_t n = values.size();
   const hid_t sp = H5Screate_simple(1, &n, nullptr);
   const hid_t a = H5Acreate2(obj, name, t, sp, H5P_DEFAULT, H5P_DEFAULT);
-  std::vector<const char*> ptrs;
-  for (const auto& v : values)
-    ptrs.push_back(v.c_str());
-  const bool ok = a >= 0 && (values.empty() || H5Awrite(a, t, ptrs.data()) >= 0);
+  std::string buf(values.size() * width, '\0');
+  for (std::size_t i = 0; i < values.size(); ++i)
+    buf.replace(i * width, values[i].size(), values[i]);
+  const bool ok = a >= 0 && (values.empty() || H5Awrite(a, t, buf.data()) >= 0);
   if (a >= 0) H5Aclose(a);
   H5Sclose(sp);
   H5Tclose(t);

@@ -83,14 +83,17 @@ herr_t copy_attribute(hid_t src, const char* name, const H5A_info_t*, void* dst_
 }
 
 bool write_text(hid_t obj, const char* name, const std::string& value) {
+  // Fixed-size, as the recorder writes them (episode_recorder.cpp says why).
   const Id t(H5Tcopy(H5T_C_S1));
-  H5Tset_size(t, H5T_VARIABLE);
+  H5Tset_size(t, std::max<std::size_t>(1, value.size()));
+  H5Tset_strpad(t, H5T_STR_NULLPAD);
   H5Tset_cset(t, H5T_CSET_UTF8);
   const Id sp(H5Screate(H5S_SCALAR));
   if (H5Aexists(obj, name) > 0) H5Adelete(obj, name);
   const Id a(H5Acreate2(obj, name, t, sp, H5P_DEFAULT, H5P_DEFAULT));
-  const char* p = value.c_str();
-  return a.ok() && H5Awrite(a, t, &p) >= 0;
+  std::string buf = value;
+  buf.resize(std::max<std::size_t>(1, value.size()), '\0');
+  return a.ok() && H5Awrite(a, t, buf.data()) >= 0;
 }
 
 // Cuts a copied dataset to `rows` and hashes its rows as stored (the recorder's "sha256").

@@ -34,10 +34,10 @@ def main(path):
                 v = [x.decode() if isinstance(x, bytes) else str(x) for x in v.tolist()]
             elif isinstance(v, (np.bool_, bool)):
                 v = bool(v)
+            elif isinstance(v, bytes):  # fixed-size strings (np.bytes_ is bytes and np.generic)
+                v = v.decode()
             elif isinstance(v, np.generic):
                 v = v.item()
-            elif isinstance(v, bytes):
-                v = v.decode()
             out["attrs"][k] = v
             out.setdefault("attr_types", {})[k] = type(f.attrs[k]).__name__
     print(json.dumps(out))

@@ -13,6 +13,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <lcm/lcm-cpp.hpp>
@@ -273,6 +274,67 @@ TEST(RecordingCrash, AFileSizeLimitStopsRecordingOnceAndLeavesAReadableEpisode) 
   EXPECT_LT(e.ticks(), 300);
   EXPECT_NE(e.text_attribute("recording_stopped").find("file size limit"), std::string::npos);
   EXPECT_NO_THROW(e.verify_checksums());
+}
+
+// One byte flipped at 1,000 places of an episode's metadata (its first and last 16 KiB: the
+// superblock, the object headers, the chunk indexes; with the latest format some are written at
+// the end): reading it whole, as `replay --check` does, either works or is refused with an
+// error. Each read is a child process, so a crash is seen as one and named by its offset.
+TEST(EpisodeDamage, AThousandFlippedHeaderBytesNeitherCrashNorHangTheReader) {
+  const auto dir = scratch("flips");
+  const Backend b{"sim", ", \"cameras\": {\"render\": true, \"width\": 32, \"height\": 24}", false};
+  ASSERT_EQ(run_avaloha("run --config " + write_config(dir, b, 40).string()).code, 0);
+  std::ifstream in(dir / "episode.hdf5", std::ios::binary);
+  const std::string good((std::istreambuf_iterator<char>(in)), {});
+  ASSERT_GT(good.size(), 32'768u);
+  std::mt19937_64 rng(29);
+  const std::size_t region = 16'384;
+  int refused = 0, read_whole = 0;
+  std::vector<std::string> crashed, hung;
+  const auto damaged = dir / "damaged.hdf5";
+  for (int flip = 0; flip < 1000; ++flip) {
+    std::size_t at = rng() % (2 * region);
+    if (at >= region) at = good.size() - 2 * region + at;
+    const auto bit = static_cast<char>(1u << (rng() % 8));
+    std::string bytes = good;
+    bytes[at] = static_cast<char>(bytes[at] ^ bit);
+    std::ofstream(damaged, std::ios::binary | std::ios::trunc) << bytes;
+    const pid_t child = ::fork();
+    ASSERT_GE(child, 0);
+    if (child == 0) {
+      ::alarm(30);  // a bound for a hang (hours of hashing), not a timing claim
+      try {
+        const host::EpisodeReader e(damaged.string());
+        (void)e.verify_checksums();
+        std::vector<std::uint8_t> rgb;
+        int w = 0, h = 0;
+        for (const auto& cam : e.cameras()) {
+          e.frame(cam, 0, rgb, w, h);
+          e.frame(cam, e.ticks() - 1, rgb, w, h);
+        }
+        ::_exit(0);
+      } catch (const std::exception&) {
+        ::_exit(3);
+      }
+    }
+    int status = 0;
+    ASSERT_EQ(::waitpid(child, &status, 0), child);
+    const std::string where =
+        "byte " + std::to_string(at) + " bit " + std::to_string(static_cast<unsigned char>(bit));
+    if (WIFSIGNALED(status)) {
+      (WTERMSIG(status) == SIGALRM ? hung : crashed).push_back(where);
+    } else if (WEXITSTATUS(status) == 3) {
+      ++refused;
+    } else if (WEXITSTATUS(status) == 0) {
+      ++read_whole;
+    } else {
+      crashed.push_back(where + " (exit " + std::to_string(WEXITSTATUS(status)) + ")");
+    }
+  }
+  EXPECT_TRUE(crashed.empty()) << crashed.size() << " crashed: " << nlohmann::json(crashed).dump();
+  EXPECT_TRUE(hung.empty()) << hung.size() << " hung, the first at " << hung.front();
+  EXPECT_GT(refused, 0) << "no flip was noticed: the campaign missed the metadata";
+  std::printf("1000 flips: %d refused, %d read whole (bits no reader uses)\n", refused, read_whole);
 }
 
 TEST(RecordingCrash, RecoverRefusesWhatItCannotUseByName) {
