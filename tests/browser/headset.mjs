@@ -181,6 +181,10 @@ async function desktop() {
     const shown = await page.textContent('#video-mode');
     check('fallback_said_on_screen', /JPEG over the WebSocket/.test(shown), shown);
   }
+  if (opt('--codec') === 'vp8') {  // a page that offers no H.264, as Firefox without OpenH264
+    const shown = await page.textContent('#video-mode');
+    check('vp8_said_with_why', /WebRTC VP8 \(this browser decodes no H\.264 for WebRTC\)/.test(shown), shown);
+  }
   // The mouse turns the head: the host takes the poses (its status counts them).
   const box = await page.locator('#view').boundingBox();
   await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);

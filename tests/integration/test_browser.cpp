@@ -315,6 +315,21 @@ TEST(Browser, WithoutWebRtcThePageFallsBackToJpegOverTheSocketAndSaysSo) {
   EXPECT_FALSE(fs::exists(dir / "episode_0.hdf5"));
 }
 
+// A browser without an H.264 decoder for WebRTC (Firefox without its OpenH264 plugin) gets VP8,
+// and the page says why (issue 29 item 5: it said "VP8" alone).
+TEST(Browser, ABrowserWithoutH264GetsVp8AndThePageSaysWhy) {
+  if (const std::string missing = requirements(); !missing.empty())
+    FAIL() << "this test needs " << missing << ": bash tools/bootstrap.sh deps installs both";
+  const fs::path dir = scratch("vp8");
+  Host host({AVALOHA_CLI_EXE, "teleop", "--browser", "--config", write_config(dir).string(),
+             "--token", "test-token-vp8-0123456789"});
+  std::smatch m;
+  ASSERT_TRUE(host.wait_for(std::regex(R"((https://localhost:\d+/\?token=\S+))"), m,
+                            std::chrono::seconds(60)))
+      << host.output();
+  expect_all_checks(drive("desktop", m[1], "--codec vp8 --frames 10"));
+}
+
 TEST(Browser, TwoUpgradesAtOneInstantGiveOnePageAndOneRefusal) {
   if (const std::string missing = requirements(); !missing.empty())
     FAIL() << "this test needs " << missing << ": bash tools/bootstrap.sh deps installs both";

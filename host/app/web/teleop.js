@@ -145,7 +145,8 @@ function closePeer() {
 
 function showVideoMode() {
   const v = $('video-mode');
-  const text = state.video === 'webrtc' ? `video: WebRTC ${state.codec.toUpperCase()}`
+  const text = state.video === 'webrtc'
+    ? `video: WebRTC ${state.codec.toUpperCase()}${state.videoWhy ? ` (${state.videoWhy})` : ''}`
     : state.video === 'jpeg' ? `video: JPEG over the WebSocket (${state.videoWhy})`
       : `no video (${state.videoWhy})`;
   v.textContent = text;

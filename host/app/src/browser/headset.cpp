@@ -322,6 +322,11 @@ void Headset::Impl::on_hello(const PageMessage& m) {
   } else {
     try {
       start_peer(codec);
+      // Said on the page: an operator who gets VP8 learns why (this browser has no H.264
+      // decoder for WebRTC: Firefox without its OpenH264 plugin).
+      if (codec != o.browser.codec)
+        video_why = "this browser decodes no " +
+                    std::string(o.browser.codec == "h264" ? "H.264" : "VP8") + " for WebRTC";
     } catch (const std::exception& e) {
       video_mode = "jpeg";
       video_why = e.what();
