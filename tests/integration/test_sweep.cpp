@@ -8,12 +8,14 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <thread>
 
 #include "app/run_config.hpp"
 #include "app/sweep.hpp"
@@ -24,6 +26,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
+using namespace std::chrono_literals;
 
 int free_port();
 
@@ -369,10 +372,10 @@ TEST(SweepSlurm, TheScriptsAskForTheFilesResourcesAndChainTheStages) {
                            "#SBATCH --mem=32768M", "#SBATCH --time=600", "#SBATCH --gres=gpu:1",
                            "#SBATCH --ntasks=2", "#SBATCH --partition=gpu", "#SBATCH --account=lab",
                            "#SBATCH --qos=normal", "#SBATCH --requeue", "export MASTER_ADDR=",
-                           "--stage train --index \"$SLURM_ARRAY_TASK_ID\" "
+                           "--stage train --index \"$SLURM_ARRAY_TASK_ID\" --submission 1 "
                            "--srun"})
     EXPECT_NE(sh.find(line), std::string::npos) << line << " in\n" << sh;
-  std::ifstream units(dir / "out" / "slurm" / "train.units");
+  std::ifstream units(dir / "out" / "slurm" / "submission_1" / "train.units");
   std::string first;
   std::getline(units, first);
   EXPECT_EQ(first, "train:peg_insertion:AV");
@@ -486,11 +489,75 @@ TEST(SweepSlurm, TheTinySweepGivesTheSameTableThroughSlurmAsHere) {
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("eval: 4 done"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("slurm (squeue)"), std::string::npos) << r.out;
-  // Everything done: a second submission has nothing to send.
+  // Everything done: another submission has nothing to send.
   r = run_command(slurm.env() + AVALOHA_CLI_EXE + " sweep run " + on_slurm.string() +
                   " --executor slurm");
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("nothing submitted"), std::string::npos) << r.out;
+}
+
+// A submission whose first stage was cancelled leaves the stages after it pending for ever
+// (DependencyNeverSatisfied): the next submission cancels those and runs; one made while the
+// earlier jobs can still run is refused naming them; each submission keeps its own unit lists,
+// so a requeued task of an earlier one runs the unit it was given.
+TEST(SweepSlurm, AResubmissionLeavesNoStaleJobAndOneWhileJobsCanRunIsRefused) {
+  const auto dir = scratch("slurm_again");
+  OneNodeSlurm slurm(dir / "slurm");
+  if (!slurm.why_not().empty()) GTEST_SKIP() << "no one-node Slurm here: " << slurm.why_not();
+  const auto file = write_sweep(dir, dir / "out");
+  json j;
+  std::ifstream(file) >> j;
+  j["tasks"] = {"peg_insertion"};
+  j["configurations"] = {"AV"};
+  // Held an hour: nothing of the first submission starts while the test looks at it.
+  j["slurm"] = {{"extra", {"--begin=now+3600"}}};
+  std::ofstream(file) << j.dump();
+  auto r = run_command(slurm.env() + AVALOHA_CLI_EXE + " sweep run " + file.string() +
+                       " --executor slurm --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto first = json::parse(r.out);
+  EXPECT_EQ(first["submission"], 1);
+  const std::string collect = first["jobs"]["collect"], train = first["jobs"]["train"];
+  // A second submission while those can still run: refused, naming them; nothing sent.
+  r = run_command(slurm.env() + AVALOHA_CLI_EXE + " sweep run " + file.string() +
+                  " --executor slurm");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("still has jobs in Slurm (" + collect + " PENDING"), std::string::npos)
+      << r.out;
+  EXPECT_FALSE(fs::exists(dir / "out" / "slurm" / "submission_2"));
+  // The first stage cancelled: what depends on it can never run.
+  ASSERT_EQ(run_command(slurm.env() + "scancel " + collect).code, 0);
+  const auto reason = [&](const std::string& id) {
+    return run_command(slurm.env() + "squeue -h -j " + id + " -o '%T %r'").out;
+  };
+  const auto until = std::chrono::steady_clock::now() + 120s;  // a bound for a hang
+  while (reason(train).find("DependencyNeverSatisfied") == std::string::npos &&
+         std::chrono::steady_clock::now() < until)
+    std::this_thread::sleep_for(200ms);
+  ASSERT_NE(reason(train).find("DependencyNeverSatisfied"), std::string::npos) << reason(train);
+  std::ifstream list1(dir / "out" / "slurm" / "submission_1" / "train.units");
+  const std::string units1((std::istreambuf_iterator<char>(list1)), {});
+  j.erase("slurm");
+  std::ofstream(file) << j.dump();
+  r = run_command(slurm.env() + AVALOHA_CLI_EXE + " sweep run " + file.string() +
+                  " --executor slurm --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto second = json::parse(r.out);
+  EXPECT_EQ(second["submission"], 2);
+  EXPECT_NE(second["cancelled"].dump().find("\"" + train + "\""), std::string::npos) << r.out;
+  EXPECT_EQ(reason(train).find("PENDING"), std::string::npos) << "stale: " << reason(train);
+  std::ifstream again(dir / "out" / "slurm" / "submission_1" / "train.units");
+  EXPECT_EQ(std::string((std::istreambuf_iterator<char>(again)), {}), units1)
+      << "an earlier submission's list is never rewritten";
+  r = run_command("timeout 540 env " + slurm.env() +
+                  "sbatch --wait --quiet -o /dev/null --dependency=afterany:" +
+                  second["jobs"]["report"].get<std::string>() + " --wrap true");
+  ASSERT_EQ(r.code, 0) << r.out;
+  r = run_command(slurm.env() + AVALOHA_CLI_EXE + " sweep status " + file.string() + " --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto status = json::parse(r.out);
+  EXPECT_EQ(status["stages"]["eval"]["done"], 1) << r.out;
+  EXPECT_EQ(status["slurm"]["submissions"].size(), 2u) << "both submissions listed";
 }
 
 }  // namespace

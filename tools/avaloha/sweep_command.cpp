@@ -17,7 +17,7 @@ using json = nlohmann::json;
 
 struct Options {
   std::string file, executor = "local", sbatch = "sbatch", stage, id;
-  int jobs = 0, index = -1;
+  int jobs = 0, index = -1, submission = 0;
   bool json_out = false, srun = false;
 };
 
@@ -95,14 +95,24 @@ int run_plan(const Options& o) {
 int run_run(const Options& o) {
   const auto spec = app::read_sweep(o.file);
   if (o.executor == "slurm") {
-    const auto jobs = app::submit_sweep_slurm(spec, launcher(false), o.sbatch);
+    const auto submitted = app::submit_sweep_slurm(spec, launcher(false), o.sbatch);
+    const auto& jobs = submitted.jobs;
     json j = json::object();
     for (const auto& [stage, id] : jobs)
       j[stage] = id;
     if (o.json_out) {
-      print_json({{"executor", "slurm"}, {"jobs", j}});
+      print_json({{"executor", "slurm"},
+                  {"submission", submitted.number},
+                  {"jobs", j},
+                  {"cancelled", submitted.cancelled}});
     } else {
-      if (jobs.empty()) std::cout << "avaloha sweep: every unit is done; nothing submitted\n";
+      for (const auto& id : submitted.cancelled)
+        std::cout << "  cancelled job " << id
+                  << " of an earlier submission: it could never run (DependencyNeverSatisfied)\n";
+      if (jobs.empty())
+        std::cout << "avaloha sweep: every unit is done; nothing submitted\n";
+      else
+        std::cout << "submission " << submitted.number << ":\n";
       for (const auto& [stage, id] : jobs)
         std::cout << "  " << stage << ": job " << id << "\n";
       std::cout << "`avaloha sweep status " << o.file << "` follows them\n";
@@ -195,7 +205,7 @@ int run_unit_command(const Options& o) {
       }
     if (!found) throw UsageError("--id " + o.id + ": no such unit in " + spec.file);
   } else if (!o.stage.empty() && o.index >= 0) {
-    unit = app::slurm_unit(spec, o.stage, o.index);
+    unit = app::slurm_unit(spec, o.stage, o.index, o.submission);
   } else {
     throw UsageError("give --id ID, or --stage S --index N (a Slurm array task)");
   }
@@ -241,8 +251,11 @@ void register_sweep(CLI::App& app) {
       run_report);
   auto* unit = add("unit", "run one unit (what a Slurm array task runs)", run_unit_command);
   unit->add_option("--id", o->id, "the unit's id (avaloha sweep plan lists them)");
-  unit->add_option("--stage", o->stage, "with --index: line N of OUT/slurm/<stage>.units");
+  unit->add_option("--stage", o->stage,
+                   "with --index: line N of OUT/slurm/submission_S/<stage>.units");
   unit->add_option("--index", o->index);
+  unit->add_option("--submission", o->submission,
+                   "with --stage: the submission S whose list it is (0: an unnumbered one)");
   unit->add_flag("--srun", o->srun, "launch a multi-rank unit through srun");
 }
 

@@ -720,8 +720,31 @@ std::string shell_quote(const std::string& s) {
 }
 }  // namespace
 
-SweepUnit slurm_unit(const SweepSpec& s, const std::string& stage, int index) {
-  const auto list = fs::path(s.out) / "slurm" / (stage + ".units");
+namespace {
+
+// OUT/slurm/jobs.json: {"submissions": [{"number": N, "jobs": {stage: id}}]}; a file from before
+// submissions were numbered ({stage: id}) is submission 0.
+json read_submissions(const fs::path& file) {
+  if (!fs::exists(file)) return json::array();
+  const json j = hal::read_json_file(file.string(), "slurm jobs");
+  if (j.is_object() && j.contains("submissions") && j["submissions"].is_array())
+    return j["submissions"];
+  if (j.is_object()) return json::array({{{"number", 0}, {"jobs", j}}});
+  throw ConfigError(file.string() + " is not a list of submissions: move it away");
+}
+
+std::string beside(const std::string& command, const std::string& tool) {
+  const auto slash = command.rfind('/');
+  return slash == std::string::npos ? tool : command.substr(0, slash + 1) + tool;
+}
+
+}  // namespace
+
+SweepUnit slurm_unit(const SweepSpec& s, const std::string& stage, int index, int submission) {
+  const auto list = submission > 0
+                        ? fs::path(s.out) / "slurm" / ("submission_" + std::to_string(submission)) /
+                              (stage + ".units")
+                        : fs::path(s.out) / "slurm" / (stage + ".units");
   std::ifstream f(list);
   if (!f) throw ConfigError(list.string() + " cannot be read: submit the sweep first");
   std::string id;
@@ -734,12 +757,80 @@ SweepUnit slurm_unit(const SweepSpec& s, const std::string& stage, int index) {
   throw ConfigError(list.string() + " has no line " + std::to_string(index));
 }
 
-std::map<std::string, std::string> submit_sweep_slurm(const SweepSpec& s, const UnitLauncher& l,
-                                                      const std::string& sbatch) {
+SlurmSubmission submit_sweep_slurm(const SweepSpec& s, const UnitLauncher& l,
+                                   const std::string& sbatch) {
   const auto units = plan_sweep(s);
   const fs::path dir = fs::path(s.out) / "slurm";
+  json history = read_submissions(dir / "jobs.json");
+  SlurmSubmission result;
+  if (!history.empty()) {
+    // What Slurm still holds of the earlier submissions (array jobs by their master id).
+    std::set<std::string> ids;
+    for (const auto& sub : history)
+      for (const auto& [stage, id] : sub["jobs"].items())
+        ids.insert(id.get<std::string>());
+    const std::string squeue = beside(sbatch, "squeue");
+    int code = 0;
+    const auto listing = run_capture(squeue + " -h -a -o '%A %T %r'", &code);
+    if (code != 0)
+      throw ConfigError("cannot ask Slurm whether this sweep's earlier jobs still run (" + squeue +
+                        " exit " + std::to_string(code) + "): " + listing);
+    std::map<std::string, std::pair<std::string, std::string>> held;  // id -> state, reason
+    std::istringstream lines(listing);
+    for (std::string line; std::getline(lines, line);) {
+      std::istringstream f(line);
+      std::string id, state, reason;
+      f >> id >> state;
+      std::getline(f, reason);
+      if (ids.count(id)) held[id] = {state, reason};
+    }
+    // A submission is a chain (each stage after the one before): once a stage can never run,
+    // neither can the pending ones after it, though Slurm names only the first.
+    std::set<std::string> active, stale;
+    for (const auto& sub : history) {
+      bool broken = false;
+      for (const auto& stage : sweep_stages()) {
+        if (!sub["jobs"].contains(stage)) continue;
+        const std::string id = sub["jobs"][stage];
+        const auto it = held.find(id);
+        if (it == held.end()) continue;  // gone from the queue: it ended
+        const auto& [state, reason] = it->second;
+        const bool pending = state == "PENDING";
+        if (pending && (reason.find("DependencyNeverSatisfied") != std::string::npos ||
+                        (broken && reason.find("Dependency") != std::string::npos))) {
+          stale.insert(id);
+          broken = true;
+        } else if (state != "COMPLETED" && state != "CANCELLED" && state != "FAILED" &&
+                   state != "TIMEOUT" && state != "OUT_OF_MEMORY" && state != "NODE_FAIL" &&
+                   state != "PREEMPTED" && state != "BOOT_FAIL" && state != "DEADLINE") {
+          active.insert(id + " " + state);
+        }
+      }
+    }
+    if (!active.empty()) {
+      std::string names;
+      for (const auto& a : active)
+        names += (names.empty() ? "" : ", ") + a;
+      throw ConfigError("this sweep's earlier submission still has jobs in Slurm (" + names +
+                        "): wait for them (avaloha sweep status " + s.file +
+                        "), or scancel them and submit again");
+    }
+    if (!stale.empty()) {
+      std::string list;
+      for (const auto& id : stale)
+        list += " " + id;
+      const auto said = run_capture(beside(sbatch, "scancel") + list, &code);
+      if (code != 0)
+        throw ConfigError("scancel" + list + " (jobs that can never run) failed: " + said);
+      result.cancelled.assign(stale.begin(), stale.end());
+    }
+  }
+  result.number = 1;
+  for (const auto& sub : history)
+    result.number = std::max(result.number, sub.value("number", 0) + 1);
+  const fs::path lists = dir / ("submission_" + std::to_string(result.number));
   fs::create_directories(dir / "logs");
-  std::map<std::string, std::string> jobs;
+  std::map<std::string, std::string>& jobs = result.jobs;
   std::string previous;
   for (const auto& stage : sweep_stages()) {
     if (stage == "report" && !previous.empty())  // made again after what runs before it
@@ -752,8 +843,9 @@ std::map<std::string, std::string> submit_sweep_slurm(const SweepSpec& s, const 
         ranks = std::max(ranks, u.ranks);
       }
     if (ids.empty()) continue;
+    fs::create_directories(lists);
     {
-      std::ofstream f(dir / (stage + ".units"));
+      std::ofstream f(lists / (stage + ".units"));
       for (const auto& id : ids)
         f << id << "\n";
     }
@@ -780,7 +872,7 @@ std::map<std::string, std::string> submit_sweep_slurm(const SweepSpec& s, const 
       sh << "export MASTER_ADDR=$(scontrol show hostnames \"$SLURM_JOB_NODELIST\" | head -n1)\n"
          << "export MASTER_PORT=$((20000 + SLURM_JOB_ID % 20000))\n";
     sh << "exec " << shell_quote(l.avaloha) << " sweep unit " << shell_quote(s.file) << " --stage "
-       << stage << " --index \"$SLURM_ARRAY_TASK_ID\""
+       << stage << " --index \"$SLURM_ARRAY_TASK_ID\" --submission " << result.number
        << (stage == "train" && ranks > 1 ? " --srun" : "") << "\n";
     const auto script = dir / (stage + ".sbatch");
     {
@@ -800,11 +892,16 @@ std::map<std::string, std::string> submit_sweep_slurm(const SweepSpec& s, const 
     jobs[stage] = id;
     previous = id;
   }
+  if (jobs.empty()) {
+    result.number = 0;
+    return result;
+  }
   json j = json::object();
   for (const auto& [stage, id] : jobs)
     j[stage] = id;
-  write_json_atomically(dir / "jobs.json", j);
-  return jobs;
+  history.push_back({{"number", result.number}, {"jobs", j}});
+  write_json_atomically(dir / "jobs.json", {{"submissions", history}});
+  return result;
 }
 
 json sweep_status(const SweepSpec& s, bool ask_slurm) {
@@ -826,12 +923,17 @@ json sweep_status(const SweepSpec& s, bool ask_slurm) {
   json out = {{"sweep", s.file}, {"out", s.out}, {"units", units}, {"stages", counts}};
   const auto jobs_file = fs::path(s.out) / "slurm" / "jobs.json";
   if (ask_slurm && fs::exists(jobs_file)) {
-    const auto jobs = hal::read_json_file(jobs_file.string(), "slurm jobs");
+    const auto history = read_submissions(jobs_file);
     std::string ids;
-    for (const auto& [stage, id] : jobs.items())
-      ids += (ids.empty() ? "" : ",") + id.get<std::string>();
+    json jobs = json::object();  // the newest submission's, by stage
+    for (const auto& sub : history) {
+      jobs = sub["jobs"];
+      for (const auto& [stage, id] : sub["jobs"].items())
+        ids += (ids.empty() ? "" : ",") + id.get<std::string>();
+    }
     int code = 0;
     out["slurm"] = {{"jobs", jobs},
+                    {"submissions", history},
                     {"squeue", run_capture("squeue -h -j " + ids + " -o '%i %T %r'", &code)},
                     {"sacct", run_capture("sacct -n -P -X -j " + ids +
                                               " -o JobID,JobName,State,ExitCode,Elapsed",

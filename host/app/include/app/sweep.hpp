@@ -98,13 +98,24 @@ int run_sweep_local(const SweepSpec& spec, const UnitLauncher& launcher, int job
 
 // Slurm: per stage an sbatch array of the units not yet done, each after the stage before
 // (--dependency=afterok; a unit that fails after its retries records it and exits 0, so the rest
-// goes on), resources from the file, --requeue. Returns the job ids by stage; writes them to
-// OUT/slurm/jobs.json. `sbatch` is the command (a path or "sbatch").
-std::map<std::string, std::string> submit_sweep_slurm(const SweepSpec& spec,
-                                                      const UnitLauncher& launcher,
-                                                      const std::string& sbatch = "sbatch");
-// The unit of an array task: OUT/slurm/<stage>.units, line `index`.
-SweepUnit slurm_unit(const SweepSpec& spec, const std::string& stage, int index);
+// goes on), resources from the file, --requeue. Each submission is numbered and keeps its own
+// unit lists (OUT/slurm/submission_N/<stage>.units, never rewritten: a requeued task of an
+// earlier submission runs the unit it was given); OUT/slurm/jobs.json lists every submission.
+// Before submitting, the earlier submissions' jobs are asked of squeue: any that can still run
+// refuse this one (ConfigError naming them); those that never can (a dependency that failed or
+// was cancelled: DependencyNeverSatisfied) are cancelled. `sbatch` is the command (a path or
+// "sbatch"); squeue and scancel are taken from beside it.
+struct SlurmSubmission {
+  int number = 0;                           // 0: nothing was left to submit
+  std::map<std::string, std::string> jobs;  // stage -> job id
+  std::vector<std::string> cancelled;       // earlier jobs that could never run
+};
+SlurmSubmission submit_sweep_slurm(const SweepSpec& spec, const UnitLauncher& launcher,
+                                   const std::string& sbatch = "sbatch");
+// The unit of an array task: line `index` of submission `submission`'s <stage>.units (0: the
+// list of a submission from before they were numbered, OUT/slurm/<stage>.units).
+SweepUnit slurm_unit(const SweepSpec& spec, const std::string& stage, int index,
+                     int submission = 0);
 
 // Every unit's state, and for a Slurm submission what squeue / sacct say of its jobs.
 nlohmann::json sweep_status(const SweepSpec& spec, bool ask_slurm);
