@@ -484,6 +484,9 @@ void TeleopController::update_phase(const TickInput& in, bool fresh) noexcept {
         const Eigen::Matrix3d c = fk_av(joints_of(in.arms[arms_.av])).rot;
         const double tilt = angle_between(levelled(h).transpose() * h, levelled(c).transpose() * c);
         status_.head_error_rad = tilt;
+        // Forward is each frame's x axis: its height is the pitch.
+        status_.head_pitch_off_rad =
+            std::asin(std::clamp(h(2, 0), -1.0, 1.0)) - std::asin(std::clamp(c(2, 0), -1.0, 1.0));
         status_.head_out_of_sync = tilt > params_.start_tilt_rad;
         ready = !status_.head_out_of_sync;
       }

@@ -136,7 +136,7 @@ async function race() {
 }
 
 // ---- the browser ----
-async function launch() {
+async function launch(extra = []) {
   return chromium.launch({
     // The wrapper: nice 5, no CAP_SYS_NICE (see the script).
     executablePath: new URL('./chromium', import.meta.url).pathname,
@@ -145,7 +145,7 @@ async function launch() {
       '--ignore-certificate-errors', '--disable-quic', '--no-first-run', '--disable-background-networking',
       '--disable-component-update', '--disable-sync', '--autoplay-policy=no-user-gesture-required',
       // Host candidates as addresses, not mDNS names: the host's libnice resolves no .local names.
-      '--disable-features=WebRtcHideLocalIpsWithMdns'],
+      '--disable-features=WebRtcHideLocalIpsWithMdns', ...extra],
   });
 }
 
@@ -171,15 +171,21 @@ async function videoChecks(page, expect, minFrames) {
 }
 
 async function desktop() {
-  const browser = await launch();
+  const browser = await launch(flag('--no-webgl') ? ['--disable-webgl', '--disable-3d-apis'] : []);
   const page = await browser.newPage({ viewport: { width: 1300, height: 800 } });
-  page.on('pageerror', (e) => result.notes.push(`pageerror: ${e.message}`));
+  let pageErrors = 0;
+  page.on('pageerror', (e) => { ++pageErrors; result.notes.push(`pageerror: ${e.message}`); });
   const q = (flag('--jpeg') ? '&video=jpeg' : '') + (opt('--codec') ? `&codec=${opt('--codec')}` : '');
   await page.goto(url + q);
   const s = await videoChecks(page, flag('--jpeg') ? 'jpeg' : 'webrtc', Number(opt('--frames', 20)));
   if (flag('--jpeg')) {
     const shown = await page.textContent('#video-mode');
     check('fallback_said_on_screen', /JPEG over the WebSocket/.test(shown), shown);
+  }
+  if (flag('--no-webgl')) {  // a browser with WebGL off: drawn flat, and said
+    const shown = await page.textContent('#video-mode');
+    check('flat_view_said', /no WebGL 2 in this browser: the view is drawn flat/.test(shown), shown);
+    check('frames_drawn_flat', s.drawn > 0, s.drawn);
   }
   if (opt('--codec') === 'vp8') {  // a page that offers no H.264, as Firefox without OpenH264
     const shown = await page.textContent('#video-mode');
@@ -197,6 +203,7 @@ async function desktop() {
   const seconds = Number(opt('--seconds', 0));
   if (seconds > 0) await page.waitForTimeout(seconds * 1000);  // a benchmark's measuring time
   if (opt('--screenshot')) await page.screenshot({ path: opt('--screenshot') });
+  check('no_page_errors', pageErrors === 0, pageErrors);
   result.final = await state(page);
   await browser.close();
   done(Object.values(result.checks).every((c) => c.ok) ? 0 : 1);

@@ -317,7 +317,7 @@ TEST(Browser, WithoutWebRtcThePageFallsBackToJpegOverTheSocketAndSaysSo) {
 
 // A browser without an H.264 decoder for WebRTC (Firefox without its OpenH264 plugin) gets VP8,
 // and the page says why (issue 29 item 5: it said "VP8" alone).
-TEST(Browser, ABrowserWithoutH264GetsVp8AndThePageSaysWhy) {
+TEST(Browser, ABrowserWithoutH264OrWithoutWebGlIsServedAndToldWhy) {
   if (const std::string missing = requirements(); !missing.empty())
     FAIL() << "this test needs " << missing << ": bash tools/bootstrap.sh deps installs both";
   const fs::path dir = scratch("vp8");
@@ -328,6 +328,9 @@ TEST(Browser, ABrowserWithoutH264GetsVp8AndThePageSaysWhy) {
                             std::chrono::seconds(60)))
       << host.output();
   expect_all_checks(drive("desktop", m[1], "--codec vp8 --frames 10"));
+  // A browser with WebGL off (issue 29 item 5: a black view and hundreds of TypeErrors): the
+  // view drawn flat, said on the page, no page error.
+  expect_all_checks(drive("desktop", m[1], "--no-webgl --frames 10"));
 }
 
 TEST(Browser, TwoUpgradesAtOneInstantGiveOnePageAndOneRefusal) {

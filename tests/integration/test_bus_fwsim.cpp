@@ -299,7 +299,8 @@ TEST(FirmwareSimInput, OutOfRangeCommandValuesAreRefusedByName) {
            Case{"silence arm 300", "servo ID must be 0..252"},
            Case{"play", "play: give a file"},
            Case{"play moves.txt later", "play FILE [wait]: unknown 'later'"},
-           Case{"play /nonexistent/moves.txt", "play: cannot read /nonexistent/moves.txt"},
+           Case{"play /nonexistent/moves.txt",
+                "play: play file /nonexistent/moves.txt cannot be read (No such file"},
            Case{"play " + bad_play, ":3: t_ms must be >= 0 and must not go back"},
            Case{"play " + bad_bus, ":1: no bus named 'leg'"},
        }) {

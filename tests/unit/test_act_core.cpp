@@ -134,8 +134,8 @@ TEST(Safetensors, AFolderOrAFifoInTheWeightsPlaceIsNamed) {
       (void)SafetensorsFile::read(path);
       ADD_FAILURE() << path << " was read";
     } catch (const std::exception& e) {
-      EXPECT_EQ(std::string(e.what()),
-                "weights file " + path + " " + says + ": give the file itself");
+      EXPECT_EQ(std::string(e.what()).rfind("weights file " + path + " " + says, 0), 0u)
+          << e.what();
     }
   }
   fs::remove_all(dir);

@@ -15,7 +15,12 @@ namespace tp = host::teleop;
 namespace {
 
 std::string status_line(const tp::Status& s) {
-  std::string line = std::string(tp::phase_name(s.phase)) + " at tick " + std::to_string(s.tick);
+  // Recording: the loop tick the episode's first row is (the line comes up to 100 ms later).
+  std::string line =
+      s.phase == tp::Phase::kRecording
+          ? std::string("recording from loop tick ") +
+                std::to_string(s.tick - s.episode_ticks + 1) + " (the episode's tick 0)"
+          : std::string(tp::phase_name(s.phase)) + " at tick " + std::to_string(s.tick);
   if (s.phase == tp::Phase::kWaiting)
     line += s.start_ready ? " (ready: give the start gesture)"
             : s.input     ? " (head out of line with the camera, or leaders out of sync)"

@@ -40,8 +40,11 @@ int open_regular(const std::string& path, const std::string& what, std::uintmax_
     ::close(fd);
     throw FileError(what + " " + path + " cannot be read (" + std::strerror(e) + ")");
   }
-  const char* kind = S_ISDIR(st.st_mode)    ? "a folder"
-                     : S_ISFIFO(st.st_mode) ? "a FIFO"
+  if (S_ISDIR(st.st_mode)) {
+    ::close(fd);
+    throw FileError(what + " " + path + " is a folder, not a file");
+  }
+  const char* kind = S_ISFIFO(st.st_mode)   ? "a FIFO"
                      : S_ISCHR(st.st_mode)  ? "a character device"
                      : S_ISBLK(st.st_mode)  ? "a block device"
                      : S_ISSOCK(st.st_mode) ? "a socket"

@@ -305,6 +305,7 @@ nlohmann::json teleop_status_json(const tp::Status& s) {
           {"start_ready", s.start_ready},
           {"head_error_m", s.head_error_m},
           {"head_error_rad", s.head_error_rad},
+          {"head_pitch_off_rad", s.head_pitch_off_rad},
           {"accepted", s.gate.accepted},
           {"rejected",
            {{"non_finite", s.gate.non_finite},

@@ -149,8 +149,8 @@ function showVideoMode() {
     ? `video: WebRTC ${state.codec.toUpperCase()}${state.videoWhy ? ` (${state.videoWhy})` : ''}`
     : state.video === 'jpeg' ? `video: JPEG over the WebSocket (${state.videoWhy})`
       : `no video (${state.videoWhy})`;
-  v.textContent = text;
-  v.className = state.video === 'webrtc' ? 'good' : 'warn';
+  v.textContent = gl ? text : `${text} · no WebGL 2 in this browser: the view is drawn flat, and there is no headset mode`;
+  v.className = state.video === 'webrtc' && gl ? 'good' : 'warn';
   statusDirty = true;
 }
 
@@ -247,6 +247,9 @@ setInterval(() => {  // the page's timings, twice a second
 // ---- drawing (WebGL2: one textured quad per eye, head-locked, and the status panel) ----------
 const canvas = $('view');
 const gl = canvas.getContext('webgl2', { xrCompatible: true, antialias: false });
+// No WebGL 2 (switched off, a blocklisted GPU): the desktop view is drawn flat with the 2D
+// canvas instead, and the page says so; the headset needs WebGL, so Enter VR stays off.
+const flat = gl ? null : canvas.getContext('2d');
 let program, quad, videoTex, statusTex;
 const statusCanvas = document.createElement('canvas');
 statusCanvas.width = 1024;
@@ -305,8 +308,14 @@ function uploadEyes(now) {
     }
   }
   if (!source || !current || current.key === drawnKey) return;
-  gl.bindTexture(gl.TEXTURE_2D, videoTex);
-  gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, source);
+  if (gl) {
+    gl.bindTexture(gl.TEXTURE_2D, videoTex);
+    gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, source);
+  } else if (flat) {
+    const w = state.welcome, sw = source.videoWidth || source.width, sh = source.videoHeight || source.height;
+    const code = w ? 2 * w.cell : 0;  // the frame-id rows, left out as in drawEye
+    flat.drawImage(source, 0, 0, sw, Math.max(1, sh - code), 0, 0, canvas.width, canvas.height);
+  }
   drawnKey = current.key;
   state.framesDrawn++;
   const list = current.rtp ? rtpTimings : timings;
@@ -315,7 +324,7 @@ function uploadEyes(now) {
 }
 
 function drawStatusTexture() {
-  if (!statusDirty) return;
+  if (!gl || !statusDirty) return;
   statusDirty = false;
   const c = statusCanvas.getContext('2d');
   c.fillStyle = 'rgba(0,0,0,0.75)';
@@ -349,12 +358,17 @@ function drawQuad(texture, projection, rect, uv) {
 
 // One eye: its half of the side-by-side frame on a quad 1 m ahead that spans the ZED's field of
 // view (so the scene keeps its angular size), and the status panel below it.
-function drawEye(projection, eye) {
+// One eye's picture at its angular size. The frame-id code (the bottom 2 cells of rows) is
+// for the latency figures, not the operator: those rows are left out, in both eyes alike. The
+// status panel is drawn in the headset only (the desktop page has it above the view).
+function drawEye(projection, eye, withStatus) {
   const w = state.welcome;
   const fovy = ((w && w.fovy_deg) || 66.21) * Math.PI / 180;
   const hh = Math.tan(fovy / 2), hw = hh * (w ? w.eye_width / w.eye_height : 4 / 3);
-  const uv = eye === 'right' ? [0.5, 0, 1, 1] : [0, 0, 0.5, 1];
-  drawQuad(videoTex, projection, [-hw, -hh, 2 * hw, 2 * hh], uv);
+  const crop = w && w.eye_height > 0 ? Math.min(0.2, (2 * w.cell) / w.eye_height) : 0;
+  const uv = eye === 'right' ? [0.5, 0, 1, 1 - crop] : [0, 0, 0.5, 1 - crop];
+  drawQuad(videoTex, projection, [-hw, -hh + 2 * hh * crop, 2 * hw, 2 * hh * (1 - crop)], uv);
+  if (!withStatus) return;
   gl.enable(gl.BLEND);
   gl.blendFunc(gl.SRC_ALPHA, gl.ONE_MINUS_SRC_ALPHA);
   drawQuad(statusTex, projection, [-0.32, -hh + 0.02, 0.64, 0.1], [0, 0, 1, 1]);
@@ -435,6 +449,7 @@ function desktopFrame(now) {
   lastDesk = now;
   if (state.connected) desktopPose(dt);
   uploadEyes(now);
+  if (!gl) return;  // drawn flat by uploadEyes
   drawStatusTexture();
   gl.bindFramebuffer(gl.FRAMEBUFFER, null);
   gl.clearColor(0, 0, 0, 1);
@@ -444,7 +459,7 @@ function desktopFrame(now) {
   const projection = perspective(fovy * 1.02, half / canvas.height);
   for (const [i, eye] of [[0, 'left'], [1, 'right']]) {
     gl.viewport(i * half, 0, half, canvas.height);
-    drawEye(projection, eye);
+    drawEye(projection, eye, false);
   }
 }
 
@@ -506,11 +521,25 @@ function xrFrame(now, frame) {
   for (const view of viewer.views) {
     const vp = layer.getViewport(view);
     gl.viewport(vp.x, vp.y, vp.width, vp.height);
-    drawEye(view.projectionMatrix, view.eye);
+    drawEye(view.projectionMatrix, view.eye, true);
   }
 }
 
 // ---- status ----------------------------------------------------------------------------------
+const deg = (rad) => (rad * 180 / Math.PI).toFixed(0);
+
+// What to do to be level with the camera, in the operator's terms: which way and how far, and
+// on a desktop how far to drag (the drag turns 0.004 rad a pixel).
+function levelHint(t) {
+  if (!t.input) return 'waiting for the head pose';
+  const off = t.head_pitch_off_rad || 0;
+  const way = off > 0 ? 'down' : 'up';
+  if (Math.abs(off) < 0.02) return `level your head with the camera (${deg(t.head_error_rad)}° off)`;
+  return state.xr
+    ? `tilt your head ${way} ${deg(Math.abs(off))}° to level it with the camera`
+    : `drag the view ${way} about ${(Math.abs(off) / 0.004).toFixed(0)} px to level it with the camera (${deg(Math.abs(off))}°)`;
+}
+
 function onStatus(m) {
   state.status = m;
   const t = m.teleop;
@@ -519,13 +548,14 @@ function onStatus(m) {
   if (t) {
     phase = `${t.phase}${t.episode ? ` (episode ${t.episode})` : ''}, tick ${t.tick}` +
       (t.stage >= 0 ? `, stage ${t.stage}` : '');
-    if (t.phase === 'waiting') flags.push(t.start_ready ? 'ready: press A to start' : 'level your head with the camera');
+    if (t.phase === 'waiting') flags.push(t.start_ready ? `ready: press ${state.xr ? 'A' : 'Enter'} to start` : levelHint(t));
     if (t.phase === 'recording') flags.push(`recording ${(t.episode_ticks).toString()} ticks`);
     if (!t.input) flags.push('no input yet');
     else if (t.stale) flags.push(`stale input (${t.age_ms.toFixed(0)} ms)`);
     if (t.head_engaged) flags.push('head engaged'); else flags.push('head held');
     if (t.hands_engaged[0] || t.hands_engaged[1]) flags.push(`hands ${t.hands_engaged[0] ? 'L' : '-'}${t.hands_engaged[1] ? 'R' : '-'}`);
-    if (t.head_out_of_sync) flags.push(`head out of sync (${(t.head_error_m * 100).toFixed(1)} cm)`);
+    if (t.head_out_of_sync && t.phase !== 'waiting')
+      flags.push(`head out of sync (${(t.head_error_m * 100).toFixed(1)} cm, ${deg(t.head_error_rad)}°)`);
     if (t.hands_out_of_sync[0] || t.hands_out_of_sync[1]) flags.push('hand out of sync');
   }
   $('phase').textContent = phase;
@@ -548,12 +578,15 @@ $('discard').onclick = () => send({ type: 'request', what: 'discard' });
 $('enter-xr').onclick = () => enterXr();
 
 // ---- start -----------------------------------------------------------------------------------
-try {
-  setupGl();
-} catch (e) {
-  state.errors.push(`webgl: ${e}`);
+if (gl) {
+  try {
+    setupGl();
+  } catch (e) {
+    state.errors.push(`webgl: ${e}`);
+  }
 }
-if (navigator.xr) {
+if (!gl) $('enter-xr').title = 'needs WebGL 2, which this browser does not give';
+if (navigator.xr && gl) {
   navigator.xr.isSessionSupported('immersive-vr').then((ok) => {
     $('enter-xr').disabled = !ok;
     if (!ok) $('enter-xr').title = 'this browser has no immersive VR';

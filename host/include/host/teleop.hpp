@@ -211,6 +211,9 @@ struct Status {
   bool start_ready = false;  // the start gesture would be taken now (head level with the camera)
   std::int64_t starts_refused = 0;  // start gestures that came while it was not ready
   double head_error_m = 0, head_error_rad = 0;
+  // Waiting for the start: the head's pitch less the camera's (> 0: the head looks higher, so
+  // the operator tilts it down by this much to be level with the camera).
+  double head_pitch_off_rad = 0;
   GateCounters gate;
   std::int64_t stale_ticks = 0, reanchors = 0;
   std::int64_t head_catchups = 0;  // gaps in the input the head's camera caught up after
