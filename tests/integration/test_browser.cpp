@@ -20,6 +20,7 @@
 #include <filesystem>
 #include <fstream>
 #include <lcm/lcm-cpp.hpp>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <regex>
 #include <string>
@@ -177,6 +178,20 @@ kin::JointVector row(const std::vector<double>& m, int joints, std::int64_t tick
   return q;
 }
 
+// `avaloha teleop --browser` on write_config in scratch folder NAME, and its page's URL ("" when
+// it printed none within a minute: the host's output says why).
+std::string serve(std::unique_ptr<Host>& host, const std::string& name, const std::string& token) {
+  const fs::path dir = scratch(name);
+  host = std::make_unique<Host>(std::vector<std::string>{AVALOHA_CLI_EXE, "teleop", "--browser",
+                                                         "--config", write_config(dir).string(),
+                                                         "--token", token});
+  std::smatch m;
+  if (!host->wait_for(std::regex(R"((https://localhost:\d+/\?token=\S+))"), m,
+                      std::chrono::seconds(60)))
+    return "";
+  return m[1];
+}
+
 TEST(Browser, AnEmulatedQuestDrivesTheSimulatedRobotAndAClosedPageStopsItSafe) {
   if (const std::string missing = requirements(); !missing.empty())
     FAIL() << "this test needs " << missing << ": bash tools/bootstrap.sh deps installs both";
@@ -320,32 +335,24 @@ TEST(Browser, WithoutWebRtcThePageFallsBackToJpegOverTheSocketAndSaysSo) {
 TEST(Browser, ABrowserWithoutH264OrWithoutWebGlIsServedAndToldWhy) {
   if (const std::string missing = requirements(); !missing.empty())
     FAIL() << "this test needs " << missing << ": bash tools/bootstrap.sh deps installs both";
-  const fs::path dir = scratch("vp8");
-  Host host({AVALOHA_CLI_EXE, "teleop", "--browser", "--config", write_config(dir).string(),
-             "--token", "test-token-vp8-0123456789"});
-  std::smatch m;
-  ASSERT_TRUE(host.wait_for(std::regex(R"((https://localhost:\d+/\?token=\S+))"), m,
-                            std::chrono::seconds(60)))
-      << host.output();
-  expect_all_checks(drive("desktop", m[1], "--codec vp8 --frames 10"));
+  std::unique_ptr<Host> host;
+  const std::string url = serve(host, "vp8", "test-token-vp8-0123456789");
+  ASSERT_FALSE(url.empty()) << host->output();
+  expect_all_checks(drive("desktop", url, "--codec vp8 --frames 10"));
   // A browser with WebGL off (issue 29 item 5: a black view and hundreds of TypeErrors): the
   // view drawn flat, said on the page, no page error.
-  expect_all_checks(drive("desktop", m[1], "--no-webgl --frames 10"));
+  expect_all_checks(drive("desktop", url, "--no-webgl --frames 10"));
 }
 
 TEST(Browser, TwoUpgradesAtOneInstantGiveOnePageAndOneRefusal) {
   if (const std::string missing = requirements(); !missing.empty())
     FAIL() << "this test needs " << missing << ": bash tools/bootstrap.sh deps installs both";
-  const fs::path dir = scratch("race");
-  Host host({AVALOHA_CLI_EXE, "teleop", "--browser", "--config", write_config(dir).string(),
-             "--token", "test-token-race-0123456789"});
-  std::smatch m;
-  ASSERT_TRUE(host.wait_for(std::regex(R"((https://localhost:\d+/\?token=\S+))"), m,
-                            std::chrono::seconds(60)))
-      << host.output();
+  std::unique_ptr<Host> host;
+  const std::string url = serve(host, "race", "test-token-race-0123456789");
+  ASSERT_FALSE(url.empty()) << host->output();
   // Twenty trials of two TLS connections writing their upgrade in one turn of the client's
   // loop: one 101 and one 409 each time, never two pages.
-  expect_all_checks(drive("race", m[1]));
+  expect_all_checks(drive("race", url));
 }
 
 TEST(Browser, AServerOutOfFileDescriptorsAcceptsAgainOnceTheyAreFree) {

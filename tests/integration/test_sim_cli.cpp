@@ -12,6 +12,7 @@
 #include <string>
 
 #include "host/episode_reader.hpp"
+#include "support/deep_json.hpp"
 #include "support/run_cli.hpp"
 
 namespace {
@@ -262,15 +263,7 @@ TEST(RunCli, LowerBoundsHoldForZeroAndOneAndFilesThatAreNotFilesAreNamed) {
   EXPECT_NE(binary.out.find("'\\x1b[2J\\x01\\xff' is not a finite number"), std::string::npos)
       << binary.out;
   // Nested past any config's depth: refused as it is read, not a crash of whoever walks it.
-  {
-    std::ofstream deep(out / "deep.json");
-    deep << "{\"ticks\": ";
-    for (int i = 0; i < 100000; ++i)
-      deep << '[';
-    for (int i = 0; i < 100000; ++i)
-      deep << ']';
-    deep << "}";
-  }
+  avaloha::testing::write_deep_json(out / "deep.json", "ticks");
   const auto deep = avaloha("run --config " + (out / "deep.json").string());
   EXPECT_EQ(deep.code, 2) << deep.out.substr(0, 400);
   EXPECT_NE(deep.out.find("nests deeper than 256 levels"), std::string::npos)

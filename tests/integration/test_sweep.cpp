@@ -19,6 +19,7 @@
 
 #include "app/run_config.hpp"
 #include "app/sweep.hpp"
+#include "support/deep_json.hpp"
 #include "support/run_cli.hpp"
 
 namespace avaloha::testing {
@@ -255,15 +256,7 @@ TEST(SweepFile, WhatATrainingWouldRefuseIsRefusedByThePlanNamingTheKey) {
       EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 1) << "one line: " << r.out;
     }
   }
-  {
-    std::ofstream deep(dir / "deep.json");
-    deep << "{\"tasks\": ";
-    for (int i = 0; i < 100000; ++i)
-      deep << '[';
-    for (int i = 0; i < 100000; ++i)
-      deep << ']';
-    deep << "}";
-  }
+  write_deep_json(dir / "deep.json", "tasks");
   const auto r = run_avaloha("sweep plan " + (dir / "deep.json").string());
   EXPECT_EQ(r.code, 2) << r.out.substr(0, 300);
   EXPECT_NE(r.out.find("nests deeper than 256 levels"), std::string::npos) << r.out.substr(0, 300);
