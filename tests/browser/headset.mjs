@@ -182,6 +182,11 @@ async function desktop() {
     const shown = await page.textContent('#video-mode');
     check('fallback_said_on_screen', /JPEG over the WebSocket/.test(shown), shown);
   }
+  // Waiting for the start with the head 30 degrees off the camera: the status says which way
+  // to drag and how far (issue 29 item 6: "level your head with the camera" said neither).
+  const hint = await waitFor(page, () => /drag the view (up|down) about \d+ px to level it with the camera/
+    .test(document.getElementById('flags').textContent), null, 20000, 'the levelling hint');
+  check('level_hint_says_how', hint, await page.textContent('#flags'));
   if (flag('--no-webgl')) {  // a browser with WebGL off: drawn flat, and said
     const shown = await page.textContent('#video-mode');
     check('flat_view_said', /no WebGL 2 in this browser: the view is drawn flat/.test(shown), shown);
