@@ -198,9 +198,10 @@ std::string WebRtcPeer::encoder_description(const VideoOptions& o) {
   // ultrafast + zerolatency: no B-frames, no lookahead, one frame in, one frame out. One slice
   // a frame: zerolatency's sliced threads cut each frame in as many slices as threads, and
   // OpenH264 (Firefox's WebRTC H.264 decoder) decoded none of those (0 of 30; 30 of 30 in one
-  // slice). Two frame threads encode 2x1280x720 as fast as two sliced ones (median 7.2 vs
-  // 7.6 ms a frame, five rounds) and each frame still comes out before the next goes in.
-  return "x264enc name=enc tune=zerolatency speed-preset=ultrafast threads=2 sliced-threads=false "
+  // slice). One thread: frame threads hold each frame until the next comes (the headset bench's
+  // encoder time went from 14-19 to 37 ms a frame at 30 fps); one thread costs a few ms of
+  // encoding instead (9.6 against 7.6 ms sliced at 2x1280x720, median of five rounds).
+  return "x264enc name=enc tune=zerolatency speed-preset=ultrafast threads=1 sliced-threads=false "
          "key-int-max=" +
          std::to_string(gop) + " bitrate=" + std::to_string(o.bitrate_kbps) +
          " ! video/x-h264,profile=constrained-baseline ! rtph264pay config-interval=-1 "
