@@ -1,9 +1,12 @@
 // The bus driver against the firmware-sim executable over real pseudo-terminals.
 #include <gtest/gtest.h>
+#include <poll.h>
 #include <signal.h>
+#include <sys/syscall.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -413,17 +416,15 @@ TEST(FirmwareSimInput, SeveralLinesInOneWriteAreAllAnsweredAndHalfALineBlocksNoS
   EXPECT_EQ(sim->next_answer(), "ok clear arm");
   ASSERT_TRUE(sim->send("stat"));  // no newline
   ASSERT_EQ(::kill(sim->pid(), SIGTERM), 0);
-  siginfo_t info{};
-  const auto until = hal::MonoClock::now() + 60s;  // a bound for a hang, not a timing claim
-  bool ended = false;
-  while (!ended && hal::MonoClock::now() < until) {
-    info = {};
-    ASSERT_EQ(::waitid(P_PID, static_cast<id_t>(sim->pid()), &info, WEXITED | WNOWAIT | WNOHANG),
-              0);
-    ended = info.si_pid == sim->pid();
-    if (!ended) std::this_thread::sleep_for(10ms);
-  }
+  // Its exit as an event (a pidfd turns readable), bounded for a hang, not a timing claim.
+  const int pidfd = static_cast<int>(::syscall(SYS_pidfd_open, sim->pid(), 0));
+  ASSERT_GE(pidfd, 0) << std::strerror(errno);
+  pollfd p{pidfd, POLLIN, 0};
+  const bool ended = ::poll(&p, 1, 60'000) == 1;
+  ::close(pidfd);
   ASSERT_TRUE(ended) << "firmware-sim did not end on SIGTERM with half a line on its stdin";
+  siginfo_t info{};
+  ASSERT_EQ(::waitid(P_PID, static_cast<id_t>(sim->pid()), &info, WEXITED | WNOWAIT), 0);
   EXPECT_EQ(info.si_code, CLD_EXITED);
   EXPECT_EQ(info.si_status, 0);
 }

@@ -523,7 +523,9 @@ TEST(SweepSlurm, AResubmissionLeavesNoStaleJobAndOneWhileJobsCanRunIsRefused) {
   const auto reason = [&](const std::string& id) {
     return run_command(slurm.env() + "squeue -h -j " + id + " -o '%T %r'").out;
   };
-  const auto until = std::chrono::steady_clock::now() + 120s;  // a bound for a hang
+  // Slurm marks the dependents in its own scheduling pass and signals nothing: its state is
+  // asked until it holds (bounded for a hang; how long it takes is not what is tested).
+  const auto until = std::chrono::steady_clock::now() + 120s;
   while (reason(train).find("DependencyNeverSatisfied") == std::string::npos &&
          std::chrono::steady_clock::now() < until)
     std::this_thread::sleep_for(200ms);
