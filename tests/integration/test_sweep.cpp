@@ -8,14 +8,12 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
-#include <thread>
 
 #include "app/run_config.hpp"
 #include "app/sweep.hpp"
@@ -27,7 +25,6 @@ namespace {
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
-using namespace std::chrono_literals;
 
 int free_port();
 
@@ -518,18 +515,12 @@ TEST(SweepSlurm, AResubmissionLeavesNoStaleJobAndOneWhileJobsCanRunIsRefused) {
   EXPECT_NE(r.out.find("still has jobs in Slurm (" + collect + " PENDING"), std::string::npos)
       << r.out;
   EXPECT_FALSE(fs::exists(dir / "out" / "slurm" / "submission_2"));
-  // The first stage cancelled: what depends on it can never run.
+  // The first stage cancelled: what depends on it can never run. The next submission knows it
+  // from the sweep's own markers at once, before Slurm marks anything.
   ASSERT_EQ(run_command(slurm.env() + "scancel " + collect).code, 0);
   const auto reason = [&](const std::string& id) {
     return run_command(slurm.env() + "squeue -h -j " + id + " -o '%T %r'").out;
   };
-  // Slurm marks the dependents in its own scheduling pass and signals nothing: its state is
-  // asked until it holds (bounded for a hang; how long it takes is not what is tested).
-  const auto until = std::chrono::steady_clock::now() + 120s;
-  while (reason(train).find("DependencyNeverSatisfied") == std::string::npos &&
-         std::chrono::steady_clock::now() < until)
-    std::this_thread::sleep_for(200ms);
-  ASSERT_NE(reason(train).find("DependencyNeverSatisfied"), std::string::npos) << reason(train);
   std::ifstream list1(dir / "out" / "slurm" / "submission_1" / "train.units");
   const std::string units1((std::istreambuf_iterator<char>(list1)), {});
   j.erase("slurm");

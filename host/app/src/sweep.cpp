@@ -784,8 +784,28 @@ SlurmSubmission submit_sweep_slurm(const SweepSpec& s, const UnitLauncher& l,
       std::getline(f, reason);
       if (ids.count(id)) held[id] = {state, reason};
     }
-    // A submission is a chain (each stage after the one before): once a stage can never run,
-    // neither can the pending ones after it, though Slurm names only the first.
+    // A submission is a chain, each stage afterok on the one before. A stage whose job has
+    // ended (gone from the queue, or in an end state) left a marker for every unit it ran,
+    // done or failed (a unit that fails records it and exits 0); a unit with neither means its
+    // job was cancelled or killed, so the pending stages after it can never run. That is read
+    // from the sweep's own markers, at once: Slurm marks only the first dependent, and only in a
+    // later scheduling pass (DependencyNeverSatisfied, also taken).
+    const auto planned = plan_sweep(s);
+    const auto unfinished = [&](int number, const std::string& stage) {
+      const fs::path list =
+          number > 0 ? dir / ("submission_" + std::to_string(number)) / (stage + ".units")
+                     : dir / (stage + ".units");
+      std::ifstream f(list);
+      for (std::string id; std::getline(f, id);)
+        for (const auto& u : planned)
+          if (u.id == id && unit_state(s, u) == UnitState::kPending) return true;
+      return false;
+    };
+    const auto ended = [](const std::string& state) {
+      return state == "COMPLETED" || state == "CANCELLED" || state == "FAILED" ||
+             state == "TIMEOUT" || state == "OUT_OF_MEMORY" || state == "NODE_FAIL" ||
+             state == "PREEMPTED" || state == "BOOT_FAIL" || state == "DEADLINE";
+    };
     std::set<std::string> active, stale;
     for (const auto& sub : history) {
       bool broken = false;
@@ -793,16 +813,16 @@ SlurmSubmission submit_sweep_slurm(const SweepSpec& s, const UnitLauncher& l,
         if (!sub["jobs"].contains(stage)) continue;
         const std::string id = sub["jobs"][stage];
         const auto it = held.find(id);
-        if (it == held.end()) continue;  // gone from the queue: it ended
+        if (it == held.end() || ended(it->second.first)) {
+          broken = broken || unfinished(sub.value("number", 0), stage);
+          continue;
+        }
         const auto& [state, reason] = it->second;
-        const bool pending = state == "PENDING";
-        if (pending && (reason.find("DependencyNeverSatisfied") != std::string::npos ||
-                        (broken && reason.find("Dependency") != std::string::npos))) {
+        if (state == "PENDING" &&
+            (broken || reason.find("DependencyNeverSatisfied") != std::string::npos)) {
           stale.insert(id);
           broken = true;
-        } else if (state != "COMPLETED" && state != "CANCELLED" && state != "FAILED" &&
-                   state != "TIMEOUT" && state != "OUT_OF_MEMORY" && state != "NODE_FAIL" &&
-                   state != "PREEMPTED" && state != "BOOT_FAIL" && state != "DEADLINE") {
+        } else {
           active.insert(id + " " + state);
         }
       }
