@@ -35,6 +35,7 @@ add_library(avaloha_act_core STATIC src/act/safetensors.cpp src/act/chunking.cpp
 add_library(avaloha::act_core ALIAS avaloha_act_core)
 target_include_directories(avaloha_act_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(avaloha_act_core PUBLIC avaloha::hal_api nlohmann_json::nlohmann_json
+                      avaloha::protocol
                       PRIVATE avaloha::json_file avaloha_warnings)
 
 # ACT in libtorch: the model, its checkpoints, the trainer. Torch stays inside these few
@@ -75,7 +76,7 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 add_library(avaloha_kin STATIC src/chain.cpp src/ik.cpp src/kin_query.cpp ${kin_chains})
 add_library(avaloha::kin ALIAS avaloha_kin)
 target_include_directories(avaloha_kin PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(avaloha_kin PUBLIC Eigen3::Eigen PRIVATE avaloha_warnings)
+target_link_libraries(avaloha_kin PUBLIC Eigen3::Eigen PRIVATE avaloha::protocol avaloha_warnings)
 
 # The loop's IK stage on the chains (a CartesianSolver for main() to hand to the loop).
 add_library(avaloha_ik_stage STATIC src/kin_solver.cpp)

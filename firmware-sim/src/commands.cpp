@@ -6,6 +6,7 @@
 
 #include "protocol/control_table.hpp"
 #include "protocol/packet.hpp"
+#include "protocol/robot_description.hpp"
 
 namespace avaloha::fwsim {
 namespace {
@@ -182,8 +183,8 @@ PortAction apply_command(const Command& c, Chain& chain) {
 BusSpec parse_bus_spec(const std::string& spec) {
   const auto eq = spec.find('=');
   if (eq == std::string::npos || eq == 0)
-    throw std::invalid_argument("--bus '" + spec +
-                                "': expected NAME=LAYOUT, e.g. puppet_left=vx300s");
+    throw std::invalid_argument("--bus '" + spec + "': expected NAME=LAYOUT, e.g. " +
+                                avaloha::protocol::bus_spec_example());
   BusSpec b;
   b.name = spec.substr(0, eq);
   for (const char ch : b.name)

@@ -393,7 +393,8 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"avaloha"}));
   app.add_option("--link-dir", link_dir, "create DIR/ttyDXL_<NAME> symlinks to the ptys");
   app.add_option("--fault", faults,
-                 "a command applied at start (see below), e.g. 'silence puppet_left 4'");
+                 "a command applied at start (see below), e.g. 'silence " +
+                     std::string(avaloha::protocol::arms()[0].bus) + " 4'");
   app.add_option("--seed", seed, "seed for random faults");
   app.add_flag("--wire-timing", wire_timing, "hold replies for the wire time at the port's baud");
   app.add_flag("--json", json_out, "print the bus list as one JSON line");
@@ -404,7 +405,7 @@ int main(int argc, char** argv) {
   std::vector<std::string> calibrations;
   int lockstep_ms = 2000;
   app.add_option("--physics", physics_task,
-                 "move the puppet_left/right/middle servos with a MuJoCo world of this task "
+                 "move the simulated arms' servos with a MuJoCo world of this task "
                  "(peg_insertion, ...): it steps once per tick, when every puppet bus has had its "
                  "Goal Position sync write, and reads wait for that step");
   app.add_option("--physics-seed", physics_seed, "seed of the world's randomised start");
@@ -418,12 +419,14 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
 
   if (preset == "avaloha") {
-    for (const char* s : {"master_left=wx250s", "master_right=wx250s", "puppet_left=vx300s",
-                          "puppet_right=vx300s", "puppet_middle=av7"}) {
-      bus_specs.emplace_back(s);
-    }
+    // Every bus of the robot description, the leaders' first (the order seeds their faults).
+    namespace pr = avaloha::protocol;
+    for (const bool leaders : {true, false})
+      for (const auto& arm : pr::arms())
+        if ((arm.role == pr::ArmRole::kLeader) == leaders)
+          bus_specs.push_back(std::string(arm.bus) + "=" + std::string(arm.layout));
   }
-  if (bus_specs.empty()) bus_specs.emplace_back("puppet_left=vx300s");
+  if (bus_specs.empty()) bus_specs.push_back(avaloha::protocol::bus_spec_example());
 
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
@@ -474,10 +477,13 @@ int main(int argc, char** argv) {
         b->couple(coupler.get(), index, std::chrono::milliseconds(lockstep_ms));
         ++bound;
       }
-      if (bound == 0)
-        throw std::invalid_argument(
-            "--physics needs a bus named puppet_left, puppet_right or "
-            "puppet_middle (or left, right, middle)");
+      if (bound == 0) {
+        std::string simulated;
+        for (const auto& a : avaloha::protocol::simulated_arms())
+          simulated += (simulated.empty() ? "" : ", ") + std::string(a.bus);
+        throw std::invalid_argument("--physics needs a bus of a simulated arm (" + simulated +
+                                    ", or the arms' names)");
+      }
       coupler->start();
     } catch (const std::exception& e) {
       std::cerr << "firmware-sim: --physics " << physics_task << ": " << e.what() << std::endl;

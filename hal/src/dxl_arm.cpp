@@ -10,6 +10,7 @@
 
 #include "hal/json_file.hpp"
 #include "protocol/control_table.hpp"
+#include "protocol/robot_description.hpp"
 #include "protocol/units.hpp"
 
 namespace avaloha::hal {
@@ -30,31 +31,13 @@ std::string slot_label(const p::ServoSlot& s) {
 }  // namespace
 
 std::optional<ArmCalibration> default_calibration(std::string_view bus_name) {
-  // Soltanilara/av-aloha data_collection_scripts/constants.py (avaloha_facts 1.7).
-  struct Default {
-    std::string_view name, alias, layout;
-    std::optional<GripperCalibration> gripper;
-  };
-  static const Default kDefaults[] = {
-      {"puppet_left", "left", "vx300s",
-       GripperCalibration{0.05982525274157524, -0.99055535531044006}},
-      {"puppet_right", "right", "vx300s",
-       GripperCalibration{0.11044661700725555, -1.0139613151550293}},
-      {"puppet_middle", "middle", "av7", std::nullopt},
-      {"master_left", "leader_left", "wx250s",
-       GripperCalibration{0.6596117615699768, -0.1672039031982422}},
-      {"master_right", "leader_right", "wx250s",
-       GripperCalibration{0.7240389585494995, -0.07976700365543365}},
-  };
-  for (const auto& d : kDefaults) {
-    if (bus_name == d.name || bus_name == d.alias) {
-      ArmCalibration c;
-      c.layout = d.layout;
-      c.gripper = d.gripper;
-      return c;
-    }
-  }
-  return std::nullopt;
+  // The robot description has the original system's constants (avaloha_facts 1.7).
+  const auto* d = p::find_arm(bus_name);
+  if (d == nullptr) return std::nullopt;
+  ArmCalibration c;
+  c.layout = d->layout;
+  if (d->has_gripper) c.gripper = GripperCalibration{d->gripper.open, d->gripper.close};
+  return c;
 }
 
 namespace {

@@ -5,25 +5,21 @@
 #include <stdexcept>
 #include <string>
 
+#include "protocol/robot_description.hpp"
+
 namespace avaloha::kin {
 
+// ArmId is the arm's index among the robot description's simulated arms.
 const char* arm_name(ArmId arm) noexcept {
-  switch (arm) {
-    case ArmId::kLeft:
-      return "left";
-    case ArmId::kRight:
-      return "right";
-    case ArmId::kMiddle:
-      return "middle";
-  }
-  return "?";
+  const auto arms = protocol::simulated_arms();
+  const auto i = static_cast<std::size_t>(arm);
+  return i < arms.size() ? arms[i].name.data() : "?";  // the description's names are literals
 }
 
 std::optional<ArmId> parse_arm(std::string_view name) noexcept {
-  if (name == "left") return ArmId::kLeft;
-  if (name == "right") return ArmId::kRight;
-  if (name == "middle" || name == "av") return ArmId::kMiddle;
-  return std::nullopt;
+  const auto* d = protocol::find_arm(name);
+  if (d == nullptr || d->first_control < 0) return std::nullopt;
+  return static_cast<ArmId>(d - protocol::simulated_arms().data());
 }
 
 Pose operator*(const Pose& a, const Pose& b) noexcept {

@@ -15,43 +15,84 @@ constexpr J kAvArm = {"waist",   "shoulder", "elbow",  "forearm_roll",
                       "wrist_1", "wrist_2",  "wrist_3"};
 
 constexpr ArmDescription kArms[] = {
+    // Gripper constants: Soltanilara/av-aloha data_collection_scripts/constants.py.
     {"left",
      "puppet_left",
      "vx300s",
      ArmRole::kFollower,
+     Side::kLeft,
+     "",
      0,
      kManipulator,
      {"left_waist", "left_shoulder", "left_elbow", "left_forearm_roll", "left_wrist_angle",
-      "left_wrist_rotate", "left_gripper"}},
+      "left_wrist_rotate", "left_gripper"},
+     true,
+     {0.05982525274157524, -0.99055535531044006}},
     {"right",
      "puppet_right",
      "vx300s",
      ArmRole::kFollower,
+     Side::kRight,
+     "",
      7,
      kManipulator,
      {"right_waist", "right_shoulder", "right_elbow", "right_forearm_roll", "right_wrist_angle",
-      "right_wrist_rotate", "right_gripper"}},
+      "right_wrist_rotate", "right_gripper"},
+     true,
+     {0.11044661700725555, -1.0139613151550293}},
     {"middle",
      "puppet_middle",
      "av7",
      ArmRole::kActiveVision,
+     Side::kCentre,
+     "av",
      14,
      kAvArm,
      {"middle_waist", "middle_shoulder", "middle_elbow", "middle_forearm_roll",
-      "middle_wrist_1_joint", "middle_wrist_2_joint", "middle_wrist_3_joint"}},
-    {"leader_left", "master_left", "wx250s", ArmRole::kLeader, -1, kManipulator, {}},
-    {"leader_right", "master_right", "wx250s", ArmRole::kLeader, -1, kManipulator, {}},
+      "middle_wrist_1_joint", "middle_wrist_2_joint", "middle_wrist_3_joint"},
+     false,
+     {}},
+    {"leader_left",
+     "master_left",
+     "wx250s",
+     ArmRole::kLeader,
+     Side::kLeft,
+     "",
+     -1,
+     kManipulator,
+     {},
+     true,
+     {0.6596117615699768, -0.1672039031982422}},
+    {"leader_right",
+     "master_right",
+     "wx250s",
+     ArmRole::kLeader,
+     Side::kRight,
+     "",
+     -1,
+     kManipulator,
+     {},
+     true,
+     {0.7240389585494995, -0.07976700365543365}},
 };
 
 // avaloha_facts: cam_high / cam_low are the static D405s, the wrist D405s, the ZED Mini's eyes.
 constexpr CameraDescription kCameras[] = {
-    {"overhead_cam", "static, above the table (cam_high, RealSense D405)", false},
-    {"worms_eye_cam", "static, low in front (cam_low, RealSense D405)", false},
-    {"wrist_cam_left", "left follower's wrist (RealSense D405)", false},
-    {"wrist_cam_right", "right follower's wrist (RealSense D405)", false},
-    {"zed_cam_left", "AV arm, ZED Mini left eye", true},
-    {"zed_cam_right", "AV arm, ZED Mini right eye", true},
+    {"overhead_cam", "static, above the table (cam_high, RealSense D405)", false, "", Side::kCentre,
+     "Static"},
+    {"worms_eye_cam", "static, low in front (cam_low, RealSense D405)", false, "", Side::kCentre,
+     "Static"},
+    {"wrist_cam_left", "left follower's wrist (RealSense D405)", false, "left", Side::kCentre,
+     "Wrist"},
+    {"wrist_cam_right", "right follower's wrist (RealSense D405)", false, "right", Side::kCentre,
+     "Wrist"},
+    {"zed_cam_left", "AV arm, ZED Mini left eye", true, "middle", Side::kLeft, "AV"},
+    {"zed_cam_right", "AV arm, ZED Mini right eye", true, "middle", Side::kRight, "AV"},
 };
+
+// The paper's seven camera configurations (avaloha_facts), in its table's order.
+constexpr std::string_view kConfigurations[] = {
+    "AV", "AV+Static", "AV+Wrist", "AV+Static+Wrist", "Static", "Static+Wrist", "Wrist"};
 }  // namespace
 
 JointMotionLimits motion_limits(std::string_view joint) noexcept {
@@ -75,10 +116,48 @@ std::span<const ArmDescription> simulated_arms() noexcept {
   return {kArms, 3};
 }
 
+int ArmDescription::joint_index(std::string_view joint) const noexcept {
+  for (int j = 0; j < kDescribedJoints; ++j)
+    if (joints[static_cast<std::size_t>(j)] == joint) return j;
+  return -1;
+}
+
 const ArmDescription* find_arm(std::string_view name_or_bus) noexcept {
+  if (name_or_bus.empty()) return nullptr;
   for (const auto& a : kArms)
-    if (a.name == name_or_bus || a.bus == name_or_bus) return &a;
+    if (a.name == name_or_bus || a.bus == name_or_bus || a.alias == name_or_bus) return &a;
   return nullptr;
+}
+
+const ArmDescription* find_arm(ArmRole role, Side side) noexcept {
+  for (const auto& a : kArms)
+    if (a.role == role && a.side == side) return &a;
+  return nullptr;
+}
+
+const ArmDescription& active_vision_arm() noexcept {
+  return *find_arm(ArmRole::kActiveVision);
+}
+
+std::string simulated_arm_names() {
+  std::string s;
+  const auto all = simulated_arms();
+  for (std::size_t i = 0; i < all.size(); ++i)
+    s += (i == 0 ? "" : i + 1 == all.size() ? " or " : ", ") + std::string(all[i].name);
+  return s;
+}
+
+std::string bus_names() {
+  std::string s;
+  for (const auto& a : kArms) {
+    if (!s.empty()) s += ", ";
+    s += a.bus;
+  }
+  return s;
+}
+
+std::string bus_spec_example() {
+  return std::string(kArms[0].bus) + "=" + std::string(kArms[0].layout);
 }
 
 std::string qualified_joint(std::string_view arm, std::string_view joint) {
@@ -99,6 +178,35 @@ std::string arm_names() {
 
 std::span<const CameraDescription> cameras() noexcept {
   return kCameras;
+}
+
+const CameraDescription* eye_camera(Side side) noexcept {
+  if (side == Side::kCentre) return nullptr;
+  for (const auto& c : kCameras)
+    if (c.eye == side) return &c;
+  return nullptr;
+}
+
+std::span<const std::string_view> camera_configurations() noexcept {
+  return kConfigurations;
+}
+
+std::vector<std::string> cameras_of_configuration(std::string_view configuration) {
+  bool known = false;
+  for (const auto c : kConfigurations)
+    known = known || c == configuration;
+  if (!known) return {};
+  std::vector<std::string> cams;
+  std::size_t at = 0;
+  while (at <= configuration.size()) {
+    const auto plus = configuration.find('+', at);
+    const auto group = configuration.substr(at, plus == std::string_view::npos ? plus : plus - at);
+    for (const auto& c : kCameras)
+      if (c.group == group) cams.emplace_back(c.name);
+    if (plus == std::string_view::npos) break;
+    at = plus + 1;
+  }
+  return cams;
 }
 
 }  // namespace avaloha::protocol

@@ -3,6 +3,7 @@
 #include "hal/json_file.hpp"
 #include "protocol/robot_description.hpp"
 
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -14,6 +15,29 @@
 
 namespace avaloha::sim {
 namespace {
+namespace pr = protocol;
+
+// Which controls are grippers (normalised 0 closed .. 1 open), from the robot description.
+struct GripperControls {
+  std::array<bool, 3 * pr::kDescribedJoints> is{};
+  GripperControls() {
+    for (const auto& a : pr::simulated_arms())
+      if (a.has_gripper && a.first_control >= 0)
+        is[static_cast<std::size_t>(a.first_control + a.joint_index("gripper"))] = true;
+  }
+};
+bool is_gripper(std::size_t control) noexcept {
+  static const GripperControls g;
+  return control < g.is.size() && g.is[control];
+}
+// The arm whose controls hold `control`.
+const pr::ArmDescription& arm_of_control(std::size_t control) noexcept {
+  for (const auto& a : pr::simulated_arms())
+    if (static_cast<std::size_t>(a.first_control) <= control &&
+        control < static_cast<std::size_t>(a.first_control + pr::kDescribedJoints))
+      return a;
+  return pr::simulated_arms().front();
+}
 
 // MuJoCo reports warnings through a global hook; keep the last text for our error message
 // instead of letting it print and carry on.
@@ -232,17 +256,19 @@ World::~World() {
 
 void World::set_arm_qpos() {
   const double open = kFingerClosed + kFingerSpan;
-  for (int side = 0; side < 2; ++side) {
-    for (int j = 0; j < 6; ++j) {
-      const auto c = static_cast<std::size_t>(side * 7 + j);
+  for (const auto& arm : pr::simulated_arms()) {
+    if (arm.role != pr::ArmRole::kFollower) continue;
+    const int gripper = arm.joint_index("gripper");
+    for (int j = 0; j < gripper; ++j) {
+      const auto c = static_cast<std::size_t>(arm.first_control + j);
       data_->qpos[joint_qpos_[c]] = kArmHome[static_cast<std::size_t>(j)];
       data_->ctrl[ctrl_to_actuator_[c]] = kArmHome[static_cast<std::size_t>(j)];
     }
-    const auto g = static_cast<std::size_t>(side * 7 + 6);
+    const auto g = static_cast<std::size_t>(arm.first_control + gripper);
     data_->ctrl[ctrl_to_actuator_[g]] = open;
     // Both fingers of the gripper: the coupled partner follows the equality.
     for (const std::string f : {"_left_finger", "_right_finger"}) {
-      const int id = mj_name2id(model_, mjOBJ_JOINT, ((side == 0 ? "left" : "right") + f).c_str());
+      const int id = mj_name2id(model_, mjOBJ_JOINT, (std::string(arm.name) + f).c_str());
       data_->qpos[model_->jnt_qposadr[id]] = open;
     }
   }
@@ -309,7 +335,7 @@ StepStatus World::set_controls(std::span<const double> t) noexcept {
     }
   }
   for (std::size_t i = 0; i < t.size(); ++i) {
-    const bool gripper = i == 6 || i == 13;
+    const bool gripper = is_gripper(i);
     data_->ctrl[ctrl_to_actuator_[i]] = gripper ? kFingerClosed + kFingerSpan * t[i] : t[i];
   }
   return StepStatus::kOk;
@@ -343,14 +369,14 @@ int World::refresh_stage() noexcept {
 void World::joint_positions(std::span<double> out) const noexcept {
   for (std::size_t i = 0; i < joint_count() && i < out.size(); ++i) {
     const double q = data_->qpos[joint_qpos_[i]];
-    out[i] = (i == 6 || i == 13) ? (q - kFingerClosed) / kFingerSpan : q;
+    out[i] = is_gripper(i) ? (q - kFingerClosed) / kFingerSpan : q;
   }
 }
 
 void World::joint_velocities(std::span<double> out) const noexcept {
   for (std::size_t i = 0; i < joint_count() && i < out.size(); ++i) {
     const double v = data_->qvel[joint_dof_[i]];
-    out[i] = (i == 6 || i == 13) ? v / kFingerSpan : v;
+    out[i] = is_gripper(i) ? v / kFingerSpan : v;
   }
 }
 
@@ -371,13 +397,14 @@ void World::set_object_pose(std::size_t i, const Pose& p) noexcept {
 
 void World::set_joint_positions(std::span<const double> q) noexcept {
   for (std::size_t i = 0; i < joint_count() && i < q.size(); ++i) {
-    const bool gripper = i == 6 || i == 13;
+    const bool gripper = is_gripper(i);
     const double v = gripper ? kFingerClosed + kFingerSpan * q[i] : q[i];
     data_->qpos[joint_qpos_[i]] = v;
     if (gripper) {
       // The coupled partner finger, which the equality would pull along.
-      const std::string side = i == 6 ? "left" : "right";
-      const std::string other = side + (i == 6 ? "_right_finger" : "_left_finger");
+      const auto& arm = arm_of_control(i);
+      const std::string other =
+          std::string(arm.name) + (arm.side == pr::Side::kLeft ? "_right_finger" : "_left_finger");
       const int id = mj_name2id(model_, mjOBJ_JOINT, other.c_str());
       if (id >= 0) data_->qpos[model_->jnt_qposadr[id]] = v;
     }

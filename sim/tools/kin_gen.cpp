@@ -12,6 +12,8 @@
 #include <string>
 #include <vector>
 
+#include "protocol/robot_description.hpp"
+
 #include "sim/world.hpp"
 
 namespace {
@@ -28,32 +30,32 @@ struct ArmWant {
   std::string base_site;  // fixed: Chain::base(), not a frame
 };
 
+// The chains of the robot description's simulated arms, by the model's names: a follower's six
+// revolute joints (not the gripper), its gripper sites and wrist camera; the AV arm's seven joints,
+// the ZED's centre and eye sites and its eye cameras.
 std::vector<ArmWant> wanted() {
+  namespace pr = avaloha::protocol;
   std::vector<ArmWant> arms;
-  for (const std::string side : {"left", "right"}) {
+  for (const auto& d : pr::simulated_arms()) {
     ArmWant a;
-    a.arm = side;
-    for (const char* j :
-         {"waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate"})
-      a.joints.push_back(side + "_" + j);
-    a.frames = {{side + "_gripper_control", false},
-                {side + "_gripper", false},
-                {"wrist_cam_" + side, true}};
-    a.base_site = side + "_base";
+    a.arm = d.name;
+    const std::string arm(d.name);
+    for (int j = 0; j < pr::kDescribedJoints; ++j)
+      if (d.joints[static_cast<std::size_t>(j)] != "gripper")
+        a.joints.emplace_back(d.model_joints[static_cast<std::size_t>(j)]);
+    if (d.role == pr::ArmRole::kActiveVision) {
+      a.frames.push_back({arm + "_zed_camera_center", false});
+      for (const auto& c : pr::cameras())
+        if (c.arm == d.name)
+          a.frames.push_back({arm + "_" + std::string(c.name) + "_frame", false});
+    } else {
+      a.frames = {{arm + "_gripper_control", false}, {arm + "_gripper", false}};
+    }
+    for (const auto& c : pr::cameras())
+      if (c.arm == d.name) a.frames.push_back({std::string(c.name), true});
+    a.base_site = arm + "_base";
     arms.push_back(a);
   }
-  ArmWant m;
-  m.arm = "middle";
-  for (const char* j : {"waist", "shoulder", "elbow", "forearm_roll", "wrist_1_joint",
-                        "wrist_2_joint", "wrist_3_joint"})
-    m.joints.push_back(std::string("middle_") + j);
-  m.frames = {{"middle_zed_camera_center", false},
-              {"middle_zed_cam_left_frame", false},
-              {"middle_zed_cam_right_frame", false},
-              {"zed_cam_left", true},
-              {"zed_cam_right", true}};
-  m.base_site = "middle_base";
-  arms.push_back(m);
   return arms;
 }
 

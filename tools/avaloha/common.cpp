@@ -14,11 +14,14 @@
 #include <numeric>
 #include <sstream>
 
+#include "protocol/robot_description.hpp"
+
 namespace avaloha::cli {
 
 void add_bus_options(CLI::App& cmd, BusOptions& o, bool port_required) {
-  auto* p =
-      cmd.add_option("--port", o.port, "serial device of the arm, e.g. /dev/ttyDXL_puppet_left");
+  auto* p = cmd.add_option(
+      "--port", o.port,
+      "serial device of the arm, e.g. /dev/ttyDXL_" + std::string(protocol::arms()[0].bus));
   if (port_required) p->required();
   cmd.add_option("--baud", o.baud, "bus speed in bps")->capture_default_str();
   cmd.add_option("--margin-ms", o.margin_ms, "slack added to every reply timeout")

@@ -11,6 +11,7 @@
 #include "host/kin/chain.hpp"
 #include "host/kin/ik.hpp"
 #include "host/kin/query.hpp"
+#include "protocol/robot_description.hpp"
 
 namespace avaloha::cli {
 namespace {
@@ -59,12 +60,12 @@ void print_pose_row(const std::string& name, const Pose& p, std::size_t width) {
 
 Chain chain_for(const std::string& arm) {
   const auto id = parse_arm(arm);
-  if (!id) throw UsageError("--arm " + arm + ": use left, right or middle");
+  if (!id) throw UsageError("--arm " + arm + ": use " + protocol::simulated_arm_names());
   return Chain::builtin(*id);
 }
 
 struct FkOptions {
-  std::string arm = "middle", q;
+  std::string arm = std::string(protocol::active_vision_arm().name), q;
   bool degrees = false, json = false;
 };
 
@@ -108,7 +109,8 @@ int run_fk(const FkOptions& o) {
 }
 
 struct IkOptions {
-  std::string arm = "middle", pos, quat, rpy, look_at, start, frame, solver = "auto";
+  std::string arm = std::string(protocol::active_vision_arm().name), pos, quat, rpy, look_at, start,
+              frame, solver = "auto";
   double distance = 0.35;
   int ticks = 100, restarts = 20;
   std::uint64_t rng_seed = 1;
@@ -239,7 +241,9 @@ void guarded(CLI::App* cmd, const char* name, F f) {
 void register_kin(CLI::App& app) {
   auto* kin = app.add_subcommand("kin", "forward kinematics and IK of one arm (bring-up, scripts)");
   kin->require_subcommand(1);
-  const std::vector<std::string> arms = {"left", "right", "middle"};
+  std::vector<std::string> arms;
+  for (const auto& a : protocol::simulated_arms())
+    arms.emplace_back(a.name);
 
   auto fo = std::make_shared<FkOptions>();
   auto* fk = kin->add_subcommand("fk", "world pose of the arm's frames for a joint vector");

@@ -30,13 +30,13 @@ struct GripperCalibration {
 
 struct ArmCalibration {
   std::string layout;  // vx300s, wx250s, av7
-  std::string arm;     // the bus it was made for (puppet_middle, ...); empty: not said
+  std::string arm;     // the bus it was made for (robot_description.hpp); empty: not said
   std::vector<std::pair<std::string, JointCalibration>> joints;  // by joint name; others: identity
   std::optional<GripperCalibration> gripper;                     // the joint named "gripper"
 };
 
-// The calibration the original system uses for a bus name (puppet_left, puppet_right,
-// puppet_middle, master_left, master_right): identity joints, the facts' gripper constants.
+// The calibration the original system uses for an arm or bus of the robot description: identity
+// joints, its gripper constants (protocol/robot_description.hpp).
 std::optional<ArmCalibration> default_calibration(std::string_view bus_name);
 // Reads a calibration JSON file; throws std::runtime_error naming the file and the field.
 ArmCalibration load_calibration(const std::string& path);

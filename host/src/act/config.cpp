@@ -8,6 +8,7 @@
 
 #include "hal/json_file.hpp"
 #include "host/act/lerobot_config.hpp"
+#include "protocol/robot_description.hpp"
 
 namespace avaloha::act {
 
@@ -65,32 +66,22 @@ NormStats NormStats::imagenet_images(const std::vector<std::string>& cameras) {
 }
 
 std::vector<std::string> cameras_of_configuration(const std::string& name) {
-  static const std::map<std::string, std::vector<std::string>> groups = {
-      {"AV", {"zed_cam_left", "zed_cam_right"}},
-      {"Static", {"overhead_cam", "worms_eye_cam"}},
-      {"Wrist", {"wrist_cam_left", "wrist_cam_right"}}};
-  static const std::set<std::string> known = {
-      "AV", "AV+Static", "AV+Wrist", "AV+Static+Wrist", "Static", "Static+Wrist", "Wrist"};
-  if (!known.count(name))
-    throw std::invalid_argument("camera configuration '" + name +
-                                "': use AV, AV+Static, AV+Wrist, AV+Static+Wrist, Static, "
-                                "Static+Wrist or Wrist");
-  std::vector<std::string> cams;
-  std::size_t at = 0;
-  while (at <= name.size()) {
-    const auto plus = name.find('+', at);
-    const auto part = name.substr(at, plus == std::string::npos ? std::string::npos : plus - at);
-    for (const auto& c : groups.at(part))
-      cams.push_back(c);
-    if (plus == std::string::npos) break;
-    at = plus + 1;
+  auto cams = protocol::cameras_of_configuration(name);
+  if (cams.empty()) {
+    std::string known;
+    const auto all = protocol::camera_configurations();
+    for (std::size_t i = 0; i < all.size(); ++i)
+      known += (i == 0 ? "" : i + 1 == all.size() ? " or " : ", ") + std::string(all[i]);
+    throw std::invalid_argument("camera configuration '" + name + "': use " + known);
   }
   return cams;
 }
 
 bool configuration_uses_av(const std::string& name) {
-  cameras_of_configuration(name);
-  return name.rfind("AV", 0) == 0;
+  for (const auto& c : cameras_of_configuration(name))
+    for (const auto& d : protocol::cameras())
+      if (d.name == c && d.on_av_arm) return true;
+  return false;
 }
 
 // ---- config.json (LeRobot's draccus encoding) ------------------------------------------------

@@ -18,9 +18,11 @@
 #include "app/browser/certificate.hpp"
 #include "app/browser/server.hpp"
 #include "app/browser/webrtc.hpp"
-#include "app/teleop.hpp"
+#include "app/teleop_inputs.hpp"
+#include "app/teleop_sessions.hpp"
 #include "avaloha_lcm/teleop_latency_t.hpp"
 #include "host/lcm_telemetry.hpp"
+#include "protocol/robot_description.hpp"
 
 namespace avaloha::app::browser {
 
@@ -315,7 +317,9 @@ void Headset::Impl::on_hello(const PageMessage& m) {
     codec = m.codecs.front();
   if (eye_w <= 0) {
     video_mode = "none";
-    video_why = "this session has no eye cameras (zed_cam_left / zed_cam_right)";
+    video_why = "this session has no eye cameras (" +
+                std::string(protocol::eye_camera(protocol::Side::kLeft)->name) + " / " +
+                std::string(protocol::eye_camera(protocol::Side::kRight)->name) + ")";
   } else if (codec.empty()) {
     video_mode = "jpeg";
     video_why = "the page decodes neither H.264 nor VP8 over WebRTC";
@@ -858,9 +862,11 @@ void Headset::wrap(Backend& backend) {
   Impl& m = *impl_;
   if (m.synthetic) return;
   int l = -1, r = -1;
+  const auto left = protocol::eye_camera(protocol::Side::kLeft)->name;
+  const auto right = protocol::eye_camera(protocol::Side::kRight)->name;
   for (std::size_t i = 0; i < backend.cameras.size(); ++i) {
-    if (backend.cameras[i]->name() == "zed_cam_left") l = static_cast<int>(i);
-    if (backend.cameras[i]->name() == "zed_cam_right") r = static_cast<int>(i);
+    if (backend.cameras[i]->name() == left) l = static_cast<int>(i);
+    if (backend.cameras[i]->name() == right) r = static_cast<int>(i);
   }
   if (l >= 0 && r >= 0) {
     const int w = backend.cameras[static_cast<std::size_t>(l)]->width();
