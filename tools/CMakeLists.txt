@@ -11,7 +11,8 @@ find_package(nlohmann_json REQUIRED)
 
 add_library(avaloha_cli OBJECT avaloha/common.cpp avaloha/programs.cpp avaloha/dxl_command.cpp
             avaloha/dxl_servo_command.cpp)
-target_link_libraries(avaloha_cli PUBLIC avaloha::hal_dxl avaloha::fwsim_process CLI11::CLI11
+target_link_libraries(avaloha_cli PUBLIC avaloha::hal_dxl avaloha::servo_maintenance
+                      avaloha::fwsim_process CLI11::CLI11
                       nlohmann_json::nlohmann_json PRIVATE avaloha_warnings)
 add_executable(avaloha avaloha/main.cpp)
 set_target_properties(avaloha PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)

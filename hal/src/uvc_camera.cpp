@@ -131,9 +131,28 @@ void UvcDevice::capture_main() {
       half.copyTo(dst);
       cameras_[i]->publish(stamp, sequence);
     }
-    frames_.fetch_add(1);
+    {
+      std::lock_guard<std::mutex> lock(progress_mutex_);
+      frames_.fetch_add(1);
+    }
+    progress_.notify_all();
   }
-  stopped_.store(true);
+  {
+    std::lock_guard<std::mutex> lock(progress_mutex_);
+    stopped_.store(true);
+  }
+  progress_.notify_all();
+}
+
+bool UvcDevice::wait_for_frames(std::uint64_t count, std::chrono::milliseconds timeout) {
+  std::unique_lock<std::mutex> lock(progress_mutex_);
+  progress_.wait_for(lock, timeout, [&] { return frames_.load() >= count || stopped_.load(); });
+  return frames_.load() >= count;
+}
+
+bool UvcDevice::wait_stopped(std::chrono::milliseconds timeout) {
+  std::unique_lock<std::mutex> lock(progress_mutex_);
+  return progress_.wait_for(lock, timeout, [&] { return stopped_.load(); });
 }
 
 }  // namespace avaloha::hal

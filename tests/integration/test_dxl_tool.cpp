@@ -1,6 +1,7 @@
-// The bus tool library (hal/dxl_tool.hpp) against firmware-sim's servos on a pty: strict values,
-// checked writes, ID moves that cannot leave two servos on one ID.
-#include "hal/dxl_tool.hpp"
+// The servo-maintenance library (hal/servo_maintenance.hpp) against firmware-sim's servos on a
+// pty: strict values, checked writes, ID moves that cannot leave two servos on one ID, a
+// replacement moved into its place, reboot-and-wait; every refusal a typed error.
+#include "hal/servo_maintenance.hpp"
 
 #include <gtest/gtest.h>
 
@@ -9,7 +10,8 @@
 namespace avaloha::testing {
 namespace {
 
-namespace t = hal::tool;
+namespace t = hal::maintenance;
+using Kind = t::MaintenanceError::Kind;
 namespace p = protocol;
 
 const p::RegisterInfo& reg(const char* name) {
@@ -27,7 +29,8 @@ TEST(DxlTool, RawValuesMustBeWholeNumbersAndNothingElse) {
   for (const char* bad : {"1e3", "1.9", "2048abc", "", " 12", "0x", "99999999999999999999"}) {
     const auto r = t::parse_value(goal, bad, false);
     ASSERT_FALSE(r) << bad;
-    EXPECT_EQ(r.error().exit_code(), 2);
+    EXPECT_EQ(r.error().kind, Kind::kBadValue);
+    EXPECT_TRUE(r.error().bad_input());
     EXPECT_NE(r.error().message.find("goal_position"), std::string::npos) << r.error().message;
   }
 }
@@ -60,9 +63,13 @@ TEST_F(DxlToolBus, AnIdWriteIsRefusedAndSetIdRefusesATakenId) {
   ASSERT_TRUE(model) << model.error().message;
   const auto bare = t::write_register(*bus, **model, 9, "id", 8);
   ASSERT_FALSE(bare);
-  EXPECT_NE(bare.error().message.find("set-id"), std::string::npos) << bare.error().message;
+  EXPECT_EQ(bare.error().kind, Kind::kCheckedMove) << bare.error().message;
+  EXPECT_EQ(bare.error().subject, "id");
+  EXPECT_EQ(bare.error().value, 8);
   const auto taken = t::set_id(*bus, 9, 8);
   ASSERT_FALSE(taken);
+  EXPECT_EQ(taken.error().kind, Kind::kIdTaken);
+  EXPECT_FALSE(taken.error().bad_input());
   EXPECT_NE(taken.error().message.find("already taken"), std::string::npos);
   // Both still answer where they were: nothing was written.
   EXPECT_EQ(bus->ping(9).link, hal::LinkStatus::kOk);
@@ -85,15 +92,15 @@ TEST_F(DxlToolBus, EverySpellingAndAddressOfTheIdAndBaudIsRefusedAndNothingIsWri
       continue;
     }
     ASSERT_FALSE(r) << name;
-    EXPECT_NE(r.error().message.find("set-id"), std::string::npos)
-        << name << ": " << r.error().message;
+    EXPECT_EQ(r.error().kind, Kind::kCheckedMove) << name << ": " << r.error().message;
+    EXPECT_EQ(r.error().subject, "id") << name;
   }
   for (const char* name :
        {"baud_rate", "Baud_Rate", "baud-rate", "Baud Rate", "BAUD_RATE", "8", "0x08"}) {
     const auto r = t::write_register(*bus, **model, 9, name, 1);
     ASSERT_FALSE(r) << name;
-    EXPECT_NE(r.error().message.find("set-baud"), std::string::npos)
-        << name << ": " << r.error().message;
+    EXPECT_EQ(r.error().kind, Kind::kCheckedMove) << name << ": " << r.error().message;
+    EXPECT_EQ(r.error().subject, "baud_rate") << name;
   }
   // Nothing moved: servo 1 still answers alone at 1, servo 9 at 1 Mbps (register 8 still 3).
   EXPECT_EQ(bus->ping(1).link, hal::LinkStatus::kOk);
@@ -112,8 +119,11 @@ TEST_F(DxlToolBus, SafetyRegistersNeedTheOverrideWhateverTheirSpelling) {
                            "0x14", "max_position_limit", "52", "velocity_limit", "secondary_id"}) {
     const auto r = t::write_register(*bus, **model, 1, name, 1);
     ASSERT_FALSE(r) << name;
-    EXPECT_NE(r.error().message.find("--override-safety-register"), std::string::npos)
-        << name << ": " << r.error().message;
+    EXPECT_EQ(r.error().kind, Kind::kSafetyRegister) << name << ": " << r.error().message;
+    EXPECT_FALSE(r.error().detail.empty()) << name;
+    // The library speaks of the register, never of a front end's commands.
+    EXPECT_EQ(r.error().message.find("avaloha"), std::string::npos) << r.error().message;
+    EXPECT_EQ(r.error().message.find("--"), std::string::npos) << r.error().message;
   }
   const std::string mode[] = {"operating_mode"};
   EXPECT_EQ(t::read_registers(*bus, **model, 1, mode)->at(0).raw, 3);
@@ -133,11 +143,12 @@ TEST_F(DxlToolBus, WritesAreRangeCheckedAndEepromNeedsTorqueOff) {
   ASSERT_TRUE(model);
   const auto far = t::write_register(*bus, **model, 1, "goal_position", 5'000'000);
   ASSERT_FALSE(far);
-  EXPECT_NE(far.error().message.find("out of range"), std::string::npos) << far.error().message;
+  EXPECT_EQ(far.error().kind, Kind::kOutOfRange) << far.error().message;
   ASSERT_TRUE(t::write_register(*bus, **model, 1, "torque_enable", 1));
   const auto eeprom = t::write_register(*bus, **model, 1, "return_delay_time", 5);
   ASSERT_FALSE(eeprom);
-  EXPECT_NE(eeprom.error().message.find("torque_enable 0"), std::string::npos);
+  EXPECT_EQ(eeprom.error().kind, Kind::kTorqueOn) << eeprom.error().message;
+  EXPECT_EQ(eeprom.error().id, 1);
   const auto goal = t::write_register(*bus, **model, 1, "goal_position", 2100);
   ASSERT_TRUE(goal) << goal.error().message;
   EXPECT_EQ(goal->value, 2100);
@@ -150,7 +161,11 @@ TEST_F(DxlToolBus, WritesAreRangeCheckedAndEepromNeedsTorqueOff) {
 TEST_F(DxlToolBus, ScanNamesTheLayoutAndMonitorReadsEveryServo) {
   const auto ids = id_range(1, 10);
   const std::uint32_t bauds[] = {1'000'000};
-  const auto r = t::scan(*bus, ids, bauds, nullptr);
+  std::vector<std::uint32_t> told;
+  t::ScanOptions so;
+  so.at_baud = [&](std::uint32_t b) { told.push_back(b); };
+  const auto r = t::scan(*bus, ids, bauds, so);
+  EXPECT_EQ(told, std::vector<std::uint32_t>{1'000'000});
   ASSERT_TRUE(r) << r.error().message;
   ASSERT_EQ(r->servos.size(), 9u);
   EXPECT_EQ(r->servos[2].joint, "shoulder_shadow");
@@ -163,6 +178,50 @@ TEST_F(DxlToolBus, ScanNamesTheLayoutAndMonitorReadsEveryServo) {
     EXPECT_EQ(s.link, hal::LinkStatus::kOk);
     EXPECT_EQ(s.hardware_error, 0);
   }
+}
+
+TEST_F(DxlToolBus, AScanCanBeStoppedBetweenTwoPings) {
+  const auto ids = id_range(1, 10);
+  const std::uint32_t bauds[] = {1'000'000};
+  int pings = 0;
+  t::ScanOptions so;
+  so.stop = [&] { return ++pings > 3; };
+  const auto r = t::scan(*bus, ids, bauds, so);
+  ASSERT_FALSE(r);
+  EXPECT_EQ(r.error().kind, Kind::kStopped);
+}
+
+TEST_F(DxlToolBus, AServoIsMovedToItsPlaceOnlyWhereNoOtherAnswers) {
+  // Servo 9 (an XM430 at 1 Mbps) to ID 8, which answers already: refused, nothing written.
+  const auto model = bus->ping(9).model;
+  const auto taken = t::move_servo(*bus, {9, 1'000'000}, {8, 1'000'000}, model, 0);
+  ASSERT_FALSE(taken);
+  EXPECT_EQ(taken.error().kind, Kind::kIdTaken);
+  EXPECT_EQ(bus->ping(9).link, hal::LinkStatus::kOk);
+  // To ID 20 at 57600 bps with a Return Delay Time of 0: it answers there as the same model.
+  const auto moved = t::move_servo(*bus, {9, 1'000'000}, {20, 57'600}, model, 0);
+  ASSERT_TRUE(moved) << moved.error().message;
+  EXPECT_EQ(bus->baud(), 57'600u);
+  const auto ping = bus->ping(20);
+  EXPECT_EQ(ping.link, hal::LinkStatus::kOk);
+  EXPECT_EQ(ping.model, model);
+  ASSERT_EQ(bus->set_baud(1'000'000), hal::PortErrorKind::kNone);
+  EXPECT_NE(bus->ping(9).link, hal::LinkStatus::kOk) << "ID 9 is free now";
+  // Stopped before its first write, a move leaves the servo as it was.
+  const auto stopped = t::move_servo(*bus, {8, 1'000'000}, {21, 1'000'000}, bus->ping(8).model, 0,
+                                     [] { return true; });
+  ASSERT_FALSE(stopped);
+  EXPECT_EQ(stopped.error().kind, Kind::kStopped);
+  EXPECT_EQ(bus->ping(8).link, hal::LinkStatus::kOk);
+}
+
+TEST_F(DxlToolBus, ARebootedServoIsWaitedForAndASilentOneIsNamed) {
+  const auto back = t::reboot_and_wait(*bus, 3);
+  ASSERT_TRUE(back) << back.error().message;
+  EXPECT_EQ(bus->ping(3).link, hal::LinkStatus::kOk);
+  const auto none = t::reboot_and_wait(*bus, 77, std::chrono::milliseconds(300));
+  ASSERT_FALSE(none);
+  EXPECT_NE(none.error().message.find("77"), std::string::npos) << none.error().message;
 }
 
 }  // namespace

@@ -7,6 +7,7 @@
 #include "app/session.hpp"
 #include "common.hpp"
 #include "hal/dxl_bus.hpp"
+#include "hal/servo_maintenance.hpp"
 #include "protocol/control_table.hpp"
 #include "run_command.hpp"
 #include "sim_demo.hpp"
@@ -34,12 +35,12 @@ json scan(const app::FirmwareSimProcess& fwsim, bool quiet) {
     auto bus = hal::DxlBus::open(cfg);
     if (!bus) throw UsageError("demo --bus: " + bus.error().message);
     json jb = {{"bus", name}, {"pty", pty}, {"servos", json::array()}};
-    for (std::uint8_t id = 1; id <= 9; ++id) {
-      const auto ping = bus->ping(id);
-      if (ping.link != hal::LinkStatus::kOk) continue;
-      const auto* m = protocol::find_model(ping.model);
-      jb["servos"].push_back({{"id", id}, {"model", m ? std::string(m->name) : "?"}});
-    }
+    const std::vector<std::uint8_t> ids = {1, 2, 3, 4, 5, 6, 7, 8, 9};
+    const std::vector<std::uint32_t> bauds = {bus->baud()};
+    const auto found = hal::maintenance::scan(*bus, ids, bauds);
+    if (!found) throw UsageError("demo --bus: " + name + ": " + found.error().message);
+    for (const auto& f : found->servos)
+      jb["servos"].push_back({{"id", f.id}, {"model", hal::maintenance::model_name(f.model)}});
     if (!quiet)
       std::cout << "  scan " << std::left << std::setw(14) << name << jb["servos"].size()
                 << " servos on " << pty << "\n";
@@ -50,11 +51,11 @@ json scan(const app::FirmwareSimProcess& fwsim, bool quiet) {
 
 int run_bus_demo(const DemoOptions& d) {
   app::RunConfig c;
-  c.backend = "hil";
+  c.backend = app::BackendKind::kHil;
   c.firmware_sim.physics = false;  // the servos alone, moving in real time
   c.period_ms = 1000.0 / d.rate;
   c.ticks = std::max<std::int64_t>(2, std::llround(d.seconds * d.rate));
-  c.controller.type = "wave";
+  c.controller.type = app::ControllerType::kWave;
   c.out = d.out;
   const auto hooks = make_bench_hooks(d.out, d.json);
   app::Session session(c, "demo --bus", hooks.get());

@@ -18,7 +18,7 @@ namespace {
 using namespace avaloha::cli::dxl;
 
 namespace p = avaloha::protocol;
-namespace t = avaloha::hal::tool;
+namespace t = avaloha::hal::maintenance;
 using json = nlohmann::json;
 
 volatile std::sig_atomic_t g_interrupted = 0;
@@ -57,7 +57,7 @@ void print_scan(const std::string& port, const t::ScanReport& r) {
   if (r.servos.empty())
     std::cout << "no servo answered: check power (12 V), the cable, and try --bauds all\n";
   for (const auto& w : r.warnings)
-    std::cout << "warning: " << w << "\n";
+    std::cout << "warning: " << warning_text(w) << "\n";
 }
 
 int cmd_scan(BusOptions& o, const std::string& ids_spec, const std::string& bauds_spec,
@@ -74,8 +74,10 @@ int cmd_scan(BusOptions& o, const std::string& ids_spec, const std::string& baud
   auto bus = open_bus(o);
   if (!bus) return 2;
   if (!o.json) std::cerr << "scanning " << ids.size() << " IDs at " << bauds_spec << " bps...\n";
-  const auto r = t::scan(*bus, ids, bauds, label);
-  if (!r) return fail(r.error());
+  t::ScanOptions so;
+  so.label = label;
+  const auto r = t::scan(*bus, ids, bauds, so);
+  if (!r) return fail(r.error(), o);
   if (o.json) {
     json j = {{"port", o.port}, {"servos", json::array()}, {"layouts", json::array()}};
     for (const auto& f : r->servos)
@@ -83,7 +85,9 @@ int cmd_scan(BusOptions& o, const std::string& ids_spec, const std::string& baud
     for (const auto& l : r->layouts)
       j["layouts"].push_back(
           {{"layout", l.layout}, {"description", l.description}, {"baud", l.baud}});
-    j["warnings"] = r->warnings;
+    j["warnings"] = json::array();
+    for (const auto& w : r->warnings)
+      j["warnings"].push_back(warning_text(w));
     print_json(j);
   } else {
     print_scan(o.port, *r);

@@ -6,12 +6,15 @@
 #include <vector>
 
 #include "common.hpp"
-#include "hal/dxl_tool.hpp"
+#include "hal/servo_maintenance.hpp"
 
 namespace avaloha::cli::dxl {
 
-// Prints a library failure and gives its exit code (1: the bus or a servo, 2: bad input).
-int fail(const hal::tool::ToolError& e);
+// Prints a library failure in this tool's words (the command that does what it asks for) and
+// gives its exit code (2: bad input, 1: the bus or a servo).
+int fail(const hal::maintenance::MaintenanceError& e, const BusOptions& o);
+// A scan's warning with the command that fixes it.
+std::string warning_text(const hal::maintenance::ScanWarning& w);
 
 int cmd_ping(BusOptions& o, std::uint8_t id);
 int cmd_read(BusOptions& o, std::uint8_t id, const std::vector<std::string>& names);

@@ -1,5 +1,5 @@
 // `avaloha dxl` on one servo: ping, registers by name (read, write, dump), ID / baud /
-// return-delay moves and reboot, each a call of hal/dxl_tool.hpp and its printout.
+// return-delay moves and reboot, each a call of hal/servo_maintenance.hpp and its printout.
 #include <iomanip>
 #include <iostream>
 
@@ -8,12 +8,57 @@
 namespace avaloha::cli::dxl {
 
 namespace p = avaloha::protocol;
-namespace t = avaloha::hal::tool;
+namespace t = avaloha::hal::maintenance;
 using json = nlohmann::json;
 
-int fail(const t::ToolError& e) {
-  std::cerr << "avaloha: " << e.message << "\n";
-  return e.exit_code();
+int fail(const t::MaintenanceError& e, const BusOptions& o) {
+  using K = t::MaintenanceError::Kind;
+  const std::string id = std::to_string(e.id);
+  std::string text = e.message;
+  switch (e.kind) {
+    case K::kUnknownRegister:
+      text += " (avaloha dxl dump lists them)";
+      break;
+    case K::kUnknownAddress:
+      text += " (avaloha dxl dump lists them with their addresses)";
+      break;
+    case K::kTorqueOn:
+      text += ": avaloha dxl write --port " + o.port + " --id " + id + " torque_enable 0";
+      break;
+    case K::kCheckedMove:
+      text = e.subject == "id" ? "the ID is changed with avaloha dxl set-id --id " + id +
+                                     " --new-id " + std::to_string(e.value) +
+                                     ", which checks the new ID is free and that the servo "
+                                     "answers there"
+                               : "the baud rate is changed with avaloha dxl set-baud --id " + id +
+                                     " --new-baud BPS, which checks the servo answers at the "
+                                     "new rate";
+      break;
+    case K::kSafetyRegister:
+      text = e.subject + " is " + e.detail +
+             "; bring-up and calibration set it (avaloha bringup). To write it anyway, add "
+             "--override-safety-register: nothing then checks the arm still matches its "
+             "calibration and limits";
+      break;
+    default:
+      break;
+  }
+  std::cerr << "avaloha: " << text << "\n";
+  return e.bad_input() ? 2 : 1;
+}
+
+std::string warning_text(const t::ScanWarning& w) {
+  using W = t::ScanWarning::Kind;
+  switch (w.kind) {
+    case W::kFactorySettings:
+      return w.message + " (avaloha dxl set-id / set-baud)";
+    case W::kReturnDelay:
+      return w.message + " (avaloha dxl set-rdt --us 0)";
+    case W::kHardwareError:
+      return w.message + " (avaloha dxl reboot)";
+    default:
+      return w.message;
+  }
 }
 
 int cmd_ping(BusOptions& o, std::uint8_t id) {
@@ -50,9 +95,9 @@ int cmd_read(BusOptions& o, std::uint8_t id, const std::vector<std::string>& nam
   auto bus = open_bus(o);
   if (!bus) return 2;
   const auto model = t::probe_model(*bus, id);
-  if (!model) return fail(model.error());
+  if (!model) return fail(model.error(), o);
   const auto values = t::read_registers(*bus, **model, id, names);
-  if (!values) return fail(values.error());
+  if (!values) return fail(values.error(), o);
   json out = json::object();
   for (const auto& v : *values) {
     out[v.name] = value_json(v);
@@ -68,7 +113,7 @@ int cmd_read(BusOptions& o, std::uint8_t id, const std::vector<std::string>& nam
 // Prints "ID 1 goal_position: 2048 -> 2374" (the old value when it could be read).
 int report_write(const BusOptions& o, std::uint8_t id, const std::string& name,
                  const t::Result<t::WriteReport>& r) {
-  if (!r) return fail(r.error());
+  if (!r) return fail(r.error(), o);
   if (o.json) {
     print_json({{"id", id},
                 {"register", name},
@@ -86,12 +131,12 @@ int cmd_write(BusOptions& o, std::uint8_t id, const std::string& name, const std
   auto bus = open_bus(o);
   if (!bus) return 2;
   auto model = t::probe_model(*bus, id);
-  if (!model) return fail(model.error());
+  if (!model) return fail(model.error(), o);
   // The register as the model names it: every spelling and address form, then the checks.
   const auto ref = t::resolve_register(**model, name);
-  if (!ref) return fail(ref.error());
+  if (!ref) return fail(ref.error(), o);
   const auto raw = t::parse_value(*ref->info, value, si);
-  if (!raw) return fail(raw.error());
+  if (!raw) return fail(raw.error(), o);
   const std::string canonical(ref->info->name);
   return report_write(o, id, canonical,
                       t::write_register(*bus, **model, id, canonical, raw.value(),
@@ -102,9 +147,9 @@ int cmd_dump(BusOptions& o, std::uint8_t id) {
   auto bus = open_bus(o);
   if (!bus) return 2;
   auto model = t::probe_model(*bus, id);
-  if (!model) return fail(model.error());
+  if (!model) return fail(model.error(), o);
   const auto values = t::dump(*bus, **model, id);
-  if (!values) return fail(values.error());
+  if (!values) return fail(values.error(), o);
   json out = json::array();
   if (!o.json) {
     std::cout << (*model)->name << " ID " << int{id} << "\n"
@@ -157,17 +202,8 @@ int cmd_set_rdt(BusOptions& o, std::uint8_t id, int us) {
 int cmd_reboot(BusOptions& o, std::uint8_t id) {
   auto bus = open_bus(o);
   if (!bus) return 2;
-  const auto r = bus->reboot(id);
-  if (!r.link_ok()) {
-    std::cerr << "avaloha: " << describe_failure(r, o.baud) << "\n";
-    return 1;
-  }
-  // A servo is deaf while it boots: say when it answers again, so the next command finds it.
-  const auto back = bus->wait_until_answers(id);
-  if (!back) {
-    std::cerr << "avaloha: ID " << int{id} << " rebooted but does not answer 3 s later\n";
-    return 1;
-  }
+  const auto back = t::reboot_and_wait(*bus, id);
+  if (!back) return fail(back.error(), o);
   const double s = std::chrono::duration<double>(*back).count();
   if (o.json)
     std::cout << nlohmann::json({{"id", id}, {"rebooted", true}, {"answers_after_s", s}}).dump()

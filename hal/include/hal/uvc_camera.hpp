@@ -5,7 +5,10 @@
 
 #include <array>
 #include <atomic>
+#include <chrono>
+#include <condition_variable>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -45,6 +48,12 @@ class UvcDevice {
   Camera& camera(int i) noexcept;
   UvcCounters counters() const noexcept;
   bool running() const noexcept { return !stopped_.load(); }
+  // Waits until `count` frames have been delivered in all, or the device has stopped, or
+  // `timeout` passed; true when the frames are there. For callers that follow a device (tests,
+  // bring-up), never the loop: latest() does not wait.
+  bool wait_for_frames(std::uint64_t count, std::chrono::milliseconds timeout);
+  // Waits until the capture has stopped (a recording's end, a lost device); false on timeout.
+  bool wait_stopped(std::chrono::milliseconds timeout);
 
  private:
   struct Impl;
@@ -55,6 +64,8 @@ class UvcDevice {
   std::vector<std::unique_ptr<UvcCamera>> cameras_;
   std::atomic<bool> stop_{false}, stopped_{false};
   std::atomic<std::uint64_t> frames_{0}, read_failures_{0}, wrong_size_{0};
+  std::mutex progress_mutex_;  // with progress_: a frame delivered, the capture stopped
+  std::condition_variable progress_;
   std::thread thread_;
 };
 

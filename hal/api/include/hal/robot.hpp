@@ -79,6 +79,9 @@ class Clock {
   // Returns kLate (at once) when the deadline has passed, kFailed when time could not advance.
   virtual WaitResult sleep_until(std::int64_t deadline_ns) noexcept = 0;
   virtual bool simulated() const noexcept = 0;
+  // Why the last sleep_until failed, where the clock knows (a simulation that could not step or
+  // render); empty otherwise.
+  virtual std::string_view why() const noexcept { return {}; }
 };
 
 // CLOCK_MONOTONIC with absolute-deadline sleeps (clock_nanosleep TIMER_ABSTIME).

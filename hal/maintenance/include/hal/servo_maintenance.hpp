@@ -1,10 +1,13 @@
-// Servo maintenance on one Dynamixel bus (the `avaloha dxl` tool, scripts, a page later): scans,
-// registers by name with strict values and range / EEPROM checks, ID / baud / return-delay moves
-// that check before and verify after. Nothing here prints; every failure says what to do.
+// Servo maintenance on one Dynamixel bus, the one library bring-up, `avaloha dxl` and the bus demo
+// call: scans, registers by name with strict values and range / EEPROM checks, ID / baud /
+// return-delay moves that check before and verify after, a replacement moved into its place,
+// reboot-and-wait. Nothing here prints or names a front end's commands: results and typed errors,
+// which the front end turns into its words and exit codes.
 #pragma once
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <span>
 #include <string>
@@ -16,16 +19,37 @@
 #include "protocol/arm_layout.hpp"
 #include "protocol/control_table.hpp"
 
-namespace avaloha::hal::tool {
+namespace avaloha::hal::maintenance {
 
-// What went wrong: kUsage for bad input (exit 2), kBus for a servo or the link (exit 1).
-struct ToolError {
-  enum class Kind : std::uint8_t { kUsage, kBus } kind = Kind::kBus;
+// What went wrong, as a kind a front end acts on, with a message naming the servo, register or
+// value.
+struct MaintenanceError {
+  enum class Kind : std::uint8_t {
+    kBadValue,          // a value that is not one (a typo, a unit, out of its form)
+    kUnknownRegister,   // the model has no register of that name
+    kUnknownAddress,    // ... or at that address
+    kReadOnly,          // the register cannot be written
+    kOutOfRange,        // the value is outside the register's range
+    kCheckedMove,       // the ID or baud rate: only their checked moves change them
+    kSafetyRegister,    // a register the arm's calibration and limits rely on
+    kTorqueOn,          // an EEPROM write while the servo holds torque
+    kIdTaken,           // the new ID answers already
+    kNoAnswer,          // the servo does not answer (where it should, after a move)
+    kBus,               // the link or the servo's status reported a failure
+    kAdapterLost,       // the port went away
+    kStopped,           // the caller asked to stop between two steps
+  };
+  Kind kind = Kind::kBus;
   std::string message;
-  int exit_code() const noexcept { return kind == Kind::kUsage ? 2 : 1; }
+  std::uint8_t id = 0;     // the servo concerned
+  std::string subject;     // the register concerned (canonical name), where one is
+  std::string detail;      // kSafetyRegister: what the register is for
+  std::int64_t value = 0;  // the value asked for, where one was
+  // The request was wrong (fix the input), rather than the bus or a servo.
+  bool bad_input() const noexcept;
 };
 template <class T>
-using Result = Expected<T, ToolError>;
+using Result = Expected<T, MaintenanceError>;
 struct Done {};
 
 struct FoundServo {
@@ -41,16 +65,33 @@ struct LayoutMatch {
   std::string layout, description;
   std::uint32_t baud = 0;
 };
+// Something a scan noticed that a person should fix.
+struct ScanWarning {
+  enum class Kind : std::uint8_t {
+    kFactorySettings,  // ID 1 at 57600 bps: a replacement servo as it came (give it ID and baud)
+    kReturnDelay,      // a Return Delay Time above 0 (each sync read pays it per servo)
+    kHardwareError,    // its hardware error status is set (a reboot clears it)
+    kBaudRefused,      // the port could not take a baud rate
+  };
+  Kind kind;
+  std::uint8_t id = 0;
+  std::string message;
+};
 struct ScanReport {
   std::vector<FoundServo> servos;
   std::vector<LayoutMatch> layouts;  // layouts whose every servo answered (and nothing else)
-  std::vector<std::string> warnings;
+  std::vector<ScanWarning> warnings;
 };
 
-// Pings every id at every baud (the bus ends at the last baud tried). `label` names joints
-// after that layout; nullptr: after the first layout the servo's ID and model fit.
+struct ScanOptions {
+  const protocol::ArmLayout* label = nullptr;  // name joints after this layout (nullptr: the
+                                               // first layout the servo's ID and model fit)
+  std::function<void(std::uint32_t baud)> at_baud;  // told as each baud rate starts
+  std::function<bool()> stop;                       // true: stop between two pings (kStopped)
+};
+// Pings every id at every baud (the bus ends at the last baud tried).
 Result<ScanReport> scan(DxlBus& bus, std::span<const std::uint8_t> ids,
-                        std::span<const std::uint32_t> bauds, const protocol::ArmLayout* label);
+                        std::span<const std::uint32_t> bauds, const ScanOptions& options = {});
 
 std::string model_name(std::uint16_t model_number);
 // The control table of `id`'s model; a silent servo or an unknown model is a kBus error.
@@ -111,6 +152,23 @@ Result<WriteReport> set_baud(DxlBus& bus, std::uint8_t id, std::uint32_t new_bau
 // Return Delay Time in microseconds (even, 0..508).
 Result<WriteReport> set_return_delay(DxlBus& bus, std::uint8_t id, int us);
 
+// A servo found at `from` (a replacement at factory settings, a servo at the wrong ID) moved to
+// its place: at its own baud, torque off and the Return Delay Time (each read back), the ID
+// (refused when the new one answers already; verified after), then the baud rate; the bus ends
+// at the new baud, where the servo must answer as `model`. `stop` is asked between the writes.
+struct ServoAddress {
+  std::uint8_t id = 0;
+  std::uint32_t baud = 0;
+};
+Result<Done> move_servo(DxlBus& bus, ServoAddress from, ServoAddress to, std::uint16_t model,
+                        int return_delay_register, const std::function<bool()>& stop = {});
+
+// Reboots `id` (clearing a hardware-error shutdown; torque comes back off) and waits until it
+// answers again, at most `timeout`; how long it took.
+Result<std::chrono::nanoseconds> reboot_and_wait(
+    DxlBus& bus, std::uint8_t id,
+    std::chrono::milliseconds timeout = std::chrono::milliseconds(3000));
+
 // One sample of a servo's live state (dxl monitor).
 struct ServoSample {
   std::uint8_t id = 0;
@@ -134,4 +192,4 @@ class Monitor {
   std::chrono::nanoseconds round_trip_{0};
 };
 
-}  // namespace avaloha::hal::tool
+}  // namespace avaloha::hal::maintenance
