@@ -24,8 +24,9 @@ if(NOT (TARGET avaloha_sim AND TARGET avaloha_kin))
   message(STATUS "host/app skipped: it needs sim/ and host/kin")
   return()
 endif()
-add_library(avaloha_app STATIC src/run_config.cpp src/session.cpp src/scripted.cpp src/replay.cpp
-            src/gaze.cpp src/teleop.cpp
+add_library(avaloha_app STATIC src/run_config.cpp src/backend.cpp src/controller_registry.cpp src/session.cpp src/session_parts.cpp
+            src/session_report.cpp src/scripted_demo.cpp src/scripted_episode.cpp src/replay.cpp
+            src/gaze.cpp src/teleop_inputs.cpp src/teleop_sessions.cpp
             src/stage_table.cpp src/dataset.cpp src/rerender.cpp src/folder_lock.cpp)
 add_library(avaloha::app ALIAS avaloha_app)
 target_include_directories(avaloha_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
@@ -44,12 +45,12 @@ target_link_libraries(avaloha_app_uvc PUBLIC avaloha::app PRIVATE avaloha::hal_u
 
 # Episodes as pictures (MP4 of every camera, contact sheets) with OpenCV's encoders.
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
-add_library(avaloha_app_media STATIC src/episode_media.cpp)
+add_library(avaloha_app_media STATIC src/episode_media.cpp src/sim_render.cpp)
 add_library(avaloha::app_media ALIAS avaloha_app_media)
 target_include_directories(avaloha_app_media PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_include_directories(avaloha_app_media SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
-target_link_libraries(avaloha_app_media PUBLIC avaloha::record opencv_core opencv_videoio
-                      PRIVATE opencv_imgproc opencv_imgcodecs avaloha_warnings)
+target_link_libraries(avaloha_app_media PUBLIC avaloha::record avaloha::app opencv_core
+                      opencv_videoio PRIVATE opencv_imgproc opencv_imgcodecs avaloha_warnings)
 
 # The headset in the browser (docs/TELEOP.md): the page's server (Boost.Beast + OpenSSL), the eyes
 # over WebRTC (GStreamer's webrtcbin), the certificate and QR code, and the page itself

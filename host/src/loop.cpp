@@ -143,6 +143,7 @@ StopReason Loop::run(const std::atomic<bool>* stop) {
     if (r == hal::WaitResult::kFailed) {
       stop_ = StopReason::kClockFailed;
       why_ = "the clock could not advance to tick " + std::to_string(i + 1);
+      if (const std::string_view w = clock_.why(); !w.empty()) why_ += ": " + std::string(w);
       break;
     }
     if (r == hal::WaitResult::kLate) {

@@ -125,6 +125,7 @@ class SimRobot::ClockImpl final : public hal::Clock {
     return hal::WaitResult::kOnTime;
   }
   bool simulated() const noexcept override { return true; }
+  std::string_view why() const noexcept override { return robot_.last_error(); }
 
  private:
   SimRobot& robot_;
@@ -170,6 +171,10 @@ hal::Clock& SimRobot::clock() noexcept {
   return *clock_;
 }
 
+GlBackend SimRobot::gl_backend() const noexcept {
+  return renderer_ ? renderer_->backend() : GlBackend::kAuto;
+}
+
 bool SimRobot::step_and_render() noexcept {
   const hal::MonotonicClock wall;
   const std::int64_t t0 = wall.now_ns();
@@ -183,9 +188,21 @@ bool SimRobot::step_and_render() noexcept {
   world_.joint_velocities(velocities_);
   if (renderer_) {
     ++frame_sequence_;
-    for (auto& c : camera_impls_) {
-      renderer_->render(world_.data(), c->id(), c->buffer());
-      c->published(now_ns_, frame_sequence_);
+    // A renderer's error (GL, MuJoCo's) ends the run as the clock's failure with its reason,
+    // never the process.
+    try {
+      if (steps_ == render_fault_at_) throw SimError("injected render fault");
+      for (auto& c : camera_impls_) {
+        renderer_->render(world_.data(), c->id(), c->buffer());
+        c->published(now_ns_, frame_sequence_);
+      }
+    } catch (const std::exception& e) {
+      render_error_ = std::string("rendering the cameras failed at step ") +
+                      std::to_string(steps_) + ": " + e.what();
+      return false;
+    } catch (...) {
+      render_error_ = "rendering the cameras failed at step " + std::to_string(steps_);
+      return false;
     }
     render_ns_ += wall.now_ns() - t1;
   }

@@ -14,7 +14,7 @@
 
 #include "app/dataset.hpp"
 #include "app/run_config.hpp"
-#include "app/scripted.hpp"
+#include "app/scripted_episode.hpp"
 #include "app/session.hpp"
 #include "app/stage_table.hpp"
 #include "hal/dxl_arm.hpp"
@@ -22,20 +22,13 @@
 #include "protocol/arm_layout.hpp"
 #include "protocol/robot_description.hpp"
 #include "sim/robot.hpp"
+#include "support/scratch.hpp"
 
 namespace avaloha::testing {
 namespace {
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
-
-fs::path scratch(const std::string& name) {
-  const auto p =
-      fs::temp_directory_path() / ("avaloha_test_app_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p;
-}
 
 std::string error_of(const json& j) {
   try {
@@ -146,13 +139,49 @@ TEST(Session, AHoldRunOnTheSimulationReportsAndWritesItsTrajectory) {
   EXPECT_TRUE(fs::exists(r.timing_file));
 }
 
+// Injects a render fault into the session's simulation before the loop starts.
+class RenderFault final : public app::SessionHooks {
+ public:
+  explicit RenderFault(std::int64_t step) : step_(step) {}
+  void wrap(app::Backend& b) override { b.sim->inject_render_fault_at(step_); }
+  host::TickSink* sink() override { return nullptr; }
+  void report(const host::Loop&, const std::string&, json&) override {}
+
+ private:
+  std::int64_t step_;
+};
+
+TEST(Session, ARenderErrorEndsTheRunAsAFaultWithItsReasonAndTheRecordingIsKept) {
+  const auto dir = scratch("render_fault");
+  app::RunConfig c;
+  c.ticks = 20;
+  c.cameras.render = true;
+  c.cameras.width = 32;
+  c.cameras.height = 32;
+  c.out = dir.string();
+  c.record.episode = (dir / "episode.hdf5").string();
+  RenderFault fault(5);
+  app::Session s(c, "test", &fault);
+  const app::RunReport r = s.run();
+  EXPECT_FALSE(r.ok);
+  EXPECT_EQ(r.stop, host::StopReason::kClockFailed);
+  EXPECT_NE(r.why.find("rendering the cameras failed at step 5: injected render fault"),
+            std::string::npos)
+      << r.why;
+  EXPECT_EQ(r.ticks, 5);
+  // The fault is on the record: the black box and the episode up to the failed step.
+  EXPECT_TRUE(fs::exists(r.black_box)) << r.black_box;
+  EXPECT_EQ(r.recorded_ticks, 5);
+  EXPECT_FALSE(r.episode_path.empty()) << r.episode_error;
+}
+
 TEST(Session, AControllerThisProgramLacksIsRefusedByName) {
   app::RunConfig c;
   c.ticks = 3;
-  c.controller.type = "act";
+  c.controller.type = app::ControllerType::kAct;
   c.controller.checkpoint = "/nowhere";
   c.out.clear();
-  ASSERT_FALSE(app::has_controller("act"));  // this test links no libtorch
+  ASSERT_FALSE(app::has_controller(app::ControllerType::kAct));  // this test links no libtorch
   try {
     app::Session s(c, "cfg");
     FAIL() << "an act session was built without the act controller";
@@ -166,7 +195,7 @@ TEST(Session, AControllerThisProgramLacksIsRefusedByName) {
 TEST(Session, TheWaveControllerStartsFromThePresentPoseAndMovesEveryJoint) {
   app::RunConfig c;
   c.ticks = 30;
-  c.controller.type = "wave";
+  c.controller.type = app::ControllerType::kWave;
   c.controller.amplitude = 0.05;
   c.controller.frequency_hz = 1.0;
   c.out = scratch("wave").string();
@@ -201,7 +230,7 @@ TEST(Session, AWallPacedSimulationStepsAsLockstepDoesAndTakesAtLeastItsSimulated
   auto run = [](bool paced, const std::string& name) {
     app::RunConfig c;
     c.ticks = 25;  // 1 s simulated
-    c.controller.type = "wave";
+    c.controller.type = app::ControllerType::kWave;
     c.controller.amplitude = 0.05;
     c.wall_paced = paced;
     c.out = scratch(name).string();
@@ -241,8 +270,8 @@ TEST(Session, AScriptedDemonstrationIsTheSameEveryTimeAndReachesItsStage) {
 
 TEST(Session, ADemonstrationNeedsTheSimBackend) {
   app::RunConfig c;
-  c.backend = "hil";
-  c.controller.type = "scripted";
+  c.backend = app::BackendKind::kHil;
+  c.controller.type = app::ControllerType::kScripted;
   EXPECT_THROW(c.validate("cfg"), app::ConfigError);
 }
 
@@ -396,7 +425,7 @@ TEST(Session, ARunNeverLeavesTheLastRunsReportAsIfItWereItsOwn) {
   const auto dir = scratch("stale_timing");
   std::ofstream(dir / "timing.json") << R"({"ticks": 999, "stop": "the last run"})";
   app::RunConfig c;
-  c.backend = "sim";
+  c.backend = app::BackendKind::kSim;
   c.task = "peg_insertion";
   c.ticks = 2;
   c.out = dir.string();
@@ -414,7 +443,7 @@ TEST(Session, AnArmIsRefusedAnotherArmsCalibrationOrPortByName) {
   std::ofstream(dir / "av.json") << R"({"layout": "av7", "arm": "puppet_middle"})";
   auto message = [&](const std::string& port, const std::string& calibration) {
     app::RunConfig c;
-    c.backend = "dxl";
+    c.backend = app::BackendKind::kDxl;
     c.ticks = 10;
     app::DxlArmConfig a;
     a.name = "left";

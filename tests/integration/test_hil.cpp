@@ -25,6 +25,7 @@
 #include "host/loop.hpp"
 #include "support/count_allocations.hpp"
 #include "support/run_cli.hpp"
+#include "support/scratch.hpp"
 
 namespace avaloha::testing {
 namespace {
@@ -32,14 +33,6 @@ namespace {
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 constexpr double kTick = 2 * 3.14159265358979323846 / 4096;
-
-fs::path scratch(const std::string& name) {
-  const auto p =
-      fs::path(::testing::TempDir()) / ("avaloha_hil_" + name + std::to_string(getpid()));
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p;
-}
 
 std::string run_output(const std::string& cmd, int* code = nullptr) {
   std::string out;
@@ -221,7 +214,17 @@ TEST(Hil, CtrlCFinishesTheTickSavesTheEpisodeAndStops) {
           static_cast<char*>(nullptr));
     _exit(127);
   }
-  std::this_thread::sleep_for(std::chrono::milliseconds(2500));
+  // Interrupted once it records: the episode's file has had a flush point beyond its header.
+  const fs::path partial = file.string() + ".partial";
+  std::uintmax_t first_size = 0;
+  for (const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+       std::chrono::steady_clock::now() < deadline;) {
+    std::error_code ec;
+    const auto size = fs::file_size(partial, ec);
+    if (!ec && first_size == 0) first_size = size;
+    if (!ec && size > first_size) break;
+    std::this_thread::yield();
+  }
   kill(pid, SIGINT);
   int status = 0;
   ASSERT_EQ(waitpid(pid, &status, 0), pid);
@@ -229,7 +232,7 @@ TEST(Hil, CtrlCFinishesTheTickSavesTheEpisodeAndStops) {
   EXPECT_EQ(WEXITSTATUS(status), 0);
   const auto e = episode(file);
   EXPECT_EQ(e["attrs"]["stop"], "stop requested");
-  EXPECT_GT(e["attrs"]["num_ticks"].get<int>(), 10);
+  EXPECT_GT(e["attrs"]["num_ticks"].get<int>(), 0);
   EXPECT_EQ(e["datasets"]["action"]["shape"][0], e["attrs"]["num_ticks"]);
   EXPECT_FALSE(fs::exists(file.string() + ".partial"));
 }
@@ -261,7 +264,8 @@ TEST(Hil, ABadServoOrConfigIsRefusedBeforeAnythingMoves) {
       "run --config " +
       config(dir, "rt", "sim", ", \"ticks\": 5, \"realtime\": {\"mode\": \"sometimes\"}").string());
   EXPECT_EQ(r.code, 2) << r.out;
-  EXPECT_NE(r.out.find("realtime.mode"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("realtime: 'mode' must be off, ignore or require"), std::string::npos)
+      << r.out;
 }
 
 TEST(Hil, ATelemetryLogIsNeverOverwrittenAndBraceNNumbersOnePerRun) {

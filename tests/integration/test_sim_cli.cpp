@@ -14,21 +14,17 @@
 #include "host/episode_reader.hpp"
 #include "support/deep_json.hpp"
 #include "support/run_cli.hpp"
+#include "support/scratch.hpp"
 
 namespace {
 
 namespace fs = std::filesystem;
+using avaloha::testing::scratch;
+using avaloha::testing::scratch_path;
 
 using avaloha::testing::Run;
 Run avaloha(const std::string& args) {
   return avaloha::testing::run_avaloha(args);
-}
-
-fs::path scratch(const std::string& name) {
-  const auto p =
-      fs::path(::testing::TempDir()) / ("avaloha_sim_cli_" + name + std::to_string(getpid()));
-  fs::remove_all(p);
-  return p;
 }
 
 // One command over three programs: what avaloha lacks it hands over with the same arguments, and
@@ -52,7 +48,7 @@ TEST(Programs, OneCommandListsAndReachesEverySubcommand) {
 }
 
 TEST(Programs, AProgramMissingBesideAvalohaIsNamedWithHowToBuildIt) {
-  const auto dir = scratch("alone");
+  const auto dir = scratch_path("alone");
   fs::create_directories(dir);
   fs::copy_file(AVALOHA_CLI_EXE, dir / "avaloha");
   fs::permissions(dir / "avaloha", fs::perms::owner_all);
@@ -66,7 +62,7 @@ TEST(Programs, AProgramMissingBesideAvalohaIsNamedWithHowToBuildIt) {
 }
 
 TEST(SimCli, RenderWritesEveryCameraAContactSheetAndAVideo) {
-  const auto out = scratch("render");
+  const auto out = scratch_path("render");
   const auto r = avaloha(
       "sim render --task thread_needle --seed 3 --width 80 --height 60 --steps 3 --json --out " +
       out.string());
@@ -86,7 +82,7 @@ TEST(SimCli, RenderWritesEveryCameraAContactSheetAndAVideo) {
 }
 
 TEST(SimCli, ActionsFileIsReplayedAndCheckedLineByLine) {
-  const auto out = scratch("actions");
+  const auto out = scratch_path("actions");
   fs::create_directories(out);
   {
     std::ofstream a(out / "ok.csv");
@@ -114,7 +110,7 @@ TEST(SimCli, BadInputGivesClearErrors) {
   r = avaloha("sim render --task peg_insertion --gl vulkan");
   EXPECT_NE(r.code, 0);
   r = avaloha("sim render --task peg_insertion --model-dir /nonexistent --out " +
-              scratch("bad").string());
+              scratch_path("bad").string());
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find("/nonexistent/scene.xml"), std::string::npos) << r.out;
   r = avaloha("sim info --task hook_package --json");
@@ -127,7 +123,7 @@ TEST(SimCli, BadInputGivesClearErrors) {
 #ifdef AVALOHA_WITH_KIN
 // Closed loop through the physics: look-at + DLS each tick, position servos, gravity.
 TEST(SimCli, GazeTurnsTheZedOntoEachPoint) {
-  const auto out = scratch("gaze");
+  const auto out = scratch_path("gaze");
   const auto r = avaloha(
       "sim gaze --points '-0.15,0.05,0.05;0.15,0.05,0.05' --steps-per-point 40 "
       "--width 64 --height 48 --json --out " +
@@ -150,7 +146,7 @@ TEST(SimCli, GazeTurnsTheZedOntoEachPoint) {
 #endif
 
 TEST(RunCli, RunsTheLoopFromAConfigAndReportsItsTiming) {
-  const auto out = scratch("run");
+  const auto out = scratch_path("run");
   fs::create_directories(out);
   const auto cfg = out / "run.json";
   std::ofstream(cfg) << "{\"task\": \"hook_package\", \"seed\": 2, \"ticks\": 30, \"out\": \""
@@ -172,7 +168,7 @@ TEST(RunCli, RunsTheLoopFromAConfigAndReportsItsTiming) {
 }
 
 TEST(RunCli, BadConfigsNameWhatIsWrong) {
-  const auto out = scratch("run_bad");
+  const auto out = scratch_path("run_bad");
   fs::create_directories(out);
   struct Case {
     std::string text, says;
@@ -193,7 +189,7 @@ TEST(RunCli, BadConfigsNameWhatIsWrong) {
         Case{"{\"ticks\": 5, \"controller\": {\"type\": \"dance\"}}", "controller.type 'dance'"},
         Case{"{not json", "not valid JSON: parse error at line 1, column 3"},
         Case{"{\"ticks\": 5, \"record\": {\"episode\": \"e.hdf5\", \"on_error\": \"retry\"}}",
-             "'on_error' must be \"stop\" or \"continue\""},
+             "'on_error' must be stop or continue"},
         Case{"{\"ticks\": 5, \"task\": \"juggling\"}", "juggling"}}) {
     const auto cfg = out / "bad.json";
     std::ofstream(cfg) << c.text;
@@ -216,7 +212,7 @@ TEST(RunCli, BadConfigsNameWhatIsWrong) {
 // path skipped the lower bound), and files that are not files: each a one-line error that
 // names the file, never a hang on a FIFO or a read of /dev/zero without end.
 TEST(RunCli, LowerBoundsHoldForZeroAndOneAndFilesThatAreNotFilesAreNamed) {
-  const auto out = scratch("bounds");
+  const auto out = scratch_path("bounds");
   fs::create_directories(out);
   struct Case {
     std::string text, says;
@@ -273,7 +269,7 @@ TEST(RunCli, LowerBoundsHoldForZeroAndOneAndFilesThatAreNotFilesAreNamed) {
 // Found only when the loop starts (a replay whose rows do not fit the arms): bad input, exit 2,
 // and nothing under the episode's name, not even a 0-tick file.
 TEST(RunCli, ARunThatCannotStartExitsTwoAndLeavesNoEpisode) {
-  const auto out = scratch("no_start");
+  const auto out = scratch_path("no_start");
   fs::create_directories(out);
   std::ofstream(out / "two.csv") << "0.1,0.2\n";
   std::ofstream(out / "run.json") << "{\"ticks\": 5, \"controller\": {\"type\": \"replay\", "
@@ -295,7 +291,7 @@ TEST(RunCli, ARunThatCannotStartExitsTwoAndLeavesNoEpisode) {
 // no root needed where user namespaces are allowed). Recording stops at the first tick whose
 // space cannot be had, says so once, and what was written is an episode that opens and reads.
 TEST(RunCli, ADiskThatFillsStopsRecordingOnceAndLeavesAReadableEpisode) {
-  const auto out = scratch("disk_full");
+  const auto out = scratch_path("disk_full");
   const auto mnt = out / "small";
   fs::create_directories(mnt);
   if (avaloha::testing::run_command("unshare -rm sh -c 'mount -t tmpfs -o size=3m tmpfs " +

@@ -12,25 +12,19 @@
 
 #include "app/fwsim_process.hpp"
 #include "app/session.hpp"
-#include "app/teleop.hpp"
+#include "app/teleop_inputs.hpp"
+#include "app/teleop_sessions.hpp"
 #include "host/episode_reader.hpp"
 #include "host/kin/chain.hpp"
 #include "host/teleop.hpp"
 #include "protocol/robot_description.hpp"
+#include "support/scratch.hpp"
 
 namespace avaloha::testing {
 namespace {
 
 namespace fs = std::filesystem;
 namespace tp = host::teleop;
-
-fs::path scratch(const std::string& name) {
-  const auto p = fs::temp_directory_path() /
-                 ("avaloha_test_teleop_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p;
-}
 
 // The ZED centre at the AV arm's start pose (what the simulation starts in).
 kin::Pose camera_at_home() {
@@ -72,12 +66,12 @@ std::uint32_t press_a_then_b(double t, double end) {
 
 app::RunConfig teleop_config(const fs::path& dir, const std::string& trace_file) {
   app::RunConfig c;
-  c.backend = "sim";
+  c.backend = app::BackendKind::kSim;
   c.task = "peg_insertion";
   c.seed = 3;
-  c.controller.type = "teleop";
+  c.controller.type = app::ControllerType::kTeleop;
   c.controller.teleop.trace = trace_file;
-  c.controller.teleop.hands = "hold";
+  c.controller.teleop.hands = host::teleop::Hands::kHold;
   c.ik.position_integral = 0.2;  // the servos sag: the gaze is held on the measured camera
   c.record.episode = (dir / "episode.hdf5").string();
   c.out = (dir / "out").string();
@@ -280,7 +274,7 @@ TEST(Teleop, ReleasingTheClutchHoldsAndReengagingDoesNotJump) {
       });
   app::write_teleop_trace((dir / "c.csv").string(), messages);
   app::RunConfig c = teleop_config(dir, (dir / "c.csv").string());
-  c.controller.teleop.head_clutch = "grip";
+  c.controller.teleop.head_clutch = host::teleop::HeadClutch::kGrip;
   const app::RunReport r = run(c);
   ASSERT_TRUE(r.ok) << r.why;
   const host::EpisodeReader e(r.episode_path);
@@ -373,7 +367,7 @@ TEST(Teleop, APageClockJumpOrAFastHandNeverMovesAnArmFasterThanItsEnvelope) {
   forged.right.position[0] += 0.4;
   app::write_teleop_trace((dir / "c.csv").string(), messages);
   auto c = teleop_config(dir, (dir / "c.csv").string());
-  c.controller.teleop.hands = "controllers";
+  c.controller.teleop.hands = host::teleop::Hands::kControllers;
   const app::RunReport r = run(c);
   ASSERT_TRUE(r.ok) << r.why;
   // The host's clock says 10 ms passed: the forged message is a jump, turned away.
@@ -522,11 +516,11 @@ bool wait_status(const tp::TeleopController& c, Pred ok) {
 TEST(Teleop, LeaderArmsOnFirmwareSimDriveTheFollowersWithinOneEncoderTick) {
   const auto dir = scratch("leaders");
   app::RunConfig c;
-  c.backend = "hil";
+  c.backend = app::BackendKind::kHil;
   c.firmware_sim.physics = false;  // the servos alone, in real time
   c.firmware_sim.executable = AVALOHA_FWSIM_EXE;
-  c.controller.type = "teleop";
-  c.controller.teleop.hands = "leaders";
+  c.controller.type = app::ControllerType::kTeleop;
+  c.controller.teleop.hands = host::teleop::Hands::kLeaders;
   c.controller.teleop.head = false;
   c.record.episode = (dir / "episode.hdf5").string();
   c.out = (dir / "out").string();

@@ -16,6 +16,7 @@
 #include "app/session.hpp"
 #include "common.hpp"
 #include "host/episode_reader.hpp"
+#include "protocol/robot_description.hpp"
 #include "sim/world.hpp"
 
 namespace avaloha::cli {
@@ -52,10 +53,10 @@ std::vector<std::array<double, 3>> parse_points(const std::string& text) {
 cv::Mat frame_at(const host::EpisodeReader& ep, std::int64_t t, const std::string& title,
                  std::vector<std::uint8_t>& rgb) {
   int w = 0, h = 0;
-  ep.frame("overhead_cam", t, rgb, w, h);
+  ep.frame(std::string(protocol::cameras()[0].name), t, rgb, w, h);
   cv::Mat out(h + 28, 2 * w, CV_8UC3, cv::Scalar(30, 30, 30));
   cv::cvtColor(cv::Mat(h, w, CV_8UC3, rgb.data()), out(cv::Rect(0, 28, w, h)), cv::COLOR_RGB2BGR);
-  ep.frame("zed_cam_left", t, rgb, w, h);
+  ep.frame(std::string(protocol::eye_camera(protocol::Side::kLeft)->name), t, rgb, w, h);
   cv::Mat zed;
   cv::cvtColor(cv::Mat(h, w, CV_8UC3, rgb.data()), zed, cv::COLOR_RGB2BGR);
   cv::drawMarker(zed, {w / 2, h / 2}, {0, 255, 255}, cv::MARKER_CROSS, 14, 1);
@@ -77,9 +78,8 @@ int run_gaze(const GazeOptions& o) {
   c.cameras.render = true;
   c.cameras.width = o.width;
   c.cameras.height = o.height;
-  c.cameras.gl = o.gl;
-  c.controller.type = "look_at";
-  c.controller.arm = "middle";
+  c.cameras.gl = app::parse_name<app::GlChoice>(o.gl).value_or(app::GlChoice::kAuto);
+  c.controller.type = app::ControllerType::kLookAt;
   c.controller.points = points;
   c.controller.ticks_per_point = o.steps_per_point;
   c.controller.distance = o.distance;

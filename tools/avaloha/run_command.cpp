@@ -49,7 +49,8 @@ int finish_run(const app::RunReport& r, const char* command) {
 }
 
 int program_for(const app::RunConfig& config) {
-  if (config.controller.type == "act" && !app::has_controller("act"))
+  if (config.controller.type == app::ControllerType::kAct &&
+      !app::has_controller(app::ControllerType::kAct))
     return static_cast<int>(Program::kLearn);
   if (!config.cameras.devices.empty() && !app::has_camera_opener())
     return static_cast<int>(Program::kMedia);

@@ -6,9 +6,11 @@
 #include <iostream>
 
 #include "app/episode_media.hpp"
-#include "app/scripted.hpp"
+#include "app/scripted_episode.hpp"
 #include "app/timing_report.hpp"
 #include "common.hpp"
+#include "sim/scripted.hpp"
+#include "sim/task.hpp"
 #include "sim_demo.hpp"
 
 namespace avaloha::cli {

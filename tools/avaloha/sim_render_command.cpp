@@ -1,23 +1,16 @@
 // `avaloha sim render`: every camera of a task at a seed as PNG, a contact sheet, and optionally an
 // episode as a video.
-#include <filesystem>
 #include <iostream>
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
 
-#include "app/episode_media.hpp"
 #include "app/run_config.hpp"
+#include "app/sim_render.hpp"
 #include "common.hpp"
-#include "frames.hpp"
-#include "sim/renderer.hpp"
+#include "sim/task.hpp"
 #include "sim/world.hpp"
 
 namespace avaloha::cli {
 namespace {
 
-namespace fs = std::filesystem;
 using json = nlohmann::json;
 
 struct RenderOptions {
@@ -35,101 +28,42 @@ struct RenderOptions {
   std::string format = "png";
 };
 
-// Tiles frames in a grid of `cols`, each labelled with its camera name.
-cv::Mat contact_sheet(const std::vector<cv::Mat>& frames, const std::vector<std::string>& names,
-                      int cols, const std::string& title) {
-  const int rows = (static_cast<int>(frames.size()) + cols - 1) / cols;
-  const int w = frames[0].cols, h = frames[0].rows, band = 28;
-  cv::Mat sheet(band + rows * h, cols * w, CV_8UC3, cv::Scalar(30, 30, 30));
-  cv::putText(sheet, title, {8, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.55, {240, 240, 240}, 1,
-              cv::LINE_AA);
-  for (std::size_t i = 0; i < frames.size(); ++i) {
-    const int r = static_cast<int>(i) / cols, c = static_cast<int>(i) % cols;
-    frames[i].copyTo(sheet(cv::Rect(c * w, band + r * h, w, h)));
-    cv::putText(sheet, names[i], {c * w + 6, band + r * h + 18}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
-                {255, 255, 255}, 2, cv::LINE_AA);
-    cv::putText(sheet, names[i], {c * w + 6, band + r * h + 18}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
-                {20, 20, 20}, 1, cv::LINE_AA);
-  }
-  return sheet;
-}
-
 int run_render(const RenderOptions& o) {
-  sim::WorldOptions wo;
-  wo.av_arm = !o.two_arm;
-  wo.model_dir = o.model_dir;
-  sim::World world(o.task, wo);
-  world.reset(o.seed);
-  sim::Renderer renderer(world.model(), o.width, o.height, sim::parse_gl_backend(o.gl));
-  fs::create_directories(o.out);
-  const auto& cams = world.camera_names();
-  std::vector<std::uint8_t> rgb;
-  auto grab = [&](std::size_t c) { return render_bgr(renderer, world.data(), cams[c], rgb); };
-  std::vector<cv::Mat> frames;
-  json files = json::array();
-  for (std::size_t c = 0; c < cams.size(); ++c) {
-    frames.push_back(grab(c));
-    const auto path = fs::path(o.out) / (cams[c] + "." + o.format);
-    cv::imwrite(path.string(), frames.back());
-    files.push_back(path.string());
-  }
-  const std::string title = o.task + "  seed " + std::to_string(o.seed) + "  " +
-                            (o.two_arm ? "2-arm scene" : "AV-ALOHA") + "  (" +
-                            sim::gl_backend_name(renderer.backend()) + ")";
-  const auto sheet_path = fs::path(o.out) / ("contact_sheet." + o.format);
-  cv::imwrite(sheet_path.string(), contact_sheet(frames, cams, 2, title));
+  app::SimRenderRequest q;
+  q.task = o.task;
+  q.seed = o.seed;
+  q.width = o.width;
+  q.height = o.height;
+  q.gl = app::parse_name<app::GlChoice>(o.gl).value_or(app::GlChoice::kAuto);
+  q.two_arm = o.two_arm;
+  q.model_dir = o.model_dir;
+  q.steps = o.steps;
+  q.actions = o.actions;
+  q.out = o.out;
+  q.format = o.format;
+  if (!o.json)
+    q.progress = [](int k, int n) {
+      std::cerr << "\rrendering step " << k << "/" << n << std::flush;
+    };
+  const app::SimRenderResult r = app::render_sim(q);
+  if (!o.json && r.steps >= 25) std::cerr << "\n";
   json report = {{"task", o.task},
                  {"seed", o.seed},
-                 {"cameras", cams},
-                 {"files", files},
-                 {"contact_sheet", sheet_path.string()},
-                 {"gl", sim::gl_backend_name(renderer.backend())}};
-
-  if (o.steps > 0 || !o.actions.empty()) {
-    const auto actions = o.actions.empty() ? std::vector<std::vector<double>>{}
-                                           : app::read_number_rows(o.actions, world.joint_count());
-    const int steps = o.actions.empty() ? o.steps : static_cast<int>(actions.size());
-    // Hold: the start pose (arms home, grippers open), until actions are given.
-    std::vector<double> hold(world.joint_count());
-    world.joint_positions(hold);
-    hold[6] = hold[13] = 1.0;
-    const auto video_path = fs::path(o.out) / "episode.mp4";
-    const double fps = 1.0 / world.control_period();
-    cv::VideoWriter video =
-        app::open_mp4(video_path.string(), fps, cv::Size(2 * o.width, 28 + 3 * o.height));
-    if (!video.isOpened())
-      throw sim::SimError("cannot open " + video_path.string() + " for writing");
-    int max_stage = 0;
-    for (int k = 0; k < steps; ++k) {
-      const auto& a = actions.empty() ? hold : actions[static_cast<std::size_t>(k)];
-      if (world.set_controls(a) != sim::StepStatus::kOk || world.step() != sim::StepStatus::kOk) {
-        std::cerr << "avaloha sim render: step " << k << ": " << world.last_error() << "\n";
-        return 1;
-      }
-      max_stage = std::max(max_stage, world.stage());
-      std::vector<cv::Mat> f;
-      for (std::size_t c = 0; c < cams.size(); ++c)
-        f.push_back(grab(c));
-      video.write(contact_sheet(f, cams, 2,
-                                o.task + "  step " + std::to_string(k + 1) + "/" +
-                                    std::to_string(steps) + "  stage " +
-                                    std::to_string(world.stage())));
-      if (!o.json && (k + 1) % 25 == 0) {
-        std::cerr << "\rrendering step " << k + 1 << "/" << steps << std::flush;
-      }
-    }
-    if (!o.json) std::cerr << "\n";
-    report["video"] = video_path.string();
-    report["steps"] = steps;
-    report["max_stage"] = max_stage;
+                 {"cameras", r.cameras},
+                 {"files", r.files},
+                 {"contact_sheet", r.contact_sheet},
+                 {"gl", r.gl}};
+  if (!r.video.empty()) {
+    report["video"] = r.video;
+    report["steps"] = r.steps;
+    report["max_stage"] = r.max_stage;
   }
   if (o.json) {
     print_json(report);
   } else {
-    std::cout << "wrote " << cams.size() << " camera images and " << sheet_path.string();
-    if (report.contains("video")) std::cout << " and " << report["video"].get<std::string>();
-    std::cout << " (" << o.height << "x" << o.width << ", "
-              << sim::gl_backend_name(renderer.backend()) << ")\n";
+    std::cout << "wrote " << r.cameras.size() << " camera images and " << r.contact_sheet;
+    if (!r.video.empty()) std::cout << " and " << r.video;
+    std::cout << " (" << o.height << "x" << o.width << ", " << r.gl << ")\n";
   }
   return 0;
 }
@@ -171,7 +105,7 @@ void register_sim_render(CLI::App* simc) {
       std::cerr << "avaloha sim render: " << e.what() << "\n";
       throw CLI::RuntimeError(2);
     } catch (const app::ConfigError& e) {
-      std::cerr << "avaloha sim render: --actions " << e.what() << "\n";
+      std::cerr << "avaloha sim render: " << e.what() << "\n";
       throw CLI::RuntimeError(2);
     }
   });

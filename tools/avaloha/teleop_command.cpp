@@ -7,7 +7,8 @@
 #include <optional>
 
 #include "app/session.hpp"
-#include "app/teleop.hpp"
+#include "app/teleop_inputs.hpp"
+#include "app/teleop_sessions.hpp"
 #include "common.hpp"
 #include "run_command.hpp"
 #include "teleop_command.hpp"
@@ -141,9 +142,9 @@ int teleop_browser(app::RunConfig config, const std::string& where, bool as_json
 
 int teleop(app::RunConfig config, const std::string& where, bool as_json, bool status_lines,
            int episodes) {
-  if (config.controller.type != "teleop")
+  if (config.controller.type != app::ControllerType::kTeleop)
     throw app::ConfigError(where + ": controller.type must be teleop for avaloha teleop (got " +
-                           config.controller.type + ")");
+                           std::string(app::name_of(config.controller.type)) + ")");
   if (episodes > 1 && config.controller.teleop.trace.empty())
     throw app::ConfigError(
         "--episodes: a replay of one episode's input is one episode; give a "
@@ -268,7 +269,7 @@ void register_teleop(CLI::App& app) {
         if (!codec->empty()) b.codec = *codec;
         if (*bitrate > 0) b.bitrate_kbps = *bitrate;
         c.controller.teleop.browser = b;
-        if (c.controller.type != "teleop")
+        if (c.controller.type != app::ControllerType::kTeleop)
           throw app::ConfigError(*config + ": controller.type must be teleop for avaloha teleop");
         return teleop_browser(std::move(c), *config, *js, *status, *episodes, *token);
       }

@@ -6,7 +6,8 @@
 #include <iostream>
 #include <string>
 
-#include "app/teleop.hpp"
+#include "app/teleop_inputs.hpp"
+#include "app/teleop_sessions.hpp"
 
 namespace avaloha::cli {
 

@@ -2,7 +2,7 @@
 // cameras, on its own inference thread (host/act/policy_controller.hpp).
 #include "app/act_controller.hpp"
 
-#include "app/session.hpp"
+#include "app/controller_registry.hpp"
 #include "host/act/policy.hpp"
 #include "host/act/policy_controller.hpp"
 
@@ -10,7 +10,7 @@ namespace avaloha::app {
 
 void register_act_controller() {
   register_controller(
-      "act",
+      ControllerType::kAct,
       [](const ControllerContext& ctx,
          std::vector<std::shared_ptr<void>>& keep) -> std::unique_ptr<host::Controller> {
         const ControllerConfig& c = ctx.config;

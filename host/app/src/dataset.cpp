@@ -16,6 +16,7 @@
 #include "app/run_config.hpp"
 #include "hal/json_file.hpp"
 #include "host/timing.hpp"
+#include "sim/scripted.hpp"
 #include "sim/world.hpp"
 
 namespace avaloha::app {

@@ -22,14 +22,14 @@ EvalRollout run_eval_rollout(const act::ActPolicy& policy, const EvalRolloutRequ
     throw ConfigError("--task " + q.task + ": use " + std::string(sim::task_names()));
   const auto& c = policy.config();
   RunConfig rc;
-  rc.backend = "sim";
+  rc.backend = BackendKind::kSim;
   rc.task = q.task;
   rc.seed = q.seed;
   rc.two_arm = c.state_dim == 14;  // a 14-joint policy runs in the 2-arm scene (non-AV)
   rc.cameras.render = true;
   rc.cameras.width = c.image_width;
   rc.cameras.height = c.image_height;
-  rc.controller.type = "act";
+  rc.controller.type = ControllerType::kAct;
   rc.controller.checkpoint = q.checkpoint;
   rc.ticks = q.ticks > 0 ? q.ticks : task->episode_length;
   rc.out.clear();

@@ -10,11 +10,11 @@ namespace avaloha::app {
 
 ReplayResult replay_episode(const host::EpisodeReader& ep, const std::string& path) {
   RunConfig c;
-  c.backend = "sim";
+  c.backend = BackendKind::kSim;
   c.task = ep.text_attribute("task");
   if (c.task.empty()) throw ConfigError(path + " has no task attribute: cannot replay it");
   c.seed = static_cast<std::uint64_t>(ep.number_attribute("seed", 0));
-  c.controller.type = "replay";
+  c.controller.type = ControllerType::kReplay;
   for (std::int64_t t = 0; t < ep.ticks(); ++t)
     c.controller.rows.emplace_back(ep.action().begin() + t * ep.joints(),
                                    ep.action().begin() + (t + 1) * ep.joints());

@@ -37,6 +37,15 @@ class Obj {
   [[noreturn]] void wrong(const char* key, const std::string& what) const {
     throw ConfigError(where_ + ": '" + key + "' " + what + " (got " + j_.at(key).dump() + ")");
   }
+  // A name among an enum's (enum_names), as its value.
+  template <class E>
+  E choice(const char* key, E fallback) const {
+    if (!has(key)) return fallback;
+    const std::string name = text(key, "");
+    const auto v = parse_name<E>(name);
+    if (!v) wrong(key, "must be " + name_list<E>());
+    return *v;
+  }
   std::string text(const char* key, std::string fallback) const {
     if (!has(key)) return fallback;
     if (!at(key).is_string()) wrong(key, "must be a string");
@@ -123,13 +132,9 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
     TeleopConfig& tc = c.teleop;
     tc.trace = t.text("trace", "");
     tc.inputs_from = t.text("inputs_from", "");
-    tc.hands = t.text("hands", tc.hands);
-    if (tc.hands != "controllers" && tc.hands != "leaders" && tc.hands != "hold")
-      t.wrong("hands", "must be controllers, leaders or hold");
+    tc.hands = t.choice("hands", tc.hands);
     tc.head = t.boolean("head", tc.head);
-    tc.head_clutch = t.text("head_clutch", tc.head_clutch);
-    if (tc.head_clutch != "always" && tc.head_clutch != "grip")
-      t.wrong("head_clutch", "must be always or grip");
+    tc.head_clutch = t.choice("head_clutch", tc.head_clutch);
     tc.stale_ms = t.number("stale_ms", tc.stale_ms, 1, 10'000);
     tc.stop_ms = t.number("stop_ms", tc.stop_ms, 1, 600'000);
     tc.episode_s = t.number("episode_s", tc.episode_s, 0, 86'400);
@@ -160,7 +165,12 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
       tc.browser = bc;
     }
   }
-  c.type = o.text("type", c.type);
+  if (o.has("type")) {
+    const std::string type = o.text("type", "");
+    const auto t = parse_name<ControllerType>(type);
+    if (!t) throw ConfigError(where + ".type '" + type + "': use " + name_list<ControllerType>());
+    c.type = *t;
+  }
   c.actions = o.text("actions", "");
   c.arm = o.text("arm", c.arm);
   if (o.has("points")) {
@@ -197,7 +207,13 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
        "record",     "realtime", "arms",       "firmware_sim", "bus_margin_ms",   "bus_watchdog_ms",
        "telemetry",  "out",      "speed_scale"});
   RunConfig c;
-  c.backend = o.text("backend", c.backend);
+  if (o.has("backend")) {
+    const std::string backend = o.text("backend", "");
+    const auto b = parse_name<BackendKind>(backend);
+    if (!b)
+      throw ConfigError(where + ": backend '" + backend + "': use " + name_list<BackendKind>());
+    c.backend = *b;
+  }
   c.task = o.text("task", c.task);
   c.seed =
       static_cast<std::uint64_t>(o.integer("seed", 0, 0, std::numeric_limits<std::int64_t>::max()));
@@ -213,9 +229,7 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
     c.cameras.render = cams.boolean("render", false);
     c.cameras.width = static_cast<int>(cams.integer("width", c.cameras.width, 16, 1280));
     c.cameras.height = static_cast<int>(cams.integer("height", c.cameras.height, 16, 960));
-    c.cameras.gl = cams.text("gl", "auto");
-    if (c.cameras.gl != "auto" && c.cameras.gl != "egl" && c.cameras.gl != "osmesa")
-      cams.wrong("gl", "must be auto, egl or osmesa");
+    c.cameras.gl = cams.choice("gl", GlChoice::kAuto);
     if (cams.has("devices")) {
       const json& d = cams.at("devices");
       if (!d.is_array())
@@ -261,12 +275,9 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
     // Each slot holds a tick with its camera frames: 256 is ~10 s of six 480x640 cameras.
     c.record.queue_ticks = static_cast<int>(r.integer("queue_ticks", 16, 1, 256));
     c.record.all_qpos = r.boolean("all_qpos", false);
-    c.record.on_error = r.text("on_error", "stop");
+    c.record.on_error = r.choice("on_error", OnRecordError::kStop);
     c.record.durable = r.boolean("durable", true);
     c.record.flush_s = r.number("flush_s", 0.25, 0.02, 1.0);
-    if (c.record.on_error != "stop" && c.record.on_error != "continue")
-      throw ConfigError(where + " record: 'on_error' must be \"stop\" or \"continue\" (got \"" +
-                        c.record.on_error + "\")");
   }
   if (o.has("telemetry")) {
     const Obj t(o.at("telemetry"), where + " telemetry", {"url", "prefix", "log"});
@@ -279,7 +290,7 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
   if (o.has("realtime")) {
     const Obj r(o.at("realtime"), where + " realtime",
                 {"mode", "fifo_priority", "lock_memory", "cpus"});
-    c.realtime.mode = r.text("mode", "off");
+    c.realtime.mode = r.choice("mode", host::RealtimeMode::kOff);
     c.realtime.fifo_priority = static_cast<int>(r.integer("fifo_priority", 0, 0, 99));
     c.realtime.lock_memory = r.boolean("lock_memory", false);
     if (r.has("cpus")) {
@@ -299,9 +310,9 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
       d.name = arm.text("name", "");
       d.port = arm.text("port", "");
       if (d.name.empty() || d.port.empty()) throw ConfigError(w + ": needs \"name\" and \"port\"");
-      // The bus the robot description gives the arm (leader_left: master_left), else puppet_NAME.
+      // The bus the robot description gives the arm, else one named as the arm.
       const auto* described = protocol::find_arm(d.name);
-      d.bus = arm.text("bus", described ? std::string(described->bus) : "puppet_" + d.name);
+      d.bus = arm.text("bus", described ? std::string(described->bus) : d.name);
       d.calibration = arm.text("calibration", "");
       // A leader is read only: the operator moves it, torque on would fight the hand.
       const bool leader = described && described->role == protocol::ArmRole::kLeader;
@@ -336,58 +347,91 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
   return c;
 }
 
-bool is_builtin_controller(std::string_view type) noexcept {
-  for (const char* t : {"hold", "replay", "look_at", "scripted", "wave", "teleop"})
-    if (type == t) return true;
-  return false;
-}
+namespace {
+using tp_hands = host::teleop::Hands;
+using tp_clutch = host::teleop::HeadClutch;
+constexpr EnumName<BackendKind> kBackendNames[] = {
+    {BackendKind::kSim, "sim"}, {BackendKind::kHil, "hil"}, {BackendKind::kDxl, "dxl"}};
+constexpr EnumName<ControllerType> kControllerNames[] = {
+    {ControllerType::kHold, "hold"},      {ControllerType::kReplay, "replay"},
+    {ControllerType::kLookAt, "look_at"}, {ControllerType::kScripted, "scripted"},
+    {ControllerType::kWave, "wave"},      {ControllerType::kTeleop, "teleop"},
+    {ControllerType::kAct, "act"}};
+constexpr EnumName<OnRecordError> kOnErrorNames[] = {{OnRecordError::kStop, "stop"},
+                                                     {OnRecordError::kContinue, "continue"}};
+constexpr EnumName<GlChoice> kGlNames[] = {
+    {GlChoice::kAuto, "auto"}, {GlChoice::kEgl, "egl"}, {GlChoice::kOsmesa, "osmesa"}};
+constexpr EnumName<tp_hands> kHandsNames[] = {{tp_hands::kControllers, "controllers"},
+                                              {tp_hands::kLeaders, "leaders"},
+                                              {tp_hands::kHold, "hold"}};
+constexpr EnumName<tp_clutch> kClutchNames[] = {{tp_clutch::kAlways, "always"},
+                                                {tp_clutch::kGrip, "grip"}};
+constexpr EnumName<host::RealtimeMode> kRealtimeNames[] = {
+    {host::RealtimeMode::kOff, "off"},
+    {host::RealtimeMode::kIgnore, "ignore"},
+    {host::RealtimeMode::kRequire, "require"}};
+}  // namespace
 
-bool is_controller_type(std::string_view type) noexcept {
-  return is_builtin_controller(type) || type == "act";
+std::span<const EnumName<BackendKind>> enum_names(BackendKind) noexcept {
+  return kBackendNames;
+}
+std::span<const EnumName<ControllerType>> enum_names(ControllerType) noexcept {
+  return kControllerNames;
+}
+std::span<const EnumName<OnRecordError>> enum_names(OnRecordError) noexcept {
+  return kOnErrorNames;
+}
+std::span<const EnumName<GlChoice>> enum_names(GlChoice) noexcept {
+  return kGlNames;
+}
+std::span<const EnumName<host::teleop::Hands>> enum_names(host::teleop::Hands) noexcept {
+  return kHandsNames;
+}
+std::span<const EnumName<host::teleop::HeadClutch>> enum_names(host::teleop::HeadClutch) noexcept {
+  return kClutchNames;
+}
+std::span<const EnumName<host::RealtimeMode>> enum_names(host::RealtimeMode) noexcept {
+  return kRealtimeNames;
 }
 
 void RunConfig::validate(const std::string& where) const {
-  if (backend != "sim" && backend != "hil" && backend != "dxl")
-    throw ConfigError(where + ": backend '" + backend + "': use " + kBackends);
-  const std::string& t = controller.type;
-  if (!is_controller_type(t))
-    throw ConfigError(where + ": controller.type '" + t + "': use " + kControllerTypes);
-  if ((t == "hold" || t == "act" || t == "wave") && ticks == 0)
-    throw ConfigError(where + ": a" + std::string(t == "act" ? "n " : " ") + t +
-                      " run needs ticks > 0");
-  if (t == "replay" && controller.actions.empty() && controller.rows.empty())
+  using C = ControllerType;
+  const C t = controller.type;
+  const bool sim = backend == BackendKind::kSim;
+  if ((t == C::kHold || t == C::kAct || t == C::kWave) && ticks == 0)
+    throw ConfigError(where + ": a" + std::string(t == C::kAct ? "n " : " ") +
+                      std::string(name_of(t)) + " run needs ticks > 0");
+  if (t == C::kReplay && controller.actions.empty() && controller.rows.empty())
     throw ConfigError(where + ": controller.actions: give a CSV of joint targets, one row a tick");
-  if (t == "look_at" && controller.points.empty())
+  if (t == C::kLookAt && controller.points.empty())
     throw ConfigError(where + ": controller.points: give [[x, y, z], ...] in metres (world)");
-  if (t == "act" && controller.checkpoint.empty())
+  if (t == C::kAct && controller.checkpoint.empty())
     throw ConfigError(where + ": controller.checkpoint: give a checkpoint's pretrained_model/");
-  if (t == "teleop" && !controller.teleop.trace.empty() && !controller.teleop.inputs_from.empty())
+  if (t == C::kTeleop && !controller.teleop.trace.empty() && !controller.teleop.inputs_from.empty())
     throw ConfigError(where + ": controller.teleop: give a trace or inputs_from, not both");
-  if (t == "teleop" && controller.teleop.hands == "leaders" && backend == "sim")
+  if (t == C::kTeleop && controller.teleop.hands == host::teleop::Hands::kLeaders && sim)
     throw ConfigError(where +
                       ": controller.teleop.hands leaders: the sim backend has no leader arms; use "
                       "hil (firmware-sim plays them) or dxl, or hands \"controllers\"");
-  if (t == "scripted" && backend != "sim")
+  if (t == C::kScripted && !sim)
     throw ConfigError(where +
                       ": controller.type scripted plans from the in-process world: use backend "
                       "sim");
-  if (two_arm && backend != "sim")
+  if (two_arm && !sim)
     throw ConfigError(where + ": two_arm is the simulation's 2-arm scene: use backend sim");
-  if (backend == "sim" && !cameras.devices.empty())
+  if (sim && !cameras.devices.empty())
     throw ConfigError(where +
                       ": cameras.devices is for the hil and dxl backends; sim renders "
                       "(cameras.render)");
-  if (backend != "sim" && cameras.render)
+  if (!sim && cameras.render)
     throw ConfigError(where +
                       ": cameras.render is for the sim backend; hil and dxl take cameras.devices");
-  if (backend == "dxl" && arms.empty())
-    throw ConfigError(where +
-                      ": the dxl backend needs \"arms\": [{\"name\": \"left\", \"port\": "
-                      "\"/dev/ttyDXL_puppet_left\"}, ...]");
-  if (backend != "dxl" && !arms.empty())
+  if (backend == BackendKind::kDxl && arms.empty())
+    throw ConfigError(where + ": the dxl backend needs \"arms\": [{\"name\": \"" +
+                      std::string(protocol::arms()[0].name) + "\", \"port\": \"/dev/ttyDXL_" +
+                      std::string(protocol::arms()[0].bus) + "\"}, ...]");
+  if (backend != BackendKind::kDxl && !arms.empty())
     throw ConfigError(where + ": \"arms\" is for the dxl backend (sim and hil have all three)");
-  if (realtime.mode != "off" && realtime.mode != "ignore" && realtime.mode != "require")
-    throw ConfigError(where + ": realtime.mode must be off, ignore or require");
 }
 
 std::vector<std::vector<double>> read_number_rows(const std::string& path, std::size_t width,
@@ -432,30 +476,35 @@ RunConfig RunConfig::load(const std::string& path) {
 }
 
 json RunConfig::to_json() const {
-  json j = {{"backend", backend}, {"task", task}, {"seed", seed}, {"ticks", ticks}, {"out", out}};
+  json j = {{"backend", name_of(backend)},
+            {"task", task},
+            {"seed", seed},
+            {"ticks", ticks},
+            {"out", out}};
   if (two_arm) j["two_arm"] = true;
   if (period_ms) j["period_ms"] = *period_ms;
-  json ctl = {{"type", controller.type}};
+  json ctl = {{"type", name_of(controller.type)}};
+  using C = ControllerType;
   const auto& c = controller;
-  if (c.type == "replay") ctl["actions"] = c.actions;
-  if (c.type == "look_at") {
+  if (c.type == C::kReplay) ctl["actions"] = c.actions;
+  if (c.type == C::kLookAt) {
     ctl["arm"] = c.arm;
     ctl["points"] = c.points;
     ctl["ticks_per_point"] = c.ticks_per_point;
     ctl["distance"] = c.distance;
   }
-  if (c.type == "scripted") ctl["tail_s"] = c.tail_s;
-  if (c.type == "act") {
+  if (c.type == C::kScripted) ctl["tail_s"] = c.tail_s;
+  if (c.type == C::kAct) {
     ctl["checkpoint"] = c.checkpoint;
     if (c.wait_ms) ctl["wait_ms"] = *c.wait_ms;
     if (c.n_action_steps) ctl["n_action_steps"] = c.n_action_steps;
     if (c.temporal_ensemble) ctl["temporal_ensemble"] = *c.temporal_ensemble;
   }
-  if (c.type == "teleop") {
+  if (c.type == C::kTeleop) {
     const auto& t = c.teleop;
-    json tj = {{"hands", t.hands},
+    json tj = {{"hands", name_of(t.hands)},
                {"head", t.head},
-               {"head_clutch", t.head_clutch},
+               {"head_clutch", name_of(t.head_clutch)},
                {"stale_ms", t.stale_ms},
                {"stop_ms", t.stop_ms},
                {"episode_s", t.episode_s},
@@ -476,17 +525,17 @@ json RunConfig::to_json() const {
     }
     ctl["teleop"] = tj;
   }
-  if (c.type == "wave") {
+  if (c.type == C::kWave) {
     ctl["amplitude"] = c.amplitude;
     ctl["frequency_hz"] = c.frequency_hz;
   }
   j["controller"] = ctl;
   json cams = json::object();
-  if (backend == "sim")
+  if (backend == BackendKind::kSim)
     cams = {{"render", cameras.render},
             {"width", cameras.width},
             {"height", cameras.height},
-            {"gl", cameras.gl}};
+            {"gl", name_of(cameras.gl)}};
   if (!cameras.devices.empty()) {
     cams["devices"] = json::array();
     for (const auto& d : cameras.devices)
@@ -507,14 +556,17 @@ json RunConfig::to_json() const {
   if (max_stale_ticks) j["max_stale_ticks"] = *max_stale_ticks;
   if (watchdog_ticks) j["watchdog_ticks"] = *watchdog_ticks;
   if (!record.episode.empty())
-    j["record"] = {{"episode", record.episode},         {"compression", record.compression},
-                   {"queue_ticks", record.queue_ticks}, {"all_qpos", record.all_qpos},
-                   {"on_error", record.on_error},       {"durable", record.durable},
+    j["record"] = {{"episode", record.episode},
+                   {"compression", record.compression},
+                   {"queue_ticks", record.queue_ticks},
+                   {"all_qpos", record.all_qpos},
+                   {"on_error", name_of(record.on_error)},
+                   {"durable", record.durable},
                    {"flush_s", record.flush_s}};
   if (telemetry)
     j["telemetry"] = {
         {"url", telemetry->url}, {"prefix", telemetry->prefix}, {"log", telemetry->log}};
-  j["realtime"] = {{"mode", realtime.mode},
+  j["realtime"] = {{"mode", name_of(realtime.mode)},
                    {"fifo_priority", realtime.fifo_priority},
                    {"lock_memory", realtime.lock_memory},
                    {"cpus", realtime.cpus}};
@@ -527,7 +579,7 @@ json RunConfig::to_json() const {
                            {"calibration", a.calibration},
                            {"commanded", a.commanded}});
   }
-  if (backend == "hil")
+  if (backend == BackendKind::kHil)
     j["firmware_sim"] = {{"executable", firmware_sim.executable},
                          {"faults", firmware_sim.faults},
                          {"lockstep_timeout_ms", firmware_sim.lockstep_timeout_ms},

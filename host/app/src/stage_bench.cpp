@@ -55,7 +55,7 @@ class StageBench final : public SessionHooks {
   explicit StageBench(std::string out) : out_(std::move(out)) {}
 
   void wrap(Backend& b) override {
-    backend_ = b.kind;
+    backend_ = std::string(name_of(b.kind));
     period_ns_ = b.period_s * 1e9;
     for (std::size_t i = 0; i < b.arms.size(); ++i) {
       arms_.push_back(std::make_unique<host::TimedArm>(*b.arms[i], wall_));

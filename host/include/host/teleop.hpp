@@ -17,6 +17,7 @@
 
 #include "host/kin/chain.hpp"
 #include "host/loop.hpp"
+#include "host/teleop_modes.hpp"
 
 namespace avaloha::host::teleop {
 
@@ -154,14 +155,6 @@ struct TeleopArms {
   std::array<int, 2> follower{-1, -1};  // left, right manipulators
   std::array<int, 2> leader{-1, -1};    // leader_left, leader_right (read only)
 };
-
-enum class Hands : std::uint8_t {
-  kLeaders,      // joint copy from the leader arms (the real robot's way)
-  kControllers,  // VR controllers through the cost IK, triggers close the grippers (the paper's
-                 // sim)
-  kHold,         // the manipulators hold (head only)
-};
-enum class HeadClutch : std::uint8_t { kAlways, kGrip };  // grip: either controller's grip held
 
 struct TeleopParams {
   Hands hands = Hands::kControllers;

@@ -34,8 +34,15 @@ class SimRobot {
   hal::Clock& clock() noexcept;
   World& world() noexcept { return world_; }
   double control_period() const noexcept { return world_.control_period(); }
-  // Why the last step failed (empty when it did not).
-  const std::string& last_error() const noexcept { return world_.last_error(); }
+  // Why the last step failed: the physics, or the renderer (empty when it did not).
+  const std::string& last_error() const noexcept {
+    return render_error_.empty() ? world_.last_error() : render_error_;
+  }
+  // Fault injection (tests, rehearsing a lost GPU): the render of step `step` (1 = the first
+  // step after the start) fails as a renderer's error would.
+  void inject_render_fault_at(std::int64_t step) noexcept { render_fault_at_ = step; }
+  // The GL backend the cameras are rendered with (kAuto: no cameras).
+  GlBackend gl_backend() const noexcept;
   // Wall time spent stepping the physics and rendering the cameras (instruments, not inputs).
   std::int64_t physics_ns() const noexcept { return physics_ns_; }
   std::int64_t render_ns() const noexcept { return render_ns_; }
@@ -58,6 +65,8 @@ class SimRobot {
   std::int64_t now_ns_ = 0;
   std::uint64_t frame_sequence_ = 0;
   std::int64_t physics_ns_ = 0, render_ns_ = 0, steps_ = 0;
+  std::int64_t render_fault_at_ = -1;
+  std::string render_error_;
 };
 
 }  // namespace avaloha::sim

@@ -9,7 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
-#include "app/scripted.hpp"
+#include "app/scripted_episode.hpp"
 
 namespace avaloha::app {
 

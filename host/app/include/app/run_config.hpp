@@ -6,12 +6,67 @@
 #include <cstdint>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <span>
 #include <stdexcept>
 #include <string>
 #include <string_view>
 #include <vector>
 
+#include "host/realtime.hpp"
+#include "host/teleop_modes.hpp"
+#include "protocol/robot_description.hpp"
+
 namespace avaloha::app {
+
+// The choices a run config names, as types: read from their names once, when the config is read.
+enum class BackendKind : std::uint8_t { kSim, kHil, kDxl };
+enum class ControllerType : std::uint8_t {
+  kHold,
+  kReplay,
+  kLookAt,
+  kScripted,
+  kWave,
+  kTeleop,
+  kAct,
+};
+enum class OnRecordError : std::uint8_t { kStop, kContinue };
+enum class GlChoice : std::uint8_t { kAuto, kEgl, kOsmesa };  // sim's renderer (sim::GlBackend)
+
+// Each choice's name in JSON, and the value of a name (nullopt: none).
+template <class E>
+struct EnumName {
+  E value;
+  std::string_view name;
+};
+std::span<const EnumName<BackendKind>> enum_names(BackendKind) noexcept;
+std::span<const EnumName<ControllerType>> enum_names(ControllerType) noexcept;
+std::span<const EnumName<OnRecordError>> enum_names(OnRecordError) noexcept;
+std::span<const EnumName<GlChoice>> enum_names(GlChoice) noexcept;
+std::span<const EnumName<host::teleop::Hands>> enum_names(host::teleop::Hands) noexcept;
+std::span<const EnumName<host::teleop::HeadClutch>> enum_names(host::teleop::HeadClutch) noexcept;
+std::span<const EnumName<host::RealtimeMode>> enum_names(host::RealtimeMode) noexcept;
+
+template <class E>
+std::string_view name_of(E value) noexcept {
+  for (const auto& n : enum_names(E{}))
+    if (n.value == value) return n.name;
+  return "?";
+}
+template <class E>
+std::optional<E> parse_name(std::string_view name) noexcept {
+  for (const auto& n : enum_names(E{}))
+    if (n.name == name) return n.value;
+  return std::nullopt;
+}
+// "sim, hil or dxl": every name, for messages and --help.
+template <class E>
+std::string name_list() {
+  std::string s;
+  const auto all = enum_names(E{});
+  for (std::size_t i = 0; i < all.size(); ++i)
+    s += (i == 0 ? "" : i + 1 == all.size() ? " or " : ", ") + std::string(all[i].name);
+  return s;
+}
 
 // A config that cannot run: names the file or key and what to do (the CLI exits 2 on it).
 struct ConfigError : std::runtime_error {
@@ -28,13 +83,13 @@ struct UvcDeviceConfig {
 struct CameraConfig {
   bool render = false;  // sim: render the six cameras
   int width = 320, height = 240;
-  std::string gl = "auto";               // sim: auto | egl | osmesa
+  GlChoice gl = GlChoice::kAuto;         // sim
   std::vector<UvcDeviceConfig> devices;  // hil, dxl
 };
 
 struct DxlArmConfig {
   std::string name, port;
-  std::string bus;          // default puppet_<name>
+  std::string bus;          // default: the robot description's bus of the arm, else its name
   std::string calibration;  // file; empty: the bus's default calibration
   bool commanded = true;
 };
@@ -57,7 +112,7 @@ struct BrowserConfig {
   std::string codec = "h264";  // h264 | vp8 (the page's choice wins when it decodes only one)
   int bitrate_kbps = 4000;
   // A test pattern as the two eyes at this size and rate instead of the cameras (benchmarks, and
-  // backends without eye cameras); 0: the eye cameras (zed_cam_left / zed_cam_right).
+  // backends without eye cameras); 0: the eye cameras (protocol::eye_camera).
   int synthetic_width = 0, synthetic_height = 0;
   int fps = 30;
   std::string cert_dir;  // empty: ~/.config/avaloha/teleop
@@ -66,9 +121,9 @@ struct BrowserConfig {
 struct TeleopConfig {
   std::string trace;        // CSV: arrive_ms, then the message's 30 columns (host/teleop.hpp)
   std::string inputs_from;  // a teleop episode: its /teleop/messages
-  std::string hands = "controllers";   // controllers | leaders | hold
-  bool head = true;                    // the headset drives the AV arm
-  std::string head_clutch = "always";  // always | grip
+  host::teleop::Hands hands = host::teleop::Hands::kControllers;
+  bool head = true;  // the headset drives the AV arm
+  host::teleop::HeadClutch head_clutch = host::teleop::HeadClutch::kAlways;
   double stale_ms = 200, stop_ms = 1500;
   // After a gap in the input, the camera goes back to the head at most this fast.
   double head_catchup_rad_s = 0.5, head_catchup_m_s = 0.1;
@@ -77,12 +132,11 @@ struct TeleopConfig {
 };
 
 struct ControllerConfig {
-  // hold | replay | look_at | scripted | act (| wave, for the bus demo)
-  std::string type = "hold";
+  ControllerType type = ControllerType::kHold;
   std::string actions;                    // replay: CSV of joint targets, one row per tick
   std::vector<std::vector<double>> rows;  // replay, in memory (a front end's; not in JSON)
   // look_at
-  std::string arm = "middle";
+  std::string arm = std::string(protocol::active_vision_arm().name);
   std::vector<std::array<double, 3>> points;
   int ticks_per_point = 25;
   double distance = 0.3;
@@ -117,7 +171,7 @@ struct RecordConfig {
   bool all_qpos = false;  // sim: also the whole simulation state (for the 2-arm re-render)
   // When recording stops (the disk filled): "stop" ends the run there, "continue" runs on
   // unrecorded. Either way what was recorded stays a readable episode.
-  std::string on_error = "stop";
+  OnRecordError on_error = OnRecordError::kStop;
   // Crash-safe writing (SWMR, a flush point every flush_s): a killed run leaves a file that
   // `avaloha recover` turns into an episode holding every tick up to 1 s before the kill.
   bool durable = true;
@@ -130,15 +184,8 @@ struct TelemetryConfig {
   std::string log;
 };
 
-struct RealtimeSettings {
-  std::string mode = "off";  // off | ignore | require
-  int fifo_priority = 0;
-  bool lock_memory = false;
-  std::vector<int> cpus;
-};
-
 struct RunConfig {
-  std::string backend = "sim";  // sim | hil | dxl
+  BackendKind backend = BackendKind::kSim;
   std::string task = "peg_insertion";
   std::uint64_t seed = 0;
   bool two_arm = false;             // sim: the 2-arm scene (no AV arm: 14 joints, 4 cameras)
@@ -154,7 +201,7 @@ struct RunConfig {
   std::optional<int> max_stale_ticks, watchdog_ticks;
   RecordConfig record;
   std::optional<TelemetryConfig> telemetry;
-  RealtimeSettings realtime;
+  host::RealtimeConfig realtime;
   std::vector<DxlArmConfig> arms;  // dxl
   FirmwareSimConfig firmware_sim;  // hil
   std::optional<double> bus_margin_ms;
@@ -165,6 +212,9 @@ struct RunConfig {
   // sim: hold every tick to the wall clock (a person in the loop sees real time). A front end's
   // setting (the browser teleop), not in JSON: every file-driven sim run stays lockstep.
   bool wall_paced = false;
+  // sim: the folder of the MJCF files (empty: the built-in ones). A front end's setting (`sim
+  // render --model-dir`), not in JSON.
+  std::string model_dir;
 
   // `where` names the source in errors ("run.json"). Throws ConfigError naming the key.
   static RunConfig from_json(const nlohmann::json& j, const std::string& where);
@@ -180,14 +230,5 @@ struct RunConfig {
 // inf are refused unless `non_finite` (a teleop trace keeps what a source sent, to replay it).
 std::vector<std::vector<double>> read_number_rows(const std::string& path, std::size_t width = 0,
                                                   bool non_finite = false);
-
-// The controller types, the backends and what each needs, for messages and `--help`.
-inline constexpr const char* kBackends = "sim, hil or dxl";
-inline constexpr const char* kControllerTypes =
-    "hold, replay, look_at, scripted, wave, teleop or act";
-// The one list of controller types: built into every session, or registered by the programs
-// that link them (act: libtorch).
-bool is_builtin_controller(std::string_view type) noexcept;
-bool is_controller_type(std::string_view type) noexcept;
 
 }  // namespace avaloha::app

@@ -1,5 +1,7 @@
-// The composition root: a run config becomes a backend (the only place besides tests that names
-// one), a controller, the loop and its sinks; a session runs them and returns what happened.
+// The composition root: a run config becomes a backend (app/backend.hpp), a controller from the
+// registry (app/controller_registry.hpp), the IK stage, the loop and its sinks; a session runs
+// them and returns what happened. Front ends (collect, teleop, eval, replay, bench) make sessions
+// and run them; a session knows none of them.
 #pragma once
 
 #include <atomic>
@@ -10,17 +12,11 @@
 #include <string>
 #include <vector>
 
-#include "app/fwsim_process.hpp"
+#include "app/backend.hpp"
+#include "app/controller_registry.hpp"
 #include "app/run_config.hpp"
-#include "hal/robot.hpp"
 #include "host/loop.hpp"
 
-namespace avaloha::hal {
-class DxlArm;
-}  // namespace avaloha::hal
-namespace avaloha::sim {
-class SimRobot;
-}
 namespace avaloha::host {
 class LcmTelemetry;
 }  // namespace avaloha::host
@@ -30,45 +26,6 @@ class Source;
 }  // namespace avaloha::host::teleop
 
 namespace avaloha::app {
-
-// What the loop runs on; owns whichever backend the config chose.
-struct Backend {
-  std::string kind;  // sim, hil, dxl
-  std::unique_ptr<sim::SimRobot> sim;
-  std::optional<FirmwareSimProcess> fwsim;
-  std::vector<std::unique_ptr<hal::DxlArm>> dxl_arms;
-  std::vector<std::shared_ptr<void>> devices;  // camera devices, kept open for `cameras`
-  std::unique_ptr<hal::Clock> own_clock;
-  std::vector<hal::Arm*> arms;
-  std::vector<hal::Camera*> cameras;
-  hal::Clock* clock = nullptr;
-  double period_s = 0.04;
-  std::string link_dir;  // hil: firmware-sim's links, removed with the backend
-
-  Backend();
-  Backend(Backend&&) noexcept;
-  Backend& operator=(Backend&&) noexcept;
-  ~Backend();
-  // The task's stage now, when the backend knows it (-1 otherwise). Not for the tick on hil.
-  int stage();
-  // "left_waist", ...: the same names on every backend (protocol/robot_description.hpp).
-  std::vector<std::string> joint_names() const;
-
- private:
-  void release() noexcept;
-};
-
-// Builds the backend of a config: starts firmware-sim, opens ports and cameras. Throws
-// ConfigError naming the key (a bad file, a camera that does not open, firmware-sim missing).
-Backend make_backend(const RunConfig& config, const std::string& where);
-
-// Opens a config's camera device and adds its cameras to the backend; registered by the programs
-// that link a camera backend (UVC over OpenCV: app/uvc_cameras.hpp), so the others load no video
-// library. Throws ConfigError.
-using CameraOpener =
-    std::function<void(const UvcDeviceConfig&, Backend&, const std::string& where)>;
-void register_camera_opener(CameraOpener opener);
-bool has_camera_opener();
 
 // How a front end looks into a run (the latency bench): wrap the arms and cameras in decorators
 // before the loop starts, add a sink, add to the report after.
@@ -83,19 +40,6 @@ class SessionHooks {
   // last messages beside the loop's (the headset's last, partial second of latencies).
   virtual void stopping() {}
 };
-
-// A controller type that lives outside this library (ACT: libtorch stays out of the processes
-// that do not need it). The factory may keep what the controller needs alive in `keep`.
-struct ControllerContext {
-  const ControllerConfig& config;
-  const Backend& backend;
-  const host::LoopConfig& loop;
-  const std::string& where;
-};
-using ControllerFactory = std::function<std::unique_ptr<host::Controller>(
-    const ControllerContext&, std::vector<std::shared_ptr<void>>& keep)>;
-void register_controller(const std::string& type, ControllerFactory factory);
-bool has_controller(const std::string& type);
 
 // What a run did. `json` is the report `avaloha run` prints and writes to timing.json.
 struct RunReport {
@@ -144,6 +88,10 @@ class Session {
 
  private:
   struct Parts;
+  void assemble_loop();
+  void finish_episode(RunReport& r);
+  void write_files(RunReport& r);
+  nlohmann::json report_json(const RunReport& r, const nlohmann::json& realtime);
   RunConfig config_;
   std::string where_;
   SessionHooks* hooks_;

@@ -1,13 +1,13 @@
-// Teleoperation in sessions: traces, recorded inputs, parameters and status.
-#include "app/teleop.hpp"
+// Teleoperation's front-end work: a head trace to try it with, an operator recorded from the
+// scripted demonstrator (a session), and a config made ready for the headset page.
+#include "app/teleop_sessions.hpp"
 
 #include <algorithm>
 #include <cmath>
-#include <fstream>
 
-#include "app/scripted.hpp"
+#include "app/scripted_demo.hpp"
+#include "app/scripted_episode.hpp"
 #include "app/session.hpp"
-#include "host/episode_reader.hpp"
 #include "host/kin/chain.hpp"
 #include "host/kin/ik.hpp"
 #include "sim/robot.hpp"
@@ -15,93 +15,6 @@
 namespace avaloha::app {
 
 namespace tp = host::teleop;
-
-std::vector<tp::TimedMessage> read_teleop_trace(const std::string& path) {
-  const auto rows = read_number_rows(path, 1 + tp::kMessageWidth, true);
-  std::vector<tp::TimedMessage> out;
-  out.reserve(rows.size());
-  std::int64_t last = 0;
-  for (std::size_t i = 0; i < rows.size(); ++i) {
-    tp::TimedMessage m;
-    const std::string at = path + " message " + std::to_string(i + 1);
-    if (!std::isfinite(rows[i][0]) || rows[i][0] < 0 || rows[i][0] > 1e12 ||
-        (m.arrive_ns = std::llround(rows[i][0] * 1e6)) < last)
-      throw ConfigError(at +
-                        ": arrive_ms must be a time from the run's start that does not go back");
-    last = m.arrive_ns;
-    if (!tp::from_row(std::span<const double>(rows[i]).subspan(1), m.message))
-      throw ConfigError(at +
-                        ": seq, tracked and buttons must be whole numbers >= 0 (tracked 0..7)");
-    out.push_back(m);
-  }
-  return out;
-}
-
-void write_teleop_trace(const std::string& path, const std::vector<tp::TimedMessage>& messages) {
-  std::ofstream f(path);
-  f.precision(17);
-  f << "# arrive_ms";
-  const char* const* cols = tp::message_columns();
-  for (int k = 0; k < tp::kMessageWidth; ++k)
-    f << "," << cols[k];
-  f << "\n";
-  std::array<double, tp::kMessageWidth> row{};
-  for (const auto& m : messages) {
-    tp::to_row(m.message, row);
-    f << static_cast<double>(m.arrive_ns) / 1e6;
-    for (double v : row)
-      f << "," << v;
-    f << "\n";
-  }
-  f.close();
-  if (!f) throw ConfigError("cannot write " + path);
-}
-
-std::vector<std::string> teleop_log_columns() {
-  std::vector<std::string> c = {"tick", "arrive_ns", "rejection"};
-  const char* const* cols = tp::message_columns();
-  for (int k = 0; k < tp::kMessageWidth; ++k)
-    c.emplace_back(cols[k]);
-  return c;
-}
-
-std::vector<double> teleop_log_values(const std::vector<tp::LoggedMessage>& log) {
-  std::vector<double> v(log.size() * kLogWidth);
-  for (std::size_t i = 0; i < log.size(); ++i) {
-    double* row = v.data() + i * kLogWidth;
-    row[0] = static_cast<double>(log[i].tick);
-    row[1] = static_cast<double>(log[i].arrive_ns);  // exact below 2^53 ns (104 days)
-    row[2] = static_cast<double>(log[i].rejection);
-    tp::to_row(log[i].message, std::span<double>(row + 3, tp::kMessageWidth));
-  }
-  return v;
-}
-
-std::vector<tp::TimedMessage> read_teleop_inputs(const std::string& episode) {
-  std::int64_t rows = 0;
-  int cols = 0;
-  std::vector<double> v;
-  try {
-    const host::EpisodeReader r(episode);
-    v = r.matrix("teleop/messages", rows, cols);
-  } catch (const std::runtime_error& e) {
-    throw ConfigError(std::string(e.what()) + " (inputs_from needs an episode recorded by teleop)");
-  }
-  if (cols != kLogWidth)
-    throw ConfigError(episode + ": /teleop/messages has " + std::to_string(cols) +
-                      " columns, expected " + std::to_string(kLogWidth));
-  std::vector<tp::TimedMessage> out;
-  for (std::int64_t i = 0; i < rows; ++i) {
-    const double* row = v.data() + i * kLogWidth;
-    tp::TimedMessage m;
-    m.arrive_ns = static_cast<std::int64_t>(row[1]);
-    if (!tp::from_row(std::span<const double>(row + 3, tp::kMessageWidth), m.message) ||
-        (!out.empty() && m.arrive_ns < out.back().arrive_ns))
-      throw ConfigError(episode + ": /teleop/messages row " + std::to_string(i) + " is damaged");
-    out.push_back(m);  // rejected ones too: the replay must turn them away again
-  }
-  return out;
-}
 
 std::vector<tp::TimedMessage> demo_head_trace(double seconds, double rate_hz, bool at_zero) {
   const kin::Chain chain = kin::Chain::builtin(kin::ArmId::kMiddle);
@@ -241,42 +154,14 @@ RunConfig demonstrator_teleop_config(const std::string& task, std::uint64_t seed
   req.seed = seed;
   RunConfig c = scripted_run_config(req);
   c.controller = ControllerConfig{};
-  c.controller.type = "teleop";
+  c.controller.type = ControllerType::kTeleop;
   c.controller.teleop.trace = trace;
-  c.controller.teleop.hands = "controllers";
+  c.controller.teleop.hands = host::teleop::Hands::kControllers;
   c.record.all_qpos = false;
   // The trace holds the demonstrator's commanded poses, in which its IK's sag compensation is
   // already: a second integral would count it twice.
   c.ik.position_integral = 0;
   return c;
-}
-
-tp::TeleopArms teleop_arms(const std::vector<std::string>& names) {
-  tp::TeleopArms a;
-  for (std::size_t i = 0; i < names.size(); ++i) {
-    const int k = static_cast<int>(i);
-    if (names[i] == "middle") a.av = k;
-    if (names[i] == "left") a.follower[0] = k;
-    if (names[i] == "right") a.follower[1] = k;
-    if (names[i] == "leader_left") a.leader[0] = k;
-    if (names[i] == "leader_right") a.leader[1] = k;
-  }
-  return a;
-}
-
-tp::TeleopParams teleop_params(const TeleopConfig& c, double period_s) {
-  tp::TeleopParams p;
-  p.hands = c.hands == "leaders" ? tp::Hands::kLeaders
-            : c.hands == "hold"  ? tp::Hands::kHold
-                                 : tp::Hands::kControllers;
-  p.head = c.head;
-  p.head_clutch = c.head_clutch == "grip" ? tp::HeadClutch::kGrip : tp::HeadClutch::kAlways;
-  p.stale_ms = c.stale_ms;
-  p.stop_ms = c.stop_ms;
-  p.head_catchup_rad_s = c.head_catchup_rad_s;
-  p.head_catchup_m_s = c.head_catchup_m_s;
-  p.max_episode_ticks = c.episode_s > 0 ? std::llround(c.episode_s / period_s) : 0;
-  return p;
 }
 
 void prepare_browser_session(RunConfig& config, const std::string& where) {
@@ -287,35 +172,8 @@ void prepare_browser_session(RunConfig& config, const std::string& where) {
                       "controller.teleop.trace / inputs_from");
   if (!t.browser) t.browser = BrowserConfig{};
   config.wall_paced = true;  // a person in the loop sees the simulation in real time
-  if (config.backend == "sim" && t.browser->synthetic_width == 0)
+  if (config.backend == BackendKind::kSim && t.browser->synthetic_width == 0)
     config.cameras.render = true;  // the eyes are rendered cameras
-}
-
-nlohmann::json teleop_status_json(const tp::Status& s) {
-  return {{"phase", tp::phase_name(s.phase)},
-          {"tick", s.tick},
-          {"episode_ticks", s.episode_ticks},
-          {"input", s.input},
-          {"stale", s.stale},
-          {"age_ms", s.age_ms},
-          {"head_engaged", s.head_engaged},
-          {"hands_engaged", {s.hand_engaged[0], s.hand_engaged[1]}},
-          {"head_out_of_sync", s.head_out_of_sync},
-          {"hands_out_of_sync", {s.hand_out_of_sync[0], s.hand_out_of_sync[1]}},
-          {"start_ready", s.start_ready},
-          {"head_error_m", s.head_error_m},
-          {"head_error_rad", s.head_error_rad},
-          {"head_pitch_off_rad", s.head_pitch_off_rad},
-          {"accepted", s.gate.accepted},
-          {"rejected",
-           {{"non_finite", s.gate.non_finite},
-            {"out_of_order", s.gate.out_of_order},
-            {"jump", s.gate.jumps},
-            {"out_of_range", s.gate.out_of_range}}},
-          {"stale_ticks", s.stale_ticks},
-          {"reanchors", s.reanchors},
-          {"head_catchups", s.head_catchups},
-          {"starts_refused", s.starts_refused}};
 }
 
 }  // namespace avaloha::app

@@ -10,20 +10,6 @@
 
 namespace avaloha::app {
 
-// A trace file: CSV, '#' lines skipped, one message a row: arrive_ms (loop time it arrives at,
-// from the run's start), then the message's 30 columns (host::teleop::message_columns()).
-// Throws ConfigError naming path:line.
-std::vector<host::teleop::TimedMessage> read_teleop_trace(const std::string& path);
-void write_teleop_trace(const std::string& path,
-                        const std::vector<host::teleop::TimedMessage>& messages);
-// The input stream a teleop episode recorded (/teleop/messages), as a trace that replays it.
-std::vector<host::teleop::TimedMessage> read_teleop_inputs(const std::string& episode);
-
-// The episode's input log: one row a message as the controller took it.
-inline constexpr int kLogWidth = 3 + host::teleop::kMessageWidth;  // tick, arrive_ns, rejection
-std::vector<std::string> teleop_log_columns();
-std::vector<double> teleop_log_values(const std::vector<host::teleop::LoggedMessage>& log);
-
 // A head that looks around the table (no headset needed): level with the AV camera at its start
 // pose, A at 0.3 s, turns left and right, nods, leans in, B at the end; `rate_hz` messages a
 // second as a browser sends them. What `avaloha teleop --write-demo-trace` writes.
@@ -49,15 +35,9 @@ std::vector<host::teleop::TimedMessage> demonstrator_traces(const std::string& t
 RunConfig demonstrator_teleop_config(const std::string& task, std::uint64_t seed,
                                      const std::string& trace);
 
-host::teleop::TeleopArms teleop_arms(const std::vector<std::string>& arm_names);
-host::teleop::TeleopParams teleop_params(const TeleopConfig& config, double period_s);
-
 // A teleop config made ready for the headset page: its input is the page (a trace or
 // inputs_from is refused, ConfigError naming `where`), the sim is held to the wall clock, the
 // eye cameras are rendered unless synthetic eyes stand in, and browser settings are there.
 void prepare_browser_session(RunConfig& config, const std::string& where);
-
-// The status a front end shows, as JSON (phase, engaged, out of sync, stale, counters).
-nlohmann::json teleop_status_json(const host::teleop::Status& s);
 
 }  // namespace avaloha::app
