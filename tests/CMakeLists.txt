@@ -32,6 +32,9 @@ target_link_libraries(test_hal PRIVATE avaloha::hal_dxl avaloha::json_file)
 avaloha_test(test_host_loop unit/test_host_loop.cpp)
 target_link_libraries(test_host_loop PRIVATE avaloha::host)
 
+avaloha_test(test_episode_recorder unit/test_episode_recorder.cpp)
+target_link_libraries(test_episode_recorder PRIVATE avaloha::record)
+
 avaloha_test(test_uvc_camera unit/test_uvc_camera.cpp)
 find_package(OpenCV 4 REQUIRED COMPONENTS core videoio)
 target_link_libraries(test_uvc_camera PRIVATE avaloha::hal_uvc ${OpenCV_LIBS})
@@ -100,6 +103,8 @@ endif()
 if(TARGET avaloha_kin)
   avaloha_test(test_kin unit/test_kin.cpp)
   target_link_libraries(test_kin PRIVATE avaloha::kin)
+  avaloha_test(test_kin_solver unit/test_kin_solver.cpp)
+  target_link_libraries(test_kin_solver PRIVATE avaloha::ik_stage avaloha::protocol)
   avaloha_test(test_teleop_input unit/test_teleop_input.cpp)
   target_link_libraries(test_teleop_input PRIVATE avaloha::teleop)
 endif()
@@ -115,6 +120,7 @@ if(AVALOHA_TOOLS)
     # The bus-only build's avaloha has dxl and kin but no `run`.
     target_compile_definitions(test_dxl_cli PRIVATE AVALOHA_CLI_BUS_ONLY=1)
   endif()
+  target_link_libraries(test_dxl_tool PRIVATE avaloha::servo_maintenance)
   foreach(t test_bus_fwsim test_no_alloc test_dxl_cli test_dxl_arm test_dxl_tool)
     target_link_libraries(${t} PRIVATE avaloha::hal_dxl avaloha::fwsim_process nlohmann_json::nlohmann_json)
     target_compile_definitions(${t} PRIVATE AVALOHA_FWSIM_EXE="${fwsim_exe}"
@@ -147,6 +153,7 @@ if(AVALOHA_TOOLS)
     # `avaloha bringup` of the AV arm against firmware-sim, and the loop's arm loading its file.
     avaloha_test(test_bringup integration/test_bringup.cpp)
     target_link_libraries(test_bringup PRIVATE avaloha::hal_dxl avaloha::fwsim_process avaloha::app_bringup
+                          avaloha::host
                           nlohmann_json::nlohmann_json ${OpenCV_LIBS})
     target_compile_definitions(test_bringup PRIVATE AVALOHA_FWSIM_EXE="${fwsim_exe}"
                                AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
@@ -215,7 +222,7 @@ function(avaloha_fuzz_link target name)
     target_link_libraries(${target} PRIVATE avaloha::host Eigen3::Eigen nlohmann_json::nlohmann_json)
   elseif(name STREQUAL "run_config")
     target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/host/app/include)
-    target_link_libraries(${target} PRIVATE avaloha::json_file avaloha::protocol)
+    target_link_libraries(${target} PRIVATE avaloha::json_file avaloha::protocol avaloha::host)
   endif()
 endfunction()
 if(AVALOHA_FUZZ)

@@ -199,6 +199,17 @@ struct EpisodeRecorder::File {
   }
 };
 
+std::string next_numbered_path(const std::string& pattern) {
+  const auto at = pattern.find("{n}");
+  if (at == std::string::npos) return pattern;
+  for (int n = 0;; ++n) {
+    std::string p = pattern;
+    p.replace(at, 3, std::to_string(n));
+    std::error_code ec;
+    if (!std::filesystem::exists(p, ec) && !std::filesystem::exists(p + ".partial", ec)) return p;
+  }
+}
+
 const char* EpisodeRecorder::code_version() noexcept {
   return AVALOHA_CODE_VERSION;
 }

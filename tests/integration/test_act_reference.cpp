@@ -12,11 +12,14 @@
 
 #include "host/act/policy.hpp"
 #include "host/act/safetensors.hpp"
+#include "support/scratch.hpp"
 
 namespace avaloha::act {
 namespace {
 
 namespace fs = std::filesystem;
+using avaloha::testing::scratch;
+using avaloha::testing::scratch_path;
 using json = nlohmann::json;
 
 std::string python(const std::string& args) {
@@ -39,13 +42,6 @@ json parse_or_fail(const std::string& out) {
     ADD_FAILURE() << "act_reference.py: " << out;
     return json();
   }
-}
-
-fs::path scratch(const std::string& name) {
-  const auto d =
-      fs::temp_directory_path() / ("avaloha_act_ref_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  return d;
 }
 
 // The inputs act_reference.py builds: state sin(0.3 + k), pixel (7x + 13y + 50c + 30cam) % 256.
@@ -127,7 +123,7 @@ TEST_P(ActReference, PyTorchEagerReadsOurCheckpointAndPredictsTheSameChunk) {
   const auto c = small_config(b.width, b.frozen);
   // Saved and loaded first: the chunk compared is the loaded checkpoint's.
   auto policy = ActPolicy::create(c, stats_of(c), 21);
-  const auto dir = scratch(std::string("ours_") + b.name);
+  const auto dir = scratch_path(std::string("ours_") + b.name);
   policy.save(dir.string());
   policy = ActPolicy::load(dir.string());
   auto in = fixed_inputs(c);
@@ -159,7 +155,7 @@ TEST(ActReferenceLeRobotLayout, ACheckpointInLeRobotsLayoutLoadsGivesItsChunkAnd
   // replace_final_stride_with_dilation, the single camera as observation.image, the normaliser at
   // step 4 (its file named only in policy_preprocessor.json), pre- and postprocessor action means
   // 0.05 apart, count statistics stored as I64, quantiles.
-  const auto dir = scratch("theirs");
+  const auto dir = scratch_path("theirs");
   const auto written = parse_or_fail(python("write-lerobot " + dir.string() + " 3"));
   ASSERT_TRUE(written.contains("written")) << written.dump();
   const auto theirs = parse_or_fail(python("predict " + dir.string()));
@@ -182,7 +178,7 @@ TEST(ActReferenceLeRobotLayout, ACheckpointInLeRobotsLayoutLoadsGivesItsChunkAnd
 
   // Written back by us: LeRobot's way of loading gives the same chunk, and every statistic it
   // was given is still there.
-  const auto back = scratch("theirs_back");
+  const auto back = scratch_path("theirs_back");
   policy.save(back.string());
   EXPECT_LT(worst_difference(parse_or_fail(python("predict " + back.string())), planned), 1e-5);
   json pipeline;

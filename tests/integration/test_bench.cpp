@@ -7,20 +7,13 @@
 #include <nlohmann/json.hpp>
 
 #include "support/run_cli.hpp"
+#include "support/scratch.hpp"
 
 namespace avaloha::testing {
 namespace {
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
-
-fs::path fresh_dir(const std::string& name) {
-  const auto d =
-      fs::temp_directory_path() / ("avaloha_bench_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
 
 json row(const json& report, const std::string& stage) {
   for (const auto& r : report["bench"]["rows"])
@@ -36,7 +29,7 @@ void expect_ordered(const json& r) {
 }
 
 TEST(BenchCli, SimulationRowsCoverIkCamerasRenderPhysicsAndRecord) {
-  const auto dir = fresh_dir("sim");
+  const auto dir = scratch("sim");
   const auto cfg = dir / "bench.json.in";
   std::ofstream(cfg) << R"({"backend": "sim", "task": "peg_insertion", "seed": 2,
     "controller": {"type": "look_at", "arm": "middle", "points": [[0.0, 0.1, 0.05]],
@@ -63,7 +56,7 @@ TEST(BenchCli, SimulationRowsCoverIkCamerasRenderPhysicsAndRecord) {
 }
 
 TEST(BenchCli, HilBusRoundTripsAreNeverFasterThanTheirWireTime) {
-  const auto dir = fresh_dir("hil");
+  const auto dir = scratch("hil");
   const auto cfg = dir / "bench_hil.json";
   std::ofstream(cfg) << R"({"backend": "hil", "task": "peg_insertion", "seed": 1,
     "period_ms": 20, "controller": {"type": "hold"}, "firmware_sim": {"wire_timing": true}})";
@@ -88,7 +81,7 @@ TEST(BenchCli, BadFlagsAreNamed) {
   auto r = run_avaloha("bench --config tools/configs/does_not_exist.json");
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find("does_not_exist.json"), std::string::npos) << r.out;
-  const auto dir = fresh_dir("bad");
+  const auto dir = scratch("bad");
   std::ofstream(dir / "sim.json") << R"({"backend": "sim"})";
   r = run_avaloha("bench --config " + (dir / "sim.json").string() + " --rate-hz 50");
   EXPECT_EQ(r.code, 2);

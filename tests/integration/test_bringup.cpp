@@ -19,6 +19,7 @@
 #include "protocol/units.hpp"
 #include "support/fwsim_fixture.hpp"
 #include "support/run_cli.hpp"
+#include "support/scratch.hpp"
 
 namespace avaloha::testing {
 namespace {
@@ -33,10 +34,7 @@ std::vector<fs::path>& made_dirs() {
 }
 
 fs::path fresh_dir(const std::string& name) {
-  const auto d =
-      fs::temp_directory_path() / ("avaloha_bringup_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
+  auto d = avaloha::testing::scratch(name);
   made_dirs().push_back(d);
   return d;
 }
@@ -339,7 +337,18 @@ TEST_F(Bringup, ThePortGoingAwayMidSweepStopsWithAClearMessage) {
   EXPECT_EQ(r.code, 1) << r.out;
   EXPECT_NE(r.out.find("went away"), std::string::npos) << r.out;
   ASSERT_EQ(sim_->command("replug puppet_middle").rfind("ok", 0), 0u);
-  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  // The adapter is back when firmware-sim says the bus is plugged again.
+  bool plugged = false;
+  for (const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+       !plugged && std::chrono::steady_clock::now() < deadline;) {
+    const auto st = nlohmann::json::parse(sim_->command("status"), nullptr, false);
+    if (!st.is_discarded() && st.contains("status"))
+      for (const auto& bus : st["status"])
+        plugged =
+            plugged || (bus.value("name", "") == "puppet_middle" && bus.value("plugged", false));
+    if (!plugged) std::this_thread::yield();
+  }
+  ASSERT_TRUE(plugged) << "the bus was not replugged";
   EXPECT_EQ(read_register(pty_, 8, rg::kMaxPositionLimit, 4), 4095) << "no limit was narrowed";
   EXPECT_EQ(read_json(out / "bringup.json")["stopped"]["step"], "sweep");
 }

@@ -30,6 +30,7 @@
 #include "host/episode_reader.hpp"
 #include "host/kin/chain.hpp"
 #include "support/run_cli.hpp"
+#include "support/scratch.hpp"
 
 extern char** environ;
 
@@ -37,16 +38,10 @@ namespace {
 
 namespace fs = std::filesystem;
 using avaloha::testing::run_command;
+using avaloha::testing::scratch;
+using avaloha::testing::scratch_path;
 using nlohmann::json;
 namespace kin = avaloha::kin;
-
-fs::path scratch(const std::string& name) {
-  const fs::path d =
-      fs::temp_directory_path() / ("avaloha_browser_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
 
 // `avaloha teleop --browser` as a child, its output read line by line as it comes.
 class Host {

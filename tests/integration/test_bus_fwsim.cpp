@@ -147,7 +147,10 @@ TEST_F(BusFaults, DelayPastTheTimeoutIsATimeoutThenTheLateBytesAreDrained) {
   EXPECT_LT(hal::MonoClock::now() - t0, 250ms) << "the driver must not wait for the late reply";
   EXPECT_EQ(state.reply(0).link, LinkStatus::kTimeout);
   EXPECT_GE(s.link_errors, 1u);
-  std::this_thread::sleep_for(400ms);
+  // Wait for the late reply to reach the port (however late a busy machine sends it); the next
+  // read drains it and is whole.
+  pollfd pending{bus->port().fd(), POLLIN, 0};
+  ASSERT_EQ(::poll(&pending, 1, 30'000), 1) << "the late reply never came";
   EXPECT_TRUE(bus->read(state).all_ok());
   EXPECT_GT(bus->bus_counters().late_bytes, 0u);
 }

@@ -15,19 +15,13 @@
 #include <set>
 
 #include "support/run_cli.hpp"
+#include "support/scratch.hpp"
 
 namespace avaloha::testing {
 namespace {
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
-
-fs::path scratch(const std::string& name) {
-  const auto p =
-      fs::path(::testing::TempDir()) / ("avaloha_collect_" + name + std::to_string(getpid()));
-  fs::remove_all(p);
-  return p;
-}
 
 json read_json(const fs::path& p) {
   std::ifstream f(p);
@@ -65,7 +59,7 @@ class Demonstrator : public ::testing::TestWithParam<DemoCase> {};
 
 TEST_P(Demonstrator, ReachesFullSuccessOnFixedSeeds) {
   const DemoCase c = GetParam();
-  const auto dir = scratch(c.task);
+  const auto dir = scratch_path(c.task);
   const std::string n = std::to_string(c.episodes);
   const auto r = run_avaloha(std::string("collect --task ") + c.task + " --episodes " + n +
                              " --first-seed " + std::to_string(c.first_seed) + " --max-attempts " +
@@ -94,7 +88,7 @@ INSTANTIATE_TEST_SUITE_P(Tasks, Demonstrator,
                          [](const auto& param_info) { return std::string(param_info.param.task); });
 
 TEST(Collect, TheMainJobRunsAScriptedEpisodeAndSaysWhereItsOutputsAre) {
-  const auto dir = scratch("demo");
+  const auto dir = scratch_path("demo");
   const auto r = run_avaloha("demo --width 64 --height 48 --out " + dir.string());
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("stage reached: 4 of 4"), std::string::npos) << r.out;
@@ -112,7 +106,7 @@ TEST(Collect, TheMainJobRunsAScriptedEpisodeAndSaysWhereItsOutputsAre) {
 }
 
 TEST(Collect, AnInterruptedCollectionResumesWithoutLosingOrRepeatingEpisodes) {
-  const auto dir = scratch("resume");
+  const auto dir = scratch_path("resume");
   const std::string common = "collect --task peg_insertion --cameras 48x64 --out " + dir.string();
   auto r = run_avaloha(common + " --episodes 2");
   ASSERT_EQ(r.code, 0) << r.out;
@@ -160,7 +154,7 @@ TEST(Collect, AnInterruptedCollectionResumesWithoutLosingOrRepeatingEpisodes) {
 }
 
 TEST(Collect, ReplayReproducesTheRecordedStageAndExportsTheCameras) {
-  const auto dir = scratch("replay");
+  const auto dir = scratch_path("replay");
   auto r = run_avaloha(
       "collect --task peg_insertion --episodes 1 --first-seed 7 --cameras 48x64 "
       "--out " +
@@ -245,7 +239,7 @@ TEST(Collect, ReplayReproducesTheRecordedStageAndExportsTheCameras) {
 }
 
 TEST(Collect, EpisodesKeepTheFullStateAndReRenderInTheTwoArmScene) {
-  const auto dir = scratch("two");
+  const auto dir = scratch_path("two");
   const auto r = run_avaloha(
       "collect --task slot_insertion --episodes 1 --first-seed 3 "
       "--cameras 48x64 --two-arm --out " +
@@ -271,7 +265,7 @@ TEST(Collect, EpisodesKeepTheFullStateAndReRenderInTheTwoArmScene) {
 }
 
 TEST(Collect, BadInputIsNamed) {
-  const auto dir = scratch("bad");
+  const auto dir = scratch_path("bad");
   auto r = run_avaloha("collect --task juggling --out " + dir.string());
   EXPECT_EQ(r.code, 2) << r.out;
   EXPECT_NE(r.out.find("juggling"), std::string::npos) << r.out;

@@ -27,6 +27,7 @@
 #include "host/episode_reader.hpp"
 #include "host/episode_recorder.hpp"
 #include "support/run_cli.hpp"
+#include "support/scratch.hpp"
 
 extern char** environ;
 
@@ -35,14 +36,6 @@ namespace {
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
-
-fs::path scratch(const std::string& name) {
-  const auto p =
-      fs::temp_directory_path() / ("avaloha_test_crash_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p;
-}
 
 // Starts `avaloha ARGS...` with its output in `log`; returns its pid.
 pid_t spawn_avaloha(const std::vector<std::string>& args, const fs::path& log) {

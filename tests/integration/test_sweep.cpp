@@ -19,6 +19,7 @@
 #include "app/sweep.hpp"
 #include "support/deep_json.hpp"
 #include "support/run_cli.hpp"
+#include "support/scratch.hpp"
 
 namespace avaloha::testing {
 namespace {
@@ -27,14 +28,6 @@ namespace fs = std::filesystem;
 using json = nlohmann::json;
 
 int free_port();
-
-fs::path scratch(const std::string& name) {
-  const auto d =
-      fs::temp_directory_path() / ("avaloha_sweep_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
 
 // The tiny sweep, its output in `out`.
 fs::path write_sweep(const fs::path& dir, const fs::path& out,

@@ -18,20 +18,15 @@
 #include "host/act/safetensors.hpp"
 #include "host/act/train.hpp"
 #include "policy_impl.hpp"
+#include "support/scratch.hpp"
 
 namespace avaloha::act {
 namespace {
 
 namespace fs = std::filesystem;
+using avaloha::testing::scratch;
+using avaloha::testing::scratch_path;
 using json = nlohmann::json;
-
-fs::path scratch(const std::string& name) {
-  const auto d =
-      fs::temp_directory_path() / ("avaloha_act_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
 
 ActConfig tiny(int cameras = 2) {
   ActConfig c;

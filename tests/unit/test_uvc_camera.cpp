@@ -61,8 +61,8 @@ TEST(UvcCamera, TheZedFrameSplitsIntoLeftAndRightEyes) {
   hal::FrameView lf, rf;
   int fresh = 0;
   std::uint64_t last_seq = 0;
-  for (int k = 0; k < 400 && dev->running(); ++k) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  // Each delivered frame, as it comes (however late a busy machine delivers it).
+  for (std::uint64_t n = 1; dev->wait_for_frames(n, std::chrono::seconds(30)); ++n) {
     if (left.latest(lf) != hal::IoStatus::kOk) continue;
     ++fresh;
     EXPECT_GT(lf.sequence, last_seq) << "newest first, never an old frame again";
@@ -78,8 +78,7 @@ TEST(UvcCamera, TheZedFrameSplitsIntoLeftAndRightEyes) {
   EXPECT_GT(r[2], 200) << "right eye is blue";
   EXPECT_LT(r[0], 60);
   // The recording ended: the camera stops delivering and says so, keeping the last frame.
-  for (int k = 0; k < 200 && dev->running(); ++k)
-    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  EXPECT_TRUE(dev->wait_stopped(std::chrono::seconds(30)));
   EXPECT_FALSE(dev->running());
   left.latest(lf);
   EXPECT_EQ(left.latest(lf), hal::IoStatus::kStale);
@@ -98,8 +97,7 @@ TEST(UvcCamera, AWrongFrameSizeIsRefusedAndAMissingDeviceIsNamed) {
   std::string why;
   auto dev = hal::UvcDevice::open(c, why);
   ASSERT_TRUE(dev) << why;
-  for (int k = 0; k < 200 && dev->running(); ++k)
-    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  ASSERT_TRUE(dev->wait_stopped(std::chrono::seconds(30)));
   hal::FrameView f;
   EXPECT_EQ(dev->camera(0).latest(f), hal::IoStatus::kStale);
   EXPECT_EQ(dev->counters().wrong_size, 5u);

@@ -60,6 +60,11 @@ struct RecoveredEpisode {
 // afresh, root attribute "recording_cut" saying so. Throws std::runtime_error naming the file.
 RecoveredEpisode recover_episode(const std::string& partial, const std::string& out);
 
+// "data/episode_{n}.hdf5": the first n with neither the file nor its .partial on disk, so running
+// a config again adds an episode instead of refusing to overwrite one. A pattern without "{n}"
+// is the path itself.
+std::string next_numbered_path(const std::string& pattern);
+
 class EpisodeRecorder final : public TickSink {
  public:
   // Creates <path>.partial and the datasets; throws std::runtime_error naming the file.
