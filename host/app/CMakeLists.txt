@@ -116,10 +116,13 @@ endif()
 
 # Bring-up of an arm on its bus (hal_dxl), with its plots and the ZED check (OpenCV): a library
 # behind an operator interface, for `avaloha bringup` and later a page.
-add_library(avaloha_app_bringup STATIC src/bringup.cpp)
+add_library(avaloha_app_bringup STATIC src/bringup/bringup.cpp src/bringup/discover.cpp
+            src/bringup/configure.cpp src/bringup/zero_directions.cpp src/bringup/sweep.cpp
+            src/bringup/camera_write.cpp)
 add_library(avaloha::app_bringup ALIAS avaloha_app_bringup)
 target_include_directories(avaloha_app_bringup PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_include_directories(avaloha_app_bringup SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(avaloha_app_bringup PUBLIC nlohmann_json::nlohmann_json
-                      PRIVATE avaloha::hal_dxl avaloha::host avaloha::protocol opencv_core opencv_imgproc
+                      PRIVATE avaloha::hal_dxl avaloha::servo_maintenance avaloha::host
+                              avaloha::protocol opencv_core opencv_imgproc
                               opencv_imgcodecs opencv_videoio avaloha_warnings)

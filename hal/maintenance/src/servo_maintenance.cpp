@@ -1,5 +1,6 @@
 #include "hal/servo_maintenance.hpp"
 
+#include <algorithm>
 #include <cctype>
 #include <cerrno>
 #include <chrono>
@@ -127,15 +128,23 @@ Result<ScanReport> scan(DxlBus& bus, std::span<const std::uint8_t> ids,
       f.baud = baud;
       f.model = ping.model;
       f.firmware = ping.firmware;
-      const auto eeprom = bus.read(id, p::reg::kId, 6);
+      const auto read = [&](std::uint16_t address, std::uint16_t size) {
+        ServoReply r;
+        for (int a = 0; a < std::max(1, options.attempts); ++a) {
+          r = bus.read(id, address, size);
+          if (r.link != LinkStatus::kTimeout && r.link != LinkStatus::kCorrupt) break;
+        }
+        return r;
+      };
+      const auto eeprom = read(p::reg::kId, 6);
       if (eeprom.ok() && eeprom.data.size() == 6) {
         f.return_delay = eeprom.data[2];
         f.drive_mode = eeprom.data[3];
         f.operating_mode = eeprom.data[4];
         f.secondary_id = eeprom.data[5];
       }
-      if (const auto t = bus.read(id, p::reg::kTorqueEnable, 1); t.ok()) f.torque = t.data[0];
-      if (const auto h = bus.read(id, p::reg::kHardwareErrorStatus, 1); h.ok())
+      if (const auto t = read(p::reg::kTorqueEnable, 1); t.ok()) f.torque = t.data[0];
+      if (const auto h = read(p::reg::kHardwareErrorStatus, 1); h.ok())
         f.hardware_error = h.data[0];
       f.joint = joint_of(f, options.label);
       add_warnings(f, report.warnings);

@@ -88,6 +88,7 @@ struct ScanOptions {
                                                // first layout the servo's ID and model fit)
   std::function<void(std::uint32_t baud)> at_baud;  // told as each baud rate starts
   std::function<bool()> stop;                       // true: stop between two pings (kStopped)
+  int attempts = 1;  // tries of each register read after a ping (a lost or garbled reply)
 };
 // Pings every id at every baud (the bus ends at the last baud tried).
 Result<ScanReport> scan(DxlBus& bus, std::span<const std::uint8_t> ids,
