@@ -1,8 +1,18 @@
-# host/: the deterministic loop (avaloha::host: hal/ interfaces only, never a backend) and what it
-# computes with (avaloha::kin: the arms' kinematics and IK, Eigen only; sees no MuJoCo).
-add_library(avaloha_host STATIC src/loop.cpp src/controllers.cpp src/timing.cpp src/realtime.cpp)
+# host/: one folder a target, each with its own include/ (so a target sees only the headers of
+# the targets it links) and src/:
+#   loop/       avaloha::host       the deterministic loop: hal/ interfaces only, never a backend
+#   record/     avaloha::record     episodes: the recorder (a TickSink on its own thread), reader
+#   telemetry/  avaloha::telemetry  LCM telemetry (a TickSink)
+#   act_core/   avaloha::act_core   ACT's torch-free parts (safetensors, config.json, chunking)
+#   act/        avaloha::act        ACT in libtorch (model, checkpoints, trainer)
+#   kin/        avaloha::kin        the arms' kinematics and IK (Eigen only; sees no MuJoCo)
+#   ik_stage/   avaloha::ik_stage   the loop's IK stage on the chains
+#   teleop/     avaloha::teleop     teleoperation: the input's conventions, gate and controller
+#   app/        the application layer (host/app/CMakeLists.txt)
+add_library(avaloha_host STATIC loop/src/loop.cpp loop/src/controllers.cpp loop/src/timing.cpp
+            loop/src/realtime.cpp)
 add_library(avaloha::host ALIAS avaloha_host)
-target_include_directories(avaloha_host PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_include_directories(avaloha_host PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/loop/include)
 target_link_libraries(avaloha_host PUBLIC avaloha::hal_api PRIVATE avaloha_warnings)
 
 # The episode recorder: a TickSink that writes HDF5 on its own thread; and the reader.
@@ -12,9 +22,10 @@ execute_process(COMMAND git describe --always --dirty --tags WORKING_DIRECTORY $
 if(NOT avaloha_git)
   set(avaloha_git "unknown")
 endif()
-add_library(avaloha_record STATIC src/episode_recorder.cpp src/episode_reader.cpp
-                               src/episode_recover.cpp)
+add_library(avaloha_record STATIC record/src/episode_recorder.cpp record/src/episode_reader.cpp
+                               record/src/episode_recover.cpp)
 add_library(avaloha::record ALIAS avaloha_record)
+target_include_directories(avaloha_record PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/record/include)
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)  # SHA-256 of each dataset
 target_link_libraries(avaloha_record PUBLIC avaloha::host Threads::Threads
                       PRIVATE HDF5::HDF5 OpenSSL::Crypto avaloha_warnings)
@@ -22,18 +33,19 @@ target_compile_definitions(avaloha_record PRIVATE
                            AVALOHA_CODE_VERSION="${PROJECT_VERSION}+${avaloha_git}")
 
 # LCM telemetry: a TickSink that publishes protocol/lcm's messages on its own thread.
-add_library(avaloha_telemetry STATIC src/lcm_telemetry.cpp)
+add_library(avaloha_telemetry STATIC telemetry/src/lcm_telemetry.cpp)
 add_library(avaloha::telemetry ALIAS avaloha_telemetry)
+target_include_directories(avaloha_telemetry PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/telemetry/include)
 target_link_libraries(avaloha_telemetry PUBLIC avaloha::host Threads::Threads
                       PRIVATE avaloha::lcmtypes avaloha_warnings)
 
 # ACT's torch-free parts: safetensors (LeRobot's checkpoint format), config.json and chunk execution (queue,
 # temporal ensembling), so the sanitizer build checks them too.
 find_package(nlohmann_json REQUIRED)
-add_library(avaloha_act_core STATIC src/act/safetensors.cpp src/act/chunking.cpp
-            src/act/config.cpp)
+add_library(avaloha_act_core STATIC act_core/src/safetensors.cpp act_core/src/chunking.cpp
+            act_core/src/lerobot_config.cpp)
 add_library(avaloha::act_core ALIAS avaloha_act_core)
-target_include_directories(avaloha_act_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_include_directories(avaloha_act_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/act_core/include)
 target_link_libraries(avaloha_act_core PUBLIC avaloha::hal_api nlohmann_json::nlohmann_json
                       avaloha::protocol
                       PRIVATE avaloha::json_file avaloha_warnings)
@@ -42,12 +54,12 @@ target_link_libraries(avaloha_act_core PUBLIC avaloha::hal_api nlohmann_json::nl
 # translation units (each costs ~20 s and 1.4 GB to compile).
 if(AVALOHA_ACT)
   find_package(Torch REQUIRED)
-  add_library(avaloha_act STATIC src/act/modules.cpp src/act/inference_plan.cpp src/act/policy.cpp
-              src/act/train.cpp src/act/dataset.cpp src/act/inspect.cpp
-              src/act/policy_controller.cpp src/act/presets.cpp)
+  add_library(avaloha_act STATIC act/src/modules.cpp act/src/inference_plan.cpp act/src/policy.cpp
+              act/src/train.cpp act/src/dataset.cpp act/src/inspect.cpp
+              act/src/policy_controller.cpp act/src/presets.cpp)
   add_library(avaloha::act ALIAS avaloha_act)
-  target_include_directories(avaloha_act PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
-                             PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src/act)
+  target_include_directories(avaloha_act PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/act/include
+                             PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/act/src)
   target_link_libraries(avaloha_act PUBLIC avaloha::host avaloha::act_core
                         PRIVATE avaloha::record avaloha::json_file ${TORCH_LIBRARIES}
                         avaloha_warnings)
@@ -73,18 +85,20 @@ else()
 endif()
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
-add_library(avaloha_kin STATIC src/chain.cpp src/ik.cpp src/kin_query.cpp ${kin_chains})
+add_library(avaloha_kin STATIC kin/src/chain.cpp kin/src/ik.cpp kin/src/query.cpp ${kin_chains})
 add_library(avaloha::kin ALIAS avaloha_kin)
-target_include_directories(avaloha_kin PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_include_directories(avaloha_kin PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/kin/include)
 target_link_libraries(avaloha_kin PUBLIC Eigen3::Eigen PRIVATE avaloha::protocol avaloha_warnings)
 
 # The loop's IK stage on the chains (a CartesianSolver for main() to hand to the loop).
-add_library(avaloha_ik_stage STATIC src/kin_solver.cpp)
+add_library(avaloha_ik_stage STATIC ik_stage/src/kin_solver.cpp)
 add_library(avaloha::ik_stage ALIAS avaloha_ik_stage)
+target_include_directories(avaloha_ik_stage PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/ik_stage/include)
 target_link_libraries(avaloha_ik_stage PUBLIC avaloha::host avaloha::kin PRIVATE avaloha_warnings)
 
 # Teleoperation: the input's conventions and gate, and the teleop controller (hal/ interfaces,
 # the loop and the chains only; its sources are handed in by the app layer).
-add_library(avaloha_teleop STATIC src/teleop.cpp)
+add_library(avaloha_teleop STATIC teleop/src/teleop.cpp)
 add_library(avaloha::teleop ALIAS avaloha_teleop)
+target_include_directories(avaloha_teleop PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/teleop/include)
 target_link_libraries(avaloha_teleop PUBLIC avaloha::host avaloha::kin PRIVATE avaloha_warnings)

@@ -49,7 +49,7 @@ if(TARGET avaloha_act)
   avaloha_test(test_act unit/test_act.cpp)
   find_package(Torch REQUIRED)
   target_link_libraries(test_act PRIVATE avaloha::act ${TORCH_LIBRARIES})
-  target_include_directories(test_act PRIVATE ${PROJECT_SOURCE_DIR}/host/src/act)
+  target_include_directories(test_act PRIVATE ${PROJECT_SOURCE_DIR}/host/act/src)
   # The same checkpoint through an independent PyTorch eager ACT (python3-torch).
   avaloha_test(test_act_reference integration/test_act_reference.cpp)
   target_link_libraries(test_act_reference PRIVATE avaloha::act nlohmann_json::nlohmann_json)
@@ -153,7 +153,6 @@ if(AVALOHA_TOOLS)
     # `avaloha bringup` of the AV arm against firmware-sim, and the loop's arm loading its file.
     avaloha_test(test_bringup integration/test_bringup.cpp)
     target_link_libraries(test_bringup PRIVATE avaloha::hal_dxl avaloha::fwsim_process avaloha::app_bringup
-                          avaloha::host
                           nlohmann_json::nlohmann_json ${OpenCV_LIBS})
     target_compile_definitions(test_bringup PRIVATE AVALOHA_FWSIM_EXE="${fwsim_exe}"
                                AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>")
@@ -202,8 +201,8 @@ endif()
 set(AVALOHA_FUZZ_TARGETS status_parser fwsim_chain fwsim_commands calibration safetensors
     lerobot_config episode_reader run_config browser_messages)
 # The run config reader is one file with no dependency on the backends.
-set(AVALOHA_FUZZ_EXTRA_run_config ${PROJECT_SOURCE_DIR}/host/app/src/run_config.cpp)
-set(AVALOHA_FUZZ_EXTRA_browser_messages ${PROJECT_SOURCE_DIR}/host/app/src/browser/messages.cpp)
+set(AVALOHA_FUZZ_EXTRA_run_config ${PROJECT_SOURCE_DIR}/host/app/session/src/run_config.cpp)
+set(AVALOHA_FUZZ_EXTRA_browser_messages ${PROJECT_SOURCE_DIR}/host/app/browser_messages/src/messages.cpp)
 function(avaloha_fuzz_link target name)
   if(name STREQUAL "status_parser")
     target_link_libraries(${target} PRIVATE avaloha::protocol)
@@ -218,10 +217,13 @@ function(avaloha_fuzz_link target name)
     target_link_libraries(${target} PRIVATE avaloha::record HDF5::HDF5)
   elseif(name STREQUAL "browser_messages")
     find_package(Eigen3 3.4 REQUIRED NO_MODULE)
-    target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/host/app/include)
+    target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/host/app/browser_messages/include
+                               ${PROJECT_SOURCE_DIR}/host/teleop/include
+                               ${PROJECT_SOURCE_DIR}/host/kin/include)
     target_link_libraries(${target} PRIVATE avaloha::host Eigen3::Eigen nlohmann_json::nlohmann_json)
   elseif(name STREQUAL "run_config")
-    target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/host/app/include)
+    target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/host/app/session/include
+                               ${PROJECT_SOURCE_DIR}/host/app/errors/include)
     target_link_libraries(${target} PRIVATE avaloha::json_file avaloha::protocol avaloha::host)
   endif()
 endfunction()

@@ -66,12 +66,12 @@ def main():
         for name in sorted(files):
             p = os.path.join(d, name)
             rel = os.path.relpath(p, root)
+            if name == "timing.json" or name.endswith((".log", ".txt", ".lcmlog", ".lock", ".mp4")):
+                continue  # timings and encoders' metadata, not behaviour
             if name.endswith(".hdf5"):
                 lines += h5_lines(p, rel)
             elif name.endswith(".json"):
                 lines += json_line(p, rel, root)
-            elif name == "timing.json" or name.endswith((".log", ".txt", ".lcmlog", ".lock", ".mp4")):
-                continue  # timings and encoders' metadata, not behaviour
             else:
                 with open(p, "rb") as fh:
                     lines.append(f"{rel} {hashlib.sha256(fh.read()).hexdigest()[:16]}")

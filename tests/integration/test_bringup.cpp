@@ -13,7 +13,7 @@
 #include <thread>
 
 #include "app/bringup.hpp"
-#include "app/run_config.hpp"
+#include "app/config_error.hpp"
 #include "hal/dxl_arm.hpp"
 #include "protocol/control_table.hpp"
 #include "protocol/units.hpp"
