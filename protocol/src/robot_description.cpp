@@ -95,6 +95,19 @@ constexpr std::string_view kConfigurations[] = {
     "AV", "AV+Static", "AV+Wrist", "AV+Static+Wrist", "Static", "Static+Wrist", "Wrist"};
 }  // namespace
 
+namespace {
+// "a, b, c" (or "a, b or c" with last = " or "): one field of every arm.
+std::string joined(std::span<const ArmDescription> all, std::string_view ArmDescription::*field,
+                   std::string_view last) {
+  std::string s;
+  for (std::size_t i = 0; i < all.size(); ++i) {
+    if (i > 0) s += i + 1 == all.size() ? last : std::string_view(", ");
+    s += all[i].*field;
+  }
+  return s;
+}
+}  // namespace
+
 JointMotionLimits motion_limits(std::string_view joint) noexcept {
   // Velocity: pi rad/s, the joints' URDF limit (vx300s_7dof.urdf: velocity 3.14159 on every
   // joint) and what the servos themselves allow (Velocity_Limit 131 x 0.229 rpm = 30 rpm on
@@ -140,20 +153,11 @@ const ArmDescription& active_vision_arm() noexcept {
 }
 
 std::string simulated_arm_names() {
-  std::string s;
-  const auto all = simulated_arms();
-  for (std::size_t i = 0; i < all.size(); ++i)
-    s += (i == 0 ? "" : i + 1 == all.size() ? " or " : ", ") + std::string(all[i].name);
-  return s;
+  return joined(simulated_arms(), &ArmDescription::name, " or ");
 }
 
 std::string bus_names() {
-  std::string s;
-  for (const auto& a : kArms) {
-    if (!s.empty()) s += ", ";
-    s += a.bus;
-  }
-  return s;
+  return joined(arms(), &ArmDescription::bus, ", ");
 }
 
 std::string bus_spec_example() {
@@ -168,12 +172,7 @@ std::string qualified_joint(std::string_view arm, std::string_view joint) {
 }
 
 std::string arm_names() {
-  std::string s;
-  for (const auto& a : kArms) {
-    if (!s.empty()) s += ", ";
-    s += a.name;
-  }
-  return s;
+  return joined(arms(), &ArmDescription::name, ", ");
 }
 
 std::span<const CameraDescription> cameras() noexcept {

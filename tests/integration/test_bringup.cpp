@@ -308,6 +308,21 @@ TEST_F(Bringup, TheLibraryShowsItsPlanToAnyOperatorAndWritesOnlyWhatItApproves) 
   EXPECT_THROW(app::bringup_steps("discover,calibrate"), app::ConfigError);
 }
 
+// Asks firmware-sim's status (its stdin, not the bus) until `holds` is true of one of its buses,
+// at most `bound`; whether it came true.
+template <class Pred>
+bool until_bus_status(app::FirmwareSimProcess& sim, std::chrono::seconds bound, Pred holds) {
+  for (const auto deadline = std::chrono::steady_clock::now() + bound;
+       std::chrono::steady_clock::now() < deadline;) {
+    const auto st = json::parse(sim.command("status"), nullptr, false);
+    if (!st.is_discarded() && st.contains("status"))
+      for (const auto& bus : st["status"])
+        if (holds(bus)) return true;
+    std::this_thread::yield();
+  }
+  return false;
+}
+
 TEST_F(Bringup, ThePortGoingAwayMidSweepStopsWithAClearMessage) {
   start({"--bus", "puppet_middle=av7"});
   const auto out = fresh_dir("unplug");
@@ -317,20 +332,15 @@ TEST_F(Bringup, ThePortGoingAwayMidSweepStopsWithAClearMessage) {
   // Unplugged once the sweep is under way: the wrist servo (8) has torque and a goal away from
   // where it started (what firmware-sim reports), however long the start took on a busy machine.
   int first_goal = -1;
-  bool moving = false;
-  for (const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
-       !moving && std::chrono::steady_clock::now() < deadline;) {
-    const auto st = nlohmann::json::parse(sim_->command("status"), nullptr, false);
-    if (!st.is_discarded() && st.contains("status"))
-      for (const auto& bus : st["status"])
-        for (const auto& sv : bus.value("servos", nlohmann::json::array()))
-          if (sv.value("id", 0) == 8 && sv.value("torque", false)) {
-            const int goal = sv.value("goal", 0);
-            if (first_goal < 0) first_goal = goal;
-            moving = std::abs(goal - first_goal) > 20;
-          }
-    if (!moving) std::this_thread::yield();
-  }
+  const bool moving = until_bus_status(*sim_, std::chrono::seconds(120), [&](const json& bus) {
+    for (const auto& sv : bus.value("servos", json::array()))
+      if (sv.value("id", 0) == 8 && sv.value("torque", false)) {
+        const int goal = sv.value("goal", 0);
+        if (first_goal < 0) first_goal = goal;
+        if (std::abs(goal - first_goal) > 20) return true;
+      }
+    return false;
+  });
   ASSERT_TRUE(moving) << "the sweep never moved the wrist";
   ASSERT_EQ(sim_->command("unplug puppet_middle").rfind("ok", 0), 0u);
   const auto r = sweep.get();
@@ -338,16 +348,9 @@ TEST_F(Bringup, ThePortGoingAwayMidSweepStopsWithAClearMessage) {
   EXPECT_NE(r.out.find("went away"), std::string::npos) << r.out;
   ASSERT_EQ(sim_->command("replug puppet_middle").rfind("ok", 0), 0u);
   // The adapter is back when firmware-sim says the bus is plugged again.
-  bool plugged = false;
-  for (const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
-       !plugged && std::chrono::steady_clock::now() < deadline;) {
-    const auto st = nlohmann::json::parse(sim_->command("status"), nullptr, false);
-    if (!st.is_discarded() && st.contains("status"))
-      for (const auto& bus : st["status"])
-        plugged =
-            plugged || (bus.value("name", "") == "puppet_middle" && bus.value("plugged", false));
-    if (!plugged) std::this_thread::yield();
-  }
+  const bool plugged = until_bus_status(*sim_, std::chrono::seconds(30), [](const json& bus) {
+    return bus.value("name", "") == "puppet_middle" && bus.value("plugged", false);
+  });
   ASSERT_TRUE(plugged) << "the bus was not replugged";
   EXPECT_EQ(read_register(pty_, 8, rg::kMaxPositionLimit, 4), 4095) << "no limit was narrowed";
   EXPECT_EQ(read_json(out / "bringup.json")["stopped"]["step"], "sweep");

@@ -110,9 +110,9 @@ Result<ScanReport> scan(DxlBus& bus, std::span<const std::uint8_t> ids,
   ScanReport report;
   for (const auto baud : bauds) {
     if (bus.set_baud(baud) != PortErrorKind::kNone) {
-      report.warnings.push_back({ScanWarning::Kind::kBaudRefused, 0,
-                                 bus.port().path() + " refused " + std::to_string(baud) +
-                                     " bps; skipped"});
+      report.warnings.push_back(
+          {ScanWarning::Kind::kBaudRefused, 0,
+           bus.port().path() + " refused " + std::to_string(baud) + " bps; skipped"});
       continue;
     }
     if (options.at_baud) options.at_baud(baud);
@@ -120,8 +120,8 @@ Result<ScanReport> scan(DxlBus& bus, std::span<const std::uint8_t> ids,
       if (options.stop && options.stop()) return error(K::kStopped, "the scan was stopped");
       const auto ping = bus.ping(id);
       if (ping.link == LinkStatus::kPortLost)
-        return error(K::kAdapterLost,
-                     bus.port().path() + ": the adapter went away during the scan", id);
+        return error(K::kAdapterLost, bus.port().path() + ": the adapter went away during the scan",
+                     id);
       if (ping.link != LinkStatus::kOk) continue;
       FoundServo f;
       f.id = id;
@@ -201,8 +201,8 @@ Result<std::int64_t> parse_value(const p::RegisterInfo& reg, const std::string& 
     const double v = std::strtod(text.c_str(), &end);
     if (end != text.c_str() + text.size() || errno == ERANGE || !std::isfinite(v) ||
         std::fabs(v) > 1e9)
-      return error(K::kBadValue, what + " is not a finite number (in " + std::string(p::si_symbol(reg.unit)) +
-                   ")");
+      return error(K::kBadValue, what + " is not a finite number (in " +
+                                     std::string(p::si_symbol(reg.unit)) + ")");
     return p::from_si(reg.unit, v);
   }
   // Base 10, or 16 with 0x; never octal (a leading 0 is a decimal here).
@@ -223,8 +223,8 @@ Result<std::vector<RegisterValue>> read_registers(DxlBus& bus, const p::ModelInf
   for (const auto& name : names) {
     const auto ref = p::find_register(model, name);
     if (!ref)
-      return error(K::kUnknownRegister,
-                   std::string(model.name) + " has no register '" + name + "'", id, name);
+      return error(K::kUnknownRegister, std::string(model.name) + " has no register '" + name + "'",
+                   id, name);
     const auto r = bus.read(id, ref->address, ref->info->size);
     if (!r.ok()) return failure(bus, r);
     out.push_back({name, ref->info, decode(*ref->info, r.data)});
@@ -262,8 +262,8 @@ Result<p::RegisterRef> resolve_register(const p::ModelInfo& model,
     return error(K::kUnknownAddress,
                  std::string(model.name) + " has no register at address " + text, 0, text);
   }
-  return error(K::kUnknownRegister, std::string(model.name) + " has no register '" + text + "'",
-               0, text);
+  return error(K::kUnknownRegister, std::string(model.name) + " has no register '" + text + "'", 0,
+               text);
 }
 
 const char* safety_register_role(const p::RegisterInfo& reg) noexcept {
@@ -398,10 +398,9 @@ Result<WriteReport> set_baud(DxlBus& bus, std::uint8_t id, std::uint32_t new_bau
   auto report = write_named(bus, **model, id, "baud_rate", *reg_value);
   if (!report) return report;
   if (bus.set_baud(new_baud) != PortErrorKind::kNone)
-    return error(K::kBus,
-                 "the servo moved to " + std::to_string(new_baud) +
-                     " bps but the port cannot follow",
-                 id);
+    return error(
+        K::kBus,
+        "the servo moved to " + std::to_string(new_baud) + " bps but the port cannot follow", id);
   if (bus.ping(id).link != LinkStatus::kOk)
     return error(K::kNoAnswer, "no answer at " + std::to_string(new_baud) + " bps after the change",
                  id);
@@ -424,11 +423,10 @@ Result<Done> move_servo(DxlBus& bus, ServoAddress from, ServoAddress to, std::ui
   const auto stopped = [&] { return stop && stop(); };
   const auto to_baud_reg = p::register_from_baud(to.baud);
   if (!to_baud_reg)
-    return error(K::kBadValue, std::to_string(to.baud) + " is not a Dynamixel baud rate",
-                 from.id);
+    return error(K::kBadValue, std::to_string(to.baud) + " is not a Dynamixel baud rate", from.id);
   if (bus.set_baud(from.baud) != PortErrorKind::kNone)
-    return error(K::kBus, bus.port().path() + " cannot run at " + std::to_string(from.baud) +
-                              " bps");
+    return error(K::kBus,
+                 bus.port().path() + " cannot run at " + std::to_string(from.baud) + " bps");
   if (to.id != from.id && bus.ping(to.id).link == LinkStatus::kOk)
     return error(K::kIdTaken,
                  "ID " + std::to_string(to.id) + " is taken at " + std::to_string(from.baud) +
@@ -451,8 +449,8 @@ Result<Done> move_servo(DxlBus& bus, ServoAddress from, ServoAddress to, std::ui
   };
   if (auto r = write_and_check(p::reg::kTorqueEnable, 0, "torque_enable"); !r) return r;
   if (return_delay_register >= 0)
-    if (auto r = write_and_check(p::reg::kReturnDelayTime, return_delay_register,
-                                 "return_delay_time");
+    if (auto r =
+            write_and_check(p::reg::kReturnDelayTime, return_delay_register, "return_delay_time");
         !r)
       return r;
   if (to.id != from.id) {
@@ -467,9 +465,9 @@ Result<Done> move_servo(DxlBus& bus, ServoAddress from, ServoAddress to, std::ui
   const auto wb = bus.write_value(to.id, p::reg::kBaudRate, 1, *to_baud_reg);
   if (wb.link == LinkStatus::kPortLost) return failure(bus, wb);
   if (bus.set_baud(to.baud) != PortErrorKind::kNone)
-    return error(K::kBus,
-                 "the servo moved to " + std::to_string(to.baud) + " bps but the port cannot follow",
-                 to.id);
+    return error(
+        K::kBus,
+        "the servo moved to " + std::to_string(to.baud) + " bps but the port cannot follow", to.id);
   const auto ping = bus.ping(to.id);
   if (ping.link != LinkStatus::kOk || ping.model != model)
     return error(K::kNoAnswer,

@@ -25,19 +25,19 @@ namespace avaloha::hal::maintenance {
 // value.
 struct MaintenanceError {
   enum class Kind : std::uint8_t {
-    kBadValue,          // a value that is not one (a typo, a unit, out of its form)
-    kUnknownRegister,   // the model has no register of that name
-    kUnknownAddress,    // ... or at that address
-    kReadOnly,          // the register cannot be written
-    kOutOfRange,        // the value is outside the register's range
-    kCheckedMove,       // the ID or baud rate: only their checked moves change them
-    kSafetyRegister,    // a register the arm's calibration and limits rely on
-    kTorqueOn,          // an EEPROM write while the servo holds torque
-    kIdTaken,           // the new ID answers already
-    kNoAnswer,          // the servo does not answer (where it should, after a move)
-    kBus,               // the link or the servo's status reported a failure
-    kAdapterLost,       // the port went away
-    kStopped,           // the caller asked to stop between two steps
+    kBadValue,         // a value that is not one (a typo, a unit, out of its form)
+    kUnknownRegister,  // the model has no register of that name
+    kUnknownAddress,   // ... or at that address
+    kReadOnly,         // the register cannot be written
+    kOutOfRange,       // the value is outside the register's range
+    kCheckedMove,      // the ID or baud rate: only their checked moves change them
+    kSafetyRegister,   // a register the arm's calibration and limits rely on
+    kTorqueOn,         // an EEPROM write while the servo holds torque
+    kIdTaken,          // the new ID answers already
+    kNoAnswer,         // the servo does not answer (where it should, after a move)
+    kBus,              // the link or the servo's status reported a failure
+    kAdapterLost,      // the port went away
+    kStopped,          // the caller asked to stop between two steps
   };
   Kind kind = Kind::kBus;
   std::string message;
@@ -84,8 +84,8 @@ struct ScanReport {
 };
 
 struct ScanOptions {
-  const protocol::ArmLayout* label = nullptr;  // name joints after this layout (nullptr: the
-                                               // first layout the servo's ID and model fit)
+  const protocol::ArmLayout* label = nullptr;       // name joints after this layout (nullptr: the
+                                                    // first layout the servo's ID and model fit)
   std::function<void(std::uint32_t baud)> at_baud;  // told as each baud rate starts
   std::function<bool()> stop;                       // true: stop between two pings (kStopped)
   int attempts = 1;  // tries of each register read after a ping (a lost or garbled reply)

@@ -6,7 +6,6 @@
 #include <algorithm>
 #include <cmath>
 
-
 namespace avaloha::app {
 
 namespace {

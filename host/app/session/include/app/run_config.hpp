@@ -69,7 +69,6 @@ std::string name_list() {
   return s;
 }
 
-
 struct UvcDeviceConfig {
   std::string name, device;
   int width = 640, height = 480;

@@ -5,10 +5,8 @@
 #pragma once
 
 #include <atomic>
-#include <functional>
 #include <memory>
 #include <nlohmann/json.hpp>
-#include <optional>
 #include <string>
 #include <vector>
 
@@ -20,10 +18,6 @@
 namespace avaloha::host {
 class LcmTelemetry;
 }  // namespace avaloha::host
-namespace avaloha::host::teleop {
-class TeleopController;
-class Source;
-}  // namespace avaloha::host::teleop
 
 namespace avaloha::app {
 
