@@ -8,6 +8,7 @@
 #   kin/        avaloha::kin        the arms' kinematics and IK (Eigen only; sees no MuJoCo)
 #   ik_stage/   avaloha::ik_stage   the loop's IK stage on the chains
 #   teleop/     avaloha::teleop     teleoperation: the input's conventions, gate and controller
+#   parquet/    avaloha::parquet    a Parquet reader and writer (LeRobot's subset; Thrift metadata)
 #   app/        the application layer (host/app/CMakeLists.txt)
 add_library(avaloha_host STATIC loop/src/loop.cpp loop/src/controllers.cpp loop/src/timing.cpp
             loop/src/realtime.cpp)
@@ -31,6 +32,32 @@ target_link_libraries(avaloha_record PUBLIC avaloha::host Threads::Threads
                       PRIVATE HDF5::HDF5 OpenSSL::Crypto avaloha_warnings)
 target_compile_definitions(avaloha_record PRIVATE
                            AVALOHA_CODE_VERSION="${PROJECT_VERSION}+${avaloha_git}")
+
+# Parquet (LeRobot v3.0 datasets' tables): Debian 12 has no Arrow, so the subset LeRobot uses is
+# read and written here, its metadata in Thrift's compact protocol from a subset of the format's
+# IDL (parquet/parquet.thrift, generated at build time), pages in zstd or snappy. No robot, no torch.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(THRIFT REQUIRED IMPORTED_TARGET thrift)
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
+pkg_check_modules(SNAPPY REQUIRED IMPORTED_TARGET snappy)
+find_program(THRIFT_COMPILER thrift REQUIRED)
+set(parquet_gen ${CMAKE_CURRENT_BINARY_DIR}/generated/parquet)
+add_custom_command(
+  OUTPUT ${parquet_gen}/parquet_types.cpp ${parquet_gen}/parquet_types.h
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${parquet_gen}
+  COMMAND ${THRIFT_COMPILER} --gen cpp:no_skeleton -out ${parquet_gen}
+          ${CMAKE_CURRENT_SOURCE_DIR}/parquet/parquet.thrift
+  DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/parquet/parquet.thrift
+  COMMENT "Parquet's metadata types from parquet.thrift")
+add_library(avaloha_parquet_format STATIC ${parquet_gen}/parquet_types.cpp)
+target_include_directories(avaloha_parquet_format SYSTEM PUBLIC ${parquet_gen})
+target_link_libraries(avaloha_parquet_format PUBLIC PkgConfig::THRIFT)
+set_target_properties(avaloha_parquet_format PROPERTIES POSITION_INDEPENDENT_CODE ON)
+add_library(avaloha_parquet STATIC parquet/src/bytes.cpp parquet/src/writer.cpp parquet/src/reader.cpp)
+add_library(avaloha::parquet ALIAS avaloha_parquet)
+target_include_directories(avaloha_parquet PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/parquet/include)
+target_link_libraries(avaloha_parquet PRIVATE avaloha_parquet_format PkgConfig::ZSTD PkgConfig::SNAPPY
+                      avaloha_warnings)
 
 # LCM telemetry: a TickSink that publishes protocol/lcm's messages on its own thread.
 add_library(avaloha_telemetry STATIC telemetry/src/lcm_telemetry.cpp)

@@ -32,6 +32,17 @@ target_link_libraries(test_hal PRIVATE avaloha::hal_dxl avaloha::json_file)
 avaloha_test(test_host_loop unit/test_host_loop.cpp)
 target_link_libraries(test_host_loop PRIVATE avaloha::host)
 
+avaloha_test(test_parquet unit/test_parquet.cpp)
+target_link_libraries(test_parquet PRIVATE avaloha::parquet)
+# The same files through an independent reader (hyparquet, tests/parquet: npm at test time).
+find_program(AVALOHA_NODE node)
+if(AVALOHA_NODE)
+  avaloha_test(test_parquet_hyparquet integration/test_parquet_hyparquet.cpp)
+  target_link_libraries(test_parquet_hyparquet PRIVATE avaloha::parquet nlohmann_json::nlohmann_json)
+  target_compile_definitions(test_parquet_hyparquet PRIVATE
+                             AVALOHA_PARQUET_READER="${CMAKE_CURRENT_SOURCE_DIR}/parquet/read.mjs")
+endif()
+
 avaloha_test(test_episode_recorder unit/test_episode_recorder.cpp)
 target_link_libraries(test_episode_recorder PRIVATE avaloha::record)
 
@@ -199,7 +210,7 @@ endif()
 # replays its corpus (tests/fuzz/corpus/<name>). Each needs what it links, so the list depends
 # on what this build has (the fuzz and sanitizer builds have no MuJoCo and no libtorch).
 set(AVALOHA_FUZZ_TARGETS status_parser fwsim_chain fwsim_commands calibration safetensors
-    lerobot_config episode_reader run_config browser_messages)
+    lerobot_config episode_reader run_config browser_messages parquet)
 # The run config reader is one file with no dependency on the backends.
 set(AVALOHA_FUZZ_EXTRA_run_config ${PROJECT_SOURCE_DIR}/host/app/session/src/run_config.cpp)
 set(AVALOHA_FUZZ_EXTRA_browser_messages ${PROJECT_SOURCE_DIR}/host/app/browser_messages/src/messages.cpp)
@@ -221,6 +232,8 @@ function(avaloha_fuzz_link target name)
                                ${PROJECT_SOURCE_DIR}/host/teleop/include
                                ${PROJECT_SOURCE_DIR}/host/kin/include)
     target_link_libraries(${target} PRIVATE avaloha::host Eigen3::Eigen nlohmann_json::nlohmann_json)
+  elseif(name STREQUAL "parquet")
+    target_link_libraries(${target} PRIVATE avaloha::parquet)
   elseif(name STREQUAL "run_config")
     target_include_directories(${target} PRIVATE ${PROJECT_SOURCE_DIR}/host/app/session/include
                                ${PROJECT_SOURCE_DIR}/host/app/errors/include)

@@ -33,6 +33,7 @@ packages=(
   libboost1.81-dev libqrencode-dev libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev
   libgstreamer-plugins-bad1.0-dev gstreamer1.0-plugins-base gstreamer1.0-plugins-good
   gstreamer1.0-plugins-bad gstreamer1.0-plugins-ugly gstreamer1.0-nice libnice-dev
+  thrift-compiler libthrift-dev libzstd-dev libsnappy-dev
 )
 # The browser the headset page is tested in: tests only.
 [ "$mode" != demo ] && packages+=(chromium)
@@ -68,6 +69,9 @@ if [ "$mode" != demo ]; then
   fi
   [ -d tests/browser/node_modules/playwright-core ] ||
     (cd tests/browser && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund >/dev/null)
+  # An independent Parquet reader (hyparquet) for the Parquet library's tests, pinned likewise.
+  [ -d tests/parquet/node_modules/hyparquet ] ||
+    (cd tests/parquet && npm ci --no-audit --no-fund >/dev/null)
 fi
 [ "$mode" = deps ] && exit 0
 
@@ -99,7 +103,7 @@ ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
   ctest --test-dir build-asan -j "$jobs" --output-on-failure --timeout 300 | tee build-asan/ctest.log
 
 fuzz_targets=(status_parser fwsim_chain fwsim_commands calibration safetensors lerobot_config
-  episode_reader run_config browser_messages)
+  episode_reader run_config browser_messages parquet)
 echo "== libFuzzer, ${AVALOHA_FUZZ_SECONDS:=20} s per target, ${#fuzz_targets[@]} targets"
 CXX=clang++ configure build-fuzz -DAVALOHA_FUZZ=ON -DAVALOHA_TOOLS=OFF -DAVALOHA_BENCH=OFF -DAVALOHA_SIM=OFF \
   -DAVALOHA_ACT=OFF

@@ -33,4 +33,6 @@ check hal/maintenance '(app|tools)/'
 check host/app/session 'app/(scripted_episode|teleop_sessions|replay|dataset|rerender|stage_table|gaze|folder_lock|eval|sweep|bringup|stage_bench|episode_media|sim_render|uvc_cameras|act_controller|browser/)'
 # Bring-up stands on the bus alone: no session, no simulation.
 check host/app/bringup '(app/(session|backend|run_config)|sim/)'
+# The Parquet library is a format, nothing of the robot.
+check host/parquet '(hal|host|sim|app|protocol|fwsim)/'
 exit $fail

@@ -1,0 +1,325 @@
+// The writer: a file as pyarrow writes one for these columns (nullable scalars, three-level
+// nullable lists, PLAIN values with RLE levels in v1 data pages, optional dictionary pages for
+// strings), so that any Parquet reader, LeRobot's included, reads it as pyarrow's own.
+#include <unistd.h>
+#include <filesystem>
+#include <fstream>
+#include <map>
+
+#include "bytes.hpp"
+
+namespace avaloha::parquet {
+
+namespace fmt = avaloha::parquet::format;
+using namespace detail;
+
+std::size_t Table::index(const std::string& name) const {
+  for (std::size_t i = 0; i < columns.size(); ++i)
+    if (columns[i].name == name) return i;
+  throw ParquetError("no column '" + name + "'");
+}
+
+namespace {
+
+fmt::Type::type physical(Physical p) {
+  switch (p) {
+    case Physical::kBoolean:
+      return fmt::Type::BOOLEAN;
+    case Physical::kInt32:
+      return fmt::Type::INT32;
+    case Physical::kInt64:
+      return fmt::Type::INT64;
+    case Physical::kFloat:
+      return fmt::Type::FLOAT;
+    case Physical::kDouble:
+      return fmt::Type::DOUBLE;
+    case Physical::kByteArray:
+      return fmt::Type::BYTE_ARRAY;
+  }
+  return fmt::Type::DOUBLE;
+}
+
+fmt::CompressionCodec::type codec_of(Codec c) {
+  return c == Codec::kZstd     ? fmt::CompressionCodec::ZSTD
+         : c == Codec::kSnappy ? fmt::CompressionCodec::SNAPPY
+                               : fmt::CompressionCodec::UNCOMPRESSED;
+}
+
+void check(const Table& t) {
+  if (t.values.size() != t.columns.size())
+    throw ParquetError("a table of " + std::to_string(t.columns.size()) + " columns has " +
+                       std::to_string(t.values.size()) + " value columns");
+  for (std::size_t c = 0; c < t.columns.size(); ++c) {
+    const Column& col = t.columns[c];
+    const ColumnValues& v = t.values[c];
+    const std::size_t n = col.type == Physical::kByteArray ? v.texts.size()
+                          : col.type == Physical::kFloat || col.type == Physical::kDouble
+                              ? v.reals.size()
+                              : v.ints.size();
+    if (n != v.size())
+      throw ParquetError("column '" + col.name + "' holds values of another kind than its type");
+    if (col.list) {
+      if (v.offsets.size() != static_cast<std::size_t>(t.rows) + 1 || v.offsets.front() != 0 ||
+          v.offsets.back() != static_cast<std::int64_t>(n))
+        throw ParquetError("list column '" + col.name + "' needs rows + 1 offsets from 0 to " +
+                           std::to_string(n));
+      for (std::size_t r = 1; r < v.offsets.size(); ++r)
+        if (v.offsets[r] < v.offsets[r - 1])
+          throw ParquetError("list column '" + col.name + "': offsets go down at row " +
+                             std::to_string(r - 1));
+    } else if (n != static_cast<std::size_t>(t.rows)) {
+      throw ParquetError("column '" + col.name + "' has " + std::to_string(n) + " values for " +
+                         std::to_string(t.rows) + " rows");
+    }
+  }
+}
+
+// The PLAIN bytes of values [from, to) of a column.
+std::string plain(const Column& col, const ColumnValues& v, std::size_t from, std::size_t to) {
+  std::string out;
+  switch (col.type) {
+    case Physical::kBoolean: {
+      out.assign((to - from + 7) / 8, '\0');
+      for (std::size_t i = from; i < to; ++i)
+        if (v.ints[i])
+          out[(i - from) / 8] = static_cast<char>(out[(i - from) / 8] | (1 << ((i - from) % 8)));
+      break;
+    }
+    case Physical::kInt32:
+      for (std::size_t i = from; i < to; ++i)
+        put_le(out, static_cast<std::int32_t>(v.ints[i]));
+      break;
+    case Physical::kInt64:
+      for (std::size_t i = from; i < to; ++i)
+        put_le(out, v.ints[i]);
+      break;
+    case Physical::kFloat:
+      for (std::size_t i = from; i < to; ++i)
+        put_le(out, static_cast<float>(v.reals[i]));
+      break;
+    case Physical::kDouble:
+      for (std::size_t i = from; i < to; ++i)
+        put_le(out, v.reals[i]);
+      break;
+    case Physical::kByteArray:
+      for (std::size_t i = from; i < to; ++i) {
+        put_le(out, static_cast<std::uint32_t>(v.texts[i].size()));
+        out += v.texts[i];
+      }
+      break;
+  }
+  return out;
+}
+
+// A page: its header, then its (compressed) body.
+std::string page(fmt::PageHeader h, std::string_view body, Codec codec, std::int64_t& raw_total) {
+  const std::string packed = compress(body, codec);
+  h.__set_uncompressed_page_size(static_cast<std::int32_t>(body.size()));
+  h.__set_compressed_page_size(static_cast<std::int32_t>(packed.size()));
+  std::string out = serialize(h);
+  raw_total += static_cast<std::int64_t>(out.size() + body.size());
+  return out + packed;
+}
+
+// One column chunk of rows [r0, r1): an optional dictionary page and one v1 data page.
+fmt::ColumnChunk chunk(const Column& col, const ColumnValues& v, std::int64_t r0, std::int64_t r1,
+                       const WriteOptions& o, std::string& file) {
+  const std::size_t from =
+      col.list ? static_cast<std::size_t>(v.offsets[r0]) : static_cast<std::size_t>(r0);
+  const std::size_t to =
+      col.list ? static_cast<std::size_t>(v.offsets[r1]) : static_cast<std::size_t>(r1);
+  // Levels: a scalar is optional (def 1); a list is optional / repeated / optional (def 3: a
+  // value; def 1: an empty list), its rep level 0 at each row's first value.
+  std::vector<std::uint32_t> rep, def;
+  if (col.list) {
+    for (std::int64_t r = r0; r < r1; ++r) {
+      const auto n = v.offsets[r + 1] - v.offsets[r];
+      if (n == 0) {
+        rep.push_back(0);
+        def.push_back(1);
+      }
+      for (std::int64_t k = 0; k < n; ++k) {
+        rep.push_back(k == 0 ? 0 : 1);
+        def.push_back(3);
+      }
+    }
+  } else {
+    def.assign(to - from, 1);
+  }
+  const int max_def = col.list ? 3 : 1;
+  std::string body;
+  auto levels = [&body](const std::vector<std::uint32_t>& l, int max) {
+    const std::string e = encode_hybrid(l, bit_width(static_cast<std::uint64_t>(max)));
+    put_le(body, static_cast<std::uint32_t>(e.size()));
+    body += e;
+  };
+  if (col.list) levels(rep, 1);
+  levels(def, max_def);
+
+  fmt::ColumnMetaData md;
+  md.__set_type(physical(col.type));
+  md.__set_path_in_schema(col.list ? std::vector<std::string>{col.name, "list", "element"}
+                                   : std::vector<std::string>{col.name});
+  md.__set_codec(codec_of(o.codec));
+  md.__set_num_values(static_cast<std::int64_t>(def.size()));
+  std::int64_t raw = 0;
+  const auto start = static_cast<std::int64_t>(file.size());
+  fmt::Encoding::type value_encoding = fmt::Encoding::PLAIN;
+  if (o.dictionary && col.type == Physical::kByteArray) {
+    std::map<std::string, std::uint32_t> ids;
+    ColumnValues dict;
+    std::vector<std::uint32_t> index;
+    for (std::size_t i = from; i < to; ++i) {
+      const auto [it, fresh] =
+          ids.emplace(v.texts[i], static_cast<std::uint32_t>(dict.texts.size()));
+      if (fresh) dict.texts.push_back(v.texts[i]);
+      index.push_back(it->second);
+    }
+    fmt::PageHeader dh;
+    dh.__set_type(fmt::PageType::DICTIONARY_PAGE);
+    fmt::DictionaryPageHeader d;
+    d.__set_num_values(static_cast<std::int32_t>(dict.texts.size()));
+    d.__set_encoding(fmt::Encoding::PLAIN);
+    dh.__set_dictionary_page_header(d);
+    md.__set_dictionary_page_offset(start);
+    file += page(dh, plain(col, dict, 0, dict.texts.size()), o.codec, raw);
+    const int w = bit_width(dict.texts.empty() ? 0 : dict.texts.size() - 1);
+    body.push_back(static_cast<char>(w));
+    body += encode_hybrid(index, w);
+    value_encoding = fmt::Encoding::RLE_DICTIONARY;
+  } else {
+    body += plain(col, v, from, to);
+  }
+  fmt::PageHeader ph;
+  ph.__set_type(fmt::PageType::DATA_PAGE);
+  fmt::DataPageHeader dp;
+  dp.__set_num_values(static_cast<std::int32_t>(def.size()));
+  dp.__set_encoding(value_encoding);
+  dp.__set_definition_level_encoding(fmt::Encoding::RLE);
+  dp.__set_repetition_level_encoding(fmt::Encoding::RLE);
+  ph.__set_data_page_header(dp);
+  md.__set_data_page_offset(static_cast<std::int64_t>(file.size()));
+  file += page(ph, body, o.codec, raw);
+  md.__set_encodings(
+      value_encoding == fmt::Encoding::PLAIN
+          ? std::vector<fmt::Encoding::type>{fmt::Encoding::PLAIN, fmt::Encoding::RLE}
+          : std::vector<fmt::Encoding::type>{fmt::Encoding::PLAIN, fmt::Encoding::RLE,
+                                             fmt::Encoding::RLE_DICTIONARY});
+  md.__set_total_uncompressed_size(raw);
+  md.__set_total_compressed_size(static_cast<std::int64_t>(file.size()) - start);
+  fmt::ColumnChunk cc;
+  cc.__set_file_offset(start);
+  cc.__set_meta_data(md);
+  return cc;
+}
+
+std::vector<fmt::SchemaElement> schema_of(const Table& t) {
+  std::vector<fmt::SchemaElement> s;
+  fmt::SchemaElement root;
+  root.__set_name("schema");
+  root.__set_num_children(static_cast<std::int32_t>(t.columns.size()));
+  s.push_back(root);
+  for (const Column& col : t.columns) {
+    fmt::SchemaElement leaf;
+    leaf.__set_type(physical(col.type));
+    leaf.__set_repetition_type(fmt::FieldRepetitionType::OPTIONAL);
+    if (col.utf8) {
+      leaf.__set_converted_type(fmt::ConvertedType::UTF8);
+      fmt::LogicalType lt;
+      lt.__set_STRING(fmt::StringType());
+      leaf.__set_logicalType(lt);
+    }
+    if (!col.list) {
+      leaf.__set_name(col.name);
+      s.push_back(leaf);
+      continue;
+    }
+    fmt::SchemaElement outer;
+    outer.__set_name(col.name);
+    outer.__set_repetition_type(fmt::FieldRepetitionType::OPTIONAL);
+    outer.__set_num_children(1);
+    outer.__set_converted_type(fmt::ConvertedType::LIST);
+    fmt::LogicalType lt;
+    lt.__set_LIST(fmt::ListType());
+    outer.__set_logicalType(lt);
+    fmt::SchemaElement mid;
+    mid.__set_name("list");
+    mid.__set_repetition_type(fmt::FieldRepetitionType::REPEATED);
+    mid.__set_num_children(1);
+    leaf.__set_name("element");
+    s.push_back(outer);
+    s.push_back(mid);
+    s.push_back(leaf);
+  }
+  return s;
+}
+
+}  // namespace
+
+std::string write_bytes(const Table& t, const WriteOptions& o) {
+  check(t);
+  if (o.row_group_rows < 1) throw ParquetError("row_group_rows must be at least 1");
+  std::string file = "PAR1";
+  fmt::FileMetaData meta;
+  meta.__set_version(1);
+  meta.__set_schema(schema_of(t));
+  meta.__set_num_rows(t.rows);
+  meta.__set_created_by("avaloha parquet (host/parquet)");
+  std::vector<fmt::RowGroup> groups;
+  for (std::int64_t r0 = 0; r0 < t.rows || (r0 == 0 && groups.empty() && t.rows == 0);) {
+    const std::int64_t r1 = std::min(t.rows, r0 + o.row_group_rows);
+    fmt::RowGroup g;
+    g.__set_num_rows(r1 - r0);
+    g.__set_file_offset(static_cast<std::int64_t>(file.size()));
+    std::int64_t raw = 0;
+    const auto start = static_cast<std::int64_t>(file.size());
+    std::vector<fmt::ColumnChunk> chunks;
+    for (std::size_t c = 0; c < t.columns.size(); ++c) {
+      chunks.push_back(chunk(t.columns[c], t.values[c], r0, r1, o, file));
+      raw += chunks.back().meta_data.total_uncompressed_size;
+    }
+    g.__set_columns(chunks);
+    g.__set_total_byte_size(raw);
+    g.__set_total_compressed_size(static_cast<std::int64_t>(file.size()) - start);
+    g.__set_ordinal(static_cast<std::int16_t>(groups.size()));
+    groups.push_back(g);
+    if (r1 == r0) break;  // an empty table: one empty row group
+    r0 = r1;
+  }
+  meta.__set_row_groups(groups);
+  if (!t.metadata.empty()) {
+    std::vector<fmt::KeyValue> kv;
+    for (const auto& [k, v] : t.metadata) {
+      fmt::KeyValue e;
+      e.__set_key(k);
+      e.__set_value(v);
+      kv.push_back(e);
+    }
+    meta.__set_key_value_metadata(kv);
+  }
+  const std::string footer = serialize(meta);
+  file += footer;
+  put_le(file, static_cast<std::uint32_t>(footer.size()));
+  file += "PAR1";
+  return file;
+}
+
+void write_file(const std::string& path, const Table& t, const WriteOptions& o) {
+  const std::string bytes = write_bytes(t, o);
+  const std::string tmp = path + ".partial";
+  {
+    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
+    f.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+    f.flush();
+    if (!f) {
+      std::error_code ec;
+      std::filesystem::remove(tmp, ec);
+      throw ParquetError("could not write " + path + " (disk full?)");
+    }
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) throw ParquetError("could not move " + tmp + " to " + path + ": " + ec.message());
+}
+
+}  // namespace avaloha::parquet

@@ -1,0 +1,95 @@
+// What host/parquet writes, read by an independent reader: hyparquet (pure JavaScript, its own
+// Thrift, RLE, dictionary, snappy and zstd code; tests/parquet, npm at test time only). Every
+// codec, with and without the dictionary, across row groups: the same rows, types and metadata.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <array>
+#include <cstdio>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "parquet/parquet.hpp"
+#include "support/scratch.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+namespace pq = avaloha::parquet;
+using json = nlohmann::json;
+
+std::string run(const std::string& cmd) {
+  std::string out;
+  std::unique_ptr<FILE, int (*)(FILE*)> p(popen(cmd.c_str(), "r"), pclose);
+  if (!p) return out;
+  std::array<char, 4096> buf{};
+  while (std::size_t n = fread(buf.data(), 1, buf.size(), p.get()))
+    out.append(buf.data(), n);
+  return out;
+}
+
+TEST(ParquetInterop, HyparquetReadsEveryCodecAndEncodingAsWritten) {
+  const auto dir = scratch("parquet_hyparquet");
+  pq::Table t;
+  t.rows = 23;
+  t.columns = {{"index", pq::Physical::kInt64},
+               {"timestamp", pq::Physical::kFloat},
+               {"next.done", pq::Physical::kBoolean},
+               {"task_index", pq::Physical::kInt32},
+               {"x", pq::Physical::kDouble},
+               {"task", pq::Physical::kByteArray, true},
+               {"action", pq::Physical::kFloat, false, true}};
+  t.values.resize(t.columns.size());
+  t.values[6].offsets.push_back(0);
+  for (std::int64_t r = 0; r < t.rows; ++r) {
+    t.values[0].ints.push_back(r + (std::int64_t{1} << 40));  // wider than 32 bits
+    t.values[1].reals.push_back(static_cast<float>(r) / 30.0f);
+    t.values[2].ints.push_back(r == t.rows - 1);
+    t.values[3].ints.push_back(r % 4);
+    t.values[4].reals.push_back(0.125 * static_cast<double>(r) - 1.0);
+    t.values[5].texts.push_back(r % 3 ? "insert the peg" : "pour the tube");
+    for (int k = 0; k < (r == 5 ? 0 : 4); ++k)
+      t.values[6].reals.push_back(static_cast<float>(r * 4 + k) / 8.0f);
+    t.values[6].offsets.push_back(static_cast<std::int64_t>(t.values[6].reals.size()));
+  }
+  t.metadata = {{"huggingface", R"({"info": {"features": {}}})"}};
+  for (const auto codec : {pq::Codec::kUncompressed, pq::Codec::kSnappy, pq::Codec::kZstd})
+    for (const bool dictionary : {false, true}) {
+      pq::WriteOptions o;
+      o.codec = codec;
+      o.dictionary = dictionary;
+      o.row_group_rows = 10;
+      const auto path = dir / ("t" + std::to_string(static_cast<int>(codec)) +
+                               std::to_string(dictionary) + ".parquet");
+      pq::write_file(path.string(), t, o);
+      const std::string out = run("node " AVALOHA_PARQUET_READER " " + path.string() + " 2>&1");
+      const json j = json::parse(out, nullptr, false);
+      ASSERT_FALSE(j.is_discarded()) << out;
+      const std::string what = path.filename().string();
+      ASSERT_EQ(j["num_rows"], t.rows) << what;
+      EXPECT_EQ(j["schema"][5]["converted"], "UTF8") << what;
+      EXPECT_EQ(j["schema"][6]["converted"], "LIST") << what;
+      ASSERT_EQ(j["keyValue"].size(), 1u) << what;
+      EXPECT_EQ(j["keyValue"][0][1], t.metadata[0].second) << what;
+      ASSERT_EQ(j["rows"].size(), static_cast<std::size_t>(t.rows)) << what;
+      for (std::int64_t r = 0; r < t.rows; ++r) {
+        const json& row = j["rows"][static_cast<std::size_t>(r)];
+        const auto i = static_cast<std::size_t>(r);
+        EXPECT_EQ(row["index"], std::to_string(t.values[0].ints[i])) << what << " row " << r;
+        EXPECT_EQ(row["timestamp"].get<double>(), t.values[1].reals[i]) << what << " row " << r;
+        EXPECT_EQ(row["next.done"].get<bool>(), t.values[2].ints[i] != 0) << what << " row " << r;
+        EXPECT_EQ(row["task_index"].get<std::int64_t>(), t.values[3].ints[i])
+            << what << " row " << r;
+        EXPECT_EQ(row["x"].get<double>(), t.values[4].reals[i]) << what << " row " << r;
+        EXPECT_EQ(row["task"], t.values[5].texts[i]) << what << " row " << r;
+        std::vector<double> action;
+        for (auto k = t.values[6].offsets[i]; k < t.values[6].offsets[i + 1]; ++k)
+          action.push_back(t.values[6].reals[static_cast<std::size_t>(k)]);
+        EXPECT_EQ(row["action"].get<std::vector<double>>(), action) << what << " row " << r;
+      }
+    }
+}
+
+}  // namespace
+}  // namespace avaloha::testing

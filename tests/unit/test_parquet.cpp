@@ -1,0 +1,132 @@
+// The Parquet library on its own: every supported type and list column written and read back
+// exactly, across row groups, codecs and the dictionary encoding; and damaged or unsupported files
+// refused by name, never a crash.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <string>
+
+#include "parquet/parquet.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+namespace pq = avaloha::parquet;
+
+// index (int64), timestamp (float), a flag (boolean), a count (int32), x (double), task (string),
+// state (a list of 3 floats; row 4's list is empty).
+pq::Table sample(std::int64_t rows) {
+  pq::Table t;
+  t.rows = rows;
+  t.columns = {{"index", pq::Physical::kInt64},
+               {"timestamp", pq::Physical::kFloat},
+               {"flag", pq::Physical::kBoolean},
+               {"count", pq::Physical::kInt32},
+               {"x", pq::Physical::kDouble},
+               {"task", pq::Physical::kByteArray, true},
+               {"observation.state", pq::Physical::kFloat, false, true}};
+  t.values.resize(t.columns.size());
+  t.values[6].offsets.push_back(0);
+  for (std::int64_t r = 0; r < rows; ++r) {
+    t.values[0].ints.push_back(r * 1'000'000'007LL);
+    t.values[1].reals.push_back(static_cast<float>(r) / 50.0f);
+    t.values[2].ints.push_back(r % 3 == 0);
+    t.values[3].ints.push_back(-static_cast<std::int32_t>(r));
+    t.values[4].reals.push_back(std::sin(0.1 * static_cast<double>(r)));
+    t.values[5].texts.push_back(r % 2 ? "insert the peg" : "thread the needle");
+    if (r != 4)
+      for (int k = 0; k < 3; ++k)
+        t.values[6].reals.push_back(static_cast<float>(r + k) * 0.5f);
+    t.values[6].offsets.push_back(static_cast<std::int64_t>(t.values[6].reals.size()));
+  }
+  t.metadata = {{"huggingface", "{\"info\": 1}"}};
+  return t;
+}
+
+void expect_same(const pq::Table& a, const pq::Table& b, const std::string& what) {
+  ASSERT_EQ(a.rows, b.rows) << what;
+  ASSERT_EQ(a.columns.size(), b.columns.size()) << what;
+  for (std::size_t c = 0; c < a.columns.size(); ++c) {
+    EXPECT_EQ(a.columns[c].name, b.columns[c].name) << what;
+    EXPECT_EQ(a.columns[c].type, b.columns[c].type) << what << " " << a.columns[c].name;
+    EXPECT_EQ(a.columns[c].utf8, b.columns[c].utf8) << what << " " << a.columns[c].name;
+    EXPECT_EQ(a.columns[c].list, b.columns[c].list) << what << " " << a.columns[c].name;
+    EXPECT_EQ(a.values[c].ints, b.values[c].ints) << what << " " << a.columns[c].name;
+    EXPECT_EQ(a.values[c].reals, b.values[c].reals) << what << " " << a.columns[c].name;
+    EXPECT_EQ(a.values[c].texts, b.values[c].texts) << what << " " << a.columns[c].name;
+    EXPECT_EQ(a.values[c].offsets, b.values[c].offsets) << what << " " << a.columns[c].name;
+  }
+  EXPECT_EQ(a.metadata, b.metadata) << what;
+}
+
+TEST(Parquet, EveryTypeAndListReadsBackExactlyWithEveryCodecRowGroupSizeAndDictionary) {
+  const pq::Table t = sample(37);
+  for (const auto codec : {pq::Codec::kUncompressed, pq::Codec::kSnappy, pq::Codec::kZstd})
+    for (const std::int64_t group : {1, 5, 37, 100})
+      for (const bool dictionary : {false, true}) {
+        pq::WriteOptions o;
+        o.codec = codec;
+        o.row_group_rows = group;
+        o.dictionary = dictionary;
+        const std::string bytes = pq::write_bytes(t, o);
+        expect_same(t, pq::read_bytes(bytes, "mem"),
+                    "codec " + std::to_string(static_cast<int>(codec)) + " groups of " +
+                        std::to_string(group) + (dictionary ? " dictionary" : ""));
+      }
+}
+
+TEST(Parquet, AnEmptyTableAndAFileOnDiskReadBack) {
+  const pq::Table empty = sample(0);
+  expect_same(empty, pq::read_bytes(pq::write_bytes(empty), "mem"), "empty");
+  const std::string path =
+      ::testing::TempDir() + "/avaloha_parquet_" + std::to_string(::getpid()) + ".parquet";
+  pq::write_file(path, sample(12));
+  expect_same(sample(12), pq::read_file(path), path);
+  std::remove(path.c_str());
+  EXPECT_THROW(pq::read_file(path), pq::ParquetError);
+}
+
+TEST(Parquet, RaggedOrMistypedColumnsAreRefusedBeforeAnythingIsWritten) {
+  pq::Table t = sample(5);
+  t.values[0].ints.pop_back();
+  try {
+    pq::write_bytes(t);
+    FAIL() << "a short column was written";
+  } catch (const pq::ParquetError& e) {
+    EXPECT_NE(std::string(e.what()).find("'index'"), std::string::npos) << e.what();
+  }
+  t = sample(5);
+  t.values[6].offsets[2] = 1;  // offsets going down
+  EXPECT_THROW(pq::write_bytes(t), pq::ParquetError);
+  t = sample(5);
+  t.values[1].ints.push_back(1);  // an integer in a float column
+  EXPECT_THROW(pq::write_bytes(t), pq::ParquetError);
+}
+
+TEST(Parquet, EveryTruncationAndThousandsOfFlippedBytesAreRefusedNeverACrash) {
+  pq::WriteOptions o;
+  o.row_group_rows = 7;
+  o.dictionary = true;
+  const std::string good = pq::write_bytes(sample(20), o);
+  for (std::size_t n = 0; n < good.size(); ++n)
+    EXPECT_THROW(pq::read_bytes(good.substr(0, n), "cut"), pq::ParquetError) << n;
+  std::mt19937 rng(7);  // seeded: the same flips every run
+  int refused = 0, read = 0;
+  for (int k = 0; k < 3000; ++k) {
+    std::string bad = good;
+    const std::size_t at = rng() % bad.size();
+    bad[at] = static_cast<char>(bad[at] ^ static_cast<char>(1 << (rng() % 8)));
+    try {
+      pq::read_bytes(bad, "flipped");
+      ++read;  // a flip inside a value reads as another value
+    } catch (const pq::ParquetError&) {
+      ++refused;
+    }
+  }
+  std::printf("[ flips ] %d refused, %d read as other values, 0 crashes\n", refused, read);
+  EXPECT_GT(refused, 100);
+}
+
+}  // namespace
+}  // namespace avaloha::testing
