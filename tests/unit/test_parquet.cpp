@@ -60,20 +60,23 @@ void expect_same(const pq::Table& a, const pq::Table& b, const std::string& what
   EXPECT_EQ(a.metadata, b.metadata) << what;
 }
 
-TEST(Parquet, EveryTypeAndListReadsBackExactlyWithEveryCodecRowGroupSizeAndDictionary) {
+TEST(Parquet, EveryTypeAndListReadsBackExactlyWithEveryCodecRowGroupSizeDictionaryAndPageVersion) {
   const pq::Table t = sample(37);
   for (const auto codec : {pq::Codec::kUncompressed, pq::Codec::kSnappy, pq::Codec::kZstd})
     for (const std::int64_t group : {1, 5, 37, 100})
-      for (const bool dictionary : {false, true}) {
-        pq::WriteOptions o;
-        o.codec = codec;
-        o.row_group_rows = group;
-        o.dictionary = dictionary;
-        const std::string bytes = pq::write_bytes(t, o);
-        expect_same(t, pq::read_bytes(bytes, "mem"),
-                    "codec " + std::to_string(static_cast<int>(codec)) + " groups of " +
-                        std::to_string(group) + (dictionary ? " dictionary" : ""));
-      }
+      for (const bool dictionary : {false, true})
+        for (const bool v2 : {false, true}) {
+          pq::WriteOptions o;
+          o.codec = codec;
+          o.row_group_rows = group;
+          o.dictionary = dictionary;
+          o.page_v2 = v2;
+          const std::string bytes = pq::write_bytes(t, o);
+          expect_same(t, pq::read_bytes(bytes, "mem"),
+                      "codec " + std::to_string(static_cast<int>(codec)) + " groups of " +
+                          std::to_string(group) + (dictionary ? " dictionary" : "") +
+                          (v2 ? " v2" : ""));
+        }
 }
 
 TEST(Parquet, AnEmptyTableAndAFileOnDiskReadBack) {

@@ -2,6 +2,7 @@
 // writer) writes them; what it cannot read is named (the column, the encoding, the codec).
 #include <filesystem>
 #include <fstream>
+#include <map>
 
 #include "bytes.hpp"
 
@@ -11,6 +12,43 @@ namespace fmt = avaloha::parquet::format;
 using namespace detail;
 
 namespace {
+
+// A Thrift enum field holds whatever number the file had; only a value the format defines may
+// be loaded as the enum (anything else is undefined behaviour), so each field the reader uses is
+// checked as its raw number first.
+template <class E>
+void check_enum(const E& e, const std::map<int, const char*>& names, const std::string& what,
+                const char* field) {
+  static_assert(sizeof(E) == sizeof(int));
+  int v = 0;
+  std::memcpy(&v, &e, sizeof v);
+  if (!names.count(v))
+    throw ParquetError(what + ": " + field + " " + std::to_string(v) +
+                       " is not one the Parquet format defines");
+}
+
+void check_enums(const fmt::FileMetaData& m, const std::string& where) {
+  for (const auto& e : m.schema) {
+    check_enum(e.type, fmt::_Type_VALUES_TO_NAMES, where + " schema '" + e.name + "'", "type");
+    check_enum(e.repetition_type, fmt::_FieldRepetitionType_VALUES_TO_NAMES,
+               where + " schema '" + e.name + "'", "repetition");
+    check_enum(e.converted_type, fmt::_ConvertedType_VALUES_TO_NAMES,
+               where + " schema '" + e.name + "'", "converted type");
+  }
+  for (const auto& g : m.row_groups)
+    for (const auto& c : g.columns)
+      check_enum(c.meta_data.codec, fmt::_CompressionCodec_VALUES_TO_NAMES, where, "codec");
+}
+
+void check_enums(const fmt::PageHeader& h, const std::string& what) {
+  check_enum(h.type, fmt::_PageType_VALUES_TO_NAMES, what, "page type");
+  const auto& enc = fmt::_Encoding_VALUES_TO_NAMES;
+  check_enum(h.data_page_header.encoding, enc, what, "encoding");
+  check_enum(h.data_page_header.definition_level_encoding, enc, what, "level encoding");
+  check_enum(h.data_page_header.repetition_level_encoding, enc, what, "level encoding");
+  check_enum(h.dictionary_page_header.encoding, enc, what, "encoding");
+  check_enum(h.data_page_header_v2.encoding, enc, what, "encoding");
+}
 
 // A leaf of the schema as a column: its levels and where a list's elements are defined.
 struct Leaf {
@@ -188,6 +226,7 @@ void read_chunk(std::string_view file, const fmt::ColumnChunk& cc, const Leaf& l
   std::int64_t seen = 0, rows_seen = 0;
   while (seen < md.num_values) {
     const auto h = deserialize<fmt::PageHeader>(file, pos, what + " page header");
+    check_enums(h, what);
     if (h.compressed_page_size < 0 ||
         static_cast<std::size_t>(h.compressed_page_size) > file.size() - pos ||
         h.uncompressed_page_size < 0)
@@ -337,6 +376,7 @@ Table read_bytes(const std::string& bytes, const std::string& where) {
   std::size_t pos = f.size() - 8 - footer;
   const auto meta =
       deserialize<fmt::FileMetaData>(f.substr(0, f.size() - 8), pos, where + " footer");
+  check_enums(meta, where);
   Table t;
   const auto cols = leaves(meta.schema, where);
   for (const auto& l : cols)

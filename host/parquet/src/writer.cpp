@@ -2,6 +2,7 @@
 // nullable lists, PLAIN values with RLE levels in v1 data pages, optional dictionary pages for
 // strings), so that any Parquet reader, LeRobot's included, reads it as pyarrow's own.
 #include <unistd.h>
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -147,14 +148,19 @@ fmt::ColumnChunk chunk(const Column& col, const ColumnValues& v, std::int64_t r0
     def.assign(to - from, 1);
   }
   const int max_def = col.list ? 3 : 1;
+  // v1: each level stream behind its 4-byte length, inside the compressed body; v2: the streams
+  // bare and uncompressed before the (compressed) values, their lengths in the header.
+  const std::string rep_levels = col.list ? encode_hybrid(rep, 1) : std::string();
+  const std::string def_levels = encode_hybrid(def, bit_width(static_cast<std::uint64_t>(max_def)));
   std::string body;
-  auto levels = [&body](const std::vector<std::uint32_t>& l, int max) {
-    const std::string e = encode_hybrid(l, bit_width(static_cast<std::uint64_t>(max)));
-    put_le(body, static_cast<std::uint32_t>(e.size()));
-    body += e;
-  };
-  if (col.list) levels(rep, 1);
-  levels(def, max_def);
+  if (!o.page_v2) {
+    if (col.list) {
+      put_le(body, static_cast<std::uint32_t>(rep_levels.size()));
+      body += rep_levels;
+    }
+    put_le(body, static_cast<std::uint32_t>(def_levels.size()));
+    body += def_levels;
+  }
 
   fmt::ColumnMetaData md;
   md.__set_type(physical(col.type));
@@ -191,15 +197,38 @@ fmt::ColumnChunk chunk(const Column& col, const ColumnValues& v, std::int64_t r0
     body += plain(col, v, from, to);
   }
   fmt::PageHeader ph;
-  ph.__set_type(fmt::PageType::DATA_PAGE);
-  fmt::DataPageHeader dp;
-  dp.__set_num_values(static_cast<std::int32_t>(def.size()));
-  dp.__set_encoding(value_encoding);
-  dp.__set_definition_level_encoding(fmt::Encoding::RLE);
-  dp.__set_repetition_level_encoding(fmt::Encoding::RLE);
-  ph.__set_data_page_header(dp);
   md.__set_data_page_offset(static_cast<std::int64_t>(file.size()));
-  file += page(ph, body, o.codec, raw);
+  if (o.page_v2) {
+    ph.__set_type(fmt::PageType::DATA_PAGE_V2);
+    fmt::DataPageHeaderV2 dp;
+    dp.__set_num_values(static_cast<std::int32_t>(def.size()));
+    dp.__set_num_nulls(
+        static_cast<std::int32_t>(std::count_if(def.begin(), def.end(), [&](std::uint32_t d) {
+          return d != static_cast<std::uint32_t>(max_def);
+        })));
+    dp.__set_num_rows(static_cast<std::int32_t>(r1 - r0));
+    dp.__set_encoding(value_encoding);
+    dp.__set_definition_levels_byte_length(static_cast<std::int32_t>(def_levels.size()));
+    dp.__set_repetition_levels_byte_length(static_cast<std::int32_t>(rep_levels.size()));
+    dp.__set_is_compressed(o.codec != Codec::kUncompressed);
+    ph.__set_data_page_header_v2(dp);
+    const std::string packed = compress(body, o.codec);
+    const std::string levels = rep_levels + def_levels;
+    ph.__set_uncompressed_page_size(static_cast<std::int32_t>(levels.size() + body.size()));
+    ph.__set_compressed_page_size(static_cast<std::int32_t>(levels.size() + packed.size()));
+    const std::string header = serialize(ph);
+    raw += static_cast<std::int64_t>(header.size() + levels.size() + body.size());
+    file += header + levels + packed;
+  } else {
+    ph.__set_type(fmt::PageType::DATA_PAGE);
+    fmt::DataPageHeader dp;
+    dp.__set_num_values(static_cast<std::int32_t>(def.size()));
+    dp.__set_encoding(value_encoding);
+    dp.__set_definition_level_encoding(fmt::Encoding::RLE);
+    dp.__set_repetition_level_encoding(fmt::Encoding::RLE);
+    ph.__set_data_page_header(dp);
+    file += page(ph, body, o.codec, raw);
+  }
   md.__set_encodings(
       value_encoding == fmt::Encoding::PLAIN
           ? std::vector<fmt::Encoding::type>{fmt::Encoding::PLAIN, fmt::Encoding::RLE}

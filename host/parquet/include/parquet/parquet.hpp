@@ -53,6 +53,7 @@ struct WriteOptions {
   Codec codec = Codec::kZstd;
   std::int64_t row_group_rows = 100'000;  // rows per row group (and per data page)
   bool dictionary = false;  // dictionary-encode string columns (as pyarrow does by default)
+  bool page_v2 = false;     // data pages v2 (levels outside the compressed values), else v1
 };
 
 // Writes `table` to `path` (written beside it, then renamed into place: never a half file under
