@@ -147,6 +147,18 @@ std::vector<Leaf> leaves(const std::vector<fmt::SchemaElement>& s, const std::st
 }
 
 // `count` PLAIN values of a leaf's type from `in` into `v`.
+// `count` fixed-size little-endian values of type T appended to `out`.
+template <class T, class Out>
+void append_le(std::string_view in, std::size_t count, std::vector<Out>& out,
+               const std::string& what) {
+  if (count > in.size() / sizeof(T)) throw ParquetError(what + ": the values end early");
+  for (std::size_t i = 0; i < count; ++i) {
+    T x;
+    std::memcpy(&x, in.data() + sizeof(T) * i, sizeof(T));
+    out.push_back(static_cast<Out>(x));
+  }
+}
+
 void read_plain(std::string_view in, const Leaf& leaf, std::size_t count, ColumnValues& v,
                 const std::string& what) {
   auto need = [&](std::size_t n) {
@@ -159,37 +171,13 @@ void read_plain(std::string_view in, const Leaf& leaf, std::size_t count, Column
         v.ints.push_back((static_cast<std::uint8_t>(in[i / 8]) >> (i % 8)) & 1);
       return;
     case fmt::Type::INT32:
-      need(count * 4);
-      for (std::size_t i = 0; i < count; ++i) {
-        std::int32_t x;
-        std::memcpy(&x, in.data() + 4 * i, 4);
-        v.ints.push_back(x);
-      }
-      return;
+      return append_le<std::int32_t>(in, count, v.ints, what);
     case fmt::Type::INT64:
-      need(count * 8);
-      for (std::size_t i = 0; i < count; ++i) {
-        std::int64_t x;
-        std::memcpy(&x, in.data() + 8 * i, 8);
-        v.ints.push_back(x);
-      }
-      return;
+      return append_le<std::int64_t>(in, count, v.ints, what);
     case fmt::Type::FLOAT:
-      need(count * 4);
-      for (std::size_t i = 0; i < count; ++i) {
-        float x;
-        std::memcpy(&x, in.data() + 4 * i, 4);
-        v.reals.push_back(x);
-      }
-      return;
+      return append_le<float>(in, count, v.reals, what);
     case fmt::Type::DOUBLE:
-      need(count * 8);
-      for (std::size_t i = 0; i < count; ++i) {
-        double x;
-        std::memcpy(&x, in.data() + 8 * i, 8);
-        v.reals.push_back(x);
-      }
-      return;
+      return append_le<double>(in, count, v.reals, what);
     case fmt::Type::BYTE_ARRAY: {
       std::size_t pos = 0;
       for (std::size_t i = 0; i < count; ++i) {
