@@ -33,7 +33,8 @@ avaloha_test(test_host_loop unit/test_host_loop.cpp)
 target_link_libraries(test_host_loop PRIVATE avaloha::host)
 
 avaloha_test(test_parquet unit/test_parquet.cpp)
-target_link_libraries(test_parquet PRIVATE avaloha::parquet)
+target_link_libraries(test_parquet PRIVATE avaloha::parquet avaloha_parquet_format)
+target_include_directories(test_parquet PRIVATE ${PROJECT_SOURCE_DIR}/host/parquet/src)
 # The same files through an independent reader (hyparquet, tests/parquet: npm at test time).
 find_program(AVALOHA_NODE node)
 if(AVALOHA_NODE)

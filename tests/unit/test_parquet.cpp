@@ -7,6 +7,7 @@
 #include <random>
 #include <string>
 
+#include "bytes.hpp"  // host/parquet/src: the level encoding itself
 #include "parquet/parquet.hpp"
 
 namespace avaloha::testing {
@@ -129,6 +130,36 @@ TEST(Parquet, EveryTruncationAndThousandsOfFlippedBytesAreRefusedNeverACrash) {
   }
   std::printf("[ flips ] %d refused, %d read as other values, 0 crashes\n", refused, read);
   EXPECT_GT(refused, 100);
+}
+
+// ULEB128 of a run header, as the hybrid encoding stores it.
+std::string uleb(std::uint64_t v) {
+  std::string out;
+  for (; v >= 0x80; v >>= 7)
+    out.push_back(static_cast<char>((v & 0x7F) | 0x80));
+  out.push_back(static_cast<char>(v));
+  return out;
+}
+
+TEST(Parquet, BitPackedRunsDecodeAndARunCountThatWouldWrapIsRefused) {
+  namespace d = pq::detail;
+  // 10 values of width 3 bit-packed in two groups (16 slots, the last 6 padding).
+  std::vector<std::uint32_t> want = {1, 2, 3, 4, 5, 6, 7, 0, 1, 2};
+  std::string packed(6, '\0');
+  for (std::size_t i = 0; i < want.size(); ++i)
+    for (int b = 0; b < 3; ++b)
+      if (want[i] >> b & 1) packed[(3 * i + b) / 8] |= static_cast<char>(1 << ((3 * i + b) % 8));
+  EXPECT_EQ(d::decode_hybrid(uleb(2 << 1 | 1) + packed, 3, want.size(), "levels"), want);
+  // The writer's RLE runs read back.
+  EXPECT_EQ(d::decode_hybrid(d::encode_hybrid(want, 3), 3, want.size(), "levels"), want);
+  // 2^61 + 1 groups of width 8 would be 2^64 + 8 bytes: once wrapped, the 8 bytes that are there
+  // and an RLE run would have read as 10 values.
+  for (const std::uint64_t groups :
+       {(std::uint64_t{1} << 61) + 1, std::uint64_t{1} << 62, std::uint64_t{3}})
+    EXPECT_THROW(d::decode_hybrid(uleb(groups << 1 | 1) + std::string(8, '\x01') + "\x04\x07", 8,
+                                  10, "levels"),
+                 pq::ParquetError)
+        << groups;
 }
 
 }  // namespace

@@ -49,10 +49,13 @@ std::vector<std::uint32_t> decode_hybrid(std::string_view in, int width, std::si
       if (!(b & 0x80)) break;
     }
     if (header & 1) {  // bit-packed: (header >> 1) groups of 8 values
+      // A run holds at most the values still to come, padded to its group of 8, and its bytes lie
+      // in the input: both bounded before any product is formed, so no count can wrap.
       const std::uint64_t groups = header >> 1;
+      if (groups == 0 || groups > (count - out.size() + 7) / 8)
+        throw ParquetError(what + ": a bit-packed run longer than the values it holds");
       const std::uint64_t nbytes = groups * static_cast<std::uint64_t>(width);
-      if (groups == 0 || nbytes > in.size() - pos)
-        throw ParquetError(what + ": the levels end early");
+      if (nbytes > in.size() - pos) throw ParquetError(what + ": the levels end early");
       std::uint64_t bitpos = 0;
       for (std::uint64_t v = 0; v < groups * 8 && out.size() < count; ++v) {
         std::uint32_t x = 0;
@@ -100,7 +103,8 @@ std::string compress(std::string_view raw, Codec codec) {
 
 std::string decompress(std::string_view data, fmt::CompressionCodec::type codec, std::size_t size,
                        const std::string& what) {
-  // A page header's size is the format's claim: at most 1 GiB, as the readers LeRobot uses allow.
+  // A page header's size is the file's claim: capped, so a damaged header cannot ask for any
+  // amount of memory (pyarrow writes pages of about 1 MB; an image column's pages are larger).
   if (size > (std::size_t{1} << 30))
     throw ParquetError(what + ": a page of " + std::to_string(size) + " bytes");
   switch (codec) {

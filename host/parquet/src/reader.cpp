@@ -286,6 +286,11 @@ void read_chunk(std::string_view file, const fmt::ColumnChunk& cc, const Leaf& l
     }
     if (n < 0 || seen + n > md.num_values)
       throw ParquetError(what + ": more values than the chunk says");
+    // What a page's levels and values take in memory follows from its count, which the file
+    // claims: 16 M entries a page is far above what any writer puts in one (pyarrow: 20 000 rows).
+    if (n > (1 << 24))
+      throw ParquetError(what + ": a page of " + std::to_string(n) +
+                         " values (more than 16 M in one page is not read here)");
     const auto count = static_cast<std::size_t>(n);
     const auto rep =
         leaf.max_rep ? decode_hybrid(rep_bytes, bit_width(static_cast<std::uint64_t>(leaf.max_rep)),
