@@ -10,11 +10,11 @@
 #   teleop/     avaloha::teleop     teleoperation: the input's conventions, gate and controller
 #   parquet/    avaloha::parquet    a Parquet reader and writer (LeRobot's subset; Thrift metadata)
 #   app/        the application layer (host/app/CMakeLists.txt)
-add_library(avaloha_host STATIC loop/src/loop.cpp loop/src/controllers.cpp loop/src/timing.cpp
+add_library(avaloha_host STATIC loop/src/loop.cpp loop/src/bus_workers.cpp loop/src/controllers.cpp loop/src/timing.cpp
             loop/src/realtime.cpp)
 add_library(avaloha::host ALIAS avaloha_host)
 target_include_directories(avaloha_host PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/loop/include)
-target_link_libraries(avaloha_host PUBLIC avaloha::hal_api PRIVATE avaloha_warnings)
+target_link_libraries(avaloha_host PUBLIC avaloha::hal_api Threads::Threads PRIVATE avaloha_warnings)
 
 # The episode recorder: a TickSink that writes HDF5 on its own thread; and the reader.
 find_package(HDF5 REQUIRED COMPONENTS C)

@@ -159,6 +159,42 @@ TEST(Hil, TheSameSeedGivesByteIdenticalEpisodes) {
   EXPECT_EQ(ta, tb);
 }
 
+TEST(Hil, LockstepEpisodesAreByteIdenticalWithTheBusesInParallelOrOneAfterAnother) {
+  const auto dir = scratch("parallel");
+  auto r = run_avaloha("run --config " + config(dir, "start", "sim", ", \"ticks\": 1").string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto first = read_csv(dir / "start" / "trajectory.csv").at(0);
+  const std::vector<double> q0(first.begin() + 2, first.begin() + 23);
+  const auto acts = actions(dir, q0, 50);
+  json reports[2];
+  for (int parallel = 0; parallel < 2; ++parallel) {
+    const std::string name = parallel ? "par" : "ser";
+    const std::string extra =
+        ", \"controller\": {\"type\": \"replay\", \"actions\": \"" + acts.string() +
+        "\"}, \"parallel_buses\": " + (parallel ? "true" : "false") +
+        ", \"record\": {\"episode\": \"" + (dir / name / "ep.hdf5").string() + "\"}";
+    r = run_avaloha("run --json --config " + config(dir, name, "hil", extra).string());
+    ASSERT_EQ(r.code, 0) << r.out;
+    reports[parallel] = json::parse(r.out.substr(r.out.find('{')));
+  }
+  EXPECT_EQ(reports[0]["bus_workers"], 0);
+  EXPECT_EQ(reports[1]["bus_workers"], 3);  // left, right, middle: a port each
+  for (const auto& rep : reports) {
+    EXPECT_EQ(rep["ticks"], 50);
+    EXPECT_EQ(rep["safety"]["stale_reads"], 0);
+  }
+  const auto es = episode(dir / "ser" / "ep.hdf5"), ep = episode(dir / "par" / "ep.hdf5");
+  for (const char* key : {"observations/qpos", "observations/qvel", "action"}) {
+    ASSERT_TRUE(es["sha256"].contains(key)) << key;
+    EXPECT_EQ(es["sha256"][key], ep["sha256"][key]) << key;
+  }
+  std::ifstream ts(dir / "ser" / "trajectory.csv"), tp(dir / "par" / "trajectory.csv");
+  const std::string a((std::istreambuf_iterator<char>(ts)), {}),
+      b((std::istreambuf_iterator<char>(tp)), {});
+  EXPECT_FALSE(a.empty());
+  EXPECT_EQ(a, b);
+}
+
 TEST(Hil, EpisodesHaveTheAlohaLayoutInH5py) {
   const auto dir = scratch("layout");
   const auto file = dir / "episode_0.hdf5";

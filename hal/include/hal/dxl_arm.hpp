@@ -132,6 +132,8 @@ class DxlArm final : public Arm {
   IoStatus write(std::span<const double> targets) noexcept override;
   // The Bus Watchdog value written (20 ms units; 0: off).
   int bus_watchdog_units() const noexcept;
+  // Its port: one bus per arm, so arms on different ports are exchanged concurrently.
+  std::string_view io_channel() const noexcept override { return config_.bus.path; }
 
   const DxlBus* bus() const noexcept { return bus_ ? &*bus_ : nullptr; }
   // Time on the wire (10 bits a byte at the bus baud) of one tick's read (request + every reply)

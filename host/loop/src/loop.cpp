@@ -57,11 +57,13 @@ std::vector<BlackBoxEntry> Loop::black_box() const {
 
 StopReason Loop::run(const std::atomic<bool>* stop) {
   if (arms_.size() > kMaxArms || cameras_.size() > frames_.size() || config_.period_ns <= 0) {
-    why_ = "the loop takes at most 4 arms and 8 cameras, and a period > 0";
+    why_ = "the loop takes at most " + std::to_string(kMaxArms) + " arms and " +
+           std::to_string(frames_.size()) + " cameras, and a period > 0";
     return StopReason::kStartFailed;
   }
   std::size_t active = 0;
   auto deactivate_all = [&] {
+    workers_.stop();  // no exchange in flight on a port being closed
     for (std::size_t a = 0; a < active; ++a)
       arms_[a]->deactivate();
   };
@@ -99,6 +101,10 @@ StopReason Loop::run(const std::atomic<bool>* stop) {
     joints += arms_[a]->joint_count();
   }
   record_.joints = joints;
+  if (!start_workers()) {
+    deactivate_all();
+    return StopReason::kStartFailed;
+  }
   TickInput first{0, clock_.now_ns(), std::span(state_.data(), arms_.size()),
                   std::span(frames_.data(), cameras_.size()),
                   std::span(target_.data(), arms_.size())};
@@ -165,11 +171,39 @@ StopReason Loop::run(const std::atomic<bool>* stop) {
   return stop_;
 }
 
-bool Loop::tick(std::int64_t index) noexcept {
-  const std::int64_t t0 = wall_ns();
-  for (std::size_t a = 0; a < arms_.size(); ++a) {
-    const hal::IoStatus s = arms_[a]->read(state_[a]);
+BusWorkers::TimePoint Loop::join_deadline(std::int64_t budget_ns) const noexcept {
+  // Lockstep: the far side answers when the world has stepped, however long that takes on this
+  // machine; a real clock gives each join its share of the period.
+  constexpr std::int64_t kLockstepBoundNs = 10'000'000'000;
+  return tick_start_ + std::chrono::nanoseconds(clock_.simulated() ? kLockstepBoundNs : budget_ns);
+}
+
+void Loop::read_arms() noexcept {
+  tick_start_ = std::chrono::steady_clock::now();
+  for (int w = 0; w < workers_.size(); ++w)
+    posted_[w] = workers_.post_read(w);
+  for (std::size_t a = 0; a < arms_.size(); ++a)
+    if (worker_of_[a] < 0) read_status_[a] = arms_[a]->read(state_[a]);
+  const std::int64_t budget =
+      config_.read_budget_ns > 0 ? config_.read_budget_ns : config_.period_ns * 7 / 10;
+  const BusWorkers::TimePoint until = join_deadline(budget);
+  for (int w = 0; w < workers_.size(); ++w) {
+    const int a = arm_of_worker_[w];
+    hal::IoStatus s = hal::IoStatus::kStale;
+    if (posted_[w] && workers_.join(w, until, s)) {
+      state_[a] = workers_.state(w);
+    } else {
+      // Late: the arm keeps its last state and counts stale, as a read that timed out does.
+      ++safety_.late_exchanges;
+      s = hal::IoStatus::kStale;
+    }
     read_status_[a] = s;
+  }
+}
+
+bool Loop::check_reads(std::int64_t index, std::int64_t t0) noexcept {
+  for (std::size_t a = 0; a < arms_.size(); ++a) {
+    const hal::IoStatus s = read_status_[a];
     if (s == hal::IoStatus::kStale) {
       ++safety_.stale_reads;
       if (++stale_ticks_[a] > config_.max_stale_ticks) {
@@ -191,10 +225,80 @@ bool Loop::tick(std::int64_t index) noexcept {
       return false;
     }
   }
+  return true;
+}
+
+bool Loop::write_arms(std::int64_t index, std::int64_t t0) noexcept {
+  for (int w = 0; w < workers_.size(); ++w) {
+    const int a = arm_of_worker_[w];
+    posted_[w] =
+        workers_.post_write(w, std::span<const double>(target_[a].data(), arms_[a]->joint_count()));
+    // Still busy with a read that overran: this tick's target goes with the next write.
+    if (!posted_[w]) ++safety_.late_exchanges;
+  }
+  auto failed = [&](std::size_t a, hal::IoStatus s) {
+    if (s != hal::IoStatus::kFault && s != hal::IoStatus::kNotReady) return false;
+    stop_ = StopReason::kArmFault;
+    why_ = "tick " + std::to_string(index) + ": arm " + std::string(arms_[a]->name()) + " write " +
+           hal::io_status_name(s) + ": " + std::string(arms_[a]->why());
+    note_black_box(index, t0);
+    return true;
+  };
+  bool ok = true;
+  for (std::size_t a = 0; a < arms_.size(); ++a)
+    if (worker_of_[a] < 0 && failed(a, arms_[a]->write(std::span<const double>(
+                                           target_[a].data(), arms_[a]->joint_count()))))
+      return false;
+  const BusWorkers::TimePoint until = join_deadline(config_.period_ns);
+  for (int w = 0; w < workers_.size() && ok; ++w) {
+    hal::IoStatus s = hal::IoStatus::kOk;
+    if (!posted_[w]) continue;
+    if (!workers_.join(w, until, s))
+      ++safety_.late_exchanges;  // the next tick's post finds out whether it ended
+    else if (failed(static_cast<std::size_t>(arm_of_worker_[w]), s))
+      ok = false;
+  }
+  return ok;
+}
+
+bool Loop::start_workers() noexcept {
+  // An arm gets a worker when its port is its own: two arms naming one channel share a bus and
+  // must take turns, so both stay on the loop thread.
+  std::array<hal::Arm*, kMaxArms> mine{};
+  int n = 0;
+  worker_of_.fill(-1);
+  for (std::size_t a = 0; config_.parallel_buses && a < arms_.size(); ++a) {
+    const std::string_view ch = arms_[a]->io_channel();
+    bool shared = ch.empty();
+    for (std::size_t b = 0; !shared && b < arms_.size(); ++b)
+      shared = b != a && arms_[b]->io_channel() == ch;
+    if (shared) continue;
+    worker_of_[a] = n;
+    arm_of_worker_[n] = static_cast<int>(a);
+    mine[n++] = arms_[a];
+  }
+  try {
+    workers_.start(std::span<hal::Arm* const>(mine.data(), static_cast<std::size_t>(n)));
+    bus_workers_ = n;
+  } catch (const std::exception& e) {
+    why_ = std::string("could not start the bus threads: ") + e.what();
+    workers_.stop();
+    return false;
+  }
+  return true;
+}
+
+bool Loop::tick(std::int64_t index) noexcept {
+  const std::int64_t t0 = wall_ns();
+  read_arms();
+  if (!check_reads(index, t0)) return false;
   const std::int64_t t1 = wall_ns();
   for (std::size_t c = 0; c < cameras_.size(); ++c)
     if (cameras_[c]->latest(frames_[c]) != hal::IoStatus::kOk) ++safety_.stale_frames;
   const std::int64_t t2 = wall_ns();
+  // The latch: the controller takes its inputs (a teleop message) as of now, after the bus
+  // exchange and the cameras, so a message that came in while the buses were read is this
+  // tick's. From here to the bus is the decide, the IK, the guard and the write.
   const TickInput in{index, clock_.now_ns(), std::span(state_.data(), arms_.size()),
                      std::span(frames_.data(), cameras_.size()),
                      std::span(target_.data(), arms_.size())};
@@ -233,17 +337,7 @@ bool Loop::tick(std::int64_t index) noexcept {
   guard(command_);
   const std::int64_t t4 = wall_ns();
   if (any_cartesian) timing_[Stage::kIk].add(t3b - t3);
-  for (std::size_t a = 0; a < arms_.size(); ++a) {
-    const hal::IoStatus s =
-        arms_[a]->write(std::span<const double>(target_[a].data(), arms_[a]->joint_count()));
-    if (s == hal::IoStatus::kFault || s == hal::IoStatus::kNotReady) {
-      stop_ = StopReason::kArmFault;
-      why_ = "tick " + std::to_string(index) + ": arm " + std::string(arms_[a]->name()) +
-             " write " + hal::io_status_name(s) + ": " + std::string(arms_[a]->why());
-      note_black_box(index, t0);
-      return false;
-    }
-  }
+  if (!write_arms(index, t0)) return false;
   const std::int64_t t5 = wall_ns();
   if (decided && command_.input_ns >= 0 && command_.input_ns <= in.now_ns) {
     // The wait on the loop's clock, the tick's work since on the wall clock: the same clock on
@@ -252,6 +346,8 @@ bool Loop::tick(std::int64_t index) noexcept {
     timing_[Stage::kInputWait].add(waited);
     timing_[Stage::kInputToWrite].add(waited + (t5 - t2));
   }
+  // The latch's budget: what the tick spends between taking its inputs and the bus.
+  timing_[Stage::kLatchToWrite].add(t5 - t2);
   record_.tick = index;
   record_.now_ns = in.now_ns;
   int k = 0;

@@ -69,6 +69,8 @@ std::string_view stage_name(Stage s) noexcept {
       return "input_wait";
     case Stage::kInputToWrite:
       return "input_to_write";
+    case Stage::kLatchToWrite:
+      return "latch_to_write";
     case Stage::kInterval:
       return "interval";
     case Stage::kJitter:

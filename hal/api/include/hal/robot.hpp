@@ -49,6 +49,10 @@ class Arm {
   // The tick: bounded, no allocation, no exceptions.
   virtual IoStatus read(JointState& out) noexcept = 0;
   virtual IoStatus write(std::span<const double> targets) noexcept = 0;
+  // The device this arm's read and write touch and nothing else does (its serial port), so the
+  // loop may exchange it on a thread of its own while other arms exchange theirs. Empty: it
+  // shares state with other arms (the simulation's world) and is exchanged on the loop's thread.
+  virtual std::string_view io_channel() const noexcept { return {}; }
 };
 
 // A frame the camera delivered: rows top-down, RGB8, owned by the camera until the next latest().

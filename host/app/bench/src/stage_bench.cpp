@@ -86,12 +86,43 @@ class StageBench final : public SessionHooks {
       rows.push_back({(bus ? "bus write " : "arm write ") + arm, &arms_[i]->writes(), wire_w,
                       wire_w > 0 ? "wire " + fmt_us(wire_w) : ""});
     }
+    // The tick's whole bus stage: with parallel buses the slowest bus is its floor, one after
+    // another the sum of the wires.
+    double slowest_r = 0, slowest_w = 0, sum_r = 0, sum_w = 0;
+    json wire = json::array();
+    for (std::size_t i = 0; i < arms_.size(); ++i) {
+      if (!dxl_[i]) continue;
+      const double r = static_cast<double>(dxl_[i]->read_wire_ns());
+      const double w = static_cast<double>(dxl_[i]->write_wire_ns());
+      slowest_r = std::max(slowest_r, r);
+      slowest_w = std::max(slowest_w, w);
+      sum_r += r;
+      sum_w += w;
+      const double baud = dxl_[i]->bus() ? static_cast<double>(dxl_[i]->bus()->baud()) : 0.0;
+      // 10 bits a byte on the wire (start, 8 data, stop).
+      wire.push_back({{"arm", std::string(arms_[i]->name())},
+                      {"baud", baud},
+                      {"read_bytes", std::llround(r * baud / 1e10)},
+                      {"write_bytes", std::llround(w * baud / 1e10)},
+                      {"read_wire_us", r / 1e3},
+                      {"write_wire_us", w / 1e3}});
+    }
+    const bool parallel = loop.bus_workers() > 0;
+    const double ref_r = parallel ? slowest_r : sum_r, ref_w = parallel ? slowest_w : sum_w;
+    const std::string how = parallel ? "slowest wire " : "sum of wires ";
+    if (ref_r > 0) {
+      rows.push_back(
+          {"bus stage: all arms read", &t[host::Stage::kRead], ref_r, how + fmt_us(ref_r)});
+      rows.push_back(
+          {"bus stage: all arms written", &t[host::Stage::kWrite], ref_w, how + fmt_us(ref_w)});
+    }
     rows.push_back({"ik", &t[host::Stage::kIk], period_ns_, period});
     rows.push_back({"decide (" + controller + ")", &t[host::Stage::kDecide], period_ns_, period});
     // An operator's input (teleop): waiting for its tick, then until every arm was written.
     rows.push_back({"input wait for its tick", &t[host::Stage::kInputWait], period_ns_, period});
     rows.push_back(
         {"input received -> bus written", &t[host::Stage::kInputToWrite], period_ns_, period});
+    rows.push_back({"latch -> bus written", &t[host::Stage::kLatchToWrite], period_ns_, period});
     for (const auto& c : cameras_)
       rows.push_back({"frame age " + std::string(c->name()), &c->ages(), period_ns_, period});
     rows.push_back({"cameras latest()", &t[host::Stage::kCameras], period_ns_, period});
@@ -121,7 +152,15 @@ class StageBench final : public SessionHooks {
     }
     const auto plot = (fs::path(out_) / "bench.png").string();
     draw(rows, plot);
-    report["bench"] = {{"rows", table}, {"plot", plot}};
+    report["bench"] = {{"rows", table},
+                       {"plot", plot},
+                       {"parallel_buses", parallel},
+                       {"bus_workers", loop.bus_workers()},
+                       {"wire", wire},
+                       {"wire_read_slowest_us", slowest_r / 1e3},
+                       {"wire_read_sum_us", sum_r / 1e3},
+                       {"wire_write_slowest_us", slowest_w / 1e3},
+                       {"wire_write_sum_us", sum_w / 1e3}};
     std::ofstream(fs::path(out_) / "bench.json") << report.dump(2) << "\n";
   }
 

@@ -200,12 +200,28 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
 }  // namespace
 
 RunConfig RunConfig::from_json(const json& j, const std::string& where) {
-  const Obj o(
-      j, where,
-      {"backend",    "task",     "seed",       "two_arm",      "ticks",           "period_ms",
-       "controller", "cameras",  "ik",         "max_step_rad", "max_stale_ticks", "watchdog_ticks",
-       "record",     "realtime", "arms",       "firmware_sim", "bus_margin_ms",   "bus_watchdog_ms",
-       "telemetry",  "out",      "speed_scale"});
+  const Obj o(j, where, {"backend",
+                         "task",
+                         "seed",
+                         "two_arm",
+                         "ticks",
+                         "period_ms",
+                         "controller",
+                         "cameras",
+                         "ik",
+                         "max_step_rad",
+                         "max_stale_ticks",
+                         "watchdog_ticks",
+                         "record",
+                         "realtime",
+                         "arms",
+                         "firmware_sim",
+                         "bus_margin_ms",
+                         "bus_watchdog_ms",
+                         "telemetry",
+                         "out",
+                         "speed_scale",
+                         "parallel_buses"});
   RunConfig c;
   if (o.has("backend")) {
     const std::string backend = o.text("backend", "");
@@ -264,6 +280,7 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
   c.speed_scale = o.number("speed_scale", 1.0, 0.01, 1.0);
   c.max_stale_ticks = o.maybe_int("max_stale_ticks", 0, 1'000'000);
   c.watchdog_ticks = o.maybe_int("watchdog_ticks", 0, 1'000'000);
+  c.parallel_buses = o.boolean("parallel_buses", true);
   if (o.has("record")) {
     const Obj r(
         o.at("record"), where + " record",
@@ -555,6 +572,7 @@ json RunConfig::to_json() const {
   if (speed_scale != 1.0) j["speed_scale"] = speed_scale;
   if (max_stale_ticks) j["max_stale_ticks"] = *max_stale_ticks;
   if (watchdog_ticks) j["watchdog_ticks"] = *watchdog_ticks;
+  if (!parallel_buses) j["parallel_buses"] = false;
   if (!record.episode.empty())
     j["record"] = {{"episode", record.episode},
                    {"compression", record.compression},

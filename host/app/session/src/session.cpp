@@ -46,6 +46,7 @@ host::LoopConfig loop_config(const RunConfig& c, const Backend& b) {
   lc.max_stale_ticks = c.max_stale_ticks.value_or(lc.max_stale_ticks);
   lc.watchdog_ticks = c.watchdog_ticks.value_or(lc.watchdog_ticks);
   lc.stop_on_sink_failure = c.record.on_error == OnRecordError::kStop;
+  lc.parallel_buses = c.parallel_buses;
   return lc;
 }
 

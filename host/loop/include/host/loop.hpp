@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "hal/robot.hpp"
+#include "host/bus_workers.hpp"
 #include "host/timing.hpp"
 
 namespace avaloha::host {
@@ -78,6 +79,7 @@ struct TickRecord {
   std::array<double, kMaxJoints> position{}, velocity{}, command{};
   std::array<hal::IoStatus, kMaxArms> read_status{};
   // This tick's stages so far (read, cameras, decide, ik, safety, write), ns, monotonic clock.
+  // With parallel buses, read and write are the whole stage (the slowest bus), not a sum.
   std::array<std::int64_t, 6> stage_ns{};
   std::int64_t overruns = 0, skipped_ticks = 0, stale_reads = 0;
   std::span<const hal::FrameView> frames;
@@ -123,6 +125,15 @@ using ArmEnvelope = std::array<JointEnvelope, hal::kMaxArmJoints>;
 struct LoopConfig {
   std::int64_t period_ns = 40'000'000;  // 25 Hz, the simulation's control period
   std::int64_t max_ticks = 0;           // 0: until the controller finishes or a stop
+  // Arms on ports of their own (hal::Arm::io_channel) exchange their buses at the same time, one
+  // worker thread per bus, so the tick's bus stage costs the slowest bus, not the sum; false:
+  // one after another on the loop thread (the old way, kept to compare against).
+  bool parallel_buses = true;
+  // On a real clock, a bus whose read is not in this long after the tick began is that arm's
+  // stale read this tick (and its write waits until the exchange ends), so one slow bus does not
+  // hold the other arms' writes past their deadline. 0: 70 % of the period. On a simulated clock
+  // (lockstep) the exchange is waited for, up to a bound of 10 s.
+  std::int64_t read_budget_ns = 0;
   // Per arm, in the loop's arm order; the defaults above where the app sets none.
   std::array<ArmEnvelope, kMaxArms> envelope{};
   double max_step = 0.25;             // rad (or normalised gripper) per tick, on top
@@ -161,6 +172,9 @@ struct SafetyCounters {
   std::int64_t stale_frames = 0;         // cameras without a new frame for the tick
   std::int64_t ik_solves = 0;            // Cartesian targets solved into joints
   std::int64_t ik_failures = 0;          // ... that had no answer (or no solver): held
+  // Parallel buses: exchanges not done by their join's deadline (the read counted stale, or a
+  // write that had to wait for the bus's last exchange to end).
+  std::int64_t late_exchanges = 0;
 };
 
 class Loop {
@@ -178,11 +192,18 @@ class Loop {
   // The IK stage for controllers that give Cartesian targets (call before run()).
   void set_cartesian_solver(CartesianSolver* solver) noexcept { solver_ = solver; }
   std::int64_t ticks() const noexcept { return timing_.ticks; }
+  // Arms that had a bus thread of their own in the last run (parallel buses); 0: all serial.
+  int bus_workers() const noexcept { return bus_workers_; }
   // The last black_box_ticks ticks, oldest first (a copy: call it after run()).
   std::vector<BlackBoxEntry> black_box() const;
 
  private:
   bool tick(std::int64_t index) noexcept;
+  bool start_workers() noexcept;
+  void read_arms() noexcept;
+  bool write_arms(std::int64_t index, std::int64_t t0) noexcept;
+  bool check_reads(std::int64_t index, std::int64_t t0) noexcept;
+  BusWorkers::TimePoint join_deadline(std::int64_t budget_ns) const noexcept;
   void guard(const Command& proposed) noexcept;
   void note_black_box(std::int64_t index, std::int64_t t0) noexcept;
 
@@ -204,6 +225,14 @@ class Loop {
   int quiet_ticks_ = 0;
   std::array<int, kMaxArms> stale_ticks_{};
   std::array<hal::IoStatus, kMaxArms> read_status_{};
+  // Parallel buses: worker slot of each arm (-1: exchanged on the loop thread), and the arm of
+  // each slot; posted_: the slot's exchange started this tick.
+  BusWorkers workers_;
+  std::array<int, kMaxArms> worker_of_{};
+  std::array<int, kMaxArms> arm_of_worker_{};
+  std::array<bool, kMaxArms> posted_{};
+  BusWorkers::TimePoint tick_start_{};
+  int bus_workers_ = 0;
   std::vector<BlackBoxEntry> black_box_;  // ring, sized once
   std::size_t black_box_next_ = 0, black_box_count_ = 0;
   LoopTiming timing_{};

@@ -35,6 +35,7 @@ class TimedArm final : public hal::Arm {
     write_.add(wall_.now_ns() - t0);
     return s;
   }
+  std::string_view io_channel() const noexcept override { return inner_.io_channel(); }
   const Histogram& reads() const noexcept { return read_; }
   const Histogram& writes() const noexcept { return write_; }
   hal::Arm& inner() noexcept { return inner_; }

@@ -47,6 +47,8 @@ enum class Stage : std::uint8_t {
   // waited for its tick, and from its arrival until every arm was written.
   kInputWait,
   kInputToWrite,
+  // Every tick: from the latch (the controller takes its inputs) until every arm was written.
+  kLatchToWrite,
   kCount
 };
 inline constexpr int kStageCount = static_cast<int>(Stage::kCount);

@@ -195,6 +195,9 @@ struct RunConfig {
   // never a faster one.
   double speed_scale = 1.0;
   std::optional<int> max_stale_ticks, watchdog_ticks;
+  // Arms on ports of their own exchange their buses at the same time (host::LoopConfig); false:
+  // one after another, the old way, kept to compare against.
+  bool parallel_buses = true;
   RecordConfig record;
   std::optional<TelemetryConfig> telemetry;
   host::RealtimeConfig realtime;
