@@ -404,11 +404,16 @@ int main(int argc, char** argv) {
   std::uint64_t physics_seed = 0;
   std::vector<std::string> calibrations;
   int lockstep_ms = 2000;
+  double physics_period_ms = 40.0;
   app.add_option("--physics", physics_task,
                  "move the simulated arms' servos with a MuJoCo world of this task "
                  "(peg_insertion, ...): it steps once per tick, when every puppet bus has had its "
                  "Goal Position sync write, and reads wait for that step");
   app.add_option("--physics-seed", physics_seed, "seed of the world's randomised start");
+  app.add_option("--physics-period-ms", physics_period_ms,
+                 "world time each tick steps: the host loop's period, a whole number of the "
+                 "model's 2 ms physics steps")
+      ->check(CLI::Range(0.001, 1000.0));
   app.add_option("--calibration", calibrations,
                  "BUS=FILE: the arm's calibration file (the host's); default: the original "
                  "system's constants");
@@ -417,6 +422,15 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1, 60000));
 #endif
   CLI11_PARSE(app, argc, argv);
+  // A start-up failure: said on stderr, and with --json also as the one line a host waits for,
+  // so the program that started it can say why.
+  auto fail_start = [&](const std::string& why) {
+    if (json_out)
+      std::cout << json({{"error", why}}).dump() << std::endl;
+    else
+      std::cerr << "firmware-sim: " << why << std::endl;
+    return 2;
+  };
 
   if (preset == "avaloha") {
     // Every bus of the robot description, the leaders' first (the order seeds their faults).
@@ -447,8 +461,7 @@ int main(int argc, char** argv) {
       by_name[name] = buses.back().get();
     }
   } catch (const std::exception& e) {
-    std::cerr << "firmware-sim: " << e.what() << std::endl;
-    return 2;
+    return fail_start(e.what());
   }
 #ifdef AVALOHA_FWSIM_PHYSICS
   std::unique_ptr<avaloha::fwsim::PhysicsCoupler> coupler;
@@ -463,7 +476,8 @@ int main(int argc, char** argv) {
                                       "given by --bus or --preset");
         cal_files[c.substr(0, eq)] = c.substr(eq + 1);
       }
-      coupler = std::make_unique<avaloha::fwsim::PhysicsCoupler>(physics_task, physics_seed);
+      coupler = std::make_unique<avaloha::fwsim::PhysicsCoupler>(physics_task, physics_seed,
+                                                                 physics_period_ms / 1e3);
       int bound = 0;
       for (auto& b : buses) {
         const std::string& n = b->name();
@@ -486,8 +500,7 @@ int main(int argc, char** argv) {
       }
       coupler->start();
     } catch (const std::exception& e) {
-      std::cerr << "firmware-sim: --physics " << physics_task << ": " << e.what() << std::endl;
-      return 2;
+      return fail_start("--physics " + physics_task + ": " + e.what());
     }
   }
 #endif
@@ -607,11 +620,10 @@ int main(int argc, char** argv) {
   for (const auto& f : faults) {
     const auto r = run_command(f);
     if (r.rfind("error", 0) == 0) {
-      std::cerr << "firmware-sim: --fault '" << f << "': " << r << std::endl;
       g_stop = true;
       for (auto& t : threads)
         t.join();
-      return 2;
+      return fail_start("--fault '" + f + "': " + r);
     }
   }
 

@@ -30,8 +30,10 @@ struct PhysicsStats {
 
 class PhysicsCoupler {
  public:
-  // Throws std::invalid_argument / sim::SimError with a message naming the task.
-  PhysicsCoupler(const std::string& task, std::uint64_t seed);
+  // Throws std::invalid_argument / sim::SimError with a message naming the task. Each tick
+  // steps `period_s` of the world (the host loop's period): a whole number of the model's
+  // physics steps, or std::invalid_argument.
+  PhysicsCoupler(const std::string& task, std::uint64_t seed, double period_s = 0.04);
   ~PhysicsCoupler();
   PhysicsCoupler(const PhysicsCoupler&) = delete;
   PhysicsCoupler& operator=(const PhysicsCoupler&) = delete;

@@ -86,6 +86,10 @@ Expected<FirmwareSimProcess, std::string> FirmwareSimProcess::start(
   const std::string first = p.read_line(std::chrono::milliseconds(10000));
   try {
     const auto j = nlohmann::json::parse(first);
+    if (j.is_object() && j.contains("error") && j["error"].is_string()) {
+      p.stop();
+      return unexpected("firmware-sim: " + j["error"].get<std::string>());
+    }
     for (const auto& b : j.at("buses")) {
       p.ptys_[b.at("name").get<std::string>()] = b.at("pty").get<std::string>();
     }

@@ -224,6 +224,10 @@ void add_sim(const RunConfig& cfg, Backend& b) {
 // MuJoCo behind the servos in lockstep unless physics is off; a DxlArm on each bus's link.
 void add_hil(const RunConfig& cfg, double margin_ms, const std::string& where, Backend& b) {
   const bool lockstep = cfg.firmware_sim.physics;
+  // In lockstep each tick steps the loop's period of the world (firmware-sim checks it is whole
+  // physics steps): the model's control period unless the config names another.
+  constexpr double kLockstepPeriodMs = 40.0;
+  const double period_ms = cfg.period_ms.value_or(lockstep ? kLockstepPeriodMs : 20.0);
   std::vector<protocol::ArmDescription> buses(protocol::simulated_arms().begin(),
                                               protocol::simulated_arms().end());
   if (needs_leaders(cfg))  // firmware-sim plays them too (moved by its `hand` / `play`)
@@ -235,8 +239,9 @@ void add_hil(const RunConfig& cfg, double margin_ms, const std::string& where, B
     args.push_back(std::string(arm.bus) + "=" + std::string(arm.layout));
   }
   if (lockstep)
-    for (const std::string& a : {std::string("--physics"), cfg.task, std::string("--physics-seed"),
-                                 std::to_string(cfg.seed)})
+    for (const std::string& a :
+         {std::string("--physics"), cfg.task, std::string("--physics-seed"),
+          std::to_string(cfg.seed), std::string("--physics-period-ms"), json(period_ms).dump()})
       args.push_back(a);
   // Arms connect through stable links (as udev's on the robot): a vanished pty's number can be
   // handed to another program, and a reconnect by number would take that one.
@@ -270,7 +275,7 @@ void add_hil(const RunConfig& cfg, double margin_ms, const std::string& where, B
     b.own_clock = std::make_unique<hal::SteppedClock>();
   else
     b.own_clock = std::make_unique<hal::MonotonicClock>();
-  b.period_s = cfg.period_ms.value_or(lockstep ? 40.0 : 20.0) / 1e3;
+  b.period_s = period_ms / 1e3;
 }
 
 // The Dynamixel arms on their ports, each checked against its calibration and bus.
