@@ -272,7 +272,7 @@ std::int64_t DxlArm::read_wire_ns() const noexcept {
 }
 
 std::int64_t DxlArm::write_wire_ns() const noexcept {
-  if (!bus_ || !write_group_) return 0;
+  if (!bus_ || !write_group_ || !config_.commanded) return 0;  // a leader is never written
   return static_cast<std::int64_t>(write_group_->request_bytes() * 10 * 1e9 / bus_->baud());
 }
 

@@ -7,8 +7,14 @@
 // (the low end of published WebRTC teleop over Wi-Fi), pose sent -> bus write against one control
 // period (20 ms).
 //
-//   node tests/bench/bench_browser.mjs [--rounds 3] [--seconds 15] [--json]
+// --variants picks what alternates (default h264,h264-jitter,vp8); a variant may name the loop
+// too, CODEC@serialHZ or CODEC@parallelHZ (the buses one after another or in parallel, at that
+// rate), e.g. --variants h264@serial50,h264@parallel50,h264@parallel200 (issue 33).
+//
+//   node tests/bench/bench_browser.mjs [--rounds 3] [--seconds 15] [--variants LIST] [--json]
 import { spawn } from 'node:child_process';
+import fs from 'node:fs';
+import os from 'node:os';
 import { createRequire } from 'node:module';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
@@ -23,13 +29,29 @@ const rounds = Number(opt('--rounds', 3));
 const seconds = Number(opt('--seconds', 15));
 // Variants: H.264 as the page runs it (no jitter buffer beyond decoding), H.264 with the
 // browser's default jitter buffer (what the hint buys), VP8.
-const codecs = ['h264', 'h264-jitter', 'vp8'];
-const codecOf = (v) => v.split('-')[0];
+const codecs = opt('--variants', 'h264,h264-jitter,vp8').split(',');
+const codecOf = (v) => v.split('@')[0].split('-')[0];
+const jitterOf = (v) => v.split('@')[0].endsWith('-jitter');
 const exe = path.join(root, 'build/bin/avaloha');
-const config = path.join(root, 'tools/configs/bench_teleop_browser.json');
+const baseConfig = path.join(root, 'tools/configs/bench_teleop_browser.json');
+const scratch = fs.mkdtempSync(path.join(os.tmpdir(), 'bench_browser_'));
+// The run config of a variant: the bench's own, with the loop the variant names.
+function configOf(v) {
+  const loop = v.split('@')[1];
+  if (!loop) return { file: baseConfig, period: 20 };
+  const m = /^(serial|parallel)(\d+)$/.exec(loop);
+  if (!m) throw new Error(`--variants: '${v}': the loop is serialHZ or parallelHZ, e.g. h264@parallel200`);
+  const cfg = JSON.parse(fs.readFileSync(baseConfig, 'utf8'));
+  cfg.parallel_buses = m[1] === 'parallel';
+  cfg.period_ms = 1000 / Number(m[2]);
+  const file = path.join(scratch, `${loop}.json`);
+  fs.writeFileSync(file, JSON.stringify(cfg));
+  return { file, period: cfg.period_ms };
+}
 
-function host(codec) {
-  const child = spawn(exe, ['teleop', '--browser', '--config', config, '--codec', codec,
+function host(variant) {
+  const codec = codecOf(variant);
+  const child = spawn(exe, ['teleop', '--browser', '--config', configOf(variant).file, '--codec', codec,
     '--token', 'bench-token-0123456789abcdef', '--cert-dir', path.join(root, 'out/bench/teleop_browser/cert'),
     '--json'], { cwd: root, stdio: ['ignore', 'pipe', 'pipe'] });
   let out = '', err = '';
@@ -51,7 +73,7 @@ function host(codec) {
 
 async function round(codec) {
   const browser = await launch();
-  const h = host(codecOf(codec));
+  const h = host(codec);
   try {
     return await measure(browser, h, codec);
   } finally {
@@ -67,7 +89,7 @@ async function measure(browser, h, codec) {
     if (code || signal) console.error(`avaloha (${codec}) exited ${code} ${signal}: ${h.err().slice(-600)}`);
   });
   const page = await browser.newPage({ viewport: { width: 1300, height: 700 } });
-  await page.goto(`${url}&codec=${codecOf(codec)}${codec.endsWith('-jitter') ? '&jitter=default' : ''}`);
+  await page.goto(`${url}&codec=${codecOf(codec)}${jitterOf(codec) ? '&jitter=default' : ''}`);
   await page.waitForFunction(() => avaloha.framesDecoded > 10, null, { timeout: 60000 });
   // Level the head with the camera (drag), then start: the loop drives the AV arm from here.
   const box = await page.locator('#view').boundingBox();
@@ -160,6 +182,7 @@ for (const c of codecs) {
     pose_sent_to_received_p50: stat((r) => r.sent_received?.p50),
     pose_sent_to_bus_p50: stat((r) => r.sent_bus?.p50), pose_sent_to_bus_p99: stat((r) => r.sent_bus?.p99),
     pose_received_to_bus_p50: stat((r) => r.received_bus_p50),
+    pose_received_to_bus_p99: stat((r) => r.received_bus_p99),
   };
 }
 if (args.includes('--json')) {
@@ -169,14 +192,16 @@ if (args.includes('--json')) {
   console.log('codec | stage | median of rounds [min..max] | reference | ratio');
   for (const c of codecs) {
     const s = summary[c];
+    const period = configOf(c).period;
     const row = (name, st, ref) => console.log(`${c} | ${name} | ${f(st.median)} [${f(st.min)}..${f(st.max)}] ms | ${ref} ms | ${(st.median / ref).toFixed(2)}`);
     row('capture -> decoded p50', s.capture_to_decoded_p50, 50);
     row('capture -> decoded p99', s.capture_to_decoded_p99, 50);
     row('capture -> drawn p50', s.capture_to_drawn_p50, 50);
     row('of it: in the encoder p50', s.encode_p50, 50);
-    row('pose sent -> bus write p50', s.pose_sent_to_bus_p50, 20);
-    row('pose sent -> bus write p99', s.pose_sent_to_bus_p99, 20);
-    row('pose sent -> received p50', s.pose_sent_to_received_p50, 20);
-    row('pose received -> bus write p50 (loop)', s.pose_received_to_bus_p50, 20);
+    row('pose sent -> bus write p50', s.pose_sent_to_bus_p50, period);
+    row('pose sent -> bus write p99', s.pose_sent_to_bus_p99, period);
+    row('pose sent -> received p50', s.pose_sent_to_received_p50, period);
+    row('pose received -> bus write p50 (loop)', s.pose_received_to_bus_p50, 2);
+    row('pose received -> bus write p99 (loop)', s.pose_received_to_bus_p99, 5);
   }
 }

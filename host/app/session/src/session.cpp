@@ -43,7 +43,11 @@ host::LoopConfig loop_config(const RunConfig& c, const Backend& b) {
       e.max_velocity = m.velocity * c.speed_scale;
       e.max_acceleration = m.acceleration * c.speed_scale;
     }
-  lc.max_stale_ticks = c.max_stale_ticks.value_or(lc.max_stale_ticks);
+  // Stale reads in a row before a safe stop: a time (200 ms, the servos' own Bus Watchdog), so a
+  // faster loop is not stopped by a hiccup a 50 Hz one rides out; never fewer than the loop's 10.
+  constexpr double kStaleBoundS = 0.2;
+  lc.max_stale_ticks = c.max_stale_ticks.value_or(
+      std::max(lc.max_stale_ticks, static_cast<int>(std::ceil(kStaleBoundS / b.period_s - 1e-9))));
   lc.watchdog_ticks = c.watchdog_ticks.value_or(lc.watchdog_ticks);
   lc.stop_on_sink_failure = c.record.on_error == OnRecordError::kStop;
   lc.parallel_buses = c.parallel_buses;
