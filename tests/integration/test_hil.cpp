@@ -177,6 +177,7 @@ TEST(Hil, LockstepEpisodesAreByteIdenticalWithTheBusesInParallelOrOneAfterAnothe
     ASSERT_EQ(r.code, 0) << r.out;
     reports[parallel] = json::parse(r.out.substr(r.out.find('{')));
   }
+  EXPECT_EQ(reports[0]["max_stale_ticks"], 10);  // 200 ms at 40 ms is 5: never fewer than 10
   EXPECT_EQ(reports[0]["bus_workers"], 0);
   EXPECT_EQ(reports[1]["bus_workers"], 3);  // left, right, middle: a port each
   for (const auto& rep : reports) {
@@ -312,6 +313,21 @@ TEST(Hil, ABadServoOrConfigIsRefusedBeforeAnythingMoves) {
             std::string::npos)
       << r.out;
   EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 1) << r.out;
+}
+
+TEST(Hil, TheStaleBoundIs200MsOfTicksAtAnyRateNeverFewerThanTen) {
+  // At 200 Hz ten stale ticks would be 50 ms, a hiccup a 50 Hz loop rides out; the bound is a
+  // time (the servos' Bus Watchdog), so 40 ticks there.
+  const auto dir = scratch("stale_bound");
+  const auto r = run_avaloha(
+      "run --json --config " +
+      config(dir, "fast", "hil",
+             ", \"ticks\": 20, \"period_ms\": 5, \"firmware_sim\": {\"physics\": false}")
+          .string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto report = json::parse(r.out.substr(r.out.find('{')));
+  EXPECT_EQ(report["max_stale_ticks"], 40);
+  EXPECT_EQ(report["period_ms"], 5.0);
 }
 
 TEST(Hil, ALockstepTickStepsTheLoopsPeriodOfTheWorld) {

@@ -35,6 +35,7 @@ json Session::report_json(const RunReport& r, const json& realtime) {
                  {"stage", r.stage},
                  {"realtime", realtime},
                  {"bus_workers", p.loop ? p.loop->bus_workers() : 0},
+                 {"max_stale_ticks", p.lc.max_stale_ticks},
                  {"safety",
                   {{"non_finite_commands", sc.non_finite_commands},
                    {"limit_clips", sc.limit_clips},
