@@ -8,10 +8,11 @@ minute on this shared machine lands on every variant alike. Prints each round, t
 the median of the rounds' figures with their spread (min..max) next to the reference, as a ratio:
 the bus stage against the slowest bus's wire time (what parallel buses can reach) and the sum of
 the wires (what one after another cannot beat), input -> bus against the targets of issue 33
-(p50 2 ms, p99 5 ms). Then the wire: bytes per exchange and per bus, and the share of each rate's
+(p50 2 ms, p99 5 ms; p50 and p99 are upper bin edges of 12 % bins, the mean is exact). Then the wire: bytes per exchange and per bus, and the share of each rate's
 period the wire takes.
 
-  /usr/bin/python3 tests/bench/bench_buses.py build/bin [--rounds 3] [--seconds 6] [--json FILE]
+  /usr/bin/python3 tests/bench/bench_buses.py build/bin [--rounds 3] [--seconds 6] [--rates 50,200]
+      [--json FILE]
 """
 import argparse
 import json
@@ -26,6 +27,7 @@ CONFIGS = {3: "tools/configs/bench_teleop_hil.json", 5: "tools/configs/bench_tel
 ROWS = {
     "input_p50": ("input received -> bus written", "p50_us"),
     "input_p99": ("input received -> bus written", "p99_us"),
+    "input_mean": ("input received -> bus written", "mean_us"),
     "latch_p99": ("latch -> bus written", "p99_us"),
     "bus_p50": ("bus stage: all arms read", "p50_us"),
     "bus_p99": ("bus stage: all arms read", "p99_us"),
@@ -67,11 +69,18 @@ def main():
     ap.add_argument("bin", help="the build's bin folder (avaloha, avaloha-firmware-sim)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=6)
+    ap.add_argument("--rates", default="50,200", help="tick rates in Hz, comma-separated")
     ap.add_argument("--json", help="write every round's figures here")
     a = ap.parse_args()
     if a.rounds < 1 or a.seconds <= 0:
         sys.exit("bench_buses: --rounds must be >= 1 and --seconds > 0")
-    variants = [(b, p, r) for b in (3, 5) for r in (50, 200) for p in (False, True)]
+    try:
+        rates = [int(x) for x in a.rates.split(",")]
+    except ValueError:
+        sys.exit(f"bench_buses: --rates '{a.rates}': whole numbers of Hz, e.g. 50,200")
+    if any(r < 1 or r > 2000 for r in rates):
+        sys.exit("bench_buses: --rates: each between 1 and 2000 Hz")
+    variants = [(b, p, r) for b in (3, 5) for r in rates for p in (False, True)]
     results = {v: [] for v in variants}
     wire = {}
     with tempfile.TemporaryDirectory(prefix="bench_buses_") as scratch:
@@ -106,6 +115,7 @@ def main():
         head = f"| {b} | {r} Hz | {loop} |"
         print(f"{head} input received -> bus written p50 | {cell(v, 'input_p50', 2.0)} |")
         print(f"{head} input received -> bus written p99 | {cell(v, 'input_p99', 5.0)} |")
+        print(f"{head} input received -> bus written mean | {cell(v, 'input_mean', 2.0)} |")
         print(f"{head} latch -> bus written p99 | {cell(v, 'latch_p99', 1000.0 / r)} |")
         print(f"{head} bus stage (all reads) mean | {cell(v, 'bus_mean', slow)} |")
         print(f"{head} bus stage (all reads) p99 | {cell(v, 'bus_p99', slow)} |")
@@ -119,21 +129,21 @@ def main():
               f"[{min(ov)}..{max(ov)}] / {statistics.median(late):g} [{min(late)}..{max(late)}] | 0 | |")
 
     print("\nthe wire at 1 Mbps (10 bits a byte), per exchange and bus, and its share of a period")
-    print("| buses | arm | read bytes | write bytes | read + write | 50 Hz | 100 Hz | 200 Hz |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| buses | arm | read bytes | write bytes | read + write | 50 Hz | 100 Hz | 200 Hz | 333 Hz |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for b in sorted(wire):
         for arm in wire[b]["wire"]:
             both = (arm["read_wire_us"] + arm["write_wire_us"]) / 1e3
-            shares = " | ".join(f"{both / (1000.0 / r):.0%}" for r in (50, 100, 200))
+            shares = " | ".join(f"{both / (1000.0 / r):.0%}" for r in (50, 100, 200, 333))
             print(f"| {b} | {arm['arm']} | {arm['read_bytes']} | {arm['write_bytes']} | "
                   f"{both:.2f} ms | {shares} |")
         w = wire[b]
         total = (w["wire_read_sum_us"] + w["wire_write_sum_us"]) / 1e3
         slow = (w["wire_read_slowest_us"] + w["wire_write_slowest_us"]) / 1e3
         print(f"| {b} | all, one after another | | | {total:.2f} ms | "
-              + " | ".join(f"{total / (1000.0 / r):.0%}" for r in (50, 100, 200)) + " |")
+              + " | ".join(f"{total / (1000.0 / r):.0%}" for r in (50, 100, 200, 333)) + " |")
         print(f"| {b} | all, in parallel (slowest bus) | | | {slow:.2f} ms | "
-              + " | ".join(f"{slow / (1000.0 / r):.0%}" for r in (50, 100, 200)) + " |")
+              + " | ".join(f"{slow / (1000.0 / r):.0%}" for r in (50, 100, 200, 333)) + " |")
     if a.json:
         with open(a.json, "w") as f:
             json.dump({label(v): results[v] for v in variants}, f, indent=1)
