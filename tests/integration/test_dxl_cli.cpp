@@ -235,5 +235,44 @@ TEST(DxlRun, AKilledRunLeavesEveryServoStoppedByItsWatchdog) {
   fs::remove_all(dir);
 }
 
+// The dxl backend over the robot's five buses (firmware-sim's preset, replies held for their wire
+// time) at 200 Hz: every arm gets a bus thread of its own, and the run ticks to its end.
+TEST(DxlRun, FiveBusesRunAt200HzWithAThreadPerBus) {
+#ifdef AVALOHA_CLI_BUS_ONLY
+  GTEST_SKIP() << "this build's avaloha has no run (bus-only)";
+#endif
+  auto sim = start_fwsim({"--preset", "avaloha", "--wire-timing"});
+  ASSERT_TRUE(sim);
+  namespace fs = std::filesystem;
+  const auto dir = fs::temp_directory_path() / ("avaloha_200hz_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  nlohmann::json arms = nlohmann::json::array();
+  for (const auto& [name, bus] :
+       {std::pair{"left", "puppet_left"}, std::pair{"right", "puppet_right"},
+        std::pair{"middle", "puppet_middle"}, std::pair{"leader_left", "master_left"},
+        std::pair{"leader_right", "master_right"}})
+    arms.push_back({{"name", name},
+                    {"port", sim->pty(bus)},
+                    {"bus", bus},
+                    {"commanded", std::string(name).rfind("leader", 0) != 0}});
+  const auto cfg = (dir / "run.json").string();
+  std::ofstream(cfg) << nlohmann::json({{"backend", "dxl"},
+                                        {"ticks", 200},
+                                        {"period_ms", 5},
+                                        {"max_stale_ticks", 1000},  // a busy machine's hiccups
+                                        {"controller", {{"type", "hold"}}},
+                                        {"arms", arms},
+                                        {"out", (dir / "out").string()}})
+                            .dump();
+  const auto r = run_avaloha("run --json --config " + cfg);
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto report = nlohmann::json::parse(r.out.substr(r.out.find('{')));
+  EXPECT_EQ(report["ticks"], 200);
+  EXPECT_EQ(report["period_ms"], 5.0);
+  EXPECT_EQ(report["bus_workers"], 5);
+  EXPECT_EQ(report["stop"], "ticks done");
+  fs::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace avaloha::testing
