@@ -31,8 +31,10 @@ target_link_libraries(test_hal PRIVATE avaloha::hal_dxl avaloha::json_file)
 
 avaloha_test(test_host_loop unit/test_host_loop.cpp)
 target_link_libraries(test_host_loop PRIVATE avaloha::host)
-avaloha_test(test_parallel_buses unit/test_parallel_buses.cpp)
-target_link_libraries(test_parallel_buses PRIVATE avaloha::host avaloha::teleop)
+if(TARGET avaloha::teleop)  # not in the fuzzing build
+  avaloha_test(test_parallel_buses unit/test_parallel_buses.cpp)
+  target_link_libraries(test_parallel_buses PRIVATE avaloha::host avaloha::teleop)
+endif()
 
 avaloha_test(test_parquet unit/test_parquet.cpp)
 target_link_libraries(test_parquet PRIVATE avaloha::parquet avaloha_parquet_format)
