@@ -24,12 +24,13 @@ if(NOT avaloha_git)
   set(avaloha_git "unknown")
 endif()
 add_library(avaloha_record STATIC record/src/episode_recorder.cpp record/src/episode_reader.cpp
-                               record/src/episode_recover.cpp)
+                               record/src/episode_recover.cpp record/src/episode_files.cpp)
 add_library(avaloha::record ALIAS avaloha_record)
 target_include_directories(avaloha_record PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/record/include)
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)  # SHA-256 of each dataset
 target_link_libraries(avaloha_record PUBLIC avaloha::host Threads::Threads
-                      PRIVATE HDF5::HDF5 OpenSSL::Crypto avaloha_warnings)
+                      PRIVATE HDF5::HDF5 OpenSSL::Crypto avaloha::json_file nlohmann_json::nlohmann_json
+                      avaloha_warnings)
 target_compile_definitions(avaloha_record PRIVATE
                            AVALOHA_CODE_VERSION="${PROJECT_VERSION}+${avaloha_git}")
 

@@ -150,6 +150,28 @@ if(AVALOHA_TOOLS)
                                $<$<TARGET_EXISTS:avaloha_kin>:AVALOHA_WITH_KIN=1>)
     add_dependencies(test_sim_cli avaloha)
   endif()
+  if(TARGET avaloha_sim AND TARGET avaloha_app_lerobot)
+    # `avaloha dataset export --format lerobot` and `dataset info`: the eight rules, hyparquet.
+    # The collected episodes and their export are made once, by a ctest fixture, and read by
+    # every test (each test is a process of its own; run alone, the suite makes its own).
+    set(lerobot_fixture ${CMAKE_CURRENT_BINARY_DIR}/lerobot_fixture)
+    add_test(NAME lerobot_export_fixture
+             COMMAND ${CMAKE_COMMAND} -DAVALOHA=$<TARGET_FILE:avaloha> -DDIR=${lerobot_fixture}
+                     -P ${CMAKE_CURRENT_SOURCE_DIR}/integration/lerobot_fixture.cmake)
+    set_tests_properties(lerobot_export_fixture PROPERTIES FIXTURES_SETUP lerobot_export TIMEOUT 300)
+    add_executable(test_lerobot_export integration/test_lerobot_export.cpp
+                   $<TARGET_OBJECTS:avaloha_test_tmp_cleanup>)
+    target_link_libraries(test_lerobot_export PRIVATE GTest::gtest_main avaloha_warnings
+                          avaloha::app_lerobot avaloha::record avaloha::parquet
+                          nlohmann_json::nlohmann_json)
+    target_include_directories(test_lerobot_export PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+    target_compile_definitions(test_lerobot_export PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>"
+                               AVALOHA_LEROBOT_FIXTURE="${lerobot_fixture}"
+                               $<$<BOOL:${AVALOHA_NODE}>:AVALOHA_PARQUET_READER="${CMAKE_CURRENT_SOURCE_DIR}/parquet/read.mjs">)
+    gtest_discover_tests(test_lerobot_export DISCOVERY_TIMEOUT 30
+                         PROPERTIES TIMEOUT 120 FIXTURES_REQUIRED lerobot_export)
+    add_dependencies(test_lerobot_export avaloha avaloha-media)
+  endif()
   if(TARGET avaloha_sim)
     # HIL lockstep, recording and faults through `avaloha run` and the loop itself.
     avaloha_test(test_hil integration/test_hil.cpp)

@@ -39,9 +39,9 @@ find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 add_library(avaloha_cli_media OBJECT avaloha/demo_command.cpp avaloha/sim_demo.cpp
             avaloha/sim_render_command.cpp avaloha/gaze_command.cpp avaloha/replay_command.cpp
             avaloha/bench_command.cpp avaloha/bringup_command.cpp avaloha/sweep_command.cpp
-            avaloha/teleop_browser.cpp)
+            avaloha/teleop_browser.cpp avaloha/dataset_command.cpp)
 
-target_link_libraries(avaloha_cli_media PUBLIC avaloha_cli avaloha::app_uvc avaloha::app_bringup avaloha::app_media avaloha::app_bench avaloha::app_sweep avaloha::app_browser opencv_core
+target_link_libraries(avaloha_cli_media PUBLIC avaloha_cli avaloha::app_lerobot avaloha::app_uvc avaloha::app_bringup avaloha::app_media avaloha::app_bench avaloha::app_sweep avaloha::app_browser opencv_core
                       opencv_imgproc opencv_imgcodecs opencv_videoio PRIVATE avaloha_warnings)
 target_include_directories(avaloha_cli_media SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(avaloha_cli_media PRIVATE AVALOHA_WITH_SIM_DEMO=1)

@@ -34,9 +34,11 @@ packages=(
   libgstreamer-plugins-bad1.0-dev gstreamer1.0-plugins-base gstreamer1.0-plugins-good
   gstreamer1.0-plugins-bad gstreamer1.0-plugins-ugly gstreamer1.0-nice libnice-dev
   thrift-compiler libthrift-dev libzstd-dev libsnappy-dev
+  libavformat-dev libavcodec-dev libavutil-dev libswscale-dev
 )
-# The browser the headset page is tested in: tests only.
-[ "$mode" != demo ] && packages+=(chromium)
+# The browser the headset page is tested in, and ffprobe (the LeRobot export's videos checked by
+# FFmpeg's own tool): tests only.
+[ "$mode" != demo ] && packages+=(chromium ffmpeg)
 
 install_packages() {
   local missing=()

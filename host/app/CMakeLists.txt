@@ -11,6 +11,7 @@
 #   browser_messages/ the page's messages (fuzzed alone)  bench/   the per-stage bench
 #   sweep/           the paper's sweeps                   act_controller/, eval/: ACT in sessions
 #   bringup/         the guided bring-up, a file a step   errors/  ConfigError (header only)
+#   lerobot/         LeRobot v3.0 datasets: the export, the reader, MP4 on FFmpeg's libraries
 # Every program (`avaloha`, tests, benchmarks) links these and only parses and prints.
 find_package(nlohmann_json REQUIRED)
 
@@ -69,6 +70,19 @@ add_library(avaloha_app_uvc STATIC uvc/src/uvc_cameras.cpp)
 add_library(avaloha::app_uvc ALIAS avaloha_app_uvc)
 target_include_directories(avaloha_app_uvc PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/uvc/include)
 target_link_libraries(avaloha_app_uvc PUBLIC avaloha::app PRIVATE avaloha::hal_uvc avaloha_warnings)
+
+# LeRobot v3.0 datasets (docs/DATASETS.md): the export from our episodes, the metadata reader,
+# and MP4 through FFmpeg's own libraries (exact presentation times, SVT-AV1 / x264; OpenCV's
+# writer sets neither the time base nor the GOP).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(AVALOHA_LIBAV REQUIRED IMPORTED_TARGET libavformat libavcodec libavutil libswscale)
+add_library(avaloha_app_lerobot STATIC lerobot/src/lerobot_export.cpp lerobot/src/lerobot_dataset.cpp
+            lerobot/src/mp4_video.cpp)
+add_library(avaloha::app_lerobot ALIAS avaloha_app_lerobot)
+target_include_directories(avaloha_app_lerobot PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/lerobot/include)
+target_link_libraries(avaloha_app_lerobot PUBLIC avaloha::app_errors nlohmann_json::nlohmann_json
+                      PRIVATE avaloha::app avaloha::record avaloha::parquet avaloha::json_file
+                      PkgConfig::AVALOHA_LIBAV avaloha_warnings)
 
 # Episodes as pictures (MP4 of every camera, contact sheets) with OpenCV's encoders.
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)

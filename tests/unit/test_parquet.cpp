@@ -80,6 +80,21 @@ TEST(Parquet, EveryTypeAndListReadsBackExactlyWithEveryCodecRowGroupSizeDictiona
         }
 }
 
+TEST(Parquet, RowGroupsOfGivenSizesAreWrittenAsGivenAndBadSizesRefused) {
+  const auto t = sample(23);
+  pq::WriteOptions o;
+  o.row_groups = {5, 1, 17};  // one an episode, as LeRobot's data files
+  const auto back = pq::read_bytes(pq::write_bytes(t, o), "groups");
+  expect_same(t, back, "row groups 5 1 17");
+  EXPECT_EQ(back.row_groups, (std::vector<std::int64_t>{5, 1, 17}));
+  for (const std::vector<std::int64_t>& bad :
+       {std::vector<std::int64_t>{5, 17}, std::vector<std::int64_t>{23, 0},
+        std::vector<std::int64_t>{24}}) {
+    o.row_groups = bad;
+    EXPECT_THROW(pq::write_bytes(t, o), pq::ParquetError);
+  }
+}
+
 TEST(Parquet, AnEmptyTableAndAFileOnDiskReadBack) {
   const pq::Table empty = sample(0);
   expect_same(empty, pq::read_bytes(pq::write_bytes(empty), "mem"), "empty");

@@ -111,6 +111,7 @@ void register_kin(CLI::App& app);
 void register_gaze(CLI::App* sim_command);
 void register_collect(CLI::App& app);
 void register_recover(CLI::App& app);
+void register_dataset(CLI::App& app);  // export to LeRobot v3.0, info
 void register_replay(CLI::App& app);
 void register_bench(CLI::App& app);
 void register_train(CLI::App& app);    // needs avaloha::act (libtorch)

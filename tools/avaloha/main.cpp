@@ -52,6 +52,7 @@ int main(int argc, char** argv) {
   cli::register_collect(app);
   cli::register_recover(app);
 #ifdef AVALOHA_WITH_MEDIA
+  cli::register_dataset(app);
   cli::register_demo(app);
   cli::register_replay(app);
   cli::register_bench(app);

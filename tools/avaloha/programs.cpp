@@ -26,6 +26,7 @@ constexpr Forwarded kForwarded[] = {
     {"sim", "render", Program::kMedia}, {"sim", "gaze", Program::kMedia},
     {"", "train", Program::kLearn},     {"", "eval", Program::kLearn},
     {"", "act", Program::kLearn},       {"", "sweep", Program::kMedia},
+    {"", "dataset", Program::kMedia},
 };
 
 const char* program_name(Program p) {
@@ -77,6 +78,9 @@ const char* summary(std::string_view subcommand) {
       {"act",
        "look into an ACT checkpoint: predict (the raw chunk of one recorded observation, no "
        "guard) and info (config, statistics, pipelines, whether LeRobot can load it)"},
+      {"dataset",
+       "datasets that leave the robot: export a folder of episodes as a LeRobot v3.0 dataset "
+       "(lerobot-train reads it), and what a LeRobot dataset holds (info)"},
       {"eval",
        "roll ACT checkpoints out in the simulation on seeded starts, in parallel; the stage "
        "table (per stage, % of episodes) as markdown, CSV and a plot, and rollout videos"},

@@ -389,6 +389,7 @@ Table read_bytes(const std::string& bytes, const std::string& where) {
           f, rg.columns[c], cols[c], rg.num_rows, t.values[c],
           where + " row group " + std::to_string(g) + " column '" + cols[c].column.name + "'");
     t.rows += rg.num_rows;
+    t.row_groups.push_back(rg.num_rows);
   }
   if (t.rows != meta.num_rows)
     throw ParquetError(where + ": the row groups hold " + std::to_string(t.rows) +

@@ -288,6 +288,14 @@ std::vector<fmt::SchemaElement> schema_of(const Table& t) {
 std::string write_bytes(const Table& t, const WriteOptions& o) {
   check(t);
   if (o.row_group_rows < 1) throw ParquetError("row_group_rows must be at least 1");
+  std::int64_t grouped = 0;
+  for (const std::int64_t n : o.row_groups) {
+    if (n < 1) throw ParquetError("row_groups: every row group needs at least one row");
+    grouped += n;
+  }
+  if (!o.row_groups.empty() && grouped != t.rows)
+    throw ParquetError("row_groups add up to " + std::to_string(grouped) + " rows, the table has " +
+                       std::to_string(t.rows));
   std::string file = "PAR1";
   fmt::FileMetaData meta;
   meta.__set_version(1);
@@ -296,7 +304,8 @@ std::string write_bytes(const Table& t, const WriteOptions& o) {
   meta.__set_created_by("avaloha parquet (host/parquet)");
   std::vector<fmt::RowGroup> groups;
   for (std::int64_t r0 = 0; r0 < t.rows || (r0 == 0 && groups.empty() && t.rows == 0);) {
-    const std::int64_t r1 = std::min(t.rows, r0 + o.row_group_rows);
+    const std::int64_t r1 = o.row_groups.empty() ? std::min(t.rows, r0 + o.row_group_rows)
+                                                 : r0 + o.row_groups[groups.size()];
     fmt::RowGroup g;
     g.__set_num_rows(r1 - r0);
     g.__set_file_offset(static_cast<std::int64_t>(file.size()));

@@ -296,6 +296,40 @@ EpisodeReader::Checksums EpisodeReader::verify_checksums() const {
   return r;
 }
 
+std::vector<std::string> EpisodeReader::text_list_attribute(const std::string& name) const {
+  std::vector<std::string> out;
+  const hid_t obj = file_->file;
+  if (H5Aexists(obj, name.c_str()) <= 0) return out;
+  const Id a{H5Aopen(obj, name.c_str(), H5P_DEFAULT), H5Aclose};
+  const Id t{H5Aget_type(a.id), H5Tclose};
+  const Id sp{H5Aget_space(a.id), H5Sclose};
+  if (H5Tget_class(t.id) != H5T_STRING || H5Sget_simple_extent_ndims(sp.id) != 1) return out;
+  hsize_t n = 0;
+  H5Sget_simple_extent_dims(sp.id, &n, nullptr);
+  // Bounded, as the other attributes: a damaged header cannot make this allocate without end.
+  if (n == 0 || n > 100000) return out;
+  if (H5Tis_variable_str(t.id) > 0) {
+    const Id mt{H5Tcopy(H5T_C_S1), H5Tclose};
+    H5Tset_size(mt.id, H5T_VARIABLE);
+    std::vector<char*> p(n, nullptr);
+    if (H5Aread(a.id, mt.id, p.data()) >= 0)
+      for (char* s : p)
+        out.emplace_back(s ? s : "");
+    H5Dvlen_reclaim(mt.id, sp.id, H5P_DEFAULT, p.data());
+    return out;
+  }
+  const std::size_t size = H5Tget_size(t.id);
+  if (size == 0 || size > 4096) return out;
+  std::string buf(n * size, '\0');
+  const Id mt{H5Tcopy(t.id), H5Tclose};
+  if (H5Aread(a.id, mt.id, buf.data()) < 0) return out;
+  for (hsize_t i = 0; i < n; ++i) {
+    const std::string one = buf.substr(i * size, size);
+    out.push_back(one.substr(0, one.find('\0')));
+  }
+  return out;
+}
+
 double EpisodeReader::number_attribute(const std::string& name, double fallback) const {
   if (H5Aexists(file_->file, name.c_str()) <= 0) return fallback;
   const hid_t a = H5Aopen(file_->file, name.c_str(), H5P_DEFAULT);

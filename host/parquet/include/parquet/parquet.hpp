@@ -45,6 +45,7 @@ struct Table {
   std::vector<ColumnValues> values;  // one per column
   std::int64_t rows = 0;
   std::vector<std::pair<std::string, std::string>> metadata;  // the file's key-value metadata
+  std::vector<std::int64_t> row_groups;  // read_file: the rows of each row group (not written)
   // The column of a name; throws ParquetError naming it when there is none.
   std::size_t index(const std::string& name) const;
 };
@@ -52,6 +53,9 @@ struct Table {
 struct WriteOptions {
   Codec codec = Codec::kZstd;
   std::int64_t row_group_rows = 100'000;  // rows per row group (and per data page)
+  // The rows of each row group in order (they add up to the table's rows), e.g. one an episode
+  // as LeRobot writes its data; empty: row_group_rows each.
+  std::vector<std::int64_t> row_groups;
   bool dictionary = false;  // dictionary-encode string columns (as pyarrow does by default)
   bool page_v2 = false;     // data pages v2 (levels outside the compressed values), else v1
 };

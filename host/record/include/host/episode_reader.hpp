@@ -4,12 +4,17 @@
 #pragma once
 
 #include <cstdint>
+#include <filesystem>
 #include <map>
 #include <memory>
 #include <string>
 #include <vector>
 
 namespace avaloha::host {
+
+// The episodes of a dataset folder in order: those index.json lists as kept (as avaloha collect
+// writes it), or else every episode_N.hdf5 by N. Throws std::runtime_error for a torn index.
+std::vector<std::filesystem::path> list_episode_files(const std::filesystem::path& dir);
 
 class EpisodeReader {
  public:
@@ -31,6 +36,8 @@ class EpisodeReader {
   void frame(const std::string& camera, std::int64_t tick, std::vector<std::uint8_t>& rgb,
              int& width, int& height) const;
   std::string text_attribute(const std::string& name) const;  // "" when absent
+  // A 1-D array of strings (joint_names, camera_names); empty when absent or not one.
+  std::vector<std::string> text_list_attribute(const std::string& name) const;
   // Reads every dataset whole and compares it with the SHA-256 the recorder stored in its
   // "sha256" attribute; throws naming the first dataset that differs (changed or damaged since
   // it was recorded). Returns the datasets checked and those that carry no checksum.

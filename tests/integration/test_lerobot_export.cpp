@@ -1,0 +1,396 @@
+// `avaloha dataset export --format lerobot` from the outside: two scripted episodes with six
+// cameras exported, then every rule of the facts sheet (shared/docs/lerobot_dataset_facts.md,
+// section 0) checked on the files, the data read by an independent reader (hyparquet) value for
+// value against the HDF5, the videos decoded at their timestamps (our decoder, and ffprobe where
+// it is installed), and the export's failure modes: an interruption leaves nothing that looks
+// whole, a killed one is started clean, bad input is one line.
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <string>
+
+#include "app/lerobot_dataset.hpp"
+#include "app/lerobot_export.hpp"
+#include "app/mp4_video.hpp"
+#include "host/episode_reader.hpp"
+#include "parquet/parquet.hpp"
+#include "support/run_cli.hpp"
+#include "support/scratch.hpp"
+
+namespace avaloha::testing {
+namespace {
+
+namespace fs = std::filesystem;
+namespace pq = avaloha::parquet;
+using json = nlohmann::json;
+
+std::string run(const std::string& cmd) {
+  std::string out;
+  std::unique_ptr<FILE, int (*)(FILE*)> p(popen(cmd.c_str(), "r"), pclose);
+  if (!p) return out;
+  std::array<char, 4096> buf{};
+  while (std::size_t n = fread(buf.data(), 1, buf.size(), p.get()))
+    out.append(buf.data(), n);
+  return out;
+}
+
+json read_json(const fs::path& p) {
+  std::ifstream f(p);
+  return json::parse(f);
+}
+
+std::vector<fs::path> sorted_files(const fs::path& dir, const std::string& ext) {
+  std::vector<fs::path> out;
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    if (e.path().extension() == ext) out.push_back(e.path());
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+// Two scripted peg-insertion episodes with six 96x128 cameras, collected once for the suite,
+// and their export (H.264, so the test does not wait on AV1 encoding).
+class LeRobotExport : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+#ifdef AVALOHA_LEROBOT_FIXTURE
+    // Made once by ctest's fixture (tests/integration/lerobot_fixture.cmake).
+    if (fs::exists(fs::path(AVALOHA_LEROBOT_FIXTURE) / "ready")) {
+      fixture_ = new fs::path(AVALOHA_LEROBOT_FIXTURE);
+      root_ = new fs::path(scratch("lerobot_export"));
+      std::ifstream log(*fixture_ / "export.log");
+      export_out_ = new std::string((std::istreambuf_iterator<char>(log)), {});
+      return;
+    }
+#endif
+    root_ = new fs::path(scratch("lerobot_export"));
+    fixture_ = new fs::path(*root_);
+    const auto r = run_avaloha("collect --task peg_insertion --episodes 2 --cameras 96x128 --out " +
+                               (*root_ / "hdf5").string());
+    ASSERT_EQ(r.code, 0) << r.out;
+    const auto e = run_avaloha("dataset export --format lerobot --codec h264 --from " +
+                               (*root_ / "hdf5").string() + " --out " +
+                               (*root_ / "lerobot").string() + " --task \"insert the peg\"");
+    export_out_ = new std::string(e.out);
+    ASSERT_EQ(e.code, 0) << e.out;
+  }
+  static void TearDownTestSuite() {
+    std::error_code ec;
+    fs::remove_all(*root_, ec);
+    delete root_;
+    delete fixture_;
+    delete export_out_;
+  }
+  // The episodes and their export (read only); root_: this process's own scratch.
+  static fs::path hdf5() {
+    return *fixture_ / "hdf5";
+  }
+  static fs::path ds() {
+    return *fixture_ / "lerobot";
+  }
+  static inline fs::path* root_ = nullptr;
+  static inline fs::path* fixture_ = nullptr;
+  static inline std::string* export_out_ = nullptr;
+};
+
+TEST_F(LeRobotExport, SaysItsProgressAndWhereTheDatasetIs) {
+  EXPECT_NE(export_out_->find("[1/2]"), std::string::npos) << *export_out_;
+  EXPECT_NE(export_out_->find("left"), std::string::npos) << *export_out_;
+  EXPECT_NE(export_out_->find("--dataset.root=" + ds().string()), std::string::npos)
+      << *export_out_;
+  EXPECT_FALSE(fs::exists(ds().string() + ".partial"));
+}
+
+// Rule 1: info.json's version, an integer fps, the five default features, exact totals.
+TEST_F(LeRobotExport, Rule1InfoHoldsTheVersionFpsDefaultFeaturesAndExactTotals) {
+  const json info = read_json(ds() / "meta" / "info.json");
+  EXPECT_EQ(info["codebase_version"], "v3.0");
+  EXPECT_TRUE(info["fps"].is_number_integer());
+  EXPECT_EQ(info["fps"], 25);
+  for (const char* f : {"timestamp", "frame_index", "episode_index", "index", "task_index"})
+    EXPECT_TRUE(info["features"].contains(f)) << f;
+  std::int64_t frames = 0;
+  for (const auto& f : sorted_files(hdf5(), ".hdf5"))
+    frames += host::EpisodeReader(f.string()).ticks();
+  EXPECT_EQ(info["total_episodes"], 2);
+  EXPECT_EQ(info["total_frames"], frames);
+  EXPECT_EQ(info["total_tasks"], 1);
+  EXPECT_EQ(info["features"]["observation.state"]["shape"], json::array({21}));
+  EXPECT_EQ(info["features"]["observation.images.zed_cam_left"]["shape"],
+            json::array({96, 128, 3}));
+  EXPECT_EQ(info["features"]["observation.images.zed_cam_left"]["names"][2], "channels");
+}
+
+// Rule 2: one column per non-video feature and nothing else; [N] features lists of N, scalars
+// plain columns. Read by hyparquet, an independent reader.
+TEST_F(LeRobotExport, Rule2DataHoldsOneColumnPerNonVideoFeatureReadAlikeByHyparquet) {
+  const json info = read_json(ds() / "meta" / "info.json");
+  std::set<std::string> want;
+  for (const auto& [k, f] : info["features"].items())
+    if (f["dtype"] != "video") want.insert(k);
+  const auto files = sorted_files(ds() / "data", ".parquet");
+  ASSERT_FALSE(files.empty());
+  for (const auto& f : files) {
+    const auto t = pq::read_file(f.string());
+    std::set<std::string> have;
+    for (const auto& c : t.columns) {
+      have.insert(c.name);
+      const auto shape = info["features"][c.name]["shape"];
+      EXPECT_EQ(c.list, shape[0].get<int>() > 1 || shape.size() > 1) << c.name;
+    }
+    EXPECT_EQ(have, want) << f;
+#ifdef AVALOHA_PARQUET_READER
+    const json j = json::parse(run("node " AVALOHA_PARQUET_READER " " + f.string()));
+    ASSERT_EQ(j["num_rows"].get<std::int64_t>(), t.rows);
+    const auto& state = t.values[t.index("observation.state")];
+    for (std::int64_t r = 0; r < t.rows; r += 37) {
+      const auto& row = j["rows"][static_cast<std::size_t>(r)];
+      ASSERT_EQ(row["observation.state"].size(), 21u);
+      for (int k = 0; k < 21; ++k)
+        EXPECT_EQ(row["observation.state"][k].get<double>(),
+                  state.reals[static_cast<std::size_t>(r * 21 + k)]);
+      EXPECT_EQ(std::stoll(row["index"].get<std::string>()),
+                t.values[t.index("index")].ints[static_cast<std::size_t>(r)]);
+    }
+#endif
+  }
+}
+
+// Rule 3 and the round trip: index is the global row, frame_index restarts per episode,
+// timestamp is float32(frame_index / fps); state and action are the HDF5's, bit for bit.
+TEST_F(LeRobotExport, Rule3IndicesAndTimestampsAndTheHdf5ValuesBitForBit) {
+  std::int64_t row = 0;
+  std::vector<double> state, action;
+  std::vector<std::int64_t> index, frame, episode;
+  std::vector<double> stamp;
+  for (const auto& f : sorted_files(ds() / "data", ".parquet")) {
+    const auto t = pq::read_file(f.string());
+    const auto& s = t.values[t.index("observation.state")].reals;
+    const auto& a = t.values[t.index("action")].reals;
+    state.insert(state.end(), s.begin(), s.end());
+    action.insert(action.end(), a.begin(), a.end());
+    for (const char* c : {"index", "frame_index", "episode_index"}) {
+      const auto& v = t.values[t.index(c)].ints;
+      auto& into = std::string(c) == "index"         ? index
+                   : std::string(c) == "frame_index" ? frame
+                                                     : episode;
+      into.insert(into.end(), v.begin(), v.end());
+    }
+    const auto& ts = t.values[t.index("timestamp")].reals;
+    stamp.insert(stamp.end(), ts.begin(), ts.end());
+  }
+  std::int64_t e = 0;
+  for (const auto& f : sorted_files(hdf5(), ".hdf5")) {
+    host::EpisodeReader r(f.string());
+    for (std::int64_t t = 0; t < r.ticks(); ++t, ++row) {
+      const auto i = static_cast<std::size_t>(row);
+      ASSERT_EQ(index[i], row);
+      ASSERT_EQ(frame[i], t);
+      ASSERT_EQ(episode[i], e);
+      ASSERT_EQ(stamp[i], static_cast<double>(static_cast<float>(static_cast<double>(t) / 25)));
+      for (int k = 0; k < 21; ++k) {
+        const auto at = static_cast<std::size_t>(t * 21 + k);
+        ASSERT_EQ(static_cast<float>(state[i * 21 + static_cast<std::size_t>(k)]),
+                  static_cast<float>(r.qpos()[at]));
+        ASSERT_EQ(static_cast<float>(action[i * 21 + static_cast<std::size_t>(k)]),
+                  static_cast<float>(r.action()[at]));
+      }
+    }
+    ++e;
+  }
+  EXPECT_EQ(static_cast<std::size_t>(row), index.size());
+}
+
+// Rules 4 and 5: row i of meta/episodes is episode i, its rows contiguous, in one data file, a
+// row group each.
+TEST_F(LeRobotExport, Rules4And5EpisodesAreContiguousOnePerRowAndOneRowGroupEach) {
+  const auto d = app::read_lerobot_dataset(ds().string());
+  ASSERT_EQ(d.episode_rows.size(), 2u);
+  std::int64_t next = 0;
+  for (std::size_t i = 0; i < d.episode_rows.size(); ++i) {
+    const auto& e = d.episode_rows[i];
+    EXPECT_EQ(e.index, static_cast<std::int64_t>(i));
+    EXPECT_EQ(e.from, next);
+    next = e.to;
+    const auto t = pq::read_file(d.data_file(e));
+    const auto& ep = t.values[t.index("episode_index")].ints;
+    EXPECT_EQ(std::count(ep.begin(), ep.end(), e.index), e.length);
+    EXPECT_EQ(e.tasks, std::vector<std::string>{"insert the peg"});
+  }
+  EXPECT_EQ(next, d.frames);
+}
+
+// Rule 6: tasks.parquet carries the pandas metadata that makes `task` its index.
+TEST_F(LeRobotExport, Rule6TasksCarryThePandasIndex) {
+  const auto t = pq::read_file((ds() / "meta" / "tasks.parquet").string());
+  bool found = false;
+  for (const auto& [k, v] : t.metadata)
+    if (k == "pandas") {
+      const auto m = json::parse(v);
+      EXPECT_EQ(m["index_columns"], json::array({"task"}));
+      EXPECT_EQ(m["columns"][1]["name"], "task");
+      found = true;
+    }
+  EXPECT_TRUE(found);
+  EXPECT_EQ(t.values[t.index("task")].texts, std::vector<std::string>{"insert the peg"});
+  EXPECT_EQ(t.values[t.index("task_index")].ints, std::vector<std::int64_t>{0});
+}
+
+// Rule 7: in every mp4, frame k of an episode is presented at from_timestamp + k / fps within
+// 1e-4 s, and the frames are the recorded ones within the codec's loss.
+TEST_F(LeRobotExport, Rule7EveryFrameIsPresentedAtItsTimestampAndLooksLikeTheRecording) {
+  const auto d = app::read_lerobot_dataset(ds().string());
+  const auto files = sorted_files(hdf5(), ".hdf5");
+  for (const auto& cam : d.cameras) {
+    const std::string file = d.video_file(d.episode_rows[0], cam);
+    app::Mp4Reader r(file);
+    EXPECT_EQ(r.codec(), "h264");
+    EXPECT_EQ(r.timescale() % 25, 0);
+    std::int64_t k = 0;
+    app::DecodedFrame f;
+    double worst_mae = 0;
+    std::size_t e = 0;
+    std::int64_t in_episode = 0;
+    auto reader = std::make_unique<host::EpisodeReader>(files[0].string());
+    while (r.next(f)) {
+      while (in_episode >= d.episode_rows[e].length) {
+        ++e;
+        in_episode = 0;
+        reader = std::make_unique<host::EpisodeReader>(files[e].string());
+      }
+      double from = -1;
+      for (const auto& v : d.episode_rows[e].videos)
+        if (v.key == cam) from = v.from_timestamp;
+      const double want = from + static_cast<double>(in_episode) / 25;
+      ASSERT_NEAR(f.pts_s, want, 1e-4) << cam << " frame " << k;
+      if (in_episode % 50 == 0) {
+        std::vector<std::uint8_t> rgb;
+        int w = 0, h = 0;
+        reader->frame(cam.substr(std::string("observation.images.").size()), in_episode, rgb, w, h);
+        double sum = 0;
+        for (std::size_t i = 0; i < rgb.size(); ++i)
+          sum += std::abs(static_cast<int>(rgb[i]) - static_cast<int>(f.rgb[i]));
+        worst_mae = std::max(worst_mae, sum / static_cast<double>(rgb.size()));
+      }
+      ++k;
+      ++in_episode;
+    }
+    EXPECT_EQ(k, d.frames) << cam;
+    // H.264 at crf 30 on 96x128 renders: a mean absolute error of a few levels of 255.
+    EXPECT_LT(worst_mae, 12.0) << cam;
+  }
+}
+
+TEST_F(LeRobotExport, Rule7FfprobeSeesAConstantRateFromZero) {
+  if (std::system("command -v ffprobe >/dev/null 2>&1") != 0)
+    GTEST_SKIP() << "ffprobe is not installed (apt install ffmpeg)";
+  const auto d = app::read_lerobot_dataset(ds().string());
+  const std::string file = d.video_file(d.episode_rows[0], d.cameras[0]);
+  const std::string out =
+      run("ffprobe -v error -select_streams v:0 -show_entries frame=pts_time "
+          "-of csv=p=0 " +
+          file);
+  std::istringstream lines(out);
+  std::string line;
+  std::int64_t k = 0;
+  while (std::getline(lines, line)) {
+    if (line.empty()) continue;
+    ASSERT_NEAR(std::stod(line), static_cast<double>(k) / 25, 1e-4) << "frame " << k;
+    ++k;
+  }
+  EXPECT_EQ(k, d.frames);
+}
+
+// Rule 8: stats.json for every feature, mean and std for state and action, images per channel.
+TEST_F(LeRobotExport, Rule8StatsCoverEveryFeatureWithImagesPerChannel) {
+  const json stats = read_json(ds() / "meta" / "stats.json");
+  const json info = read_json(ds() / "meta" / "info.json");
+  for (const auto& [k, f] : info["features"].items())
+    EXPECT_TRUE(stats.contains(k)) << k;
+  for (const char* k : {"observation.state", "action"}) {
+    EXPECT_EQ(stats[k]["mean"].size(), 21u);
+    EXPECT_EQ(stats[k]["std"].size(), 21u);
+  }
+  const auto& img = stats["observation.images.overhead_cam"];
+  ASSERT_EQ(img["mean"].size(), 3u);
+  EXPECT_TRUE(img["mean"][0].is_array() && img["mean"][0][0].is_array());
+  EXPECT_GE(img["min"][0][0][0].get<double>(), 0.0);
+  EXPECT_LE(img["max"][0][0][0].get<double>(), 1.0);
+  // The state's mean is the frames' mean: recompute it from the HDF5.
+  double sum = 0;
+  std::int64_t n = 0;
+  for (const auto& f : sorted_files(hdf5(), ".hdf5")) {
+    host::EpisodeReader r(f.string());
+    for (std::int64_t t = 0; t < r.ticks(); ++t, ++n)
+      sum += static_cast<float>(r.qpos()[static_cast<std::size_t>(t * 21)]);
+  }
+  EXPECT_NEAR(stats["observation.state"]["mean"][0].get<double>(), sum / static_cast<double>(n),
+              1e-9);
+  EXPECT_EQ(stats["observation.state"]["count"][0], n);
+}
+
+TEST_F(LeRobotExport, InfoSaysWhatTheDatasetHolds) {
+  const auto r = run_avaloha("dataset info --json " + ds().string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const json j = json::parse(r.out.substr(r.out.find('{')));
+  EXPECT_EQ(j["episodes"], 2);
+  EXPECT_EQ(j["fps"], 25);
+  EXPECT_EQ(j["cameras"].size(), 6u);
+  EXPECT_EQ(j["tasks"], json::array({"insert the peg"}));
+  const auto text = run_avaloha("dataset info " + ds().string());
+  ASSERT_EQ(text.code, 0) << text.out;
+  EXPECT_NE(text.out.find("observation.state: float32 [21]"), std::string::npos) << text.out;
+}
+
+// An interruption between episodes leaves nothing under OUT and no partial folder; one that was
+// killed (its partial folder left) is started clean by the next export.
+TEST_F(LeRobotExport, AnInterruptedExportLeavesNothingThatLooksWholeAndAKilledOneStartsClean) {
+  const auto out = *root_ / "interrupted";
+  std::atomic<bool> stop{false};
+  app::LeRobotExportRequest rq;
+  rq.from = hdf5().string();
+  rq.out = out.string();
+  rq.video.codec = app::VideoCodec::kH264;
+  rq.stop = &stop;
+  const auto rep = app::export_lerobot(rq, [&](const app::LeRobotExportProgress&) { stop = true; });
+  EXPECT_TRUE(rep.interrupted);
+  EXPECT_FALSE(fs::exists(out));
+  EXPECT_FALSE(fs::exists(out.string() + ".partial"));
+  // What a SIGKILL leaves: a partial folder with files in it.
+  fs::create_directories(out.string() + ".partial/data/chunk-000");
+  std::ofstream(out.string() + ".partial/data/chunk-000/file-000.parquet") << "torn";
+  rq.stop = nullptr;
+  const auto again = app::export_lerobot(rq);
+  EXPECT_TRUE(again.restarted);
+  EXPECT_FALSE(again.interrupted);
+  EXPECT_EQ(app::read_lerobot_dataset(out.string()).episodes, 2);
+}
+
+TEST_F(LeRobotExport, BadInputIsOneLineNamingTheFlag) {
+  const std::string from = " --from " + hdf5().string();
+  struct Case {
+    std::string args, says;
+  };
+  for (const Case& c :
+       {Case{"--format parquet" + from + " --out /tmp/x_never", "--format 'parquet'"},
+        Case{"--format lerobot --from /nonexistent --out /tmp/x_never", "--from /nonexistent"},
+        Case{"--format lerobot" + from + " --out " + ds().string(), "exists"},
+        Case{"--format lerobot --codec vp9" + from + " --out /tmp/x_never", "--codec 'vp9'"}}) {
+    const auto r = run_avaloha("dataset export " + c.args);
+    EXPECT_EQ(r.code, 2) << r.out;
+    EXPECT_NE(r.out.find(c.says), std::string::npos) << r.out;
+    EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 1) << r.out;
+  }
+  const auto r = run_avaloha("dataset info " + hdf5().string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("no meta/info.json"), std::string::npos) << r.out;
+}
+
+}  // namespace
+}  // namespace avaloha::testing
