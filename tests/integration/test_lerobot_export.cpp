@@ -348,6 +348,30 @@ TEST_F(LeRobotExport, InfoSaysWhatTheDatasetHolds) {
   EXPECT_NE(text.out.find("observation.state: float32 [21]"), std::string::npos) << text.out;
 }
 
+// The round trip's other half: an exported episode's actions, replayed on the simulation from
+// the task and seed the export kept, reach the stage the HDF5 episode reaches.
+TEST_F(LeRobotExport, AReplayOfAnExportedEpisodeReachesTheSameStageAsTheOriginal) {
+  for (int e = 0; e < 2; ++e) {
+    const auto a = run_avaloha("replay --json --check --dataset " + ds().string() + " --episode " +
+                               std::to_string(e));
+    ASSERT_EQ(a.code, 0) << a.out;
+    const auto b = run_avaloha("replay --json --check --episode " +
+                               (hdf5() / ("episode_" + std::to_string(e) + ".hdf5")).string());
+    ASSERT_EQ(b.code, 0) << b.out;
+    const json ja = json::parse(a.out.substr(a.out.find('{')));
+    const json jb = json::parse(b.out.substr(b.out.find('{')));
+    EXPECT_EQ(ja["replay"]["final_stage"], jb["replay"]["final_stage"]) << e;
+    EXPECT_EQ(ja["replay"]["best_stage"], jb["replay"]["best_stage"]) << e;
+    EXPECT_EQ(ja["recorded_stage"], jb["recorded_stage"]) << e;
+    EXPECT_EQ(ja["ticks"], jb["ticks"]) << e;
+    EXPECT_TRUE(ja["replay"]["matches"].get<bool>()) << a.out;
+  }
+  const auto bad = run_avaloha("replay --check --dataset " + ds().string() + " --episode 7");
+  EXPECT_EQ(bad.code, 2) << bad.out;
+  EXPECT_NE(bad.out.find("has episodes 0..1"), std::string::npos) << bad.out;
+  EXPECT_EQ(std::count(bad.out.begin(), bad.out.end(), '\n'), 1) << bad.out;
+}
+
 // An interruption between episodes leaves nothing under OUT and no partial folder; one that was
 // killed (its partial folder left) is started clean by the next export.
 TEST_F(LeRobotExport, AnInterruptedExportLeavesNothingThatLooksWholeAndAKilledOneStartsClean) {

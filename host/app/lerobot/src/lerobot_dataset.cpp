@@ -84,6 +84,45 @@ json LeRobotDataset::to_json() const {
           {"stats", stats}};
 }
 
+LeRobotEpisodeData read_lerobot_episode(const LeRobotDataset& d, std::int64_t episode) {
+  if (episode < 0 || episode >= static_cast<std::int64_t>(d.episode_rows.size()))
+    throw ConfigError("--episode " + std::to_string(episode) + ": " + d.dir + " has episodes 0.." +
+                      std::to_string(d.episode_rows.size() - 1));
+  const LeRobotEpisode& e = d.episode_rows[static_cast<std::size_t>(episode)];
+  const std::string file = d.data_file(e);
+  LeRobotEpisodeData out;
+  try {
+    const auto t = parquet::read_file(file);
+    const auto& ep = column(t, "episode_index", file).ints;
+    auto take = [&](const std::string& name, std::vector<double>& into, int& dim) {
+      const auto& c = column(t, name, file);
+      if (!t.columns[t.index(name)].list)
+        throw ConfigError(file + ": column '" + name + "' is not a list (a vector feature)");
+      for (std::size_t r = 0; r < ep.size(); ++r) {
+        if (ep[r] != episode) continue;
+        const auto n = c.offsets[r + 1] - c.offsets[r];
+        if (dim == 0) dim = static_cast<int>(n);
+        if (n != dim)
+          throw ConfigError(file + ": column '" + name + "' has rows of " + std::to_string(dim) +
+                            " and " + std::to_string(n) + " values");
+        into.insert(into.end(), c.reals.begin() + c.offsets[r], c.reals.begin() + c.offsets[r + 1]);
+      }
+    };
+    take("action", out.action, out.action_dim);
+    if (std::any_of(d.features.begin(), d.features.end(),
+                    [](const LeRobotFeature& f) { return f.name == "observation.state"; }))
+      take("observation.state", out.state, out.state_dim);
+  } catch (const parquet::ParquetError& ex) {
+    throw ConfigError(ex.what());
+  }
+  out.length = out.action_dim ? static_cast<std::int64_t>(out.action.size()) / out.action_dim : 0;
+  if (out.length != e.length)
+    throw ConfigError(file + ": episode " + std::to_string(episode) + " has " +
+                      std::to_string(out.length) + " rows, meta/episodes says " +
+                      std::to_string(e.length));
+  return out;
+}
+
 LeRobotDataset read_lerobot_dataset(const std::string& dir_text) {
   LeRobotDataset d;
   d.dir = dir_text;
@@ -193,6 +232,20 @@ LeRobotDataset read_lerobot_dataset(const std::string& dir_text) {
                             std::to_string(e.length) + "; expected to start at " +
                             std::to_string(next));
         next = e.to;
+        auto optional_int = [&](const char* name) -> std::int64_t {
+          try {
+            return t.values[t.index(name)].ints.at(i);
+          } catch (const std::exception&) {
+            return -1;
+          }
+        };
+        e.seed = optional_int("avaloha/seed");
+        e.stage = optional_int("avaloha/stage");
+        try {
+          e.sim_task = t.values[t.index("avaloha/task")].texts.at(i);
+        } catch (const std::exception&) {
+          e.sim_task.clear();
+        }
         for (const auto& cam : d.cameras) {
           LeRobotEpisode::Video v;
           v.key = cam;

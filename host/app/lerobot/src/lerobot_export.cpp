@@ -125,8 +125,8 @@ class ImageStats {
 struct SourceEpisode {
   fs::path file;
   std::int64_t ticks = 0;
-  std::string task;
-  json extras;  // seed, stage, max_stage, success (what the episode says of itself)
+  std::string task, sim_task;  // the task's text; the simulation's task (peg_insertion)
+  json extras;                 // seed, stage, max_stage, success (what the episode says of itself)
 };
 
 // A list column of float32 (or float64) values, a row at a time.
@@ -393,7 +393,8 @@ LeRobotExportReport export_lerobot(
                             ": one dataset has one set of cameras");
       }
       if (e.ticks < 1) throw ConfigError(f.string() + ": an episode without ticks");
-      e.task = rq.task.empty() ? r.text_attribute("task") : rq.task;
+      e.sim_task = r.text_attribute("task");
+      e.task = rq.task.empty() ? e.sim_task : rq.task;
       if (e.task.empty())
         throw ConfigError(f.string() + " names no task: give one with --task \"...\"");
       if (std::find(tasks.begin(), tasks.end(), e.task) == tasks.end()) tasks.push_back(e.task);
@@ -516,6 +517,7 @@ LeRobotExportReport export_lerobot(
   ListColumn ep_tasks("tasks", parquet::Physical::kByteArray);
   ep_tasks.column.utf8 = true;
   ScalarColumn ep_source("avaloha/source", parquet::Physical::kByteArray, true);
+  ScalarColumn ep_sim_task("avaloha/task", parquet::Physical::kByteArray, true);
   std::map<std::string, std::vector<FeatureStats>> per_episode;  // feature -> each episode's
   std::vector<std::string> stat_order;
   std::map<std::string, std::unique_ptr<ListColumn>> stat_cols;  // "stats/f/s" -> column
@@ -658,6 +660,7 @@ LeRobotExportReport export_lerobot(
       for (const auto& [k, v] : src.extras.items())
         ep_int("avaloha/" + k, v.get<std::int64_t>());
       ep_source.values.texts.push_back(src.file.filename().string());
+      ep_sim_task.values.texts.push_back(src.sim_task);
     } catch (const ConfigError&) {
       cleanup();
       throw;
@@ -726,6 +729,8 @@ LeRobotExportReport export_lerobot(
       add_int_col(std::string("avaloha/") + k);
     cols.push_back(ep_source.column);
     vals.push_back(ep_source.values);
+    cols.push_back(ep_sim_task.column);
+    vals.push_back(ep_sim_task.values);
     parquet::WriteOptions o;
     o.codec = parquet::Codec::kSnappy;
     o.dictionary = true;

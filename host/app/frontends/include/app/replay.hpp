@@ -2,7 +2,9 @@
 // the stage it recorded? (`avaloha replay --check`.)
 #pragma once
 
+#include <cstdint>
 #include <string>
+#include <vector>
 
 #include "host/episode_reader.hpp"
 #include "host/loop.hpp"
@@ -17,5 +19,12 @@ struct ReplayResult {
 
 // Throws ConfigError naming the episode (no task, a scene with another number of joints).
 ReplayResult replay_episode(const host::EpisodeReader& episode, const std::string& path);
+
+// The same for actions from anywhere (a LeRobot dataset's episode): `actions` rows x joints,
+// replayed on `task` from `seed`; recorded_stage is the caller's to fill. `where` names the
+// episode in errors.
+ReplayResult replay_actions(const std::string& task, std::uint64_t seed,
+                            const std::vector<double>& actions, int joints,
+                            const std::string& where);
 
 }  // namespace avaloha::app

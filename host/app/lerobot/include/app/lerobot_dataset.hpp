@@ -22,6 +22,10 @@ struct LeRobotEpisode {
   std::int64_t index = 0, length = 0, from = 0, to = 0;  // from/to: global rows [from, to)
   int data_chunk = 0, data_file = 0;
   std::vector<std::string> tasks;
+  // What an avaloha export adds (avaloha/* columns): the simulation task, seed and the stage
+  // reached; empty / -1 in anybody else's dataset.
+  std::string sim_task;
+  std::int64_t seed = -1, stage = -1;
   // Per camera key: chunk, file, from_timestamp.
   struct Video {
     std::string key;
@@ -46,6 +50,15 @@ struct LeRobotDataset {
   std::string data_file(const LeRobotEpisode& e) const;
   std::string video_file(const LeRobotEpisode& e, const std::string& key) const;
 };
+
+// One episode's rows of the data files: its actions and states, rows x dim.
+struct LeRobotEpisodeData {
+  std::int64_t length = 0;
+  int action_dim = 0, state_dim = 0;
+  std::vector<double> action, state;
+};
+// Throws ConfigError naming the file and the column (no `action`, rows of another length).
+LeRobotEpisodeData read_lerobot_episode(const LeRobotDataset& dataset, std::int64_t episode);
 
 // Reads and checks a dataset's metadata; throws ConfigError naming the file and what is wrong
 // (a version before v3.0, totals that disagree with the episodes, a tasks table without the
