@@ -171,6 +171,19 @@ if(AVALOHA_TOOLS)
     gtest_discover_tests(test_lerobot_export DISCOVERY_TIMEOUT 30
                          PROPERTIES TIMEOUT 120 FIXTURES_REQUIRED lerobot_export)
     add_dependencies(test_lerobot_export avaloha avaloha-media)
+    if(TARGET avaloha_app_lerobot_train)
+      add_executable(test_lerobot_train integration/test_lerobot_train.cpp
+                     $<TARGET_OBJECTS:avaloha_test_tmp_cleanup>)
+      target_link_libraries(test_lerobot_train PRIVATE GTest::gtest_main avaloha_warnings
+                            avaloha::app_lerobot_train avaloha::act)
+      target_include_directories(test_lerobot_train PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+      target_compile_definitions(test_lerobot_train PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>"
+                                 AVALOHA_LEROBOT_FIXTURE="${lerobot_fixture}")
+      gtest_discover_tests(test_lerobot_train DISCOVERY_TIMEOUT 30
+                           PROPERTIES TIMEOUT 120 FIXTURES_REQUIRED lerobot_export
+                           ENVIRONMENT "OMP_WAIT_POLICY=PASSIVE")
+      add_dependencies(test_lerobot_train avaloha avaloha-learn)
+    endif()
   endif()
   if(TARGET avaloha_sim)
     # HIL lockstep, recording and faults through `avaloha run` and the loop itself.

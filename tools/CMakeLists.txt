@@ -56,6 +56,7 @@ if(TARGET avaloha_act)
   add_executable(avaloha-learn avaloha/main.cpp avaloha/train_command.cpp avaloha/eval_command.cpp
                  avaloha/act_command.cpp)
   target_link_libraries(avaloha-learn PRIVATE avaloha_cli avaloha_cli_media avaloha::app_act avaloha::app_eval
+                        avaloha::app_lerobot_train
                         avaloha::act avaloha_warnings)
   target_compile_definitions(avaloha-learn PRIVATE AVALOHA_WITH_MEDIA=1 AVALOHA_WITH_ACT=1)
   set_target_properties(avaloha-learn PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)

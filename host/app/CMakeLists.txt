@@ -12,6 +12,7 @@
 #   sweep/           the paper's sweeps                   act_controller/, eval/: ACT in sessions
 #   bringup/         the guided bring-up, a file a step   errors/  ConfigError (header only)
 #   lerobot/         LeRobot v3.0 datasets: the export, the reader, MP4 on FFmpeg's libraries
+#   lerobot_train/   a LeRobot dataset as ACT's training set (libtorch builds only)
 # Every program (`avaloha`, tests, benchmarks) links these and only parses and prints.
 find_package(nlohmann_json REQUIRED)
 
@@ -152,6 +153,13 @@ if(TARGET avaloha_act)
   add_library(avaloha::app_act ALIAS avaloha_app_act)
   target_include_directories(avaloha_app_act PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/act_controller/include)
   target_link_libraries(avaloha_app_act PUBLIC avaloha::session PRIVATE avaloha::act avaloha_warnings)
+  # A LeRobot v3.0 dataset as ACT's training set (avaloha train --dataset).
+  add_library(avaloha_app_lerobot_train STATIC lerobot_train/src/lerobot_training_set.cpp)
+  add_library(avaloha::app_lerobot_train ALIAS avaloha_app_lerobot_train)
+  target_include_directories(avaloha_app_lerobot_train PUBLIC
+                             ${CMAKE_CURRENT_SOURCE_DIR}/lerobot_train/include)
+  target_link_libraries(avaloha_app_lerobot_train PUBLIC avaloha::act
+                        PRIVATE avaloha::app_lerobot avaloha_warnings)
   add_library(avaloha_app_eval STATIC eval/src/eval.cpp)
   add_library(avaloha::app_eval ALIAS avaloha_app_eval)
   target_include_directories(avaloha_app_eval PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/eval/include)

@@ -9,6 +9,7 @@
 #include <optional>
 
 #include "app/folder_lock.hpp"
+#include "app/lerobot_training_set.hpp"
 #include "common.hpp"
 #include "host/act/policy.hpp"
 #include "host/act/train.hpp"
@@ -60,12 +61,15 @@ int run_train(const Options& o) {
     std::cerr << "loading " << o.dataset << " (" << o.cameras << ": " << cameras.size()
               << " cameras at " << width << "x" << height << ")\n";
   act::Dataset data;
+  const auto shown = [&](int done, int total) {
+    if (!o.json_out) std::cerr << "\r  " << done << "/" << total << std::flush;
+  };
   try {
-    data = act::load_dataset(o.dataset, cameras, height, width, o.max_episodes,
-                             [&](int done, int total) {
-                               if (!o.json_out)
-                                 std::cerr << "\r  " << done << "/" << total << std::flush;
-                             });
+    // A LeRobot v3.0 dataset (meta/info.json) or a folder of our HDF5 episodes: one training set.
+    data = app::is_lerobot_dataset(o.dataset)
+               ? app::load_lerobot_training_set(o.dataset, cameras, height, width, o.max_episodes,
+                                                shown)
+               : act::load_dataset(o.dataset, cameras, height, width, o.max_episodes, shown);
   } catch (const std::runtime_error& e) {
     throw UsageError(e.what());
   }
@@ -201,7 +205,10 @@ int run_train(const Options& o) {
 void register_train(CLI::App& app) {
   auto o = std::make_shared<Options>();
   auto* c = app.add_subcommand("train", summary("train"));
-  c->add_option("--dataset", o->dataset, "folder with episode_*.hdf5 (and index.json)")->required();
+  c->add_option("--dataset", o->dataset,
+                "folder with episode_*.hdf5 (and index.json), or a LeRobot v3.0 dataset "
+                "(meta/info.json: avaloha dataset export, or LeRobot's own)")
+      ->required();
   c->add_option("--cameras", o->cameras,
                 "AV, AV+Static, AV+Wrist, AV+Static+Wrist (3-arm data, 21 joints), Static, "
                 "Static+Wrist, Wrist (2-arm re-render, 14)")
