@@ -45,7 +45,8 @@ if(AVALOHA_NODE)
   avaloha_test(test_parquet_hyparquet integration/test_parquet_hyparquet.cpp)
   target_link_libraries(test_parquet_hyparquet PRIVATE avaloha::parquet nlohmann_json::nlohmann_json)
   target_compile_definitions(test_parquet_hyparquet PRIVATE
-                             AVALOHA_PARQUET_READER="${CMAKE_CURRENT_SOURCE_DIR}/parquet/read.mjs")
+                             AVALOHA_PARQUET_READER="${CMAKE_CURRENT_SOURCE_DIR}/parquet/read.mjs"
+                             AVALOHA_PARQUET_DUCKDB="${CMAKE_CURRENT_SOURCE_DIR}/parquet/duckdb.mjs")
 endif()
 
 avaloha_test(test_episode_recorder unit/test_episode_recorder.cpp)
@@ -167,7 +168,8 @@ if(AVALOHA_TOOLS)
     target_include_directories(test_lerobot_export PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
     target_compile_definitions(test_lerobot_export PRIVATE AVALOHA_CLI_EXE="$<TARGET_FILE:avaloha>"
                                AVALOHA_LEROBOT_FIXTURE="${lerobot_fixture}"
-                               $<$<BOOL:${AVALOHA_NODE}>:AVALOHA_PARQUET_READER="${CMAKE_CURRENT_SOURCE_DIR}/parquet/read.mjs">)
+                               $<$<BOOL:${AVALOHA_NODE}>:AVALOHA_PARQUET_READER="${CMAKE_CURRENT_SOURCE_DIR}/parquet/read.mjs">
+                               $<$<BOOL:${AVALOHA_NODE}>:AVALOHA_PARQUET_DUCKDB="${CMAKE_CURRENT_SOURCE_DIR}/parquet/duckdb.mjs">)
     gtest_discover_tests(test_lerobot_export DISCOVERY_TIMEOUT 30
                          PROPERTIES TIMEOUT 120 FIXTURES_REQUIRED lerobot_export)
     add_dependencies(test_lerobot_export avaloha avaloha-media)

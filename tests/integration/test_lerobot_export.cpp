@@ -162,6 +162,58 @@ TEST_F(LeRobotExport, Rule2DataHoldsOneColumnPerNonVideoFeatureReadAlikeByHyparq
   }
 }
 
+#ifdef AVALOHA_PARQUET_DUCKDB
+// Every Parquet file the export writes (data, meta/episodes, meta/tasks) read by DuckDB, a second
+// independent reader: the same columns and types, and every value equal to what we wrote.
+TEST_F(LeRobotExport, EveryParquetFileReadsAlikeInDuckDb) {
+  auto type_name = [](const pq::Column& c) {
+    std::string t = c.type == pq::Physical::kFloat    ? "FLOAT"
+                    : c.type == pq::Physical::kDouble ? "DOUBLE"
+                    : c.type == pq::Physical::kInt64  ? "BIGINT"
+                    : c.utf8                          ? "VARCHAR"
+                                                      : "?";
+    return c.list ? t + "[]" : t;
+  };
+  auto files = sorted_files(ds() / "data", ".parquet");
+  for (const auto& f : sorted_files(ds() / "meta", ".parquet"))
+    files.push_back(f);
+  ASSERT_GE(files.size(), 3u);
+  for (const auto& f : files) {
+    const auto t = pq::read_file(f.string());
+    const json j = json::parse(run("node " AVALOHA_PARQUET_DUCKDB " read " + f.string()));
+    ASSERT_EQ(j["schema"].size(), t.columns.size()) << f;
+    for (std::size_t c = 0; c < t.columns.size(); ++c) {
+      EXPECT_EQ(j["schema"][c][0], t.columns[c].name) << f;
+      EXPECT_EQ(j["schema"][c][1], type_name(t.columns[c])) << f << " " << t.columns[c].name;
+    }
+    ASSERT_EQ(j["rows"].size(), static_cast<std::size_t>(t.rows)) << f;
+    for (std::size_t c = 0; c < t.columns.size(); ++c) {
+      const auto& col = t.columns[c];
+      const auto& v = t.values[c];
+      for (std::size_t r = 0; r < static_cast<std::size_t>(t.rows); ++r) {
+        const json& cell = j["rows"][r][col.name];
+        const std::string what = f.string() + " " + col.name + " row " + std::to_string(r);
+        auto same = [&](const json& x, std::size_t i) {
+          if (col.type == pq::Physical::kInt64)
+            return x.get<std::string>() == std::to_string(v.ints[i]);
+          if (col.type == pq::Physical::kFloat)
+            return static_cast<float>(x.get<double>()) == static_cast<float>(v.reals[i]);
+          if (col.type == pq::Physical::kDouble) return x.get<double>() == v.reals[i];
+          return x.get<std::string>() == v.texts[i];
+        };
+        if (!col.list) {
+          ASSERT_TRUE(same(cell, r)) << what << ": " << cell;
+          continue;
+        }
+        ASSERT_EQ(cell.size(), static_cast<std::size_t>(v.offsets[r + 1] - v.offsets[r])) << what;
+        for (std::size_t k = 0; k < cell.size(); ++k)
+          ASSERT_TRUE(same(cell[k], static_cast<std::size_t>(v.offsets[r]) + k)) << what;
+      }
+    }
+  }
+}
+#endif
+
 // Rule 3 and the round trip: index is the global row, frame_index restarts per episode,
 // timestamp is float32(frame_index / fps); state and action are the HDF5's, bit for bit.
 TEST_F(LeRobotExport, Rule3IndicesAndTimestampsAndTheHdf5ValuesBitForBit) {

@@ -91,5 +91,56 @@ TEST(ParquetInterop, HyparquetReadsEveryCodecAndEncodingAsWritten) {
     }
 }
 
+#ifdef AVALOHA_PARQUET_DUCKDB
+// The other direction, with a second independent implementation: files DuckDB writes (its own
+// C++ Parquet writer: dictionary encoding, snappy / zstd / uncompressed, row groups of 2048, and a
+// table split over two files) read by host/parquet with every value equal to what DuckDB wrote.
+TEST(ParquetInterop, FilesDuckDbWritesAreReadWithEveryValueEqual) {
+  const auto dir = scratch("parquet_duckdb");
+  const std::string out = run("node " AVALOHA_PARQUET_DUCKDB " write " + dir.string() + " 2>&1");
+  const json j = json::parse(out, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << out;
+  const auto& rows = j["rows"];
+  ASSERT_EQ(rows.size(), 5000u);
+  for (const auto& file : j["files"]) {
+    const std::string path = file.get<std::string>();
+    const auto t = pq::read_file(path);
+    const bool split = path.find("episode_") != std::string::npos;
+    const auto& index = t.values[t.index("index")].ints;
+    ASSERT_EQ(index.size(), static_cast<std::size_t>(t.rows)) << path;
+    if (!split) {
+      EXPECT_EQ(t.rows, 5000) << path;
+      EXPECT_EQ(t.row_groups.size(), 3u) << path;  // 2048 + 2048 + 904
+    }
+    const auto& state = t.values[t.index("observation.state")];
+    const auto& action = t.values[t.index("action")];
+    for (std::int64_t r = 0; r < t.rows; ++r) {
+      const auto i = static_cast<std::size_t>(r);
+      const json& want = rows[static_cast<std::size_t>(index[i])];
+      const std::string what = path + " row " + std::to_string(r);
+      EXPECT_EQ(std::to_string(index[i]), want["index"].get<std::string>()) << what;
+      EXPECT_EQ(std::to_string(t.values[t.index("frame_index")].ints[i]),
+                want["frame_index"].get<std::string>())
+          << what;
+      EXPECT_EQ(static_cast<float>(t.values[t.index("timestamp")].reals[i]),
+                static_cast<float>(want["timestamp"].get<double>()))
+          << what;
+      EXPECT_EQ(t.values[t.index("x")].reals[i], want["x"].get<double>()) << what;
+      EXPECT_EQ(t.values[t.index("task")].texts[i], want["task"].get<std::string>()) << what;
+      ASSERT_EQ(state.offsets[i + 1] - state.offsets[i], 14) << what;
+      for (int k = 0; k < 14; ++k) {
+        EXPECT_EQ(static_cast<float>(state.reals[static_cast<std::size_t>(state.offsets[i] + k)]),
+                  static_cast<float>(want["observation.state"][k].get<double>()))
+            << what;
+        EXPECT_EQ(
+            static_cast<float>(action.reals[static_cast<std::size_t>(action.offsets[i] + k)]),
+            static_cast<float>(want["action"][k].get<double>()))
+            << what;
+      }
+    }
+  }
+}
+#endif
+
 }  // namespace
 }  // namespace avaloha::testing

@@ -167,6 +167,11 @@ TEST(Parquet, BitPackedRunsDecodeAndARunCountThatWouldWrapIsRefused) {
   EXPECT_EQ(d::decode_hybrid(uleb(2 << 1 | 1) + packed, 3, want.size(), "levels"), want);
   // The writer's RLE runs read back.
   EXPECT_EQ(d::decode_hybrid(d::encode_hybrid(want, 3), 3, want.size(), "levels"), want);
+  // A run that promises a group more than the values still to come, its bytes there (DuckDB
+  // pads so): the values past the count are not read, as Arrow reads them.
+  EXPECT_EQ(d::decode_hybrid(uleb(3 << 1 | 1) + packed + std::string(3, '\x7f'), 3, want.size(),
+                             "levels"),
+            want);
   // 2^61 + 1 groups of width 8 would be 2^64 + 8 bytes: once wrapped, the 8 bytes that are there
   // and an RLE run would have read as 10 values.
   for (const std::uint64_t groups :

@@ -49,15 +49,18 @@ std::vector<std::uint32_t> decode_hybrid(std::string_view in, int width, std::si
       if (!(b & 0x80)) break;
     }
     if (header & 1) {  // bit-packed: (header >> 1) groups of 8 values
-      // A run holds at most the values still to come, padded to its group of 8, and its bytes lie
-      // in the input: both bounded before any product is formed, so no count can wrap.
+      // Its bytes must lie in the input, bounded by a division before any product is formed, so
+      // no count can wrap. A run may promise more groups than values are still to come (DuckDB
+      // pads its last run so): as Arrow's decoder does, the values past `count` are not read.
       const std::uint64_t groups = header >> 1;
-      if (groups == 0 || groups > (count - out.size() + 7) / 8)
-        throw ParquetError(what + ": a bit-packed run longer than the values it holds");
+      if (groups == 0) throw ParquetError(what + ": an empty bit-packed run");
+      if (width > 0 && groups > (in.size() - pos) / static_cast<std::uint64_t>(width))
+        throw ParquetError(what + ": the levels end early");
       const std::uint64_t nbytes = groups * static_cast<std::uint64_t>(width);
-      if (nbytes > in.size() - pos) throw ParquetError(what + ": the levels end early");
+      const std::uint64_t left = count - out.size();
+      const std::uint64_t take = groups > left / 8 + 1 ? left : std::min(groups * 8, left);
       std::uint64_t bitpos = 0;
-      for (std::uint64_t v = 0; v < groups * 8 && out.size() < count; ++v) {
+      for (std::uint64_t v = 0; v < take; ++v) {
         std::uint32_t x = 0;
         for (int k = 0; k < width; ++k, ++bitpos) {
           const auto byte = static_cast<std::uint8_t>(in[pos + bitpos / 8]);
