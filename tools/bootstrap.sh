@@ -71,8 +71,9 @@ if [ "$mode" != demo ]; then
   fi
   [ -d tests/browser/node_modules/playwright-core ] ||
     (cd tests/browser && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund >/dev/null)
-  # An independent Parquet reader (hyparquet) for the Parquet library's tests, pinned likewise.
-  [ -d tests/parquet/node_modules/hyparquet ] ||
+  # Independent Parquet implementations (hyparquet, DuckDB) for the Parquet library's tests,
+  # pinned likewise; installed again when package.json names one that is not there.
+  [ -d tests/parquet/node_modules/hyparquet ] && [ -d tests/parquet/node_modules/@duckdb/node-api ] ||
     (cd tests/parquet && npm ci --no-audit --no-fund >/dev/null)
 fi
 [ "$mode" = deps ] && exit 0

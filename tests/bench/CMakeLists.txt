@@ -30,6 +30,11 @@ if(TARGET avaloha_kin)
                         avaloha_warnings)
 endif()
 
+if(TARGET avaloha_app_lerobot)
+  # The MP4 encoder alone, the export benchmark's reference (bench_export.py).
+  add_executable(bench_mp4 bench_mp4.cpp)
+  target_link_libraries(bench_mp4 PRIVATE avaloha::app_lerobot avaloha::record avaloha_warnings)
+endif()
 add_executable(bench_loop_jitter bench_loop_jitter.cpp)
 target_link_libraries(bench_loop_jitter PRIVATE avaloha::host avaloha_warnings)
 
