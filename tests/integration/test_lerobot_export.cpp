@@ -31,14 +31,9 @@ namespace fs = std::filesystem;
 namespace pq = avaloha::parquet;
 using json = nlohmann::json;
 
+// stdout and stderr of a command line (run_cli.hpp).
 std::string run(const std::string& cmd) {
-  std::string out;
-  std::unique_ptr<FILE, int (*)(FILE*)> p(popen(cmd.c_str(), "r"), pclose);
-  if (!p) return out;
-  std::array<char, 4096> buf{};
-  while (std::size_t n = fread(buf.data(), 1, buf.size(), p.get()))
-    out.append(buf.data(), n);
-  return out;
+  return run_command(cmd).out;
 }
 
 json read_json(const fs::path& p) {

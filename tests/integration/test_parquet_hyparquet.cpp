@@ -11,6 +11,7 @@
 #include <string>
 
 #include "parquet/parquet.hpp"
+#include "support/run_cli.hpp"
 #include "support/scratch.hpp"
 
 namespace avaloha::testing {
@@ -19,14 +20,9 @@ namespace {
 namespace pq = avaloha::parquet;
 using json = nlohmann::json;
 
+// stdout and stderr of a command line (run_cli.hpp).
 std::string run(const std::string& cmd) {
-  std::string out;
-  std::unique_ptr<FILE, int (*)(FILE*)> p(popen(cmd.c_str(), "r"), pclose);
-  if (!p) return out;
-  std::array<char, 4096> buf{};
-  while (std::size_t n = fread(buf.data(), 1, buf.size(), p.get()))
-    out.append(buf.data(), n);
-  return out;
+  return run_command(cmd).out;
 }
 
 TEST(ParquetInterop, HyparquetReadsEveryCodecAndEncodingAsWritten) {
@@ -63,7 +59,7 @@ TEST(ParquetInterop, HyparquetReadsEveryCodecAndEncodingAsWritten) {
       const auto path = dir / ("t" + std::to_string(static_cast<int>(codec)) +
                                std::to_string(dictionary) + ".parquet");
       pq::write_file(path.string(), t, o);
-      const std::string out = run("node " AVALOHA_PARQUET_READER " " + path.string() + " 2>&1");
+      const std::string out = run("node " AVALOHA_PARQUET_READER " " + path.string());
       const json j = json::parse(out, nullptr, false);
       ASSERT_FALSE(j.is_discarded()) << out;
       const std::string what = path.filename().string();
@@ -97,7 +93,7 @@ TEST(ParquetInterop, HyparquetReadsEveryCodecAndEncodingAsWritten) {
 // table split over two files) read by host/parquet with every value equal to what DuckDB wrote.
 TEST(ParquetInterop, FilesDuckDbWritesAreReadWithEveryValueEqual) {
   const auto dir = scratch("parquet_duckdb");
-  const std::string out = run("node " AVALOHA_PARQUET_DUCKDB " write " + dir.string() + " 2>&1");
+  const std::string out = run("node " AVALOHA_PARQUET_DUCKDB " write " + dir.string());
   const json j = json::parse(out, nullptr, false);
   ASSERT_FALSE(j.is_discarded()) << out;
   const auto& rows = j["rows"];
@@ -132,9 +128,8 @@ TEST(ParquetInterop, FilesDuckDbWritesAreReadWithEveryValueEqual) {
         EXPECT_EQ(static_cast<float>(state.reals[static_cast<std::size_t>(state.offsets[i] + k)]),
                   static_cast<float>(want["observation.state"][k].get<double>()))
             << what;
-        EXPECT_EQ(
-            static_cast<float>(action.reals[static_cast<std::size_t>(action.offsets[i] + k)]),
-            static_cast<float>(want["action"][k].get<double>()))
+        EXPECT_EQ(static_cast<float>(action.reals[static_cast<std::size_t>(action.offsets[i] + k)]),
+                  static_cast<float>(want["action"][k].get<double>()))
             << what;
       }
     }

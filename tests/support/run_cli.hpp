@@ -27,8 +27,10 @@ inline Run run_command(const std::string& line) {
   return r;
 }
 
+#ifdef AVALOHA_CLI_EXE
 inline Run run_avaloha(const std::string& args) {
   return run_command(std::string(AVALOHA_CLI_EXE) + " " + args);
 }
+#endif
 
 }  // namespace avaloha::testing

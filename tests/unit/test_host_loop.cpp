@@ -10,6 +10,7 @@
 
 #include "host/controllers.hpp"
 #include "host/loop.hpp"
+#include "support/fake_arm.hpp"
 
 namespace avaloha::testing {
 namespace {
@@ -404,21 +405,9 @@ class SlowOnce final : public host::Controller {
 
 // One joint with a hard stop at `stop` below it: past it the joint stays and the effort rises
 // with how far the goal presses into the stop (a servo's current against a bracket).
-class StopArm final : public hal::Arm {
+class StopArm final : public FakeArm {
  public:
-  explicit StopArm(double stop) : stop_(stop) {}
-  std::string_view name() const noexcept override { return "stop"; }
-  int joint_count() const noexcept override { return 1; }
-  std::string_view joint_name(int) const noexcept override { return "wrist"; }
-  void limits(int, double& lo, double& hi) const noexcept override {
-    lo = -2;
-    hi = 2;
-  }
-  bool configure() override { return true; }
-  bool activate() override { return true; }
-  bool deactivate() override { return true; }
-  hal::ArmState state() const noexcept override { return hal::ArmState::kActive; }
-  std::string_view why() const noexcept override { return ""; }
+  explicit StopArm(double stop) : FakeArm("stop", 1, -2, 2, "wrist"), stop_(stop) {}
   hal::IoStatus read(hal::JointState& out) noexcept override {
     out.count = 1;
     out.position[0] = std::max(goal, stop_);

@@ -16,6 +16,7 @@
 #include "host/controllers.hpp"
 #include "host/loop.hpp"
 #include "host/teleop.hpp"
+#include "support/fake_arm.hpp"
 
 namespace avaloha::testing {
 namespace {
@@ -44,38 +45,21 @@ struct Rendezvous {
   }
 };
 
-class BusArm final : public hal::Arm {
+class BusArm final : public FakeArm {
  public:
-  explicit BusArm(std::string port) : port_(std::move(port)) {}
-  std::string_view name() const noexcept override { return port_; }
-  int joint_count() const noexcept override { return 1; }
-  std::string_view joint_name(int) const noexcept override { return "j"; }
-  void limits(int, double& lo, double& hi) const noexcept override {
-    lo = -1;
-    hi = 1;
-  }
-  bool configure() override { return true; }
-  bool activate() override { return true; }
-  bool deactivate() override { return true; }
-  hal::ArmState state() const noexcept override { return hal::ArmState::kActive; }
-  std::string_view why() const noexcept override { return ""; }
+  explicit BusArm(std::string port) : FakeArm(port), port_(std::move(port)) {}
   std::string_view io_channel() const noexcept override { return port_; }
   hal::IoStatus read(hal::JointState& out) noexcept override {
     out.count = 1;
     out.position[0] = 0.0;
     if (++calls == 1) return hal::IoStatus::kOk;  // the loop's start read, before any worker
     if (on_loop_thread.load() && std::this_thread::get_id() != loop_thread) on_loop_thread = false;
-    const int now = ++reading;
-    int seen = max_reading.load();
-    while (now > seen && !max_reading.compare_exchange_weak(seen, now)) {
-    }
     bool ok = true;
     if (rendezvous) ok = rendezvous->meet();
     if (gate) {
       std::unique_lock lock(gate->m);
       gate->cv.wait(lock, [&] { return gate->open; });
     }
-    --reading;
     return ok ? hal::IoStatus::kOk : hal::IoStatus::kStale;
   }
   hal::IoStatus write(std::span<const double>) noexcept override {
@@ -100,8 +84,6 @@ class BusArm final : public hal::Arm {
   std::thread::id loop_thread = std::this_thread::get_id();
   std::atomic<bool> on_loop_thread{true};
   std::atomic<int> calls{0}, writes{0};
-  // Reads in progress at once among arms sharing these counters.
-  static inline std::atomic<int> reading{0}, max_reading{0};
 
  private:
   std::string port_;
@@ -166,8 +148,6 @@ TEST(ParallelBuses, OneAfterAnotherTheSameArmsCannotMeetSoTheSwitchIsReal) {
 }
 
 TEST(ParallelBuses, ArmsThatShareAPortTakeTurnsOnTheLoopThread) {
-  BusArm::reading = 0;
-  BusArm::max_reading = 0;
   BusArm a("/dev/ttyUSB0"), b("/dev/ttyUSB0"), c("/dev/ttyUSB1");
   hal::Arm* arms[] = {&a, &b, &c};
   Ticks clock;
@@ -224,21 +204,9 @@ TEST(ParallelBuses, ASlowBusIsItsOwnArmsStaleReadAndTheOtherArmsAreWrittenEveryT
 }
 
 // The clock moves only inside one bus read, tick 2's, by 1 ms (the start read is call 1).
-class ReadMovesTime final : public hal::Arm {
+class ReadMovesTime final : public FakeArm {
  public:
-  explicit ReadMovesTime(Ticks& clock) : clock_(clock) {}
-  std::string_view name() const noexcept override { return "middle"; }
-  int joint_count() const noexcept override { return 1; }
-  std::string_view joint_name(int) const noexcept override { return "j"; }
-  void limits(int, double& lo, double& hi) const noexcept override {
-    lo = -1;
-    hi = 1;
-  }
-  bool configure() override { return true; }
-  bool activate() override { return true; }
-  bool deactivate() override { return true; }
-  hal::ArmState state() const noexcept override { return hal::ArmState::kActive; }
-  std::string_view why() const noexcept override { return ""; }
+  explicit ReadMovesTime(Ticks& clock) : FakeArm("middle"), clock_(clock) {}
   hal::IoStatus read(hal::JointState& out) noexcept override {
     out.count = 1;
     if (++calls_ == 4) clock_.now += 1'000'000;

@@ -432,6 +432,18 @@ LeRobotExportReport export_lerobot(
     std::error_code ec;
     fs::remove_all(partial, ec);
   };
+  // Whatever fails below takes the partial folder with it, and says what failed in one line.
+  auto guarded = [&](auto&& body) {
+    try {
+      body();
+    } catch (const ConfigError&) {
+      cleanup();
+      throw;
+    } catch (const std::exception& ex) {
+      cleanup();
+      throw ConfigError(std::string(ex.what()));
+    }
+  };
 
   const std::int64_t data_cap = static_cast<std::int64_t>(rq.data_file_mb) * 1024 * 1024;
   const std::int64_t video_cap = static_cast<std::int64_t>(rq.video_file_mb) * 1024 * 1024;
@@ -565,7 +577,7 @@ LeRobotExportReport export_lerobot(
     const std::int64_t n = src.ticks;
     const auto e = static_cast<std::int64_t>(ei);
     const std::int64_t task_index = std::find(tasks.begin(), tasks.end(), src.task) - tasks.begin();
-    try {
+    guarded([&] {
       host::EpisodeReader r(src.file.string());
       // Data: one row group per episode, in a file of its own once this file would pass the cap
       // (an episode is never split; a file's first episode is always taken).
@@ -661,13 +673,7 @@ LeRobotExportReport export_lerobot(
         ep_int("avaloha/" + k, v.get<std::int64_t>());
       ep_source.values.texts.push_back(src.file.filename().string());
       ep_sim_task.values.texts.push_back(src.sim_task);
-    } catch (const ConfigError&) {
-      cleanup();
-      throw;
-    } catch (const std::exception& ex) {
-      cleanup();
-      throw ConfigError(std::string(ex.what()));
-    }
+    });
     index += n;
     rep.frames = index;
     if (progress) {
@@ -683,7 +689,7 @@ LeRobotExportReport export_lerobot(
     }
   }
 
-  try {
+  guarded([&] {
     flush_data();
     for (const auto& cam : cameras)
       close_video(cam);
@@ -813,13 +819,7 @@ LeRobotExportReport export_lerobot(
     f << info.dump(4) << "\n";
     f.close();
     if (!f) throw ConfigError((partial / "meta" / "info.json").string() + ": could not be written");
-  } catch (const ConfigError&) {
-    cleanup();
-    throw;
-  } catch (const std::exception& ex) {
-    cleanup();
-    throw ConfigError(std::string(ex.what()));
-  }
+  });
   // Whole: the lock file goes, the folder takes its name.
   std::error_code ec;
   fs::remove(partial / ".export.lock", ec);
