@@ -177,16 +177,31 @@ TEST_F(LeRobotExport, EveryParquetFileReadsAlikeInDuckDb) {
     const auto t = pq::read_file(f.string());
     const json j = json::parse(run("node " AVALOHA_PARQUET_DUCKDB " read " + f.string()));
     ASSERT_EQ(j["schema"].size(), t.columns.size()) << f;
+    // An image's statistics are nested 3x1x1 (LeRobot's shape; we read them flattened).
+    auto nested = [](const pq::Column& c) {
+      return c.name.rfind("stats/observation.images.", 0) == 0 &&
+             c.name.find("/count") == std::string::npos;
+    };
     for (std::size_t c = 0; c < t.columns.size(); ++c) {
       EXPECT_EQ(j["schema"][c][0], t.columns[c].name) << f;
-      EXPECT_EQ(j["schema"][c][1], type_name(t.columns[c])) << f << " " << t.columns[c].name;
+      EXPECT_EQ(j["schema"][c][1], type_name(t.columns[c]) + (nested(t.columns[c]) ? "[][]" : ""))
+          << f << " " << t.columns[c].name;
     }
     ASSERT_EQ(j["rows"].size(), static_cast<std::size_t>(t.rows)) << f;
     for (std::size_t c = 0; c < t.columns.size(); ++c) {
       const auto& col = t.columns[c];
       const auto& v = t.values[c];
       for (std::size_t r = 0; r < static_cast<std::size_t>(t.rows); ++r) {
-        const json& cell = j["rows"][r][col.name];
+        json cell = j["rows"][r][col.name];
+        if (nested(col)) {  // [[[a]], [[b]], [[c]]] -> [a, b, c]
+          json flat = json::array();
+          for (const auto& x : cell) {
+            EXPECT_EQ(x.size(), 1u);
+            EXPECT_EQ(x[0].size(), 1u);
+            flat.push_back(x[0][0]);
+          }
+          cell = flat;
+        }
         const std::string what = f.string() + " " + col.name + " row " + std::to_string(r);
         auto same = [&](const json& x, std::size_t i) {
           if (col.type == pq::Physical::kInt64)

@@ -95,6 +95,55 @@ TEST(Parquet, RowGroupsOfGivenSizesAreWrittenAsGivenAndBadSizesRefused) {
   }
 }
 
+TEST(Parquet, ListsOfListsAreWrittenNestedAndReadBackFlattened) {
+  // LeRobot's image statistics: per row a 3x1x1 list of lists of lists; and a ragged 2-level
+  // column with empty inner and outer lists.
+  pq::Table t;
+  t.rows = 4;
+  t.columns = {{"stats/img/mean", pq::Physical::kDouble, false, true, 3},
+               {"ragged", pq::Physical::kInt64, false, true, 2}};
+  t.values.resize(2);
+  auto& img = t.values[0];
+  img.inner.resize(2);
+  img.offsets = {0};
+  img.inner[0] = {0};
+  img.inner[1] = {0};
+  for (int r = 0; r < 4; ++r) {
+    for (int c = 0; c < 3; ++c) {
+      img.reals.push_back(0.25 * r + c);
+      img.inner[1].push_back(static_cast<std::int64_t>(img.reals.size()));
+      img.inner[0].push_back(static_cast<std::int64_t>(img.inner[1].size()) - 1);
+    }
+    img.offsets.push_back(static_cast<std::int64_t>(img.inner[0].size()) - 1);
+  }
+  auto& rg = t.values[1];
+  rg.inner.resize(1);
+  // rows: [[1, 2], []], [], [[3]], [[], [4, 5, 6]]
+  rg.offsets = {0, 2, 2, 3, 5};
+  rg.inner[0] = {0, 2, 2, 3, 3, 6};
+  rg.ints = {1, 2, 3, 4, 5, 6};
+  for (const auto codec : {pq::Codec::kUncompressed, pq::Codec::kZstd})
+    for (const bool v2 : {false, true}) {
+      pq::WriteOptions o;
+      o.codec = codec;
+      o.page_v2 = v2;
+      o.row_groups = {1, 3};
+      const auto back = pq::read_bytes(pq::write_bytes(t, o), "nested");
+      ASSERT_EQ(back.rows, 4);
+      EXPECT_EQ(back.values[0].reals, img.reals);
+      EXPECT_EQ(back.values[0].offsets, (std::vector<std::int64_t>{0, 3, 6, 9, 12}));
+      EXPECT_EQ(back.values[1].ints, rg.ints);
+      EXPECT_EQ(back.values[1].offsets, (std::vector<std::int64_t>{0, 2, 2, 3, 6}));
+    }
+  // Offsets that do not nest are refused before anything is written.
+  auto bad = t;
+  bad.values[1].inner[0].back() = 5;
+  EXPECT_THROW(pq::write_bytes(bad, {}), pq::ParquetError);
+  bad = t;
+  bad.values[0].inner.pop_back();
+  EXPECT_THROW(pq::write_bytes(bad, {}), pq::ParquetError);
+}
+
 TEST(Parquet, AnEmptyTableAndAFileOnDiskReadBack) {
   const pq::Table empty = sample(0);
   expect_same(empty, pq::read_bytes(pq::write_bytes(empty), "mem"), "empty");

@@ -1,5 +1,6 @@
 // The reader: any file of flat or list columns of the supported types, as pyarrow (or this
 // writer) writes them; what it cannot read is named (the column, the encoding, the codec).
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -56,6 +57,9 @@ struct Leaf {
   fmt::Type::type type;
   int max_def = 0, max_rep = 0;
   int list_def = 0;  // a list column: the def level at which its repeated group exists
+  // A list of lists (read flattened): the def levels that mean an empty list at some level;
+  // any other below max_def is a null, which is refused.
+  std::vector<int> empty_defs;
   std::vector<std::string> path;
 };
 
@@ -112,9 +116,25 @@ std::vector<Leaf> leaves(const std::vector<fmt::SchemaElement>& s, const std::st
       leaf.list_def = def;
       leaf.path.push_back(mid.name);
       if (mid.__isset.num_children && mid.num_children > 0) {
-        if (mid.num_children != 1 || i + 2 >= s.size() ||
-            (s[i + 2].__isset.num_children && s[i + 2].num_children > 0))
-          throw ParquetError(what + ": a list of structs or of lists is not read here");
+        if (mid.num_children != 1 || i + 2 >= s.size())
+          throw ParquetError(what + ": a list of structs is not read here");
+        // Lists of lists (three-level at every level: optional group, repeated group): read
+        // flattened, each row's values in order.
+        leaf.empty_defs.push_back(leaf.list_def - 1);
+        while (s[i + 2].__isset.num_children && s[i + 2].num_children > 0) {
+          const fmt::SchemaElement& g = s[i + 2];
+          if (g.num_children != 1 || i + 4 >= s.size() ||
+              rep_of(s[i + 3]) != fmt::FieldRepetitionType::REPEATED ||
+              !s[i + 3].__isset.num_children || s[i + 3].num_children != 1 || rep > 7)
+            throw ParquetError(what + ": a list of structs is not read here");
+          if (rep_of(g) == fmt::FieldRepetitionType::OPTIONAL) ++def;
+          leaf.empty_defs.push_back(def);
+          ++def;
+          ++rep;
+          leaf.path.push_back(g.name);
+          leaf.path.push_back(s[i + 3].name);
+          i += 2;
+        }
         prim = &s[i + 2];
         if (rep_of(*prim) == fmt::FieldRepetitionType::REPEATED)
           throw ParquetError(what + ": a list of lists is not read here");
@@ -338,7 +358,10 @@ void read_chunk(std::string_view file, const fmt::ColumnChunk& cc, const Leaf& l
           out.offsets.push_back(static_cast<std::int64_t>(out.size()));
           ++rows_seen;
         }
-        if (!value && def[k] >= static_cast<std::uint32_t>(leaf.list_def))
+        const bool empty_inner = std::find(leaf.empty_defs.begin(), leaf.empty_defs.end(),
+                                           static_cast<int>(def[k])) != leaf.empty_defs.end();
+        if (!value && def[k] >= static_cast<std::uint32_t>(leaf.list_def) &&
+            !(leaf.max_rep > 1 && empty_inner))
           throw ParquetError(what + ": a null element in a list is not read here");
       } else {
         if (!value) throw ParquetError(what + ": a null value is not read here");

@@ -60,14 +60,30 @@ void check(const Table& t) {
     if (n != v.size())
       throw ParquetError("column '" + col.name + "' holds values of another kind than its type");
     if (col.list) {
-      if (v.offsets.size() != static_cast<std::size_t>(t.rows) + 1 || v.offsets.front() != 0 ||
-          v.offsets.back() != static_cast<std::int64_t>(n))
-        throw ParquetError("list column '" + col.name + "' needs rows + 1 offsets from 0 to " +
-                           std::to_string(n));
-      for (std::size_t r = 1; r < v.offsets.size(); ++r)
-        if (v.offsets[r] < v.offsets[r - 1])
-          throw ParquetError("list column '" + col.name + "': offsets go down at row " +
-                             std::to_string(r - 1));
+      if (col.depth < 1 || col.depth > 8 ||
+          v.inner.size() != static_cast<std::size_t>(col.depth - 1))
+        throw ParquetError("list column '" + col.name + "' of depth " + std::to_string(col.depth) +
+                           " needs " + std::to_string(std::max(0, col.depth - 1)) +
+                           " inner offset levels (depth 1..8)");
+      // Each level's offsets: one more than the lists above it hold items, from 0 up to the
+      // count of the level below (the values at the last).
+      std::size_t lists = static_cast<std::size_t>(t.rows);
+      for (int k = 0; k < col.depth; ++k) {
+        const auto& o = k == 0 ? v.offsets : v.inner[static_cast<std::size_t>(k - 1)];
+        const std::size_t items =
+            k + 1 < col.depth ? v.inner[static_cast<std::size_t>(k)].size() - 1 : n;
+        if (k + 1 < col.depth && v.inner[static_cast<std::size_t>(k)].empty())
+          throw ParquetError("list column '" + col.name + "': an inner level without offsets");
+        if (o.size() != lists + 1 || o.front() != 0 || o.back() != static_cast<std::int64_t>(items))
+          throw ParquetError("list column '" + col.name + "' level " + std::to_string(k) +
+                             " needs " + std::to_string(lists + 1) + " offsets from 0 to " +
+                             std::to_string(items));
+        for (std::size_t r = 1; r < o.size(); ++r)
+          if (o[r] < o[r - 1])
+            throw ParquetError("list column '" + col.name + "': offsets go down at row " +
+                               std::to_string(r - 1));
+        lists = items;
+      }
     } else if (n != static_cast<std::size_t>(t.rows)) {
       throw ParquetError("column '" + col.name + "' has " + std::to_string(n) + " values for " +
                          std::to_string(t.rows) + " rows");
@@ -125,32 +141,49 @@ std::string page(fmt::PageHeader h, std::string_view body, Codec codec, std::int
 // One column chunk of rows [r0, r1): an optional dictionary page and one v1 data page.
 fmt::ColumnChunk chunk(const Column& col, const ColumnValues& v, std::int64_t r0, std::int64_t r1,
                        const WriteOptions& o, std::string& file) {
-  const std::size_t from =
-      col.list ? static_cast<std::size_t>(v.offsets[r0]) : static_cast<std::size_t>(r0);
-  const std::size_t to =
-      col.list ? static_cast<std::size_t>(v.offsets[r1]) : static_cast<std::size_t>(r1);
-  // Levels: a scalar is optional (def 1); a list is optional / repeated / optional (def 3: a
-  // value; def 1: an empty list), its rep level 0 at each row's first value.
+  // The values of rows [r0, r1): through every level's offsets down to the values.
+  std::size_t from = static_cast<std::size_t>(r0), to = static_cast<std::size_t>(r1);
+  for (int k = 0; col.list && k < col.depth; ++k) {
+    const auto& off = k == 0 ? v.offsets : v.inner[static_cast<std::size_t>(k - 1)];
+    from = static_cast<std::size_t>(off[from]);
+    to = static_cast<std::size_t>(off[to]);
+  }
+  // Levels: a scalar is optional (def 1). A list of depth d is d times optional group /
+  // repeated group, then an optional element: def 2d + 1 for a value, 2k + 1 for an empty list at
+  // level k; the rep level says at which level a new list begins (0: a new row).
   std::vector<std::uint32_t> rep, def;
   if (col.list) {
-    for (std::int64_t r = r0; r < r1; ++r) {
-      const auto n = v.offsets[r + 1] - v.offsets[r];
-      if (n == 0) {
-        rep.push_back(0);
-        def.push_back(1);
+    const int d = col.depth;
+    auto emit = [&](auto&& self, int k, std::int64_t list, std::uint32_t r) -> void {
+      const auto& off = k == 0 ? v.offsets : v.inner[static_cast<std::size_t>(k - 1)];
+      const std::int64_t a = off[static_cast<std::size_t>(list)],
+                         b = off[static_cast<std::size_t>(list) + 1];
+      if (a == b) {
+        rep.push_back(r);
+        def.push_back(static_cast<std::uint32_t>(2 * k + 1));
+        return;
       }
-      for (std::int64_t k = 0; k < n; ++k) {
-        rep.push_back(k == 0 ? 0 : 1);
-        def.push_back(3);
+      for (std::int64_t i = a; i < b; ++i) {
+        const std::uint32_t ri = i == a ? r : static_cast<std::uint32_t>(k + 1);
+        if (k + 1 == d) {
+          rep.push_back(ri);
+          def.push_back(static_cast<std::uint32_t>(2 * d + 1));
+        } else {
+          self(self, k + 1, i, ri);
+        }
       }
-    }
+    };
+    for (std::int64_t r = r0; r < r1; ++r)
+      emit(emit, 0, r, 0);
   } else {
     def.assign(to - from, 1);
   }
-  const int max_def = col.list ? 3 : 1;
+  const int max_def = col.list ? 2 * col.depth + 1 : 1;
   // v1: each level stream behind its 4-byte length, inside the compressed body; v2: the streams
   // bare and uncompressed before the (compressed) values, their lengths in the header.
-  const std::string rep_levels = col.list ? encode_hybrid(rep, 1) : std::string();
+  const std::string rep_levels =
+      col.list ? encode_hybrid(rep, bit_width(static_cast<std::uint64_t>(col.depth)))
+               : std::string();
   const std::string def_levels = encode_hybrid(def, bit_width(static_cast<std::uint64_t>(max_def)));
   std::string body;
   if (!o.page_v2) {
@@ -164,8 +197,12 @@ fmt::ColumnChunk chunk(const Column& col, const ColumnValues& v, std::int64_t r0
 
   fmt::ColumnMetaData md;
   md.__set_type(physical(col.type));
-  md.__set_path_in_schema(col.list ? std::vector<std::string>{col.name, "list", "element"}
-                                   : std::vector<std::string>{col.name});
+  std::vector<std::string> path{col.name};
+  for (int k = 0; col.list && k < col.depth; ++k) {
+    path.push_back("list");
+    path.push_back("element");
+  }
+  md.__set_path_in_schema(path);
   md.__set_codec(codec_of(o.codec));
   md.__set_num_values(static_cast<std::int64_t>(def.size()));
   std::int64_t raw = 0;
@@ -263,21 +300,24 @@ std::vector<fmt::SchemaElement> schema_of(const Table& t) {
       s.push_back(leaf);
       continue;
     }
-    fmt::SchemaElement outer;
-    outer.__set_name(col.name);
-    outer.__set_repetition_type(fmt::FieldRepetitionType::OPTIONAL);
-    outer.__set_num_children(1);
-    outer.__set_converted_type(fmt::ConvertedType::LIST);
-    fmt::LogicalType lt;
-    lt.__set_LIST(fmt::ListType());
-    outer.__set_logicalType(lt);
-    fmt::SchemaElement mid;
-    mid.__set_name("list");
-    mid.__set_repetition_type(fmt::FieldRepetitionType::REPEATED);
-    mid.__set_num_children(1);
+    // depth times: optional group (LIST) { repeated group list { ... } }, then the element.
+    for (int k = 0; k < col.depth; ++k) {
+      fmt::SchemaElement outer;
+      outer.__set_name(k == 0 ? col.name : "element");
+      outer.__set_repetition_type(fmt::FieldRepetitionType::OPTIONAL);
+      outer.__set_num_children(1);
+      outer.__set_converted_type(fmt::ConvertedType::LIST);
+      fmt::LogicalType lt;
+      lt.__set_LIST(fmt::ListType());
+      outer.__set_logicalType(lt);
+      fmt::SchemaElement mid;
+      mid.__set_name("list");
+      mid.__set_repetition_type(fmt::FieldRepetitionType::REPEATED);
+      mid.__set_num_children(1);
+      s.push_back(outer);
+      s.push_back(mid);
+    }
     leaf.__set_name("element");
-    s.push_back(outer);
-    s.push_back(mid);
     s.push_back(leaf);
   }
   return s;

@@ -537,15 +537,26 @@ LeRobotExportReport export_lerobot(
   auto add_stats = [&](const std::string& feature, const FeatureStats& s, bool image) {
     if (!per_episode.count(feature)) stat_order.push_back(feature);
     per_episode[feature].push_back(s);
-    if (image) return;  // LeRobot nests an image's as 3x1x1 lists; see docs/DATASETS.md
     auto put = [&](const std::string& stat, const std::vector<double>& v) {
       const std::string key = "stats/" + feature + "/" + stat;
       auto& c = stat_cols[key];
       if (!c) {
         c = std::make_unique<ListColumn>(key, parquet::Physical::kDouble);
+        if (image) {
+          // An image's per channel, nested 3x1x1 as LeRobot stores it.
+          c->column.depth = 3;
+          c->values.inner = {{0}, {0}};
+        }
         stat_col_order.push_back(key);
       }
-      c->add_row(v.data(), static_cast<int>(v.size()), false);
+      if (!image) return c->add_row(v.data(), static_cast<int>(v.size()), false);
+      auto& in = c->values.inner;
+      for (double x : v) {
+        c->values.reals.push_back(x);
+        in[1].push_back(static_cast<std::int64_t>(c->values.reals.size()));
+        in[0].push_back(static_cast<std::int64_t>(in[1].size()) - 1);
+      }
+      c->values.offsets.push_back(static_cast<std::int64_t>(in[0].size()) - 1);
     };
     put("min", s.min);
     put("max", s.max);

@@ -1,6 +1,7 @@
 // A small Parquet reader and writer for the subset LeRobot's datasets use (docs/DEPENDENCIES.md
 // says why it exists: Debian 12 has no Arrow): flat columns of booleans, 32/64-bit integers,
-// floats, doubles and UTF-8 strings, and list columns of them; PLAIN and dictionary encodings;
+// floats, doubles and UTF-8 strings, and list columns of them (lists of lists written nested,
+// read flattened); PLAIN and dictionary encodings;
 // uncompressed, Snappy or Zstandard pages; data pages v1 and v2; several row groups. The file's
 // metadata is Thrift's compact protocol (libthrift), as the format defines it. No robot, no torch.
 #pragma once
@@ -27,6 +28,9 @@ struct Column {
   Physical type = Physical::kDouble;
   bool utf8 = false;  // kByteArray: a string column
   bool list = false;  // every row a list of values (a shape [N] feature)
+  // A list column: lists of lists when > 1 (LeRobot's image statistics, 3x1x1), every level the
+  // standard three-level LIST. Read back flattened: depth 1, each row's values in order.
+  int depth = 1;
 };
 
 // One column's values, in rows: scalars one a row; a list column's values flattened with
@@ -37,6 +41,9 @@ struct ColumnValues {
   std::vector<double> reals;
   std::vector<std::string> texts;
   std::vector<std::int64_t> offsets;
+  // depth > 1: each inner level's offsets, outer first; `offsets` index the first inner level's
+  // lists, the last inner level indexes the values.
+  std::vector<std::vector<std::int64_t>> inner;
   std::size_t size() const noexcept { return ints.size() + reals.size() + texts.size(); }
 };
 
