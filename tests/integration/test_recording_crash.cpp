@@ -81,17 +81,27 @@ struct Inotify {
   Inotify& operator=(const Inotify&) = delete;
 };
 
-// Until `file` exists (its rename reported), at most 60 s.
-void wait_for_partial(const Inotify& watch, const fs::path& file) {
+// Until `file` exists (its rename reported) or the run has ended on its own (then its exit
+// status is in `status`), at most 60 s.
+enum class Wait : std::uint8_t { kThere, kEnded, kTimedOut };
+Wait wait_for_partial(const Inotify& watch, const fs::path& file, pid_t pid, int& status) {
   const auto until = std::chrono::steady_clock::now() + 60s;
-  while (!fs::exists(file) && std::chrono::steady_clock::now() < until) {
+  for (;;) {
+    if (fs::exists(file)) return Wait::kThere;
+    if (::waitpid(pid, &status, WNOHANG) == pid) return Wait::kEnded;
+    if (std::chrono::steady_clock::now() >= until) return Wait::kTimedOut;
     pollfd p{watch.fd, POLLIN, 0};
-    if (::poll(&p, 1, 1000) > 0) {
+    if (::poll(&p, 1, 200) > 0) {
       char buf[4096];
       while (::read(watch.fd, buf, sizeof buf) > 0) {
       }
     }
   }
+}
+
+std::string text_of(const fs::path& p) {
+  std::ifstream in(p);
+  return std::string((std::istreambuf_iterator<char>(in)), {});
 }
 
 struct Backend {
@@ -146,12 +156,20 @@ Figures campaign(const Backend& b, int kills, unsigned seed) {
     // layout, the first ticks), from when the recording exists for the others (so that, however
     // slow the machine, half the kills come while it records). The wait is on the file: an
     // event, bounded.
-    if (k % 2 == 0) wait_for_partial(watch, dir / "episode.hdf5.partial");
-    std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms(rng)));
-    ::kill(pid, SIGKILL);
     int status = 0;
-    ::waitpid(pid, &status, 0);
-    EXPECT_TRUE(WIFSIGNALED(status)) << "run " << k << " ended before it was killed";
+    const Wait waited = k % 2 == 0
+                            ? wait_for_partial(watch, dir / "episode.hdf5.partial", pid, status)
+                            : Wait::kThere;
+    if (waited == Wait::kTimedOut)
+      ADD_FAILURE() << "run " << k
+                    << " had not begun recording after 60 s: " << text_of(dir / "log.txt");
+    if (waited != Wait::kEnded) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms(rng)));
+      ::kill(pid, SIGKILL);
+      ::waitpid(pid, &status, 0);
+    }
+    EXPECT_TRUE(WIFSIGNALED(status))
+        << "run " << k << " ended before it was killed: " << text_of(dir / "log.txt");
     ++fig.kills;
     const int witnessed = ticks_in_log(dir / "telemetry.lcmlog");
     const auto partial = dir / "episode.hdf5.partial";
