@@ -8,6 +8,7 @@
 #include <signal.h>
 #include <spawn.h>
 #include <sys/inotify.h>
+#include <sys/syscall.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -21,7 +22,6 @@
 #include <opencv2/videoio.hpp>
 #include <random>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include "host/episode_reader.hpp"
@@ -99,6 +99,19 @@ Wait wait_for_partial(const Inotify& watch, const fs::path& file, pid_t pid, int
   }
 }
 
+// The kill's random moment as a wait on the run itself: until it ends (true, its status in
+// `status`: it ended before it was killed) or `ms` pass, on its pidfd, so an early end is seen at
+// once and not slept through.
+bool ended_within(pid_t pid, int ms, int& status) {
+  const int fd = static_cast<int>(::syscall(SYS_pidfd_open, pid, 0));
+  if (fd >= 0) {
+    pollfd p{fd, POLLIN, 0};
+    ::poll(&p, 1, ms);
+    ::close(fd);
+  }
+  return ::waitpid(pid, &status, WNOHANG) == pid;
+}
+
 std::string text_of(const fs::path& p) {
   std::ifstream in(p);
   return std::string((std::istreambuf_iterator<char>(in)), {});
@@ -163,8 +176,7 @@ Figures campaign(const Backend& b, int kills, unsigned seed) {
     if (waited == Wait::kTimedOut)
       ADD_FAILURE() << "run " << k
                     << " had not begun recording after 60 s: " << text_of(dir / "log.txt");
-    if (waited != Wait::kEnded) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms(rng)));
+    if (waited != Wait::kEnded && !ended_within(pid, delay_ms(rng), status)) {
       ::kill(pid, SIGKILL);
       ::waitpid(pid, &status, 0);
     }
