@@ -72,9 +72,12 @@ if [ "$mode" != demo ]; then
   [ -d tests/browser/node_modules/playwright-core ] ||
     (cd tests/browser && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund >/dev/null)
   # Independent Parquet implementations (hyparquet, DuckDB) for the Parquet library's tests,
-  # pinned likewise; installed again when package.json names one that is not there.
+  # pinned likewise; installed again when package.json names one that is not there. `npm install
+  # --no-save`, not `npm ci`: DuckDB's bindings are one optional package per platform, and the
+  # lock can only record those the registry serves (linux-x64 here), which `npm ci` refuses as
+  # out of sync. `npm install` still takes every version the lock pins and never rewrites it.
   [ -d tests/parquet/node_modules/hyparquet ] && [ -d tests/parquet/node_modules/@duckdb/node-api ] ||
-    (cd tests/parquet && npm ci --no-audit --no-fund >/dev/null)
+    (cd tests/parquet && npm install --no-save --no-audit --no-fund >/dev/null)
 fi
 [ "$mode" = deps ] && exit 0
 
