@@ -63,7 +63,7 @@ add_library(avaloha_app STATIC frontends/src/scripted_episode.cpp frontends/src/
 add_library(avaloha::app ALIAS avaloha_app)
 target_include_directories(avaloha_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/frontends/include)
 target_link_libraries(avaloha_app PUBLIC avaloha::session
-                      PRIVATE avaloha::kin avaloha_warnings)
+                      PRIVATE avaloha::kin avaloha::parquet avaloha_warnings)
 
 # The UVC cameras (OpenCV videoio: ~150 ms of start-up) as the camera backend of sessions; only the
 # programs that call register_uvc_cameras() link it.
@@ -78,6 +78,7 @@ target_link_libraries(avaloha_app_uvc PUBLIC avaloha::app PRIVATE avaloha::hal_u
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(AVALOHA_LIBAV REQUIRED IMPORTED_TARGET libavformat libavcodec libavutil libswscale)
 add_library(avaloha_app_lerobot STATIC lerobot/src/lerobot_export.cpp lerobot/src/lerobot_dataset.cpp
+            lerobot/src/lerobot_format.cpp lerobot/src/lerobot_recorder.cpp
             lerobot/src/mp4_video.cpp)
 add_library(avaloha::app_lerobot ALIAS avaloha_app_lerobot)
 target_include_directories(avaloha_app_lerobot PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/lerobot/include)

@@ -116,14 +116,11 @@ TEST_F(Bringup, FullBringUpFromAFactoryServoEndsWithACalibrationTheHostLoopLoads
   // (ID 9) was the gripper: current-based position mode, ALOHA's low current limit. The bracket
   // stops the pan at tick 3000 (a current spike there).
   start({"--bus", "puppet_middle=av7,factory=8", "--fault", "load puppet_middle 9 700 3000 4095"});
-  ASSERT_EQ(run_avaloha("dxl write --port " + pty_ +
-                        " --id 9 operating_mode 5 --override-safety-register")
-                .code,
-            0);
-  ASSERT_EQ(run_avaloha("dxl write --port " + pty_ +
-                        " --id 9 current_limit 200 --override-safety-register")
-                .code,
-            0);
+  for (const char* w : {"operating_mode 5", "current_limit 200"}) {
+    const auto r =
+        run_avaloha("dxl write --port " + pty_ + " --id 9 " + w + " --override-safety-register");
+    ASSERT_EQ(r.code, 0) << w << ": " << r.out;
+  }
   const auto out = fresh_dir("full");
 
   auto r = bringup(pty_, out, "--steps discover,configure --yes");

@@ -5,6 +5,7 @@
 #include <iostream>
 
 #include "app/dataset.hpp"
+#include "app/episode_formats.hpp"
 #include "common.hpp"
 
 namespace avaloha::cli {
@@ -20,11 +21,19 @@ struct CollectOptions {
   std::string failed = "drop";  // drop | mark
   bool two_arm = false;  // also <out>_2arms: the kept episodes re-rendered in the 2-arm scene
   int compression = 1;
+  std::string format = "hdf5", codec = "h264", task_text;
   bool json = false;
 };
 
 int collect(const CollectOptions& o) {
+  const auto format =
+      app::parse_name<app::RecordFormat>(o.format).value_or(app::RecordFormat::kHdf5);
+  // LeRobot's videos are encoded with FFmpeg's libraries, which avaloha-media links.
+  if (!app::has_episode_format(format)) return exec_program(Program::kMedia);
   app::CollectRequest q;
+  q.format = format;
+  q.codec = o.codec;
+  q.task_text = o.task_text;
   q.task = o.task;
   q.episodes = o.episodes;
   q.first_seed = o.first_seed;
@@ -91,6 +100,16 @@ void register_collect(CLI::App& app) {
   c->add_flag("--two-arm", o->two_arm,
               "also write each kept episode re-rendered in the 2-arm scene (four cameras, 14 "
               "joints) to <out>_2arms, for the non-AV camera configurations");
+  c->add_option("--format", o->format,
+                "hdf5 (default: an HDF5 episode per demonstration) or lerobot (--out is one "
+                "LeRobot v3.0 dataset, each kept episode appended while it is recorded)")
+      ->check(CLI::IsMember({"hdf5", "lerobot"}));
+  c->add_option("--codec", o->codec,
+                "lerobot: the videos' codec, h264 (default: keeps up live) or av1 (LeRobot's "
+                "default, a third as fast)")
+      ->check(CLI::IsMember({"h264", "av1"}));
+  c->add_option("--task-text", o->task_text,
+                "lerobot: the episodes' task text (default: the task's name)");
   c->add_flag("--json", o->json, "print the summary as JSON");
   c->callback([o] { run_subcommand("collect", [&] { return collect(*o); }); });
 }

@@ -5,6 +5,7 @@
 
 #include "common.hpp"
 #ifdef AVALOHA_WITH_MEDIA
+#include "app/lerobot_recorder.hpp"
 #include "app/uvc_cameras.hpp"
 #include "teleop_command.hpp"
 #endif
@@ -18,6 +19,7 @@ int main(int argc, char** argv) {
   cli::set_program_args(argc, argv);
 #ifdef AVALOHA_WITH_MEDIA
   avaloha::app::register_uvc_cameras();
+  avaloha::app::register_lerobot_recording();
   cli::register_browser_teleop();
 #endif
 #ifdef AVALOHA_WITH_ACT

@@ -7,6 +7,8 @@
 #include "common.hpp"
 #include "run_command.hpp"
 
+#include "app/episode_formats.hpp"
+
 namespace avaloha::cli {
 
 void print_run_summary(const app::RunReport& r, const host::LoopTiming& t) {
@@ -53,6 +55,9 @@ int program_for(const app::RunConfig& config) {
       !app::has_controller(app::ControllerType::kAct))
     return static_cast<int>(Program::kLearn);
   if (!config.cameras.devices.empty() && !app::has_camera_opener())
+    return static_cast<int>(Program::kMedia);
+  // A LeRobot dataset is written through FFmpeg's encoders, which avaloha-media links.
+  if (!config.record.episode.empty() && !app::has_episode_format(config.record.format))
     return static_cast<int>(Program::kMedia);
   return -1;
 }

@@ -174,6 +174,7 @@ void register_teleop(CLI::App& app) {
   auto seed = std::make_shared<std::uint64_t>(0);
   auto at_zero = std::make_shared<bool>(false);
   auto episodes = std::make_shared<int>(1);
+  auto format = std::make_shared<std::string>();
   auto browser = std::make_shared<bool>(false);
   auto listen = std::make_shared<std::string>();
   auto port = std::make_shared<int>(-1);
@@ -209,7 +210,13 @@ void register_teleop(CLI::App& app) {
   t->add_option("--inputs-from", *inputs,
                 "replay the input stream of this teleop episode instead of the config's source "
                 "(on sim: the same episode, bit for bit)");
-  t->add_option("--episode", *episode, "record the episode here (overrides record.episode)");
+  t->add_option("--episode", *episode,
+                "record the episode here (overrides record.episode; with --format lerobot, the "
+                "dataset folder each episode is appended to)");
+  t->add_option("--format", *format,
+                "hdf5 or lerobot: a LeRobot v3.0 dataset written while the episode runs "
+                "(overrides record.format)")
+      ->check(CLI::IsMember({"hdf5", "lerobot"}));
   t->add_flag("--browser", *browser,
               "take the input from the headset page this serves (HTTPS + WebSocket on one port; "
               "WebXR in the headset's browser, or a desktop browser with mouse and keys); the "
@@ -261,6 +268,12 @@ void register_teleop(CLI::App& app) {
         c.controller.teleop.inputs_from = *inputs;
       }
       if (!episode->empty()) c.record.episode = *episode;
+      if (!format->empty()) {
+        c.record.format = *app::parse_name<app::RecordFormat>(*format);
+        if (c.record.episode.empty())
+          throw app::ConfigError("--format " + *format +
+                                 ": give --episode (where to record) or record.episode");
+      }
       if (*browser) {
         app::BrowserConfig b = c.controller.teleop.browser.value_or(app::BrowserConfig{});
         if (!listen->empty()) b.listen = *listen;

@@ -16,6 +16,7 @@
 #include "app/run_config.hpp"
 #include "hal/json_file.hpp"
 #include "host/timing.hpp"
+#include "parquet/parquet.hpp"
 #include "sim/scripted.hpp"
 #include "sim/world.hpp"
 
@@ -65,6 +66,38 @@ json read_index(const fs::path& dir, const CollectRequest& q) {
     throw ConfigError(e.what());
   }
   return index;
+}
+
+constexpr const char* kLeRobotFile = "lerobot:";
+
+bool is_lerobot_file(const std::string& f) {
+  return f.rfind(kLeRobotFile, 0) == 0;
+}
+
+// The committed episodes of a LeRobot dataset (its info.json's total_episodes; 0 when none yet).
+std::int64_t lerobot_episodes(const fs::path& dir) {
+  const fs::path info = dir / "meta" / "info.json";
+  if (!fs::exists(info)) return 0;
+  try {
+    return hal::read_json_file(info.string(), "LeRobot info")
+        .value("total_episodes", std::int64_t{0});
+  } catch (const std::exception& e) {
+    throw ConfigError(std::string(e.what()));
+  }
+}
+
+// Whether episode `n` of a LeRobot dataset succeeded (its avaloha/success in meta/episodes).
+bool lerobot_episode_success(const fs::path& dir, std::int64_t n) {
+  if (!fs::is_directory(dir / "meta" / "episodes")) return false;
+  for (const auto& e : fs::recursive_directory_iterator(dir / "meta" / "episodes")) {
+    if (e.path().extension() != ".parquet") continue;
+    const parquet::Table t = parquet::read_file(e.path().string());
+    const auto& idx = t.values[t.index("episode_index")].ints;
+    const auto& ok = t.values[t.index("avaloha/success")].ints;
+    for (std::size_t i = 0; i < idx.size() && i < ok.size(); ++i)
+      if (idx[i] == n) return ok[i] == 1;
+  }
+  return false;
 }
 
 json attempt_json(const EpisodeResult& r, const std::string& file) {
@@ -138,9 +171,39 @@ CollectReport collect_dataset(const CollectRequest& q,
   CollectReport report;
   report.wanted = q.episodes;
   report.index_path = (dir / "index.json").string();
+  const bool lerobot = q.format == RecordFormat::kLeRobot;
+  if (lerobot && q.two_arm)
+    throw ConfigError(
+        "--two-arm re-renders HDF5 episodes: collect HDF5 with --two-arm, then "
+        "avaloha dataset export each folder");
+  // An attempt cut off while its episode was being appended: the dataset says whether it got in.
+  if (lerobot) {
+    const std::int64_t committed = lerobot_episodes(dir);
+    json kept_attempts = json::array();
+    for (auto a : index["attempts"]) {
+      if (a.value("pending", false)) {
+        const std::string f = a["file"].get<std::string>();
+        const std::int64_t n = std::stoll(f.substr(std::string(kLeRobotFile).size()));
+        if (n >= committed) continue;  // not in: the seed is tried again
+        a.erase("pending");
+        a["success"] = lerobot_episode_success(dir, n);
+      }
+      kept_attempts.push_back(a);
+    }
+    index["attempts"] = kept_attempts;
+    save_index(dir, index);
+  }
   for (const auto& a : index["attempts"]) {
     tried.insert(a["seed"].get<std::uint64_t>());
-    if (!a["file"].is_null()) {
+    if (!a["file"].is_null() && is_lerobot_file(a["file"].get<std::string>())) {
+      const std::string f = a["file"].get<std::string>();
+      const std::int64_t n = std::stoll(f.substr(std::string(kLeRobotFile).size()));
+      if (n >= lerobot_episodes(dir))
+        throw ConfigError("index.json lists " + f + " but the LeRobot dataset in " + dir.string() +
+                          " has " + std::to_string(lerobot_episodes(dir)) +
+                          " episodes: restore it or remove the entry");
+      if (a["success"].get<bool>()) ++report.kept;
+    } else if (!a["file"].is_null()) {
       if (!fs::exists(dir / a["file"].get<std::string>()))
         throw ConfigError("index.json lists " + a["file"].get<std::string>() +
                           " but it is not in " + dir.string() + ": restore it or remove its entry");
@@ -174,21 +237,42 @@ CollectReport collect_dataset(const CollectRequest& q,
          !stopped()) {
     while (tried.count(seed))
       ++seed;
-    const std::string file = "episode_" + std::to_string(index["attempts"].size()) + ".hdf5";
+    std::int64_t in_dataset = 0;
+    for (const auto& a : index["attempts"])
+      in_dataset += !a["file"].is_null();
+    const std::string file = lerobot
+                                 ? kLeRobotFile + std::to_string(in_dataset)
+                                 : "episode_" + std::to_string(index["attempts"].size()) + ".hdf5";
+    if (lerobot) {
+      // Said before the run: a kill after the episode is in the dataset and before the index
+      // is saved is then found on resume instead of repeating the seed.
+      json pending = {{"seed", seed}, {"file", file}, {"success", false}, {"pending", true}};
+      json with = index;
+      with["attempts"].push_back(pending);
+      save_index(dir, with);
+    }
     EpisodeRequest req;
     req.task = q.task;
     req.seed = seed;
     req.width = width;
     req.height = height;
     req.compression = q.compression;
-    req.episode_path = (dir / file).string();
+    req.episode_path = lerobot ? dir.string() : (dir / file).string();
+    req.format = q.format;
+    req.codec = q.codec;
+    req.task_text = q.task_text;
+    // A LeRobot dataset gets only the episodes it keeps: a dropped failure is never written.
+    req.keep_failed = !lerobot || q.keep_failed;
     req.stop = q.stop;
     CollectAttempt attempt{run_scripted_episode(req), "", 0};
     const EpisodeResult& r = attempt.result;
-    if (!r.completed) break;  // interrupted: nothing of this attempt is kept, the seed not spent
+    if (!r.completed) {  // interrupted: nothing of this attempt is kept, the seed not spent
+      if (lerobot) save_index(dir, index);
+      break;
+    }
     tried.insert(seed);
     const bool keep_file = r.saved && (r.success || q.keep_failed);
-    if (r.saved && !keep_file) fs::remove(dir / file);
+    if (r.saved && !keep_file && !lerobot) fs::remove(dir / file);
     if (keep_file) attempt.file = file;
     if (r.success) {
       ++report.kept;

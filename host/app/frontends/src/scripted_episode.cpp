@@ -27,6 +27,10 @@ RunConfig scripted_run_config(const EpisodeRequest& req) {
   c.max_step_rad = req.max_step;
   c.record.episode = req.episode_path;
   c.record.compression = req.compression;
+  c.record.format = req.format;
+  c.record.codec = req.codec;
+  c.record.task_text = req.task_text;
+  c.record.keep_failed = req.keep_failed;
   c.record.all_qpos = true;
   c.out.clear();  // the episode only
   return c;

@@ -65,7 +65,7 @@ class ScriptedKind final : public SessionController {
     return demo_->make_controller();
   }
   std::size_t planned_ticks() const noexcept override { return demo_ ? demo_->max_ticks() : 0; }
-  EpisodeVerdict finish_episode(host::EpisodeRecorder& e, const EpisodeEnd& end) override {
+  EpisodeVerdict finish_episode(host::EpisodeWriter& e, const EpisodeEnd& end) override {
     e.set_attribute("max_stage", static_cast<std::int64_t>(end.max_stage));
     e.set_attribute("success", static_cast<std::int64_t>(end.stage == end.max_stage ? 1 : 0));
     // A demonstration that did not run to its end is no demonstration: it stays .partial.
@@ -131,7 +131,7 @@ class TeleopKind final : public SessionController {
     gate_ = std::make_unique<TeleopGate>(*teleop_, episode);
     return gate_.get();
   }
-  EpisodeVerdict finish_episode(host::EpisodeRecorder& e, const EpisodeEnd&) override {
+  EpisodeVerdict finish_episode(host::EpisodeWriter& e, const EpisodeEnd&) override {
     // Nothing recorded (no start gesture) or thrown away by the operator: no episode.
     const auto& st = teleop_->status();
     if (st.episode_ticks == 0 || st.phase == tp::Phase::kDiscarded) return EpisodeVerdict::kDiscard;

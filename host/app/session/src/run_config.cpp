@@ -282,12 +282,23 @@ RunConfig RunConfig::from_json(const json& j, const std::string& where) {
   c.watchdog_ticks = o.maybe_int("watchdog_ticks", 0, 1'000'000);
   c.parallel_buses = o.boolean("parallel_buses", true);
   if (o.has("record")) {
-    const Obj r(
-        o.at("record"), where + " record",
-        {"episode", "compression", "queue_ticks", "all_qpos", "on_error", "durable", "flush_s"});
+    const Obj r(o.at("record"), where + " record",
+                {"format", "episode", "compression", "queue_ticks", "all_qpos", "on_error",
+                 "durable", "flush_s", "codec", "task_text", "keep_failed"});
+    c.record.format = r.choice("format", RecordFormat::kHdf5);
     c.record.episode = r.text("episode", "");
     if (r.has("episode") && c.record.episode.empty())
-      throw ConfigError(where + " record: 'episode' must name a file, e.g. data/episode_{n}.hdf5");
+      throw ConfigError(where + (c.record.format == RecordFormat::kHdf5
+                                     ? " record: 'episode' must name a file, e.g. "
+                                       "data/episode_{n}.hdf5"
+                                     : " record: 'episode' must name the LeRobot dataset's "
+                                       "folder, e.g. data/lerobot/peg_insertion"));
+    c.record.codec = r.text("codec", "h264");
+    if (c.record.codec != "h264" && c.record.codec != "av1")
+      throw ConfigError(where + " record: 'codec' is \"" + c.record.codec +
+                        "\"; it may be h264 or av1");
+    c.record.task_text = r.text("task_text", "");
+    c.record.keep_failed = r.boolean("keep_failed", true);
     c.record.compression = static_cast<int>(r.integer("compression", 1, 0, 9));
     // Each slot holds a tick with its camera frames: 256 is ~10 s of six 480x640 cameras.
     c.record.queue_ticks = static_cast<int>(r.integer("queue_ticks", 16, 1, 256));
@@ -376,6 +387,8 @@ constexpr EnumName<ControllerType> kControllerNames[] = {
     {ControllerType::kAct, "act"}};
 constexpr EnumName<OnRecordError> kOnErrorNames[] = {{OnRecordError::kStop, "stop"},
                                                      {OnRecordError::kContinue, "continue"}};
+constexpr EnumName<RecordFormat> kRecordFormatNames[] = {{RecordFormat::kHdf5, "hdf5"},
+                                                         {RecordFormat::kLeRobot, "lerobot"}};
 constexpr EnumName<GlChoice> kGlNames[] = {
     {GlChoice::kAuto, "auto"}, {GlChoice::kEgl, "egl"}, {GlChoice::kOsmesa, "osmesa"}};
 constexpr EnumName<tp_hands> kHandsNames[] = {{tp_hands::kControllers, "controllers"},
@@ -397,6 +410,9 @@ std::span<const EnumName<ControllerType>> enum_names(ControllerType) noexcept {
 }
 std::span<const EnumName<OnRecordError>> enum_names(OnRecordError) noexcept {
   return kOnErrorNames;
+}
+std::span<const EnumName<RecordFormat>> enum_names(RecordFormat) noexcept {
+  return kRecordFormatNames;
 }
 std::span<const EnumName<GlChoice>> enum_names(GlChoice) noexcept {
   return kGlNames;
@@ -574,7 +590,11 @@ json RunConfig::to_json() const {
   if (watchdog_ticks) j["watchdog_ticks"] = *watchdog_ticks;
   if (!parallel_buses) j["parallel_buses"] = false;
   if (!record.episode.empty())
-    j["record"] = {{"episode", record.episode},
+    j["record"] = {{"format", name_of(record.format)},
+                   {"episode", record.episode},
+                   {"codec", record.codec},
+                   {"task_text", record.task_text},
+                   {"keep_failed", record.keep_failed},
                    {"compression", record.compression},
                    {"queue_ticks", record.queue_ticks},
                    {"all_qpos", record.all_qpos},

@@ -5,8 +5,10 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <map>
 #include <utility>
 
+#include "app/episode_formats.hpp"
 #include "app/timing_report.hpp"
 #include "host/episode_recorder.hpp"
 #include "host/kin_solver.hpp"
@@ -74,7 +76,8 @@ std::unique_ptr<host::KinSolver> ik_stage(const IkConfig& c, const Backend& b) {
 
 host::EpisodeInfo episode_info(const RunConfig& c, const Backend& b) {
   host::EpisodeInfo info;
-  info.path = host::next_numbered_path(c.record.episode);
+  info.path = c.record.format == RecordFormat::kHdf5 ? host::next_numbered_path(c.record.episode)
+                                                     : c.record.episode;
   info.task = c.task;
   info.seed = c.seed;
   info.fps = 1.0 / b.period_s;
@@ -94,7 +97,30 @@ host::EpisodeInfo episode_info(const RunConfig& c, const Backend& b) {
   return info;
 }
 
+std::map<RecordFormat, EpisodeWriterFactory>& formats() {
+  static std::map<RecordFormat, EpisodeWriterFactory> f;
+  return f;
+}
+
 }  // namespace
+
+void register_episode_format(RecordFormat format, EpisodeWriterFactory factory) {
+  formats()[format] = std::move(factory);
+}
+
+bool has_episode_format(RecordFormat format) {
+  return format == RecordFormat::kHdf5 || formats().count(format) > 0;
+}
+
+std::unique_ptr<host::EpisodeWriter> make_episode_writer(const host::EpisodeInfo& info,
+                                                         const RecordConfig& record) {
+  if (record.format == RecordFormat::kHdf5) return std::make_unique<host::EpisodeRecorder>(info);
+  const auto f = formats().find(record.format);
+  if (f == formats().end())
+    throw ConfigError("record.format \"" + std::string(name_of(record.format)) +
+                      "\": this program was built without it (use avaloha, which has it)");
+  return f->second(info, record);
+}
 
 Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks,
                  ControllerFactory controller, host::teleop::Source* teleop_source)
@@ -123,7 +149,9 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
     fs::remove(fs::path(config_.out) / "timing.json");
   }
   if (!config_.record.episode.empty()) try {
-      p.episode = std::make_unique<host::EpisodeRecorder>(episode_info(config_, b));
+      p.episode = make_episode_writer(episode_info(config_, b), config_.record);
+    } catch (const ConfigError& e) {
+      throw ConfigError(where_ + ": record: " + e.what());
     } catch (const std::runtime_error& e) {
       throw ConfigError(where_ + ": record: " + e.what());
     }
@@ -228,18 +256,24 @@ RunReport Session::run(const std::atomic<bool>* stop) {
 void Session::finish_episode(RunReport& r) {
   Parts& p = *parts_;
   if (!p.episode) return;
-  host::EpisodeRecorder& e = *p.episode;
+  host::EpisodeWriter& e = *p.episode;
   e.set_attribute("stop", host::stop_reason_name(r.stop));
   if (r.stage >= 0) e.set_attribute("stage", static_cast<std::int64_t>(r.stage));
-  const EpisodeVerdict verdict =
-      p.kind->finish_episode(e, EpisodeEnd{r.stop, r.stage, r.max_stage});
+  EpisodeVerdict verdict = p.kind->finish_episode(e, EpisodeEnd{r.stop, r.stage, r.max_stage});
+  // A failed attempt that is not wanted is never written: a dataset gets only what it keeps.
+  if (!config_.record.keep_failed && verdict == EpisodeVerdict::kKeep && r.max_stage > 0 &&
+      r.stage != r.max_stage)
+    verdict = EpisodeVerdict::kDiscard;
   if (r.stop == host::StopReason::kStartFailed || verdict == EpisodeVerdict::kDiscard) {
     e.discard();
   } else if (verdict == EpisodeVerdict::kKeep) {
+    const hal::MonotonicClock wall;
+    const std::int64_t t0 = wall.now_ns();
     if (e.finish())
       r.episode_path = e.path();
     else
       r.episode_error = e.error();
+    r.episode_save_s = static_cast<double>(wall.now_ns() - t0) / 1e9;
   }
   r.recorded_ticks = e.recorded();
   r.episode_write_s = static_cast<double>(e.write_ns()) / 1e9;

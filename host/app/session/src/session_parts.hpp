@@ -45,7 +45,7 @@ class MemoryRecorder final : public host::TickSink {
 // whole simulation state for an episode that asks for it (the 2-arm re-render).
 class StageSink final : public host::TickSink {
  public:
-  StageSink(const sim::World* world, std::size_t capacity, host::EpisodeRecorder* all_qpos_to)
+  StageSink(const sim::World* world, std::size_t capacity, host::EpisodeWriter* all_qpos_to)
       : world_(world), all_qpos_to_(all_qpos_to) {
     stages_.reserve(capacity);
   }
@@ -65,7 +65,7 @@ class StageSink final : public host::TickSink {
  private:
   std::atomic<int> last_{-1};
   const sim::World* world_;
-  host::EpisodeRecorder* all_qpos_to_;
+  host::EpisodeWriter* all_qpos_to_;
   std::vector<int> stages_;
 };
 
@@ -88,7 +88,7 @@ struct Session::Parts {
   std::unique_ptr<host::KinSolver> ik;
   std::unique_ptr<SessionController> kind;  // the type's rules; outlives its controller
   std::unique_ptr<host::Controller> controller;
-  std::unique_ptr<host::EpisodeRecorder> episode;
+  std::unique_ptr<host::EpisodeWriter> episode;
   std::unique_ptr<host::LcmTelemetry> telemetry;
   std::unique_ptr<detail::MemoryRecorder> memory;
   std::unique_ptr<detail::StageSink> stages;

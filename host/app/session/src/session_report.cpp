@@ -4,7 +4,7 @@
 
 #include "app/session.hpp"
 #include "app/timing_report.hpp"
-#include "host/episode_recorder.hpp"
+#include "host/episode_writer.hpp"
 #include "host/lcm_telemetry.hpp"
 #include "session_parts.hpp"
 #include "sim/robot.hpp"
@@ -57,12 +57,17 @@ json Session::report_json(const RunReport& r, const json& realtime) {
   }
   if (p.episode) {
     const double n = std::max<double>(1.0, static_cast<double>(p.episode->recorded()));
-    report["episode_ms_per_tick"] = {{"copy_in_tick", p.episode->copy_ns() / n / 1e6},
-                                     {"hdf5_write_thread", p.episode->write_ns() / n / 1e6}};
+    report["episode_ms_per_tick"] = {
+        {"copy_in_tick", p.episode->copy_ns() / n / 1e6},
+        {config_.record.format == RecordFormat::kHdf5 ? "hdf5_write_thread" : "encode_threads",
+         p.episode->write_ns() / n / 1e6}};
     report["episode"] = {{"path", r.episode_path},
                          {"recorded_ticks", p.episode->recorded()},
                          {"dropped_ticks", p.episode->dropped()},
+                         {"format", name_of(config_.record.format)},
                          {"error", r.episode_error},
+                         // From the episode's end to saved (the writer drained, files in place).
+                         {"saved_s", r.episode_save_s},
                          {"partial", r.episode_path.empty() ? p.episode->partial_path() : ""}};
   }
   if (!r.black_box.empty()) report["black_box"] = r.black_box;

@@ -12,6 +12,7 @@
 #include <utility>
 #include <vector>
 
+#include "host/episode_writer.hpp"
 #include "host/loop.hpp"
 #include "host/spsc_cursor.hpp"
 
@@ -65,7 +66,7 @@ RecoveredEpisode recover_episode(const std::string& partial, const std::string& 
 // is the path itself.
 std::string next_numbered_path(const std::string& pattern);
 
-class EpisodeRecorder final : public TickSink {
+class EpisodeRecorder final : public EpisodeWriter {
  public:
   // Creates <path>.partial and the datasets; throws std::runtime_error naming the file.
   explicit EpisodeRecorder(EpisodeInfo info);
@@ -78,35 +79,35 @@ class EpisodeRecorder final : public TickSink {
   // written, and what was written stays a readable episode.
   bool failed() const noexcept override { return write_failed_.load(); }
   // The next tick's row of extra dataset `index` (call before that tick's on_tick).
-  void stage_extra(std::size_t index, std::span<const double> row) noexcept;
+  void stage_extra(std::size_t index, std::span<const double> row) noexcept override;
 
   // A whole table written at finish as a float64 dataset (e.g. "teleop/messages": the operator's
   // input stream), with its column names and SHA-256 as attributes. Not for the tick.
   void add_table(const std::string& name, std::vector<std::string> columns,
-                 std::vector<double> values);
+                 std::vector<double> values) override;
   // Extra root attributes, written at finish.
-  void set_attribute(const std::string& name, const std::string& value);
-  void set_attribute(const std::string& name, double value);
-  void set_attribute(const std::string& name, std::int64_t value);
+  void set_attribute(const std::string& name, const std::string& value) override;
+  void set_attribute(const std::string& name, double value) override;
+  void set_attribute(const std::string& name, std::int64_t value) override;
   // Drains the queue, writes the attributes, closes and renames to the final path. Returns false
   // (error() says why) if anything failed: the data then stays in <path>.partial. After a full
   // disk that is a readable episode of the ticks before it (attribute "recording_stopped").
-  bool finish();
+  bool finish() override;
   // Closes and removes the .partial: for a run that never started.
-  void discard() noexcept;
+  void discard() noexcept override;
 
-  std::int64_t recorded() const noexcept { return written_.load(); }
-  std::int64_t dropped() const noexcept { return dropped_.load(); }
+  std::int64_t recorded() const noexcept override { return written_.load(); }
+  std::int64_t dropped() const noexcept override { return dropped_.load(); }
   // Writer-thread time spent in HDF5 (compression included), and the copy in on_tick.
-  std::int64_t write_ns() const noexcept { return write_ns_.load(); }
-  std::int64_t copy_ns() const noexcept { return copy_ns_.load(); }
+  std::int64_t write_ns() const noexcept override { return write_ns_.load(); }
+  std::int64_t copy_ns() const noexcept override { return copy_ns_.load(); }
   // Flush points so far, the rows at the last one, and the writer's time spent in them.
   std::int64_t flushes() const noexcept { return flushes_.load(); }
   std::int64_t flushed_rows() const noexcept { return flushed_rows_.load(); }
   std::int64_t flush_ns() const noexcept { return flush_ns_.load(); }
-  const std::string& error() const noexcept { return error_; }
-  const std::string& partial_path() const noexcept { return partial_; }
-  const std::string& path() const noexcept { return info_.path; }
+  const std::string& error() const noexcept override { return error_; }
+  const std::string& partial_path() const noexcept override { return partial_; }
+  const std::string& path() const noexcept override { return info_.path; }
 
   // The version string stored in every episode (git describe at configure time).
   static const char* code_version() noexcept;

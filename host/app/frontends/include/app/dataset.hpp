@@ -23,6 +23,10 @@ struct CollectRequest {
   bool keep_failed = false;         // failed demonstrations kept (success = 0) instead of dropped
   bool two_arm = false;  // also <out>_2arms: kept episodes re-rendered in the 2-arm scene
   int compression = 1;
+  // lerobot: `out` is one LeRobot v3.0 dataset the kept episodes are appended to as they are
+  // recorded (index.json beside meta/ lists the attempts, "file": "lerobot:N" for episode N).
+  RecordFormat format = RecordFormat::kHdf5;
+  std::string codec = "h264", task_text;
   const std::atomic<bool>* stop = nullptr;
 };
 

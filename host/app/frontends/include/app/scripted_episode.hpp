@@ -9,6 +9,7 @@
 #include <utility>
 #include <vector>
 
+#include "app/run_config.hpp"
 #include "host/loop.hpp"
 
 namespace avaloha::app {
@@ -19,7 +20,11 @@ struct EpisodeRequest {
   int width = 0, height = 0;  // 0: no cameras
   int compression = 1;
   std::string episode_path;  // empty: not recorded
-  double tail_s = 1.0;       // held after the last waypoint, so the stage settles
+  // lerobot: episode_path is the dataset folder the episode is appended to (only if kept).
+  RecordFormat format = RecordFormat::kHdf5;
+  std::string codec = "h264", task_text;
+  bool keep_failed = true;
+  double tail_s = 1.0;  // held after the last waypoint, so the stage settles
   double max_step = 0.25;
   double position_integral = 0.1;   // the IK stage's sag compensation (KinSolver)
   bool manipulator_dls = false;     // the paper's cost-function IK for the manipulators

@@ -16,7 +16,7 @@
 #include "host/loop.hpp"
 
 namespace avaloha::host {
-class EpisodeRecorder;
+class EpisodeWriter;
 }  // namespace avaloha::host
 namespace avaloha::host::teleop {
 class TeleopController;
@@ -60,7 +60,7 @@ class SessionController {
   virtual host::TickSink* episode_sink(host::TickSink& episode) { return &episode; }
   // At the end of a recorded run: adds this controller's attributes and tables, and says what
   // becomes of the episode.
-  virtual EpisodeVerdict finish_episode(host::EpisodeRecorder&, const EpisodeEnd&) {
+  virtual EpisodeVerdict finish_episode(host::EpisodeWriter&, const EpisodeEnd&) {
     return EpisodeVerdict::kKeep;
   }
   // Adds to the run's report.

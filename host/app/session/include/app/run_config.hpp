@@ -31,6 +31,9 @@ enum class ControllerType : std::uint8_t {
   kAct,
 };
 enum class OnRecordError : std::uint8_t { kStop, kContinue };
+// How an episode is recorded: our HDF5 episode file, or an episode appended to a LeRobot v3.0
+// dataset folder as it runs (docs/DATASETS.md).
+enum class RecordFormat : std::uint8_t { kHdf5, kLeRobot };
 enum class GlChoice : std::uint8_t { kAuto, kEgl, kOsmesa };  // sim's renderer (sim::GlBackend)
 
 // Each choice's name in JSON, and the value of a name (nullopt: none).
@@ -42,6 +45,7 @@ struct EnumName {
 std::span<const EnumName<BackendKind>> enum_names(BackendKind) noexcept;
 std::span<const EnumName<ControllerType>> enum_names(ControllerType) noexcept;
 std::span<const EnumName<OnRecordError>> enum_names(OnRecordError) noexcept;
+std::span<const EnumName<RecordFormat>> enum_names(RecordFormat) noexcept;
 std::span<const EnumName<GlChoice>> enum_names(GlChoice) noexcept;
 std::span<const EnumName<host::teleop::Hands>> enum_names(host::teleop::Hands) noexcept;
 std::span<const EnumName<host::teleop::HeadClutch>> enum_names(host::teleop::HeadClutch) noexcept;
@@ -161,7 +165,16 @@ struct IkConfig {
 };
 
 struct RecordConfig {
-  std::string episode;  // empty: no episode; "{n}" picks the next free index
+  RecordFormat format = RecordFormat::kHdf5;
+  // hdf5: the episode file (empty: no episode; "{n}" picks the next free index); lerobot: the
+  // dataset folder the episode is appended to (made when it is not there).
+  std::string episode;
+  // lerobot: the videos' codec (h264 keeps up with six 480x640 cameras at 50 fps on two cores;
+  // av1, LeRobot's default, is a third as fast) and the task text (default: the task's name).
+  std::string codec = "h264";
+  std::string task_text;
+  // false: an episode that ends below the task's last stage (simulation) is not kept.
+  bool keep_failed = true;
   int compression = 1;
   int queue_ticks = 16;
   bool all_qpos = false;  // sim: also the whole simulation state (for the 2-arm re-render)

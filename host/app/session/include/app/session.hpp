@@ -47,6 +47,7 @@ struct RunReport {
   std::vector<std::string> file_errors;  // report files that could not be written whole
   std::int64_t recorded_ticks = 0;
   double wall_s = 0, episode_write_s = 0;
+  double episode_save_s = 0;  // the episode's end to saved (finish(): drain, close, rename)
   nlohmann::json json;
 };
 
