@@ -59,7 +59,8 @@ target_link_libraries(avaloha_session
 
 add_library(avaloha_app STATIC frontends/src/scripted_episode.cpp frontends/src/teleop_sessions.cpp
             frontends/src/replay.cpp frontends/src/dataset.cpp frontends/src/rerender.cpp
-            frontends/src/stage_table.cpp frontends/src/gaze.cpp frontends/src/folder_lock.cpp)
+            frontends/src/stage_table.cpp frontends/src/gaze.cpp frontends/src/folder_lock.cpp
+            frontends/src/find_program.cpp)
 add_library(avaloha::app ALIAS avaloha_app)
 target_include_directories(avaloha_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/frontends/include)
 target_link_libraries(avaloha_app PUBLIC avaloha::session
@@ -155,12 +156,13 @@ if(TARGET avaloha_act)
   target_include_directories(avaloha_app_act PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/act_controller/include)
   target_link_libraries(avaloha_app_act PUBLIC avaloha::session PRIVATE avaloha::act avaloha_warnings)
   # A LeRobot v3.0 dataset as ACT's training set (avaloha train --dataset).
-  add_library(avaloha_app_lerobot_train STATIC lerobot_train/src/lerobot_training_set.cpp)
+  add_library(avaloha_app_lerobot_train STATIC lerobot_train/src/lerobot_training_set.cpp
+              lerobot_train/src/lerobot_trainer.cpp)
   add_library(avaloha::app_lerobot_train ALIAS avaloha_app_lerobot_train)
   target_include_directories(avaloha_app_lerobot_train PUBLIC
                              ${CMAKE_CURRENT_SOURCE_DIR}/lerobot_train/include)
-  target_link_libraries(avaloha_app_lerobot_train PUBLIC avaloha::act
-                        PRIVATE avaloha::app_lerobot avaloha_warnings)
+  target_link_libraries(avaloha_app_lerobot_train PUBLIC avaloha::act avaloha::app_lerobot
+                        PRIVATE avaloha::app avaloha_warnings)
   add_library(avaloha_app_eval STATIC eval/src/eval.cpp)
   add_library(avaloha::app_eval ALIAS avaloha_app_eval)
   target_include_directories(avaloha_app_eval PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/eval/include)

@@ -252,6 +252,51 @@ TEST(SweepFile, WhatATrainingWouldRefuseIsRefusedByThePlanNamingTheKey) {
   EXPECT_NE(r.out.find("nests deeper than 256 levels"), std::string::npos) << r.out.substr(0, 300);
 }
 
+// LeRobot as the trainer: what it cannot run is refused by the plan naming the key, and a machine
+// without lerobot-train is told so by name before anything runs.
+TEST(SweepFile, WithLeRobotAsTheTrainerThePlanNamesWhatItCannotRunBeforeAnythingRuns) {
+  const auto dir = scratch("lerobot_trainer");
+  json base;
+  std::ifstream(write_sweep(dir, dir / "out")) >> base;
+  base["train"]["trainer"] = "lerobot";
+  base["train"]["preset"] = "compact";
+  base["train"]["lerobot_train"] = (dir / "no_such_env" / "bin" / "lerobot-train").string();
+  struct Case {
+    std::string pointer;
+    json value;
+    std::string says;
+  };
+  for (const Case& c : {Case{"/train/trainer", "keras", "'trainer' must be avaloha or lerobot"},
+                        Case{"/train/preset", "tiny", "'preset' tiny is avaloha's own"},
+                        Case{"/train/image", "96x128", "lerobot-train trains at the dataset's"},
+                        Case{"/train/ranks", 2, "'ranks' must be 1 with trainer lerobot"},
+                        Case{"/train/codec", "vp9", "'codec' must be av1 or h264"}}) {
+    json j = base;
+    j[json::json_pointer(c.pointer)] = c.value;
+    std::ofstream(dir / "bad.json") << j.dump();
+    const auto r = run_avaloha("sweep plan " + (dir / "bad.json").string());
+    EXPECT_EQ(r.code, 2) << c.pointer << ": " << r.out;
+    EXPECT_NE(r.out.find(c.says), std::string::npos) << c.pointer << ": " << r.out;
+  }
+  std::ofstream(dir / "lerobot.json") << base.dump();
+  const auto plan = run_avaloha("sweep plan " + (dir / "lerobot.json").string());
+  EXPECT_EQ(plan.code, 2) << plan.out;
+  EXPECT_NE(plan.out.find("no_such_env/bin/lerobot-train is not installed here"),
+            std::string::npos)
+      << plan.out;
+  // The units are planned all the same: each training is lerobot-train's, with the file's sizes.
+  EXPECT_NE(plan.out.find("train --dataset"), std::string::npos) << plan.out;
+  EXPECT_NE(plan.out.find("--trainer lerobot --lerobot-train"), std::string::npos) << plan.out;
+  const auto run = run_avaloha("sweep run " + (dir / "lerobot.json").string());
+  EXPECT_EQ(run.code, 2) << run.out;
+  EXPECT_NE(run.out.find("lerobot-train is not installed here"), std::string::npos) << run.out;
+  EXPECT_FALSE(fs::exists(dir / "out" / "collect")) << "nothing may run before the refusal";
+  // Where it is installed, the plan has nothing to say.
+  base["train"]["lerobot_train"] = "/bin/true";
+  std::ofstream(dir / "found.json") << base.dump();
+  EXPECT_EQ(run_avaloha("sweep plan " + (dir / "found.json").string()).code, 0);
+}
+
 TEST(SweepCli, ATrainingUnitWithTwoRanksRunsAsTwoGlooProcesses) {
   const auto dir = scratch("ranks_unit");
   const auto file = write_sweep(dir, dir / "out");

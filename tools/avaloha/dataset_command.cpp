@@ -26,6 +26,7 @@ std::string clock_text(double s) {
 void register_export(CLI::App& dataset) {
   struct Options {
     std::string format, from, out, codec = "av1", task;
+    std::vector<std::string> cameras;
     int data_mb = 100, video_mb = 200;
     bool json = false;
   };
@@ -41,6 +42,10 @@ void register_export(CLI::App& dataset) {
   e->add_option("--codec", o->codec, "video codec: av1 (LeRobot's default, SVT-AV1) or h264");
   e->add_option("--task", o->task,
                 "the task text of every episode (default: each episode's own task name)");
+  e->add_option("--cameras", o->cameras,
+                "only these cameras, in this order (comma-separated; default: all). lerobot-train "
+                "trains on every camera a dataset has: one dataset a camera configuration")
+      ->delimiter(',');
   e->add_option("--data-file-mb", o->data_mb, "data files roll over at this size (LeRobot: 100)")
       ->check(CLI::Range(1, 100000));
   e->add_option("--video-file-mb", o->video_mb, "videos roll over at this size (LeRobot: 200)")
@@ -54,6 +59,7 @@ void register_export(CLI::App& dataset) {
       rq.from = o->from;
       rq.out = o->out;
       rq.task = o->task;
+      rq.cameras = o->cameras;
       rq.data_file_mb = o->data_mb;
       rq.video_file_mb = o->video_mb;
       if (o->codec == "av1")

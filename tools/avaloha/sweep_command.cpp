@@ -49,6 +49,7 @@ std::string duration(double s) {
 int run_plan(const Options& o) {
   const auto spec = app::read_sweep(o.file);
   const auto units = app::plan_sweep(spec);
+  const auto missing = app::sweep_missing_programs(spec);
   if (o.json_out) {
     json out = json::array();
     for (const auto& u : units)
@@ -62,8 +63,9 @@ int run_plan(const Options& o) {
     print_json({{"sweep", spec.file},
                 {"out", spec.out},
                 {"estimated_gpu_hours", spec.estimated_gpu_hours},
+                {"missing", missing},
                 {"units", out}});
-    return 0;
+    return missing.empty() ? 0 : 2;
   }
   std::cout << "sweep " << spec.name << " (" << spec.file << ") -> " << spec.out << "\n";
   if (spec.estimated_gpu_hours > 0)
@@ -89,11 +91,16 @@ int run_plan(const Options& o) {
     }
   }
   std::cout << todo << " unit(s) to run; `avaloha sweep run " << o.file << "` runs them\n";
-  return 0;
+  for (const auto& m : missing)
+    std::cerr << "avaloha sweep plan: " << m << "\n";
+  return missing.empty() ? 0 : 2;
 }
 
 int run_run(const Options& o) {
   const auto spec = app::read_sweep(o.file);
+  // Refused before anything runs: a sweep that would collect for hours, then fail every training.
+  if (const auto missing = app::sweep_missing_programs(spec); !missing.empty())
+    throw UsageError(missing.front());
   if (o.executor == "slurm") {
     const auto submitted = app::submit_sweep_slurm(spec, launcher(false), o.sbatch);
     const auto& jobs = submitted.jobs;

@@ -7,8 +7,10 @@
 #include <fstream>
 #include <iostream>
 #include <optional>
+#include <sstream>
 
 #include "app/folder_lock.hpp"
+#include "app/lerobot_trainer.hpp"
 #include "app/lerobot_training_set.hpp"
 #include "common.hpp"
 #include "host/act/policy.hpp"
@@ -28,7 +30,77 @@ struct Options {
   double lr = 1e-5, lr_backbone = 1e-5, dropout = -1;
   std::uint64_t seed = 0;
   bool resume = false, json_out = false;
+  // --trainer lerobot: LeRobot's lerobot-train with the same hyper-parameters (docs/SWEEPS.md).
+  std::string trainer = "avaloha", lerobot_train = "lerobot-train", codec = "av1";
+  std::vector<std::string> lerobot_args;
+  bool dry_run = false;
 };
+
+// lerobot-train instead of ours: the plan printed (--dry-run) or run; checkpoints in OUT either way.
+int run_lerobot(const Options& o) {
+  app::LeRobotTrainRequest q;
+  q.dataset = o.dataset;
+  q.configuration = o.cameras;
+  q.out = o.out;
+  q.preset = o.preset;
+  q.image = o.image;
+  q.steps = o.steps;
+  q.batch = o.batch;
+  q.chunk = o.chunk;
+  q.checkpoint_every = o.checkpoint_every;
+  q.log_every = o.log_every;
+  q.lr = o.lr;
+  q.lr_backbone = o.lr_backbone;
+  q.dropout = o.dropout;
+  q.seed = o.seed;
+  q.device = o.device;
+  q.command.clear();
+  std::istringstream words(o.lerobot_train);
+  for (std::string w; words >> w;)
+    q.command.push_back(w);
+  q.extra = o.lerobot_args;
+  q.codec = o.codec == "h264" ? app::VideoCodec::kH264 : app::VideoCodec::kAv1;
+  const auto plan = app::plan_lerobot_train(q);
+  if (o.dry_run) {
+    if (o.json_out) {
+      print_json(plan.to_json());
+    } else {
+      std::cout << "avaloha train --trainer lerobot would"
+                << (plan.export_needed ? " export " + o.dataset + " -> " + plan.dataset_root +
+                                             " (" + o.cameras + "), then"
+                                       : std::string())
+                << " run:\n ";
+      for (const auto& a : plan.argv)
+        std::cout << " " << a;
+      std::cout << "\n";
+    }
+    return 0;
+  }
+  std::optional<app::FolderLock> lock;
+  lock.emplace(o.out, ".train.lock", "trained by another avaloha train");
+  const int code = app::run_lerobot_train(q, plan);
+  if (code != 0) {
+    std::cerr << "avaloha train: " << plan.argv[0] << " exited with " << code
+              << " (its output is above); run the same again to resume from its last checkpoint\n";
+    return 1;
+  }
+  json out = {{"trainer", "lerobot"},
+              {"dataset", o.dataset},
+              {"cameras", o.cameras},
+              {"preset", o.preset},
+              {"plan", plan.to_json()},
+              {"checkpoint", (fs::path(o.out) / "checkpoints" / "last").string()}};
+  {
+    std::ofstream log_file(fs::path(o.out) / "train_log.json");
+    log_file << out.dump(2) << "\n";
+  }
+  if (o.json_out)
+    print_json(out);
+  else
+    std::cout << "avaloha train: lerobot-train finished; checkpoint: "
+              << out["checkpoint"].get<std::string>() << "\n";
+  return 0;
+}
 
 std::string duration(double s) {
   char b[32];
@@ -42,6 +114,7 @@ std::string duration(double s) {
 }
 
 int run_train(const Options& o) {
+  if (o.trainer == "lerobot") return run_lerobot(o);
   int height = 0, width = 0;
   if (std::sscanf(o.image.c_str(), "%dx%d", &height, &width) != 2 || height < 32 || width < 32)
     throw UsageError("--image must be HxW, at least 32x32 (e.g. 96x128 or 240x320)");
@@ -241,6 +314,19 @@ void register_train(CLI::App& app) {
                 "statistics");
   c->add_option("--backbone-weights", o->backbone_weights,
                 "safetensors of torchvision resnet18 names to start the backbone from");
+  c->add_option("--trainer", o->trainer,
+                "avaloha (ours, libtorch here) or lerobot: LeRobot's lerobot-train with the same "
+                "hyper-parameters, on the episodes exported with the configuration's cameras")
+      ->check(CLI::IsMember({"avaloha", "lerobot"}));
+  c->add_option("--lerobot-train", o->lerobot_train,
+                "with --trainer lerobot: the command (default lerobot-train on PATH; e.g. "
+                "\"/opt/conda/envs/lerobot/bin/lerobot-train\")");
+  c->add_option("--lerobot-arg", o->lerobot_args,
+                "with --trainer lerobot: one more lerobot-train argument, appended (repeatable)");
+  c->add_option("--codec", o->codec, "with --trainer lerobot: the export's video codec")
+      ->check(CLI::IsMember({"av1", "h264"}));
+  c->add_flag("--dry-run", o->dry_run,
+              "with --trainer lerobot: print the lerobot-train command, run nothing");
   c->add_flag("--json", o->json_out, "print the result as JSON");
   c->callback([o] { run_subcommand("train", [&] { return run_train(*o); }); });
 }

@@ -80,7 +80,7 @@ LeRobotExportReport export_lerobot(
 
   // The first episode sets the robot, the rate and the cameras; every other must match.
   int joints = 0, fps = 0, sim_dim = 0;
-  std::vector<std::string> joint_names, cameras;
+  std::vector<std::string> joint_names, cameras, all_cameras;
   std::map<std::string, std::pair<int, int>> sizes;  // camera -> width, height
   std::vector<SourceEpisode> episodes;
   std::vector<std::string> tasks;
@@ -96,7 +96,20 @@ LeRobotExportReport export_lerobot(
         joints = r.joints();
         fps = static_cast<int>(std::lround(rate));
         joint_names = r.text_list_attribute("joint_names");
-        cameras = r.cameras();
+        all_cameras = r.cameras();
+        cameras = all_cameras;
+        if (!rq.cameras.empty()) {
+          // A subset (lerobot-train takes every camera a dataset has): named ones only, in order.
+          for (const auto& c : rq.cameras)
+            if (std::find(all_cameras.begin(), all_cameras.end(), c) == all_cameras.end()) {
+              std::string have;
+              for (const auto& a : all_cameras)
+                have += (have.empty() ? "" : ", ") + a;
+              throw ConfigError("--cameras: " + f.string() + " has no camera " + c + " (it has " +
+                                (have.empty() ? std::string("none") : have) + ")");
+            }
+          cameras = rq.cameras;
+        }
         for (const auto& c : cameras) {
           std::vector<std::uint8_t> rgb;
           int w = 0, h = 0;
@@ -126,7 +139,7 @@ LeRobotExportReport export_lerobot(
           throw ConfigError(f.string() + " runs at " + std::to_string(rate) + " fps, " +
                             files[0].string() + " at " + std::to_string(fps) +
                             ": one dataset has one rate");
-        if (r.cameras() != cameras)
+        if (r.cameras() != all_cameras)
           throw ConfigError(f.string() + " has other cameras than " + files[0].string() +
                             ": one dataset has one set of cameras");
       }

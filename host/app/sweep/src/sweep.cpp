@@ -26,6 +26,7 @@
 #include <type_traits>
 
 #include "app/dataset.hpp"
+#include "app/find_program.hpp"
 #include "app/run_config.hpp"
 #include "hal/json_file.hpp"
 #include "host/act/act_config.hpp"
@@ -353,8 +354,18 @@ SweepSpec read_sweep(const std::string& path) {
     const auto where = path + ": train";
     only_keys(t,
               {"preset", "image", "steps", "batch", "chunk", "lr", "lr_backbone",
-               "checkpoint_every", "threads", "ranks", "dropout", "device"},
+               "checkpoint_every", "threads", "ranks", "dropout", "device", "trainer",
+               "lerobot_train", "lerobot_args", "codec"},
               where);
+    field(t, "trainer", s.trainer, where);
+    field(t, "lerobot_train", s.lerobot_train, where);
+    field(t, "lerobot_args", s.lerobot_args, where);
+    field(t, "codec", s.codec, where);
+    if (s.trainer != "avaloha" && s.trainer != "lerobot")
+      bad(where, "'trainer' must be avaloha or lerobot");
+    if (s.codec != "av1" && s.codec != "h264") bad(where, "'codec' must be av1 or h264");
+    if (s.lerobot_train.find_first_not_of(" \t") == std::string::npos)
+      bad(where, "'lerobot_train' must name the lerobot-train command");
     field(t, "preset", s.preset, where);
     field(t, "image", s.image, where);
     field(t, "steps", s.steps, where);
@@ -381,7 +392,20 @@ SweepSpec read_sweep(const std::string& path) {
       bad(where, "'dropout' must be in [0, 1)");
     if (s.checkpoint_every < 1)
       bad(where, "'checkpoint_every' must be >= 1 (a killed training resumes from the last one)");
+    if (s.trainer == "lerobot") {
+      if (s.preset != "lerobot" && s.preset != "compact")
+        bad(where, "'preset' " + s.preset +
+                       " is avaloha's own (a narrower ResNet-18 LeRobot cannot build): with "
+                       "trainer lerobot use compact or lerobot");
+      if (s.ranks != 1)
+        bad(where, "'ranks' must be 1 with trainer lerobot (its several-GPU runs go through "
+                   "accelerate, which the sweep does not launch)");
+    }
   }
+  if (s.trainer == "lerobot" && s.image != s.cameras)
+    bad(path, "train.image " + s.image + " and collect.cameras " + s.cameras +
+                  " differ: lerobot-train trains at the dataset's frame size; collect at the "
+                  "model's");
   if (j.contains("eval")) {
     const auto& e = j["eval"];
     const auto where = path + ": eval";
@@ -499,6 +523,14 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
                 "--resume",
                 "--json"};
       if (s.device != "cpu") t.args.insert(t.args.end(), {"--device", s.device});
+      if (s.trainer == "lerobot") {
+        // lerobot-train on the collection exported with this configuration's cameras (into the
+        // unit's folder), at the same sizes and rates; its checkpoints land in t.dir/checkpoints.
+        t.args.insert(t.args.end(), {"--trainer", "lerobot", "--lerobot-train", s.lerobot_train,
+                                     "--codec", s.codec});
+        for (const auto& a : s.lerobot_args)
+          t.args.insert(t.args.end(), {"--lerobot-arg", a});
+      }
       if (s.dropout >= 0) t.args.insert(t.args.end(), {"--dropout", number(s.dropout)});
       units.push_back(t);
       SweepUnit e;
@@ -544,6 +576,21 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
     return std::find(st.begin(), st.end(), a.stage) < std::find(st.begin(), st.end(), b.stage);
   });
   return units;
+}
+
+std::vector<std::string> sweep_missing_programs(const SweepSpec& s) {
+  std::vector<std::string> missing;
+  if (s.trainer == "lerobot") {
+    std::istringstream words(s.lerobot_train);
+    std::string program;
+    words >> program;
+    if (find_program(program).empty())
+      missing.push_back("train.trainer is lerobot, but " + program +
+                        " is not installed here: pip install lerobot in the Python that trains "
+                        "(or set train.lerobot_train to its lerobot-train); on a cluster, run "
+                        "this where the jobs run");
+  }
+  return missing;
 }
 
 UnitState unit_state(const SweepSpec& s, const SweepUnit& u) {

@@ -21,6 +21,7 @@ struct LeRobotExportRequest {
   std::string out;   // the dataset folder to create (must not exist)
   Mp4Options video;  // codec, GOP, quality
   std::string task;  // the episodes' task text; empty: each episode's own task attribute
+  std::vector<std::string> cameras;  // the cameras to take, in this order; empty: all
   std::string robot_type = "avaloha";
   int data_file_mb = 100;   // LeRobot's DEFAULT_DATA_FILE_SIZE_IN_MB
   int video_file_mb = 200;  // LeRobot's DEFAULT_VIDEO_FILE_SIZE_IN_MB

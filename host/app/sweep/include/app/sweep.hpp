@@ -35,6 +35,13 @@ struct SweepSpec {
   double lr = 1e-4, lr_backbone = 1e-4;
   double dropout = -1;         // < 0: the preset's
   std::string device = "cpu";  // cuda with a CUDA build of libtorch
+  // Who trains: "avaloha" (ours, libtorch) or "lerobot" (LeRobot's lerobot-train, the command
+  // below with the cluster's Python, on the episodes exported with each configuration's cameras;
+  // its checkpoints evaluated by our C++ policy).
+  std::string trainer = "avaloha";
+  std::string lerobot_train = "lerobot-train";  // words: the command
+  std::vector<std::string> lerobot_args;        // more arguments for every training
+  std::string codec = "av1";                    // the export's videos (LeRobot's default)
   // eval
   int eval_episodes = 30, eval_jobs = 2, eval_ticks = 0;
   std::uint64_t eval_seed_start = 100000;
@@ -61,6 +68,9 @@ struct SweepUnit {
   int ranks = 1;                  // training processes (c10d) for a train unit
 };
 std::vector<SweepUnit> plan_sweep(const SweepSpec& spec);
+// What this machine lacks to run the sweep, one line each, by name (lerobot-train for the
+// lerobot trainer); empty when nothing is missing.
+std::vector<std::string> sweep_missing_programs(const SweepSpec& spec);
 const std::vector<std::string>& sweep_stages();  // collect, train, eval, report, in order
 
 enum class UnitState { kPending, kDone, kFailed };
