@@ -91,10 +91,10 @@ TEST(LeRobotTrain, TheLeRobotTrainerExportsOnlyTheConfigurationsCamerasWithThePr
     argv.insert(a.get<std::string>());
   for (const std::string& want : std::vector<std::string>{
            "--policy.type=act", "--policy.push_to_hub=false", "--policy.dim_model=256",
-        "--policy.n_encoder_layers=2", "--policy.dim_feedforward=1024", "--policy.chunk_size=20",
-        "--policy.n_action_steps=20", "--policy.optimizer_lr=3e-05", "--steps=300",
-        "--batch_size=4", "--dataset.root=" + (out / "lerobot_dataset").string(),
-        "--output_dir=" + (out / "lerobot").string()})
+           "--policy.n_encoder_layers=2", "--policy.dim_feedforward=1024", "--policy.chunk_size=20",
+           "--policy.n_action_steps=20", "--policy.optimizer_lr=3e-05", "--steps=300",
+           "--batch_size=4", "--dataset.root=" + (out / "lerobot_dataset").string(),
+           "--output_dir=" + (out / "lerobot").string()})
     EXPECT_TRUE(argv.count(want)) << want << " in " << dry.out;
   EXPECT_FALSE(fs::exists(out / "lerobot_dataset")) << "a dry run writes nothing";
 
@@ -119,9 +119,9 @@ TEST(LeRobotTrain, TheLeRobotTrainerExportsOnlyTheConfigurationsCamerasWithThePr
     EXPECT_NE(r.out.find(says), std::string::npos) << args << ": " << r.out;
   }
   // A LeRobot dataset with more cameras than the configuration is refused, not trained on all.
-  const auto six = run_avaloha("train --trainer lerobot --dry-run --preset compact --dataset " +
-                               (kFixture / "live").string() + " --cameras AV --out " +
-                               (out / "six").string());
+  const auto six =
+      run_avaloha("train --trainer lerobot --dry-run --preset compact --dataset " +
+                  (kFixture / "live").string() + " --cameras AV --out " + (out / "six").string());
   EXPECT_EQ(six.code, 2) << six.out;
   EXPECT_NE(six.out.find("has other cameras than AV"), std::string::npos) << six.out;
   fs::remove_all(out);

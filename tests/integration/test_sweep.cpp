@@ -281,8 +281,7 @@ TEST(SweepFile, WithLeRobotAsTheTrainerThePlanNamesWhatItCannotRunBeforeAnything
   std::ofstream(dir / "lerobot.json") << base.dump();
   const auto plan = run_avaloha("sweep plan " + (dir / "lerobot.json").string());
   EXPECT_EQ(plan.code, 2) << plan.out;
-  EXPECT_NE(plan.out.find("no_such_env/bin/lerobot-train is not installed here"),
-            std::string::npos)
+  EXPECT_NE(plan.out.find("no_such_env/bin/lerobot-train is not installed here"), std::string::npos)
       << plan.out;
   // The units are planned all the same: each training is lerobot-train's, with the file's sizes.
   EXPECT_NE(plan.out.find("train --dataset"), std::string::npos) << plan.out;

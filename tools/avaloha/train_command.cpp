@@ -36,7 +36,8 @@ struct Options {
   bool dry_run = false;
 };
 
-// lerobot-train instead of ours: the plan printed (--dry-run) or run; checkpoints in OUT either way.
+// lerobot-train instead of ours: the plan printed (--dry-run) or run; checkpoints in OUT either
+// way.
 int run_lerobot(const Options& o) {
   app::LeRobotTrainRequest q;
   q.dataset = o.dataset;

@@ -85,11 +85,11 @@ LeRobotTrainPlan plan_lerobot_train(const LeRobotTrainRequest& q) {
                         " (lerobot-train trains on every camera a dataset has): export the "
                         "episodes with --cameras, or give the HDF5 folder and it is done here");
     for (const auto& f : d.features)
-      if (f.dtype == "video" && f.shape.size() == 3 && (f.shape[0] != height || f.shape[1] != width))
+      if (f.dtype == "video" && f.shape.size() == 3 &&
+          (f.shape[0] != height || f.shape[1] != width))
         throw ConfigError("--dataset " + q.dataset + ": " + f.name + " is " +
                           std::to_string(f.shape[1]) + "x" + std::to_string(f.shape[0]) +
-                          " but --image is " + q.image +
-                          " (LeRobot trains at the dataset's size)");
+                          " but --image is " + q.image + " (LeRobot trains at the dataset's size)");
     p.dataset_root = fs::absolute(q.dataset).lexically_normal().string();
   } else {
     p.dataset_root = (out / "lerobot_dataset").string();
@@ -163,7 +163,8 @@ int run_lerobot_train(const LeRobotTrainRequest& q, const LeRobotTrainPlan& p) {
     argv.push_back(const_cast<char*>(a.c_str()));
   argv.push_back(nullptr);
   const pid_t pid = ::fork();
-  if (pid < 0) throw ConfigError(std::string("cannot start lerobot-train: ") + std::strerror(errno));
+  if (pid < 0)
+    throw ConfigError(std::string("cannot start lerobot-train: ") + std::strerror(errno));
   if (pid == 0) {
     ::execv(program.c_str(), argv.data());
     std::_Exit(127);

@@ -398,8 +398,9 @@ SweepSpec read_sweep(const std::string& path) {
                        " is avaloha's own (a narrower ResNet-18 LeRobot cannot build): with "
                        "trainer lerobot use compact or lerobot");
       if (s.ranks != 1)
-        bad(where, "'ranks' must be 1 with trainer lerobot (its several-GPU runs go through "
-                   "accelerate, which the sweep does not launch)");
+        bad(where,
+            "'ranks' must be 1 with trainer lerobot (its several-GPU runs go through "
+            "accelerate, which the sweep does not launch)");
     }
   }
   if (s.trainer == "lerobot" && s.image != s.cameras)

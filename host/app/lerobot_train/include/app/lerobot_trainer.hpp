@@ -24,14 +24,14 @@ struct LeRobotTrainRequest {
   std::uint64_t seed = 0;
   std::string device = "cpu";
   std::vector<std::string> command = {"lerobot-train"};  // the cluster's Python's entry point
-  std::vector<std::string> extra;                         // more lerobot-train arguments, last
-  VideoCodec codec = VideoCodec::kAv1;                    // of the export
+  std::vector<std::string> extra;                        // more lerobot-train arguments, last
+  VideoCodec codec = VideoCodec::kAv1;                   // of the export
 };
 
 struct LeRobotTrainPlan {
   std::string dataset_root;  // the LeRobot dataset lerobot-train reads
   bool export_needed = false;
-  bool resuming = false;         // lerobot-train resumes from OUT/lerobot/checkpoints/last
+  bool resuming = false;          // lerobot-train resumes from OUT/lerobot/checkpoints/last
   std::vector<std::string> argv;  // the whole command line
   nlohmann::json to_json() const;
 };
