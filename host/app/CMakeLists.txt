@@ -60,7 +60,7 @@ target_link_libraries(avaloha_session
 add_library(avaloha_app STATIC frontends/src/scripted_episode.cpp frontends/src/teleop_sessions.cpp
             frontends/src/replay.cpp frontends/src/dataset.cpp frontends/src/rerender.cpp
             frontends/src/stage_table.cpp frontends/src/gaze.cpp frontends/src/folder_lock.cpp
-            frontends/src/find_program.cpp)
+            frontends/src/find_program.cpp frontends/src/lerobot_recovery.cpp)
 add_library(avaloha::app ALIAS avaloha_app)
 target_include_directories(avaloha_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/frontends/include)
 target_link_libraries(avaloha_app PUBLIC avaloha::session

@@ -637,10 +637,23 @@ TEST_P(LiveCrash, LosesAtMostTheEpisodeBeingRecordedAndTheNextRunPutsItRight) {
   const auto crashed = run_command("AVALOHA_LEROBOT_CRASH_AT=" + step + " " AVALOHA_CLI_EXE " " +
                                    collect + " --episodes 2");
   ASSERT_EQ(crashed.code, 137) << crashed.out;
-  // Before the episode's row is written, the dataset as it was reads whole even unrepaired.
-  if (step == "tick:40" || step == "logged" || step == "videos" || step == "data") {
+  // Before the episode's row is written, the dataset as it was reads whole even unrepaired;
+  // after it, until the commit, the reader says what puts it right.
+  const bool before_row =
+      step == "tick:40" || step == "logged" || step == "videos" || step == "data";
+  if (before_row) {
     EXPECT_EQ(app::read_lerobot_dataset(dir.string()).episodes, 1);
+  } else if (step != "info") {
+    const auto info = run_avaloha("dataset info " + dir.string());
+    EXPECT_EQ(info.code, 2) << info.out;
+    EXPECT_NE(info.out.find("avaloha recover " + dir.string()), std::string::npos) << info.out;
   }
+  // `avaloha recover DIR` puts it right without recording again: the episode in only if it was
+  // committed.
+  const auto fixed = run_avaloha("recover --json " + dir.string());
+  ASSERT_EQ(fixed.code, 0) << fixed.out;
+  EXPECT_EQ(app::read_lerobot_dataset(dir.string()).episodes, step == "info" ? 2 : 1);
+  EXPECT_FALSE(fs::exists(dir / ".avaloha_pending"));
   const auto again = run_avaloha(collect + " --episodes 2 --json");
   ASSERT_EQ(again.code, 0) << again.out;
   const auto d = app::read_lerobot_dataset(dir.string());
@@ -653,11 +666,7 @@ TEST_P(LiveCrash, LosesAtMostTheEpisodeBeingRecordedAndTheNextRunPutsItRight) {
     EXPECT_NE(e.path().extension(), ".partial") << e.path();
     EXPECT_NE(e.path().extension(), ".tmp") << e.path();
   }
-  // Killed after the commit point, the intent log stays until the next recorder opens the folder
-  // (the episode is in, so nothing needed putting right); anywhere else it is gone.
-  if (step != "info") {
-    EXPECT_FALSE(fs::exists(dir / ".avaloha_pending"));
-  }
+  EXPECT_FALSE(fs::exists(dir / ".avaloha_pending"));
   // Every data row is where its index says (rule 3) after the repair.
   std::int64_t row = 0;
   for (const auto& f : sorted_files(dir / "data", ".parquet")) {

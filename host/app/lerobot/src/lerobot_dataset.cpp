@@ -6,6 +6,7 @@
 #include <filesystem>
 
 #include "app/config_error.hpp"
+#include "app/lerobot_recovery.hpp"
 #include "hal/json_file.hpp"
 #include "parquet/parquet.hpp"
 
@@ -123,7 +124,25 @@ LeRobotEpisodeData read_lerobot_episode(const LeRobotDataset& d, std::int64_t ep
   return out;
 }
 
+namespace {
+LeRobotDataset read_checked(const std::string& dir_text);
+}  // namespace
+
 LeRobotDataset read_lerobot_dataset(const std::string& dir_text) {
+  try {
+    return read_checked(dir_text);
+  } catch (const ConfigError& e) {
+    // What a killed live recording leaves until the next recording or `avaloha recover`.
+    if (fs::exists(fs::path(dir_text) / kLeRobotPending))
+      throw ConfigError(std::string(e.what()) +
+                        " (a recording was killed while saving an episode here: avaloha recover " +
+                        dir_text + " puts it right)");
+    throw;
+  }
+}
+
+namespace {
+LeRobotDataset read_checked(const std::string& dir_text) {
   LeRobotDataset d;
   d.dir = dir_text;
   const fs::path dir(dir_text);
@@ -293,5 +312,7 @@ LeRobotDataset read_lerobot_dataset(const std::string& dir_text) {
   }
   return d;
 }
+
+}  // namespace
 
 }  // namespace avaloha::app

@@ -29,11 +29,6 @@ struct LeRobotRecordOptions {
   int chunk_size = 1000;
 };
 
-// What a crash left in a dataset folder, put right: an episode the intent log shows committed is
-// kept, any other is taken out (its files removed, tasks and stats as they were before it), and
-// half-written files (*.partial, *.tmp) go. Returns what was done, one line each.
-std::vector<std::string> recover_lerobot_dataset(const std::string& dir);
-
 class LeRobotRecorder final : public host::EpisodeWriter {
  public:
   // Opens (or makes) the dataset at info.path and starts the encoders. Throws ConfigError naming
