@@ -27,23 +27,11 @@ struct PhysicsCoupler::Binding {
 
 PhysicsCoupler::PhysicsCoupler(const std::string& task, std::uint64_t seed, double period_s) {
   world_ = std::make_unique<sim::World>(task);
-  const sim::WorldOptions defaults;
-  const double timestep = world_->control_period() / defaults.substeps;
-  const double steps = period_s / timestep;
-  const long whole = std::lround(steps);
-  if (!(period_s > 0) || whole < 1 || std::abs(steps - static_cast<double>(whole)) > 1e-6) {
-    char why[240];
-    std::snprintf(why, sizeof why,
-                  "a tick of %.6g ms (the loop's period) is not a whole number of the model's "
-                  "%.6g ms physics steps: use a multiple of %.6g ms, or servos without physics "
-                  "for a real-time loop at any rate",
-                  period_s * 1e3, timestep * 1e3, timestep * 1e3);
-    throw std::invalid_argument(why);
-  }
-  if (whole != defaults.substeps) {
-    sim::WorldOptions o;
-    o.substeps = static_cast<int>(whole);
-    world_ = std::make_unique<sim::World>(task, o);
+  try {
+    world_->set_control_period(period_s);
+  } catch (const sim::PeriodError& e) {
+    throw std::invalid_argument(std::string(e.what()) +
+                                ", or servos without physics for a real-time loop at any rate");
   }
   world_->reset(seed);
   const std::size_t n = world_->joint_count();

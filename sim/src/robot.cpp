@@ -132,6 +132,7 @@ class SimRobot::ClockImpl final : public hal::Clock {
 };
 
 SimRobot::SimRobot(const SimRobotOptions& o) : world_(o.task, o.world) {
+  if (o.period_s > 0) world_.set_control_period(o.period_s);
   world_.reset(o.seed);
   const std::size_t n = world_.joint_count();
   controls_.assign(n, 0.0);

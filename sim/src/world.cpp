@@ -173,6 +173,21 @@ class World::Contacts : public ContactQuery {
   const World& w_;
 };
 
+void World::set_control_period(double period_s) {
+  const double step = model_->opt.timestep;
+  const double steps = period_s / step;
+  const long whole = std::lround(steps);
+  if (!(period_s > 0) || whole < 1 || std::abs(steps - static_cast<double>(whole)) > 1e-6) {
+    char why[200];
+    std::snprintf(why, sizeof why,
+                  "a tick of %.6g ms (the loop's period) is not a whole number of the model's "
+                  "%.6g ms physics steps: use a multiple of %.6g ms",
+                  period_s * 1e3, step * 1e3, step * 1e3);
+    throw PeriodError(why);
+  }
+  substeps_ = static_cast<int>(whole);
+}
+
 World::World(std::string_view task, const WorldOptions& options)
     : task_(find_task(task)), av_arm_(options.av_arm), substeps_(options.substeps) {
   install_mujoco_handlers();

@@ -332,29 +332,44 @@ TEST(Hil, TheStaleBoundIs200MsOfTicksAtAnyRateNeverFewerThanTen) {
 
 TEST(Hil, ALockstepTickStepsTheLoopsPeriodOfTheWorld) {
   // Holding still, 40 ticks of 20 ms and 20 ticks of 40 ms are the same 400 physics steps with
-  // the same controls: the arms must end where they end at the model's own period.
-  const auto dir = scratch("period");
-  for (const auto& [name, extra] : {std::pair{"p20", ", \"ticks\": 40, \"period_ms\": 20"},
-                                    std::pair{"p40", ", \"ticks\": 20"}}) {
-    const auto r = run_avaloha(
-        "run --config " +
-        config(dir, name, "hil", std::string(extra) + ", \"controller\": {\"type\": \"hold\"}")
-            .string());
-    ASSERT_EQ(r.code, 0) << r.out;
-  }
-  const auto a = read_csv(dir / "p20" / "trajectory.csv"),
-             b = read_csv(dir / "p40" / "trajectory.csv");
-  ASSERT_EQ(a.size(), 40u);
-  ASSERT_EQ(b.size(), 20u);
-  // Row 2k at 20 ms and row k at 40 ms are the same world time, so the same state; and not
-  // trivially: the arms sag while held, so row 2k at 40 ms (twice the time) is elsewhere.
-  double later = 0;
-  for (std::size_t k = 0; k < b.size(); ++k)
-    for (int j = 0; j < 21; ++j) {
-      EXPECT_EQ(a[2 * k][2 + j], b[k][2 + j]) << "row " << k << " joint " << j;
-      if (2 * k < b.size()) later = std::max(later, std::abs(b[2 * k][2 + j] - b[k][2 + j]));
+  // the same controls: the arms must end where they end at the model's own period. Both
+  // backends that step a world: firmware-sim's and the in-process simulation (which once kept
+  // its 40 ms whatever period_ms said).
+  for (const std::string backend : {"hil", "sim"}) {
+    SCOPED_TRACE(backend);
+    const auto dir = scratch("period_" + backend);
+    for (const auto& [name, extra] : {std::pair{"p20", ", \"ticks\": 40, \"period_ms\": 20"},
+                                      std::pair{"p40", ", \"ticks\": 20"}}) {
+      const auto r = run_avaloha(
+          "run --json --config " +
+          config(dir, name, backend, std::string(extra) + ", \"controller\": {\"type\": \"hold\"}")
+              .string());
+      ASSERT_EQ(r.code, 0) << r.out;
     }
-  EXPECT_GT(later, 2 * kTick);
+    const auto a = read_csv(dir / "p20" / "trajectory.csv"),
+               b = read_csv(dir / "p40" / "trajectory.csv");
+    ASSERT_EQ(a.size(), 40u);
+    ASSERT_EQ(b.size(), 20u);
+    // Row 2k at 20 ms and row k at 40 ms are the same world time, so the same state; and not
+    // trivially: the arms sag while held, so row 2k at 40 ms (twice the time) is elsewhere.
+    double later = 0;
+    for (std::size_t k = 0; k < b.size(); ++k)
+      for (int j = 0; j < 21; ++j) {
+        EXPECT_EQ(a[2 * k][2 + j], b[k][2 + j]) << "row " << k << " joint " << j;
+        if (2 * k < b.size()) later = std::max(later, std::abs(b[2 * k][2 + j] - b[k][2 + j]));
+      }
+    EXPECT_GT(later, 2 * kTick);
+    // A period that is not whole physics steps is refused by name, before anything runs.
+    const auto odd =
+        run_avaloha("run --config " +
+                    config(dir, "p5", backend,
+                           ", \"ticks\": 4, \"period_ms\": 5, \"controller\": {\"type\": \"hold\"}")
+                        .string());
+    EXPECT_EQ(odd.code, 2) << odd.out;
+    EXPECT_NE(odd.out.find("a tick of 5 ms (the loop's period) is not a whole number"),
+              std::string::npos)
+        << odd.out;
+  }
 }
 
 TEST(Hil, ATelemetryLogIsNeverOverwrittenAndBraceNNumbersOnePerRun) {

@@ -20,6 +20,7 @@ struct SimRobotOptions {
   int width = 640, height = 480;
   GlBackend gl = GlBackend::kAuto;
   WorldOptions world{};
+  double period_s = 0;  // the control period (whole physics steps); 0: the model's 40 ms
 };
 
 class SimRobot {

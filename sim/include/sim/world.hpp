@@ -28,6 +28,12 @@ struct WorldOptions {
   int substeps = 20;      // physics steps of 2 ms per control step (0.04 s)
 };
 
+// A control period that is not a whole number of physics steps (World::set_control_period).
+class PeriodError : public SimError {
+ public:
+  using SimError::SimError;
+};
+
 // Control-step outcome; the step path never throws.
 enum class StepStatus : std::uint8_t {
   kOk,
@@ -98,6 +104,10 @@ class World {
   std::int64_t step_count() const noexcept { return steps_; }
   double time() const noexcept { return data_->time; }
   double control_period() const noexcept { return model_->opt.timestep * substeps_; }
+  // A control period of `period_s`: that many physics steps of the model's timestep. Throws
+  // PeriodError naming the period when it is not a whole number of them (a tick of another length
+  // would keep another time than the loop's).
+  void set_control_period(double period_s);
   const TaskInfo& task() const noexcept { return *task_; }
   bool has_av_arm() const noexcept { return av_arm_; }
   const std::string& last_error() const noexcept { return error_; }

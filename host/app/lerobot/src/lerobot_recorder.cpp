@@ -141,7 +141,7 @@ LeRobotRecorder::LeRobotRecorder(host::EpisodeInfo info, LeRobotRecordOptions op
   if (s.fps < 1 || std::abs(info_.fps - s.fps) > 1e-6)
     throw ConfigError(where + ": the loop runs at " + std::to_string(info_.fps) +
                       " Hz; a LeRobot dataset needs a whole number of frames a second (set "
-                      "period_ms to 20, 25 or 40)");
+                      "period_ms to 20 or 40)");
   const std::size_t joints = info_.joint_names.size();
   s.vectors = {{"observation.state", "", static_cast<int>(joints), info_.joint_names},
                {"observation.velocity", "", static_cast<int>(joints), info_.joint_names},

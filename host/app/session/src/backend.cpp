@@ -197,8 +197,9 @@ class WallPacedClock final : public hal::Clock {
 namespace {
 
 // The simulation in process: its arms, rendered cameras and a clock that steps the world.
-void add_sim(const RunConfig& cfg, Backend& b) {
+void add_sim(const RunConfig& cfg, const std::string& where, Backend& b) {
   sim::SimRobotOptions so;
+  if (cfg.period_ms) so.period_s = *cfg.period_ms / 1e3;
   so.task = cfg.task;
   so.seed = cfg.seed;
   so.render = cfg.cameras.render;
@@ -209,7 +210,11 @@ void add_sim(const RunConfig& cfg, Backend& b) {
   so.gl = cfg.cameras.gl == GlChoice::kEgl      ? sim::GlBackend::kEgl
           : cfg.cameras.gl == GlChoice::kOsmesa ? sim::GlBackend::kOsmesa
                                                 : sim::GlBackend::kAuto;
-  b.sim = std::make_unique<sim::SimRobot>(so);
+  try {
+    b.sim = std::make_unique<sim::SimRobot>(so);
+  } catch (const sim::PeriodError& e) {
+    throw ConfigError(where + ": period_ms: " + e.what());
+  }
   b.arms.assign(b.sim->arms().begin(), b.sim->arms().end());
   b.cameras.assign(b.sim->cameras().begin(), b.sim->cameras().end());
   b.clock = &b.sim->clock();
@@ -298,7 +303,7 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
   Backend b;
   b.kind = cfg.backend;
   if (b.kind == BackendKind::kSim) {
-    add_sim(cfg, b);
+    add_sim(cfg, where, b);
     return b;
   }
   for (std::size_t i = 0; i < cfg.cameras.devices.size(); ++i) {
