@@ -93,6 +93,10 @@ if(TARGET avaloha_app)
   target_link_libraries(test_app PRIVATE avaloha::app avaloha::hal_dxl)
   avaloha_test(test_teleop integration/test_teleop.cpp)
   target_link_libraries(test_teleop PRIVATE avaloha::app avaloha::kin avaloha::teleop)
+  if(TARGET avaloha_app_lerobot)  # teleop recorded straight into a LeRobot dataset
+    target_link_libraries(test_teleop PRIVATE avaloha::app_lerobot avaloha::parquet)
+    target_compile_definitions(test_teleop PRIVATE AVALOHA_WITH_LEROBOT=1)
+  endif()
   if(TARGET avaloha-firmware-sim)  # the leader arms on firmware-sim's buses
     target_compile_definitions(test_teleop PRIVATE
                                AVALOHA_FWSIM_EXE="$<TARGET_FILE:avaloha-firmware-sim>")

@@ -19,6 +19,12 @@
 #include "host/teleop.hpp"
 #include "protocol/robot_description.hpp"
 #include "support/scratch.hpp"
+#ifdef AVALOHA_WITH_LEROBOT
+#include "app/episode_formats.hpp"
+#include "app/lerobot_dataset.hpp"
+#include "app/lerobot_recorder.hpp"
+#include "parquet/parquet.hpp"
+#endif
 
 namespace avaloha::testing {
 namespace {
@@ -505,6 +511,54 @@ TEST(Teleop, TwoRecordedOperatorEpisodesInARowEachReachTheFullStageAndTheSecondR
   EXPECT_EQ(a.qpos(), b.qpos());
   EXPECT_EQ(a.action(), b.action());
 }
+
+#ifdef AVALOHA_WITH_LEROBOT
+// The same two operator episodes recorded straight into one LeRobot dataset (record.format
+// lerobot): each appended as it ends, the joints bit for bit what the HDF5 recorder keeps of the
+// same input, and each episode's input stream kept beside the dataset.
+TEST(Teleop, OperatorEpisodesGoStraightIntoOneLeRobotDatasetAsTheHdf5RecorderKeepsThem) {
+  app::register_lerobot_recording();
+  const auto dir = scratch("operator_lerobot");
+  std::vector<app::RunReport> h5, lr;
+  for (const auto format : {app::RecordFormat::kHdf5, app::RecordFormat::kLeRobot}) {
+    tp::TraceSource source(app::demonstrator_traces("peg_insertion", 1, 2));
+    app::RunConfig c = app::demonstrator_teleop_config("peg_insertion", 1, "");
+    c.record.format = format;
+    c.record.episode = format == app::RecordFormat::kHdf5 ? (dir / "episode_{n}.hdf5").string()
+                                                          : (dir / "lerobot").string();
+    for (std::uint64_t seed : {1u, 2u}) {
+      c.seed = seed;
+      app::Session s(c, "test", nullptr, {}, &source);
+      (format == app::RecordFormat::kHdf5 ? h5 : lr).push_back(s.run());
+      source.rebase(source.next_arrival());
+    }
+  }
+  ASSERT_EQ(lr.size(), 2u);
+  const auto d = app::read_lerobot_dataset((dir / "lerobot").string());
+  ASSERT_EQ(d.episodes, 2);
+  for (int e = 0; e < 2; ++e) {
+    ASSERT_TRUE(lr[static_cast<std::size_t>(e)].ok) << lr[static_cast<std::size_t>(e)].why;
+    EXPECT_EQ(lr[static_cast<std::size_t>(e)].episode_path,
+              (dir / "lerobot").string() + "#" + std::to_string(e));
+    const host::EpisodeReader ref(h5[static_cast<std::size_t>(e)].episode_path);
+    const auto got = app::read_lerobot_episode(d, e);
+    ASSERT_EQ(got.length, ref.ticks());
+    ASSERT_EQ(got.state.size(), ref.qpos().size());
+    for (std::size_t i = 0; i < got.state.size(); ++i) {
+      ASSERT_EQ(static_cast<float>(got.state[i]), static_cast<float>(ref.qpos()[i])) << i;
+      ASSERT_EQ(static_cast<float>(got.action[i]), static_cast<float>(ref.action()[i])) << i;
+    }
+    const auto table = parquet::read_file((dir / "lerobot" / "avaloha" / "teleop" / "messages" /
+                                           ("episode-00000" + std::to_string(e) + ".parquet"))
+                                              .string());
+    std::int64_t rows = 0;
+    int cols = 0;
+    (void)ref.matrix("teleop/messages", rows, cols);
+    EXPECT_EQ(table.rows, rows);
+    EXPECT_EQ(static_cast<int>(table.columns.size()), cols);
+  }
+}
+#endif
 
 #ifdef AVALOHA_FWSIM_EXE
 // Waits (bounded) for the loop thread's published status to satisfy `ok`: woken by each tick.
