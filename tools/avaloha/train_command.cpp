@@ -7,7 +7,6 @@
 #include <fstream>
 #include <iostream>
 #include <optional>
-#include <sstream>
 
 #include "app/folder_lock.hpp"
 #include "app/lerobot_trainer.hpp"
@@ -55,10 +54,7 @@ int run_lerobot(const Options& o) {
   q.dropout = o.dropout;
   q.seed = o.seed;
   q.device = o.device;
-  q.command.clear();
-  std::istringstream words(o.lerobot_train);
-  for (std::string w; words >> w;)
-    q.command.push_back(w);
+  q.command = app::command_words(o.lerobot_train);
   q.extra = o.lerobot_args;
   q.codec = o.codec == "h264" ? app::VideoCodec::kH264 : app::VideoCodec::kAv1;
   const auto plan = app::plan_lerobot_train(q);
@@ -77,29 +73,16 @@ int run_lerobot(const Options& o) {
     }
     return 0;
   }
-  std::optional<app::FolderLock> lock;
-  lock.emplace(o.out, ".train.lock", "trained by another avaloha train");
-  const int code = app::run_lerobot_train(q, plan);
-  if (code != 0) {
-    std::cerr << "avaloha train: " << plan.argv[0] << " exited with " << code
+  const auto r = app::run_lerobot_train(q, plan);
+  if (r.exit_code != 0) {
+    std::cerr << "avaloha train: " << plan.argv[0] << " exited with " << r.exit_code
               << " (its output is above); run the same again to resume from its last checkpoint\n";
     return 1;
   }
-  json out = {{"trainer", "lerobot"},
-              {"dataset", o.dataset},
-              {"cameras", o.cameras},
-              {"preset", o.preset},
-              {"plan", plan.to_json()},
-              {"checkpoint", (fs::path(o.out) / "checkpoints" / "last").string()}};
-  {
-    std::ofstream log_file(fs::path(o.out) / "train_log.json");
-    log_file << out.dump(2) << "\n";
-  }
   if (o.json_out)
-    print_json(out);
+    print_json(r.log);
   else
-    std::cout << "avaloha train: lerobot-train finished; checkpoint: "
-              << out["checkpoint"].get<std::string>() << "\n";
+    std::cout << "avaloha train: lerobot-train finished; checkpoint: " << r.checkpoint << "\n";
   return 0;
 }
 

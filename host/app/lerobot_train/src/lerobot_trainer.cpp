@@ -13,10 +13,12 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <sstream>
 
 #include "app/config_error.hpp"
 #include "app/find_program.hpp"
+#include "app/folder_lock.hpp"
 #include "app/lerobot_dataset.hpp"
 #include "app/lerobot_export.hpp"
 #include "host/act/policy.hpp"
@@ -142,7 +144,15 @@ LeRobotTrainPlan plan_lerobot_train(const LeRobotTrainRequest& q) {
   return p;
 }
 
-int run_lerobot_train(const LeRobotTrainRequest& q, const LeRobotTrainPlan& p) {
+std::vector<std::string> command_words(const std::string& text) {
+  std::vector<std::string> words;
+  std::istringstream in(text);
+  for (std::string w; in >> w;)
+    words.push_back(w);
+  return words;
+}
+
+LeRobotTrainResult run_lerobot_train(const LeRobotTrainRequest& q, const LeRobotTrainPlan& p) {
   const std::string program = find_program(p.argv[0]);
   if (program.empty())
     throw ConfigError(p.argv[0] +
@@ -150,6 +160,7 @@ int run_lerobot_train(const LeRobotTrainRequest& q, const LeRobotTrainPlan& p) {
                       "or name its lerobot-train with --lerobot-train)");
   const fs::path out = fs::absolute(q.out).lexically_normal();
   fs::create_directories(out);
+  const FolderLock lock(out, ".train.lock", "trained by another avaloha train");
   if (p.export_needed) {
     LeRobotExportRequest rq;
     rq.from = q.dataset;
@@ -178,7 +189,19 @@ int run_lerobot_train(const LeRobotTrainRequest& q, const LeRobotTrainPlan& p) {
   std::error_code ec;
   if (fs::exists(out / "lerobot" / "checkpoints") && !fs::exists(link, ec))
     fs::create_directory_symlink("lerobot/checkpoints", link, ec);
-  return code;
+  LeRobotTrainResult r;
+  r.exit_code = code;
+  r.checkpoint = (out / "checkpoints" / "last").string();
+  r.log = {{"trainer", "lerobot"}, {"dataset", q.dataset}, {"cameras", q.configuration},
+           {"preset", q.preset},   {"plan", p.to_json()},  {"checkpoint", r.checkpoint},
+           {"exit_code", code}};
+  if (code == 0) {
+    std::ofstream log(out / "train_log.json");
+    log << r.log.dump(2) << "\n";
+    log.close();
+    if (!log) throw ConfigError((out / "train_log.json").string() + ": could not be written");
+  }
+  return r;
 }
 
 }  // namespace avaloha::app

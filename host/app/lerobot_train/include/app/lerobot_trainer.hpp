@@ -40,9 +40,19 @@ struct LeRobotTrainPlan {
 // cannot build, a dataset with other cameras or another frame size than asked).
 LeRobotTrainPlan plan_lerobot_train(const LeRobotTrainRequest& request);
 
-// Exports the dataset if the plan needs it, runs lerobot-train (its output passed through) and
-// links OUT/checkpoints to the checkpoints it wrote. Returns lerobot-train's exit status; throws
-// ConfigError when it cannot be started (named).
-int run_lerobot_train(const LeRobotTrainRequest& request, const LeRobotTrainPlan& plan);
+// "a b  c" -> {"a", "b", "c"}: a command written as one string (a sweep file's lerobot_train).
+std::vector<std::string> command_words(const std::string& text);
+
+struct LeRobotTrainResult {
+  int exit_code = 0;       // lerobot-train's
+  std::string checkpoint;  // OUT/checkpoints/last (what eval takes)
+  nlohmann::json log;      // what OUT/train_log.json holds (written when it succeeded)
+};
+
+// With OUT locked (one training a folder): exports the dataset if the plan needs it, runs
+// lerobot-train (its output passed through), links OUT/checkpoints to the checkpoints it wrote
+// and writes OUT/train_log.json. Throws ConfigError when it cannot be started (named).
+LeRobotTrainResult run_lerobot_train(const LeRobotTrainRequest& request,
+                                     const LeRobotTrainPlan& plan);
 
 }  // namespace avaloha::app
