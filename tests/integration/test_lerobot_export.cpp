@@ -463,6 +463,26 @@ TEST_F(LeRobotExport, InfoSaysWhatTheDatasetHolds) {
   const auto text = run_avaloha("dataset info " + ds().string());
   ASSERT_EQ(text.code, 0) << text.out;
   EXPECT_NE(text.out.find("observation.state: float32 [21]"), std::string::npos) << text.out;
+  // Each episode with what the recording says of itself: the live one's seeds are collect's.
+  const auto live_info = run_avaloha("dataset info --json " + live().string());
+  ASSERT_EQ(live_info.code, 0) << live_info.out;
+  const json l = json::parse(live_info.out.substr(live_info.out.find('{')));
+  ASSERT_EQ(l["episode_rows"].size(), 2u);
+  for (int e = 0; e < 2; ++e) {
+    EXPECT_EQ(l["episode_rows"][e]["seed"], e);
+    EXPECT_EQ(l["episode_rows"][e]["sim_task"], "peg_insertion");
+    EXPECT_EQ(l["episode_rows"][e]["stage"], 4);
+    EXPECT_EQ(l["episode_rows"][e]["to"].get<std::int64_t>() -
+                  l["episode_rows"][e]["from"].get<std::int64_t>(),
+              l["episode_rows"][e]["length"].get<std::int64_t>());
+  }
+  const auto live_text = run_avaloha("dataset info " + live().string());
+  const auto& e1 = l["episode_rows"][1];
+  const std::string line = "episode 1: " + std::to_string(e1["length"].get<std::int64_t>()) +
+                           " frames [" + std::to_string(e1["from"].get<std::int64_t>()) + ", " +
+                           std::to_string(e1["to"].get<std::int64_t>()) +
+                           "), peg_insertion seed 1, stage 4";
+  EXPECT_NE(live_text.out.find(line), std::string::npos) << live_text.out;
 }
 
 // The round trip's other half: an exported episode's actions, replayed on the simulation from

@@ -132,6 +132,14 @@ void register_info(CLI::App& dataset) {
       }
       for (std::size_t t = 0; t < d.tasks.size(); ++t)
         std::cout << "  task " << t << ": " << d.tasks[t] << "\n";
+      for (const auto& e : d.episode_rows) {
+        std::cout << "  episode " << e.index << ": " << e.length << " frames [" << e.from << ", "
+                  << e.to << ")";
+        if (!e.sim_task.empty()) std::cout << ", " << e.sim_task;
+        if (e.seed >= 0) std::cout << " seed " << e.seed;
+        if (e.stage >= 0) std::cout << ", stage " << e.stage;
+        std::cout << "\n";
+      }
       return 0;
     });
   });

@@ -71,7 +71,15 @@ json LeRobotDataset::to_json() const {
     f.push_back({{"name", x.name}, {"dtype", x.dtype}, {"shape", x.shape}});
   json eps = json::array();
   for (const auto& e : episode_rows)
-    eps.push_back({{"episode_index", e.index}, {"length", e.length}, {"tasks", e.tasks}});
+    eps.push_back({{"episode_index", e.index},
+                   {"length", e.length},
+                   {"from", e.from},
+                   {"to", e.to},
+                   {"tasks", e.tasks},
+                   // What an avaloha recording or export says of itself (null elsewhere).
+                   {"sim_task", e.sim_task.empty() ? json(nullptr) : json(e.sim_task)},
+                   {"seed", e.seed >= 0 ? json(e.seed) : json(nullptr)},
+                   {"stage", e.stage >= 0 ? json(e.stage) : json(nullptr)}});
   return {{"dir", dir},
           {"codebase_version", version},
           {"robot_type", robot_type},
