@@ -53,7 +53,8 @@ add_dependencies(avaloha avaloha-media)  # `avaloha demo` needs it beside it
 
 if(TARGET avaloha_act)
   # ACT: train on our episodes, evaluate in the simulation, the act controller (libtorch here only).
-  add_executable(avaloha-learn avaloha/main.cpp avaloha/train_command.cpp avaloha/eval_command.cpp
+  add_executable(avaloha-learn avaloha/main.cpp avaloha/train_command.cpp avaloha/train_lerobot.cpp
+                 avaloha/eval_command.cpp
                  avaloha/act_command.cpp)
   target_link_libraries(avaloha-learn PRIVATE avaloha_cli avaloha_cli_media avaloha::app_act avaloha::app_eval
                         avaloha::app_lerobot_train

@@ -9,11 +9,11 @@
 #include <optional>
 
 #include "app/folder_lock.hpp"
-#include "app/lerobot_trainer.hpp"
 #include "app/lerobot_training_set.hpp"
 #include "common.hpp"
 #include "host/act/policy.hpp"
 #include "host/act/train.hpp"
+#include "train_command.hpp"
 
 namespace avaloha::cli {
 namespace {
@@ -21,70 +21,7 @@ namespace {
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 
-struct Options {
-  std::string dataset, cameras = "AV", out = "out/train", preset = "small", image = "96x128";
-  std::string device = "cpu", backbone_weights, backbone_norm;
-  int steps = 2000, batch = 8, chunk = 50, checkpoint_every = 500, log_every = 50, threads = 2;
-  int max_episodes = 0;
-  double lr = 1e-5, lr_backbone = 1e-5, dropout = -1;
-  std::uint64_t seed = 0;
-  bool resume = false, json_out = false;
-  // --trainer lerobot: LeRobot's lerobot-train with the same hyper-parameters (docs/SWEEPS.md).
-  std::string trainer = "avaloha", lerobot_train = "lerobot-train", codec = "av1";
-  std::vector<std::string> lerobot_args;
-  bool dry_run = false;
-};
-
-// lerobot-train instead of ours: the plan printed (--dry-run) or run; checkpoints in OUT either
-// way.
-int run_lerobot(const Options& o) {
-  app::LeRobotTrainRequest q;
-  q.dataset = o.dataset;
-  q.configuration = o.cameras;
-  q.out = o.out;
-  q.preset = o.preset;
-  q.image = o.image;
-  q.steps = o.steps;
-  q.batch = o.batch;
-  q.chunk = o.chunk;
-  q.checkpoint_every = o.checkpoint_every;
-  q.log_every = o.log_every;
-  q.lr = o.lr;
-  q.lr_backbone = o.lr_backbone;
-  q.dropout = o.dropout;
-  q.seed = o.seed;
-  q.device = o.device;
-  q.command = app::command_words(o.lerobot_train);
-  q.extra = o.lerobot_args;
-  q.codec = o.codec == "h264" ? app::VideoCodec::kH264 : app::VideoCodec::kAv1;
-  const auto plan = app::plan_lerobot_train(q);
-  if (o.dry_run) {
-    if (o.json_out) {
-      print_json(plan.to_json());
-    } else {
-      std::cout << "avaloha train --trainer lerobot would"
-                << (plan.export_needed ? " export " + o.dataset + " -> " + plan.dataset_root +
-                                             " (" + o.cameras + "), then"
-                                       : std::string())
-                << " run:\n ";
-      for (const auto& a : plan.argv)
-        std::cout << " " << a;
-      std::cout << "\n";
-    }
-    return 0;
-  }
-  const auto r = app::run_lerobot_train(q, plan);
-  if (r.exit_code != 0) {
-    std::cerr << "avaloha train: " << plan.argv[0] << " exited with " << r.exit_code
-              << " (its output is above); run the same again to resume from its last checkpoint\n";
-    return 1;
-  }
-  if (o.json_out)
-    print_json(r.log);
-  else
-    std::cout << "avaloha train: lerobot-train finished; checkpoint: " << r.checkpoint << "\n";
-  return 0;
-}
+using Options = TrainOptions;
 
 std::string duration(double s) {
   char b[32];
@@ -98,7 +35,7 @@ std::string duration(double s) {
 }
 
 int run_train(const Options& o) {
-  if (o.trainer == "lerobot") return run_lerobot(o);
+  if (o.trainer == "lerobot") return run_lerobot_trainer(o);
   int height = 0, width = 0;
   if (std::sscanf(o.image.c_str(), "%dx%d", &height, &width) != 2 || height < 32 || width < 32)
     throw UsageError("--image must be HxW, at least 32x32 (e.g. 96x128 or 240x320)");
