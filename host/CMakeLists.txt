@@ -126,7 +126,7 @@ target_link_libraries(avaloha_ik_stage PUBLIC avaloha::host avaloha::kin PRIVATE
 
 # Teleoperation: the input's conventions and gate, and the teleop controller (hal/ interfaces,
 # the loop and the chains only; its sources are handed in by the app layer).
-add_library(avaloha_teleop STATIC teleop/src/teleop.cpp)
+add_library(avaloha_teleop STATIC teleop/src/teleop.cpp teleop/src/shared_control.cpp)
 add_library(avaloha::teleop ALIAS avaloha_teleop)
 target_include_directories(avaloha_teleop PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/teleop/include)
 target_link_libraries(avaloha_teleop PUBLIC avaloha::host avaloha::kin PRIVATE avaloha_warnings)

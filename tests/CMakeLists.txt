@@ -93,6 +93,9 @@ if(TARGET avaloha_app)
   target_link_libraries(test_app PRIVATE avaloha::app avaloha::hal_dxl)
   avaloha_test(test_teleop integration/test_teleop.cpp)
   target_link_libraries(test_teleop PRIVATE avaloha::app avaloha::kin avaloha::teleop)
+  # Shared control through the session: takeover, hand-back, what the episode records.
+  avaloha_test(test_shared_session integration/test_shared_session.cpp)
+  target_link_libraries(test_shared_session PRIVATE avaloha::app avaloha::kin avaloha::teleop)
   if(TARGET avaloha_app_lerobot)  # teleop recorded straight into a LeRobot dataset
     target_link_libraries(test_teleop PRIVATE avaloha::app_lerobot avaloha::parquet)
     target_compile_definitions(test_teleop PRIVATE AVALOHA_WITH_LEROBOT=1)
@@ -126,7 +129,7 @@ if(TARGET avaloha_kin)
   target_link_libraries(test_kin PRIVATE avaloha::kin)
   avaloha_test(test_kin_solver unit/test_kin_solver.cpp)
   target_link_libraries(test_kin_solver PRIVATE avaloha::ik_stage avaloha::protocol)
-  avaloha_test(test_teleop_input unit/test_teleop_input.cpp)
+  avaloha_test(test_teleop_input unit/test_teleop_input.cpp unit/test_shared_control.cpp)
   target_link_libraries(test_teleop_input PRIVATE avaloha::teleop)
 endif()
 

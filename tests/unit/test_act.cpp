@@ -603,6 +603,67 @@ TEST(PolicyController, TemporalEnsemblingInfersEveryTickAndAveragesAsTheEnsemble
   EXPECT_EQ(ctl.counters().inferences, 4);
 }
 
+TEST(PolicyController, AHandBackDropsTheQueueAndTheNextActionComesFromTheCurrentObservation) {
+  auto c = tiny(1);
+  c.n_action_steps = 5;
+  const auto p = ActPolicy::create(c, stats_for(c), 7);
+  auto robot = fake_robot(c, 64, 48);
+  PolicyController ctl(p, {"cam0"}, {5});
+  const auto first = expected_chunk(p, robot);
+  ctl.start(robot.input(0));
+  host::Command cmd;
+  ASSERT_TRUE(ctl.decide(robot.input(0), cmd));
+  ASSERT_TRUE(ctl.decide(robot.input(1), cmd));
+  for (int j = 0; j < 5; ++j)
+    EXPECT_FLOAT_EQ(static_cast<float>(cmd.q[0][j]), first[5 + j]);
+  // The operator took the arm elsewhere; it is handed back at tick 2.
+  for (int k = 0; k < 5; ++k)
+    robot.arms[0].position[k] = -0.3 + 0.05 * k;
+  const auto second = expected_chunk(p, robot);
+  ctl.resume(robot.input(2));
+  ASSERT_TRUE(ctl.decide(robot.input(2), cmd));
+  for (int j = 0; j < 5; ++j)
+    EXPECT_FLOAT_EQ(static_cast<float>(cmd.q[0][j]), second[j]) << "row 0 of a chunk from now";
+  EXPECT_NE(first[10], second[0]) << "the queue would have played another action";
+  EXPECT_EQ(ctl.counters().inferences, 2);
+  EXPECT_EQ(ctl.counters().resumes, 1);
+}
+
+TEST(PolicyController, AChunkInFlightAcrossAHandBackIsNotPlayed) {
+  const auto c = tiny(1);
+  const auto p = ActPolicy::create(c, stats_for(c), 8);
+  auto robot = fake_robot(c, 64, 48);
+  // Each inference waits for its own release; the test waits for each to end: no assumption
+  // about how long one takes.
+  std::promise<void> release[2], done[2];
+  std::shared_future<void> released[2] = {release[0].get_future().share(),
+                                          release[1].get_future().share()};
+  int started = 0, ended = 0;
+  PolicyControllerOptions o;
+  o.wait_ns = 0;  // hardware-like: never wait
+  o.before_inference = [&] { released[std::min(started++, 1)].wait(); };
+  o.after_inference = [&] {
+    if (ended < 2) done[ended].set_value();
+    ++ended;
+  };
+  PolicyController ctl(p, {"cam0"}, {5}, o);
+  host::Command cmd;
+  EXPECT_FALSE(ctl.decide(robot.input(0), cmd)) << "asked at tick 0, not in yet";
+  for (int k = 0; k < 5; ++k)
+    robot.arms[0].position[k] = 0.4 - 0.1 * k;  // the operator moved the arm meanwhile
+  const auto now = expected_chunk(p, robot);
+  ctl.resume(robot.input(1));
+  release[0].set_value();
+  done[0].get_future().wait();
+  EXPECT_FALSE(ctl.decide(robot.input(1), cmd)) << "tick 0's chunk dropped, tick 1's asked";
+  EXPECT_EQ(ctl.counters().dropped_chunks, 1);
+  release[1].set_value();
+  done[1].get_future().wait();
+  ASSERT_TRUE(ctl.decide(robot.input(2), cmd));
+  for (int j = 0; j < 5; ++j)
+    EXPECT_FLOAT_EQ(static_cast<float>(cmd.q[0][j]), now[5 + j]) << "tick 1's chunk, at tick 2";
+}
+
 TEST(PolicyController, ARobotThatDoesNotFitThePolicyIsNamed) {
   const auto c = tiny(1);
   const auto p = ActPolicy::create(c, stats_for(c), 7);

@@ -142,9 +142,10 @@ int teleop_browser(app::RunConfig config, const std::string& where, bool as_json
 
 int teleop(app::RunConfig config, const std::string& where, bool as_json, bool status_lines,
            int episodes) {
-  if (config.controller.type != app::ControllerType::kTeleop)
+  if (config.controller.type != app::ControllerType::kTeleop && !config.controller.shared)
     throw app::ConfigError(where + ": controller.type must be teleop for avaloha teleop (got " +
-                           std::string(app::name_of(config.controller.type)) + ")");
+                           std::string(app::name_of(config.controller.type)) +
+                           "; or controller.shared true, or --policy CHECKPOINT)");
   if (episodes > 1 && config.controller.teleop.trace.empty())
     throw app::ConfigError(
         "--episodes: a replay of one episode's input is one episode; give a "
@@ -182,6 +183,7 @@ void register_teleop(CLI::App& app) {
   auto cert_dir = std::make_shared<std::string>();
   auto codec = std::make_shared<std::string>();
   auto bitrate = std::make_shared<int>(0);
+  auto policy = std::make_shared<std::string>();
   auto* t = app.add_subcommand(
       "teleop",
       "teleoperate the robot (sim, hil or dxl) from an input source: a recorded pose trace, "
@@ -236,33 +238,29 @@ void register_teleop(CLI::App& app) {
       ->check(CLI::IsMember({"h264", "vp8"}));
   t->add_option("--bitrate-kbps", *bitrate, "with --browser: the video bitrate (default 4000)")
       ->check(CLI::Range(100, 100000));
+  t->add_option("--policy", *policy,
+                "shared control: this ACT checkpoint (pretrained_model/) drives and the operator "
+                "takes an arm over while holding its grip, hands it back by letting go; the "
+                "episode records who commanded each tick (docs/TELEOP.md)");
   t->add_flag("--json", *js, "print the run report as JSON");
   t->add_flag("--status", *status, "print the operator's status as JSON lines as it changes");
   t->callback([=] {
     run_subcommand("teleop", [&] {
-      if (!demo_trace->empty() && !task->empty()) {
-        const auto messages = app::demonstrator_traces(*task, *seed, *episodes);
-        app::write_teleop_trace(*demo_trace, messages);
-        const std::string cfg = fs::path(*demo_trace).replace_extension(".json").string();
-        app::RunConfig c = app::demonstrator_teleop_config(*task, *seed, *demo_trace);
-        c.record.episode = "out/teleop/" + *task + "_{n}.hdf5";
-        c.out = "out/teleop";
-        std::ofstream(cfg) << c.to_json().dump(2) << "\n";
-        std::cout << "avaloha teleop: wrote " << messages.size() << " messages of the " << *task
-                  << " demonstrator (seed " << *seed << ") to " << *demo_trace
-                  << "; play them with avaloha teleop --config " << cfg << "\n";
-        return 0;
-      }
-      if (!demo_trace->empty()) {
-        const auto messages = app::demo_head_trace(12.0, 72.0, *at_zero);
-        app::write_teleop_trace(*demo_trace, messages);
-        std::cout << "avaloha teleop: wrote " << messages.size() << " messages (12 s at 72 Hz) to "
-                  << *demo_trace << "\n";
-        return 0;
-      }
+      if (!demo_trace->empty())
+        return write_demo_trace(*demo_trace, *task, *seed, *episodes, *at_zero);
       if (config->empty())
         throw app::ConfigError("give --config FILE (a run config with controller.type teleop)");
       app::RunConfig c = app::RunConfig::load(*config);
+      if (!policy->empty()) {
+        // The operator's config, with ACT driving and the operator taking over.
+        c.controller.type = app::ControllerType::kAct;
+        c.controller.checkpoint = *policy;
+        c.controller.shared = true;
+        // Ends on B (saved) or Y (discarded), or after ticks (default two minutes).
+        const double ms = c.period_ms.value_or(c.backend == app::BackendKind::kDxl ? 20.0 : 40.0);
+        if (c.ticks == 0) c.ticks = std::llround(120'000.0 / ms);
+        c.validate(*config);
+      }
       if (!inputs->empty()) {
         c.controller.teleop.trace.clear();
         c.controller.teleop.inputs_from = *inputs;
@@ -282,8 +280,10 @@ void register_teleop(CLI::App& app) {
         if (!codec->empty()) b.codec = *codec;
         if (*bitrate > 0) b.bitrate_kbps = *bitrate;
         c.controller.teleop.browser = b;
-        if (c.controller.type != app::ControllerType::kTeleop)
-          throw app::ConfigError(*config + ": controller.type must be teleop for avaloha teleop");
+        if (c.controller.type != app::ControllerType::kTeleop && !c.controller.shared)
+          throw app::ConfigError(*config +
+                                 ": controller.type must be teleop for avaloha teleop (or "
+                                 "shared: true, or --policy)");
         return teleop_browser(std::move(c), *config, *js, *status, *episodes, *token);
       }
       for (const bool given : {!listen->empty(), *port >= 0, !token->empty(), !cert_dir->empty(),

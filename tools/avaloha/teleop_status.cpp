@@ -3,6 +3,8 @@
 #include "teleop_status.hpp"
 
 #include <chrono>
+#include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <string>
 
@@ -28,10 +30,51 @@ std::string status_line(const tp::Status& s) {
                           : " (no input yet)";
   if (s.stale && s.input) line += ", input stale";
   if (s.head_out_of_sync) line += ", head out of sync";
+  if (s.shared) {
+    // Shared control: who commands the arms now.
+    const auto who = [](bool op) { return op ? "operator" : "policy"; };
+    line += std::string("; left: ") + who(s.hand_engaged[0]) +
+            ", right: " + who(s.hand_engaged[1]) + ", camera: " + who(s.head_engaged);
+    for (int k = 0; k < 2; ++k)
+      if (s.hand_engaged[k] && !s.grip_caught[k])
+        line += std::string(", ") + (k == 0 ? "left" : "right") +
+                " gripper held until the trigger reaches it";
+  }
   return line;
 }
 
+// Shared control: who commands each arm, and the grippers caught (a change prints a line).
+std::string who_key(const tp::Status& s) {
+  std::string k;
+  for (const bool b :
+       {s.head_engaged, s.hand_engaged[0], s.hand_engaged[1], s.grip_caught[0], s.grip_caught[1]})
+    k += b ? '1' : '0';
+  return k;
+}
+
 }  // namespace
+
+int write_demo_trace(const std::string& file, const std::string& task, std::uint64_t seed,
+                     int episodes, bool at_zero) {
+  if (!task.empty()) {
+    const auto messages = app::demonstrator_traces(task, seed, episodes);
+    app::write_teleop_trace(file, messages);
+    const std::string cfg = std::filesystem::path(file).replace_extension(".json").string();
+    app::RunConfig c = app::demonstrator_teleop_config(task, seed, file);
+    c.record.episode = "out/teleop/" + task + "_{n}.hdf5";
+    c.out = "out/teleop";
+    std::ofstream(cfg) << c.to_json().dump(2) << "\n";
+    std::cout << "avaloha teleop: wrote " << messages.size() << " messages of the " << task
+              << " demonstrator (seed " << seed << ") to " << file
+              << "; play them with avaloha teleop --config " << cfg << "\n";
+    return 0;
+  }
+  const auto messages = app::demo_head_trace(12.0, 72.0, at_zero);
+  app::write_teleop_trace(file, messages);
+  std::cout << "avaloha teleop: wrote " << messages.size() << " messages (12 s at 72 Hz) to "
+            << file << "\n";
+  return 0;
+}
 
 StatusPrinter::StatusPrinter(tp::TeleopController& c, const app::Session& s, int episode,
                              bool json_lines)
@@ -59,7 +102,8 @@ void StatusPrinter::run() {
     // What the operator needs to know changed (not the tick count).
     const std::string key = std::string(tp::phase_name(s.phase)) + (s.start_ready ? "r" : "") +
                             (s.input ? "i" : "") + (s.stale ? "s" : "") +
-                            (s.head_out_of_sync ? "o" : "") + std::to_string(stage);
+                            (s.head_out_of_sync ? "o" : "") + std::to_string(stage) +
+                            (s.shared ? who_key(s) : "");
     if (key == last) continue;
     last = key;
     if (json_) {

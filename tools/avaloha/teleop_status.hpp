@@ -4,13 +4,20 @@
 #pragma once
 
 #include <condition_variable>
+#include <cstdint>
 #include <mutex>
+#include <string>
 #include <thread>
 
 #include "app/session.hpp"
 #include "host/teleop.hpp"
 
 namespace avaloha::cli {
+
+// --write-demo-trace: a head trace that looks around the table, or (with a task) the operator
+// recorded from that task's demonstrator and the run config that plays it. Returns 0.
+int write_demo_trace(const std::string& file, const std::string& task, std::uint64_t seed,
+                     int episodes, bool at_zero);
 
 class StatusPrinter {
  public:

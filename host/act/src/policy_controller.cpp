@@ -145,6 +145,38 @@ void PolicyController::emit(std::span<const float> action, host::Command& out) c
   }
 }
 
+void PolicyController::resume(const host::TickInput& now) noexcept {
+  queue_.reset();
+  if (ensembler_) ensembler_->reset();
+  resumed_tick_ = now.tick;
+  ++counters_.resumes;
+}
+
+bool PolicyController::current_chunk(const host::TickInput& in) noexcept {
+  const auto deadline =
+      std::chrono::steady_clock::now() + std::chrono::nanoseconds(options_.wait_ns);
+  // At most twice round: after a dropped chunk the one asked for is from this tick's observation.
+  for (int round = 0; round < 2; ++round) {
+    bool idle = false;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (ready_ && chunk_tick_ < resumed_tick_) {
+        ready_ = false;  // computed before the hand-back: not played
+        ++counters_.dropped_chunks;
+      }
+      idle = !pending_ && !ready_;
+    }
+    if (idle) request(in);
+    const auto left = std::chrono::duration_cast<std::chrono::nanoseconds>(
+                          deadline - std::chrono::steady_clock::now())
+                          .count();
+    if (!wait_chunk(std::max<std::int64_t>(left, 0))) return false;
+    if (chunk_tick_ >= resumed_tick_) return true;
+    ++counters_.dropped_chunks;  // it was in flight across the hand-back
+  }
+  return false;
+}
+
 bool PolicyController::decide(const host::TickInput& in, host::Command& out) noexcept {
   // A chunk is being computed, or one waits to be taken (only asked when a new one is wanted:
   // the ticks that play queued actions take no lock).
@@ -163,8 +195,7 @@ bool PolicyController::decide(const host::TickInput& in, host::Command& out) noe
     ensembler_->update(chunk_buf_, action_);
   } else {
     if (queue_.empty()) {
-      if (!busy()) request(in);
-      if (!wait_chunk(options_.wait_ns)) {
+      if (!current_chunk(in)) {
         ++counters_.late_chunks;
         return false;
       }

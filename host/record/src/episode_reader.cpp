@@ -156,6 +156,22 @@ std::vector<double> EpisodeReader::matrix(const std::string& dataset, std::int64
   return read_matrix(file_->file, dataset.c_str(), path_, rows, cols);
 }
 
+bool EpisodeReader::has_dataset(const std::string& dataset) const noexcept {
+  // Each link on the way must exist before the next is asked for (H5Lexists' rule).
+  std::string path;
+  std::size_t from = 0;
+  while (from <= dataset.size()) {
+    const std::size_t slash = dataset.find('/', from);
+    path = dataset.substr(0, slash);
+    if (H5Lexists(file_->file, path.c_str(), H5P_DEFAULT) <= 0) return false;
+    if (slash == std::string::npos) break;
+    from = slash + 1;
+  }
+  H5O_info_t info{};
+  return H5Oget_info_by_name(file_->file, dataset.c_str(), &info, H5P_DEFAULT) >= 0 &&
+         info.type == H5O_TYPE_DATASET;
+}
+
 void EpisodeReader::frame(const std::string& camera, std::int64_t tick,
                           std::vector<std::uint8_t>& rgb, int& width, int& height) const {
   const std::string name = "observations/images/" + camera;

@@ -274,7 +274,11 @@ EpisodeRecorder::EpisodeRecorder(EpisodeInfo info)
   for (const auto& [name, width] : info_.extras) {
     const hsize_t w = static_cast<hsize_t>(std::max(1, width));
     const hsize_t ch[2] = {64, w};
-    f.extras.push_back(File::create(f.observations, name.c_str(), H5T_IEEE_F32LE, 2, &w, ch, 0));
+    // "/name": at the file's root, beside /action (the policy's proposals); else an observation.
+    const bool root = !name.empty() && name[0] == '/';
+    f.extras.push_back(File::create(root ? f.file : f.observations,
+                                    root ? name.c_str() + 1 : name.c_str(), H5T_IEEE_F32LE, 2, &w,
+                                    ch, 0));
   }
   bool ok = f.observations >= 0 && f.images >= 0 && f.qpos >= 0 && f.qvel >= 0 && f.action >= 0;
   for (hid_t c : f.cameras)
@@ -524,7 +528,10 @@ bool EpisodeRecorder::reopen_for_finish() {
     ok = ok && f.cameras[c] >= 0;
   }
   for (std::size_t e = 0; e < f.extras.size(); ++e) {
-    f.extras[e] = H5Dopen2(f.file, ("observations/" + info_.extras[e].first).c_str(), H5P_DEFAULT);
+    const std::string& name = info_.extras[e].first;
+    const std::string path =
+        !name.empty() && name[0] == '/' ? name.substr(1) : "observations/" + name;
+    f.extras[e] = H5Dopen2(f.file, path.c_str(), H5P_DEFAULT);
     ok = ok && f.extras[e] >= 0;
   }
   return ok;

@@ -34,10 +34,13 @@ struct Id {
   bool ok() const { return id >= 0; }
 };
 
-// The per-tick datasets of an episode: action, observations/<2-D rows>, observations/images/*.
+// The per-tick datasets of an episode: action (policy_action), observations/<2-D rows>,
+// observations/images/*.
 std::vector<std::string> tick_datasets(hid_t file) {
   std::vector<std::string> out;
-  if (H5Lexists(file, "action", H5P_DEFAULT) > 0) out.push_back("action");
+  // The root's per-tick rows: the action, and the policy's proposals of a shared-control run.
+  for (const char* root : {"action", "policy_action"})
+    if (H5Lexists(file, root, H5P_DEFAULT) > 0) out.push_back(root);
   for (const std::string group : {"observations", "observations/images"}) {
     if (H5Lexists(file, group.c_str(), H5P_DEFAULT) <= 0) continue;
     const Id g(H5Gopen2(file, group.c_str(), H5P_DEFAULT));
@@ -184,6 +187,8 @@ RecoveredEpisode recover_episode(const std::string& partial, const std::string& 
     hid_t dst_id = dst;
     ok = H5Ocopy(src, "observations", dst, "observations", H5P_DEFAULT, H5P_DEFAULT) >= 0 &&
          H5Ocopy(src, "action", dst, "action", H5P_DEFAULT, H5P_DEFAULT) >= 0 &&
+         (H5Lexists(src, "policy_action", H5P_DEFAULT) <= 0 ||
+          H5Ocopy(src, "policy_action", dst, "policy_action", H5P_DEFAULT, H5P_DEFAULT) >= 0) &&
          H5Aiterate2(src, H5_INDEX_NAME, H5_ITER_INC, nullptr, copy_attribute, &dst_id) >= 0;
     for (const auto& d : datasets)
       ok = ok && cut_and_hash(dst, d, rows);

@@ -290,10 +290,17 @@ void TeleopController::start(const TickInput& first) {
     if (arms_.follower[s] >= 0)
       hand_chains_[s].emplace(kin::Chain::builtin(s == 0 ? kin::ArmId::kLeft : kin::ArmId::kRight));
   status_ = Status{};
+  status_.shared = params_.shared;
   first_tick_ = -1;
   zero_ns_ = first.now_ns;
   head_goal_.reset();
   hand_goal_ = {};
+  if (params_.shared) {
+    // Another controller drives from the first tick; the episode is the whole run.
+    status_.phase = Phase::kRecording;
+    first_tick_ = first.tick;
+    recording_since_ns_ = 0;
+  }
   // Leader grippers already shut when the session begins must open before a squeeze counts.
   leaders_were_closed_ = params_.hands == Hands::kLeaders;
   for (int s = 0; s < 2 && params_.hands == Hands::kLeaders; ++s) {
@@ -377,10 +384,18 @@ void TeleopController::copy_leaders(const TickInput& in, Command& out) noexcept 
 void TeleopController::drive_head(const TickInput& in, Command& out, bool fresh) noexcept {
   const int av = arms_.av;
   const bool tracked = (newest_.tracked & kHeadTracked) != 0;
-  const bool clutch = params_.head_clutch == HeadClutch::kAlways ||
+  // Shared control: the head takes the camera while the operator holds any grip.
+  const bool clutch = (params_.head_clutch == HeadClutch::kAlways && !params_.shared) ||
                       std::max(newest_.grip[0], newest_.grip[1]) > params_.grip_on;
   const bool engaged = params_.head && fresh && tracked && clutch && recording();
   status_.head_engaged = engaged;
+  if (params_.shared && engaged && !head_was_engaged_) ++status_.head_takeovers;
+  if (!engaged && params_.shared) {
+    // Another controller has the camera now: the next takeover anchors on what it holds then.
+    head_was_engaged_ = head_catching_up_ = false;
+    head_goal_.reset();
+    return;
+  }
   if (!engaged) {
     // The arm holds its last target. A gap in the input alone (stale, the clutch still held)
     // keeps the anchor: when poses come again the camera goes back to where the head points, at
@@ -401,6 +416,7 @@ void TeleopController::drive_head(const TickInput& in, Command& out, bool fresh)
   // Anchored on the goal the arm holds: the last target sent (the IK stage's integral action
   // already holds it there against the sag), or at the first engagement the commanded pose (as
   // the original; the measured one sags, and anchoring there drops the arm by its sag).
+  const bool engaging = !head_was_engaged_;
   if (!head_was_engaged_ || reanchor_all_) {
     anchor(head_anchor_, head, head_goal_ ? *head_goal_ : commanded(in, av), true);
     head_catching_up_ = false;  // anchored afresh: nothing to catch up
@@ -423,6 +439,7 @@ void TeleopController::drive_head(const TickInput& in, Command& out, bool fresh)
   status_.head_out_of_sync =
       status_.head_error_m > params_.head_sync_m || status_.head_error_rad > params_.head_sync_rad;
   head_goal_ = target;
+  if (hold_joints(2, av, in, target, head_anchor_.robot, engaging, out)) return;
   out.cartesian[av] = pose_target(target, -1);
 }
 
@@ -445,10 +462,15 @@ void TeleopController::drive_hands(const TickInput& in, Command& out, bool fresh
     const bool tracked = (newest_.tracked & (s == 0 ? kLeftTracked : kRightTracked)) != 0;
     const bool engaged = fresh && tracked && newest_.grip[s] > params_.grip_on && recording();
     status_.hand_engaged[s] = engaged;
+    if (params_.shared && engaged != hand_was_engaged_[s])
+      ++(engaged ? status_.takeovers : status_.handbacks)[static_cast<std::size_t>(s)];
     if (!engaged) {
       hand_was_engaged_[s] = false;
+      // Shared: another controller drives it now; a takeover anchors on what it holds then.
+      if (params_.shared) hand_goal_[s].reset();
       continue;
     }
+    const bool engaging = !hand_was_engaged_[s];
     const kin::Pose hand = to_robot(s == 0 ? newest_.left : newest_.right) * grip_to_site(s);
     const kin::Pose measured = fk_hand(s, joints_of(in.arms[f]));
     // Relative to engagement, through the head's heading: moving the hand toward where the
@@ -463,8 +485,54 @@ void TeleopController::drive_hands(const TickInput& in, Command& out, bool fresh
     status_.hand_out_of_sync[s] = (target.pos - measured.pos).norm() > params_.hand_sync_m ||
                                   angle_between(target.rot, measured.rot) > params_.hand_sync_rad;
     // Trigger pulled = closed (the original's mapping).
-    out.cartesian[f] = pose_target(target, 1.0 - newest_.trigger[s]);
+    const double gripper = gripper_command(s, in, f, engaging);
+    if (hold_joints(s, f, in, target, hand_anchor_[s].robot, engaging, out)) {
+      out.q[static_cast<std::size_t>(f)][static_cast<std::size_t>(in.arms[f].count - 1)] = gripper;
+      continue;
+    }
+    out.cartesian[f] = pose_target(target, gripper);
   }
+}
+
+bool TeleopController::hold_joints(int slot, int arm, const TickInput& in, const kin::Pose& goal,
+                                   const kin::Pose& anchor, bool engaging, Command& out) noexcept {
+  const auto k = static_cast<std::size_t>(slot);
+  const auto a = static_cast<std::size_t>(arm);
+  if (!params_.shared || in.targets.size() <= a) return false;
+  if (engaging) {
+    held_q_[k] = in.targets[a];
+    holding_joints_[k] = true;
+  }
+  // Past tracking noise (1 mm, 0.01 rad) the goal is the operator's: the IK stage from then on.
+  if (holding_joints_[k] &&
+      ((goal.pos - anchor.pos).norm() > 1e-3 || angle_between(goal.rot, anchor.rot) > 1e-2))
+    holding_joints_[k] = false;
+  if (!holding_joints_[k]) return false;
+  out.q[a] = held_q_[k];
+  out.valid[a] = true;
+  return true;
+}
+
+double TeleopController::gripper_command(int side, const TickInput& in, int arm,
+                                         bool engaging) noexcept {
+  const double want = 1.0 - newest_.trigger[static_cast<std::size_t>(side)];
+  if (!params_.shared) return want;
+  const auto s = static_cast<std::size_t>(side);
+  if (engaging) {
+    // What the arm holds now: its target's gripper joint (the joint after the chain's), or the
+    // measured one where the loop gives no targets.
+    const auto a = static_cast<std::size_t>(arm);
+    const int g = in.arms[a].count - 1;
+    grip_hold_[s] = in.targets.size() > a ? in.targets[a][static_cast<std::size_t>(g)]
+                                          : in.arms[a].position[static_cast<std::size_t>(g)];
+    grip_side_[s] = want > grip_hold_[s] ? 1 : -1;
+    status_.grip_caught[s] = false;
+  }
+  // Caught once the trigger comes within grip_catch of the held opening or passes it.
+  if (!status_.grip_caught[s])
+    status_.grip_caught[s] = std::abs(want - grip_hold_[s]) <= params_.grip_catch ||
+                             (want > grip_hold_[s] ? 1 : -1) != grip_side_[s];
+  return status_.grip_caught[s] ? want : grip_hold_[s];
 }
 
 void TeleopController::update_phase(const TickInput& in, bool fresh) noexcept {
@@ -528,7 +596,7 @@ void TeleopController::update_phase(const TickInput& in, bool fresh) noexcept {
   else if ((requests & kRequestStop) || (pressed & kButtonB) ||
            (params_.max_episode_ticks > 0 && status_.episode_ticks >= params_.max_episode_ticks))
     status_.phase = Phase::kSaved;
-  else if (uses_input()) {
+  else if (uses_input() && !params_.shared) {
     // Quiet since the last message, or since the episode began if none came.
     const double quiet_ms =
         have_input_ ? status_.age_ms
@@ -571,6 +639,7 @@ bool TeleopController::decide(const TickInput& in, Command& out) noexcept {
 
 bool TeleopController::finished() const noexcept {
   // A trace that ended before its start gesture will never start one.
+  if (params_.shared) return status_.phase == Phase::kSaved || status_.phase == Phase::kDiscarded;
   return status_.phase == Phase::kSaved || status_.phase == Phase::kDiscarded ||
          status_.phase == Phase::kLost ||
          (status_.phase == Phase::kWaiting && uses_input() && source_.ended());

@@ -550,6 +550,14 @@ function onStatus(m) {
       (t.stage >= 0 ? `, stage ${t.stage}` : '');
     if (t.phase === 'waiting') flags.push(t.start_ready ? `ready: press ${state.xr ? 'A' : 'Enter'} to start` : levelHint(t));
     if (t.phase === 'recording') flags.push(`recording ${(t.episode_ticks).toString()} ticks`);
+    // Shared control: who commands each arm (hold a grip to take that arm, let go to hand back).
+    if (t.shared) {
+      flags.push(`left: ${t.shared.left}, right: ${t.shared.right}, camera: ${t.shared.av}`);
+      [0, 1].forEach((k) => {
+        if (t.hands_engaged[k] && !t.shared.grip_caught[k])
+          flags.push(`${k ? 'right' : 'left'} gripper held: bring the trigger to it`);
+      });
+    }
     if (!t.input) flags.push('no input yet');
     else if (t.stale) flags.push(`stale input (${t.age_ms.toFixed(0)} ms)`);
     if (t.head_engaged) flags.push('head engaged'); else flags.push('head held');

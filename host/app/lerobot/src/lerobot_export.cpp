@@ -80,6 +80,7 @@ LeRobotExportReport export_lerobot(
 
   // The first episode sets the robot, the rate and the cameras; every other must match.
   int joints = 0, fps = 0, sim_dim = 0;
+  int intervention_dim = 0;  // shared-control episodes: who commanded each arm
   std::vector<std::string> joint_names, cameras, all_cameras;
   std::map<std::string, std::pair<int, int>> sizes;  // camera -> width, height
   std::vector<SourceEpisode> episodes;
@@ -144,6 +145,16 @@ LeRobotExportReport export_lerobot(
                             ": one dataset has one set of cameras");
       }
       if (e.ticks < 1) throw ConfigError(f.string() + ": an episode without ticks");
+      if (r.has_dataset("observations/intervention")) {
+        std::int64_t rows = 0;
+        int cols = 0;
+        r.matrix("observations/intervention", rows, cols);
+        if (intervention_dim > 0 && cols != intervention_dim)
+          throw ConfigError(f.string() + ": its intervention flags are for " +
+                            std::to_string(cols) + " arms, another episode's for " +
+                            std::to_string(intervention_dim) + ": one dataset holds one robot");
+        intervention_dim = cols;
+      }
       e.sim_task = r.text_attribute("task");
       e.task = rq.task.empty() ? e.sim_task : rq.task;
       if (e.task.empty())
@@ -168,6 +179,14 @@ LeRobotExportReport export_lerobot(
       {"observation.velocity", "observations/qvel", joints, joint_names},
       {"action", "action", joints, joint_names}};
   if (sim_dim > 0) vectors.push_back({"avaloha.sim_state", "observations/all_qpos", sim_dim, {}});
+  // Shared-control episodes (docs/TELEOP.md): who commanded each arm, and what the policy
+  // proposed. Where one episode has them, every episode does: one without (a demonstration) was
+  // commanded by its operator or demonstrator throughout (1), and no policy proposed anything
+  // but what was done (its action).
+  if (intervention_dim > 0) {
+    vectors.push_back({"avaloha.intervention", "observations/intervention", intervention_dim, {}});
+    vectors.push_back({"avaloha.policy_action", "policy_action", joints, joint_names});
+  }
 
   // The partial folder: locked first, so a second export of the same OUT waits its turn and
   // never clears this one's work; what an interrupted one left is cleared.
@@ -280,7 +299,16 @@ LeRobotExportReport export_lerobot(
       for (const auto& v : vectors) {
         std::int64_t got = 0;
         int cols = 0;
-        auto m = r.matrix(v.source, got, cols);
+        std::vector<double> m;
+        if (v.name == "avaloha.intervention" && !r.has_dataset(v.source)) {
+          m.assign(static_cast<std::size_t>(n * v.dim), 1.0);
+          got = n;
+          cols = v.dim;
+        } else {
+          m = r.matrix(
+              v.name == "avaloha.policy_action" && !r.has_dataset(v.source) ? "action" : v.source,
+              got, cols);
+        }
         if (got != n || cols != v.dim)
           throw ConfigError(src.file.string() + ": " + v.source + " is " + std::to_string(got) +
                             "x" + std::to_string(cols) + ", expected " + std::to_string(n) + "x" +

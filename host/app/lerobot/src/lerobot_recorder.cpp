@@ -147,8 +147,11 @@ LeRobotRecorder::LeRobotRecorder(host::EpisodeInfo info, LeRobotRecordOptions op
                {"observation.velocity", "", static_cast<int>(joints), info_.joint_names},
                {"action", "", static_cast<int>(joints), info_.joint_names}};
   for (const auto& [name, width] : info_.extras)
-    s.vectors.push_back(
-        {name == "all_qpos" ? "avaloha.sim_state" : "avaloha." + name, "", width, {}});
+    s.vectors.push_back({name == "all_qpos" ? "avaloha.sim_state"
+                                            : "avaloha." + (name[0] == '/' ? name.substr(1) : name),
+                         "",
+                         width,
+                         {}});
   for (const auto& c : info_.cameras) {
     if (c.width % 2 || c.height % 2)
       throw ConfigError(where + ": camera " + c.name + " is " + std::to_string(c.width) + "x" +

@@ -9,7 +9,9 @@
 #include "app/teleop_inputs.hpp"
 #include "host/controllers.hpp"
 #include "host/episode_recorder.hpp"
+#include "host/shared_control.hpp"
 #include "host/teleop.hpp"
+#include "protocol/robot_description.hpp"
 #include "sim/robot.hpp"
 
 namespace avaloha::app {
@@ -97,7 +99,8 @@ class TeleopGate final : public host::TickSink {
 // away.
 class TeleopKind final : public SessionController {
  public:
-  explicit TeleopKind(const ControllerRequest& q) : source_(q.teleop_source) {
+  explicit TeleopKind(const ControllerRequest& q, bool shared = false)
+      : source_(q.teleop_source), shared_(shared) {
     const TeleopConfig& t = q.run.controller.teleop;
     if (source_) return;
     // Leader arms alone (no headset, no controllers) need no input stream.
@@ -121,13 +124,14 @@ class TeleopKind final : public SessionController {
       source_ = own_source_.get();
     }
     // Room for every message of the trace, or 10 minutes at 120 Hz.
-    auto c = std::make_unique<tp::TeleopController>(
-        teleop_arms(names), teleop_params(ctx.config.teleop, ctx.backend.period_s), *source_,
-        std::max<std::size_t>(trace_size + 16, 72000));
+    tp::TeleopParams params = teleop_params(ctx.config.teleop, ctx.backend.period_s);
+    params.shared = shared_;
+    auto c = std::make_unique<tp::TeleopController>(teleop_arms(names), params, *source_,
+                                                    std::max<std::size_t>(trace_size + 16, 72000));
     teleop_ = c.get();
     return c;
   }
-  host::TickSink* episode_sink(host::TickSink& episode) override {
+  host::TickSink* episode_sink(host::EpisodeWriter& episode, std::size_t) override {
     gate_ = std::make_unique<TeleopGate>(*teleop_, episode);
     return gate_.get();
   }
@@ -135,12 +139,17 @@ class TeleopKind final : public SessionController {
     // Nothing recorded (no start gesture) or thrown away by the operator: no episode.
     const auto& st = teleop_->status();
     if (st.episode_ticks == 0 || st.phase == tp::Phase::kDiscarded) return EpisodeVerdict::kDiscard;
+    add_inputs(e);
+    return EpisodeVerdict::kKeep;
+  }
+  // The operator's input as it came (rejected messages too): the session replays from it.
+  void add_inputs(host::EpisodeWriter& e) const {
+    const auto& st = teleop_->status();
     // The operator's input as it came (rejected messages too): the session replays from it.
     e.add_table("teleop/messages", teleop_log_columns(), teleop_log_values(teleop_->log()));
     e.set_attribute("teleop_phase", std::string(tp::phase_name(st.phase)));
     e.set_attribute("teleop_first_tick", teleop_->first_recorded_tick());
     e.set_attribute("teleop_dropped_messages", teleop_->log_dropped());
-    return EpisodeVerdict::kKeep;
   }
   void report(nlohmann::json& r) const override {
     r["teleop"] = teleop_status_json(teleop_->status());
@@ -152,8 +161,120 @@ class TeleopKind final : public SessionController {
   std::vector<tp::TimedMessage> trace_;
   std::unique_ptr<tp::Source> own_source_;
   tp::Source* source_;
-  tp::TeleopController* teleop_ = nullptr;  // owned by the session
+  bool shared_;
+  tp::TeleopController* teleop_ = nullptr;  // owned by the session (or by SharedKind)
   std::unique_ptr<TeleopGate> gate_;
+};
+
+// Stages a shared-control tick's record (who commanded each recorded arm, what the policy
+// proposed) before the episode takes the tick.
+class SharedSink final : public host::TickSink {
+ public:
+  SharedSink(const tp::SharedController& c, host::EpisodeWriter& episode, std::size_t first,
+             std::vector<int> joints)
+      : c_(c), episode_(episode), first_(first), joints_(std::move(joints)) {
+    int total = 0;
+    for (int n : joints_)
+      total += n;
+    who_.assign(joints_.size(), 0.0);
+    proposal_.assign(static_cast<std::size_t>(total), 0.0);
+  }
+  void on_tick(const host::TickRecord& r) noexcept override {
+    const host::Command& p = c_.proposal();
+    std::size_t k = 0;
+    for (std::size_t a = 0; a < joints_.size(); ++a) {
+      who_[a] = c_.commanders()[a] == tp::Commander::kOperator ? 1.0 : 0.0;
+      // An arm the policy gave no joints for (late chunk, a Cartesian goal): what it held.
+      const bool joints = c_.proposal_valid() && p.valid[a];
+      for (int j = 0; j < joints_[a]; ++j, ++k)
+        proposal_[k] = joints ? p.q[a][static_cast<std::size_t>(j)] : r.command[k];
+    }
+    episode_.stage_extra(first_, who_);
+    episode_.stage_extra(first_ + 1, proposal_);
+    episode_.on_tick(r);
+  }
+  bool failed() const noexcept override { return episode_.failed(); }
+
+ private:
+  const tp::SharedController& c_;
+  host::EpisodeWriter& episode_;
+  std::size_t first_;
+  std::vector<int> joints_;  // of the recorded arms (not the leaders)
+  std::vector<double> who_, proposal_;
+};
+
+// Shared control: the config's own type (act, scripted, ...) drives and the operator of its
+// teleop block takes over. The episode is the whole run, with /observations/intervention (1
+// where the operator commanded the arm) and /policy_action (what the driving controller
+// proposed, held or not), the operator's input stream, and the driving type's own rules.
+class SharedKind final : public SessionController {
+ public:
+  SharedKind(std::unique_ptr<SessionController> policy, const ControllerRequest& q)
+      : policy_kind_(std::move(policy)), operator_kind_(q, true) {}
+  std::unique_ptr<host::Controller> make(const ControllerContext& ctx) override {
+    policy_ = policy_kind_->make(ctx);
+    operator_ = operator_kind_.make(ctx);
+    std::vector<std::string> names;
+    arms_.clear();
+    for (hal::Arm* a : ctx.backend.arms) {
+      names.emplace_back(a->name());
+      if (!leader(a->name())) arms_.push_back(a->joint_count());  // as the recorder flattens
+    }
+    auto c = std::make_unique<tp::SharedController>(*policy_, *operator_kind_.teleop(),
+                                                    teleop_arms(names));
+    shared_ = c.get();
+    return c;
+  }
+  std::size_t planned_ticks() const noexcept override { return policy_kind_->planned_ticks(); }
+  std::vector<std::pair<std::string, int>> extras(const Backend& b) const override {
+    int arms = 0, joints = 0;
+    for (hal::Arm* a : b.arms)
+      if (!leader(a->name())) {
+        ++arms;
+        joints += a->joint_count();
+      }
+    return {{"intervention", arms}, {"/policy_action", joints}};
+  }
+  host::TickSink* episode_sink(host::EpisodeWriter& episode, std::size_t first_extra) override {
+    sink_ = std::make_unique<SharedSink>(*shared_, episode, first_extra, arms_);
+    return sink_.get();
+  }
+  EpisodeVerdict finish_episode(host::EpisodeWriter& e, const EpisodeEnd& end) override {
+    if (operator_kind_.teleop()->status().phase == tp::Phase::kDiscarded)
+      return EpisodeVerdict::kDiscard;
+    operator_kind_.add_inputs(e);
+    const auto& c = shared_->counters();
+    e.set_attribute("shared_takeovers", c.takeovers);
+    e.set_attribute("shared_handbacks", c.handbacks);
+    std::int64_t operator_ticks = 0;
+    for (auto t : c.operator_ticks)
+      operator_ticks = std::max(operator_ticks, t);
+    e.set_attribute("shared_operator_ticks", operator_ticks);
+    return policy_kind_->finish_episode(e, end);
+  }
+  void report(nlohmann::json& r) const override {
+    policy_kind_->report(r);
+    operator_kind_.report(r);
+    const auto& c = shared_->counters();
+    r["shared"] = {{"driver", policy_->name()},
+                   {"takeovers", c.takeovers},
+                   {"handbacks", c.handbacks},
+                   {"operator_ticks", c.operator_ticks},
+                   {"policy_idle_ticks", c.policy_idle}};
+  }
+  tp::TeleopController* teleop() noexcept override { return operator_kind_.teleop(); }
+
+ private:
+  static bool leader(std::string_view name) {
+    const auto* d = protocol::find_arm(name);
+    return d && d->role == protocol::ArmRole::kLeader;
+  }
+  std::unique_ptr<SessionController> policy_kind_;
+  TeleopKind operator_kind_;
+  std::unique_ptr<host::Controller> policy_, operator_;  // the shared controller's two halves
+  tp::SharedController* shared_ = nullptr;               // owned by the session
+  std::vector<int> arms_;                                // joints of the recorded arms
+  std::unique_ptr<SharedSink> sink_;
 };
 
 using Registry = std::map<ControllerType, SessionControllerFactory>;
@@ -219,7 +340,9 @@ std::unique_ptr<SessionController> make_session_controller(const ControllerReque
     throw ConfigError(q.where + ": controller.type " + std::string(name_of(type)) +
                       " is not in this program (a build without libtorch has no act)");
   try {
-    return it->second(q);
+    auto kind = it->second(q);
+    if (q.run.controller.shared) return std::make_unique<SharedKind>(std::move(kind), q);
+    return kind;
   } catch (const ConfigError& e) {
     throw ConfigError(q.where + ": " + e.what());
   }

@@ -120,10 +120,10 @@ class Obj {
 constexpr std::int64_t kMaxTicks = 1'000'000'000;  // 463 days at 25 Hz
 
 ControllerConfig controller_from(const json& j, const std::string& where) {
-  const Obj o(
-      j, where,
-      {"type", "actions", "arm", "points", "ticks_per_point", "distance", "checkpoint", "wait_ms",
-       "n_action_steps", "temporal_ensemble", "tail_s", "amplitude", "frequency_hz", "teleop"});
+  const Obj o(j, where,
+              {"type", "actions", "arm", "points", "ticks_per_point", "distance", "checkpoint",
+               "wait_ms", "n_action_steps", "temporal_ensemble", "tail_s", "amplitude",
+               "frequency_hz", "teleop", "shared"});
   ControllerConfig c;
   if (o.has("teleop")) {
     const Obj t(o.at("teleop"), where + " teleop",
@@ -194,6 +194,7 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
   c.temporal_ensemble = o.maybe_number("temporal_ensemble", 0, 10);
   c.amplitude = o.number("amplitude", c.amplitude, 0, 1.0);
   c.frequency_hz = o.number("frequency_hz", c.frequency_hz, 0, 10);
+  c.shared = o.boolean("shared", false);
   return c;
 }
 
@@ -440,7 +441,16 @@ void RunConfig::validate(const std::string& where) const {
     throw ConfigError(where + ": controller.points: give [[x, y, z], ...] in metres (world)");
   if (t == C::kAct && controller.checkpoint.empty())
     throw ConfigError(where + ": controller.checkpoint: give a checkpoint's pretrained_model/");
-  if (t == C::kTeleop && !controller.teleop.trace.empty() && !controller.teleop.inputs_from.empty())
+  const bool operated = t == C::kTeleop || controller.shared;
+  if (controller.shared && t == C::kTeleop)
+    throw ConfigError(where +
+                      ": controller.shared: the operator takes over from another controller (act, "
+                      "scripted, replay...); a teleop run is the operator's already");
+  if (controller.shared && controller.teleop.hands == host::teleop::Hands::kLeaders)
+    throw ConfigError(where +
+                      ": controller.shared with teleop.hands leaders: taking over with the leader "
+                      "arms is not built yet; use hands \"controllers\" (the grip takes over)");
+  if (operated && !controller.teleop.trace.empty() && !controller.teleop.inputs_from.empty())
     throw ConfigError(where + ": controller.teleop: give a trace or inputs_from, not both");
   if (t == C::kTeleop && controller.teleop.hands == host::teleop::Hands::kLeaders && sim)
     throw ConfigError(where +
@@ -533,7 +543,7 @@ json RunConfig::to_json() const {
     if (c.n_action_steps) ctl["n_action_steps"] = c.n_action_steps;
     if (c.temporal_ensemble) ctl["temporal_ensemble"] = *c.temporal_ensemble;
   }
-  if (c.type == C::kTeleop) {
+  if (c.type == C::kTeleop || c.shared) {
     const auto& t = c.teleop;
     json tj = {{"hands", name_of(t.hands)},
                {"head", t.head},
@@ -558,6 +568,7 @@ json RunConfig::to_json() const {
     }
     ctl["teleop"] = tj;
   }
+  if (c.shared) ctl["shared"] = true;
   if (c.type == C::kWave) {
     ctl["amplitude"] = c.amplitude;
     ctl["frequency_hz"] = c.frequency_hz;

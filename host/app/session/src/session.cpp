@@ -149,7 +149,10 @@ Session::Session(const RunConfig& config, std::string where, SessionHooks* hooks
     fs::remove(fs::path(config_.out) / "timing.json");
   }
   if (!config_.record.episode.empty()) try {
-      p.episode = make_episode_writer(episode_info(config_, b), config_.record);
+      host::EpisodeInfo info = episode_info(config_, b);
+      for (auto& e : p.kind->extras(b))
+        info.extras.push_back(std::move(e));
+      p.episode = make_episode_writer(info, config_.record);
     } catch (const ConfigError& e) {
       throw ConfigError(where_ + ": record: " + e.what());
     } catch (const std::runtime_error& e) {
@@ -180,7 +183,9 @@ void Session::assemble_loop() {
   p.stages =
       std::make_unique<detail::StageSink>(b.sim ? &b.sim->world() : nullptr, capacity,
                                           config_.record.all_qpos ? p.episode.get() : nullptr);
-  host::TickSink* episode_sink = p.episode ? p.kind->episode_sink(*p.episode) : nullptr;
+  host::TickSink* episode_sink =
+      p.episode ? p.kind->episode_sink(*p.episode, config_.record.all_qpos && b.sim ? 1 : 0)
+                : nullptr;
   p.tee = std::make_unique<host::TeeSink>(
       std::vector<host::TickSink*>{p.stages.get(), p.memory.get(), episode_sink, p.telemetry.get(),
                                    hooks_ ? hooks_->sink() : nullptr});

@@ -129,30 +129,42 @@ tp::TeleopParams teleop_params(const TeleopConfig& c, double period_s) {
 }
 
 nlohmann::json teleop_status_json(const tp::Status& s) {
-  return {{"phase", tp::phase_name(s.phase)},
-          {"tick", s.tick},
-          {"episode_ticks", s.episode_ticks},
-          {"input", s.input},
-          {"stale", s.stale},
-          {"age_ms", s.age_ms},
-          {"head_engaged", s.head_engaged},
-          {"hands_engaged", {s.hand_engaged[0], s.hand_engaged[1]}},
-          {"head_out_of_sync", s.head_out_of_sync},
-          {"hands_out_of_sync", {s.hand_out_of_sync[0], s.hand_out_of_sync[1]}},
-          {"start_ready", s.start_ready},
-          {"head_error_m", s.head_error_m},
-          {"head_error_rad", s.head_error_rad},
-          {"head_pitch_off_rad", s.head_pitch_off_rad},
-          {"accepted", s.gate.accepted},
-          {"rejected",
-           {{"non_finite", s.gate.non_finite},
-            {"out_of_order", s.gate.out_of_order},
-            {"jump", s.gate.jumps},
-            {"out_of_range", s.gate.out_of_range}}},
-          {"stale_ticks", s.stale_ticks},
-          {"reanchors", s.reanchors},
-          {"head_catchups", s.head_catchups},
-          {"starts_refused", s.starts_refused}};
+  nlohmann::json j = {{"phase", tp::phase_name(s.phase)},
+                      {"tick", s.tick},
+                      {"episode_ticks", s.episode_ticks},
+                      {"input", s.input},
+                      {"stale", s.stale},
+                      {"age_ms", s.age_ms},
+                      {"head_engaged", s.head_engaged},
+                      {"hands_engaged", {s.hand_engaged[0], s.hand_engaged[1]}},
+                      {"head_out_of_sync", s.head_out_of_sync},
+                      {"hands_out_of_sync", {s.hand_out_of_sync[0], s.hand_out_of_sync[1]}},
+                      {"start_ready", s.start_ready},
+                      {"head_error_m", s.head_error_m},
+                      {"head_error_rad", s.head_error_rad},
+                      {"head_pitch_off_rad", s.head_pitch_off_rad},
+                      {"accepted", s.gate.accepted},
+                      {"rejected",
+                       {{"non_finite", s.gate.non_finite},
+                        {"out_of_order", s.gate.out_of_order},
+                        {"jump", s.gate.jumps},
+                        {"out_of_range", s.gate.out_of_range}}},
+                      {"stale_ticks", s.stale_ticks},
+                      {"reanchors", s.reanchors},
+                      {"head_catchups", s.head_catchups},
+                      {"starts_refused", s.starts_refused}};
+  // Shared control: who commands each arm now (the page and LCM show it), and the counts.
+  if (s.shared) {
+    const auto who = [](bool op) { return op ? "operator" : "policy"; };
+    j["shared"] = {{"left", who(s.hand_engaged[0])},
+                   {"right", who(s.hand_engaged[1])},
+                   {"av", who(s.head_engaged)},
+                   {"takeovers", {s.takeovers[0], s.takeovers[1]}},
+                   {"handbacks", {s.handbacks[0], s.handbacks[1]}},
+                   {"head_takeovers", s.head_takeovers},
+                   {"grip_caught", {s.grip_caught[0], s.grip_caught[1]}}};
+  }
+  return j;
 }
 
 }  // namespace avaloha::app

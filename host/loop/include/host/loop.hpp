@@ -70,6 +70,10 @@ class Controller {
   // false: nothing new this tick (the watchdog counts it). Never throws, never allocates.
   virtual bool decide(const TickInput& in, Command& out) noexcept = 0;
   virtual bool finished() const noexcept { return false; }
+  // The arms come back to this controller after someone else drove them (shared control: the
+  // operator handed back): drop what was planned from older states and go on from `now`'s.
+  // Called on the loop thread before that tick's decide(); bounded, never throws.
+  virtual void resume(const TickInput& now) noexcept { (void)now; }
 };
 
 // Everything of one tick that a recorder or telemetry wants, flattened over the arms in order.

@@ -31,6 +31,7 @@ class EpisodeReader {
   // Any other 2-D dataset (e.g. "observations/qvel", "observations/all_qpos"), row-major;
   // throws naming it when it is missing or not 2-D.
   std::vector<double> matrix(const std::string& dataset, std::int64_t& rows, int& cols) const;
+  bool has_dataset(const std::string& dataset) const noexcept;  // e.g. "policy_action"
   const std::vector<std::string>& cameras() const noexcept { return cameras_; }
   // One frame (RGB, rows top-down) of a camera; throws for an unknown camera or tick.
   void frame(const std::string& camera, std::int64_t tick, std::vector<std::uint8_t>& rgb,

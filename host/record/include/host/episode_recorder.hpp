@@ -32,7 +32,8 @@ struct EpisodeInfo {
   };
   std::vector<Camera> cameras;  // in the order of TickRecord::frames
   int compression = 1;          // gzip level for images (0 = none)
-  // Extra float32 rows per tick under /observations (e.g. all_qpos: the simulation's full state).
+  // Extra float32 rows per tick under /observations (e.g. all_qpos: the simulation's full state);
+  // a name that starts with '/' is at the file's root instead (/policy_action).
   std::vector<std::pair<std::string, int>> extras;
   int queue_ticks = 16;  // slots between the loop and the writer
   // Simulation: the loop waits (bounded) for a free slot, since a dropped tick would break the

@@ -178,6 +178,14 @@ struct TeleopParams {
   // joint envelope bounds the arm on top of it.
   double target_max_m_s = 1.0, target_max_rad_s = 3.14159;
   std::int64_t max_episode_ticks = 0;  // > 0: the episode ends (saved) after this many ticks
+  // Shared control (host/shared_control.hpp): another controller drives, and the operator takes
+  // over an arm while its grip is held (the head the AV arm while any grip is held) and hands
+  // it back by letting go. The episode runs from the first tick (no start gesture); B saves, Y
+  // discards; input that goes quiet hands back instead of stopping. Each takeover anchors on
+  // what the arm holds then, the gripper included: it keeps the held opening until the trigger
+  // comes to it (within grip_catch), so taking over never opens a closed hand.
+  bool shared = false;
+  double grip_catch = 0.05;
   GateLimits gate;
 };
 
@@ -210,6 +218,13 @@ struct Status {
   GateCounters gate;
   std::int64_t stale_ticks = 0, reanchors = 0;
   std::int64_t head_catchups = 0;  // gaps in the input the head's camera caught up after
+  // Shared control: engaged means the operator commands that arm; takeovers and hand-backs
+  // counted per hand (the AV arm's with the head); the grippers whose trigger has reached the
+  // held opening.
+  bool shared = false;
+  std::array<std::int64_t, 2> takeovers{}, handbacks{};
+  std::int64_t head_takeovers = 0;
+  std::array<bool, 2> grip_caught{};
 };
 
 // One message as the controller took it: the loop tick and time it arrived, why it was turned
@@ -299,6 +314,16 @@ class TeleopController final : public Controller {
   bool head_catching_up_ = false;  // a gap held the head, anchor kept: the goal slews back
   std::int64_t last_now_ns_ = -1;  // the previous tick's time (the catch-up's step)
   std::array<bool, 2> hand_was_engaged_{};
+  std::array<double, 2> grip_hold_{};  // shared: the opening the arm held at the takeover
+  // Shared: the joints each taken arm held (hands, then the AV arm), commanded as they are until
+  // the operator's mapped goal leaves the takeover pose: the IK stage's solution of that same
+  // pose is a few mrad off the policy's joints, and a takeover must not move the arm.
+  std::array<std::array<double, hal::kMaxArmJoints>, 3> held_q_{};
+  std::array<bool, 3> holding_joints_{};
+  bool hold_joints(int slot, int arm, const TickInput& in, const kin::Pose& goal,
+                   const kin::Pose& anchor, bool engaging, Command& out) noexcept;
+  std::array<int, 2> grip_side_{};  // shared: which side of it the trigger started on
+  double gripper_command(int side, const TickInput& in, int arm, bool engaging) noexcept;
   bool uses_input() const noexcept { return params_.head || params_.hands == Hands::kControllers; }
   bool reanchor_all_ = false;
   std::int64_t zero_ns_ = 0, recording_since_ns_ = 0;  // the loop's clock at tick 0; at start

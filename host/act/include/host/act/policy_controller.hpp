@@ -32,9 +32,11 @@ struct PolicyControllerOptions {
 
 struct PolicyCounters {
   std::int64_t inferences = 0;
-  std::int64_t late_chunks = 0;    // not ready within wait_ns: the arms held their last command
-  std::int64_t stale_skipped = 0;  // actions of a late chunk dropped because their tick had passed
-  std::int64_t failures = 0;       // inference threw (the message is in why())
+  std::int64_t late_chunks = 0;     // not ready within wait_ns: the arms held their last command
+  std::int64_t stale_skipped = 0;   // actions of a late chunk dropped because their tick had passed
+  std::int64_t failures = 0;        // inference threw (the message is in why())
+  std::int64_t resumes = 0;         // hand-backs: the queue and the ensembler started afresh
+  std::int64_t dropped_chunks = 0;  // chunks from before a hand-back, not played
   std::int64_t last_inference_ns = 0, max_inference_ns = 0, total_inference_ns = 0;
 };
 
@@ -52,6 +54,10 @@ class PolicyController final : public host::Controller {
   const char* name() const noexcept override { return "act"; }
   void start(const host::TickInput& first) override;
   bool decide(const host::TickInput& in, host::Command& out) noexcept override;
+  // Shared control handed the arms back: the queued chunk is dropped, the ensembler restarts,
+  // and a chunk still being computed from an older observation is not played when it comes;
+  // the next action comes from an inference on this tick's observation.
+  void resume(const host::TickInput& now) noexcept override;
 
   const PolicyCounters& counters() const noexcept { return counters_; }
   const std::string& why() const noexcept { return why_; }
@@ -60,6 +66,9 @@ class PolicyController final : public host::Controller {
   void worker();
   void request(const host::TickInput& in) noexcept;  // copies the observation, wakes the worker
   bool wait_chunk(std::int64_t wait_ns) noexcept;    // true once the requested chunk is in
+  // A chunk made from an observation at or after the last hand-back, within wait_ns in all
+  // (one made before it is dropped and one asked from `in`): false when none came in time.
+  bool current_chunk(const host::TickInput& in) noexcept;
   void emit(std::span<const float> action, host::Command& out) const noexcept;
 
   const ActPolicy& policy_;
@@ -74,6 +83,7 @@ class PolicyController final : public host::Controller {
   std::vector<std::vector<std::uint8_t>> frames_;
   std::vector<float> chunk_buf_, action_;
   std::int64_t requested_tick_ = -1, chunk_tick_ = -1;
+  std::int64_t resumed_tick_ = -1;  // chunks from observations before it are not played
   std::mutex mutex_;
   std::condition_variable cv_;
   bool pending_ = false, ready_ = false, quit_ = false;

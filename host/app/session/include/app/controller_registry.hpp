@@ -9,15 +9,14 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "app/backend.hpp"
 #include "app/run_config.hpp"
+#include "host/episode_writer.hpp"
 #include "host/loop.hpp"
 
-namespace avaloha::host {
-class EpisodeWriter;
-}  // namespace avaloha::host
 namespace avaloha::host::teleop {
 class TeleopController;
 class Source;
@@ -56,8 +55,15 @@ class SessionController {
   virtual std::unique_ptr<host::Controller> make(const ControllerContext& ctx) = 0;
   // Ticks the run needs room for (0: the config's ticks, else a default).
   virtual std::size_t planned_ticks() const noexcept { return 0; }
-  // The sink through which the episode gets its ticks (a teleop episode: start to stop only).
-  virtual host::TickSink* episode_sink(host::TickSink& episode) { return &episode; }
+  // The per-tick series this controller adds to the episode (name, width: EpisodeInfo::extras),
+  // after the session's own.
+  virtual std::vector<std::pair<std::string, int>> extras(const Backend&) const { return {}; }
+  // The sink through which the episode gets its ticks (a teleop episode: start to stop only);
+  // this controller's extras are the episode's series from `first_extra` on.
+  virtual host::TickSink* episode_sink(host::EpisodeWriter& episode, std::size_t first_extra) {
+    (void)first_extra;
+    return &episode;
+  }
   // At the end of a recorded run: adds this controller's attributes and tables, and says what
   // becomes of the episode.
   virtual EpisodeVerdict finish_episode(host::EpisodeWriter&, const EpisodeEnd&) {

@@ -152,6 +152,10 @@ struct ControllerConfig {
   // teleop (docs/TELEOP.md): the operator's input from a recorded trace (CSV), or the input
   // stream of a recorded teleop episode (replayed bit for bit on sim); who drives the hands
   TeleopConfig teleop;
+  // Shared control (any type but teleop): this controller drives, and the operator of `teleop`
+  // takes over an arm while holding its grip and hands it back by letting go; the episode
+  // records who commanded each arm and what this controller proposed (docs/TELEOP.md).
+  bool shared = false;
 };
 
 // The IK stage's tuning (host::KinSolver); the defaults are the solver's own.
