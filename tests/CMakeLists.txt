@@ -96,6 +96,10 @@ if(TARGET avaloha_app)
   # Shared control through the session: takeover, hand-back, what the episode records.
   avaloha_test(test_shared_session integration/test_shared_session.cpp)
   target_link_libraries(test_shared_session PRIVATE avaloha::app avaloha::kin avaloha::teleop)
+  # The demonstrator taking over from disturbed mid-task states (the DAgger expert).
+  set(test_recovery_TIMEOUT 300)
+  avaloha_test(test_recovery integration/test_recovery.cpp)
+  target_link_libraries(test_recovery PRIVATE avaloha::app)
   if(TARGET avaloha_app_lerobot)  # teleop recorded straight into a LeRobot dataset
     target_link_libraries(test_teleop PRIVATE avaloha::app_lerobot avaloha::parquet)
     target_compile_definitions(test_teleop PRIVATE AVALOHA_WITH_LEROBOT=1)

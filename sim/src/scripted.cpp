@@ -5,8 +5,10 @@
 
 #include <mujoco/mujoco.h>
 
+#include <algorithm>
 #include <cmath>
 #include <tuple>
+#include <vector>
 
 namespace avaloha::sim {
 namespace {
@@ -50,18 +52,48 @@ std::array<double, 4> level_rolled(bool left, double roll) {
   return quat_of(m);
 }
 
+// `q` (w x y z) turned by `yaw` about world z.
+std::array<double, 4> yawed(const std::array<double, 4>& q, double yaw) {
+  if (yaw == 0) return q;
+  const double z[4] = {std::cos(yaw / 2), 0, 0, std::sin(yaw / 2)};
+  std::array<double, 4> out;
+  mju_mulQuat(out.data(), z, q.data());
+  return out;
+}
+
+// How far an object lying flat is turned about z (its x axis' heading), folded into
+// (-pi/2, pi/2]: the grasps are symmetric under a half turn. 0 below a milliradian, so a plan from
+// the reset state is the one it always was. A demonstrator taking over from a disturbed state
+// grasps along the object as it lies and turns it square while it carries it.
+double flat_yaw(const Pose& p) {
+  const auto& q = p.quat;
+  double yaw = std::atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] * q[2] + q[3] * q[3]));
+  if (yaw > M_PI / 2) yaw -= M_PI;
+  if (yaw <= -M_PI / 2) yaw += M_PI;
+  return std::abs(yaw) < 1e-3 ? 0.0 : yaw;
+}
+
+// `v` turned by `yaw` about z.
+std::array<double, 3> turned(const std::array<double, 3>& v, double yaw) {
+  if (yaw == 0) return v;
+  const double c = std::cos(yaw), s = std::sin(yaw);
+  return {c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]};
+}
+
 struct ArmScript {
   std::vector<PlanPoint>* out;
   bool left;
   double t = 0;
-  bool side = false;  // level grasps (from the side) instead of top-down ones
-  double roll = 0;    // with `side`: the gripper rolled about its pointing axis
+  bool side = false;   // level grasps (from the side) instead of top-down ones
+  double roll = 0;     // with `side`: the gripper rolled about its pointing axis
+  double heading = 0;  // with `side`: the level grasp turned about world z
   void at(double dt, const Vec3& p, double gripper, double yaw = 0) {
     t += dt;
     PlanPoint w;
     w.t = t;
     w.pos = p;
-    w.quat = side ? (roll != 0 ? level_rolled(left, roll) : level()) : down(left, yaw);
+    w.quat =
+        side ? yawed(roll != 0 ? level_rolled(left, roll) : level(), heading) : down(left, yaw);
     w.gripper = gripper;
     out->push_back(w);
   }
@@ -85,20 +117,25 @@ constexpr double kReach = 0.14;
 
 DemoPlan peg_insertion(const World& w) {
   const Vec3 peg_p = w.object_pose(0).pos, hole_p = w.object_pose(1).pos;
+  const double peg_yaw = flat_yaw(w.object_pose(0)), hole_yaw = flat_yaw(w.object_pose(1));
   DemoPlan plan;
   ArmScript L{&plan.arms[0], true}, R{&plan.arms[1], false};
   // Each object is taken near its outer end, so the hands stay apart when the two meet: the peg
   // 3.5 cm from its +x end, the socket 3 cm from its -x end (both are 12 cm long, along x).
   const Vec3 peg_grip = {0.025, 0, 0}, hole_grip = {-0.03, 0, 0};
+  const Vec3 peg_at = add(peg_p, turned(peg_grip, peg_yaw));
+  const Vec3 hole_at = add(hole_p, turned(hole_grip, hole_yaw));
   const double lift = 0.1;
-  R.at(1.0, add(add(peg_p, peg_grip), {0, 0, kReach + 0.08}), 1.0);
-  L.at(1.0, add(add(hole_p, hole_grip), {0, 0, kReach + 0.10}), 1.0);
-  R.at(0.8, add(add(peg_p, peg_grip), {0, 0, kReach}), 1.0);
-  L.at(0.8, add(add(hole_p, hole_grip), {0, 0, kReach}), 1.0);
-  R.at(0.6, add(add(peg_p, peg_grip), {0, 0, kReach}), 0.0);
-  L.at(0.6, add(add(hole_p, hole_grip), {0, 0, kReach}), 0.0);
-  R.at(0.8, add(add(peg_p, peg_grip), {0, 0, kReach + lift}), 0.0);
-  L.at(0.8, add(add(hole_p, hole_grip), {0, 0, kReach + lift}), 0.0);
+  R.at(1.0, add(peg_at, {0, 0, kReach + 0.08}), 1.0, peg_yaw);
+  L.at(1.0, add(hole_at, {0, 0, kReach + 0.10}), 1.0, hole_yaw);
+  R.at(0.8, add(peg_at, {0, 0, kReach}), 1.0, peg_yaw);
+  L.at(0.8, add(hole_at, {0, 0, kReach}), 1.0, hole_yaw);
+  R.at(0.6, add(peg_at, {0, 0, kReach}), 0.0, peg_yaw);
+  L.at(0.6, add(hole_at, {0, 0, kReach}), 0.0, hole_yaw);
+  R.at(0.8, add(peg_at, {0, 0, kReach + lift}), 0.0, peg_yaw);
+  L.at(0.8, add(hole_at, {0, 0, kReach + lift}), 0.0, hole_yaw);
+  plan.held_from = R.t;
+  plan.holds = {1, 0};  // the left the socket, the right the peg
   // Meet: the socket's centre at `socket`, the peg on its axis, 6 cm clear of the mouth.
   const Vec3 socket = {-0.06, 0.0, lift + 0.02};
   const Vec3 left_site = add(add(socket, hole_grip), {0, 0, kReach});
@@ -138,20 +175,24 @@ DemoPlan peg_insertion(const World& w) {
 // the carry on, both hands line the stick up with the slot (x and y) together.
 DemoPlan slot_insertion(const World& w) {
   const Vec3 slot_p = w.object_pose(0).pos, stick_p = w.object_pose(1).pos;
+  const double yaw = flat_yaw(w.object_pose(1));  // the stick's
   DemoPlan plan;
   ArmScript L{&plan.arms[0], true}, R{&plan.arms[1], false};
   const double grip_dx = 0.13;  // from the stick's centre; it is 34 cm long
   const double grip_z = 0.03;   // the pads on the stick's upper part (it is 4 cm tall)
   const Vec3 lg = {-grip_dx, 0, grip_z}, rg = {grip_dx, 0, grip_z};
+  const Vec3 lt = turned(lg, yaw), rt = turned(rg, yaw);  // along the stick as it lies
   const double above = 0.1, carry = 0.1;
-  L.at(1.0, add(add(stick_p, lg), {0, 0, kReach + above}), 1.0);
-  R.at(1.0, add(add(stick_p, rg), {0, 0, kReach + above}), 1.0);
-  L.at(0.8, add(add(stick_p, lg), {0, 0, kReach}), 1.0);
-  R.at(0.8, add(add(stick_p, rg), {0, 0, kReach}), 1.0);
-  L.at(0.6, add(add(stick_p, lg), {0, 0, kReach}), 0.0);
-  R.at(0.6, add(add(stick_p, rg), {0, 0, kReach}), 0.0);
-  L.at(0.8, add(add(stick_p, lg), {0, 0, kReach + carry}), 0.0);
-  R.at(0.8, add(add(stick_p, rg), {0, 0, kReach + carry}), 0.0);
+  L.at(1.0, add(add(stick_p, lt), {0, 0, kReach + above}), 1.0, yaw);
+  R.at(1.0, add(add(stick_p, rt), {0, 0, kReach + above}), 1.0, yaw);
+  L.at(0.8, add(add(stick_p, lt), {0, 0, kReach}), 1.0, yaw);
+  R.at(0.8, add(add(stick_p, rt), {0, 0, kReach}), 1.0, yaw);
+  L.at(0.6, add(add(stick_p, lt), {0, 0, kReach}), 0.0, yaw);
+  R.at(0.6, add(add(stick_p, rt), {0, 0, kReach}), 0.0, yaw);
+  L.at(0.8, add(add(stick_p, lt), {0, 0, kReach + carry}), 0.0, yaw);
+  R.at(0.8, add(add(stick_p, rt), {0, 0, kReach + carry}), 0.0, yaw);
+  plan.held_from = L.t;
+  plan.holds = {1, 1};  // both the stick
   const double carry_from = L.t;
   L.at(1.4, add(add(slot_p, lg), {0, 0, kReach + carry}), 0.0);
   R.at(1.4, add(add(slot_p, rg), {0, 0, kReach + carry}), 0.0);
@@ -193,12 +234,20 @@ DemoPlan slot_insertion(const World& w) {
 // from the wall).
 DemoPlan hook_package(const World& w) {
   const Vec3 hook_p = w.object_pose(0).pos, pkg_p = w.object_pose(1).pos;
+  const double pkg_yaw = flat_yaw(w.object_pose(1));
   DemoPlan plan;
   ArmScript L{&plan.arms[0], true}, R{&plan.arms[1], false};
   L.side = R.side = true;
   // The pads 1.5 cm inside each side edge (the box is 10 cm wide), at its mid-height.
   const double inset = 0.05 - 0.015 + kReach;
   const Vec3 lg = {-inset, -0.01, 0.05}, rg = {inset, -0.01, 0.05};
+  // Taken along its sides as it lies (turned, after a disturbance), squared up once lifted.
+  auto take = [&](double dt, const Vec3& package, double grip, double spread) {
+    L.heading = R.heading = pkg_yaw;
+    L.at(dt, add(package, turned(add(lg, {-spread, 0, 0}), pkg_yaw)), grip);
+    R.at(dt, add(package, turned(add(rg, {spread, 0, 0}), pkg_yaw)), grip);
+    L.heading = R.heading = 0;
+  };
   const Vec3 loop = {0, -0.01, 0.11};    // the handle loop's centre, in the package's frame
   const Vec3 axis = {0, -0.964, 0.268};  // the hook's, toward the robots
   auto along = [&](double s) {           // a point on the hook's axis, s from its centre
@@ -211,11 +260,13 @@ DemoPlan hook_package(const World& w) {
     L.at(dt, add(add(package, lg), {-spread, 0, 0}), grip);
     R.at(dt, add(add(package, rg), {spread, 0, 0}), grip);
   };
-  hands(1.0, add(pkg_p, {0, 0, 0.1}), 1.0, 0.06);  // above its sides, 6 cm out
-  hands(0.6, pkg_p, 1.0, 0.06);                    // down beside it
-  hands(0.6, pkg_p, 1.0);
-  hands(0.6, pkg_p, 0.0);
-  hands(0.6, add(pkg_p, {0, 0, 0.05}), 0.0);
+  take(1.0, add(pkg_p, {0, 0, 0.1}), 1.0, 0.06);  // above its sides, 6 cm out
+  take(0.6, pkg_p, 1.0, 0.06);                    // down beside it
+  take(0.6, pkg_p, 1.0, 0);
+  take(0.6, pkg_p, 0.0, 0);
+  take(0.6, add(pkg_p, {0, 0, 0.05}), 0.0, 0);
+  plan.held_from = L.t;
+  plan.holds = {1, 1};  // both the package
   // In front of the tip, the loop on the hook's line there; then along the hook toward the wall.
   // From here on both hands keep the loop's middle on the hook's axis (closed loop: the package
   // sags and slips in the hands); letting go drops the loop's top bar 4 mm onto the hook.
@@ -277,6 +328,8 @@ DemoPlan pour_test_tube(const World& w) {
   R.at(0.6, add(t1, rg), 0.0);
   L.at(0.8, add(add(t2, lg), {0, 0, 0.08}), 0.0);
   R.at(0.8, add(add(t1, rg), {0, 0, 0.08}), 0.0);
+  plan.held_from = L.t;
+  plan.holds = {2, 0};  // the left tube2, the right tube1
   auto between = [](const Vec3& a, const Vec3& b, double f) {
     return Vec3{a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])};
   };
@@ -343,6 +396,7 @@ DemoPlan pour_test_tube(const World& w) {
 // it up with the hole (y and z) in closed loop, as for the peg.
 DemoPlan thread_needle(const World& w) {
   const Vec3 needle_p = w.object_pose(0).pos, wall_p = w.object_pose(1).pos;
+  const double needle_yaw = flat_yaw(w.object_pose(0));
   DemoPlan plan;
   ArmScript L{&plan.arms[0], true}, R{&plan.arms[1], false};
   // The needle's body origin is its bottom face; the pads at its mid-height.
@@ -355,11 +409,15 @@ DemoPlan thread_needle(const World& w) {
     return add(add(needle, grip), {0, 0, kReach});
   };
   const Vec3 left_wait = site(needle_at(-0.045), add(lg, {-0.06, 0, 0.1}));
-  R.at(1.0, site(needle_p, add(rg, {0, 0, 0.08})), 1.0);
+  // Taken along the needle as it lies (turned, after a disturbance), squared up once lifted.
+  const Vec3 rt = turned(rg, needle_yaw);
+  R.at(1.0, site(needle_p, add(rt, {0, 0, 0.08})), 1.0, needle_yaw);
   L.at(1.0, left_wait, 1.0);
-  R.at(0.8, site(needle_p, rg), 1.0);
-  R.at(0.6, site(needle_p, rg), 0.0);
-  R.at(0.8, site(needle_p, add(rg, {0, 0, 0.1})), 0.0);
+  R.at(0.8, site(needle_p, rt), 1.0, needle_yaw);
+  R.at(0.6, site(needle_p, rt), 0.0, needle_yaw);
+  R.at(0.8, site(needle_p, add(rt, {0, 0, 0.1})), 0.0, needle_yaw);
+  plan.held_from = R.t;
+  plan.holds = {-1, 0};  // the right the needle (the left waits)
   // In front of the hole, 4 cm clear of the wall; from here the needle is kept on its axis.
   R.at(1.2, site(needle_at(0.09), rg), 0.0);
   const double align_from = R.t;
@@ -406,7 +464,88 @@ DemoPlan thread_needle(const World& w) {
   return plan;
 }
 
+// One waypoint with a given orientation (ArmScript's are the task's fixed ones).
+void point(std::vector<PlanPoint>& out, double& t, double dt, const Vec3& p,
+           const std::array<double, 4>& q, double gripper) {
+  t += dt;
+  PlanPoint w;
+  w.t = t;
+  w.pos = p;
+  w.quat = q;
+  w.gripper = gripper;
+  out.push_back(w);
+}
+
+bool grasped_from_the_side(std::string_view task) {
+  return task == "hook_package" || task == "pour_test_tube";
+}
+
 }  // namespace
+
+std::array<HandState, 2> hand_states(const World& w) {
+  std::array<HandState, 2> out;
+  std::vector<double> q(w.joint_count());
+  w.joint_positions(q);
+  const char* sites[] = {"left_gripper_control", "right_gripper_control"};
+  const char* hands[] = {"left", "right"};
+  for (int s = 0; s < 2; ++s) {
+    HandState& h = out[static_cast<std::size_t>(s)];
+    if (const auto p = w.site_pose(sites[s])) {
+      h.pos = p->pos;
+      h.quat = p->quat;
+    }
+    h.gripper = q[static_cast<std::size_t>(7 * s + 6)];  // each manipulator's 7th joint
+    for (std::size_t i = 0; i < w.object_count() && h.gripper < 0.8; ++i)
+      if (w.touching(hands[s], w.object_name(i))) h.holds = static_cast<int>(i);
+  }
+  return out;
+}
+
+DemoPlan plan_release(const World& w) {
+  DemoPlan plan;
+  const auto hands = hand_states(w);
+  const bool side = grasped_from_the_side(w.task().name);
+  std::array<double, 2> end{};
+  for (int s = 0; s < 2; ++s) {
+    const HandState& h = hands[static_cast<std::size_t>(s)];
+    auto& out = plan.arms[static_cast<std::size_t>(s)];
+    double& t = end[static_cast<std::size_t>(s)];
+    // Back off up, to at least 25 cm over the table: the plan's first move then goes over the
+    // objects, not through them.
+    const auto up_from = [](const Vec3& p) {
+      return Vec3{p[0], p[1], std::max(p[2] + 0.10, 0.25)};
+    };
+    if (h.holds >= 0) {
+      // Down by as much as the object is above where it rests, so it is put down, not dropped.
+      const auto i = static_cast<std::size_t>(h.holds);
+      const double rest = w.task().objects[i].z0;
+      const double dz = std::max(0.0, w.object_pose(i).pos[2] - rest);
+      const auto q = side ? level() : h.quat;  // a tube rolled to pour is stood up first
+      const Vec3 down = {h.pos[0], h.pos[1], h.pos[2] - dz + 0.003};
+      point(out, t, 0.8, h.pos, q, h.gripper);
+      point(out, t, 1.2, down, q, h.gripper);
+      point(out, t, 0.6, down, q, 1.0);
+      point(out, t, 0.8, up_from(down), q, 1.0);
+    } else {
+      point(out, t, 0.4, h.pos, h.quat, 1.0);
+      point(out, t, 0.8, up_from(h.pos), h.quat, 1.0);
+    }
+  }
+  plan.duration = std::max(end[0], end[1]);
+  for (int s = 0; s < 2; ++s) {  // both hands end together
+    auto& out = plan.arms[static_cast<std::size_t>(s)];
+    PlanPoint last = out.back();
+    last.t = plan.duration;
+    out.push_back(last);
+  }
+  // The camera between the first two objects (what the hands go for next), from further back.
+  const auto a = w.object_pose(0).pos,
+             b = w.object_pose(std::min<std::size_t>(1, w.object_count() - 1)).pos;
+  const Vec3 mid = {(a[0] + b[0]) / 2, (a[1] + b[1]) / 2, (a[2] + b[2]) / 2 + 0.05};
+  look(plan.arms[2], 0.0, mid, 0.5);
+  look(plan.arms[2], plan.duration, mid, 0.5);
+  return plan;
+}
 
 bool has_demonstrator(std::string_view task) noexcept {
   return task == "peg_insertion" || task == "slot_insertion" || task == "hook_package" ||

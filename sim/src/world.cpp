@@ -375,6 +375,29 @@ StepStatus World::step() noexcept {
   return StepStatus::kOk;
 }
 
+bool World::touching(std::string_view a, std::string_view b) const noexcept {
+  int ia = -1, ib = -1;
+  for (std::size_t g = 0; g < task_->groups.size(); ++g) {
+    if (task_->groups[g].name == a) ia = static_cast<int>(g);
+    if (task_->groups[g].name == b) ib = static_cast<int>(g);
+  }
+  if (ia < 0 || ib < 0) return false;
+  return Contacts(*this).touching(ia, ib);
+}
+
+std::optional<Pose> World::site_pose(std::string_view site) const noexcept {
+  char name[128];
+  if (site.size() >= sizeof name) return std::nullopt;
+  std::memcpy(name, site.data(), site.size());
+  name[site.size()] = '\0';
+  const int id = mj_name2id(model_, mjOBJ_SITE, name);
+  if (id < 0) return std::nullopt;
+  Pose p;
+  std::memcpy(p.pos.data(), data_->site_xpos + 3 * id, 3 * sizeof(double));
+  mju_mat2Quat(p.quat.data(), data_->site_xmat + 9 * id);
+  return p;
+}
+
 int World::refresh_stage() noexcept {
   Contacts c(*this);
   stage_ = task_->stage(c, latch_);

@@ -42,7 +42,27 @@ struct DemoPlan {
   std::array<std::vector<PlanPoint>, 3> arms;  // left, right, middle (loop order)
   std::vector<Alignment> alignments;
   double duration = 0;  // s, the last waypoint
+  // From `held_from` on, each hand holds its object (`holds`: the task object's index, -1: that
+  // hand holds nothing then): a takeover that finds them held goes on from there.
+  double held_from = 0;
+  std::array<int, 2> holds{-1, -1};
 };
+
+// A manipulator as it is now, for a plan from the current state.
+struct HandState {
+  std::array<double, 3> pos{};               // gripper_control site
+  std::array<double, 4> quat{1.0, 0, 0, 0};  // w x y z
+  double gripper = 1.0;                      // 0 closed .. 1 open (measured)
+  int holds = -1;  // the task object (index) its fingers touch while closed; -1: none
+};
+std::array<HandState, 2> hand_states(const World& world);
+
+// The first part of a takeover from any state (the demonstrator as a DAgger expert): each hand
+// puts down what it holds where it is (turned upright first for the tasks grasped from the
+// side), opens and backs off 10 cm up (to 25 cm over the table at least); the camera looks
+// between the objects. The task's plan
+// from where the objects then lie (plan_demo) finishes the task.
+DemoPlan plan_release(const World& world);
 
 // True for the tasks a demonstrator exists for.
 bool has_demonstrator(std::string_view task) noexcept;

@@ -7,6 +7,7 @@
 #include <array>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <span>
 #include <stdexcept>
 #include <string>
@@ -98,6 +99,11 @@ class World {
   bool set_qpos(std::span<const double> qpos) noexcept;
   // Recomputes contacts and the stage for the current state (after hand-placing).
   int refresh_stage() noexcept;
+  // Whether any geom of the task's group `a` touches one of group `b` now (TaskInfo::groups by
+  // name: "left", "right", "peg", "table"...); false for a name the task has not.
+  bool touching(std::string_view a, std::string_view b) const noexcept;
+  // A site's pose in the world ("left_gripper_control"); nullopt for a site the model has not.
+  std::optional<Pose> site_pose(std::string_view site) const noexcept;
 
   int stage() const noexcept { return stage_; }
   int max_stage() const noexcept { return task_->max_stage; }

@@ -22,8 +22,38 @@ std::array<double, 3> point_of(const sim::Pose& pose, const std::array<double, 3
   return {pose.pos[0] + r[0], pose.pos[1] + r[1], pose.pos[2] + r[2]};
 }
 
-// The scripted waypoints, plus the plan's closed-loop alignments: the hand is shifted until the
-// object it holds lines up with the other (object poses from the in-process world).
+// The plan's closed-loop alignments at plan time t: each hand is shifted until the object it
+// holds lines up with the other (object poses from the in-process world).
+void align(const sim::World& world, const std::vector<sim::Alignment>& alignments,
+           std::vector<std::array<double, 3>>& shifts, double t, host::Command& out) noexcept {
+  for (std::size_t i = 0; i < alignments.size(); ++i) {
+    const sim::Alignment& a = alignments[i];
+    if (t < a.from_t || t > a.to_t) continue;
+    const auto moved =
+        point_of(world.object_pose(static_cast<std::size_t>(a.moved)), a.moved_point);
+    const sim::Pose ref_pose = world.object_pose(static_cast<std::size_t>(a.reference));
+    const auto ref = point_of(ref_pose, a.reference_point);
+    std::array<double, 3> err{};
+    for (int k = 0; k < 3; ++k)
+      err[k] = ref[k] + a.offset[k] - moved[k];
+    if (a.free_axis != std::array<double, 3>{}) {
+      const auto axis = rotated(ref_pose, a.free_axis);
+      const double along = err[0] * axis[0] + err[1] * axis[1] + err[2] * axis[2];
+      for (int k = 0; k < 3; ++k)
+        err[k] -= along * axis[k];
+    }
+    for (int k = 0; k < 3; ++k) {
+      if (!a.mask[k]) continue;
+      shifts[i][k] += a.gain * std::clamp(err[k], -0.01, 0.01);
+      shifts[i][k] = std::clamp(shifts[i][k], -0.04, 0.04);
+    }
+    auto& c = out.cartesian[static_cast<std::size_t>(a.arm)];
+    for (int k = 0; k < 3; ++k)
+      c.position[k] += shifts[i][k];
+  }
+}
+
+// The scripted waypoints, plus the plan's closed-loop alignments.
 class AligningController final : public host::Controller {
  public:
   AligningController(host::WaypointController& script, const sim::World& world,
@@ -36,32 +66,7 @@ class AligningController final : public host::Controller {
   bool finished() const noexcept override { return script_.finished(); }
   bool decide(const host::TickInput& in, host::Command& out) noexcept override {
     const bool r = script_.decide(in, out);
-    const double t = static_cast<double>(in.tick) * period_s_;
-    for (std::size_t i = 0; i < alignments_.size(); ++i) {
-      const sim::Alignment& a = alignments_[i];
-      if (t < a.from_t || t > a.to_t) continue;
-      const auto moved =
-          point_of(world_.object_pose(static_cast<std::size_t>(a.moved)), a.moved_point);
-      const sim::Pose ref_pose = world_.object_pose(static_cast<std::size_t>(a.reference));
-      const auto ref = point_of(ref_pose, a.reference_point);
-      std::array<double, 3> err{};
-      for (int k = 0; k < 3; ++k)
-        err[k] = ref[k] + a.offset[k] - moved[k];
-      if (a.free_axis != std::array<double, 3>{}) {
-        const auto axis = rotated(ref_pose, a.free_axis);
-        const double along = err[0] * axis[0] + err[1] * axis[1] + err[2] * axis[2];
-        for (int k = 0; k < 3; ++k)
-          err[k] -= along * axis[k];
-      }
-      for (int k = 0; k < 3; ++k) {
-        if (!a.mask[k]) continue;
-        shifts_[i][k] += a.gain * std::clamp(err[k], -0.01, 0.01);
-        shifts_[i][k] = std::clamp(shifts_[i][k], -0.04, 0.04);
-      }
-      auto& c = out.cartesian[static_cast<std::size_t>(a.arm)];
-      for (int k = 0; k < 3; ++k)
-        c.position[k] += shifts_[i][k];
-    }
+    align(world_, alignments_, shifts_, static_cast<double>(in.tick) * period_s_, out);
     return r;
   }
 
@@ -112,6 +117,89 @@ std::unique_ptr<host::Controller> ScriptedDemo::make_controller() {
 
 std::size_t ScriptedDemo::max_ticks() const noexcept {
   return static_cast<std::size_t>((plan_.duration + tail_s_) / period_s_) + 2;
+}
+
+RecoveringDemo::RecoveringDemo(const sim::World& world, double period_s, double tail_s)
+    : world_(world), period_s_(period_s), tail_s_(tail_s) {
+  if (!sim::has_demonstrator(world.task().name))
+    throw sim::SimError("no scripted demonstrator for task '" + std::string(world.task().name) +
+                        "'");
+}
+
+RecoveringDemo::~RecoveringDemo() = default;
+
+void RecoveringDemo::begin(const host::TickInput& now) {
+  // The lockstep simulation's re-planning moments (a takeover, the end of a release) are the only
+  // ticks of this controller that allocate; it exists on the sim backend only.
+  sim::DemoPlan task = sim::plan_demo(world_);
+  const auto hands = sim::hand_states(world_);
+  bool some = false, all = true;
+  for (std::size_t s = 0; s < 2; ++s) {
+    if (task.holds[s] < 0) continue;
+    if (hands[s].holds == task.holds[s])
+      some = true;
+    else
+      all = false;
+  }
+  if (some && all) {
+    // The hands hold what the plan has them hold by then: on from there.
+    play(now, std::move(task), task.held_from, Phase::kTask);
+    ++continued_;
+  } else {
+    play(now, sim::plan_release(world_), 0.0, Phase::kRelease);
+  }
+}
+
+void RecoveringDemo::play(const host::TickInput& now, sim::DemoPlan plan, double from_s,
+                          Phase phase) {
+  plan_ = std::move(plan);
+  script_ = std::make_unique<host::WaypointController>(waypoints_of(plan_), period_s_,
+                                                       phase == Phase::kRelease ? 0.0 : tail_s_);
+  script_->start(now);
+  shifts_.assign(plan_.alignments.size(), {});
+  from_tick_ = now.tick;
+  from_s_ = from_s;
+  phase_ = phase;
+}
+
+void RecoveringDemo::start(const host::TickInput& first) {
+  takeovers_ = 1;
+  continued_ = 0;
+  begin(first);
+}
+
+void RecoveringDemo::resume(const host::TickInput& now) noexcept {
+  ++takeovers_;
+  try {
+    begin(now);
+  } catch (const std::exception&) {
+    phase_ = Phase::kDone;  // no plan: the arms hold (the task is known; this does not happen)
+  }
+}
+
+bool RecoveringDemo::decide(const host::TickInput& in, host::Command& out) noexcept {
+  if (phase_ == Phase::kDone || !script_) return false;
+  const double t = from_s_ + static_cast<double>(in.tick - from_tick_) * period_s_;
+  for (std::size_t a = 0; a < plan_.arms.size() && a < in.arms.size(); ++a) {
+    if (plan_.arms[a].empty()) continue;
+    out.valid[a] = false;
+    out.cartesian[a] = script_->at(static_cast<int>(a), t);
+  }
+  if (phase_ == Phase::kTask) align(world_, plan_.alignments, shifts_, t, out);
+  if (phase_ == Phase::kRelease && t >= plan_.duration) {
+    try {
+      play(in, sim::plan_demo(world_), 0.0, Phase::kTask);  // from where the objects lie now
+    } catch (const std::exception&) {
+      phase_ = Phase::kDone;
+    }
+  } else if (phase_ == Phase::kTask && t >= plan_.duration + tail_s_) {
+    phase_ = Phase::kDone;
+  }
+  return true;
+}
+
+std::size_t RecoveringDemo::max_ticks(double period_s) noexcept {
+  return static_cast<std::size_t>(40.0 / period_s);  // a release and a whole plan, with margin
 }
 
 }  // namespace avaloha::app

@@ -37,4 +37,40 @@ class ScriptedDemo {
   host::WaypointController script_;
 };
 
+// The demonstrator from whatever state the world is in when it is started or resumed (the
+// expert a DAgger loop hands the robot to). Where the hands hold what the task's plan has them
+// hold once they have lifted it, it goes on with the plan from there; otherwise each hand puts
+// down what it holds and backs off (sim::plan_release), and the task's plan from where the
+// objects then lie follows (sim::plan_demo), with its closed-loop alignments. Finished at the
+// end of that plan and its tail.
+class RecoveringDemo final : public host::Controller {
+ public:
+  RecoveringDemo(const sim::World& world, double period_s, double tail_s);  // throws sim::SimError
+  ~RecoveringDemo() override;
+  const char* name() const noexcept override { return "demonstrator"; }
+  void start(const host::TickInput& first) override;
+  void resume(const host::TickInput& now) noexcept override;
+  bool decide(const host::TickInput& in, host::Command& out) noexcept override;
+  bool finished() const noexcept override { return phase_ == Phase::kDone; }
+  bool releasing() const noexcept { return phase_ == Phase::kRelease; }
+  int takeovers() const noexcept { return takeovers_; }
+  int continued() const noexcept { return continued_; }  // takeovers that went on with the plan
+  // Ticks a takeover may take: the release and a whole plan, with a margin.
+  static std::size_t max_ticks(double period_s) noexcept;
+
+ private:
+  enum class Phase : std::uint8_t { kRelease, kTask, kDone };
+  void begin(const host::TickInput& now);
+  void play(const host::TickInput& now, sim::DemoPlan plan, double from_s, Phase phase);
+  const sim::World& world_;
+  double period_s_, tail_s_;
+  sim::DemoPlan plan_;
+  std::unique_ptr<host::WaypointController> script_;
+  std::vector<std::array<double, 3>> shifts_;
+  std::int64_t from_tick_ = 0;
+  double from_s_ = 0;  // the plan's time at from_tick_
+  Phase phase_ = Phase::kDone;
+  int takeovers_ = 0, continued_ = 0;
+};
+
 }  // namespace avaloha::app
