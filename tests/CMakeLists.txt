@@ -100,6 +100,10 @@ if(TARGET avaloha_app)
   set(test_recovery_TIMEOUT 300)
   avaloha_test(test_recovery integration/test_recovery.cpp)
   target_link_libraries(test_recovery PRIVATE avaloha::app)
+  # DAgger through the session: takeovers on the rule, who commanded, bit for bit again.
+  set(test_dagger_TIMEOUT 300)
+  avaloha_test(test_dagger integration/test_dagger.cpp)
+  target_link_libraries(test_dagger PRIVATE avaloha::app)
   if(TARGET avaloha_app_lerobot)  # teleop recorded straight into a LeRobot dataset
     target_link_libraries(test_teleop PRIVATE avaloha::app_lerobot avaloha::parquet)
     target_compile_definitions(test_teleop PRIVATE AVALOHA_WITH_LEROBOT=1)

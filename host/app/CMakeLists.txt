@@ -47,7 +47,7 @@ endif()
 add_library(avaloha_session STATIC session/src/run_config.cpp session/src/backend.cpp
             session/src/controller_registry.cpp session/src/session.cpp session/src/session_parts.cpp
             session/src/session_report.cpp session/src/scripted_demo.cpp
-            session/src/teleop_inputs.cpp)
+            session/src/teleop_inputs.cpp session/src/dagger.cpp)
 add_library(avaloha::session ALIAS avaloha_session)
 target_include_directories(avaloha_session PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/session/include)
 target_link_libraries(avaloha_session

@@ -284,5 +284,37 @@ TEST(Collect, BadInputIsNamed) {
   EXPECT_NE(r.out.find("use another --out"), std::string::npos) << r.out;
 }
 
+TEST(Collect, DaggerEpisodesSayWhoCommandedAndNeverShareAFolderWithDemonstrations) {
+  const auto dir = scratch("dagger");
+  // No policy: the robot holds, and the demonstrator takes over on every stall (1 s here).
+  auto r = run_avaloha(
+      "collect --dagger --stall-s 1 --task peg_insertion --episodes 1 "
+      "--cameras none --json --out " +
+      (dir / "d").string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const json index = read_json(dir / "d" / "index.json");
+  EXPECT_EQ(index["collected_by"], "dagger:hold");
+  ASSERT_EQ(index["attempts"].size(), 1u);
+  const json& a = index["attempts"][0];
+  EXPECT_TRUE(a["success"].get<bool>()) << a.dump();
+  EXPECT_GE(a["dagger"]["takeovers"].get<int>(), 1) << a.dump();
+  EXPECT_GT(a["dagger"]["expert_ticks"].get<int>(), 0) << a.dump();
+  EXPECT_LT(a["dagger"]["expert_ticks"].get<int>(), a["ticks"].get<int>()) << "the driver's too";
+  // Demonstrations into the DAgger folder, and DAgger into a folder of demonstrations: refused.
+  r = run_avaloha("collect --task peg_insertion --episodes 2 --cameras none --out " +
+                  (dir / "d").string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("collected by dagger:hold"), std::string::npos) << r.out;
+  // A checkpoint without --dagger, and one that is not there, are named.
+  r = run_avaloha("collect --checkpoint " + (dir / "d").string() + " --out " +
+                  (dir / "e").string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("--dagger"), std::string::npos) << r.out;
+  r = run_avaloha("collect --dagger --checkpoint " + (dir / "nowhere").string() + " --out " +
+                  (dir / "e").string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("nowhere"), std::string::npos) << r.out;
+}
+
 }  // namespace
 }  // namespace avaloha::testing

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <iostream>
 
+#include "app/controller_registry.hpp"
 #include "app/dataset.hpp"
 #include "app/episode_formats.hpp"
 #include "common.hpp"
@@ -23,6 +24,10 @@ struct CollectOptions {
   int compression = 1;
   std::string format = "hdf5", codec = "h264", task_text;
   bool json = false;
+  bool dagger = false;
+  std::string checkpoint;
+  double stall_s = app::DaggerConfig{}.stall_s, lost_s = app::DaggerConfig{}.lost_s;
+  std::int64_t max_ticks = 1500;
 };
 
 int collect(const CollectOptions& o) {
@@ -30,7 +35,17 @@ int collect(const CollectOptions& o) {
       app::parse_name<app::RecordFormat>(o.format).value_or(app::RecordFormat::kHdf5);
   // LeRobot's videos are encoded with FFmpeg's libraries, which avaloha-media links.
   if (!app::has_episode_format(format)) return exec_program(Program::kMedia);
+  if (!o.checkpoint.empty() && !o.dagger)
+    throw app::ConfigError("--checkpoint drives DAgger episodes: give --dagger with it");
+  // The policy runs on libtorch, which avaloha-learn links.
+  if (!o.checkpoint.empty() && !app::has_controller(app::ControllerType::kAct))
+    return exec_program(Program::kLearn);
   app::CollectRequest q;
+  if (o.dagger) {
+    q.dagger = app::DaggerConfig{o.stall_s, o.lost_s};
+    q.driver = o.checkpoint;
+    q.max_ticks = o.max_ticks;
+  }
   q.format = format;
   q.codec = o.codec;
   q.task_text = o.task_text;
@@ -110,6 +125,19 @@ void register_collect(CLI::App& app) {
       ->check(CLI::IsMember({"h264", "av1"}));
   c->add_option("--task-text", o->task_text,
                 "lerobot: the episodes' task text (default: the task's name)");
+  c->add_flag("--dagger", o->dagger,
+              "DAgger episodes: --checkpoint's policy drives and the demonstrator takes the "
+              "robot over when no stage is gained for --stall-s or one is lost for --lost-s, "
+              "and hands back once the stage is recovered; /observations/intervention says who "
+              "commanded (without --checkpoint the robot holds and the demonstrator does it all)");
+  c->add_option("--checkpoint", o->checkpoint, "--dagger: the ACT checkpoint that drives")
+      ->check(CLI::ExistingPath);
+  c->add_option("--stall-s", o->stall_s, "--dagger: seconds without stage progress (6)")
+      ->check(CLI::Range(0.1, 600.0));
+  c->add_option("--lost-s", o->lost_s, "--dagger: seconds a reached stage may be lost (0.5)")
+      ->check(CLI::Range(0.0, 60.0));
+  c->add_option("--max-ticks", o->max_ticks, "--dagger: the longest episode, in ticks (1500)")
+      ->check(CLI::Range(100, 1000000));
   c->add_flag("--json", o->json, "print the summary as JSON");
   c->callback([o] { run_subcommand("collect", [&] { return collect(*o); }); });
 }

@@ -73,8 +73,12 @@ int main(int argc, char** argv) {
 #endif
   try {
     app.parse(argc, argv);
+  } catch (const CLI::RuntimeError& e) {
+    return app.exit(e);  // a command's own exit code (run_subcommand)
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // --help and --version: 0. A flag CLI11 refuses (a range, a path that is not there) is a
+    // usage error like those the commands name themselves: 2, whichever check it was.
+    return app.exit(e) == 0 ? 0 : 2;
   }
   return 0;
 }

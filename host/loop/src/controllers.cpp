@@ -15,6 +15,13 @@ void HoldController::start(const TickInput& first) {
   }
 }
 
+void HoldController::resume(const TickInput& now) noexcept {
+  for (std::size_t a = 0; a < now.arms.size(); ++a) {
+    hold_.q[a] = a < now.targets.size() ? now.targets[a] : now.arms[a].position;
+    hold_.valid[a] = true;
+  }
+}
+
 bool HoldController::decide(const TickInput&, Command& out) noexcept {
   out = hold_;
   return true;

@@ -37,8 +37,16 @@ void save_index(const fs::path& dir, const json& index) {
   fs::rename(tmp, dir / "index.json");
 }
 
+// What drives the folder's episodes: "scripted" (demonstrations) or "dagger:<driver>".
+std::string collected_by(const CollectRequest& q) {
+  return q.dagger ? "dagger:" + (q.driver.empty() ? std::string("hold") : q.driver) : "scripted";
+}
+
 json read_index(const fs::path& dir, const CollectRequest& q) {
-  json index = {{"task", q.task}, {"cameras", q.cameras}, {"attempts", json::array()}};
+  json index = {{"task", q.task},
+                {"cameras", q.cameras},
+                {"collected_by", collected_by(q)},
+                {"attempts", json::array()}};
   if (!fs::exists(dir / "index.json")) return index;
   const auto where = (dir / "index.json").string();
   const auto fix = " (as avaloha collect writes it; move it away to start afresh)";
@@ -51,6 +59,11 @@ json read_index(const fs::path& dir, const CollectRequest& q) {
     if (task != q.task || cameras != q.cameras)
       throw ConfigError(dir.string() + " holds a " + task + " dataset with cameras " + cameras +
                         "; use another --out");
+    // Folders from before DAgger hold demonstrations.
+    const auto by = hal::string_field(index, "collected_by", "scripted", where);
+    if (by != collected_by(q))
+      throw ConfigError(dir.string() + " holds episodes collected by " + by + ", not " +
+                        collected_by(q) + "; use another --out");
     // What resuming reads of each attempt, checked once here.
     std::size_t i = 0;
     for (const auto& a : index["attempts"]) {
@@ -105,21 +118,23 @@ json attempt_json(const EpisodeResult& r, const std::string& file) {
   json ends = json::object();
   for (const auto& [name, p] : r.objects_end)
     ends[name] = p;
-  return {{"seed", r.seed},
-          {"file", file.empty() ? json(nullptr) : json(file)},
-          {"success", r.success},
-          {"final_stage", r.final_stage},
-          {"best_stage", r.best_stage},
-          {"max_stage", r.max_stage},
-          {"ticks", r.ticks},
-          {"ik_failures", r.ik_failures},
-          {"costs_s",
-           {{"wall", r.wall_s},
-            {"physics", r.physics_s},
-            {"render", r.render_s},
-            {"ik", ik.mean() * static_cast<double>(ik.count()) / 1e9},
-            {"hdf5_write_thread", r.write_s}}},
-          {"objects_end", ends}};
+  json a = {{"seed", r.seed},
+            {"file", file.empty() ? json(nullptr) : json(file)},
+            {"success", r.success},
+            {"final_stage", r.final_stage},
+            {"best_stage", r.best_stage},
+            {"max_stage", r.max_stage},
+            {"ticks", r.ticks},
+            {"ik_failures", r.ik_failures},
+            {"costs_s",
+             {{"wall", r.wall_s},
+              {"physics", r.physics_s},
+              {"render", r.render_s},
+              {"ik", ik.mean() * static_cast<double>(ik.count()) / 1e9},
+              {"hdf5_write_thread", r.write_s}}},
+            {"objects_end", ends}};
+  if (!r.dagger.is_null()) a["dagger"] = r.dagger;  // who drove how long, the rule's counts
+  return a;
 }
 
 }  // namespace
@@ -264,6 +279,9 @@ CollectReport collect_dataset(const CollectRequest& q,
     // A LeRobot dataset gets only the episodes it keeps: a dropped failure is never written.
     req.keep_failed = !lerobot || q.keep_failed;
     req.stop = q.stop;
+    req.dagger = q.dagger;
+    req.driver = q.driver;
+    req.max_ticks = q.max_ticks;
     CollectAttempt attempt{run_scripted_episode(req), "", 0};
     const EpisodeResult& r = attempt.result;
     if (!r.completed) {  // interrupted: nothing of this attempt is kept, the seed not spent

@@ -18,6 +18,12 @@ RunConfig scripted_run_config(const EpisodeRequest& req) {
   c.seed = req.seed;
   c.controller.type = ControllerType::kScripted;
   c.controller.tail_s = req.tail_s;
+  if (req.dagger) {
+    c.controller.dagger = req.dagger;
+    c.controller.type = req.driver.empty() ? ControllerType::kHold : ControllerType::kAct;
+    c.controller.checkpoint = req.driver;
+    c.ticks = req.max_ticks;
+  }
   c.cameras.render = req.width > 0;
   c.cameras.width = std::max(16, req.width);
   c.cameras.height = std::max(16, req.height);
@@ -39,8 +45,8 @@ RunConfig scripted_run_config(const EpisodeRequest& req) {
 EpisodeResult run_scripted_episode(const EpisodeRequest& req) {
   if (!sim::has_demonstrator(req.task))
     throw sim::SimError("task " + req.task + " has no scripted demonstrator");
-  Session session(scripted_run_config(req),
-                  "scripted " + req.task + " seed " + std::to_string(req.seed));
+  const std::string what = req.dagger ? "dagger " : "scripted ";
+  Session session(scripted_run_config(req), what + req.task + " seed " + std::to_string(req.seed));
   const RunReport rep = session.run(req.stop);
   Backend& b = session.backend();
   const sim::World& world = b.sim->world();
@@ -57,7 +63,9 @@ EpisodeResult run_scripted_episode(const EpisodeRequest& req) {
   for (int s : r.stages)
     r.best_stage = std::max(r.best_stage, s);
   r.success = r.final_stage == r.max_stage;
-  r.completed = rep.stop == host::StopReason::kControllerFinished;
+  // A DAgger episode may also run out of ticks (the policy never finishes by itself).
+  r.completed = rep.stop == host::StopReason::kControllerFinished ||
+                (req.dagger && rep.stop == host::StopReason::kTicksDone);
   r.saved = !rep.episode_path.empty();
   if (r.completed && !rep.episode_error.empty()) r.why = rep.episode_error;
   r.timing = session.loop().timing();
@@ -68,6 +76,7 @@ EpisodeResult run_scripted_episode(const EpisodeRequest& req) {
   r.render_s = static_cast<double>(b.sim->render_ns()) / 1e9;
   r.write_s = rep.episode_write_s;
   r.joint_names = b.joint_names();
+  if (rep.json.contains("dagger")) r.dagger = rep.json["dagger"];
   for (std::size_t i = 0; i < world.object_count(); ++i)
     r.objects_end.emplace_back(std::string(world.object_name(i)), world.object_pose(i).pos);
   return r;

@@ -5,6 +5,7 @@
 #include <map>
 #include <utility>
 
+#include "app/dagger.hpp"
 #include "app/scripted_demo.hpp"
 #include "app/teleop_inputs.hpp"
 #include "host/controllers.hpp"
@@ -170,7 +171,7 @@ class TeleopKind final : public SessionController {
 // proposed) before the episode takes the tick.
 class SharedSink final : public host::TickSink {
  public:
-  SharedSink(const tp::SharedController& c, host::EpisodeWriter& episode, std::size_t first,
+  SharedSink(const tp::ControlRecord& c, host::EpisodeWriter& episode, std::size_t first,
              std::vector<int> joints)
       : c_(c), episode_(episode), first_(first), joints_(std::move(joints)) {
     int total = 0;
@@ -196,7 +197,7 @@ class SharedSink final : public host::TickSink {
   bool failed() const noexcept override { return episode_.failed(); }
 
  private:
-  const tp::SharedController& c_;
+  const tp::ControlRecord& c_;
   host::EpisodeWriter& episode_;
   std::size_t first_;
   std::vector<int> joints_;  // of the recorded arms (not the leaders)
@@ -277,6 +278,84 @@ class SharedKind final : public SessionController {
   std::unique_ptr<SharedSink> sink_;
 };
 
+// The joints of a backend's recorded arms (not the leaders), as the recorder flattens them.
+std::vector<int> recorded_joints(const Backend& b) {
+  std::vector<int> out;
+  for (hal::Arm* a : b.arms) {
+    const auto* d = protocol::find_arm(a->name());
+    if (!(d && d->role == protocol::ArmRole::kLeader)) out.push_back(a->joint_count());
+  }
+  return out;
+}
+
+// DAgger in simulation: the config's own type drives, the task's demonstrator takes over on the
+// rule. Recorded as shared control is (the demonstrator as the operator), plus the rule's counts.
+class DaggerKind final : public SessionController {
+ public:
+  DaggerKind(std::unique_ptr<SessionController> policy, const DaggerConfig& c)
+      : policy_kind_(std::move(policy)) {
+    rule_.stall_s = c.stall_s;
+    rule_.lost_s = c.lost_s;
+  }
+  std::unique_ptr<host::Controller> make(const ControllerContext& ctx) override {
+    if (!ctx.backend.sim)
+      throw ConfigError(ctx.where + ": controller.dagger needs the sim backend (its world)");
+    policy_ = policy_kind_->make(ctx);
+    const sim::World& world = ctx.backend.sim->world();
+    expert_ = std::make_unique<RecoveringDemo>(world, ctx.backend.period_s, ctx.config.tail_s);
+    auto c =
+        std::make_unique<DaggerController>(*policy_, *expert_, world, ctx.backend.period_s, rule_);
+    dagger_ = c.get();
+    joints_ = recorded_joints(ctx.backend);
+    return c;
+  }
+  std::size_t planned_ticks() const noexcept override { return policy_kind_->planned_ticks(); }
+  std::vector<std::pair<std::string, int>> extras(const Backend& b) const override {
+    const auto joints = recorded_joints(b);
+    int total = 0;
+    for (int n : joints)
+      total += n;
+    return {{"intervention", static_cast<int>(joints.size())}, {"/policy_action", total}};
+  }
+  host::TickSink* episode_sink(host::EpisodeWriter& episode, std::size_t first_extra) override {
+    sink_ = std::make_unique<SharedSink>(*dagger_, episode, first_extra, joints_);
+    return sink_.get();
+  }
+  EpisodeVerdict finish_episode(host::EpisodeWriter& e, const EpisodeEnd& end) override {
+    const auto& c = dagger_->counters();
+    e.set_attribute("dagger_takeovers", c.takeovers);
+    e.set_attribute("dagger_handbacks", c.handbacks);
+    e.set_attribute("dagger_stalls", c.stalls);
+    e.set_attribute("dagger_losses", c.losses);
+    e.set_attribute("dagger_expert_ticks", c.expert_ticks);
+    e.set_attribute("max_stage", static_cast<std::int64_t>(end.max_stage));
+    e.set_attribute("success", static_cast<std::int64_t>(end.stage == end.max_stage ? 1 : 0));
+    return policy_kind_->finish_episode(e, end);
+  }
+  void report(nlohmann::json& r) const override {
+    policy_kind_->report(r);
+    const auto& c = dagger_->counters();
+    r["dagger"] = {{"driver", policy_->name()},
+                   {"takeovers", c.takeovers},
+                   {"handbacks", c.handbacks},
+                   {"stalls", c.stalls},
+                   {"losses", c.losses},
+                   {"expert_ticks", c.expert_ticks},
+                   {"stall_s", rule_.stall_s},
+                   {"lost_s", rule_.lost_s},
+                   {"continued", expert_->continued()}};
+  }
+
+ private:
+  std::unique_ptr<SessionController> policy_kind_;
+  DaggerRule rule_;
+  std::unique_ptr<host::Controller> policy_;
+  std::unique_ptr<RecoveringDemo> expert_;
+  DaggerController* dagger_ = nullptr;  // owned by the session
+  std::vector<int> joints_;
+  std::unique_ptr<SharedSink> sink_;
+};
+
 using Registry = std::map<ControllerType, SessionControllerFactory>;
 
 Registry builtins() {
@@ -342,6 +421,8 @@ std::unique_ptr<SessionController> make_session_controller(const ControllerReque
   try {
     auto kind = it->second(q);
     if (q.run.controller.shared) return std::make_unique<SharedKind>(std::move(kind), q);
+    if (q.run.controller.dagger)
+      return std::make_unique<DaggerKind>(std::move(kind), *q.run.controller.dagger);
     return kind;
   } catch (const ConfigError& e) {
     throw ConfigError(q.where + ": " + e.what());

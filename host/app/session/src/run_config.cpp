@@ -123,7 +123,7 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
   const Obj o(j, where,
               {"type", "actions", "arm", "points", "ticks_per_point", "distance", "checkpoint",
                "wait_ms", "n_action_steps", "temporal_ensemble", "tail_s", "amplitude",
-               "frequency_hz", "teleop", "shared"});
+               "frequency_hz", "teleop", "shared", "dagger"});
   ControllerConfig c;
   if (o.has("teleop")) {
     const Obj t(o.at("teleop"), where + " teleop",
@@ -195,6 +195,13 @@ ControllerConfig controller_from(const json& j, const std::string& where) {
   c.amplitude = o.number("amplitude", c.amplitude, 0, 1.0);
   c.frequency_hz = o.number("frequency_hz", c.frequency_hz, 0, 10);
   c.shared = o.boolean("shared", false);
+  if (o.has("dagger")) {
+    const Obj d(o.at("dagger"), where + " dagger", {"stall_s", "lost_s"});
+    DaggerConfig dc;
+    dc.stall_s = d.number("stall_s", dc.stall_s, 0.1, 600);
+    dc.lost_s = d.number("lost_s", dc.lost_s, 0, 60);
+    c.dagger = dc;
+  }
   return c;
 }
 
@@ -450,6 +457,11 @@ void RunConfig::validate(const std::string& where) const {
     throw ConfigError(where +
                       ": controller.shared with teleop.hands leaders: taking over with the leader "
                       "arms is not built yet; use hands \"controllers\" (the grip takes over)");
+  if (controller.dagger && (t == C::kTeleop || controller.shared || !sim))
+    throw ConfigError(where +
+                      ": controller.dagger: the task's demonstrator takes over from the driving "
+                      "controller in the in-process simulation: backend sim, a type other than "
+                      "teleop, not shared");
   if (operated && !controller.teleop.trace.empty() && !controller.teleop.inputs_from.empty())
     throw ConfigError(where + ": controller.teleop: give a trace or inputs_from, not both");
   if (t == C::kTeleop && controller.teleop.hands == host::teleop::Hands::kLeaders && sim)
@@ -569,6 +581,7 @@ json RunConfig::to_json() const {
     ctl["teleop"] = tj;
   }
   if (c.shared) ctl["shared"] = true;
+  if (c.dagger) ctl["dagger"] = {{"stall_s", c.dagger->stall_s}, {"lost_s", c.dagger->lost_s}};
   if (c.type == C::kWave) {
     ctl["amplitude"] = c.amplitude;
     ctl["frequency_hz"] = c.frequency_hz;

@@ -14,6 +14,8 @@ class HoldController final : public Controller {
  public:
   const char* name() const noexcept override { return "hold"; }
   void start(const TickInput& first) override;
+  // Holds what the arms were last commanded (the grip's squeeze included), not the start pose.
+  void resume(const TickInput& now) noexcept override;
   bool decide(const TickInput& in, Command& out) noexcept override;
 
  private:

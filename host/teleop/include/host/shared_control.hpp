@@ -15,13 +15,24 @@ namespace avaloha::host::teleop {
 // Who commanded an arm in a tick (the episode's /observations/intervention: 1 = the operator).
 enum class Commander : std::uint8_t { kPolicy = 0, kOperator = 1 };
 
+// What a tick of shared control records, whoever takes over (an operator, a demonstrator):
+// read by the episode's sink on the loop thread after decide().
+class ControlRecord {
+ public:
+  virtual ~ControlRecord() = default;
+  virtual const std::array<Commander, kMaxArms>& commanders() const noexcept = 0;
+  // The driving controller's proposal, arm by arm (an arm it left alone: the target it held).
+  virtual const Command& proposal() const noexcept = 0;
+  virtual bool proposal_valid() const noexcept = 0;
+};
+
 struct SharedCounters {
   std::int64_t takeovers = 0, handbacks = 0;  // transitions of any arm
   std::array<std::int64_t, kMaxArms> operator_ticks{};
   std::int64_t policy_idle = 0;  // ticks the autonomous controller had nothing (late chunk)
 };
 
-class SharedController final : public Controller {
+class SharedController final : public Controller, public ControlRecord {
  public:
   // `policy` drives every arm the operator does not hold; `op` (made with TeleopParams::shared)
   // says which it holds. Both outlive this controller.
@@ -35,11 +46,9 @@ class SharedController final : public Controller {
   bool decide(const TickInput& in, Command& out) noexcept override;
   bool finished() const noexcept override { return op_.finished() || policy_.finished(); }
 
-  // This tick's record (the loop thread's, read by the episode's sink after decide()).
-  const std::array<Commander, kMaxArms>& commanders() const noexcept { return who_; }
-  // The policy's proposal, arm by arm (an arm it left alone: the target it held).
-  const Command& proposal() const noexcept { return proposal_; }
-  bool proposal_valid() const noexcept { return policy_ok_; }
+  const std::array<Commander, kMaxArms>& commanders() const noexcept override { return who_; }
+  const Command& proposal() const noexcept override { return proposal_; }
+  bool proposal_valid() const noexcept override { return policy_ok_; }
   const SharedCounters& counters() const noexcept { return counters_; }
   TeleopController& operator_controller() noexcept { return op_; }
 

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <functional>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 
 #include "app/scripted_episode.hpp"
@@ -28,6 +29,12 @@ struct CollectRequest {
   RecordFormat format = RecordFormat::kHdf5;
   std::string codec = "h264", task_text;
   const std::atomic<bool>* stop = nullptr;
+  // DAgger episodes instead of demonstrations (collect --dagger): `driver` (an ACT checkpoint;
+  // empty: hold, the demonstrator doing it all) drives and the demonstrator takes over on the
+  // rule. The folder's index says which, and a folder of the other kind is refused.
+  std::optional<DaggerConfig> dagger;
+  std::string driver;
+  std::int64_t max_ticks = 1500;
 };
 
 // One attempt, as it went into the index (for progress lines).

@@ -5,6 +5,8 @@
 #include <array>
 #include <atomic>
 #include <cstdint>
+#include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -30,6 +32,12 @@ struct EpisodeRequest {
   bool manipulator_dls = false;     // the paper's cost-function IK for the manipulators
   double forearm_roll_limit = 0.6;  // rad, for the IK of a scripted top-down grasp
   const std::atomic<bool>* stop = nullptr;
+  // DAgger (collect --dagger): `driver` drives (an ACT checkpoint; empty: the hold controller,
+  // which makes the demonstrator do it all) and the demonstrator takes over on the rule; the
+  // episode is at most `max_ticks` long.
+  std::optional<DaggerConfig> dagger;
+  std::string driver;
+  std::int64_t max_ticks = 1500;
 };
 
 struct EpisodeResult {
@@ -47,9 +55,11 @@ struct EpisodeResult {
   double physics_s = 0, render_s = 0, write_s = 0, wall_s = 0;
   host::LoopTiming timing;
   host::SafetyCounters safety;
+  nlohmann::json dagger;  // DAgger: the session report's "dagger" block; null otherwise
 };
 
-// The run config of one scripted demonstration (backend sim, controller scripted).
+// The run config of one scripted demonstration (backend sim, controller scripted), or with
+// `dagger` of one DAgger episode (the driver's type with controller.dagger).
 struct RunConfig;
 RunConfig scripted_run_config(const EpisodeRequest& request);
 // Throws sim::SimError (no demonstrator, a bad model) and ConfigError (the episode file).

@@ -131,6 +131,13 @@ struct TeleopConfig {
   std::optional<BrowserConfig> browser;
 };
 
+// DAgger in simulation (app/dagger.hpp): when the task's demonstrator takes over from the
+// driving controller.
+struct DaggerConfig {
+  double stall_s = 6.0;  // no stage progress this long
+  double lost_s = 0.5;   // a stage reached, then lost this long
+};
+
 struct ControllerConfig {
   ControllerType type = ControllerType::kHold;
   std::string actions;                    // replay: CSV of joint targets, one row per tick
@@ -156,6 +163,9 @@ struct ControllerConfig {
   // takes over an arm while holding its grip and hands it back by letting go; the episode
   // records who commanded each arm and what this controller proposed (docs/TELEOP.md).
   bool shared = false;
+  // DAgger (sim only, any type but teleop): this controller drives and the task's demonstrator
+  // takes over on the rule, hands back once the stage is recovered; recorded as shared is.
+  std::optional<DaggerConfig> dagger;
 };
 
 // The IK stage's tuning (host::KinSolver); the defaults are the solver's own.
