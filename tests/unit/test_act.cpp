@@ -460,6 +460,56 @@ TEST(ActTrain, ATinyConfigurationOverfitsOneEpisode) {
   EXPECT_LT(err / (c.chunk_size * 5), 0.15) << "mean absolute action error, raw units";
 }
 
+// Trains a few steps on `data` from the same start and stats; returns the L1 and a prediction.
+std::pair<double, std::vector<float>> short_run(const ActConfig& c, const Dataset& data,
+                                                const NormStats& stats, Labels labels,
+                                                const std::string& name) {
+  auto policy = ActPolicy::create(c, stats, 5);
+  TrainOptions o;
+  o.steps = 6;
+  o.batch = 4;
+  o.log_every = 6;
+  o.checkpoint_every = 0;
+  o.threads = 1;
+  o.labels = labels;
+  o.policy_weight = 0.25;
+  o.out = scratch(name).string();
+  const auto r = train(policy, data, o);
+  return {r.l1, predict(policy, 0.4)};
+}
+
+TEST(ActTrain, UnderOperatorLabelsThePolicysOwnTicksTeachNothingAndUnderAllTheyDo) {
+  const auto c = tiny(1);
+  auto data = synthetic(c, 2, 30);
+  // Episode 1 is a DAgger episode: the demonstrator commanded ticks 10-19, the policy the rest.
+  data.episodes[1].intervention.assign(30, 0);
+  for (int t = 10; t < 20; ++t)
+    data.episodes[1].intervention[static_cast<std::size_t>(t)] = 1;
+  const auto stats = compute_stats(data);
+  // The same data but for the policy's own actions, scrambled.
+  auto other = data;
+  for (std::int64_t t = 0; t < 30; ++t)
+    if (!data.episodes[1].intervention[static_cast<std::size_t>(t)])
+      for (int j = 0; j < c.action_dim; ++j)
+        other.episodes[1].action[static_cast<std::size_t>(t * c.action_dim + j)] *= -3.0f;
+  const auto a = short_run(c, data, stats, Labels::kOperator, "labels_a");
+  const auto b = short_run(c, other, stats, Labels::kOperator, "labels_b");
+  EXPECT_EQ(a.first, b.first) << "the policy's actions are no targets";
+  EXPECT_EQ(a.second, b.second);
+  const auto all_a = short_run(c, data, stats, Labels::kAll, "labels_all_a");
+  const auto all_b = short_run(c, other, stats, Labels::kAll, "labels_all_b");
+  EXPECT_NE(all_a.first, all_b.first) << "every tick is a target";
+  const auto w_a = short_run(c, data, stats, Labels::kWeighted, "labels_w_a");
+  const auto w_b = short_run(c, other, stats, Labels::kWeighted, "labels_w_b");
+  EXPECT_NE(w_a.first, w_b.first) << "weighted, not ignored";
+  // A dataset whose only episode the policy drove alone has nothing to learn under kOperator.
+  Dataset alone = data;
+  alone.episodes.erase(alone.episodes.begin());
+  alone.episodes[0].intervention.assign(30, 0);
+  const auto why = error_of([&] { short_run(c, alone, stats, Labels::kOperator, "labels_none"); });
+  EXPECT_NE(why.find("--labels all"), std::string::npos) << why;
+}
+
 TEST(ActTrain, AResumedRunContinuesTheSameSequence) {
   auto c = tiny(1);
   c.dropout = 0.1;  // the draws of dropout and the VAE must resume too

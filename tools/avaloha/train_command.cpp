@@ -58,12 +58,23 @@ int run_train(const Options& o) {
   const auto shown = [&](int done, int total) {
     if (!o.json_out) std::cerr << "\r  " << done << "/" << total << std::flush;
   };
+  // A LeRobot v3.0 dataset (meta/info.json) or a folder of our HDF5 episodes; several folders
+  // (--add-dataset) make one training set.
+  const auto load = [&](const std::string& dir) {
+    return app::is_lerobot_dataset(dir)
+               ? app::load_lerobot_training_set(dir, cameras, height, width, o.max_episodes, shown)
+               : act::load_dataset(dir, cameras, height, width, o.max_episodes, shown);
+  };
   try {
-    // A LeRobot v3.0 dataset (meta/info.json) or a folder of our HDF5 episodes: one training set.
-    data = app::is_lerobot_dataset(o.dataset)
-               ? app::load_lerobot_training_set(o.dataset, cameras, height, width, o.max_episodes,
-                                                shown)
-               : act::load_dataset(o.dataset, cameras, height, width, o.max_episodes, shown);
+    data = load(o.dataset);
+    for (const auto& dir : o.more_datasets) {
+      act::Dataset more = load(dir);
+      if (more.state_dim != data.state_dim)
+        throw UsageError("--add-dataset " + dir + " has " + std::to_string(more.state_dim) +
+                         " joints, --dataset " + std::to_string(data.state_dim) + ": one robot");
+      for (auto& e : more.episodes)
+        data.episodes.push_back(std::move(e));
+    }
   } catch (const std::runtime_error& e) {
     throw UsageError(e.what());
   }
@@ -126,6 +137,10 @@ int run_train(const Options& o) {
   t.resume = o.resume;
   t.device = o.device;
   t.threads = o.threads;
+  t.labels = o.labels == "all"        ? act::Labels::kAll
+             : o.labels == "weighted" ? act::Labels::kWeighted
+                                      : act::Labels::kOperator;
+  t.policy_weight = o.policy_weight;
   if (!quiet)
     std::cerr << (resuming ? "resuming " + act::last_checkpoint(o.out) : "new model") << ": "
               << policy.parameter_count() << " parameters, " << data.episodes.size()
@@ -156,7 +171,14 @@ int run_train(const Options& o) {
         std::cerr << line;
       },
       &stop.flag());
+  std::int64_t corrected = 0;  // ticks an operator or the demonstrator commanded
+  for (const auto& e : data.episodes)
+    for (auto w : e.intervention)
+      corrected += w;
   json out = {{"dataset", o.dataset},
+              {"add_datasets", o.more_datasets},
+              {"labels", o.labels},
+              {"corrected_ticks", corrected},
               {"cameras", o.cameras},
               {"preset", o.preset},
               {"parameters", policy.parameter_count()},
@@ -203,6 +225,19 @@ void register_train(CLI::App& app) {
                 "folder with episode_*.hdf5 (and index.json), or a LeRobot v3.0 dataset "
                 "(meta/info.json: avaloha dataset export, or LeRobot's own)")
       ->required();
+  c->add_option("--add-dataset", o->more_datasets,
+                "another folder of episodes in the same training set (repeatable): DAgger's "
+                "rounds (avaloha collect --dagger) beside the demonstrations");
+  c->add_option("--labels", o->labels,
+                "which ticks of an episode with intervention flags are targets: operator "
+                "(default: the operator's or demonstrator's, as HG-DAgger), all, or weighted "
+                "(the policy's at --policy-weight); a demonstration's are all")
+      ->check(CLI::IsMember({"operator", "all", "weighted"}))
+      ->capture_default_str();
+  c->add_option("--policy-weight", o->policy_weight,
+                "--labels weighted: the L1 weight of the policy's own ticks")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
   c->add_option("--cameras", o->cameras,
                 "AV, AV+Static, AV+Wrist, AV+Static+Wrist (3-arm data, 21 joints), Static, "
                 "Static+Wrist, Wrist (2-arm re-render, 14)")

@@ -9,7 +9,11 @@
 namespace avaloha::cli {
 
 struct TrainOptions {
-  std::string dataset, cameras = "AV", out = "out/train", preset = "small", image = "96x128";
+  std::string dataset;
+  std::vector<std::string> more_datasets;  // --add-dataset: DAgger rounds beside the demonstrations
+  std::string labels = "operator";         // operator | all | weighted (act::Labels)
+  double policy_weight = 0.1;
+  std::string cameras = "AV", out = "out/train", preset = "small", image = "96x128";
   std::string device = "cpu", backbone_weights, backbone_norm;
   int steps = 2000, batch = 8, chunk = 50, checkpoint_every = 500, log_every = 50, threads = 2;
   int max_episodes = 0;

@@ -96,6 +96,20 @@ Dataset load_dataset(const std::string& dir, const std::vector<std::string>& cam
     e.length = r.ticks();
     e.state.assign(r.qpos().begin(), r.qpos().end());
     e.action.assign(r.action().begin(), r.action().end());
+    if (r.has_dataset("observations/intervention")) {
+      std::int64_t rows = 0;
+      int cols = 0;
+      const auto who = r.matrix("observations/intervention", rows, cols);
+      if (rows != e.length)
+        throw std::runtime_error(path + ": /observations/intervention has " + std::to_string(rows) +
+                                 " rows for " + std::to_string(e.length) +
+                                 " ticks (damaged file?)");
+      e.intervention.assign(static_cast<std::size_t>(e.length), 0);
+      for (std::int64_t t = 0; t < rows; ++t)
+        for (int a = 0; a < cols; ++a)
+          if (who[static_cast<std::size_t>(t * cols + a)] != 0.0)
+            e.intervention[static_cast<std::size_t>(t)] = 1;
+    }
     std::vector<std::uint8_t> rgb;
     for (const auto& cam : cameras) {
       if (std::find(r.cameras().begin(), r.cameras().end(), cam) == r.cameras().end()) {

@@ -319,9 +319,10 @@ std::vector<std::pair<std::string, torch::Tensor>> ActModelImpl::state_tensors()
 }
 
 Loss act_loss(const ActOutput& out, const torch::Tensor& target, const torch::Tensor& is_pad,
-              double kl_weight) {
+              double kl_weight, const torch::Tensor& weight) {
   Loss l;
   auto valid = (~is_pad.to(torch::kBool)).unsqueeze(-1).to(out.actions.dtype());  // (B,S,1)
+  if (weight.defined()) valid = valid * weight.unsqueeze(-1).to(valid.dtype());
   auto err = torch::abs(out.actions - target) * valid;
   const auto n = torch::clamp_min(valid.sum() * out.actions.size(2), 1.0);
   l.l1 = err.sum() / n;

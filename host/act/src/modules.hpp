@@ -121,7 +121,8 @@ torch::Tensor sinusoid_1d(int positions, int dim);
 struct Loss {
   torch::Tensor total, l1, kl;
 };
+// `weight` (B, S; optional): each step's share in the L1 (padding's is 0 whatever it says).
 Loss act_loss(const ActOutput& out, const torch::Tensor& target, const torch::Tensor& is_pad,
-              double kl_weight);
+              double kl_weight, const torch::Tensor& weight = {});
 
 }  // namespace avaloha::act::detail

@@ -42,17 +42,51 @@ std::string last_checkpoint(const std::string& out) {
 namespace {
 
 struct Batch {
-  torch::Tensor state, actions, is_pad;
+  torch::Tensor state, actions, is_pad, weight;
   std::vector<torch::Tensor> images;
-  std::int64_t valid_global = 0;  // steps not padding in the whole global batch
+  double valid_global = 0;  // the L1 weight of the whole global batch's steps (1 a plain step)
 };
+
+// Where samples start, from the labels option: every episode and tick, unless an episode's ticks
+// are not all targets (kOperator on an episode with intervention flags: its operator's ticks).
+struct Sampling {
+  Labels labels = Labels::kOperator;
+  float policy_weight = 0.1f;
+  std::vector<std::size_t> episodes;              // that have a target tick
+  std::vector<std::vector<std::int64_t>> starts;  // per episode; empty: every tick
+  float weight(const Episode& e, std::int64_t t) const noexcept {
+    if (e.intervention.empty() || e.intervention[static_cast<std::size_t>(t)]) return 1.0f;
+    return labels == Labels::kAll ? 1.0f : labels == Labels::kWeighted ? policy_weight : 0.0f;
+  }
+};
+
+Sampling make_sampling(const Dataset& d, const TrainOptions& o) {
+  Sampling s;
+  s.labels = o.labels;
+  s.policy_weight = static_cast<float>(o.policy_weight);
+  s.starts.resize(d.episodes.size());
+  for (std::size_t i = 0; i < d.episodes.size(); ++i) {
+    const Episode& e = d.episodes[i];
+    if (o.labels == Labels::kOperator && !e.intervention.empty()) {
+      for (std::int64_t t = 0; t < e.length; ++t)
+        if (e.intervention[static_cast<std::size_t>(t)]) s.starts[i].push_back(t);
+      if (s.starts[i].empty()) continue;  // the policy's alone: nothing to learn from it
+    }
+    s.episodes.push_back(i);
+  }
+  if (s.episodes.empty())
+    throw std::invalid_argument(
+        "no episode of the dataset has a tick an operator or the demonstrator commanded; "
+        "train on every tick with --labels all, or add demonstrations");
+  return s;
+}
 
 // Samples `global` (episode, t) pairs from the step's own generator and keeps rows [first, first
 // + batch) (every rank draws them all, so the global batch is the same whatever the ranks);
 // targets are actions t..t+chunk (the last action repeated past the end and marked as padding,
-// as LeRobot does).
-Batch make_batch(const Dataset& d, const ActPolicy::Impl& p, int global, int first, int batch,
-                 std::mt19937_64& rng, const torch::Device& device) {
+// as LeRobot does; so is a row that is no target under the labels option).
+Batch make_batch(const Dataset& d, const Sampling& sampling, const ActPolicy::Impl& p, int global,
+                 int first, int batch, std::mt19937_64& rng, const torch::Device& device) {
   const auto& c = p.config;
   const int chunk = c.chunk_size;
   Batch out;
@@ -60,27 +94,40 @@ Batch make_batch(const Dataset& d, const ActPolicy::Impl& p, int global, int fir
   std::vector<float> state(static_cast<std::size_t>(batch) * c.state_dim);
   std::vector<float> actions(static_cast<std::size_t>(batch) * chunk * c.action_dim);
   std::vector<std::uint8_t> pad(static_cast<std::size_t>(batch) * chunk);
+  std::vector<float> weight(static_cast<std::size_t>(batch) * chunk);
   std::vector<std::vector<std::uint8_t>> frames(d.cameras.size(),
                                                 std::vector<std::uint8_t>(batch * frame_bytes));
-  std::uniform_int_distribution<std::size_t> pick_episode(0, d.episodes.size() - 1);
+  std::uniform_int_distribution<std::size_t> pick_episode(0, sampling.episodes.size() - 1);
   for (int g = 0; g < global; ++g) {
-    const auto& e = d.episodes[pick_episode(rng)];
-    std::uniform_int_distribution<std::int64_t> pick_t(0, e.length - 1);
-    const auto t = pick_t(rng);
-    out.valid_global += std::min<std::int64_t>(chunk, e.length - t);
+    const std::size_t ei = sampling.episodes[pick_episode(rng)];
+    const auto& e = d.episodes[ei];
+    const auto& starts = sampling.starts[ei];
+    std::int64_t t = 0;
+    if (starts.empty()) {
+      std::uniform_int_distribution<std::int64_t> pick_t(0, e.length - 1);
+      t = pick_t(rng);
+    } else {
+      std::uniform_int_distribution<std::size_t> pick_k(0, starts.size() - 1);
+      t = starts[pick_k(rng)];
+    }
     const int b = g - first;
-    if (b < 0 || b >= batch) continue;
-    std::copy_n(e.state.begin() + t * c.state_dim, c.state_dim, state.begin() + b * c.state_dim);
     for (int k = 0; k < chunk; ++k) {
+      const float w = t + k < e.length ? sampling.weight(e, t + k) : 0.0f;
+      out.valid_global += w;
+      if (b < 0 || b >= batch) continue;
       const auto src = std::min<std::int64_t>(t + k, e.length - 1);
       std::copy_n(e.action.begin() + src * c.action_dim, c.action_dim,
                   actions.begin() + (static_cast<std::size_t>(b) * chunk + k) * c.action_dim);
-      pad[static_cast<std::size_t>(b) * chunk + k] = t + k >= e.length;
+      pad[static_cast<std::size_t>(b) * chunk + k] = w == 0.0f;
+      weight[static_cast<std::size_t>(b) * chunk + k] = w;
     }
+    if (b < 0 || b >= batch) continue;
+    std::copy_n(e.state.begin() + t * c.state_dim, c.state_dim, state.begin() + b * c.state_dim);
     for (std::size_t cam = 0; cam < d.cameras.size(); ++cam)
       std::copy_n(e.frames[cam].begin() + static_cast<std::ptrdiff_t>(t * frame_bytes), frame_bytes,
                   frames[cam].begin() + static_cast<std::ptrdiff_t>(b * frame_bytes));
   }
+  out.weight = torch::tensor(weight).view({batch, chunk}).to(device);
   out.state = ((torch::tensor(state).view({batch, c.state_dim}) - p.state_mean) /
                (p.state_std + p.stats.eps))
                   .to(device);
@@ -313,6 +360,7 @@ TrainResult train(ActPolicy& policy, const Dataset& data, const TrainOptions& o,
     result.checkpoint = (dir / "pretrained_model").string();
   };
 
+  const Sampling sampling = make_sampling(data, o);
   auto collective = connect(o);
   const int share = o.batch / o.world, first = o.rank * share;
   const auto t0 = Clock::now();
@@ -332,16 +380,16 @@ TrainResult train(ActPolicy& policy, const Dataset& data, const TrainOptions& o,
     torch::manual_seed(o.seed * 1000003ULL + static_cast<std::uint64_t>(step));
     // The CVAE's draw for the whole global batch, so a rank's rows are the 1-rank run's rows.
     const auto noise = torch::randn({o.batch, c.latent_dim}).narrow(0, first, share);
-    const auto batch = make_batch(data, p, o.batch, first, share, rng, device);
+    const auto batch = make_batch(data, sampling, p, o.batch, first, share, rng, device);
     const auto out =
         p.model->forward(batch.state, batch.images, batch.actions, batch.is_pad, noise);
-    auto loss = detail::act_loss(out, batch.actions, batch.is_pad, c.kl_weight);
+    auto loss = detail::act_loss(out, batch.actions, batch.is_pad, c.kl_weight, batch.weight);
     if (o.world > 1) {
       // This rank's share of the global loss (L1 over the global batch's valid steps, KL's mean
       // over the global batch): summed over the ranks, the gradients are the global batch's.
-      const double valid = (~batch.is_pad).sum().item<double>();
-      const double l1_share = std::max(valid * c.action_dim, 1.0) /
-                              std::max(static_cast<double>(batch.valid_global) * c.action_dim, 1.0);
+      const double valid = batch.weight.sum().item<double>();
+      const double l1_share =
+          std::max(valid * c.action_dim, 1.0) / std::max(batch.valid_global * c.action_dim, 1.0);
       loss.l1 = loss.l1 * l1_share;
       loss.kl = loss.kl * (static_cast<double>(share) / o.batch);
       loss.total = loss.l1 + c.kl_weight * loss.kl;

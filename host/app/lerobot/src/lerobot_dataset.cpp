@@ -121,6 +121,9 @@ LeRobotEpisodeData read_lerobot_episode(const LeRobotDataset& d, std::int64_t ep
     if (std::any_of(d.features.begin(), d.features.end(),
                     [](const LeRobotFeature& f) { return f.name == "observation.state"; }))
       take("observation.state", out.state, out.state_dim);
+    if (std::any_of(d.features.begin(), d.features.end(),
+                    [](const LeRobotFeature& f) { return f.name == "avaloha.intervention"; }))
+      take("avaloha.intervention", out.intervention, out.intervention_dim);
   } catch (const parquet::ParquetError& ex) {
     throw ConfigError(ex.what());
   }

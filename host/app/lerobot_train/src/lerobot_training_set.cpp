@@ -60,6 +60,14 @@ act::Dataset load_lerobot_training_set(const std::string& dir,
     ep.length = data.length;
     ep.state.assign(data.state.begin(), data.state.end());
     ep.action.assign(data.action.begin(), data.action.end());
+    if (data.intervention_dim > 0 && static_cast<std::int64_t>(data.intervention.size()) ==
+                                         data.length * data.intervention_dim) {
+      ep.intervention.assign(static_cast<std::size_t>(data.length), 0);
+      for (std::int64_t t = 0; t < data.length; ++t)
+        for (int a = 0; a < data.intervention_dim; ++a)
+          if (data.intervention[static_cast<std::size_t>(t * data.intervention_dim + a)] != 0)
+            ep.intervention[static_cast<std::size_t>(t)] = 1;
+    }
     ep.frames.assign(cameras.size(), {});
     for (auto& f : ep.frames)
       f.assign(frame_bytes * static_cast<std::size_t>(data.length), 0);

@@ -18,6 +18,9 @@ struct Episode {
   std::int64_t length = 0;
   std::vector<float> state, action;               // length x state_dim / action_dim
   std::vector<std::vector<std::uint8_t>> frames;  // per camera: length x H x W x 3 (RGB)
+  // Per tick, 1 where an operator or the demonstrator commanded (any arm of
+  // /observations/intervention), 0 where the policy did; empty for a demonstration (all 1).
+  std::vector<std::uint8_t> intervention;
 };
 
 struct Dataset {
@@ -29,8 +32,9 @@ struct Dataset {
 
 // The episodes of a dataset folder (the files index.json keeps when there is one, else every
 // episode_*.hdf5), `cameras` resized to height x width, observations/qpos as the state and
-// action as the action. Throws std::runtime_error naming the file and what is wrong (a camera not
-// recorded, joints that differ between episodes, an empty folder).
+// action as the action, /observations/intervention where the file has it. Throws std::runtime_error
+// naming the file and what is wrong (a camera not recorded, joints that differ between episodes, an
+// empty folder).
 Dataset load_dataset(const std::string& dir, const std::vector<std::string>& cameras, int height,
                      int width, int max_episodes = 0,
                      const std::function<void(int done, int total)>& progress = {});
@@ -44,8 +48,17 @@ void resize_rgb(const std::uint8_t* src, int src_w, int src_h, std::uint8_t* dst
 // ImageNet statistics, as LeRobot uses by default.
 NormStats compute_stats(const Dataset& data, double min_std = 0.01);
 
+// Which ticks of a shared-control or DAgger episode are training targets (a demonstration's are
+// all): kOperator (the default) the operator's or demonstrator's only, as HG-DAgger aggregates
+// the expert's labels and never the policy's own actions, which would teach it what it already
+// did on the way to the failure; kAll every tick; kWeighted every tick, the policy's at
+// policy_weight in the L1. A chunk's rows the policy commanded are padding under kOperator.
+enum class Labels : std::uint8_t { kOperator, kAll, kWeighted };
+
 struct TrainOptions {
   int steps = 1000, batch = 8;
+  Labels labels = Labels::kOperator;
+  double policy_weight = 0.1;  // kWeighted
   std::uint64_t seed = 0;
   int checkpoint_every = 500, log_every = 50;
   double grad_clip = 10.0;

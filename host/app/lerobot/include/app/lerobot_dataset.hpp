@@ -56,6 +56,9 @@ struct LeRobotEpisodeData {
   std::int64_t length = 0;
   int action_dim = 0, state_dim = 0;
   std::vector<double> action, state;
+  // avaloha.intervention where the dataset has it (shared control, DAgger): length x arms.
+  std::vector<double> intervention;
+  int intervention_dim = 0;
 };
 // Throws ConfigError naming the file and the column (no `action`, rows of another length).
 LeRobotEpisodeData read_lerobot_episode(const LeRobotDataset& dataset, std::int64_t episode);
