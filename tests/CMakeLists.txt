@@ -97,7 +97,7 @@ if(TARGET avaloha_app)
   avaloha_test(test_shared_session integration/test_shared_session.cpp)
   target_link_libraries(test_shared_session PRIVATE avaloha::app avaloha::kin avaloha::teleop)
   # The demonstrator taking over from disturbed mid-task states (the DAgger expert).
-  set(test_recovery_TIMEOUT 300)
+  set(test_recovery_TIMEOUT 600)  # 12 states, up to three plans each, on a busy machine
   avaloha_test(test_recovery integration/test_recovery.cpp)
   target_link_libraries(test_recovery PRIVATE avaloha::app)
   # DAgger through the session: takeovers on the rule, who commanded, bit for bit again.

@@ -495,8 +495,10 @@ std::array<HandState, 2> hand_states(const World& w) {
       h.quat = p->quat;
     }
     h.gripper = q[static_cast<std::size_t>(7 * s + 6)];  // each manipulator's 7th joint
+    // Held: closed and in both fingers (a finger that brushes an object knocked into it is no
+    // grasp to go on with).
     for (std::size_t i = 0; i < w.object_count() && h.gripper < 0.8; ++i)
-      if (w.touching(hands[s], w.object_name(i))) h.holds = static_cast<int>(i);
+      if (w.grasped(hands[s], i)) h.holds = static_cast<int>(i);
   }
   return out;
 }

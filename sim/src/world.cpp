@@ -385,6 +385,33 @@ bool World::touching(std::string_view a, std::string_view b) const noexcept {
   return Contacts(*this).touching(ia, ib);
 }
 
+bool World::grasped(std::string_view hand, std::size_t object) const noexcept {
+  if (object >= objects_.size() || hand.size() > 16) return false;
+  int fingers[2] = {-1, -1};
+  for (int f = 0; f < 2; ++f) {
+    char name[64];
+    std::snprintf(name, sizeof name, "%.*s_%s_finger_link", static_cast<int>(hand.size()),
+                  hand.data(), f == 0 ? "left" : "right");
+    fingers[f] = mj_name2id(model_, mjOBJ_BODY, name);
+    if (fingers[f] < 0) return false;
+  }
+  const int target = objects_[object].body;
+  const auto on_object = [&](int body) {
+    for (; body > 0; body = model_->body_parentid[body])
+      if (body == target) return true;
+    return false;
+  };
+  bool touch[2] = {false, false};
+  for (int c = 0; c < data_->ncon; ++c) {
+    const int b1 = model_->geom_bodyid[data_->contact[c].geom1];
+    const int b2 = model_->geom_bodyid[data_->contact[c].geom2];
+    for (int f = 0; f < 2; ++f)
+      if ((b1 == fingers[f] && on_object(b2)) || (b2 == fingers[f] && on_object(b1)))
+        touch[f] = true;
+  }
+  return touch[0] && touch[1];
+}
+
 std::optional<Pose> World::site_pose(std::string_view site) const noexcept {
   char name[128];
   if (site.size() >= sizeof name) return std::nullopt;

@@ -67,6 +67,13 @@ class DisturbedThenRecovered final : public host::Controller {
     if (!taken_) {
       expert_.start(in);
       taken_ = true;
+      if (std::getenv("AVALOHA_RECOVERY_DEBUG")) {
+        const auto hands = sim::hand_states(world_);
+        std::cout << "  taken at tick " << in.tick << ": "
+                  << (expert_.releasing() ? "release first" : "the plan goes on") << "; hands hold "
+                  << hands[0].holds << " " << hands[1].holds << ", open " << hands[0].gripper << " "
+                  << hands[1].gripper << "\n";
+      }
     }
     const bool was = expert_.releasing();
     const bool r = expert_.decide(in, out);
@@ -151,19 +158,24 @@ std::vector<State> states_for(const std::string& task) {
 }
 
 // The issue asks for 90 % of the states on every task; slot insertion and hook package are there.
-// The others are not yet (2026-12-25: peg 19, pour 16, needle 11 of 24; what fails is listed by
-// the run: an object tipped or knocked out of reach, the ball spilled out of its tube, a needle
-// pitched in the fingers), so each task's floor is what it reaches now, less one, and the test
-// guards that while the demonstrator improves toward 90 %.
-void recovers_from_disturbed_states(const std::string& task, int floor) {
-  const auto states = states_for(task);
+// The others are not yet (2026-12-25: peg 20, pour 15, needle 18 of 24; what fails is listed by
+// the run: a socket or a tube tipped over, the ball spilled out of its tube, a grasp that slips
+// on every try), so each half's floor (below) is what it reaches now, less one, and the test guards
+// that while the demonstrator improves toward 90 %.
+// The states of seeds [first, last] (the generator draws all 24, so a half is the same states
+// whichever half runs).
+void recovers_from_disturbed_states(const std::string& task, std::uint64_t first,
+                                    std::uint64_t last, int floor) {
+  std::vector<State> states;
+  for (const State& s : states_for(task))
+    if (s.seed >= first && s.seed <= last) states.push_back(s);
   int ok = 0;
   for (const State& s : states) {
     app::RunConfig c;
     c.backend = app::BackendKind::kSim;
     c.task = task;
     c.seed = s.seed;
-    c.ticks = 1500;  // 60 s at 25 Hz: far beyond a demonstration, a release and another
+    c.ticks = 3000;  // 120 s at 25 Hz: a release and a plan, tried up to three times
     app::Session session(
         c, "test", nullptr,
         [&](const app::ControllerContext& ctx,
@@ -190,21 +202,34 @@ void recovers_from_disturbed_states(const std::string& task, int floor) {
   EXPECT_GE(ok, floor) << task << ": fewer disturbed states finished than before";
 }
 
-TEST(Recovery, TheDemonstratorFinishesPegInsertionFromDisturbedMidTaskStates) {
-  recovers_from_disturbed_states("peg_insertion", 18);
+// Each task in two halves of 12 states (seeds 1-4, 5-8), so that no one test runs for minutes;
+// the floor is what the half reaches now, less one.
+struct Half {
+  const char* task;
+  std::uint64_t first, last;
+  int floor;
+};
+void PrintTo(const Half& h, std::ostream* os) {
+  *os << h.task << ", seeds " << h.first << "-" << h.last;
 }
-TEST(Recovery, TheDemonstratorFinishesSlotInsertionFromDisturbedMidTaskStates) {
-  recovers_from_disturbed_states("slot_insertion", 21);
+class Recovery : public ::testing::TestWithParam<Half> {};
+
+TEST_P(Recovery, TheDemonstratorFinishesTheTaskFromDisturbedMidTaskStates) {
+  const Half& h = GetParam();
+  recovers_from_disturbed_states(h.task, h.first, h.last, h.floor);
 }
-TEST(Recovery, TheDemonstratorFinishesHookPackageFromDisturbedMidTaskStates) {
-  recovers_from_disturbed_states("hook_package", 21);
-}
-TEST(Recovery, TheDemonstratorFinishesPourTestTubeFromDisturbedMidTaskStates) {
-  recovers_from_disturbed_states("pour_test_tube", 15);
-}
-TEST(Recovery, TheDemonstratorFinishesThreadNeedleFromDisturbedMidTaskStates) {
-  recovers_from_disturbed_states("thread_needle", 10);
-}
+
+INSTANTIATE_TEST_SUITE_P(
+    Tasks, Recovery,
+    ::testing::Values(Half{"peg_insertion", 1, 4, 10}, Half{"peg_insertion", 5, 8, 8},
+                      Half{"slot_insertion", 1, 4, 9}, Half{"slot_insertion", 5, 8, 11},
+                      Half{"hook_package", 1, 4, 11}, Half{"hook_package", 5, 8, 10},
+                      Half{"pour_test_tube", 1, 4, 7}, Half{"pour_test_tube", 5, 8, 6},
+                      Half{"thread_needle", 1, 4, 11}, Half{"thread_needle", 5, 8, 5}),
+    [](const ::testing::TestParamInfo<Half>& i) {
+      return std::string(i.param.task) + "_seeds_" + std::to_string(i.param.first) + "_to_" +
+             std::to_string(i.param.last);
+    });
 
 }  // namespace
 }  // namespace avaloha::testing

@@ -53,7 +53,7 @@ struct HandState {
   std::array<double, 3> pos{};               // gripper_control site
   std::array<double, 4> quat{1.0, 0, 0, 0};  // w x y z
   double gripper = 1.0;                      // 0 closed .. 1 open (measured)
-  int holds = -1;  // the task object (index) its fingers touch while closed; -1: none
+  int holds = -1;  // the task object (index) in both fingers while closed; -1: none
 };
 std::array<HandState, 2> hand_states(const World& world);
 

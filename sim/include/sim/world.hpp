@@ -102,6 +102,9 @@ class World {
   // Whether any geom of the task's group `a` touches one of group `b` now (TaskInfo::groups by
   // name: "left", "right", "peg", "table"...); false for a name the task has not.
   bool touching(std::string_view a, std::string_view b) const noexcept;
+  // Whether both fingers of a hand ("left", "right") touch the task object `object` (its body
+  // or one under it): a grasp, not a finger brushing it.
+  bool grasped(std::string_view hand, std::size_t object) const noexcept;
   // A site's pose in the world ("left_gripper_control"); nullopt for a site the model has not.
   std::optional<Pose> site_pose(std::string_view site) const noexcept;
 

@@ -164,12 +164,13 @@ void RecoveringDemo::play(const host::TickInput& now, sim::DemoPlan plan, double
 
 void RecoveringDemo::start(const host::TickInput& first) {
   takeovers_ = 1;
-  continued_ = 0;
+  continued_ = retries_ = 0;
   begin(first);
 }
 
 void RecoveringDemo::resume(const host::TickInput& now) noexcept {
   ++takeovers_;
+  retries_ = 0;
   try {
     begin(now);
   } catch (const std::exception&) {
@@ -193,13 +194,25 @@ bool RecoveringDemo::decide(const host::TickInput& in, host::Command& out) noexc
       phase_ = Phase::kDone;
     }
   } else if (phase_ == Phase::kTask && t >= plan_.duration + tail_s_) {
-    phase_ = Phase::kDone;
+    // A plan that ended short of the task (the object slipped, a grasp that missed) is tried
+    // again from where things are, as an expert would, a bounded number of times.
+    if (world_.stage() < world_.max_stage() && retries_ < kRetries) {
+      ++retries_;
+      try {
+        begin(in);
+      } catch (const std::exception&) {
+        phase_ = Phase::kDone;
+      }
+    } else {
+      phase_ = Phase::kDone;
+    }
   }
   return true;
 }
 
 std::size_t RecoveringDemo::max_ticks(double period_s) noexcept {
-  return static_cast<std::size_t>(40.0 / period_s);  // a release and a whole plan, with margin
+  // A release and a whole plan, each tried up to three times, with margin.
+  return static_cast<std::size_t>(120.0 / period_s);
 }
 
 }  // namespace avaloha::app

@@ -41,8 +41,9 @@ class ScriptedDemo {
 // expert a DAgger loop hands the robot to). Where the hands hold what the task's plan has them
 // hold once they have lifted it, it goes on with the plan from there; otherwise each hand puts
 // down what it holds and backs off (sim::plan_release), and the task's plan from where the
-// objects then lie follows (sim::plan_demo), with its closed-loop alignments. Finished at the
-// end of that plan and its tail.
+// objects then lie follows (sim::plan_demo), with its closed-loop alignments. A plan that ends
+// short of the task is tried again so from where things are then (twice at most); finished at
+// the end of the last plan and its tail.
 class RecoveringDemo final : public host::Controller {
  public:
   RecoveringDemo(const sim::World& world, double period_s, double tail_s);  // throws sim::SimError
@@ -70,7 +71,8 @@ class RecoveringDemo final : public host::Controller {
   std::int64_t from_tick_ = 0;
   double from_s_ = 0;  // the plan's time at from_tick_
   Phase phase_ = Phase::kDone;
-  int takeovers_ = 0, continued_ = 0;
+  int takeovers_ = 0, continued_ = 0, retries_ = 0;
+  static constexpr int kRetries = 2;  // plans tried again after the first falls short
 };
 
 }  // namespace avaloha::app
