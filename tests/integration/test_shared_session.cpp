@@ -99,6 +99,11 @@ TEST(SharedSession, TheOperatorTakesAnArmMidMotionWithoutAJumpAndEveryTickSaysWh
   EXPECT_EQ(r.json["shared"]["takeovers"], 2) << "the right arm and the camera";
   EXPECT_EQ(r.json["shared"]["handbacks"], 2);
   EXPECT_EQ(r.json["teleop"]["shared"]["right"], "policy");
+  // The takeover's tick is timed from the engaging message to the bus (the right arm and the
+  // camera in one tick: one sample; its figure is a benchmark's, docs/BENCHMARKS.md).
+  const auto& engage = s.loop().timing()[host::Stage::kEngageToWrite];
+  EXPECT_EQ(engage.count(), 1);
+  EXPECT_GE(engage.min(), 0);
 
   const host::EpisodeReader e(r.episode_path);
   ASSERT_EQ(e.ticks(), kTicks);

@@ -303,7 +303,7 @@ bool Loop::tick(std::int64_t index) noexcept {
                      std::span(frames_.data(), cameras_.size()),
                      std::span(target_.data(), arms_.size())};
   command_.valid.fill(false);
-  command_.input_ns = -1;
+  command_.input_ns = command_.engage_ns = -1;
   for (auto& c : command_.cartesian)
     c.kind = CartesianTarget::Kind::kNone;
   const bool decided = controller_.decide(in, command_);
@@ -346,6 +346,8 @@ bool Loop::tick(std::int64_t index) noexcept {
     timing_[Stage::kInputWait].add(waited);
     timing_[Stage::kInputToWrite].add(waited + (t5 - t2));
   }
+  if (decided && command_.engage_ns >= 0 && command_.engage_ns <= in.now_ns)
+    timing_[Stage::kEngageToWrite].add(in.now_ns - command_.engage_ns + (t5 - t2));
   // The latch's budget: what the tick spends between taking its inputs and the bus.
   timing_[Stage::kLatchToWrite].add(t5 - t2);
   record_.tick = index;

@@ -71,6 +71,8 @@ std::string_view stage_name(Stage s) noexcept {
       return "input_to_write";
     case Stage::kLatchToWrite:
       return "latch_to_write";
+    case Stage::kEngageToWrite:
+      return "engage_to_write";
     case Stage::kInterval:
       return "interval";
     case Stage::kJitter:

@@ -28,13 +28,16 @@ bool SharedController::decide(const TickInput& in, Command& out) noexcept {
   op_cmd_ = Command{};
   op_.decide(in, op_cmd_);
   const std::size_t n = std::min<std::size_t>(in.arms.size(), kMaxArms);
-  bool handed_back = false, any_operator = false;
+  bool handed_back = false, any_operator = false, engaged = false;
   for (std::size_t a = 0; a < n; ++a) {
     who_[a] = operator_has(static_cast<int>(a)) ? Commander::kOperator : Commander::kPolicy;
     if (who_[a] == Commander::kOperator) {
       any_operator = true;
       ++counters_.operator_ticks[a];
-      if (was_[a] == Commander::kPolicy) ++counters_.takeovers;
+      if (was_[a] == Commander::kPolicy) {
+        ++counters_.takeovers;
+        engaged = true;
+      }
     } else if (was_[a] == Commander::kOperator) {
       handed_back = true;
       ++counters_.handbacks;
@@ -54,6 +57,9 @@ bool SharedController::decide(const TickInput& in, Command& out) noexcept {
     out.cartesian[a] = from.cartesian[a];
   }
   if (any_operator) out.input_ns = op_cmd_.input_ns;
+  // The newest message of the tick that engaged (an engage in an older message of the same tick
+  // is timed from the newer one: at most one message interval short).
+  if (engaged) out.engage_ns = op_cmd_.input_ns;
   // Nothing new from anyone (the policy's chunk late, the operator holding nothing): the
   // watchdog counts it as the policy's own decide would.
   return policy_ok_ || any_operator;

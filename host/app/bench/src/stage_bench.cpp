@@ -123,6 +123,8 @@ class StageBench final : public SessionHooks {
     rows.push_back(
         {"input received -> bus written", &t[host::Stage::kInputToWrite], period_ns_, period});
     rows.push_back({"latch -> bus written", &t[host::Stage::kLatchToWrite], period_ns_, period});
+    rows.push_back(
+        {"engage (takeover) -> bus written", &t[host::Stage::kEngageToWrite], period_ns_, period});
     for (const auto& c : cameras_)
       rows.push_back({"frame age " + std::string(c->name()), &c->ages(), period_ns_, period});
     rows.push_back({"cameras latest()", &t[host::Stage::kCameras], period_ns_, period});

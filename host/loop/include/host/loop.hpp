@@ -50,6 +50,9 @@ struct Command {
   // When the input this command answers arrived, on the loop's clock (a teleop message); -1:
   // none. The loop times it to the write (Stage::kInputWait, kInputToWrite).
   std::int64_t input_ns = -1;
+  // A takeover this tick (shared control): when the input that engaged the operator arrived, on
+  // the loop's clock; -1: none. Timed to the write (Stage::kEngageToWrite).
+  std::int64_t engage_ns = -1;
 };
 
 // The IK stage's solver, chosen by main() (host::KinSolver wraps avaloha::kin). Bounded, no

@@ -49,6 +49,9 @@ enum class Stage : std::uint8_t {
   kInputToWrite,
   // Every tick: from the latch (the controller takes its inputs) until every arm was written.
   kLatchToWrite,
+  // Ticks an operator takes an arm over (Command::engage_ns): the engaging input's arrival until
+  // every arm was written, the operator's first command among them.
+  kEngageToWrite,
   kCount
 };
 inline constexpr int kStageCount = static_cast<int>(Stage::kCount);
