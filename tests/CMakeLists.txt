@@ -95,7 +95,8 @@ if(TARGET avaloha_app)
   target_link_libraries(test_teleop PRIVATE avaloha::app avaloha::kin avaloha::teleop)
   # Shared control through the session: takeover, hand-back, what the episode records.
   avaloha_test(test_shared_session integration/test_shared_session.cpp)
-  target_link_libraries(test_shared_session PRIVATE avaloha::app avaloha::kin avaloha::teleop)
+  target_link_libraries(test_shared_session PRIVATE avaloha::app avaloha::kin avaloha::teleop
+                        avaloha::telemetry avaloha::lcmtypes)
   # The demonstrator taking over from disturbed mid-task states (the DAgger expert).
   set(test_recovery_TIMEOUT 600)  # 12 states, up to three plans each, on a busy machine
   avaloha_test(test_recovery integration/test_recovery.cpp)

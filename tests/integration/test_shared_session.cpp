@@ -4,8 +4,10 @@
 // policy proposals, and the episode replayed bit for bit from its recorded input.
 #include <gtest/gtest.h>
 
+#include <avaloha_lcm/joint_command_t.hpp>
 #include <cmath>
 #include <filesystem>
+#include <lcm/lcm-cpp.hpp>
 #include <string>
 #include <vector>
 
@@ -93,6 +95,7 @@ double at(const std::vector<double>& m, int cols, int row, int col) {
 TEST(SharedSession, TheOperatorTakesAnArmMidMotionWithoutAJumpAndEveryTickSaysWhoCommanded) {
   const auto dir = scratch("shared");
   app::RunConfig c = shared_config(dir);
+  c.telemetry = app::TelemetryConfig{"memq://", "T_", (dir / "run.lcmlog").string()};
   app::Session s(c, "test");
   const app::RunReport r = s.run();
   ASSERT_TRUE(r.ok) << r.why << r.episode_error;
@@ -128,6 +131,23 @@ TEST(SharedSession, TheOperatorTakesAnArmMidMotionWithoutAJumpAndEveryTickSaysWh
   ASSERT_GE(first, 0);
   EXPECT_NEAR(first, kFrom, 1);
   EXPECT_NEAR(last, kTo - 1, 1);
+  // LCM's joint command says who commanded each arm, as the episode does (the log has every
+  // tick: its queue holds more than the run's 150).
+  lcm::LogFile log((dir / "run.lcmlog").string(), "r");
+  ASSERT_TRUE(log.good());
+  int logged = 0, operated = 0;
+  while (const lcm::LogEvent* ev = log.readNextEvent()) {
+    if (ev->channel != "T_JOINT_COMMAND") continue;
+    avaloha_lcm::joint_command_t m;
+    ASSERT_EQ(m.decode(ev->data, 0, ev->datalen), ev->datalen);
+    ASSERT_EQ(m.num_arms, 3);
+    for (int a = 0; a < 3; ++a)
+      EXPECT_EQ(m.operated[a], at(who, 3, static_cast<int>(m.tick), a)) << m.tick << " " << a;
+    ++logged;
+    operated += m.operated[1];
+  }
+  EXPECT_EQ(logged, kTicks);
+  EXPECT_EQ(operated, last - first + 1);
   // The policy's proposal is recorded every tick, overridden or not: the replayed row.
   const auto rows_in = swing();
   for (int t = 0; t < kTicks; ++t)

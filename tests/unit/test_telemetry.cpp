@@ -28,6 +28,7 @@ host::TickRecord record(std::int64_t tick) {
     r.command[k] = 0.02 * k - tick;
   }
   r.read_status[1] = hal::IoStatus::kStale;
+  r.operated[1] = tick % 2 ? 1 : 0;  // the right arm an operator's on odd ticks
   r.stage_ns = {1000 + tick, 2, 3, 4, 5, 6};
   r.stale_reads = tick / 2;
   return r;
@@ -83,6 +84,9 @@ TEST(Telemetry, EveryTickArrivesOnItsChannelsAndInTheLog) {
     EXPECT_EQ(s.position[21], 0.0);  // unused entries are zero
     EXPECT_EQ(s.read_status[1], 1);  // stale
     EXPECT_DOUBLE_EQ(got.commands[t].target[1], 0.02 - t);
+    EXPECT_EQ(got.commands[t].num_arms, 3);
+    EXPECT_EQ(got.commands[t].operated[1], t % 2) << "who commanded the right arm";
+    EXPECT_EQ(got.commands[t].operated[0], 0);
     EXPECT_EQ(got.timings[t].read_ns, 1000 + t);
     EXPECT_EQ(got.timings[t].ik_ns, 4);
     EXPECT_EQ(got.timings[t].write_ns, 6);

@@ -304,6 +304,7 @@ bool Loop::tick(std::int64_t index) noexcept {
                      std::span(target_.data(), arms_.size())};
   command_.valid.fill(false);
   command_.input_ns = command_.engage_ns = -1;
+  command_.operated.fill(0);
   for (auto& c : command_.cartesian)
     c.kind = CartesianTarget::Kind::kNone;
   const bool decided = controller_.decide(in, command_);
@@ -363,6 +364,7 @@ bool Loop::tick(std::int64_t index) noexcept {
   record_.frames = in.frames;
   record_.arms = static_cast<int>(arms_.size());
   record_.read_status = read_status_;
+  record_.operated = command_.operated;
   record_.stage_ns = {t1 - t0, t2 - t1, t3 - t2, t3b - t3, t4 - t3b, t5 - t4};
   record_.overruns = timing_.overruns;
   record_.skipped_ticks = timing_.skipped_ticks;

@@ -115,9 +115,11 @@ void LcmTelemetry::publisher_main() {
       state.velocity[k] = used ? r.velocity[k] : 0.0;
       command.target[k] = used ? r.command[k] : 0.0;
     }
-    state.num_arms = r.arms;
-    for (int a = 0; a < kMaxArms; ++a)
+    state.num_arms = command.num_arms = r.arms;
+    for (int a = 0; a < kMaxArms; ++a) {
       state.read_status[a] = static_cast<std::int8_t>(r.read_status[a]);
+      command.operated[a] = static_cast<std::int8_t>(r.operated[a]);
+    }
     timing.read_ns = r.stage_ns[0];
     timing.cameras_ns = r.stage_ns[1];
     timing.decide_ns = r.stage_ns[2];

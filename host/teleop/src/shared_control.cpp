@@ -56,6 +56,8 @@ bool SharedController::decide(const TickInput& in, Command& out) noexcept {
     out.valid[a] = from.valid[a];
     out.cartesian[a] = from.cartesian[a];
   }
+  for (std::size_t a = 0; a < n; ++a)
+    out.operated[a] = who_[a] == Commander::kOperator ? 1 : 0;
   if (any_operator) out.input_ns = op_cmd_.input_ns;
   // The newest message of the tick that engaged (an engage in an older message of the same tick
   // is timed from the newer one: at most one message interval short).

@@ -74,8 +74,10 @@ bool DaggerController::decide(const host::TickInput& in, host::Command& out) noe
     out = proposal_;
   }
   const auto who = expert_on_ ? tp::Commander::kOperator : tp::Commander::kPolicy;
-  for (std::size_t a = 0; a < in.arms.size() && a < who_.size(); ++a)
+  for (std::size_t a = 0; a < in.arms.size() && a < who_.size(); ++a) {
     who_[a] = who;
+    out.operated[a] = who == tp::Commander::kOperator ? 1 : 0;
+  }
   done_since_ = stage == world_.max_stage() ? (done_since_ < 0 ? in.tick : done_since_) : -1;
   return ok;
 }

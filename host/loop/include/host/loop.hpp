@@ -53,6 +53,9 @@ struct Command {
   // A takeover this tick (shared control): when the input that engaged the operator arrived, on
   // the loop's clock; -1: none. Timed to the write (Stage::kEngageToWrite).
   std::int64_t engage_ns = -1;
+  // Per arm: 1 where an operator (or DAgger's demonstrator) commanded it this tick, not the
+  // session's driving controller; reaches TickRecord and LCM's joint command.
+  std::array<std::uint8_t, kMaxArms> operated{};
 };
 
 // The IK stage's solver, chosen by main() (host::KinSolver wraps avaloha::kin). Bounded, no
@@ -85,6 +88,7 @@ struct TickRecord {
   int joints = 0, arms = 0;
   std::array<double, kMaxJoints> position{}, velocity{}, command{};
   std::array<hal::IoStatus, kMaxArms> read_status{};
+  std::array<std::uint8_t, kMaxArms> operated{};  // Command::operated
   // This tick's stages so far (read, cameras, decide, ik, safety, write), ns, monotonic clock.
   // With parallel buses, read and write are the whole stage (the slowest bus), not a sum.
   std::array<std::int64_t, 6> stage_ns{};
