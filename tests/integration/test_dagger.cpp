@@ -13,6 +13,7 @@
 #include "app/session.hpp"
 #include "host/episode_reader.hpp"
 #include "protocol/robot_description.hpp"
+#include "support/same_episode.hpp"
 #include "support/scratch.hpp"
 
 namespace avaloha::testing {
@@ -139,14 +140,8 @@ TEST(Dagger, ADaggerEpisodeRunsBitForBitAgainWithTheSameSeed) {
   app::Session s(c, "test");
   const app::RunReport again = s.run();
   ASSERT_TRUE(again.ok) << again.why;
-  const host::EpisodeReader a(first.episode_path), b(again.episode_path);
-  EXPECT_EQ(a.qpos(), b.qpos());
-  EXPECT_EQ(a.action(), b.action());
-  for (const char* m : {"observations/intervention", "policy_action"}) {
-    std::int64_t ra = 0, rb = 0;
-    int ca = 0, cb = 0;
-    EXPECT_EQ(a.matrix(m, ra, ca), b.matrix(m, rb, cb)) << m;
-  }
+  expect_same_episode(first.episode_path, again.episode_path,
+                      {"observations/intervention", "policy_action"});
 }
 
 TEST(Dagger, ADaggerConfigOffTheSimulationOrWithAnOperatorIsRefusedByName) {

@@ -17,6 +17,7 @@
 #include "host/kin/chain.hpp"
 #include "host/teleop.hpp"
 #include "protocol/robot_description.hpp"
+#include "support/same_episode.hpp"
 #include "support/scratch.hpp"
 
 namespace avaloha::testing {
@@ -207,15 +208,9 @@ TEST(SharedSession, ASharedEpisodeReplaysBitForBitFromItsRecordedInput) {
   app::Session s(c, "test");
   const app::RunReport again = s.run();
   ASSERT_TRUE(again.ok) << again.why;
+  expect_same_episode(first.episode_path, again.episode_path,
+                      {"observations/intervention", "policy_action", "teleop/messages"});
   const host::EpisodeReader a(first.episode_path), b(again.episode_path);
-  EXPECT_EQ(a.qpos(), b.qpos());
-  EXPECT_EQ(a.action(), b.action());
-  for (const char* d : {"observations/intervention", "policy_action", "teleop/messages"}) {
-    std::int64_t ra = 0, rb = 0;
-    int ca = 0, cb = 0;
-    EXPECT_EQ(a.matrix(d, ra, ca), b.matrix(d, rb, cb)) << d;
-    EXPECT_GT(ra, 0) << d;
-  }
   EXPECT_EQ(a.text_attribute("sha256"), b.text_attribute("sha256"));
 }
 

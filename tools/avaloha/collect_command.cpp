@@ -125,11 +125,12 @@ void register_collect(CLI::App& app) {
       ->check(CLI::IsMember({"h264", "av1"}));
   c->add_option("--task-text", o->task_text,
                 "lerobot: the episodes' task text (default: the task's name)");
-  c->add_flag("--dagger", o->dagger,
-              "DAgger episodes: --checkpoint's policy drives and the demonstrator takes the "
-              "robot over when no stage is gained for --stall-s or one is lost for --lost-s, "
-              "and hands back once the stage is recovered; /observations/intervention says who "
-              "commanded (without --checkpoint the robot holds and the demonstrator does it all)");
+  c->add_flag(
+      "--dagger", o->dagger,
+      "DAgger episodes: --checkpoint's policy drives and the demonstrator takes the "
+      "robot over when no stage is gained for --stall-s or one is lost for --lost-s, "
+      "and hands back one stage beyond the policy's best; /observations/intervention says who "
+      "commanded (without --checkpoint the robot holds and the demonstrator does it all)");
   c->add_option("--checkpoint", o->checkpoint, "--dagger: the ACT checkpoint that drives")
       ->check(CLI::ExistingPath);
   c->add_option("--stall-s", o->stall_s, "--dagger: seconds without stage progress (6)")
