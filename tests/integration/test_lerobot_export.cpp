@@ -625,6 +625,41 @@ TEST_F(LeRobotExport, ADiscardedLiveEpisodeLeavesTheDatasetAsItWasAndAKeptOneIsA
   EXPECT_EQ(static_cast<float>(e.state[21 * 29 + 3]), static_cast<float>(0.01 * (29 + 3)));
 }
 
+TEST_F(LeRobotExport, AVectorFeatureOfIntegersReadsAsNumbersAndOneOfTextIsNamed) {
+  // Another writer's action column as int64 lists (pyarrow writes flags so), then as text.
+  const fs::path copy = *root_ / "int_columns";
+  fs::remove_all(copy);
+  fs::copy(ds(), copy, fs::copy_options::recursive);
+  const auto d = app::read_lerobot_dataset(copy.string());
+  const std::string file = d.data_file(d.episode_rows[0]);
+  const parquet::Table original = parquet::read_file(file);
+  const std::size_t col = original.index("action");
+  parquet::Table t = original;
+  t.columns[col].type = parquet::Physical::kInt64;
+  auto& v = t.values[col];
+  for (double x : v.reals)
+    v.ints.push_back(std::llround(x * 1000));
+  v.reals.clear();
+  parquet::write_file(file, t);
+  const auto e = app::read_lerobot_episode(d, 0);
+  ASSERT_EQ(e.action_dim, 21);
+  for (std::size_t k = 0; k < 5 * 21; ++k)
+    EXPECT_EQ(e.action[k], static_cast<double>(std::llround(original.values[col].reals[k] * 1000)))
+        << k;
+  t.columns[col].type = parquet::Physical::kByteArray;
+  t.columns[col].utf8 = true;
+  for (std::int64_t i : v.ints)
+    v.texts.push_back(std::to_string(i));
+  v.ints.clear();
+  parquet::write_file(file, t);
+  try {
+    app::read_lerobot_episode(d, 0);
+    FAIL() << "a text column read as actions";
+  } catch (const std::exception& err) {
+    EXPECT_NE(std::string(err.what()).find("'action' holds text"), std::string::npos) << err.what();
+  }
+}
+
 TEST_F(LeRobotExport, ALiveRecordingOfAnotherShapeIsRefusedNamingTheDataset) {
   const fs::path copy = *root_ / "live_other";
   fs::remove_all(copy);

@@ -103,18 +103,36 @@ LeRobotEpisodeData read_lerobot_episode(const LeRobotDataset& d, std::int64_t ep
   try {
     const auto t = parquet::read_file(file);
     const auto& ep = column(t, "episode_index", file).ints;
+    // A vector feature of any numeric type (pyarrow writes flags as int or bool lists, states as
+    // float or double): as doubles; text is named.
     auto take = [&](const std::string& name, std::vector<double>& into, int& dim) {
       const auto& c = column(t, name, file);
-      if (!t.columns[t.index(name)].list)
+      const parquet::Column& info = t.columns[t.index(name)];
+      if (!info.list)
         throw ConfigError(file + ": column '" + name + "' is not a list (a vector feature)");
+      if (info.type == parquet::Physical::kByteArray)
+        throw ConfigError(file + ": column '" + name + "' holds text, not numbers");
+      const bool real =
+          info.type == parquet::Physical::kFloat || info.type == parquet::Physical::kDouble;
+      const std::size_t values = real ? c.reals.size() : c.ints.size();
+      if (c.offsets.size() != ep.size() + 1)
+        throw ConfigError(file + ": column '" + name + "' has other rows than episode_index");
       for (std::size_t r = 0; r < ep.size(); ++r) {
         if (ep[r] != episode) continue;
-        const auto n = c.offsets[r + 1] - c.offsets[r];
+        const auto from = c.offsets[r], to = c.offsets[r + 1];
+        if (from < 0 || to < from || static_cast<std::size_t>(to) > values)
+          throw ConfigError(file + ": column '" + name + "' row " + std::to_string(r) +
+                            " points past its values (damaged file)");
+        const auto n = to - from;
         if (dim == 0) dim = static_cast<int>(n);
         if (n != dim)
           throw ConfigError(file + ": column '" + name + "' has rows of " + std::to_string(dim) +
                             " and " + std::to_string(n) + " values");
-        into.insert(into.end(), c.reals.begin() + c.offsets[r], c.reals.begin() + c.offsets[r + 1]);
+        if (real)
+          into.insert(into.end(), c.reals.begin() + from, c.reals.begin() + to);
+        else
+          for (auto k = from; k < to; ++k)
+            into.push_back(static_cast<double>(c.ints[static_cast<std::size_t>(k)]));
       }
     };
     take("action", out.action, out.action_dim);

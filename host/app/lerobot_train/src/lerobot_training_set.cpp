@@ -60,8 +60,11 @@ act::Dataset load_lerobot_training_set(const std::string& dir,
     ep.length = data.length;
     ep.state.assign(data.state.begin(), data.state.end());
     ep.action.assign(data.action.begin(), data.action.end());
-    if (data.intervention_dim > 0 && static_cast<std::int64_t>(data.intervention.size()) ==
-                                         data.length * data.intervention_dim) {
+    if (data.intervention_dim > 0) {
+      if (static_cast<std::int64_t>(data.intervention.size()) !=
+          data.length * data.intervention_dim)
+        throw ConfigError(dir + " episode " + std::to_string(e) +
+                          ": avaloha.intervention has other rows than action");
       ep.intervention.assign(static_cast<std::size_t>(data.length), 0);
       for (std::int64_t t = 0; t < data.length; ++t)
         for (int a = 0; a < data.intervention_dim; ++a)
