@@ -37,22 +37,27 @@ bool DaggerController::decide(const host::TickInput& in, host::Command& out) noe
     const bool stalled = stage < world_.max_stage() && in.tick - progress_tick_ >= bound_stall;
     if (lost || stalled) {
       // The whole robot: the demonstrator's plans move both hands and the camera together.
-      expert_on_ = true;
       // One stage beyond the best the policy reached, after a loss too: handing back at the lost
       // stage lets a policy that drops the object drop it again, for ever (seen with an
       // undertrained one); one up a takeover, and the episode ends in max_stage takeovers.
       goal_ = std::min(best_ + 1, world_.max_stage());
-      ++counters_.takeovers;
-      ++(lost ? counters_.losses : counters_.stalls);
+      expert_on_ = true;
       if (expert_started_) {
         expert_.resume(in);
       } else {
         try {
           expert_.start(in);
+          expert_started_ = true;
         } catch (const std::exception&) {
-          expert_on_ = false;  // no plan: the policy goes on
+          // No plan (the task's planner refused): the policy goes on, tried again a bound on.
+          expert_on_ = false;
+          progress_tick_ = in.tick;
+          below_since_ = -1;
         }
-        expert_started_ = true;
+      }
+      if (expert_on_) {
+        ++counters_.takeovers;
+        ++(lost ? counters_.losses : counters_.stalls);
       }
     }
   } else if ((stage >= goal_ && goal_ < world_.max_stage()) || expert_.finished()) {

@@ -210,9 +210,4 @@ bool RecoveringDemo::decide(const host::TickInput& in, host::Command& out) noexc
   return true;
 }
 
-std::size_t RecoveringDemo::max_ticks(double period_s) noexcept {
-  // A release and a whole plan, each tried up to three times, with margin.
-  return static_cast<std::size_t>(120.0 / period_s);
-}
-
 }  // namespace avaloha::app

@@ -56,8 +56,6 @@ class RecoveringDemo final : public host::Controller {
   bool releasing() const noexcept { return phase_ == Phase::kRelease; }
   int takeovers() const noexcept { return takeovers_; }
   int continued() const noexcept { return continued_; }  // takeovers that went on with the plan
-  // Ticks a takeover may take: the release and a whole plan, with a margin.
-  static std::size_t max_ticks(double period_s) noexcept;
 
  private:
   enum class Phase : std::uint8_t { kRelease, kTask, kDone };
