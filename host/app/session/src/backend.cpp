@@ -71,6 +71,20 @@ int Backend::stage() {
   return -1;
 }
 
+namespace {
+bool is_leader(std::string_view arm) {
+  const auto* d = protocol::find_arm(arm);
+  return d && d->role == protocol::ArmRole::kLeader;
+}
+}  // namespace
+
+std::vector<hal::Arm*> Backend::recorded_arms() const {
+  std::vector<hal::Arm*> out;
+  for (hal::Arm* a : arms)
+    if (!is_leader(a->name())) out.push_back(a);
+  return out;
+}
+
 std::vector<std::string> Backend::joint_names() const {
   std::vector<std::string> names;
   for (hal::Arm* a : arms)
@@ -160,10 +174,6 @@ namespace {
 bool needs_leaders(const RunConfig& cfg) {
   return cfg.controller.type == ControllerType::kTeleop &&
          cfg.controller.teleop.hands == host::teleop::Hands::kLeaders;
-}
-bool is_leader(std::string_view arm) {
-  const auto* d = protocol::find_arm(arm);
-  return d && d->role == protocol::ArmRole::kLeader;
 }
 }  // namespace
 

@@ -204,6 +204,24 @@ class SharedSink final : public host::TickSink {
   std::vector<double> who_, proposal_;
 };
 
+// The joints of a backend's recorded arms, as the recorder flattens them.
+std::vector<int> recorded_joints(const Backend& b) {
+  std::vector<int> out;
+  for (hal::Arm* a : b.recorded_arms())
+    out.push_back(a->joint_count());
+  return out;
+}
+
+// What a shared or DAgger episode adds after the session's series: who commanded each recorded
+// arm, and what the driver proposed for its joints.
+std::vector<std::pair<std::string, int>> shared_extras(const Backend& b) {
+  int joints = 0;
+  const auto arms = recorded_joints(b);
+  for (int n : arms)
+    joints += n;
+  return {{"intervention", static_cast<int>(arms.size())}, {"/policy_action", joints}};
+}
+
 // Shared control: the config's own type (act, scripted, ...) drives and the operator of its
 // teleop block takes over. The episode is the whole run, with /observations/intervention (1
 // where the operator commanded the arm) and /policy_action (what the driving controller
@@ -216,11 +234,9 @@ class SharedKind final : public SessionController {
     policy_ = policy_kind_->make(ctx);
     operator_ = operator_kind_.make(ctx);
     std::vector<std::string> names;
-    arms_.clear();
-    for (hal::Arm* a : ctx.backend.arms) {
+    for (hal::Arm* a : ctx.backend.arms)
       names.emplace_back(a->name());
-      if (!leader(a->name())) arms_.push_back(a->joint_count());  // as the recorder flattens
-    }
+    arms_ = recorded_joints(ctx.backend);
     auto c = std::make_unique<tp::SharedController>(*policy_, *operator_kind_.teleop(),
                                                     teleop_arms(names));
     shared_ = c.get();
@@ -228,13 +244,7 @@ class SharedKind final : public SessionController {
   }
   std::size_t planned_ticks() const noexcept override { return policy_kind_->planned_ticks(); }
   std::vector<std::pair<std::string, int>> extras(const Backend& b) const override {
-    int arms = 0, joints = 0;
-    for (hal::Arm* a : b.arms)
-      if (!leader(a->name())) {
-        ++arms;
-        joints += a->joint_count();
-      }
-    return {{"intervention", arms}, {"/policy_action", joints}};
+    return shared_extras(b);
   }
   host::TickSink* episode_sink(host::EpisodeWriter& episode, std::size_t first_extra) override {
     sink_ = std::make_unique<SharedSink>(*shared_, episode, first_extra, arms_);
@@ -266,10 +276,6 @@ class SharedKind final : public SessionController {
   tp::TeleopController* teleop() noexcept override { return operator_kind_.teleop(); }
 
  private:
-  static bool leader(std::string_view name) {
-    const auto* d = protocol::find_arm(name);
-    return d && d->role == protocol::ArmRole::kLeader;
-  }
   std::unique_ptr<SessionController> policy_kind_;
   TeleopKind operator_kind_;
   std::unique_ptr<host::Controller> policy_, operator_;  // the shared controller's two halves
@@ -277,16 +283,6 @@ class SharedKind final : public SessionController {
   std::vector<int> arms_;                                // joints of the recorded arms
   std::unique_ptr<SharedSink> sink_;
 };
-
-// The joints of a backend's recorded arms (not the leaders), as the recorder flattens them.
-std::vector<int> recorded_joints(const Backend& b) {
-  std::vector<int> out;
-  for (hal::Arm* a : b.arms) {
-    const auto* d = protocol::find_arm(a->name());
-    if (!(d && d->role == protocol::ArmRole::kLeader)) out.push_back(a->joint_count());
-  }
-  return out;
-}
 
 // DAgger in simulation: the config's own type drives, the task's demonstrator takes over on the
 // rule. Recorded as shared control is (the demonstrator as the operator), plus the rule's counts.
@@ -311,11 +307,7 @@ class DaggerKind final : public SessionController {
   }
   std::size_t planned_ticks() const noexcept override { return policy_kind_->planned_ticks(); }
   std::vector<std::pair<std::string, int>> extras(const Backend& b) const override {
-    const auto joints = recorded_joints(b);
-    int total = 0;
-    for (int n : joints)
-      total += n;
-    return {{"intervention", static_cast<int>(joints.size())}, {"/policy_action", total}};
+    return shared_extras(b);
   }
   host::TickSink* episode_sink(host::EpisodeWriter& episode, std::size_t first_extra) override {
     sink_ = std::make_unique<SharedSink>(*dagger_, episode, first_extra, joints_);

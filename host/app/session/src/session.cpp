@@ -25,11 +25,6 @@ using json = nlohmann::json;
 
 namespace {
 
-bool is_leader(std::string_view arm) {
-  const auto* d = protocol::find_arm(arm);
-  return d && d->role == protocol::ArmRole::kLeader;
-}
-
 // The loop's settings: the period, limits and the safety envelope's speeds joint by joint from
 // the robot description (the positions come from each arm's own limits: the model's in
 // simulation, the servos' after calibration).
@@ -83,8 +78,8 @@ host::EpisodeInfo episode_info(const RunConfig& c, const Backend& b) {
   info.fps = 1.0 / b.period_s;
   info.sim = b.kind != BackendKind::kDxl;
   info.backend = std::string(name_of(b.kind));
-  for (hal::Arm* a : b.arms)  // the robot's joints; leader arms (last) are not recorded
-    for (int j = 0; j < a->joint_count() && !is_leader(a->name()); ++j)
+  for (hal::Arm* a : b.recorded_arms())  // the robot's joints, not the leaders'
+    for (int j = 0; j < a->joint_count(); ++j)
       info.joint_names.push_back(protocol::qualified_joint(a->name(), a->joint_name(j)));
   for (hal::Camera* cam : b.cameras)
     info.cameras.push_back({std::string(cam->name()), cam->width(), cam->height()});

@@ -44,6 +44,9 @@ struct Backend {
   int stage();
   // "left_waist", ...: the same names on every backend (protocol/robot_description.hpp).
   std::vector<std::string> joint_names() const;
+  // The arms an episode records, in loop order: all but the leader arms (last in the loop),
+  // whose joints are the action, not an observation.
+  std::vector<hal::Arm*> recorded_arms() const;
 
  private:
   void release() noexcept;
