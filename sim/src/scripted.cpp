@@ -476,8 +476,23 @@ void point(std::vector<PlanPoint>& out, double& t, double dt, const Vec3& p,
   out.push_back(w);
 }
 
-bool grasped_from_the_side(std::string_view task) {
-  return task == "hook_package" || task == "pour_test_tube";
+// The demonstrators, one row a task: what plans it, and whether its hands take the objects from
+// the side (level) rather than from above.
+struct Demonstrator {
+  std::string_view task;
+  DemoPlan (*plan)(const World&);
+  bool side;
+};
+constexpr Demonstrator kDemonstrators[] = {
+    {"peg_insertion", peg_insertion, false}, {"slot_insertion", slot_insertion, false},
+    {"hook_package", hook_package, true},    {"pour_test_tube", pour_test_tube, true},
+    {"thread_needle", thread_needle, false},
+};
+
+const Demonstrator* find_demonstrator(std::string_view task) noexcept {
+  for (const Demonstrator& d : kDemonstrators)
+    if (d.task == task) return &d;
+  return nullptr;
 }
 
 }  // namespace
@@ -506,7 +521,8 @@ std::array<HandState, 2> hand_states(const World& w) {
 DemoPlan plan_release(const World& w) {
   DemoPlan plan;
   const auto hands = hand_states(w);
-  const bool side = grasped_from_the_side(w.task().name);
+  const Demonstrator* d = find_demonstrator(w.task().name);
+  const bool side = d && d->side;
   std::array<double, 2> end{};
   for (int s = 0; s < 2; ++s) {
     const HandState& h = hands[static_cast<std::size_t>(s)];
@@ -550,16 +566,11 @@ DemoPlan plan_release(const World& w) {
 }
 
 bool has_demonstrator(std::string_view task) noexcept {
-  return task == "peg_insertion" || task == "slot_insertion" || task == "hook_package" ||
-         task == "pour_test_tube" || task == "thread_needle";
+  return find_demonstrator(task) != nullptr;
 }
 
 DemoPlan plan_demo(const World& world) {
-  if (world.task().name == "peg_insertion") return peg_insertion(world);
-  if (world.task().name == "slot_insertion") return slot_insertion(world);
-  if (world.task().name == "hook_package") return hook_package(world);
-  if (world.task().name == "pour_test_tube") return pour_test_tube(world);
-  if (world.task().name == "thread_needle") return thread_needle(world);
+  if (const Demonstrator* d = find_demonstrator(world.task().name)) return d->plan(world);
   throw SimError("no scripted demonstrator for task '" + std::string(world.task().name) + "'");
 }
 
