@@ -167,8 +167,8 @@ class TeleopKind final : public SessionController {
   std::unique_ptr<TeleopGate> gate_;
 };
 
-// Stages a shared-control tick's record (who commanded each recorded arm, what the policy
-// proposed) before the episode takes the tick.
+// Stages a shared-control tick's record (who commanded each recorded arm, from the tick's record;
+// what the policy proposed, from the controller) before the episode takes the tick.
 class SharedSink final : public host::TickSink {
  public:
   SharedSink(const tp::ControlRecord& c, host::EpisodeWriter& episode, std::size_t first,
@@ -184,7 +184,7 @@ class SharedSink final : public host::TickSink {
     const host::Command& p = c_.proposal();
     std::size_t k = 0;
     for (std::size_t a = 0; a < joints_.size(); ++a) {
-      who_[a] = c_.commanders()[a] == tp::Commander::kOperator ? 1.0 : 0.0;
+      who_[a] = r.operated[a];  // as the loop wrote it (Command::operated)
       // An arm the policy gave no joints for (late chunk, a Cartesian goal): what it held.
       const bool joints = c_.proposal_valid() && p.valid[a];
       for (int j = 0; j < joints_[a]; ++j, ++k)

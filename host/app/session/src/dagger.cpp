@@ -6,8 +6,6 @@
 
 namespace avaloha::app {
 
-namespace tp = host::teleop;
-
 DaggerController::DaggerController(host::Controller& policy, RecoveringDemo& expert,
                                    const sim::World& world, double period_s, const DaggerRule& rule)
     : policy_(policy), expert_(expert), world_(world), period_s_(period_s), rule_(rule) {}
@@ -19,7 +17,6 @@ void DaggerController::start(const host::TickInput& first) {
   below_since_ = done_since_ = -1;
   expert_on_ = expert_started_ = false;
   counters_ = {};
-  who_ = {};
 }
 
 bool DaggerController::decide(const host::TickInput& in, host::Command& out) noexcept {
@@ -78,11 +75,8 @@ bool DaggerController::decide(const host::TickInput& in, host::Command& out) noe
   } else {
     out = proposal_;
   }
-  const auto who = expert_on_ ? tp::Commander::kOperator : tp::Commander::kPolicy;
-  for (std::size_t a = 0; a < in.arms.size() && a < who_.size(); ++a) {
-    who_[a] = who;
-    out.operated[a] = who == tp::Commander::kOperator ? 1 : 0;
-  }
+  for (std::size_t a = 0; a < in.arms.size() && a < out.operated.size(); ++a)
+    out.operated[a] = expert_on_ ? 1 : 0;
   done_since_ = stage == world_.max_stage() ? (done_since_ < 0 ? in.tick : done_since_) : -1;
   return ok;
 }

@@ -15,12 +15,12 @@ namespace avaloha::host::teleop {
 // Who commanded an arm in a tick (the episode's /observations/intervention: 1 = the operator).
 enum class Commander : std::uint8_t { kPolicy = 0, kOperator = 1 };
 
-// What a tick of shared control records, whoever takes over (an operator, a demonstrator):
-// read by the episode's sink on the loop thread after decide().
+// What a tick of shared control records beside who commanded (Command::operated, set by the
+// controller), whoever takes over (an operator, a demonstrator): read by the episode's sink on
+// the loop thread after decide().
 class ControlRecord {
  public:
   virtual ~ControlRecord() = default;
-  virtual const std::array<Commander, kMaxArms>& commanders() const noexcept = 0;
   // The driving controller's proposal, arm by arm (an arm it left alone: the target it held).
   virtual const Command& proposal() const noexcept = 0;
   virtual bool proposal_valid() const noexcept = 0;
@@ -46,7 +46,7 @@ class SharedController final : public Controller, public ControlRecord {
   bool decide(const TickInput& in, Command& out) noexcept override;
   bool finished() const noexcept override { return op_.finished() || policy_.finished(); }
 
-  const std::array<Commander, kMaxArms>& commanders() const noexcept override { return who_; }
+  const std::array<Commander, kMaxArms>& commanders() const noexcept { return who_; }
   const Command& proposal() const noexcept override { return proposal_; }
   bool proposal_valid() const noexcept override { return policy_ok_; }
   const SharedCounters& counters() const noexcept { return counters_; }

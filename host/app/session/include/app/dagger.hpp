@@ -39,13 +39,9 @@ class DaggerController final : public host::Controller, public host::teleop::Con
   // The policy's own end, or the task done and held for a second.
   bool finished() const noexcept override;
 
-  const std::array<host::teleop::Commander, host::kMaxArms>& commanders() const noexcept override {
-    return who_;
-  }
   const host::Command& proposal() const noexcept override { return proposal_; }
   bool proposal_valid() const noexcept override { return policy_ok_; }
   const DaggerCounters& counters() const noexcept { return counters_; }
-  bool expert_driving() const noexcept { return expert_on_; }
 
  private:
   host::Controller& policy_;
@@ -55,7 +51,6 @@ class DaggerController final : public host::Controller, public host::teleop::Con
   DaggerRule rule_;
   host::Command proposal_{};
   bool policy_ok_ = false, expert_on_ = false, expert_started_ = false;
-  std::array<host::teleop::Commander, host::kMaxArms> who_{};
   int best_ = 0, goal_ = 0;
   std::int64_t progress_tick_ = 0, below_since_ = -1, done_since_ = -1, tick_ = 0;
   DaggerCounters counters_;
