@@ -316,5 +316,67 @@ TEST(Collect, DaggerEpisodesSayWhoCommandedAndNeverShareAFolderWithDemonstration
   EXPECT_NE(r.out.find("nowhere"), std::string::npos) << r.out;
 }
 
+// Behaviour cloning's arm of a DAgger comparison: demonstrations collected until they hold the
+// ticks the demonstrator commanded in the DAgger folder, and not one episode more.
+TEST(Collect, MatchedDemonstrationsReachTheDemonstratorsTicksOfADaggerFolderAndStopThere) {
+  const auto dir = scratch("matched");
+  auto r = run_avaloha(
+      "collect --dagger --stall-s 1 --task peg_insertion --episodes 3 --first-seed 40 "
+      "--cameras none --out " +
+      (dir / "d").string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  std::int64_t expert = 0;
+  const json dagger = read_json(dir / "d" / "index.json");
+  for (const auto& a : dagger["attempts"])
+    if (a["success"].get<bool>()) expert += a["dagger"]["expert_ticks"].get<std::int64_t>();
+  ASSERT_GT(expert, 0);
+  r = run_avaloha(
+      "collect --task peg_insertion --episodes 50 --cameras none --json --match-ticks " +
+      (dir / "d").string() + " --out " + (dir / "m").string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto from = r.out.find('{'), to = r.out.rfind('}');
+  ASSERT_NE(from, std::string::npos) << r.out;
+  const json report = json::parse(r.out.substr(from, to - from + 1));
+  EXPECT_EQ(report["target_ticks"], expert);
+  const json index = read_json(dir / "m" / "index.json");
+  std::int64_t kept = 0, last = 0;
+  for (const auto& a : index["attempts"])
+    if (a["success"].get<bool>()) {
+      last = a["ticks"].get<std::int64_t>();
+      kept += last;
+    }
+  EXPECT_EQ(report["ticks"], kept);
+  EXPECT_GE(kept, expert) << "the demonstrations hold at least the demonstrator's ticks";
+  EXPECT_LT(kept - last, expert) << "and stop at the episode that reaches them";
+  EXPECT_LT(report["episodes"].get<int>(), 50) << "--episodes is a cap, not the aim";
+  EXPECT_EQ(index["matched"]["ticks"], expert);
+  // Run again: nothing more to collect. A cap below what the ticks need says what to raise.
+  r = run_avaloha(
+      "collect --task peg_insertion --episodes 50 --cameras none --json --match-ticks " +
+      (dir / "d").string() + " --out " + (dir / "m").string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_EQ(read_json(dir / "m" / "index.json")["attempts"].size(), index["attempts"].size());
+  ASSERT_GE(report["episodes"].get<int>(), 2) << "one demonstration holds fewer ticks";
+  r = run_avaloha("collect --task peg_insertion --episodes 1 --cameras none --match-ticks " +
+                  (dir / "d").string() + " --out " + (dir / "m2").string());
+  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_NE(r.out.find("raise --episodes"), std::string::npos) << r.out;
+  r = run_avaloha("collect --task peg_insertion --cameras none --match-ticks " +
+                  (dir / "d").string() + " --match-ticks " + (dir / "d").string() + "/ --out " +
+                  (dir / "m2").string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("given twice"), std::string::npos) << r.out;
+  // A folder without an index, and --match-ticks with --dagger, are named.
+  fs::create_directories(dir / "empty");
+  r = run_avaloha("collect --task peg_insertion --cameras none --match-ticks " +
+                  (dir / "empty").string() + " --out " + (dir / "m3").string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("has no index.json"), std::string::npos) << r.out;
+  r = run_avaloha("collect --dagger --task peg_insertion --cameras none --match-ticks " +
+                  (dir / "d").string() + " --out " + (dir / "m4").string());
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("not with --dagger"), std::string::npos) << r.out;
+}
+
 }  // namespace
 }  // namespace avaloha::testing

@@ -15,6 +15,7 @@
 #include <nlohmann/json.hpp>
 #include <set>
 
+#include "app/dataset.hpp"
 #include "app/run_config.hpp"
 #include "app/sweep.hpp"
 #include "support/deep_json.hpp"
@@ -294,6 +295,145 @@ TEST(SweepFile, WithLeRobotAsTheTrainerThePlanNamesWhatItCannotRunBeforeAnything
   base["train"]["lerobot_train"] = "/bin/true";
   std::ofstream(dir / "found.json") << base.dump();
   EXPECT_EQ(run_avaloha("sweep plan " + (dir / "found.json").string()).code, 0);
+}
+
+// The tiny sweep as DAgger rounds: one task, the AV configuration, `rounds` rounds of one episode
+// with the demonstrator taking over after half a second without progress. (Slot insertion for a
+// run: the demonstrator finishes it from where a 10-step policy leaves the arms; on peg insertion
+// it does not yet, docs/ACT.md.)
+fs::path write_dagger_sweep(const fs::path& dir, const fs::path& out, int rounds,
+                            const std::string& task = "peg_insertion") {
+  json j;
+  std::ifstream(write_sweep(dir, out)) >> j;
+  j["name"] = "tiny_dagger";
+  j["tasks"] = {task};
+  j["configurations"] = {"AV"};
+  j["dagger"] = {{"rounds", rounds},          {"episodes", 1},  {"first_seed", 500},
+                 {"matched_first_seed", 800}, {"stall_s", 0.5}, {"max_ticks", 1500}};
+  const auto path = dir / "dagger.json";
+  std::ofstream(path) << j.dump(2);
+  return path;
+}
+
+std::string arg_of(const app::SweepUnit& u, const std::string& flag) {
+  const auto it = std::find(u.args.begin(), u.args.end(), flag);
+  return it == u.args.end() || it + 1 == u.args.end() ? std::string() : *(it + 1);
+}
+
+std::vector<std::string> args_of(const app::SweepUnit& u, const std::string& flag) {
+  std::vector<std::string> v;
+  for (auto it = u.args.begin(); it != u.args.end(); ++it)
+    if (*it == flag && it + 1 != u.args.end()) v.push_back(*(it + 1));
+  return v;
+}
+
+TEST(SweepFile, DaggerRoundsChainEachRoundsPolicyToTheNextAndMatchBehaviourCloningToItsTicks) {
+  const auto dir = scratch("dagger_plan");
+  const auto spec = app::read_sweep(write_dagger_sweep(dir, dir / "out", 2).string());
+  EXPECT_EQ(app::sweep_stages(spec),
+            (std::vector<std::string>{"collect", "train", "dagger1", "match1", "train1", "dagger2",
+                                      "match2", "train2", "eval", "report"}));
+  EXPECT_EQ(app::stage_kind("match2"), "collect");
+  EXPECT_EQ(app::stage_kind("train2"), "train");
+  const auto units = app::plan_sweep(spec);
+  std::map<std::string, app::SweepUnit> by;
+  for (const auto& u : units)
+    by[u.id] = u;
+  // collect, train x 5, dagger x 2, match x 2, eval x 5, report
+  ASSERT_EQ(units.size(), 16u);
+  const auto& base = by.at("train:peg_insertion:AV");
+  const auto& d1 = by.at("dagger:peg_insertion:AV:1");
+  const auto& d2 = by.at("dagger:peg_insertion:AV:2");
+  const auto& t1 = by.at("train:peg_insertion:AV:dagger1");
+  const auto& t2 = by.at("train:peg_insertion:AV:dagger2");
+  const auto& b2 = by.at("train:peg_insertion:AV:bc2");
+  const auto& m2 = by.at("match:peg_insertion:AV:2");
+  // Round k's policy drives round k+1's episodes.
+  EXPECT_EQ(d1.deps, std::vector<std::string>{base.id});
+  EXPECT_EQ(arg_of(d1, "--checkpoint"), base.dir + "/checkpoints/last/pretrained_model");
+  EXPECT_EQ(d2.deps, std::vector<std::string>{t1.id});
+  EXPECT_EQ(arg_of(d2, "--checkpoint"), t1.dir + "/checkpoints/last/pretrained_model");
+  EXPECT_NE(std::find(d1.args.begin(), d1.args.end(), "--dagger"), d1.args.end());
+  EXPECT_EQ(arg_of(d1, "--stall-s"), "0.5");
+  EXPECT_NE(arg_of(d1, "--first-seed"), arg_of(d2, "--first-seed")) << "unseen starts a round";
+  // Round 2 trains on the demonstrations and both rounds, with the operator's labels.
+  const auto demos = arg_of(base, "--dataset");
+  EXPECT_EQ(arg_of(t2, "--dataset"), demos);
+  EXPECT_EQ(args_of(t2, "--add-dataset"),
+            (std::vector<std::string>{d1.dir + "/data", d2.dir + "/data"}));
+  EXPECT_EQ(arg_of(t2, "--labels"), "operator");
+  // Behaviour cloning beside it: demonstrations matched to both rounds' ticks, no labels.
+  EXPECT_EQ(args_of(m2, "--match-ticks"), args_of(t2, "--add-dataset"));
+  EXPECT_EQ(m2.deps, (std::vector<std::string>{d1.id, d2.id}));
+  EXPECT_EQ(args_of(b2, "--add-dataset"), std::vector<std::string>{m2.dir + "/data"});
+  EXPECT_EQ(arg_of(b2, "--labels"), "");
+  EXPECT_EQ(arg_of(m2, "--first-seed"), arg_of(by.at("match:peg_insertion:AV:1"), "--first-seed"))
+      << "round 2's matched demonstrations hold round 1's";
+  // Every policy of the cell from the same seed: they differ by their data alone.
+  for (const auto* t : {&t1, &t2, &b2})
+    EXPECT_EQ(arg_of(*t, "--seed"), arg_of(base, "--seed")) << t->id;
+  EXPECT_EQ(by.at("eval:peg_insertion:AV:bc2").deps, std::vector<std::string>{b2.id});
+  // Stage order holds every dependency before its unit.
+  const auto stages = app::sweep_stages(spec);
+  const auto rank = [&](const std::string& st) {
+    return std::find(stages.begin(), stages.end(), st) - stages.begin();
+  };
+  for (const auto& u : units)
+    for (const auto& d : u.deps)
+      EXPECT_LT(rank(by.at(d).stage), rank(u.stage)) << u.id << " after " << d;
+  // What the rounds cannot run is refused when the file is read, by name.
+  json j;
+  std::ifstream(spec.file) >> j;
+  struct Case {
+    std::string pointer;
+    json value;
+    std::string says;
+  };
+  for (const Case& c :
+       {Case{"/configurations", {"AV", "Wrist"}, "DAgger rounds take the AV configurations"},
+        Case{"/dagger/labels", "expert", "'labels' must be operator, all or weighted"},
+        Case{"/dagger/rounds", 0, "'rounds' must be 1..20"},
+        Case{"/dagger/first_seed", 1000, "overlaps eval.seed_start"},
+        Case{"/dagger/matched_first_seed", 501, "overlaps dagger.first_seed"},
+        Case{"/dagger/stall", 1, "unknown key 'stall'"}}) {
+    json bad = j;
+    bad[json::json_pointer(c.pointer)] = c.value;
+    std::ofstream(dir / "bad.json") << bad.dump();
+    const auto r = run_avaloha("sweep plan " + (dir / "bad.json").string());
+    EXPECT_EQ(r.code, 2) << c.pointer << ": " << r.out;
+    EXPECT_NE(r.out.find(c.says), std::string::npos) << c.pointer << ": " << r.out;
+  }
+}
+
+// A round as a user runs it: the policy, its episodes corrected, the matched demonstrations, the
+// two policies trained after them, three evaluations, and the table with each policy's ticks.
+TEST(SweepCli, ATinyDaggerSweepRunsItsRoundToATableOfPoliciesAtMatchedDemonstratedTicks) {
+  const auto dir = scratch("dagger_run");
+  const auto file = write_dagger_sweep(dir, dir / "out", 1, "slot_insertion");
+  const auto r = run_avaloha("sweep run " + file.string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("dagger1: 1/1 done"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("train1: 2/2 done"), std::string::npos) << r.out;
+  const auto demos = app::demonstrated_ticks((dir / "out/collect/slot_insertion/data").string());
+  const auto corrected =
+      app::demonstrated_ticks((dir / "out/dagger/slot_insertion/AV/round1/data").string());
+  const auto matched =
+      app::demonstrated_ticks((dir / "out/match/slot_insertion/AV/round1/data").string());
+  EXPECT_GT(corrected, 0) << "the demonstrator took over the tiny policy";
+  EXPECT_GE(matched, corrected);
+  std::map<std::string, json> cell;
+  for (const auto& c : cells_of(dir / "out"))
+    cell[c["label"].get<std::string>()] = c;
+  ASSERT_EQ(cell.size(), 3u) << cells_of(dir / "out").dump();
+  EXPECT_EQ(cell.at("AV")["demonstrated_ticks"], demos);
+  EXPECT_EQ(cell.at("AV DAgger round 1")["demonstrated_ticks"], demos + corrected);
+  EXPECT_EQ(cell.at("AV BC matched to round 1")["demonstrated_ticks"], demos + matched);
+  for (const auto& [label, c] : cell)
+    EXPECT_EQ(c["stages"][0]["episodes"], 2) << label;
+  std::ifstream md(dir / "out" / "report" / "table.md");
+  const std::string table((std::istreambuf_iterator<char>(md)), {});
+  EXPECT_NE(table.find("| configuration | demonstrated ticks |"), std::string::npos) << table;
+  EXPECT_NE(table.find("| dagger1 |"), std::string::npos) << "its cost: " << table;
 }
 
 TEST(SweepCli, ATrainingUnitWithTwoRanksRunsAsTwoGlooProcesses) {

@@ -28,6 +28,7 @@ struct CollectOptions {
   std::string checkpoint;
   double stall_s = app::DaggerConfig{}.stall_s, lost_s = app::DaggerConfig{}.lost_s;
   std::int64_t max_ticks = 1500;
+  std::vector<std::string> match;
 };
 
 int collect(const CollectOptions& o) {
@@ -46,6 +47,7 @@ int collect(const CollectOptions& o) {
     q.driver = o.checkpoint;
     q.max_ticks = o.max_ticks;
   }
+  q.match = o.match;
   q.format = format;
   q.codec = o.codec;
   q.task_text = o.task_text;
@@ -72,6 +74,7 @@ int collect(const CollectOptions& o) {
     std::cerr << "[" << a.kept << "/" << o.episodes << "] seed " << r.seed << ": stage "
               << r.final_stage << "/" << r.max_stage << (r.success ? " ok" : " FAILED")
               << (!a.file.empty() ? " -> " + a.file : std::string(r.success ? "" : " (dropped)"))
+              << (o.match.empty() ? std::string() : ", " + std::to_string(a.kept_ticks) + " ticks")
               << ", " << static_cast<int>(spent) << " s so far, about "
               << static_cast<int>(per_kept * (o.episodes - a.kept)) << " s left\n";
   };
@@ -80,6 +83,10 @@ int collect(const CollectOptions& o) {
               << " episodes already there\n";
   });
   if (report.interrupted) std::cerr << "avaloha collect: stopped; the next run resumes here\n";
+  if (report.target_ticks >= 0)
+    std::cerr << "avaloha collect: " << report.kept_ticks << " ticks demonstrated of the "
+              << report.target_ticks << " --match-ticks asks"
+              << (report.done() ? "" : ": raise --episodes or --max-attempts") << "\n";
   if (o.json) {
     print_json(report.to_json(o.task, o.out));
   } else {
@@ -88,7 +95,7 @@ int collect(const CollectOptions& o) {
               << " attempts succeeded); index: " << report.index_path << "\n";
   }
   if (report.interrupted) return 130;
-  return report.kept >= o.episodes ? 0 : 1;
+  return report.done() ? 0 : 1;
 }
 
 }  // namespace
@@ -139,6 +146,12 @@ void register_collect(CLI::App& app) {
       ->check(CLI::Range(0.0, 60.0));
   c->add_option("--max-ticks", o->max_ticks, "--dagger: the longest episode, in ticks (1500)")
       ->check(CLI::Range(100, 1000000));
+  c->add_option("--match-ticks", o->match,
+                "collect demonstrations until their ticks reach the ticks an expert demonstrated "
+                "in this folder (every tick of a demonstration, the demonstrator's of a DAgger "
+                "episode); repeat to add folders; --episodes is then a cap. Behaviour cloning at "
+                "the same demonstrated ticks as DAgger rounds")
+      ->check(CLI::ExistingDirectory);
   c->add_flag("--json", o->json, "print the summary as JSON");
   c->callback([o] { run_subcommand("collect", [&] { return collect(*o); }); });
 }

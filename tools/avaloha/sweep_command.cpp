@@ -55,6 +55,7 @@ int run_plan(const Options& o) {
     for (const auto& u : units)
       out.push_back({{"id", u.id},
                      {"stage", u.stage},
+                     {"variant", u.variant},
                      {"state", state_name(app::unit_state(spec, u))},
                      {"args", u.args},
                      {"dir", u.dir},
@@ -72,7 +73,7 @@ int run_plan(const Options& o) {
     std::cout << "  the file estimates " << spec.estimated_gpu_hours
               << " GPU-hours for all of it\n";
   int todo = 0;
-  for (const auto& stage : app::sweep_stages()) {
+  for (const auto& stage : app::sweep_stages(spec)) {
     int n = 0, done = 0;
     for (const auto& u : units)
       if (u.stage == stage) {

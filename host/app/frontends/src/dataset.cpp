@@ -137,7 +137,37 @@ json attempt_json(const EpisodeResult& r, const std::string& file) {
   return a;
 }
 
+// The ticks of one kept attempt that an expert commanded (see demonstrated_ticks).
+std::int64_t expert_ticks_of(const json& a) {
+  if (a["file"].is_null() || !a["success"].get<bool>()) return 0;
+  if (a.contains("dagger")) return a["dagger"].value("expert_ticks", std::int64_t{0});
+  return a.value("ticks", std::int64_t{0});
+}
+
 }  // namespace
+
+std::int64_t demonstrated_ticks(const std::string& folder) {
+  const fs::path index = fs::path(folder) / "index.json";
+  if (!fs::exists(index))
+    throw ConfigError(folder + " has no index.json: give a folder avaloha collect wrote");
+  json j;
+  try {
+    j = hal::read_json_file(index.string(), "dataset index");
+  } catch (const hal::JsonFileError& e) {
+    throw ConfigError(e.what());
+  }
+  if (!j.is_object() || !j.contains("attempts") || !j["attempts"].is_array())
+    throw ConfigError(index.string() + ": must be an object with \"attempts\": [...]");
+  std::int64_t ticks = 0;
+  try {
+    for (const auto& a : j["attempts"])
+      ticks += expert_ticks_of(a);
+  } catch (const json::exception& e) {
+    throw ConfigError(index.string() + ": an attempt is not as avaloha collect writes it (" +
+                      e.what() + ")");
+  }
+  return ticks;
+}
 
 std::pair<int, int> parse_camera_size(const std::string& text) {
   if (text == "none") return {0, 0};
@@ -163,6 +193,8 @@ json CollectReport::to_json(const std::string& task, const std::string& out) con
           {"episodes", kept},
           {"wanted", wanted},
           {"attempts", attempts},
+          {"ticks", kept_ticks},
+          {"target_ticks", target_ticks < 0 ? json(nullptr) : json(target_ticks)},
           {"success_rate", attempts ? static_cast<double>(successes) / attempts : 0.0},
           {"interrupted", interrupted},
           {"index", index_path}};
@@ -177,6 +209,20 @@ CollectReport collect_dataset(const CollectRequest& q,
   if (q.two_arm && width == 0)
     throw ConfigError("--two-arm re-renders the cameras: it needs --cameras, not none");
   if (q.out.empty()) throw ConfigError("--out: give the dataset folder");
+  if (!q.match.empty() && q.dagger)
+    throw ConfigError(
+        "--match-ticks collects demonstrations to match DAgger episodes: not with "
+        "--dagger");
+  std::int64_t target = -1;
+  std::set<fs::path> matched;
+  for (const auto& m : q.match) {
+    const auto where = fs::weakly_canonical(m);
+    if (where == fs::weakly_canonical(q.out))
+      throw ConfigError("--match-ticks " + m + " is --out itself: match another folder");
+    if (!matched.insert(where).second)
+      throw ConfigError("--match-ticks " + m + " is given twice: each folder counts once");
+    target = std::max<std::int64_t>(target, 0) + demonstrated_ticks(m);
+  }
   const fs::path dir(q.out);
   fs::create_directories(dir);
   const FolderLock lock(dir, ".collect.lock", "collected by another avaloha collect");
@@ -185,7 +231,9 @@ CollectReport collect_dataset(const CollectRequest& q,
   std::set<std::uint64_t> tried;
   CollectReport report;
   report.wanted = q.episodes;
+  report.target_ticks = target;
   report.index_path = (dir / "index.json").string();
+  if (target >= 0) index["matched"] = {{"folders", q.match}, {"ticks", target}};
   const bool lerobot = q.format == RecordFormat::kLeRobot;
   if (lerobot && q.two_arm)
     throw ConfigError(
@@ -224,6 +272,7 @@ CollectReport collect_dataset(const CollectRequest& q,
                           " but it is not in " + dir.string() + ": restore it or remove its entry");
       if (a["success"].get<bool>()) ++report.kept;
     }
+    report.kept_ticks += expert_ticks_of(a);
   }
   report.resumed = report.kept > 0;
   if (report.resumed && on_resume) on_resume(report.kept);
@@ -248,8 +297,9 @@ CollectReport collect_dataset(const CollectRequest& q,
   const int max_attempts = q.max_attempts > 0 ? q.max_attempts : 2 * q.episodes;
   std::uint64_t seed = q.first_seed;
   auto stopped = [&] { return q.stop && q.stop->load(); };
-  while (report.kept < q.episodes && static_cast<int>(index["attempts"].size()) < max_attempts &&
-         !stopped()) {
+  // With --match-ticks, `episodes` caps what the ticks ask.
+  while (!report.done() && report.kept < q.episodes &&
+         static_cast<int>(index["attempts"].size()) < max_attempts && !stopped()) {
     while (tried.count(seed))
       ++seed;
     std::int64_t in_dataset = 0;
@@ -301,8 +351,10 @@ CollectReport collect_dataset(const CollectRequest& q,
       }
     }
     index["attempts"].push_back(attempt_json(r, attempt.file));
+    report.kept_ticks += expert_ticks_of(index["attempts"].back());
     save_index(dir, index);
     attempt.kept = report.kept;
+    attempt.kept_ticks = report.kept_ticks;
     if (on_attempt) on_attempt(attempt);
     ++seed;
   }

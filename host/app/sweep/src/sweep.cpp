@@ -147,8 +147,9 @@ void write_json_atomically(const fs::path& path, const json& j) {
 
 bool output_present(const SweepSpec& s, const SweepUnit& u) {
   const fs::path d(u.dir);
-  if (u.stage == "collect") return fs::exists(d / "data" / "index.json");
-  if (u.stage == "train") {  // the last checkpoint is the last step (not one a Ctrl-C wrote)
+  const auto kind = stage_kind(u.stage);
+  if (kind == "collect") return fs::exists(d / "data" / "index.json");
+  if (kind == "train") {  // the last checkpoint is the last step (not one a Ctrl-C wrote)
     const auto step = d / "checkpoints" / "last" / "training_state" / "training_step.json";
     if (!fs::exists(step)) return false;
     try {
@@ -157,7 +158,7 @@ bool output_present(const SweepSpec& s, const SweepUnit& u) {
       return false;
     }
   }
-  if (u.stage == "eval") return fs::exists(d / "eval.json");
+  if (kind == "eval") return fs::exists(d / "eval.json");
   return fs::exists(fs::path(s.out) / "report" / "report.json");
 }
 
@@ -295,13 +296,27 @@ int attempt(const SweepUnit& u, const UnitLauncher& l, const std::string& log) {
 
 const SweepResources& SweepSpec::resources_of(const std::string& stage) const {
   static const SweepResources fallback;
-  const auto it = resources.find(stage);
+  const auto it = resources.find(stage_kind(stage));
   return it == resources.end() ? fallback : it->second;
 }
 
-const std::vector<std::string>& sweep_stages() {
-  static const std::vector<std::string> s = {"collect", "train", "eval", "report"};
-  return s;
+int SweepSpec::matched_cap(int round) const {
+  const std::int64_t cap = std::int64_t{round} * dagger_episodes * dagger_max_ticks / 100 + 1;
+  return static_cast<int>(std::clamp<std::int64_t>(cap, 1, 10000));
+}
+
+std::vector<std::string> sweep_stages(const SweepSpec& s) {
+  std::vector<std::string> stages = {"collect", "train"};
+  for (int k = 1; k <= s.dagger_rounds; ++k)
+    for (const char* st : {"dagger", "match", "train"})
+      stages.push_back(st + std::to_string(k));
+  stages.insert(stages.end(), {"eval", "report"});
+  return stages;
+}
+
+std::string stage_kind(const std::string& stage) {
+  const auto name = stage.substr(0, stage.find_first_of("0123456789"));
+  return name == "dagger" || name == "match" ? "collect" : name;
 }
 
 SweepSpec read_sweep(const std::string& path) {
@@ -310,7 +325,7 @@ SweepSpec read_sweep(const std::string& path) {
   s.file = fs::absolute(path).lexically_normal().string();
   only_keys(j,
             {"name", "out", "seed", "tasks", "configurations", "collect", "train", "eval",
-             "retries", "resources", "slurm", "estimated_gpu_hours", "comment"},
+             "retries", "resources", "slurm", "estimated_gpu_hours", "dagger", "comment"},
             path);
   field(j, "name", s.name, path);
   if (s.name.empty()) s.name = fs::path(path).stem().string();
@@ -418,14 +433,76 @@ SweepSpec read_sweep(const std::string& path) {
     if (s.eval_episodes < 1 || s.eval_jobs < 1 || s.eval_ticks < 0)
       bad(where, "episodes and jobs must be >= 1, ticks >= 0");
   }
-  // Seeds are at most 2^63 - 1 (field's range) and episodes 10,000: no sum below wraps.
-  // Evaluation starts must be unseen: they may not overlap the collection's seeds.
-  if (s.eval_seed_start < s.first_seed + 2 * static_cast<std::uint64_t>(s.episodes) &&
-      s.eval_seed_start + s.eval_episodes > s.first_seed)
-    bad(path, "eval.seed_start " + std::to_string(s.eval_seed_start) +
-                  " overlaps the collection's seeds (" + std::to_string(s.first_seed) + ".." +
-                  std::to_string(s.first_seed + 2 * s.episodes - 1) +
-                  " with retries); start the evaluation above them");
+  if (j.contains("dagger")) {
+    const auto& d = j["dagger"];
+    const auto where = path + ": dagger";
+    only_keys(d,
+              {"rounds", "episodes", "max_attempts", "first_seed", "matched_first_seed", "stall_s",
+               "lost_s", "max_ticks", "labels", "policy_weight"},
+              where);
+    field(d, "rounds", s.dagger_rounds, where);
+    field(d, "episodes", s.dagger_episodes, where);
+    field(d, "max_attempts", s.dagger_attempts, where);
+    field(d, "first_seed", s.dagger_first_seed, where);
+    field(d, "matched_first_seed", s.matched_first_seed, where);
+    field(d, "stall_s", s.stall_s, where);
+    field(d, "lost_s", s.lost_s, where);
+    field(d, "max_ticks", s.dagger_max_ticks, where);
+    field(d, "labels", s.labels, where);
+    field(d, "policy_weight", s.policy_weight, where);
+    if (s.dagger_rounds < 1 || s.dagger_rounds > 20) bad(where, "'rounds' must be 1..20");
+    if (s.dagger_episodes < 1 || s.dagger_episodes > 3000) bad(where, "'episodes' must be 1..3000");
+    if (s.dagger_attempts != 0 &&
+        (s.dagger_attempts < s.dagger_episodes || s.dagger_attempts > 15000))
+      bad(where, "'max_attempts' must be 0 (5 x episodes) or episodes..15000");
+    if (!(s.stall_s >= 0.1 && s.stall_s <= 600) || !(s.lost_s >= 0 && s.lost_s <= 60))
+      bad(where, "'stall_s' must be 0.1..600 and 'lost_s' 0..60 (seconds)");
+    if (s.dagger_max_ticks < 100 || s.dagger_max_ticks > 1000000)
+      bad(where, "'max_ticks' must be 100..1000000");
+    if (s.labels != "operator" && s.labels != "all" && s.labels != "weighted")
+      bad(where, "'labels' must be operator, all or weighted (avaloha train --labels)");
+    if (!(s.policy_weight >= 0 && s.policy_weight <= 1))
+      bad(where, "'policy_weight' must be in [0, 1]");
+    for (const auto& c : s.configurations)
+      if (!act::configuration_uses_av(c))
+        bad(where, "configuration '" + c +
+                       "' is trained on the 2-arm robot, and collect --dagger records the 3-arm "
+                       "one: DAgger rounds take the AV configurations");
+    if (s.trainer != "avaloha")
+      bad(where,
+          "DAgger rounds train with avaloha's trainer (train.trainer avaloha): lerobot-train "
+          "does not read who commanded each tick");
+  }
+  // Every set of seeds apart, and the evaluation starts unseen by all of them. Seeds are at most
+  // 2^63 - 1 (field's range) and counts at most 10,000 x 3 x 20 rounds: no sum below wraps.
+  {
+    struct Seeds {
+      std::string what;
+      std::uint64_t first, count;
+    };
+    const auto n = static_cast<std::uint64_t>(s.episodes);
+    std::vector<Seeds> sets = {
+        {"the collection's seeds (with retries)", s.first_seed, 2 * n},
+        {"eval.seed_start " + std::to_string(s.eval_seed_start) + " (the evaluation starts)",
+         s.eval_seed_start, static_cast<std::uint64_t>(s.eval_episodes)}};
+    if (s.dagger_rounds > 0) {
+      sets.push_back({"dagger.first_seed (the DAgger episodes, max_attempts a round)",
+                      s.dagger_first_seed,
+                      static_cast<std::uint64_t>(s.dagger_attempts_per_round()) *
+                          static_cast<std::uint64_t>(s.dagger_rounds)});
+      sets.push_back({"dagger.matched_first_seed (the matched demonstrations, with retries)",
+                      s.matched_first_seed,
+                      2ULL * static_cast<std::uint64_t>(s.matched_cap(s.dagger_rounds))});
+    }
+    for (std::size_t a = 0; a < sets.size(); ++a)
+      for (std::size_t b = a + 1; b < sets.size(); ++b)
+        if (sets[a].first < sets[b].first + sets[b].count &&
+            sets[b].first < sets[a].first + sets[a].count)
+          bad(path, sets[b].what + " overlaps " + sets[a].what + " (" +
+                        std::to_string(sets[a].first) + ".." +
+                        std::to_string(sets[a].first + sets[a].count - 1) +
+                        "): move one above the other");
+  }
   field(j, "retries", s.retries, path);
   if (s.retries < 0 || s.retries > 10) bad(path, "'retries' must be 0..10");
   if (j.contains("resources")) {
@@ -484,83 +561,165 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
     for (const auto& cfg : s.configurations) {
       const bool av = act::configuration_uses_av(cfg);
       const auto data = c.dir + (av ? "/data" : "/data_2arms");
-      SweepUnit t;
-      t.id = "train:" + task + ":" + cfg;
-      t.stage = "train";
-      t.task = task;
-      t.configuration = cfg;
-      t.dir = (out / "train" / task / cfg).string();
-      t.deps = {c.id};
-      t.ranks = s.ranks;
-      // The same file gives the same seed for the cell on any executor.
+      // The same file gives the same seed for the cell on any executor; every round of a cell
+      // trains from the same seed, so that its policies differ by their data alone.
       const auto seed = fnv1a(std::to_string(s.seed) + "/" + task + "/" + cfg) % 1000000007ULL;
-      t.args = {"train",
-                "--dataset",
-                data,
-                "--cameras",
-                cfg,
-                "--preset",
-                s.preset,
-                "--image",
-                s.image,
-                "--chunk",
-                std::to_string(s.chunk),
-                "--steps",
-                std::to_string(s.steps),
-                "--batch",
-                std::to_string(s.batch),
-                "--lr",
-                number(s.lr),
-                "--lr-backbone",
-                number(s.lr_backbone),
-                "--seed",
-                std::to_string(seed),
-                "--checkpoint-every",
-                std::to_string(s.checkpoint_every),
-                "--threads",
-                std::to_string(s.threads),
-                "--out",
-                t.dir,
-                "--resume",
-                "--json"};
-      if (s.device != "cpu") t.args.insert(t.args.end(), {"--device", s.device});
-      if (s.trainer == "lerobot") {
-        // lerobot-train on the collection exported with this configuration's cameras (into the
-        // unit's folder), at the same sizes and rates; its checkpoints land in t.dir/checkpoints.
-        t.args.insert(t.args.end(), {"--trainer", "lerobot", "--lerobot-train", s.lerobot_train,
-                                     "--codec", s.codec});
-        for (const auto& a : s.lerobot_args)
-          t.args.insert(t.args.end(), {"--lerobot-arg", a});
+      const auto cell = [&](const std::string& variant) {
+        return variant.empty() ? cfg : cfg + "_" + variant;
+      };
+      const auto suffix = [](const std::string& variant) {
+        return variant.empty() ? std::string() : ":" + variant;
+      };
+      // A training on `datasets` (the first the demonstrations) and its evaluation.
+      const auto train_and_eval = [&](const std::string& variant, const std::string& stage,
+                                      const std::vector<std::string>& datasets,
+                                      const std::vector<std::string>& deps) {
+        SweepUnit t;
+        t.id = "train:" + task + ":" + cfg + suffix(variant);
+        t.stage = stage;
+        t.task = task;
+        t.configuration = cfg;
+        t.variant = variant;
+        t.datasets = datasets;
+        t.dir = (out / "train" / task / cell(variant)).string();
+        t.deps = deps;
+        t.ranks = s.ranks;
+        t.args = {"train", "--dataset", datasets.front()};
+        for (std::size_t i = 1; i < datasets.size(); ++i)
+          t.args.insert(t.args.end(), {"--add-dataset", datasets[i]});
+        if (variant.rfind("dagger", 0) == 0) {
+          t.args.insert(t.args.end(), {"--labels", s.labels});
+          if (s.labels == "weighted")
+            t.args.insert(t.args.end(), {"--policy-weight", number(s.policy_weight)});
+        }
+        t.args.insert(t.args.end(), {"--cameras",
+                                     cfg,
+                                     "--preset",
+                                     s.preset,
+                                     "--image",
+                                     s.image,
+                                     "--chunk",
+                                     std::to_string(s.chunk),
+                                     "--steps",
+                                     std::to_string(s.steps),
+                                     "--batch",
+                                     std::to_string(s.batch),
+                                     "--lr",
+                                     number(s.lr),
+                                     "--lr-backbone",
+                                     number(s.lr_backbone),
+                                     "--seed",
+                                     std::to_string(seed),
+                                     "--checkpoint-every",
+                                     std::to_string(s.checkpoint_every),
+                                     "--threads",
+                                     std::to_string(s.threads),
+                                     "--out",
+                                     t.dir,
+                                     "--resume",
+                                     "--json"});
+        if (s.device != "cpu") t.args.insert(t.args.end(), {"--device", s.device});
+        if (s.trainer == "lerobot") {
+          // lerobot-train on the collection exported with this configuration's cameras (into
+          // the unit's folder), at the same sizes and rates; its checkpoints land in
+          // t.dir/checkpoints.
+          t.args.insert(t.args.end(), {"--trainer", "lerobot", "--lerobot-train", s.lerobot_train,
+                                       "--codec", s.codec});
+          for (const auto& a : s.lerobot_args)
+            t.args.insert(t.args.end(), {"--lerobot-arg", a});
+        }
+        if (s.dropout >= 0) t.args.insert(t.args.end(), {"--dropout", number(s.dropout)});
+        units.push_back(t);
+        SweepUnit e;
+        e.id = "eval:" + task + ":" + cfg + suffix(variant);
+        e.stage = "eval";
+        e.task = task;
+        e.configuration = cfg;
+        e.variant = variant;
+        e.datasets = datasets;
+        e.dir = (out / "eval" / task / cell(variant)).string();
+        e.deps = {t.id};
+        e.args = {"eval",
+                  "--checkpoint",
+                  t.dir + "/checkpoints/last",
+                  "--task",
+                  task,
+                  "--episodes",
+                  std::to_string(s.eval_episodes),
+                  "--seed-start",
+                  std::to_string(s.eval_seed_start),
+                  "--dataset",
+                  c.dir + "/data",  // the collection's seeds (the re-render has the same)
+                  "--jobs",
+                  std::to_string(s.eval_jobs),
+                  "--videos",
+                  "0",
+                  "--out",
+                  e.dir,
+                  "--json"};
+        if (s.eval_ticks > 0)
+          e.args.insert(e.args.end(), {"--ticks", std::to_string(s.eval_ticks)});
+        units.push_back(e);
+        return t;
+      };
+      SweepUnit policy = train_and_eval("", "train", {data}, {c.id});
+      // DAgger rounds: round k's policy drives, the demonstrator corrects; the next trains on
+      // everything so far. Beside it, plain behaviour cloning at the same demonstrated ticks.
+      std::vector<std::string> corrections, dagger_ids;
+      for (int k = 1; k <= s.dagger_rounds; ++k) {
+        const auto round = std::to_string(k);
+        SweepUnit d;
+        d.id = "dagger:" + task + ":" + cfg + ":" + round;
+        d.stage = "dagger" + round;
+        d.task = task;
+        d.configuration = cfg;
+        d.variant = "dagger" + round;
+        d.dir = (out / "dagger" / task / cfg / ("round" + round)).string();
+        d.deps = {policy.id};
+        const auto attempts = s.dagger_attempts_per_round();
+        const auto first = s.dagger_first_seed +
+                           static_cast<std::uint64_t>(attempts) * static_cast<std::uint64_t>(k - 1);
+        d.args = {"collect",        "--dagger",
+                  "--checkpoint",   policy.dir + "/checkpoints/last/pretrained_model",
+                  "--task",         task,
+                  "--episodes",     std::to_string(s.dagger_episodes),
+                  "--max-attempts", std::to_string(attempts),
+                  "--first-seed",   std::to_string(first),
+                  "--cameras",      s.cameras,
+                  "--stall-s",      number(s.stall_s),
+                  "--lost-s",       number(s.lost_s),
+                  "--max-ticks",    std::to_string(s.dagger_max_ticks),
+                  "--out",          d.dir + "/data"};
+        units.push_back(d);
+        corrections.push_back(d.dir + "/data");
+        dagger_ids.push_back(d.id);
+        SweepUnit m;
+        m.id = "match:" + task + ":" + cfg + ":" + round;
+        m.stage = "match" + round;
+        m.task = task;
+        m.configuration = cfg;
+        m.variant = "bc" + round;
+        m.dir = (out / "match" / task / cfg / ("round" + round)).string();
+        m.deps = dagger_ids;
+        m.args = {"collect",
+                  "--task",
+                  task,
+                  "--episodes",
+                  std::to_string(s.matched_cap(k)),
+                  "--first-seed",
+                  std::to_string(s.matched_first_seed),
+                  "--cameras",
+                  s.cameras,
+                  "--out",
+                  m.dir + "/data"};
+        for (const auto& folder : corrections)
+          m.args.insert(m.args.end(), {"--match-ticks", folder});
+        units.push_back(m);
+        std::vector<std::string> with = {data};
+        with.insert(with.end(), corrections.begin(), corrections.end());
+        policy = train_and_eval("dagger" + round, "train" + round, with, {d.id});
+        train_and_eval("bc" + round, "train" + round, {data, m.dir + "/data"}, {m.id});
       }
-      if (s.dropout >= 0) t.args.insert(t.args.end(), {"--dropout", number(s.dropout)});
-      units.push_back(t);
-      SweepUnit e;
-      e.id = "eval:" + task + ":" + cfg;
-      e.stage = "eval";
-      e.task = task;
-      e.configuration = cfg;
-      e.dir = (out / "eval" / task / cfg).string();
-      e.deps = {t.id};
-      e.args = {"eval",
-                "--checkpoint",
-                t.dir + "/checkpoints/last",
-                "--task",
-                task,
-                "--episodes",
-                std::to_string(s.eval_episodes),
-                "--seed-start",
-                std::to_string(s.eval_seed_start),
-                "--dataset",
-                c.dir + "/data",  // the collection's seeds (the re-render has the same)
-                "--jobs",
-                std::to_string(s.eval_jobs),
-                "--videos",
-                "0",
-                "--out",
-                e.dir,
-                "--json"};
-      if (s.eval_ticks > 0) e.args.insert(e.args.end(), {"--ticks", std::to_string(s.eval_ticks)});
-      units.push_back(e);
     }
   }
   SweepUnit r;
@@ -571,10 +730,11 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
   // the cells that are missing.
   r.args = {"sweep", "report", s.file};
   units.push_back(r);
-  // Stage order: collect, train, eval, report.
-  std::stable_sort(units.begin(), units.end(), [](const SweepUnit& a, const SweepUnit& b) {
-    const auto& st = sweep_stages();
-    return std::find(st.begin(), st.end(), a.stage) < std::find(st.begin(), st.end(), b.stage);
+  // Stage order: collect, train, [dagger1, match1, train1, ...], eval, report.
+  const auto stages = sweep_stages(s);
+  std::stable_sort(units.begin(), units.end(), [&](const SweepUnit& a, const SweepUnit& b) {
+    return std::find(stages.begin(), stages.end(), a.stage) <
+           std::find(stages.begin(), stages.end(), b.stage);
   });
   return units;
 }
@@ -621,7 +781,7 @@ bool run_unit(const SweepSpec& s, const SweepUnit& u, const UnitLauncher& l,
   fs::remove(marker(s, u, "failed"), ec);
   // An evaluation killed half-way is redone from nothing, never half-used; collection and
   // training continue from their last whole episode / checkpoint themselves.
-  if (u.stage == "eval") fs::remove_all(u.dir, ec);
+  if (stage_kind(u.stage) == "eval") fs::remove_all(u.dir, ec);
   const auto log = unit_log(s, u);
   fs::create_directories(fs::path(log).parent_path());
   const auto& res = s.resources_of(u.stage);
@@ -673,7 +833,7 @@ int run_sweep_local(const SweepSpec& s, const UnitLauncher& l, int jobs,
   const auto units = plan_sweep(s);
   int not_done = 0;
   bool ran_any = false;
-  for (const auto& stage : sweep_stages()) {
+  for (const auto& stage : sweep_stages(s)) {
     // The report is made again whenever anything before it ran (it is cheap and must be of now).
     if (stage == "report" && ran_any) fs::remove(marker(s, "report", "done"));
     std::vector<const SweepUnit*> todo;
@@ -689,7 +849,7 @@ int run_sweep_local(const SweepSpec& s, const UnitLauncher& l, int jobs,
     if (todo.empty()) continue;
     ran_any = true;
     const int hw = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-    const int need = s.resources_of(stage).cpus * (stage == "train" ? s.ranks : 1);
+    const int need = s.resources_of(stage).cpus * (stage_kind(stage) == "train" ? s.ranks : 1);
     const int pool = std::max(
         1, std::min<int>(static_cast<int>(todo.size()), jobs > 0 ? jobs : hw / std::max(1, need)));
     SweepProgress p;
@@ -857,7 +1017,7 @@ SlurmSubmission submit_sweep_slurm(const SweepSpec& s, const UnitLauncher& l,
     std::set<std::string> active, stale;
     for (const auto& sub : history) {
       bool broken = false;
-      for (const auto& stage : sweep_stages()) {
+      for (const auto& stage : sweep_stages(s)) {
         if (!sub["jobs"].contains(stage)) continue;
         const std::string id = sub["jobs"][stage];
         const auto it = held.find(id);
@@ -900,7 +1060,8 @@ SlurmSubmission submit_sweep_slurm(const SweepSpec& s, const UnitLauncher& l,
   fs::create_directories(dir / "logs");
   std::map<std::string, std::string>& jobs = result.jobs;
   std::string previous;
-  for (const auto& stage : sweep_stages()) {
+  for (const auto& stage : sweep_stages(s)) {
+    const bool multi_rank = stage_kind(stage) == "train";
     if (stage == "report" && !previous.empty())  // made again after what runs before it
       fs::remove(marker(s, "report", "done"));
     std::vector<std::string> ids;
@@ -928,7 +1089,7 @@ SlurmSubmission submit_sweep_slurm(const SweepSpec& s, const UnitLauncher& l,
        << "#SBATCH --output=" << (dir / "logs" / (stage + "_%a.out")).string() << "\n"
        << "#SBATCH --open-mode=append\n"
        << "#SBATCH --requeue\n";
-    if (stage == "train" && ranks > 1) sh << "#SBATCH --ntasks=" << ranks << "\n";
+    if (multi_rank && ranks > 1) sh << "#SBATCH --ntasks=" << ranks << "\n";
     if (r.gpus > 0) sh << "#SBATCH --gres=gpu:" << r.gpus << "\n";
     if (!s.slurm_partition.empty()) sh << "#SBATCH --partition=" << s.slurm_partition << "\n";
     if (!s.slurm_account.empty()) sh << "#SBATCH --account=" << s.slurm_account << "\n";
@@ -936,12 +1097,12 @@ SlurmSubmission submit_sweep_slurm(const SweepSpec& s, const UnitLauncher& l,
       sh << "#SBATCH " << e << "\n";
     // The unit records its own failure after its retries and exits 0, so the stages after it
     // run for every other cell (afterok); a preempted task is requeued and continues.
-    if (stage == "train" && ranks > 1)  // the ranks' rendezvous: the allocation's first node
+    if (multi_rank && ranks > 1)  // the ranks' rendezvous: the allocation's first node
       sh << "export MASTER_ADDR=$(scontrol show hostnames \"$SLURM_JOB_NODELIST\" | head -n1)\n"
          << "export MASTER_PORT=$((20000 + SLURM_JOB_ID % 20000))\n";
     sh << "exec " << shell_quote(l.avaloha) << " sweep unit " << shell_quote(s.file) << " --stage "
        << stage << " --index \"$SLURM_ARRAY_TASK_ID\" --submission " << result.number
-       << (stage == "train" && ranks > 1 ? " --srun" : "") << "\n";
+       << (multi_rank && ranks > 1 ? " --srun" : "") << "\n";
     const auto script = dir / (stage + ".sbatch");
     {
       std::ofstream f(script);

@@ -9,6 +9,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "app/dataset.hpp"
 #include "app/run_config.hpp"
 #include "app/sweep.hpp"
 #include "hal/json_file.hpp"
@@ -21,11 +22,21 @@ using json = nlohmann::json;
 namespace {
 
 struct Cell {
-  std::string task, configuration;
+  std::string task, configuration, variant;
+  std::string label;               // the row's name: the configuration, and the round
+  std::int64_t demonstrated = -1;  // the expert's ticks it learnt from (-1: not known yet)
   bool present = false;
   int episodes = 0;
   std::vector<int> successes;  // per stage: rollouts whose best stage reached it
 };
+
+// "AV", "AV DAgger round 1", "AV BC matched to round 1".
+std::string label_of(const std::string& configuration, const std::string& variant) {
+  if (variant.rfind("dagger", 0) == 0) return configuration + " DAgger round " + variant.substr(6);
+  if (variant.rfind("bc", 0) == 0)
+    return configuration + " BC matched to round " + variant.substr(2);
+  return configuration;
+}
 
 std::string pct(double v) {
   char b[16];
@@ -64,8 +75,8 @@ bool plot_task(const std::string& task, const std::vector<std::string>& stages,
       cv::line(img, {x + bar / 2 - 1, y_of(lo)}, {x + bar / 2 - 1, y_of(hi)}, cv::Scalar(0, 0, 0),
                1);
     }
-    cv::putText(img, cell.configuration, {x0, base + 18 + 16 * (c % 2)}, cv::FONT_HERSHEY_SIMPLEX,
-                0.35, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+    cv::putText(img, cell.label, {x0, base + 18 + 16 * (c % 2)}, cv::FONT_HERSHEY_SIMPLEX, 0.35,
+                cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
   }
   for (int s = 0; s < per; ++s)
     cv::putText(img, stages[static_cast<std::size_t>(s)], {75 + 110 * s, h - 20},
@@ -88,6 +99,15 @@ json write_sweep_report(const SweepSpec& s) {
     Cell c;
     c.task = u.task;
     c.configuration = u.configuration;
+    c.variant = u.variant;
+    c.label = label_of(u.configuration, u.variant);
+    try {  // what the policy learnt from, where those folders are there yet
+      c.demonstrated = 0;
+      for (const auto& d : u.datasets)
+        c.demonstrated += demonstrated_ticks(d);
+    } catch (const ConfigError&) {
+      c.demonstrated = -1;
+    }
     const auto path = fs::path(u.dir) / "eval.json";
     if (unit_state(s, u) == UnitState::kDone && fs::exists(path)) {
       const auto j = hal::read_json_file(path.string(), "evaluation report");
@@ -109,18 +129,27 @@ json write_sweep_report(const SweepSpec& s) {
   }
   const fs::path dir = fs::path(s.out) / "report";
   fs::create_directories(dir);
+  const bool rounds = s.dagger_rounds > 0;
   std::string md = "# " + s.name + "\n\nPer task and camera configuration: % of the evaluation " +
                    "episodes whose best stage reached each stage, [95 % Wilson interval], " +
                    "successes / episodes.\n";
-  std::string csv = "task,configuration,stage,successes,episodes,percent,ci_low,ci_high\n";
+  if (rounds)
+    md +=
+        "\nDAgger rounds: each round's policy beside plain behaviour cloning (BC) on "
+        "demonstrations matched to the same demonstrated ticks (the expert's: every tick of a "
+        "demonstration, the demonstrator's ticks of a DAgger episode).\n";
+  std::string csv =
+      "task,configuration,variant,demonstrated_ticks,stage,successes,episodes,percent,ci_low,"
+      "ci_high\n";
   json rows = json::array();
   std::vector<std::string> plots;
   for (const auto& task : s.tasks) {
     const auto& stages = stage_names[task];
-    md += "\n## " + task + "\n\n| configuration |";
+    md += "\n## " + task + "\n\n| configuration |" +
+          std::string(rounds ? " demonstrated ticks |" : "");
     for (const auto& st : stages)
       md += " " + st + " |";
-    md += "\n|---|";
+    md += rounds ? "\n|---|---|" : "\n|---|";
     for (std::size_t k = 0; k < stages.size(); ++k)
       md += "---|";
     md += "\n";
@@ -128,7 +157,9 @@ json write_sweep_report(const SweepSpec& s) {
     for (const auto& c : cells) {
       if (c.task != task) continue;
       of_task.push_back(c);
-      md += "| " + c.configuration + " |";
+      md += "| " + c.label + " |";
+      if (rounds)
+        md += " " + (c.demonstrated < 0 ? std::string("?") : std::to_string(c.demonstrated)) + " |";
       if (!c.present) {
         for (std::size_t k = 0; k < std::max<std::size_t>(1, stages.size()); ++k)
           md += " (not evaluated) |";
@@ -143,8 +174,10 @@ json write_sweep_report(const SweepSpec& s) {
         md += " " + pct(p) + " [" + pct(lo) + "-" + pct(hi) + "] " + std::to_string(n) + "/" +
               std::to_string(c.episodes) + " |";
         char line[256];
-        std::snprintf(line, sizeof line, "%s,%s,%s,%d,%d,%.2f,%.2f,%.2f\n", task.c_str(),
-                      c.configuration.c_str(), stages[k].c_str(), n, c.episodes, p, lo, hi);
+        std::snprintf(line, sizeof line, "%s,%s,%s,%lld,%s,%d,%d,%.2f,%.2f,%.2f\n", task.c_str(),
+                      c.configuration.c_str(), c.variant.c_str(),
+                      static_cast<long long>(c.demonstrated), stages[k].c_str(), n, c.episodes, p,
+                      lo, hi);
         csv += line;
         per.push_back({{"stage", stages[k]},
                        {"successes", n},
@@ -153,7 +186,12 @@ json write_sweep_report(const SweepSpec& s) {
                        {"ci", {lo, hi}}});
       }
       md += "\n";
-      rows.push_back({{"task", task}, {"configuration", c.configuration}, {"stages", per}});
+      rows.push_back({{"task", task},
+                      {"configuration", c.configuration},
+                      {"variant", c.variant},
+                      {"label", c.label},
+                      {"demonstrated_ticks", c.demonstrated},
+                      {"stages", per}});
     }
     if (!stages.empty()) {
       const auto png = (dir / (task + ".png")).string();
@@ -162,7 +200,8 @@ json write_sweep_report(const SweepSpec& s) {
   }
   // What it cost: every finished unit's wall time x its resources, and each stage's span.
   json cost = json::object();
-  for (const auto& stage : sweep_stages()) {
+  const auto all_stages = sweep_stages(s);
+  for (const auto& stage : all_stages) {
     double cpu_h = 0, gpu_h = 0, first = 0, last = 0;
     int n = 0;
     for (const auto& u : units) {
@@ -185,7 +224,7 @@ json write_sweep_report(const SweepSpec& s) {
   }
   md +=
       "\n## Cost\n\n| stage | units | CPU-hours | GPU-hours | wall time |\n|---|---|---|---|---|\n";
-  for (const auto& stage : sweep_stages()) {
+  for (const auto& stage : all_stages) {
     if (stage == "report") continue;
     const auto& c = cost[stage];
     char line[200];

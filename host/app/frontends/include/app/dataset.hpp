@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "app/scripted_episode.hpp"
 
@@ -35,17 +36,27 @@ struct CollectRequest {
   std::optional<DaggerConfig> dagger;
   std::string driver;
   std::int64_t max_ticks = 1500;
+  // Demonstrations matched to other folders' (collect --match-ticks): collect until the kept
+  // episodes' ticks reach the demonstrated ticks of these folders (demonstrated_ticks), with
+  // `episodes` as a cap. Behaviour cloning's arm of a DAgger comparison, at the same expert ticks.
+  std::vector<std::string> match;
 };
 
 // One attempt, as it went into the index (for progress lines).
 struct CollectAttempt {
   EpisodeResult result;
-  std::string file;  // the kept episode's file name; empty when dropped
-  int kept = 0;      // episodes in the folder after it
+  std::string file;             // the kept episode's file name; empty when dropped
+  int kept = 0;                 // episodes in the folder after it
+  std::int64_t kept_ticks = 0;  // their ticks
 };
 
 struct CollectReport {
   int kept = 0, wanted = 0, attempts = 0, successes = 0;  // attempts: all in the index
+  std::int64_t kept_ticks = 0;                            // the kept episodes' ticks
+  std::int64_t target_ticks = -1;  // with `match`: the ticks to reach; -1 without
+  bool done() const noexcept {     // what was asked is there
+    return target_ticks >= 0 ? kept_ticks >= target_ticks : kept >= wanted;
+  }
   bool resumed = false, interrupted = false;
   std::string index_path;
   nlohmann::json to_json(const std::string& task, const std::string& out) const;
@@ -58,6 +69,12 @@ struct CollectReport {
 CollectReport collect_dataset(const CollectRequest& request,
                               const std::function<void(const CollectAttempt&)>& on_attempt = {},
                               const std::function<void(int kept)>& on_resume = {});
+
+// The ticks of a dataset folder an expert demonstrated, as a trainer with operator labels counts
+// them: every tick of a kept demonstration, the demonstrator's or operator's ticks of a kept
+// DAgger episode (its index's dagger.expert_ticks). ConfigError naming the folder when it holds
+// no index.
+std::int64_t demonstrated_ticks(const std::string& folder);
 
 // "480x640" -> {480, 640}; "none" -> {0, 0}; ConfigError otherwise.
 std::pair<int, int> parse_camera_size(const std::string& text);

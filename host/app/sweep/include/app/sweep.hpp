@@ -50,8 +50,28 @@ struct SweepSpec {
   std::string slurm_partition, slurm_account;
   std::vector<std::string> slurm_extra;  // more #SBATCH lines, as written
   double estimated_gpu_hours = 0;        // what the file says a full run costs (informational)
+  // DAgger rounds (the "dagger" key; 0 rounds: none). Per cell, round k collects
+  // `dagger_episodes` episodes with round k-1's policy driving and the demonstrator correcting
+  // (seeds from dagger_first_seed, dagger_attempts a round: an episode the demonstrator does not
+  // finish is left out, as a failed demonstration is), then trains on the demonstrations and
+  // every round so far; beside it plain behaviour cloning trains on the demonstrations plus
+  // scripted ones collected until they hold the same demonstrated ticks (seeds from
+  // matched_first_seed, the same for every round: round k's set holds round k-1's).
+  int dagger_rounds = 0, dagger_episodes = 10;
+  int dagger_attempts = 0;  // a round's attempts at most; 0: 5 x dagger_episodes
+  std::uint64_t dagger_first_seed = 20000, matched_first_seed = 50000;
+  double stall_s = 6, lost_s = 0.5;
+  std::int64_t dagger_max_ticks = 1500;
+  std::string labels = "operator";  // operator | all | weighted (avaloha train --labels)
+  double policy_weight = 0.1;       // weighted: the policy's ticks' weight
 
   const SweepResources& resources_of(const std::string& stage) const;
+  // The cap on round k's matched demonstrations (every DAgger tick the demonstrator's, each
+  // demonstration at least 100 ticks).
+  int matched_cap(int round) const;
+  int dagger_attempts_per_round() const noexcept {
+    return dagger_attempts > 0 ? dagger_attempts : 5 * dagger_episodes;
+  }
 };
 
 // Reads a sweep file (JSON); throws ConfigError naming the file and the key.
@@ -60,18 +80,24 @@ SweepSpec read_sweep(const std::string& path);
 // A unit: one `avaloha` command line that writes only into its own folder.
 struct SweepUnit {
   std::string id;     // "train:thread_needle:AV+Static"
-  std::string stage;  // collect, train, eval, report
+  std::string stage;  // collect, train, [dagger1, match1, train1, ...], eval, report
   std::string task, configuration;
-  std::vector<std::string> args;  // after `avaloha`
-  std::string dir;                // its folder
-  std::vector<std::string> deps;  // ids that must be done first
-  int ranks = 1;                  // training processes (c10d) for a train unit
+  std::string variant;  // "": the cell's policy (round 0); "dagger<k>", "bc<k>": round k's
+  std::vector<std::string> datasets;  // train and eval: the folders its policy learns from
+  std::vector<std::string> args;      // after `avaloha`
+  std::string dir;                    // its folder
+  std::vector<std::string> deps;      // ids that must be done first
+  int ranks = 1;                      // training processes (c10d) for a train unit
 };
 std::vector<SweepUnit> plan_sweep(const SweepSpec& spec);
 // What this machine lacks to run the sweep, one line each, by name (lerobot-train for the
 // lerobot trainer); empty when nothing is missing.
 std::vector<std::string> sweep_missing_programs(const SweepSpec& spec);
-const std::vector<std::string>& sweep_stages();  // collect, train, eval, report, in order
+// The stages in order: collect, train, then per DAgger round dagger<k> (the policy corrected),
+// match<k> (the matched demonstrations) and train<k>, then eval, report.
+std::vector<std::string> sweep_stages(const SweepSpec& spec);
+// What a stage does (collect, train, eval or report): its resources and its outputs.
+std::string stage_kind(const std::string& stage);
 
 enum class UnitState { kPending, kDone, kFailed };
 UnitState unit_state(const SweepSpec& spec, const SweepUnit& unit);
@@ -130,8 +156,9 @@ SweepUnit slurm_unit(const SweepSpec& spec, const std::string& stage, int index,
 // Every unit's state, and for a Slurm submission what squeue / sacct say of its jobs.
 nlohmann::json sweep_status(const SweepSpec& spec, bool ask_slurm);
 
-// The paper's table: per task and configuration, every stage's success rate with a 95 % Wilson
-// interval; the sweep's cost. Writes OUT/report/{table.md, table.csv, <task>.png, report.json}.
+// The paper's table: per task and configuration (and DAgger round), every stage's success rate
+// with a 95 % Wilson interval and the demonstrated ticks it learnt from; the sweep's cost. Writes
+// OUT/report/{table.md, table.csv, <task>.png, report.json}.
 nlohmann::json write_sweep_report(const SweepSpec& spec);
 
 // 95 % Wilson score interval of k successes in n, in percent.
