@@ -6,6 +6,8 @@
 //   node headset.mjs refusals URL                  token and Origin checks (no browser)
 //   node headset.mjs race URL                      two upgrades at one instant, 20 times
 //   node headset.mjs xr URL [--screenshot F]       the whole operator's session, in XR
+//   node headset.mjs shared URL [--screenshot F]   a grip takes the right arm from the driver:
+//                                                  who commands, on the page and the headset
 //   node headset.mjs desktop URL [--jpeg] [--codec C] [--seconds S] [--screenshot F]
 import https from 'node:https';
 import tls from 'node:tls';
@@ -217,8 +219,8 @@ async function desktop() {
 // ---- the operator's session in XR ----
 const iwer = readFileSync(require.resolve('iwer/build/iwer.min.js'), 'utf8');
 
-async function xr() {
-  const browser = await launch();
+// The page on an emulated Quest 3, in XR.
+async function openXr(browser) {
   const context = await browser.newContext({ viewport: { width: 1300, height: 800 } });
   await context.addInitScript({ content: `${iwer}
     window.__device = new IWER.XRDevice(IWER.metaQuest3);
@@ -231,6 +233,12 @@ async function xr() {
   await page.click('#enter-xr');
   const inXr = await waitFor(page, () => avaloha.xr && avaloha.xrFrames > 10, null, 20000, 'XR frames');
   check('entered_xr', inXr, (await state(page)).xrFrames);
+  return page;
+}
+
+async function xr() {
+  const browser = await launch();
+  const page = await openXr(browser);
   await videoChecks(page, 'webrtc', 20);
 
   // Head, controllers and buttons are set on the emulated Quest; the page reads them every XR
@@ -338,9 +346,41 @@ async function xr() {
   done(Object.values(result.checks).every((c) => c.ok) ? 0 : 1);
 }
 
-const run = { refusals, race, desktop, xr }[mode];
+// ---- shared control in XR: who commands, on the page and on the headset's status panel ----
+async function shared() {
+  const browser = await launch();
+  const page = await openXr(browser);
+  // What the operator sees: the page's line and the panel drawn in the headset (its last lines).
+  const shown = (who) => waitFor(page, (w) => {
+    const t = avaloha.status && avaloha.status.teleop;
+    const line = document.getElementById('commander').textContent;
+    return Boolean(t && t.shared && t.shared.right === w && line.includes(`right ${w}`) &&
+      avaloha.hud.includes(line));
+  }, who, 20000, `right ${who} shown`);
+  const seen = () => page.evaluate(() => ({ line: document.getElementById('commander').textContent,
+    hud: avaloha.hud, shared: avaloha.status?.teleop?.shared }));
+  check('policy_shown_at_first', await shown('policy'), await seen());
+  // The right grip held, its trigger where the policy left the gripper: the arm is the operator's.
+  await page.evaluate(() => {
+    const r = __device.controllers.right, l = __device.controllers.left;
+    r.position.set(0.2, 1.2, -0.4);
+    l.position.set(-0.2, 1.2, -0.4);
+    r.updateButtonValue('trigger', 0.5);
+    r.updateButtonValue('squeeze', 1);
+  });
+  check('operator_shown_while_grip_held', await shown('operator'), await seen());
+  await page.evaluate(() => __device.controllers.right.updateButtonValue('squeeze', 0));
+  check('policy_shown_after_release', await shown('policy'), await seen());
+  if (opt('--screenshot')) await page.screenshot({ path: opt('--screenshot') });
+  result.final = await state(page);
+  await page.close();
+  await browser.close();
+  done(Object.values(result.checks).every((c) => c.ok) ? 0 : 1);
+}
+
+const run = { refusals, race, desktop, xr, shared }[mode];
 if (!run || !url) {
-  console.error('usage: node headset.mjs refusals|race|desktop|xr URL [options]');
+  console.error('usage: node headset.mjs refusals|race|desktop|xr|shared URL [options]');
   process.exit(2);
 }
 run().catch((e) => { result.notes.push(`error: ${e.stack || e}`); done(1); });

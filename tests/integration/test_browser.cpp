@@ -13,6 +13,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <array>
 #include <avaloha_lcm/teleop_latency_t.hpp>
 #include <chrono>
 #include <cmath>
@@ -304,6 +305,45 @@ TEST(Browser, AnEmulatedQuestDrivesTheSimulatedRobotAndAClosedPageStopsItSafe) {
   EXPECT_GT(poses, 0);
   EXPECT_GT(decoded_p50, 0.0);
   EXPECT_GT(bus_p50, 0.0);
+}
+
+// Shared control from the headset (issue 32): a driver (here the hold controller) commands; the
+// right grip takes the right arm, and the page and the headset's own status panel say who
+// commands each arm, before, during and after.
+TEST(Browser, TheHeadsetShowsWhoCommandsAsAGripTakesAnArmFromTheDriverAndHandsItBack) {
+  if (const std::string missing = requirements(); !missing.empty())
+    FAIL() << "this test needs " << missing << ": bash tools/bootstrap.sh deps installs both";
+  const fs::path dir = scratch("shared");
+  json c = json::parse(std::ifstream(write_config(dir)));
+  c["controller"]["type"] = "hold";
+  c["controller"]["shared"] = true;
+  c["ticks"] = 100000;  // ended by the page closing
+  std::ofstream(dir / "shared.json") << c.dump(2);
+  Host host({AVALOHA_CLI_EXE, "teleop", "--browser", "--config", (dir / "shared.json").string(),
+             "--token", "test-token-shared-0123456789"});
+  std::smatch m;
+  ASSERT_TRUE(host.wait_for(std::regex(R"((https://localhost:\d+/\?token=\S+))"), m,
+                            std::chrono::seconds(60)))
+      << host.output();
+  expect_all_checks(drive("shared", m[1], "--screenshot " + (dir / "shared.png").string()));
+  EXPECT_TRUE(fs::exists(dir / "shared.png"));
+  // The page closed: nobody could take over any more, so the robot stopped safe (the driver
+  // does not go on unwatched); the episode kept says who commanded, tick by tick.
+  EXPECT_EQ(host.finish(std::chrono::seconds(60)), 0) << host.output();
+  EXPECT_NE(host.output().find("closed mid-episode: stopped safe"), std::string::npos)
+      << host.output();
+  const avaloha::host::EpisodeReader e(dir / "episode_0.hdf5");
+  std::int64_t rows = 0;
+  int cols = 0;
+  const auto who = e.matrix("observations/intervention", rows, cols);
+  ASSERT_EQ(cols, 3);
+  std::array<int, 3> operated{};
+  for (std::int64_t t = 0; t < rows; ++t)
+    for (int a = 0; a < 3; ++a)
+      operated[static_cast<std::size_t>(a)] += who[static_cast<std::size_t>(t * 3 + a)] > 0.5;
+  EXPECT_EQ(operated[0], 0) << "the left arm stayed the driver's";
+  EXPECT_GT(operated[1], 0) << "the right arm was the operator's while the grip was held";
+  EXPECT_LT(operated[1], rows) << "and the driver's before and after";
 }
 
 TEST(Browser, WithoutWebRtcThePageFallsBackToJpegOverTheSocketAndSaysSo) {

@@ -602,6 +602,11 @@ void TeleopController::update_phase(const TickInput& in, bool fresh) noexcept {
         have_input_ ? status_.age_ms
                     : static_cast<double>(in.now_ns - zero_ns_ - recording_since_ns_) / 1e6;
     if (quiet_ms > params_.stop_ms) status_.phase = Phase::kLost;
+  } else if (uses_input() && have_input_ && !source_.ended() && status_.age_ms > params_.stop_ms) {
+    // Shared control: the driver goes on without messages (a trace that has ended, an operator
+    // not connected yet), but not once the operator's live input has gone quiet (the headset
+    // page closed, the network lost): nobody could take over, so the robot stops safe.
+    status_.phase = Phase::kLost;
   }
 }
 
@@ -639,7 +644,9 @@ bool TeleopController::decide(const TickInput& in, Command& out) noexcept {
 
 bool TeleopController::finished() const noexcept {
   // A trace that ended before its start gesture will never start one.
-  if (params_.shared) return status_.phase == Phase::kSaved || status_.phase == Phase::kDiscarded;
+  if (params_.shared)
+    return status_.phase == Phase::kSaved || status_.phase == Phase::kDiscarded ||
+           status_.phase == Phase::kLost;
   return status_.phase == Phase::kSaved || status_.phase == Phase::kDiscarded ||
          status_.phase == Phase::kLost ||
          (status_.phase == Phase::kWaiting && uses_input() && source_.ended());

@@ -17,6 +17,7 @@ const state = {
   framesDecoded: 0, firstId: -1, lastId: -1, idsBackwards: 0, badCodes: 0,
   framesDrawn: 0, posesSent: 0, posesOnChannel: 0, xr: false, xrFrames: 0,
   status: null, errors: [], closedByHost: '',
+  hud: [],  // the lines the headset's status panel shows, as last drawn
 };
 window.avaloha = state;
 
@@ -253,7 +254,7 @@ const flat = gl ? null : canvas.getContext('2d');
 let program, quad, videoTex, statusTex;
 const statusCanvas = document.createElement('canvas');
 statusCanvas.width = 1024;
-statusCanvas.height = 160;
+statusCanvas.height = 200;
 let statusDirty = true;
 let drawnKey = -1;
 
@@ -329,14 +330,19 @@ function drawStatusTexture() {
   const c = statusCanvas.getContext('2d');
   c.fillStyle = 'rgba(0,0,0,0.75)';
   c.fillRect(0, 0, statusCanvas.width, statusCanvas.height);
-  c.font = '36px sans-serif';
-  c.fillStyle = '#fff';
-  c.fillText($('phase').textContent, 20, 50);
-  c.font = '28px sans-serif';
-  c.fillStyle = '#fc4';
-  c.fillText($('flags').textContent.slice(0, 70), 20, 95);
-  c.fillStyle = '#aaa';
-  c.fillText($('video-mode').textContent.slice(0, 70), 20, 140);
+  // Who commands has a line of its own: the flags are cut to fit, and this must never be.
+  const lines = [
+    [$('phase').textContent, '36px sans-serif', '#fff'],
+    [$('commander').textContent, '30px sans-serif', $('commander').className === 'warn' ? '#fc4' : '#8f8'],
+    [$('flags').textContent.slice(0, 70), '28px sans-serif', '#fc4'],
+    [$('video-mode').textContent.slice(0, 70), '28px sans-serif', '#aaa'],
+  ].filter(([text]) => text);
+  lines.forEach(([text, font, colour], i) => {
+    c.font = font;
+    c.fillStyle = colour;
+    c.fillText(text, 20, 45 + 46 * i);
+  });
+  state.hud = lines.map(([text]) => text);
   gl.bindTexture(gl.TEXTURE_2D, statusTex);
   gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, statusCanvas);
 }
@@ -371,7 +377,7 @@ function drawEye(projection, eye, withStatus) {
   if (!withStatus) return;
   gl.enable(gl.BLEND);
   gl.blendFunc(gl.SRC_ALPHA, gl.ONE_MINUS_SRC_ALPHA);
-  drawQuad(statusTex, projection, [-0.32, -hh + 0.02, 0.64, 0.1], [0, 0, 1, 1]);
+  drawQuad(statusTex, projection, [-0.32, -hh + 0.02, 0.64, 0.125], [0, 0, 1, 1]);
   gl.disable(gl.BLEND);
 }
 
@@ -552,7 +558,6 @@ function onStatus(m) {
     if (t.phase === 'recording') flags.push(`recording ${(t.episode_ticks).toString()} ticks`);
     // Shared control: who commands each arm (hold a grip to take that arm, let go to hand back).
     if (t.shared) {
-      flags.push(`left: ${t.shared.left}, right: ${t.shared.right}, camera: ${t.shared.av}`);
       [0, 1].forEach((k) => {
         if (t.hands_engaged[k] && !t.shared.grip_caught[k])
           flags.push(`${k ? 'right' : 'left'} gripper held: bring the trigger to it`);
@@ -567,6 +572,10 @@ function onStatus(m) {
     if (t.hands_out_of_sync[0] || t.hands_out_of_sync[1]) flags.push('hand out of sync');
   }
   $('phase').textContent = phase;
+  const sh = t && t.shared;
+  $('commander').textContent = sh
+    ? `commands: left ${sh.left}, right ${sh.right}, camera ${sh.av}` : '';
+  $('commander').className = sh && [sh.left, sh.right, sh.av].includes('operator') ? 'warn' : 'good';
   $('phase').className = t && t.phase === 'recording' ? 'bad' : t && t.phase === 'waiting' ? 'warn' : 'good';
   $('flags').textContent = flags.join(' · ');
   const l = m.latency;
