@@ -187,6 +187,39 @@ TEST(HostLoopEnvelope, ACommandWithinTheEnvelopeIsFollowedExactly) {
   EXPECT_EQ(loop.safety().envelope_clips, 0);
 }
 
+// A goal that jumps (a takeover, a hand-back, a leader brought in line) is a place to stop at:
+// the target gets there as fast as the envelope allows and does not ring past it, even when it
+// jumps again while the target is on its way (it went 50 % past before: 0.07 rad on 0.15).
+// Braking a tick at a time leaves at most one tick's acceleration step, a dt^2, of overshoot.
+TEST(HostLoopEnvelope, AGoalThatJumpsIsReachedWithoutRingingPastIt) {
+  TestArm arm;
+  hal::Arm* arms[] = {&arm};
+  CountingClock clock;
+  std::vector<std::array<double, 2>> q;
+  for (int k = 0; k < 120; ++k) {
+    const double x = k < 10 ? 0.0 : k < 13 ? 0.077 : k < 60 ? 0.153 : -0.4;
+    q.push_back({x, -x});
+  }
+  Scripted ctl(q);
+  host::LoopConfig lc;
+  lc.period_ns = 20'000'000;
+  lc.max_ticks = 120;
+  host::Loop loop(lc, arms, {}, clock, ctl);
+  ASSERT_EQ(loop.run(), host::StopReason::kTicksDone) << loop.why();
+  ASSERT_EQ(arm.written.size(), q.size());
+  const double slack = lc.envelope[0][0].max_acceleration * 0.02 * 0.02;
+  for (std::size_t k = 0; k < q.size(); ++k) {
+    EXPECT_LE(arm.written[k][0], 0.153 + slack) << k;
+    EXPECT_GE(arm.written[k][1], -0.153 - slack) << k;
+    if (k >= 60) {
+      EXPECT_GE(arm.written[k][0], -0.4 - slack) << k;
+    }
+  }
+  EXPECT_DOUBLE_EQ(arm.written[59][0], 0.153) << "there before the next jump";
+  EXPECT_DOUBLE_EQ(arm.written.back()[0], -0.4);
+  EXPECT_DOUBLE_EQ(arm.written.back()[1], 0.4);
+}
+
 TEST(HostLoopEnvelope, AnEnvelopeWithNoRoomRefusesToStart) {
   TestArm arm;
   hal::Arm* arms[] = {&arm};

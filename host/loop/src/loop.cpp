@@ -425,32 +425,42 @@ void Loop::guard(const Command& proposed) noexcept {
         goal = std::clamp(goal, lower_[a][j], upper_[a][j]);
         ++safety_.limit_clips;
       }
-      if (std::abs(goal - last) > config_.max_step) {
-        goal = last + std::copysign(config_.max_step, goal - last);
-        ++safety_.step_clips;
-      }
       // A goal the envelope allows this tick is taken exactly. Otherwise the velocity wanted is
       // the goal's own (so a moving goal is followed without lag) plus what closes the rest of
       // the gap and can still stop at it at the acceleration limit; whatever that estimate is,
       // the target's velocity stays within the limit and changes by at most a tick's
-      // acceleration, so the guarantee does not depend on it.
+      // acceleration, so the guarantee does not depend on it. A goal that moved faster than the
+      // envelope allows jumped (a takeover, a hand-back, a new plan): it is a place to arrive at
+      // and stop, not a motion to match, which would carry the target past it. The goal's own
+      // motion is the commanded one, before the per-tick step clip below (a clipped goal creeps
+      // at max_step a tick, which is no motion of the command's).
       const double error = goal - last;
       const double exact = error / dt;
+      const double moved = (goal - last_goal) / dt;
+      const double goal_velocity = std::abs(moved) <= e.max_velocity ? moved : 0.0;
+      const bool too_far = std::abs(error) > config_.max_step;
       double next = goal;
-      if (std::abs(exact) > e.max_velocity ||
-          std::abs(exact - velocity) > e.max_acceleration * dt) {
-        const double goal_velocity =
-            std::clamp((goal - last_goal) / dt, -e.max_velocity, e.max_velocity);
+      // Taken exactly only where it can also go on with the goal from there next tick: arriving
+      // faster than a tick's braking would carry the target past a goal that stops.
+      if (too_far || std::abs(exact) > e.max_velocity ||
+          std::abs(exact - velocity) > e.max_acceleration * dt ||
+          std::abs(exact - goal_velocity) > e.max_acceleration * dt) {
         const double rest = error - goal_velocity * dt;
-        const double closing = std::copysign(
-            std::min(std::sqrt(2 * e.max_acceleration * std::abs(rest)), std::abs(rest) / dt),
-            rest);
+        // The fastest approach that still stops at the goal braking a tick at a time (the
+        // continuous sqrt(2 a d) overshoots by up to a tick's worth of it).
+        const double acc = e.max_acceleration;
+        const double braking =
+            acc * (std::sqrt(dt * dt / 4 + 2 * std::abs(rest) / std::max(acc, 1e-12)) - dt / 2);
+        const double closing = std::copysign(std::min(braking, std::abs(rest) / dt), rest);
         const double wanted = std::clamp(goal_velocity + closing, -e.max_velocity, e.max_velocity);
         velocity +=
             std::clamp(wanted - velocity, -e.max_acceleration * dt, e.max_acceleration * dt);
         next = last + velocity * dt;
         ++safety_.envelope_clips;
       }
+      if (too_far) ++safety_.step_clips;
+      if (std::abs(next - last) > config_.max_step)
+        next = last + std::copysign(config_.max_step, next - last);
       next = std::clamp(next, lower_[a][j], upper_[a][j]);
       velocity = (next - last) / dt;  // a limit that stopped it stopped its velocity too
       target_[a][j] = next;
