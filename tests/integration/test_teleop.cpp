@@ -644,6 +644,93 @@ TEST(Teleop, LeaderArmsOnFirmwareSimDriveTheFollowersWithinOneEncoderTick) {
   EXPECT_NEAR(e.action()[static_cast<std::size_t>(last * 21 + 0)], 200 * tick, 1e-6);
   EXPECT_GT(e.action()[static_cast<std::size_t>(last * 21 + 13)], 0.5);
 }
+// Shared control with the leader arms (issue 32): the driver commands; the leader's squeeze asks
+// for its arm, which then holds where the driver left it while the status shows how far the
+// leader is from it, and is the operator's once the leader is within the sync bound; a key (here
+// the API a pedal calls) hands it back.
+TEST(Teleop, ALeaderTakesItsArmOnlyOnceWithItsFollowerAndTheOffsetIsShownMeanwhile) {
+  const auto dir = scratch("leader_takeover");
+  app::RunConfig c;
+  c.backend = app::BackendKind::kHil;
+  c.firmware_sim.physics = false;
+  c.firmware_sim.executable = AVALOHA_FWSIM_EXE;
+  c.controller.type = app::ControllerType::kHold;  // the driver: holds its start pose
+  c.controller.shared = true;
+  c.ticks = 1000000;  // ended below
+  c.controller.teleop.hands = host::teleop::Hands::kLeaders;
+  c.controller.teleop.head = false;
+  c.record.episode = (dir / "episode.hdf5").string();
+  c.out = (dir / "out").string();
+  app::Session s(c, "test");
+  tp::TeleopController& t = *s.teleop();
+  app::RunReport r;
+  std::thread loop([&] { r = s.run(); });
+  auto& fw = *s.backend().fwsim;
+  const double tick = 2 * M_PI / 4096;
+  ASSERT_TRUE(wait_status(
+      t, [](const tp::Status& st) { return st.phase == tp::Phase::kRecording && st.tick > 5; }));
+  // The left leader's waist 400 ticks (0.61 rad, past the 0.3 rad bound) off, then squeezed.
+  fw.command("hand master_left 1 2448");
+  fw.command("hand master_left 9 1930");
+  ASSERT_TRUE(wait_status(t, [](const tp::Status& st) { return st.hand_pending[0]; }));
+  tp::Status st = t.latest_status();
+  EXPECT_TRUE(st.hand_engaged[0]) << "held for the operator while pending";
+  EXPECT_NEAR(st.leader_offset_rad[0], 400 * tick, 2 * tick);
+  EXPECT_EQ(st.leader_offset_joint[0], 0) << "the waist";
+  EXPECT_EQ(app::teleop_status_json(st)["shared"]["left"], "pending");
+  EXPECT_FALSE(st.hand_engaged[1]) << "the other arm stays the driver's";
+  // Still pending a second later: the follower did not follow the far leader.
+  const auto pending_at = st.tick;
+  ASSERT_TRUE(wait_status(t, [&](const tp::Status& x) { return x.tick >= pending_at + 50; }));
+  EXPECT_TRUE(t.latest_status().hand_pending[0]);
+  // The leader brought to 50 ticks of it: the operator's, and the copy moves it from there.
+  fw.command("hand master_left 1 2098");
+  ASSERT_TRUE(
+      wait_status(t, [](const tp::Status& x) { return x.hand_engaged[0] && !x.hand_pending[0]; }));
+  fw.command("hand master_left 1 2148");
+  const auto engaged_at = t.latest_status().tick;
+  ASSERT_TRUE(wait_status(t, [&](const tp::Status& x) { return x.tick >= engaged_at + 50; }));
+  // The right arm by the key alone (the leader is with it already): at once.
+  t.request_take(1);
+  ASSERT_TRUE(wait_status(t, [](const tp::Status& x) { return x.hand_engaged[1]; }));
+  EXPECT_FALSE(t.latest_status().hand_pending[1]);
+  // Both handed back by the key: the driver again, holding where the operator left them.
+  t.request_give(0);
+  t.request_give(1);
+  ASSERT_TRUE(
+      wait_status(t, [](const tp::Status& x) { return !x.hand_engaged[0] && !x.hand_engaged[1]; }));
+  const auto back_at = t.latest_status().tick;
+  ASSERT_TRUE(wait_status(t, [&](const tp::Status& x) { return x.tick >= back_at + 25; }));
+  t.request_stop();
+  loop.join();
+  ASSERT_TRUE(r.ok) << r.why;
+  EXPECT_EQ(r.json["shared"]["takeovers"], 2);
+  EXPECT_EQ(r.json["shared"]["handbacks"], 2);
+  const host::EpisodeReader e(r.episode_path);
+  const std::int64_t n = e.ticks();
+  std::int64_t rows = 0;
+  int cols = 0;
+  const auto who = e.matrix("observations/intervention", rows, cols);
+  ASSERT_EQ(rows, n);
+  double waist_max = -1;
+  bool far_copied = false;
+  for (std::int64_t k = 0; k < n; ++k) {
+    const double waist = e.qpos()[static_cast<std::size_t>(k * 21)];
+    waist_max = std::max(waist_max, waist);
+    // The far leader (400 ticks) was never copied: the follower never went past 100 ticks.
+    far_copied = far_copied || waist > 110 * tick;
+  }
+  EXPECT_FALSE(far_copied) << "the follower followed a leader out of sync";
+  EXPECT_NEAR(waist_max, 100 * tick, 2 * tick) << "the copy after the takeover";
+  // The last row: the driver holds the operator's last target.
+  EXPECT_NEAR(e.qpos()[static_cast<std::size_t>((n - 1) * 21)], 100 * tick, 2 * tick);
+  EXPECT_EQ(who[static_cast<std::size_t>((n - 1) * cols)], 0.0) << "handed back";
+  std::int64_t left = 0;
+  for (std::int64_t k = 0; k < n; ++k)
+    left += who[static_cast<std::size_t>(k * cols)] > 0.5;
+  EXPECT_GT(left, 100) << "pending and operated ticks are the operator's";
+}
+
 TEST(Teleop, OnTheDxlBackendLeadersAreReadOnlyArmsAfterTheRobotsAndAreNotRecorded) {
   const auto dir = scratch("dxl");
   const std::string links = (dir / "links").string();

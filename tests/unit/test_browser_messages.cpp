@@ -78,7 +78,7 @@ TEST(BrowserMessages, MalformedMessagesAreTurnedAwayWithTheReason) {
       {R"({"type":"teleport"})", "unknown message type"},
       {R"({"type":"pose","seq":1})", "missing"},
       {R"({"type":"request","what":"start","extra":1})", "unknown key \"extra\""},
-      {R"({"type":"request","what":"explode"})", "start, stop or discard"},
+      {R"({"type":"request","what":"explode"})", "start, stop, discard, take_left"},
       {R"({"type":"hello","codecs":["h265"],"mode":"xr"})", "not h264 or vp8"},
       {R"({"type":"hello","codecs":[],"mode":"tv"})", "xr or desktop"},
       {R"({"type":"answer","sdp":"hello"})", "v=0"},

@@ -3,6 +3,7 @@
 #include "teleop_status.hpp"
 
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -33,8 +34,15 @@ std::string status_line(const tp::Status& s) {
   if (s.shared) {
     // Shared control: who commands the arms now.
     const auto who = [](bool op) { return op ? "operator" : "policy"; };
-    line += std::string("; left: ") + who(s.hand_engaged[0]) +
-            ", right: " + who(s.hand_engaged[1]) + ", camera: " + who(s.head_engaged);
+    const auto hand = [&](int k) {
+      if (!s.hand_pending[k]) return std::string(who(s.hand_engaged[k]));
+      char b[96];  // a leader takeover waits for the leader to be with its follower
+      std::snprintf(b, sizeof b, "pending (bring the leader to it: %.2f rad off at joint %d)",
+                    s.leader_offset_rad[k], s.leader_offset_joint[k]);
+      return std::string(b);
+    };
+    line += std::string("; left: ") + hand(0) + ", right: " + hand(1) +
+            ", camera: " + who(s.head_engaged);
     for (int k = 0; k < 2; ++k)
       if (s.hand_engaged[k] && !s.grip_caught[k])
         line += std::string(", ") + (k == 0 ? "left" : "right") +
@@ -46,8 +54,8 @@ std::string status_line(const tp::Status& s) {
 // Shared control: who commands each arm, and the grippers caught (a change prints a line).
 std::string who_key(const tp::Status& s) {
   std::string k;
-  for (const bool b :
-       {s.head_engaged, s.hand_engaged[0], s.hand_engaged[1], s.grip_caught[0], s.grip_caught[1]})
+  for (const bool b : {s.head_engaged, s.hand_engaged[0], s.hand_engaged[1], s.grip_caught[0],
+                       s.grip_caught[1], s.hand_pending[0], s.hand_pending[1]})
     k += b ? '1' : '0';
   return k;
 }

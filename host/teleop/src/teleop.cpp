@@ -303,6 +303,8 @@ void TeleopController::start(const TickInput& first) {
   }
   // Leader grippers already shut when the session begins must open before a squeeze counts.
   leaders_were_closed_ = params_.hands == Hands::kLeaders;
+  leader_hold_ = {};
+  leader_closed_ = {true, true};
   for (int s = 0; s < 2 && params_.hands == Hands::kLeaders; ++s) {
     const int l = arms_.leader[s];
     if (arms_.follower[s] >= 0 && l >= 0)
@@ -450,9 +452,66 @@ kin::Pose TeleopController::slew(const std::optional<kin::Pose>& from, const kin
   return step_toward(*from, to, params_.target_max_rad_s * dt, params_.target_max_m_s * dt);
 }
 
+void TeleopController::drive_leaders_shared(const TickInput& in, Command& out) noexcept {
+  for (int s = 0; s < 2; ++s) {
+    const auto k = static_cast<std::size_t>(s);
+    const int f = arms_.follower[k], l = arms_.leader[k];
+    if (f < 0 || l < 0) continue;
+    const hal::JointState& ls = in.arms[static_cast<std::size_t>(l)];
+    const hal::JointState& fs = in.arms[static_cast<std::size_t>(f)];
+    const int g = ls.count - 1;  // the gripper, after the chain's joints
+    const bool closed = ls.position[static_cast<std::size_t>(g)] < params_.leader_closed;
+    const bool squeeze = closed && !leader_closed_[k];
+    leader_closed_[k] = closed;
+    // How far the leader is from its follower, joint by joint (the grippers are caught instead).
+    double offset = 0;
+    int joint = -1;
+    for (int j = 0; j < g; ++j) {
+      const double d = std::abs(ls.position[static_cast<std::size_t>(j)] -
+                                fs.position[static_cast<std::size_t>(j)]);
+      if (d > offset) {
+        offset = d;
+        joint = j;
+      }
+    }
+    status_.leader_offset_rad[k] = offset;
+    status_.leader_offset_joint[k] = joint;
+    const bool take = squeeze || (tick_requests_ & (s ? kRequestTakeRight : kRequestTakeLeft));
+    const bool give = (tick_requests_ & (s ? kRequestGiveRight : kRequestGiveLeft)) != 0;
+    LeaderHold& hold = leader_hold_[k];
+    bool engaging = false;
+    if (give && hold != LeaderHold::kDriver) {
+      if (hold == LeaderHold::kOperator) ++status_.handbacks[k];
+      hold = LeaderHold::kDriver;
+    } else if (take && hold == LeaderHold::kDriver) {
+      hold = LeaderHold::kPending;
+    }
+    if (hold == LeaderHold::kPending && offset < params_.hand_sync_rad) {
+      // With its follower on every joint: the copy starts here, and moves it by less than the
+      // sync bound (the start gesture's rule), braked by the safety envelope.
+      hold = LeaderHold::kOperator;
+      ++status_.takeovers[k];
+      engaging = true;
+    }
+    status_.hand_pending[k] = hold == LeaderHold::kPending;
+    status_.hand_out_of_sync[k] = hold == LeaderHold::kPending;
+    // Pending, the operator has the arm already: it holds where the driver left it (no target),
+    // so the leader can be brought to it.
+    status_.hand_engaged[k] = hold != LeaderHold::kDriver;
+    if (hold != LeaderHold::kOperator) continue;
+    out.q[static_cast<std::size_t>(f)] = ls.position;
+    out.valid[static_cast<std::size_t>(f)] = true;
+    out.q[static_cast<std::size_t>(f)][static_cast<std::size_t>(g)] =
+        caught_gripper(s, ls.position[static_cast<std::size_t>(g)], in, f, engaging);
+  }
+}
+
 void TeleopController::drive_hands(const TickInput& in, Command& out, bool fresh) noexcept {
   if (params_.hands == Hands::kLeaders) {
-    if (recording()) copy_leaders(in, out);
+    if (params_.shared)
+      drive_leaders_shared(in, out);
+    else if (recording())
+      copy_leaders(in, out);
     return;
   }
   if (params_.hands != Hands::kControllers) return;
@@ -517,6 +576,11 @@ double TeleopController::gripper_command(int side, const TickInput& in, int arm,
                                          bool engaging) noexcept {
   const double want = 1.0 - newest_.trigger[static_cast<std::size_t>(side)];
   if (!params_.shared) return want;
+  return caught_gripper(side, want, in, arm, engaging);
+}
+
+double TeleopController::caught_gripper(int side, double want, const TickInput& in, int arm,
+                                        bool engaging) noexcept {
   const auto s = static_cast<std::size_t>(side);
   if (engaging) {
     // What the arm holds now: its target's gripper joint (the joint after the chain's), or the
@@ -537,6 +601,7 @@ double TeleopController::gripper_command(int side, const TickInput& in, int arm,
 
 void TeleopController::update_phase(const TickInput& in, bool fresh) noexcept {
   const unsigned requests = requests_.exchange(0);
+  tick_requests_ = requests;
   // Every press of the tick's messages, not only the newest's: a page faster than the loop
   // delivers several a tick, and a press in one that is released by the next is still a press.
   const std::uint32_t pressed = pressed_;

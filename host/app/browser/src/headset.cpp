@@ -463,6 +463,11 @@ void Headset::Impl::on_message(const PageMessage& m, std::int64_t at, bool chann
       if (m.request == "start") c->request_start();
       if (m.request == "stop") c->request_stop();
       if (m.request == "discard") c->request_discard();
+      // Shared control with the leader arms: a pedal or key takes an arm, or hands it back.
+      if (m.request == "take_left" || m.request == "take_right")
+        c->request_take(m.request == "take_right" ? 1 : 0);
+      if (m.request == "give_left" || m.request == "give_right")
+        c->request_give(m.request == "give_right" ? 1 : 0);
       break;
     }
     case PageKind::kVideo: {

@@ -425,6 +425,12 @@ addEventListener('keydown', (e) => {
   if (e.code === 'Backspace') desk.press |= kB;
   if (e.code === 'Delete') desk.press |= kY;
   if (e.code === 'KeyR') Object.assign(desk, { yaw: 0, pitch: 0, x: 0, y: 1.6, z: 0 });
+  // Shared control with the leader arms (a foot pedal sends these): take that arm, or hand it back.
+  const sh = state.status?.teleop?.shared;
+  if (sh && (e.code === 'BracketLeft' || e.code === 'BracketRight')) {
+    const side = e.code === 'BracketLeft' ? 'left' : 'right';
+    send({ type: 'request', what: `${sh[side] === 'policy' ? 'take' : 'give'}_${side}` });
+  }
 });
 addEventListener('keyup', (e) => desk.keys.delete(e.code));
 
@@ -573,9 +579,12 @@ function onStatus(m) {
   }
   $('phase').textContent = phase;
   const sh = t && t.shared;
+  // A leader takeover waits for the leader to be with its follower: how far, and on which joint.
+  const hand = (k, side) => sh[side] !== 'pending' ? sh[side]
+    : `pending (bring the leader ${deg(sh.leader_offset_rad[k])}° at the ${sh.leader_offset_joint[k]})`;
   $('commander').textContent = sh
-    ? `commands: left ${sh.left}, right ${sh.right}, camera ${sh.av}` : '';
-  $('commander').className = sh && [sh.left, sh.right, sh.av].includes('operator') ? 'warn' : 'good';
+    ? `commands: left ${hand(0, 'left')}, right ${hand(1, 'right')}, camera ${sh.av}` : '';
+  $('commander').className = sh && [sh.left, sh.right, sh.av].some((w) => w !== 'policy') ? 'warn' : 'good';
   $('phase').className = t && t.phase === 'recording' ? 'bad' : t && t.phase === 'waiting' ? 'warn' : 'good';
   $('flags').textContent = flags.join(' · ');
   const l = m.latency;

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <initializer_list>
 #include <nlohmann/json.hpp>
+#include <set>
 
 namespace avaloha::app::browser {
 
@@ -158,8 +159,12 @@ PageMessage parse(const json& j) {
     m.kind = PageKind::kRequest;
     keys(j, "request", {"what"});
     m.request = text(j["what"], "request", "what", 16);
-    if (m.request != "start" && m.request != "stop" && m.request != "discard")
-      throw Refusal{"request: what must be start, stop or discard"};
+    static const std::set<std::string> kRequests = {
+        "start", "stop", "discard", "take_left", "take_right", "give_left", "give_right"};
+    if (!kRequests.count(m.request))
+      throw Refusal{
+          "request: what must be start, stop, discard, take_left, take_right, give_left or "
+          "give_right"};
   } else if (type == "video") {
     m.kind = PageKind::kVideo;
     keys(j, "video", {"mode"});

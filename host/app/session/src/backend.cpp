@@ -172,7 +172,7 @@ bool has_camera_opener() {
 
 namespace {
 bool needs_leaders(const RunConfig& cfg) {
-  return cfg.controller.type == ControllerType::kTeleop &&
+  return (cfg.controller.type == ControllerType::kTeleop || cfg.controller.shared) &&
          cfg.controller.teleop.hands == host::teleop::Hands::kLeaders;
 }
 }  // namespace

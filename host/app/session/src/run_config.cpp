@@ -453,10 +453,6 @@ void RunConfig::validate(const std::string& where) const {
     throw ConfigError(where +
                       ": controller.shared: the operator takes over from another controller (act, "
                       "scripted, replay...); a teleop run is the operator's already");
-  if (controller.shared && controller.teleop.hands == host::teleop::Hands::kLeaders)
-    throw ConfigError(where +
-                      ": controller.shared with teleop.hands leaders: taking over with the leader "
-                      "arms is not built yet; use hands \"controllers\" (the grip takes over)");
   if (controller.dagger && (t == C::kTeleop || controller.shared || !sim))
     throw ConfigError(where +
                       ": controller.dagger: the task's demonstrator takes over from the driving "
@@ -464,7 +460,7 @@ void RunConfig::validate(const std::string& where) const {
                       "teleop, not shared");
   if (operated && !controller.teleop.trace.empty() && !controller.teleop.inputs_from.empty())
     throw ConfigError(where + ": controller.teleop: give a trace or inputs_from, not both");
-  if (t == C::kTeleop && controller.teleop.hands == host::teleop::Hands::kLeaders && sim)
+  if (operated && controller.teleop.hands == host::teleop::Hands::kLeaders && sim)
     throw ConfigError(where +
                       ": controller.teleop.hands leaders: the sim backend has no leader arms; use "
                       "hil (firmware-sim plays them) or dxl, or hands \"controllers\"");

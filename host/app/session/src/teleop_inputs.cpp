@@ -156,9 +156,23 @@ nlohmann::json teleop_status_json(const tp::Status& s) {
   // Shared control: who commands each arm now (the page and LCM show it), and the counts.
   if (s.shared) {
     const auto who = [](bool op) { return op ? "operator" : "policy"; };
-    j["shared"] = {{"left", who(s.hand_engaged[0])},
-                   {"right", who(s.hand_engaged[1])},
+    const auto hand = [&](int k) {
+      return s.hand_pending[static_cast<std::size_t>(k)]
+                 ? "pending"
+                 : who(s.hand_engaged[static_cast<std::size_t>(k)]);
+    };
+    // With the leader arms: how far each leader is from its follower, and on which joint.
+    const auto joint = [&](int k) {
+      static constexpr const char* kNames[] = {"waist",        "shoulder",    "elbow",
+                                               "forearm_roll", "wrist_angle", "wrist_rotate"};
+      const int at = s.leader_offset_joint[static_cast<std::size_t>(k)];
+      return at >= 0 && at < 6 ? nlohmann::json(kNames[at]) : nlohmann::json(nullptr);
+    };
+    j["shared"] = {{"left", hand(0)},
+                   {"right", hand(1)},
                    {"av", who(s.head_engaged)},
+                   {"leader_offset_rad", {s.leader_offset_rad[0], s.leader_offset_rad[1]}},
+                   {"leader_offset_joint", {joint(0), joint(1)}},
                    {"takeovers", {s.takeovers[0], s.takeovers[1]}},
                    {"handbacks", {s.handbacks[0], s.handbacks[1]}},
                    {"head_takeovers", s.head_takeovers},

@@ -225,6 +225,12 @@ struct Status {
   std::array<std::int64_t, 2> takeovers{}, handbacks{};
   std::int64_t head_takeovers = 0;
   std::array<bool, 2> grip_caught{};
+  // Shared control with the leader arms: a takeover asked (the leader's squeeze, or a key) waits,
+  // the follower held where it is, until the leader is within hand_sync_rad of it on every joint;
+  // meanwhile the largest offset and its joint (-1: none) say how far the operator has to go.
+  std::array<bool, 2> hand_pending{};
+  std::array<double, 2> leader_offset_rad{};
+  std::array<int, 2> leader_offset_joint{-1, -1};
 };
 
 // One message as the controller took it: the loop tick and time it arrived, why it was turned
@@ -269,9 +275,19 @@ class TeleopController final : public Controller {
   void request_start() noexcept { requests_.fetch_or(kRequestStart); }
   void request_stop() noexcept { requests_.fetch_or(kRequestStop); }
   void request_discard() noexcept { requests_.fetch_or(kRequestDiscard); }
+  // Shared control with the leader arms (a pedal, a key, the page): take side 0 (left) or 1
+  // (right) from the driver, as the leader's squeeze does, or hand it back.
+  void request_take(int side) noexcept {
+    requests_.fetch_or(side ? kRequestTakeRight : kRequestTakeLeft);
+  }
+  void request_give(int side) noexcept {
+    requests_.fetch_or(side ? kRequestGiveRight : kRequestGiveLeft);
+  }
 
  private:
-  static constexpr unsigned kRequestStart = 1, kRequestStop = 2, kRequestDiscard = 4;
+  static constexpr unsigned kRequestStart = 1, kRequestStop = 2, kRequestDiscard = 4,
+                            kRequestTakeLeft = 8, kRequestTakeRight = 16, kRequestGiveLeft = 32,
+                            kRequestGiveRight = 64;
   // An input pose mapped onto a robot frame relative to where both were at engagement.
   struct Anchor {
     bool set = false;
@@ -306,6 +322,14 @@ class TeleopController final : public Controller {
   std::uint32_t last_buttons_ = 0;  // of the last accepted message
   std::uint32_t pressed_ = 0;       // buttons pressed in the messages taken since the last tick
   bool leaders_were_closed_ = false;
+  // Shared control with the leaders: per side, whether the operator has the arm (or asked for
+  // it and the leader is not with it yet), each leader gripper's last state (a squeeze is its
+  // closing), and this tick's take / give requests.
+  enum class LeaderHold : std::uint8_t { kDriver, kPending, kOperator };
+  std::array<LeaderHold, 2> leader_hold_{};
+  std::array<bool, 2> leader_closed_{};
+  unsigned tick_requests_ = 0;
+  void drive_leaders_shared(const TickInput& in, Command& out) noexcept;
   Anchor head_anchor_;
   std::optional<kin::Pose> head_goal_;  // the last target sent (where a re-engagement anchors)
   std::array<std::optional<kin::Pose>, 2> hand_goal_;
@@ -324,6 +348,9 @@ class TeleopController final : public Controller {
                    const kin::Pose& anchor, bool engaging, Command& out) noexcept;
   std::array<int, 2> grip_side_{};  // shared: which side of it the trigger started on
   double gripper_command(int side, const TickInput& in, int arm, bool engaging) noexcept;
+  // Shared: the arm's opening at the takeover until `want` comes within grip_catch of it.
+  double caught_gripper(int side, double want, const TickInput& in, int arm,
+                        bool engaging) noexcept;
   bool uses_input() const noexcept { return params_.head || params_.hands == Hands::kControllers; }
   bool reanchor_all_ = false;
   std::int64_t zero_ns_ = 0, recording_since_ns_ = 0;  // the loop's clock at tick 0; at start
