@@ -434,6 +434,8 @@ TEST(SweepCli, ATinyDaggerSweepRunsItsRoundToATableOfPoliciesAtMatchedDemonstrat
   const std::string table((std::istreambuf_iterator<char>(md)), {});
   EXPECT_NE(table.find("| configuration | demonstrated ticks |"), std::string::npos) << table;
   EXPECT_NE(table.find("| dagger1 |"), std::string::npos) << "its cost: " << table;
+  EXPECT_TRUE(fs::exists(dir / "out" / "report" / "slot_insertion_dagger.png"))
+      << "success against demonstrated ticks, the rounds beside BC";
 }
 
 TEST(SweepCli, ATrainingUnitWithTwoRanksRunsAsTwoGlooProcesses) {

@@ -88,6 +88,76 @@ bool plot_task(const std::string& task, const std::vector<std::string>& stages,
   }
 }
 
+// DAgger rounds: per stage a panel of success against the demonstrated ticks learnt from, one
+// line through the DAgger rounds and one through behaviour cloning at the matched ticks, both
+// from the cell's own policy (round 0), with 95 % intervals.
+bool plot_rounds(const std::string& task, const std::vector<std::string>& stages,
+                 const std::vector<Cell>& cells, const std::string& path) {
+  const int per = static_cast<int>(stages.size());
+  const int pw = 250, ph = 230, left = 45, top = 50, w = 20 + per * pw, h = top + ph + 70;
+  cv::Mat img(h, w, CV_8UC3, cv::Scalar(255, 255, 255));
+  cv::putText(img,
+              "avaloha sweep: " + task +
+                  ", DAgger rounds (orange) vs BC at the same demonstrated ticks (blue)",
+              {10, 22}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  std::int64_t lo_ticks = -1, hi_ticks = 0;
+  for (const auto& c : cells)
+    if (c.present && c.demonstrated >= 0) {
+      lo_ticks = lo_ticks < 0 ? c.demonstrated : std::min(lo_ticks, c.demonstrated);
+      hi_ticks = std::max(hi_ticks, c.demonstrated);
+    }
+  if (lo_ticks < 0) return false;
+  const double span = std::max<double>(1.0, static_cast<double>(hi_ticks - lo_ticks));
+  const cv::Scalar dagger(30, 120, 240), bc(200, 110, 30), grid(225, 225, 225), ink(0, 0, 0);
+  for (int s = 0; s < per; ++s) {
+    const int x0 = 10 + s * pw + left, x1 = 10 + (s + 1) * pw - 10, y0 = top, y1 = top + ph;
+    auto xy = [&](std::int64_t ticks, double pct) {
+      return cv::Point(x0 + static_cast<int>((x1 - x0) * (ticks - lo_ticks) / span),
+                       y1 - static_cast<int>((y1 - y0) * pct / 100.0));
+    };
+    for (int g = 0; g <= 100; g += 25) {
+      cv::line(img, xy(lo_ticks, g), xy(hi_ticks, g), grid, 1);
+      cv::putText(img, std::to_string(g), {x0 - 30, xy(lo_ticks, g).y + 4},
+                  cv::FONT_HERSHEY_SIMPLEX, 0.35, ink, 1);
+    }
+    cv::putText(img, stages[static_cast<std::size_t>(s)], {x0, y0 - 8}, cv::FONT_HERSHEY_SIMPLEX,
+                0.45, ink, 1, cv::LINE_AA);
+    cv::putText(img, std::to_string(lo_ticks), {x0 - 10, y1 + 16}, cv::FONT_HERSHEY_SIMPLEX, 0.33,
+                ink, 1);
+    cv::putText(img, std::to_string(hi_ticks), {x1 - 40, y1 + 16}, cv::FONT_HERSHEY_SIMPLEX, 0.33,
+                ink, 1);
+    for (const bool is_dagger : {true, false}) {
+      std::vector<std::pair<std::int64_t, const Cell*>> line;
+      for (const auto& c : cells)
+        if (c.present && c.demonstrated >= 0 &&
+            (c.variant.empty() || c.variant.rfind(is_dagger ? "dagger" : "bc", 0) == 0))
+          line.emplace_back(c.demonstrated, &c);
+      std::sort(line.begin(), line.end(),
+                [](const auto& a, const auto& b) { return a.first < b.first; });
+      const cv::Scalar colour = is_dagger ? dagger : bc;
+      const int shift = is_dagger ? 3 : -3;  // the two whiskers side by side
+      cv::Point prev(-1, -1);
+      for (const auto& [ticks, c] : line) {
+        const int k = c->successes[static_cast<std::size_t>(s)];
+        const auto [lo, hi] = wilson_interval(k, c->episodes);
+        cv::Point p = xy(ticks, 100.0 * k / std::max(1, c->episodes));
+        p.x += shift;
+        cv::line(img, {p.x, xy(ticks, lo).y}, {p.x, xy(ticks, hi).y}, colour, 1);
+        cv::circle(img, p, 3, colour, cv::FILLED, cv::LINE_AA);
+        if (prev.x >= 0) cv::line(img, prev, p, colour, 2, cv::LINE_AA);
+        prev = p;
+      }
+    }
+  }
+  cv::putText(img, "x: demonstrated ticks learnt from; y: % of episodes reaching the stage",
+              {10, h - 15}, cv::FONT_HERSHEY_SIMPLEX, 0.42, ink, 1, cv::LINE_AA);
+  try {
+    return cv::imwrite(path, img);
+  } catch (const cv::Exception&) {
+    return false;
+  }
+}
+
 }  // namespace
 
 json write_sweep_report(const SweepSpec& s) {
@@ -196,6 +266,8 @@ json write_sweep_report(const SweepSpec& s) {
     if (!stages.empty()) {
       const auto png = (dir / (task + ".png")).string();
       if (plot_task(task, stages, of_task, png)) plots.push_back(png);
+      const auto rounds_png = (dir / (task + "_dagger.png")).string();
+      if (rounds && plot_rounds(task, stages, of_task, rounds_png)) plots.push_back(rounds_png);
     }
   }
   // What it cost: every finished unit's wall time x its resources, and each stage's span.
