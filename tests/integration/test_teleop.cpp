@@ -567,18 +567,23 @@ bool wait_status(const tp::TeleopController& c, Pred ok) {
   return c.wait_status(ok, std::chrono::seconds(20));
 }
 
-TEST(Teleop, LeaderArmsOnFirmwareSimDriveTheFollowersWithinOneEncoderTick) {
-  const auto dir = scratch("leaders");
+// firmware-sim's servos alone, in real time, the leader arms played by it; recorded into `dir`.
+app::RunConfig leaders_config(const fs::path& dir) {
   app::RunConfig c;
   c.backend = app::BackendKind::kHil;
-  c.firmware_sim.physics = false;  // the servos alone, in real time
+  c.firmware_sim.physics = false;
   c.firmware_sim.executable = AVALOHA_FWSIM_EXE;
   c.controller.type = app::ControllerType::kTeleop;
   c.controller.teleop.hands = host::teleop::Hands::kLeaders;
   c.controller.teleop.head = false;
   c.record.episode = (dir / "episode.hdf5").string();
   c.out = (dir / "out").string();
-  app::Session s(c, "test");
+  return c;
+}
+
+TEST(Teleop, LeaderArmsOnFirmwareSimDriveTheFollowersWithinOneEncoderTick) {
+  const auto dir = scratch("leaders");
+  app::Session s(leaders_config(dir), "test");
   tp::TeleopController& t = *s.teleop();
   app::RunReport r;
   std::thread loop([&] { r = s.run(); });
@@ -650,17 +655,10 @@ TEST(Teleop, LeaderArmsOnFirmwareSimDriveTheFollowersWithinOneEncoderTick) {
 // the API a pedal calls) hands it back.
 TEST(Teleop, ALeaderTakesItsArmOnlyOnceWithItsFollowerAndTheOffsetIsShownMeanwhile) {
   const auto dir = scratch("leader_takeover");
-  app::RunConfig c;
-  c.backend = app::BackendKind::kHil;
-  c.firmware_sim.physics = false;
-  c.firmware_sim.executable = AVALOHA_FWSIM_EXE;
+  app::RunConfig c = leaders_config(dir);
   c.controller.type = app::ControllerType::kHold;  // the driver: holds its start pose
   c.controller.shared = true;
   c.ticks = 1000000;  // ended below
-  c.controller.teleop.hands = host::teleop::Hands::kLeaders;
-  c.controller.teleop.head = false;
-  c.record.episode = (dir / "episode.hdf5").string();
-  c.out = (dir / "out").string();
   app::Session s(c, "test");
   tp::TeleopController& t = *s.teleop();
   app::RunReport r;

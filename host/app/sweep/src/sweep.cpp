@@ -543,19 +543,24 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
     c.stage = "collect";
     c.task = task;
     c.dir = (out / "collect" / task).string();
+    // A collection of the task into `folder` (the demonstrations, a round's, the matched ones).
+    const auto collect_args = [&](int episodes, std::uint64_t first_seed,
+                                  const std::string& folder) {
+      return std::vector<std::string>{"collect",
+                                      "--task",
+                                      task,
+                                      "--episodes",
+                                      std::to_string(episodes),
+                                      "--first-seed",
+                                      std::to_string(first_seed),
+                                      "--cameras",
+                                      s.cameras,
+                                      "--out",
+                                      folder};
+    };
     // The 2-arm re-render of each kept episode goes with its collection (--two-arm), into
     // data_2arms beside it: the non-AV configurations train on it, as the paper does.
-    c.args = {"collect",
-              "--task",
-              task,
-              "--episodes",
-              std::to_string(s.episodes),
-              "--first-seed",
-              std::to_string(s.first_seed),
-              "--cameras",
-              s.cameras,
-              "--out",
-              c.dir + "/data"};
+    c.args = collect_args(s.episodes, s.first_seed, c.dir + "/data");
     if (any_two_arm) c.args.push_back("--two-arm");
     units.push_back(c);
     for (const auto& cfg : s.configurations) {
@@ -679,17 +684,12 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
         const auto attempts = s.dagger_attempts_per_round();
         const auto first = s.dagger_first_seed +
                            static_cast<std::uint64_t>(attempts) * static_cast<std::uint64_t>(k - 1);
-        d.args = {"collect",        "--dagger",
-                  "--checkpoint",   policy.dir + "/checkpoints/last/pretrained_model",
-                  "--task",         task,
-                  "--episodes",     std::to_string(s.dagger_episodes),
-                  "--max-attempts", std::to_string(attempts),
-                  "--first-seed",   std::to_string(first),
-                  "--cameras",      s.cameras,
-                  "--stall-s",      number(s.stall_s),
-                  "--lost-s",       number(s.lost_s),
-                  "--max-ticks",    std::to_string(s.dagger_max_ticks),
-                  "--out",          d.dir + "/data"};
+        d.args = collect_args(s.dagger_episodes, first, d.dir + "/data");
+        d.args.insert(
+            d.args.end(),
+            {"--dagger", "--checkpoint", policy.dir + "/checkpoints/last/pretrained_model",
+             "--max-attempts", std::to_string(attempts), "--stall-s", number(s.stall_s), "--lost-s",
+             number(s.lost_s), "--max-ticks", std::to_string(s.dagger_max_ticks)});
         units.push_back(d);
         corrections.push_back(d.dir + "/data");
         dagger_ids.push_back(d.id);
@@ -701,17 +701,7 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
         m.variant = "bc" + round;
         m.dir = (out / "match" / task / cfg / ("round" + round)).string();
         m.deps = dagger_ids;
-        m.args = {"collect",
-                  "--task",
-                  task,
-                  "--episodes",
-                  std::to_string(s.matched_cap(k)),
-                  "--first-seed",
-                  std::to_string(s.matched_first_seed),
-                  "--cameras",
-                  s.cameras,
-                  "--out",
-                  m.dir + "/data"};
+        m.args = collect_args(s.matched_cap(k), s.matched_first_seed, m.dir + "/data");
         for (const auto& folder : corrections)
           m.args.insert(m.args.end(), {"--match-ticks", folder});
         units.push_back(m);
