@@ -221,11 +221,11 @@ TEST_P(Recovery, TheDemonstratorFinishesTheTaskFromDisturbedMidTaskStates) {
 
 INSTANTIATE_TEST_SUITE_P(
     Tasks, Recovery,
-    ::testing::Values(Half{"peg_insertion", 1, 4, 10}, Half{"peg_insertion", 5, 8, 8},
-                      Half{"slot_insertion", 1, 4, 9}, Half{"slot_insertion", 5, 8, 11},
+    ::testing::Values(Half{"peg_insertion", 1, 4, 11}, Half{"peg_insertion", 5, 8, 8},
+                      Half{"slot_insertion", 1, 4, 10}, Half{"slot_insertion", 5, 8, 11},
                       Half{"hook_package", 1, 4, 11}, Half{"hook_package", 5, 8, 10},
                       Half{"pour_test_tube", 1, 4, 7}, Half{"pour_test_tube", 5, 8, 6},
-                      Half{"thread_needle", 1, 4, 11}, Half{"thread_needle", 5, 8, 5}),
+                      Half{"thread_needle", 1, 4, 11}, Half{"thread_needle", 5, 8, 11}),
     [](const ::testing::TestParamInfo<Half>& i) {
       return std::string(i.param.task) + "_seeds_" + std::to_string(i.param.first) + "_to_" +
              std::to_string(i.param.last);
