@@ -37,8 +37,8 @@ std::string status_line(const tp::Status& s) {
     const auto hand = [&](int k) {
       if (!s.hand_pending[k]) return std::string(who(s.hand_engaged[k]));
       char b[96];  // a leader takeover waits for the leader to be with its follower
-      std::snprintf(b, sizeof b, "pending (bring the leader to it: %.2f rad off at joint %d)",
-                    s.leader_offset_rad[k], s.leader_offset_joint[k]);
+      std::snprintf(b, sizeof b, "pending (bring the leader to it: %.2f rad off at the %s)",
+                    s.leader_offset_rad[k], app::arm_joint_name(s.leader_offset_joint[k]));
       return std::string(b);
     };
     line += std::string("; left: ") + hand(0) + ", right: " + hand(1) +

@@ -128,6 +128,12 @@ tp::TeleopParams teleop_params(const TeleopConfig& c, double period_s) {
   return p;
 }
 
+const char* arm_joint_name(int joint) noexcept {
+  static constexpr const char* kNames[] = {"waist",        "shoulder",    "elbow",
+                                           "forearm_roll", "wrist_angle", "wrist_rotate"};
+  return joint >= 0 && joint < 6 ? kNames[joint] : "";
+}
+
 nlohmann::json teleop_status_json(const tp::Status& s) {
   nlohmann::json j = {{"phase", tp::phase_name(s.phase)},
                       {"tick", s.tick},
@@ -163,10 +169,8 @@ nlohmann::json teleop_status_json(const tp::Status& s) {
     };
     // With the leader arms: how far each leader is from its follower, and on which joint.
     const auto joint = [&](int k) {
-      static constexpr const char* kNames[] = {"waist",        "shoulder",    "elbow",
-                                               "forearm_roll", "wrist_angle", "wrist_rotate"};
-      const int at = s.leader_offset_joint[static_cast<std::size_t>(k)];
-      return at >= 0 && at < 6 ? nlohmann::json(kNames[at]) : nlohmann::json(nullptr);
+      const char* name = arm_joint_name(s.leader_offset_joint[static_cast<std::size_t>(k)]);
+      return *name ? nlohmann::json(name) : nlohmann::json(nullptr);
     };
     j["shared"] = {{"left", hand(0)},
                    {"right", hand(1)},

@@ -673,13 +673,18 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
       std::vector<std::string> corrections, dagger_ids;
       for (int k = 1; k <= s.dagger_rounds; ++k) {
         const auto round = std::to_string(k);
-        SweepUnit d;
-        d.id = "dagger:" + task + ":" + cfg + ":" + round;
-        d.stage = "dagger" + round;
-        d.task = task;
-        d.configuration = cfg;
-        d.variant = "dagger" + round;
-        d.dir = (out / "dagger" / task / cfg / ("round" + round)).string();
+        // A collection of round k: "dagger" (the policy corrected) or "match" (BC's).
+        const auto round_unit = [&](const std::string& kind, const std::string& variant) {
+          SweepUnit u;
+          u.id = kind + ":" + task + ":" + cfg + ":" + round;
+          u.stage = kind + round;
+          u.task = task;
+          u.configuration = cfg;
+          u.variant = variant + round;
+          u.dir = (out / kind / task / cfg / ("round" + round)).string();
+          return u;
+        };
+        SweepUnit d = round_unit("dagger", "dagger");
         d.deps = {policy.id};
         const auto attempts = s.dagger_attempts_per_round();
         const auto first = s.dagger_first_seed +
@@ -693,13 +698,7 @@ std::vector<SweepUnit> plan_sweep(const SweepSpec& s) {
         units.push_back(d);
         corrections.push_back(d.dir + "/data");
         dagger_ids.push_back(d.id);
-        SweepUnit m;
-        m.id = "match:" + task + ":" + cfg + ":" + round;
-        m.stage = "match" + round;
-        m.task = task;
-        m.configuration = cfg;
-        m.variant = "bc" + round;
-        m.dir = (out / "match" / task / cfg / ("round" + round)).string();
+        SweepUnit m = round_unit("match", "bc");
         m.deps = dagger_ids;
         m.args = collect_args(s.matched_cap(k), s.matched_first_seed, m.dir + "/data");
         for (const auto& folder : corrections)

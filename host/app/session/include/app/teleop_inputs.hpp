@@ -29,5 +29,7 @@ host::teleop::TeleopParams teleop_params(const TeleopConfig& config, double peri
 
 // The status a front end shows, as JSON (phase, engaged, out of sync, stale, counters).
 nlohmann::json teleop_status_json(const host::teleop::Status& s);
+// A follower's joint by its index in the chain (waist .. wrist_rotate); "" past them.
+const char* arm_joint_name(int joint) noexcept;
 
 }  // namespace avaloha::app
