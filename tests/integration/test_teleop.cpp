@@ -567,6 +567,18 @@ bool wait_status(const tp::TeleopController& c, Pred ok) {
   return c.wait_status(ok, std::chrono::seconds(20));
 }
 
+// wait_status, and where it never comes, the run stopped and why it ended (a loop that stopped
+// for safety, a start that failed), instead of a bare false and an abort.
+template <class Pred>
+::testing::AssertionResult running_until(tp::TeleopController& t, std::thread& loop,
+                                         const app::RunReport& r, Pred ok) {
+  if (wait_status(t, ok)) return ::testing::AssertionSuccess();
+  t.request_stop();
+  if (loop.joinable()) loop.join();
+  return ::testing::AssertionFailure()
+         << "the run stalled or ended: " << r.why << " " << r.json.dump().substr(0, 2000);
+}
+
 // firmware-sim's servos alone, in real time, the leader arms played by it; recorded into `dir`.
 app::RunConfig leaders_config(const fs::path& dir) {
   app::RunConfig c;
@@ -589,11 +601,11 @@ TEST(Teleop, LeaderArmsOnFirmwareSimDriveTheFollowersWithinOneEncoderTick) {
   std::thread loop([&] { r = s.run(); });
   auto& fw = *s.backend().fwsim;
   // The grippers start open (0 rad is 20 % of the leaders' range): squeeze both (below 10 %).
-  ASSERT_TRUE(wait_status(t, [](const tp::Status& st) { return st.start_ready; }));
+  ASSERT_TRUE(running_until(t, loop, r, [](const tp::Status& st) { return st.start_ready; }));
   fw.command("hand master_left 9 1930");
   fw.command("hand master_right 9 1930");
-  ASSERT_TRUE(
-      wait_status(t, [](const tp::Status& st) { return st.phase == tp::Phase::kRecording; }));
+  ASSERT_TRUE(running_until(
+      t, loop, r, [](const tp::Status& st) { return st.phase == tp::Phase::kRecording; }));
   // A recorded operator moves the leaders (firmware-sim plays the trace on its own clock):
   // waist, forearm roll, wrist, wrist rotate, and opens a gripper, in steps over 0.3 s.
   {
@@ -615,7 +627,8 @@ TEST(Teleop, LeaderArmsOnFirmwareSimDriveTheFollowersWithinOneEncoderTick) {
   ASSERT_EQ(played.rfind("ok played 24", 0), 0u) << played;
   ASSERT_EQ(nlohmann::json::parse(fw.command("status"))["play"]["pending"], 0);
   const auto moved = t.latest_status().tick;
-  ASSERT_TRUE(wait_status(t, [&](const tp::Status& st) { return st.tick >= moved + 50; }));
+  ASSERT_TRUE(
+      running_until(t, loop, r, [&](const tp::Status& st) { return st.tick >= moved + 50; }));
   // The leaders stayed limp. Their grippers are XL430s, which have no current-based position
   // mode (the original's yaml asks for it; dynamixel_facts.md 3.2): position mode (3).
   const auto st = nlohmann::json::parse(fw.command("status"));
@@ -665,12 +678,13 @@ TEST(Teleop, ALeaderTakesItsArmOnlyOnceWithItsFollowerAndTheOffsetIsShownMeanwhi
   std::thread loop([&] { r = s.run(); });
   auto& fw = *s.backend().fwsim;
   const double tick = 2 * M_PI / 4096;
-  ASSERT_TRUE(wait_status(
-      t, [](const tp::Status& st) { return st.phase == tp::Phase::kRecording && st.tick > 5; }));
+  ASSERT_TRUE(running_until(t, loop, r, [](const tp::Status& st) {
+    return st.phase == tp::Phase::kRecording && st.tick > 5;
+  }));
   // The left leader's waist 400 ticks (0.61 rad, past the 0.3 rad bound) off, then squeezed.
   fw.command("hand master_left 1 2448");
   fw.command("hand master_left 9 1930");
-  ASSERT_TRUE(wait_status(t, [](const tp::Status& st) { return st.hand_pending[0]; }));
+  ASSERT_TRUE(running_until(t, loop, r, [](const tp::Status& st) { return st.hand_pending[0]; }));
   tp::Status st = t.latest_status();
   EXPECT_TRUE(st.hand_engaged[0]) << "held for the operator while pending";
   EXPECT_NEAR(st.leader_offset_rad[0], 400 * tick, 2 * tick);
@@ -679,26 +693,29 @@ TEST(Teleop, ALeaderTakesItsArmOnlyOnceWithItsFollowerAndTheOffsetIsShownMeanwhi
   EXPECT_FALSE(st.hand_engaged[1]) << "the other arm stays the driver's";
   // Still pending a second later: the follower did not follow the far leader.
   const auto pending_at = st.tick;
-  ASSERT_TRUE(wait_status(t, [&](const tp::Status& x) { return x.tick >= pending_at + 50; }));
+  ASSERT_TRUE(
+      running_until(t, loop, r, [&](const tp::Status& x) { return x.tick >= pending_at + 50; }));
   EXPECT_TRUE(t.latest_status().hand_pending[0]);
   // The leader brought to 50 ticks of it: the operator's, and the copy moves it from there.
   fw.command("hand master_left 1 2098");
-  ASSERT_TRUE(
-      wait_status(t, [](const tp::Status& x) { return x.hand_engaged[0] && !x.hand_pending[0]; }));
+  ASSERT_TRUE(running_until(
+      t, loop, r, [](const tp::Status& x) { return x.hand_engaged[0] && !x.hand_pending[0]; }));
   fw.command("hand master_left 1 2148");
   const auto engaged_at = t.latest_status().tick;
-  ASSERT_TRUE(wait_status(t, [&](const tp::Status& x) { return x.tick >= engaged_at + 50; }));
+  ASSERT_TRUE(
+      running_until(t, loop, r, [&](const tp::Status& x) { return x.tick >= engaged_at + 50; }));
   // The right arm by the key alone (the leader is with it already): at once.
   t.request_take(1);
-  ASSERT_TRUE(wait_status(t, [](const tp::Status& x) { return x.hand_engaged[1]; }));
+  ASSERT_TRUE(running_until(t, loop, r, [](const tp::Status& x) { return x.hand_engaged[1]; }));
   EXPECT_FALSE(t.latest_status().hand_pending[1]);
   // Both handed back by the key: the driver again, holding where the operator left them.
   t.request_give(0);
   t.request_give(1);
-  ASSERT_TRUE(
-      wait_status(t, [](const tp::Status& x) { return !x.hand_engaged[0] && !x.hand_engaged[1]; }));
+  ASSERT_TRUE(running_until(
+      t, loop, r, [](const tp::Status& x) { return !x.hand_engaged[0] && !x.hand_engaged[1]; }));
   const auto back_at = t.latest_status().tick;
-  ASSERT_TRUE(wait_status(t, [&](const tp::Status& x) { return x.tick >= back_at + 25; }));
+  ASSERT_TRUE(
+      running_until(t, loop, r, [&](const tp::Status& x) { return x.tick >= back_at + 25; }));
   t.request_stop();
   loop.join();
   ASSERT_TRUE(r.ok) << r.why;

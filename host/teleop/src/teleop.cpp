@@ -667,10 +667,12 @@ void TeleopController::update_phase(const TickInput& in, bool fresh) noexcept {
         have_input_ ? status_.age_ms
                     : static_cast<double>(in.now_ns - zero_ns_ - recording_since_ns_) / 1e6;
     if (quiet_ms > params_.stop_ms) status_.phase = Phase::kLost;
-  } else if (uses_input() && have_input_ && !source_.ended() && status_.age_ms > params_.stop_ms) {
-    // Shared control: the driver goes on without messages (a trace that has ended, an operator
-    // not connected yet), but not once the operator's live input has gone quiet (the headset
-    // page closed, the network lost): nobody could take over, so the robot stops safe.
+  } else if (uses_input() && source_.live() && have_input_ &&
+             (status_.age_ms > params_.stop_ms || source_.ended())) {
+    // Shared control: the driver goes on without messages (a recorded operator, one not
+    // connected yet), but not once a live operator's input has gone quiet or gone (the headset
+    // page closed, the network lost): nobody could take over, so the robot stops safe. Either
+    // clock may tell first: the loop's (simulated, in lockstep) or the source's own.
     status_.phase = Phase::kLost;
   }
 }

@@ -80,6 +80,9 @@ class Source {
   virtual bool poll(std::int64_t now_ns, Message& out, std::int64_t& arrived_ns) noexcept = 0;
   // True when no message will come any more (a trace played to its end; a live source never).
   virtual bool ended() const noexcept { return false; }
+  // An operator is behind it as it runs (the headset page), not a recording: in shared control
+  // its silence or its end means nobody can take over any more.
+  virtual bool live() const noexcept { return false; }
 };
 
 // A recorded trace: each message with the loop time it arrives at (ns from the loop's start).

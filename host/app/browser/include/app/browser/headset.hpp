@@ -54,6 +54,7 @@ class Headset final : public host::teleop::Source, public SessionHooks {
             std::int64_t& arrived_ns) noexcept override;
   // A page that was there and has been gone for stop_ms: a session waiting for its start ends.
   bool ended() const noexcept override;
+  bool live() const noexcept override { return true; }
 
   // SessionHooks: finds the eye cameras, feeds them to the video thread, reports the timings.
   void wrap(Backend& backend) override;
