@@ -3,6 +3,7 @@
 #include "teleop_status.hpp"
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -57,6 +58,12 @@ std::string who_key(const tp::Status& s) {
   for (const bool b : {s.head_engaged, s.hand_engaged[0], s.hand_engaged[1], s.grip_caught[0],
                        s.grip_caught[1], s.hand_pending[0], s.hand_pending[1]})
     k += b ? '1' : '0';
+  // A leader takeover that waits: a line each 0.05 rad the leader comes closer (or goes away),
+  // so that an operator without the headset page sees the offset shrink.
+  for (int side = 0; side < 2; ++side)
+    if (s.hand_pending[static_cast<std::size_t>(side)])
+      k += "/" +
+           std::to_string(std::lround(s.leader_offset_rad[static_cast<std::size_t>(side)] / 0.05));
   return k;
 }
 
