@@ -158,6 +158,17 @@ DemoPlan peg_insertion(const World& w) {
   R.at(1.4, right_site(0.095), 0.0);
   L.at(0.8, left_site, 0.0);
   R.at(0.8, right_site(0.095), 0.0);
+  // The last push is closed loop in depth too: a socket knocked along in the left hand sits
+  // off where the plan put it, and the peg must still reach the pin.
+  Alignment depth;
+  depth.from_t = R.t - 0.8;
+  depth.to_t = 1e9;  // through the tail, as below
+  depth.arm = 1;
+  depth.moved = 0;
+  depth.reference = 1;
+  depth.offset = {0.09, 0, 0};
+  depth.mask = {true, false, false};
+  plan.alignments.push_back(depth);
   // Gaze: the peg while the right hand takes it, the socket while the left does, then the mouth
   // of the socket, where the insertion happens; each look starts before the hands get there.
   auto& M = plan.arms[2];
@@ -167,7 +178,9 @@ DemoPlan peg_insertion(const World& w) {
   look(M, 3.0, add(socket, {0.06, 0, 0}), 0.3);
   look(M, 5.5, add(socket, {0.06, 0, 0}), 0.25);
   plan.duration = std::max(L.t, R.t);
-  plan.alignments.back().to_t = plan.duration;
+  // Through the tail: letting go of the shift there would jerk the peg off the socket's axis, and
+  // the pin, where the socket sits off the plan's line in the hand.
+  plan.alignments.front().to_t = 1e9;
   return plan;
 }
 
