@@ -33,6 +33,18 @@ std::array<double, 4> down(bool left, double yaw = 0) {
   return quat_of(m);
 }
 
+// Gripper pointing toward the other arm and `alpha` below level (pi/2: straight down, as
+// down(left)), fingers closing along world y.
+std::array<double, 4> tilted(bool left, double alpha) {
+  const double h = left ? 1.0 : -1.0;
+  const Vec3 p = {h * std::cos(alpha), 0, -std::sin(alpha)};  // the way the fingers point
+  const Vec3 x = {0, 1, 0};
+  const Vec3 y = left ? Vec3{-p[0], -p[1], -p[2]} : p;  // the left points along -y, the right +y
+  const Vec3 z = {x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2], x[0] * y[1] - x[1] * y[0]};
+  const double m[9] = {x[0], y[0], z[0], x[1], y[1], z[1], x[2], y[2], z[2]};
+  return quat_of(m);
+}
+
 // Gripper level, pointing at the other arm (+x for the left, -x for the right), fingers closing
 // along world y: the orientation of q = 0.
 std::array<double, 4> level() {
@@ -323,7 +335,213 @@ DemoPlan hook_package(const World& w) {
 // 110 deg (20 deg below level) until the ball has crept out over the lip and dropped, then tipped
 // to 150 deg for what is left. From 90 deg on the right hand keeps tube1's mouth over tube2's in
 // closed loop (all three axes), to the end.
+// One waypoint with a given orientation (ArmScript's are the task's fixed ones).
+void point(std::vector<PlanPoint>& out, double& t, double dt, const Vec3& p,
+           const std::array<double, 4>& q, double gripper) {
+  t += dt;
+  PlanPoint w;
+  w.t = t;
+  w.pos = p;
+  w.quat = q;
+  w.gripper = gripper;
+  out.push_back(w);
+}
+
+// A point given in an object's frame, in the world's.
+Vec3 world_point(const Pose& pose, const Vec3& local) {
+  Vec3 r;
+  mju_rotVecQuat(r.data(), local.data(), pose.quat.data());
+  return add(pose.pos, r);
+}
+// A world point in an object's frame.
+Vec3 local_point(const Pose& pose, const Vec3& p) {
+  const Vec3 d = {p[0] - pose.pos[0], p[1] - pose.pos[1], p[2] - pose.pos[2]};
+  double inv[4] = {pose.quat[0], -pose.quat[1], -pose.quat[2], -pose.quat[3]};
+  Vec3 out;
+  mju_rotVecQuat(out.data(), d.data(), inv);
+  return out;
+}
+// How far an object's own z axis is from pointing up: 1 upright, 0 lying, -1 upside down.
+double upright(const Pose& p) {
+  return world_point({{0, 0, 0}, p.quat}, {0, 0, 1})[2];
+}
+
+constexpr Vec3 kBallCentre = {0, 0, 0.04};  // in the ball body's frame
+// Inside a tube: the ball's centre within its walls (inner half width 1.15 cm), up to its mouth.
+bool inside_tube(const World& w, std::size_t tube) {
+  const Vec3 c = local_point(w.object_pose(tube), world_point(w.object_pose(1), kBallCentre));
+  return std::abs(c[0]) < 0.016 && std::abs(c[1]) < 0.016 && c[2] > -0.002 && c[2] < 0.11;
+}
+
+// A short pause, each hand kept where it is, holding what it holds.
+DemoPlan settle(const std::array<HandState, 2>& hands) {
+  DemoPlan plan;
+  plan.settle = true;
+  plan.duration = 0.4;
+  for (std::size_t s = 0; s < 2; ++s) {
+    for (const double t : {0.0, plan.duration}) {
+      PlanPoint p;
+      p.t = t;
+      p.pos = hands[s].pos;
+      p.quat = hands[s].quat;
+      p.gripper = hands[s].holds >= 0 ? 0.0 : 1.0;
+      plan.arms[s].push_back(p);
+    }
+    plan.holds[s] = hands[s].holds;
+  }
+  return plan;
+}
+
+// The ball out of both tubes (a tube dropped mid-pour spills it, and in this model it rolls on
+// over the table until it falls off: no rolling resistance, the authors' armature a flywheel):
+// a hand comes down over it from above, following it as it rolls, pinches it, and drops it into
+// tube2. Tube2 is either standing on the table (the nearer hand picks the ball) or upright in the
+// left hand, which then keeps it (the right picks): put down beside a tube lying on the table it
+// may fall over. Stage 3 is the ball in tube2, held or not.
+DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands,
+                           bool left_keeps_tube2) {
+  const Vec3 ball = world_point(w.object_pose(1), kBallCentre);
+  const Vec3 v = w.object_point_velocity(1, kBallCentre);
+  Pose tube2 = w.object_pose(2);
+  const double lowered = left_keeps_tube2 ? std::max(0.0, tube2.pos[2] - 0.003) : 0.0;
+  tube2.pos[2] -= lowered;  // where it will be
+  const bool left = !left_keeps_tube2 && ball[0] < 0;
+  DemoPlan plan;
+  ArmScript H{&plan.arms[left ? 0 : 1], left};
+  // The fingers close across the line to the nearest tube where the ball lies near one (so that
+  // neither finger comes down on it: tube2 standing, tube1 perhaps lying, its nearest point on
+  // its axis), else along the ball's way (it rolls into the far finger rather than out between
+  // them); from above, a rolling ball is where it was plus its speed times the time to get there.
+  const Vec3 there = {ball[0] + v[0] * 1.8, ball[1] + v[1] * 1.8, ball[2]};
+  double nearest = 1e9, nx = 0, ny = 0;
+  for (const std::size_t t : {std::size_t{0}, std::size_t{2}}) {
+    const Pose tube = t == 2 ? tube2 : w.object_pose(t);
+    const Vec3 c = local_point(tube, there);
+    const Vec3 on = world_point(tube, {0, 0, std::clamp(c[2], 0.0, 0.1)});
+    const double d = std::hypot(there[0] - on[0], there[1] - on[1]);
+    if (d < nearest) {
+      nearest = d;
+      nx = there[0] - on[0];
+      ny = there[1] - on[1];
+    }
+  }
+  const double speed = std::hypot(v[0], v[1]);
+  double yaw = 0;  // the fingers close along world y
+  if (nearest < 0.07)
+    yaw = std::atan2(ny, nx);
+  else if (speed > 0.005)
+    yaw = std::atan2(v[1], v[0]) - M_PI / 2;
+  while (yaw > M_PI / 2)
+    yaw -= M_PI;
+  while (yaw <= -M_PI / 2)
+    yaw += M_PI;
+  auto ahead = [&](double t, double z) { return Vec3{ball[0] + v[0] * t, ball[1] + v[1] * t, z}; };
+  // The hand is tilted, the fingers toward the other arm: straight down over the middle of the
+  // table it is out of reach (a centimetre or two off, and turned). The ball is pinched kBall
+  // along the fingers from the site, 3.5 mm short of the tips.
+  constexpr double kBall = kReach + 0.004;
+  // The fingers' way is kept toward the other arm (turned about the vertical, the wrist would
+  // run into its limits over the middle); the wrist's roll about it sets where they close.
+  auto pose = [&](double dt, const Vec3& b, double alpha, double roll, double gripper) {
+    const Vec3 p = {(left ? 1.0 : -1.0) * std::cos(alpha), 0, -std::sin(alpha)};
+    const Vec3 site = {b[0] - kBall * p[0], b[1] - kBall * p[1], b[2] - kBall * p[2]};
+    // The closing axis, world y for roll 0, turned by -roll about the pointing axis: seen from
+    // above, much as a turn of `roll` about the vertical would.
+    std::array<double, 4> r, q;
+    mju_axisAngle2Quat(r.data(), p.data(), left ? roll : -roll);
+    const auto base = tilted(left, alpha);
+    mju_mulQuat(q.data(), r.data(), base.data());
+    point(*H.out, H.t, dt, site, q, gripper);
+  };
+  // Half open on the way down, to keep clear of the tubes; it closes gently (a pinch, not a
+  // squeeze: the 1 cm ball is taken at about 0.36) and the hand holds still while it does, as
+  // following a ball it pushes would chase it out of the fingers. Taken 70 deg down, the pinch
+  // 3.5 mm over the ball's centre: the finger tips' lower corners then clear the table while
+  // their inner faces meet the ball at its equator.
+  constexpr double kTake = 70 * M_PI / 180, kCarry = M_PI / 4, kHalfOpen = 0.5, kPinch = 0.15;
+  const double low = 0.004 + 0.0035;
+  pose(1.0, ahead(1.0, low + 0.07), kTake, yaw, kHalfOpen);
+  pose(0.8, ahead(1.8, low), kTake, yaw, kHalfOpen);
+  const double closed = H.t;
+  pose(0.2, ahead(1.8, low), kTake, yaw, kHalfOpen);
+  pose(0.6, ahead(1.8, low), kTake, yaw, kPinch);
+  pose(0.3, ahead(1.8, low), kTake, yaw, kPinch);
+  // Straight up first, as it was taken: turning it to carry at once sheared the ball out.
+  pose(0.6, ahead(1.8, low + 0.05), kTake, yaw, kPinch);
+  const Vec3 mouth = world_point(tube2, {0, 0, 0.1});
+  // The ball 4 cm over the mouth when let go (the hand ends up to 2 cm under its aim, this far
+  // out), and across 4 cm higher still, the fingers clear of the rim.
+  const Vec3 over = add(mouth, {0, 0, 0.04});
+  pose(1.0, ahead(1.8, over[2] + 0.04), kCarry, 0, kPinch);
+  const double carry = H.t;
+  pose(1.2, add(over, {0, 0, 0.04}), kCarry, 0, kPinch);
+  pose(0.6, over, kCarry, 0, kPinch);
+  pose(0.4, over, kCarry, 0, kPinch);
+  const double drop = H.t;
+  pose(0.4, over, kCarry, 0, 1.0);
+  pose(0.8, add(over, {0, 0, 0.06}), kCarry, 0, 1.0);
+  // The other hand stays where it is; keeping tube2, it first lowers it onto the table (where
+  // its mouth is in reach of a hand with the ball) and holds it there.
+  const HandState& other = hands[left ? 1 : 0];
+  auto& O = plan.arms[left ? 1 : 0];
+  Vec3 at = other.pos;
+  for (const double t : {0.0, 1.2, H.t}) {
+    if (t > 0 && left_keeps_tube2) at[2] = other.pos[2] - lowered;
+    PlanPoint p;
+    p.t = t;
+    p.pos = at;
+    p.quat = other.quat;
+    p.gripper = left_keeps_tube2 ? 0.0 : 1.0;
+    O.push_back(p);
+  }
+  if (left_keeps_tube2) plan.holds = {2, -1};  // held_from 0: no release first
+  Alignment follow;  // the pinch over the ball until the hand closes on it
+  follow.from_t = 0;
+  follow.to_t = closed;
+  follow.arm = left ? 0 : 1;
+  follow.moved = Alignment::kHand;
+  follow.moved_point = {0, left ? -kBall : kBall, 0};  // the pinch, in the site's frame
+  follow.reference = 1;
+  follow.reference_point = kBallCentre;
+  follow.mask = {true, true, false};
+  follow.gain = 0.5;
+  follow.keep = true;
+  plan.alignments.push_back(follow);
+  Alignment into = follow;  // the ball over tube2's mouth before it is let go
+  into.from_t = carry + 0.8;
+  into.to_t = drop;
+  into.moved = 1;
+  into.moved_point = kBallCentre;
+  into.reference = 2;
+  into.reference_point = {0, 0, 0.1};
+  into.gain = 0.3;
+  into.keep = true;  // through the opening
+  plan.alignments.push_back(into);
+  auto& M = plan.arms[2];
+  look(M, 0.0, ahead(1.0, 0.0), 0.6);
+  look(M, closed, ahead(1.8, 0.0), 0.6);
+  look(M, carry + 0.6, mouth, 0.6);
+  plan.duration = H.t;
+  return plan;
+}
+
 DemoPlan pour_test_tube(const World& w) {
+  // Spilled (out of tube1, or in it while it tips or lies), and tube2 upright where a ball
+  // dropped from above goes in: the ball is picked up once it lies on the table.
+  const bool in_tube1 = inside_tube(w, 0) && upright(w.object_pose(0)) > 0.9;
+  if (!in_tube1 && !inside_tube(w, 2) && upright(w.object_pose(2)) > 0.95) {
+    const auto hands = hand_states(w);
+    const bool kept = hands[0].holds == 2 && hands[1].holds < 0;
+    if (kept || w.object_pose(2).pos[2] < 0.01) {
+      const Vec3 v = w.object_point_velocity(1, kBallCentre);
+      const double z = world_point(w.object_pose(1), kBallCentre)[2];
+      // Still falling, or rolling out of a tube lying on the table: wait for it.
+      if (z > 0.02 || std::abs(v[2]) > 0.02 ||
+          (inside_tube(w, 0) && std::hypot(v[0], v[1]) > 0.003))
+        return settle(hands);
+      if (!inside_tube(w, 0)) return pour_spilled_ball(w, hands, kept);
+    }
+  }
   const Vec3 t1 = w.object_pose(0).pos, t2 = w.object_pose(2).pos;  // tube1, ball, tube2
   DemoPlan plan;
   ArmScript L{&plan.arms[0], true}, R{&plan.arms[1], false};
@@ -475,18 +693,6 @@ DemoPlan thread_needle(const World& w) {
   look(M, pull_from, add(hole, {-0.05, 0, -0.01}), 0.35);
   plan.duration = std::max(L.t, R.t);
   return plan;
-}
-
-// One waypoint with a given orientation (ArmScript's are the task's fixed ones).
-void point(std::vector<PlanPoint>& out, double& t, double dt, const Vec3& p,
-           const std::array<double, 4>& q, double gripper) {
-  t += dt;
-  PlanPoint w;
-  w.t = t;
-  w.pos = p;
-  w.quat = q;
-  w.gripper = gripper;
-  out.push_back(w);
 }
 
 // The demonstrators, one row a task: what plans it, and whether its hands take the objects from

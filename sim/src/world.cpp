@@ -453,6 +453,22 @@ Pose World::object_pose(std::size_t i) const noexcept {
   return p;
 }
 
+std::array<double, 3> World::object_point_velocity(
+    std::size_t i, const std::array<double, 3>& local) const noexcept {
+  // The body's 6D velocity at its centre of mass, world-oriented (rotation first), then the
+  // lever arm from there to the point.
+  const int b = objects_[i].body;
+  mjtNum v[6];
+  mj_objectVelocity(model_, data_, mjOBJ_BODY, b, v, 0);
+  mjtNum arm[3];
+  mju_rotVecMat(arm, local.data(), data_->xmat + 9 * b);
+  for (int k = 0; k < 3; ++k)
+    arm[k] += data_->xpos[3 * b + k] - data_->xipos[3 * b + k];
+  mjtNum spin[3];
+  mju_cross(spin, v, arm);
+  return {v[3] + spin[0], v[4] + spin[1], v[5] + spin[2]};
+}
+
 void World::set_object_pose(std::size_t i, const Pose& p) noexcept {
   double* q = data_->qpos + objects_[i].qpos_adr;
   std::memcpy(q, p.pos.data(), 3 * sizeof(double));

@@ -77,6 +77,7 @@ class DisturbedThenRecovered final : public host::Controller {
     }
     const bool was = expert_.releasing();
     const bool r = expert_.decide(in, out);
+    if (trace_every_ > 0 && in.tick % trace_every_ == 0) trace(in.tick, out);
     if (was && !expert_.releasing() && std::getenv("AVALOHA_RECOVERY_DEBUG")) {
       for (std::size_t i = 0; i < world_.object_count(); ++i) {
         const auto p = world_.object_pose(i);
@@ -121,6 +122,30 @@ class DisturbedThenRecovered final : public host::Controller {
     }
   }
 
+  // AVALOHA_RECOVERY_TRACE=N: every N ticks after the takeover, the stage, what each hand holds,
+  // the objects' poses, the hands' sites, grippers and pointing (site y), and their targets.
+  void trace(std::int64_t tick, const host::Command& out) const {
+    const auto hands = sim::hand_states(world_);
+    std::cout << "    t" << tick << " stage " << world_.stage() << " holds " << hands[0].holds
+              << " " << hands[1].holds;
+    for (std::size_t i = 0; i < world_.object_count(); ++i) {
+      const auto p = world_.object_pose(i);
+      std::cout << " | " << world_.object_name(i) << " " << p.pos[0] << " " << p.pos[1] << " "
+                << p.pos[2] << " q " << p.quat[0] << " " << p.quat[1] << " " << p.quat[2] << " "
+                << p.quat[3];
+    }
+    for (std::size_t a = 0; a < 2; ++a) {
+      const auto& h = hands[a];
+      const auto& q = h.quat;
+      std::cout << (a == 0 ? " | L " : " R ") << h.pos[0] << " " << h.pos[1] << " " << h.pos[2]
+                << " g " << h.gripper << " y " << 2 * (q[1] * q[2] - q[0] * q[3]) << " "
+                << 1 - 2 * (q[1] * q[1] + q[3] * q[3]) << " " << 2 * (q[2] * q[3] + q[0] * q[1])
+                << " target " << out.cartesian[a].position[0] << " " << out.cartesian[a].position[1]
+                << " " << out.cartesian[a].position[2];
+    }
+    std::cout << "\n";
+  }
+
   sim::World& world_;
   double period_s_;
   State state_;
@@ -129,6 +154,8 @@ class DisturbedThenRecovered final : public host::Controller {
   app::RecoveringDemo expert_;
   double at_s_ = 0, disturb_s_ = 0;
   bool taken_ = false, knocked_ = false;
+  int trace_every_ =
+      std::getenv("AVALOHA_RECOVERY_TRACE") ? std::atoi(std::getenv("AVALOHA_RECOVERY_TRACE")) : 0;
 };
 
 std::vector<State> states_for(const std::string& task) {
@@ -157,18 +184,21 @@ std::vector<State> states_for(const std::string& task) {
   return out;
 }
 
-// The issue asks for 90 % of the states on every task; slot insertion and hook package are there.
-// The others are not yet (2026-12-25: peg 20, pour 15, needle 18 of 24; what fails is listed by
-// the run: a socket or a tube tipped over, the ball spilled out of its tube, a grasp that slips
-// on every try), so each half's floor (below) is what it reaches now, less one, and the test guards
-// that while the demonstrator improves toward 90 %.
+// The issue asks for 90 % of the states on every task; peg insertion, slot insertion, hook
+// package and thread needle are there. Pour test tube is not yet (2026-12-25: 17 of 24; what
+// fails is listed by the run: a tube knocked out of the left hand that ends up leaning, a ball
+// the pinch misses or knocks away as it rolls), so each half's floor (below) is what it reaches
+// now, less one, and the test guards that while the demonstrator improves toward 90 %.
 // The states of seeds [first, last] (the generator draws all 24, so a half is the same states
 // whichever half runs).
 void recovers_from_disturbed_states(const std::string& task, std::uint64_t first,
                                     std::uint64_t last, int floor) {
   std::vector<State> states;
+  const char* only = std::getenv("AVALOHA_RECOVERY_ONLY");  // "seed:kind" (0 1 2), one state
   for (const State& s : states_for(task))
-    if (s.seed >= first && s.seed <= last) states.push_back(s);
+    if (s.seed >= first && s.seed <= last &&
+        (!only || std::to_string(s.seed) + ":" + std::to_string(static_cast<int>(s.kind)) == only))
+      states.push_back(s);
   int ok = 0;
   for (const State& s : states) {
     app::RunConfig c;
@@ -221,10 +251,10 @@ TEST_P(Recovery, TheDemonstratorFinishesTheTaskFromDisturbedMidTaskStates) {
 
 INSTANTIATE_TEST_SUITE_P(
     Tasks, Recovery,
-    ::testing::Values(Half{"peg_insertion", 1, 4, 11}, Half{"peg_insertion", 5, 8, 8},
+    ::testing::Values(Half{"peg_insertion", 1, 4, 11}, Half{"peg_insertion", 5, 8, 10},
                       Half{"slot_insertion", 1, 4, 10}, Half{"slot_insertion", 5, 8, 11},
                       Half{"hook_package", 1, 4, 11}, Half{"hook_package", 5, 8, 10},
-                      Half{"pour_test_tube", 1, 4, 7}, Half{"pour_test_tube", 5, 8, 6},
+                      Half{"pour_test_tube", 1, 4, 8}, Half{"pour_test_tube", 5, 8, 7},
                       Half{"thread_needle", 1, 4, 11}, Half{"thread_needle", 5, 8, 11}),
     [](const ::testing::TestParamInfo<Half>& i) {
       return std::string(i.param.task) + "_seeds_" + std::to_string(i.param.first) + "_to_" +

@@ -26,6 +26,8 @@ struct PlanPoint {
 // point `reference_point` of object `reference` + `offset` (points in the objects' own frames,
 // offset in the world's; object poses as the simulation reports them).
 struct Alignment {
+  static constexpr int kHand = -1;  // `moved`: the arm's own gripper_control site (a hand that
+                                    // follows an object, e.g. a rolling ball it is to pick up)
   double from_t = 0, to_t = 0;
   int arm = 0;
   int moved = 0, reference = 1;
@@ -36,6 +38,9 @@ struct Alignment {
   std::array<double, 3> free_axis{};
   std::array<bool, 3> mask{false, true, true};
   double gain = 0.3;  // of the remaining error per tick
+  // After to_t the shift stays as it was then, to the plan's end: a hand that has closed on what
+  // it followed does not jump back by the shift.
+  bool keep = false;
 };
 
 struct DemoPlan {
@@ -46,6 +51,9 @@ struct DemoPlan {
   // hand holds nothing then): a takeover that finds them held goes on from there.
   double held_from = 0;
   std::array<int, 2> holds{-1, -1};
+  // A pause, the hands kept as they are, while something comes to rest (a ball still falling or
+  // rolling out of a tube): the plan from the state after it follows, and it is not a try.
+  bool settle = false;
 };
 
 // A manipulator as it is now, for a plan from the current state.

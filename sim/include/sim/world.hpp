@@ -91,6 +91,10 @@ class World {
   std::string_view object_name(std::size_t i) const noexcept { return task_->objects[i].body; }
   Pose object_pose(std::size_t i) const noexcept;
   void set_object_pose(std::size_t i, const Pose& p) noexcept;  // for hand-placed test states
+  // The world velocity (m/s) of the point `local` (in object i's frame) as of the last step: a
+  // ball's centre, which its body origin is not.
+  std::array<double, 3> object_point_velocity(std::size_t i,
+                                              const std::array<double, 3>& local) const noexcept;
   // Places the arms (control order, grippers normalised) and recomputes kinematics and contacts.
   void set_joint_positions(std::span<const double> q) noexcept;
   // The whole MuJoCo qpos (arms, fingers, objects), and setting it for re-rendering a recorded

@@ -28,9 +28,23 @@ void align(const sim::World& world, const std::vector<sim::Alignment>& alignment
            std::vector<std::array<double, 3>>& shifts, double t, host::Command& out) noexcept {
   for (std::size_t i = 0; i < alignments.size(); ++i) {
     const sim::Alignment& a = alignments[i];
-    if (t < a.from_t || t > a.to_t) continue;
-    const auto moved =
-        point_of(world.object_pose(static_cast<std::size_t>(a.moved)), a.moved_point);
+    if (t < a.from_t) continue;
+    if (t > a.to_t) {
+      if (a.keep)
+        for (int k = 0; k < 3; ++k)
+          out.cartesian[static_cast<std::size_t>(a.arm)].position[k] += shifts[i][k];
+      continue;
+    }
+    sim::Pose moved_pose;
+    if (a.moved == sim::Alignment::kHand) {
+      const auto site =
+          world.site_pose(a.arm == 0 ? "left_gripper_control" : "right_gripper_control");
+      if (!site) continue;
+      moved_pose = *site;
+    } else {
+      moved_pose = world.object_pose(static_cast<std::size_t>(a.moved));
+    }
+    const auto moved = point_of(moved_pose, a.moved_point);
     const sim::Pose ref_pose = world.object_pose(static_cast<std::size_t>(a.reference));
     const auto ref = point_of(ref_pose, a.reference_point);
     std::array<double, 3> err{};
@@ -132,6 +146,10 @@ void RecoveringDemo::begin(const host::TickInput& now) {
   // The lockstep simulation's re-planning moments (a takeover, the end of a release) are the only
   // ticks of this controller that allocate; it exists on the sim backend only.
   sim::DemoPlan task = sim::plan_demo(world_);
+  if (task.settle) {  // the hands as they are, a moment
+    play(now, std::move(task), 0.0, Phase::kTask);
+    return;
+  }
   const auto hands = sim::hand_states(world_);
   bool some = false, all = true;
   for (std::size_t s = 0; s < 2; ++s) {
@@ -154,7 +172,7 @@ void RecoveringDemo::play(const host::TickInput& now, sim::DemoPlan plan, double
                           Phase phase) {
   plan_ = std::move(plan);
   script_ = std::make_unique<host::WaypointController>(waypoints_of(plan_), period_s_,
-                                                       phase == Phase::kRelease ? 0.0 : tail_s_);
+                                                       tail_of(plan_, phase));
   script_->start(now);
   shifts_.assign(plan_.alignments.size(), {});
   from_tick_ = now.tick;
@@ -164,13 +182,13 @@ void RecoveringDemo::play(const host::TickInput& now, sim::DemoPlan plan, double
 
 void RecoveringDemo::start(const host::TickInput& first) {
   takeovers_ = 1;
-  continued_ = retries_ = 0;
+  continued_ = retries_ = waits_ = 0;
   begin(first);
 }
 
 void RecoveringDemo::resume(const host::TickInput& now) noexcept {
   ++takeovers_;
-  retries_ = 0;
+  retries_ = waits_ = 0;
   try {
     begin(now);
   } catch (const std::exception&) {
@@ -193,7 +211,16 @@ bool RecoveringDemo::decide(const host::TickInput& in, host::Command& out) noexc
     } catch (const std::exception&) {
       phase_ = Phase::kDone;
     }
-  } else if (phase_ == Phase::kTask && t >= plan_.duration + tail_s_) {
+  } else if (phase_ == Phase::kTask && t >= plan_.duration + tail_of(plan_, phase_)) {
+    if (plan_.settle && waits_ < kWaits) {  // rested: plan again, and that is no retry
+      ++waits_;
+      try {
+        begin(in);
+      } catch (const std::exception&) {
+        phase_ = Phase::kDone;
+      }
+      return true;
+    }
     // A plan that ended short of the task (the object slipped, a grasp that missed) is tried
     // again from where things are, as an expert would, a bounded number of times.
     if (world_.stage() < world_.max_stage() && retries_ < kRetries) {

@@ -69,8 +69,12 @@ class RecoveringDemo final : public host::Controller {
   std::int64_t from_tick_ = 0;
   double from_s_ = 0;  // the plan's time at from_tick_
   Phase phase_ = Phase::kDone;
-  int takeovers_ = 0, continued_ = 0, retries_ = 0;
+  double tail_of(const sim::DemoPlan& plan, Phase phase) const noexcept {
+    return phase == Phase::kRelease || plan.settle ? 0.0 : tail_s_;
+  }
+  int takeovers_ = 0, continued_ = 0, retries_ = 0, waits_ = 0;
   static constexpr int kRetries = 2;  // plans tried again after the first falls short
+  static constexpr int kWaits = 12;   // settle pauses (DemoPlan::settle) per takeover
 };
 
 }  // namespace avaloha::app
