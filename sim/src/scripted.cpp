@@ -442,9 +442,10 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   constexpr double kBall = kReach + 0.004;
   // The fingers' way is kept toward the other arm (turned about the vertical, the wrist would
   // run into its limits over the middle); the wrist's roll about it sets where they close.
-  auto pose = [&](double dt, const Vec3& b, double alpha, double roll, double gripper) {
+  auto pose = [&](double dt, const Vec3& b, double alpha, double roll, double gripper,
+                  double reach) {
     const Vec3 p = {(left ? 1.0 : -1.0) * std::cos(alpha), 0, -std::sin(alpha)};
-    const Vec3 site = {b[0] - kBall * p[0], b[1] - kBall * p[1], b[2] - kBall * p[2]};
+    const Vec3 site = {b[0] - reach * p[0], b[1] - reach * p[1], b[2] - reach * p[2]};
     // The closing axis, world y for roll 0, turned by -roll about the pointing axis: seen from
     // above, much as a turn of `roll` about the vertical would.
     std::array<double, 4> r, q;
@@ -453,33 +454,41 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
     mju_mulQuat(q.data(), r.data(), base.data());
     point(*H.out, H.t, dt, site, q, gripper);
   };
-  // Half open on the way down, to keep clear of the tubes; it closes gently (a pinch, not a
+  // Open 0.8 on the way down (half open, 2 cm between the fingers, a ball 5 mm off their middle
+  // is under a finger); it closes gently (a pinch, not a
   // squeeze: the 1 cm ball is taken at about 0.36) and the hand holds still while it does, as
-  // following a ball it pushes would chase it out of the fingers. Taken 70 deg down, the pinch
-  // 3.5 mm over the ball's centre: the finger tips' lower corners then clear the table while
-  // their inner faces meet the ball at its equator.
-  constexpr double kTake = 70 * M_PI / 180, kCarry = M_PI / 4, kHalfOpen = 0.5, kPinch = 0.15;
-  const double low = 0.004 + 0.0035;
-  pose(1.0, ahead(1.0, low + 0.07), kTake, yaw, kHalfOpen);
-  pose(0.8, ahead(1.8, low), kTake, yaw, kHalfOpen);
+  // following a ball it pushes would chase it out of the fingers. Taken 50 deg down: steeper,
+  // the arm does not reach the middle of the table (asked for 70 deg it got 51). The pinch
+  // reference, kTake along the fingers (1 cm short of their tips), 1.05 cm over the ball's
+  // centre: the fingers' lower corners then clear the table and their inner faces still cover
+  // the ball's equator, where two vertical faces meet a ball.
+  constexpr double kTakeTilt = 50 * M_PI / 180, kCarry = M_PI / 4, kHalfOpen = 0.8;
+  constexpr double kPinch = 0.15, kTake = kReach - 0.003;
+  const double low = 0.004 + 0.0105;
+  // It hovers 1.5 cm up until the follow has it over the ball (finger tips on the table, their
+  // friction holds the hand where it is), then goes down the rest.
+  pose(1.0, ahead(1.0, low + 0.07), kTakeTilt, yaw, kHalfOpen, kTake);
+  pose(0.6, ahead(1.6, low + 0.015), kTakeTilt, yaw, kHalfOpen, kTake);
+  pose(0.3, ahead(1.9, low + 0.015), kTakeTilt, yaw, kHalfOpen, kTake);
+  pose(0.3, ahead(2.2, low), kTakeTilt, yaw, kHalfOpen, kTake);
+  pose(0.1, ahead(2.3, low), kTakeTilt, yaw, kHalfOpen, kTake);
   const double closed = H.t;
-  pose(0.2, ahead(1.8, low), kTake, yaw, kHalfOpen);
-  pose(0.6, ahead(1.8, low), kTake, yaw, kPinch);
-  pose(0.3, ahead(1.8, low), kTake, yaw, kPinch);
+  pose(0.6, ahead(2.3, low), kTakeTilt, yaw, kPinch, kTake);
+  pose(0.3, ahead(2.3, low), kTakeTilt, yaw, kPinch, kTake);
   // Straight up first, as it was taken: turning it to carry at once sheared the ball out.
-  pose(0.6, ahead(1.8, low + 0.05), kTake, yaw, kPinch);
+  pose(0.6, ahead(2.3, low + 0.05), kTakeTilt, yaw, kPinch, kTake);
   const Vec3 mouth = world_point(tube2, {0, 0, 0.1});
   // The ball 4 cm over the mouth when let go (the hand ends up to 2 cm under its aim, this far
   // out), and across 4 cm higher still, the fingers clear of the rim.
   const Vec3 over = add(mouth, {0, 0, 0.04});
-  pose(1.0, ahead(1.8, over[2] + 0.04), kCarry, 0, kPinch);
+  pose(1.0, ahead(2.3, over[2] + 0.04), kCarry, 0, kPinch, kBall);
   const double carry = H.t;
-  pose(1.2, add(over, {0, 0, 0.04}), kCarry, 0, kPinch);
-  pose(0.6, over, kCarry, 0, kPinch);
-  pose(0.4, over, kCarry, 0, kPinch);
+  pose(1.2, add(over, {0, 0, 0.04}), kCarry, 0, kPinch, kBall);
+  pose(0.6, over, kCarry, 0, kPinch, kBall);
+  pose(0.4, over, kCarry, 0, kPinch, kBall);
   const double drop = H.t;
-  pose(0.4, over, kCarry, 0, 1.0);
-  pose(0.8, add(over, {0, 0, 0.06}), kCarry, 0, 1.0);
+  pose(0.4, over, kCarry, 0, 1.0, kBall);
+  pose(0.8, add(over, {0, 0, 0.06}), kCarry, 0, 1.0, kBall);
   // The other hand stays where it is; keeping tube2, it first lowers it onto the table (where
   // its mouth is in reach of a hand with the ball) and holds it there.
   const HandState& other = hands[left ? 1 : 0];
@@ -500,7 +509,7 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   follow.to_t = closed;
   follow.arm = left ? 0 : 1;
   follow.moved = Alignment::kHand;
-  follow.moved_point = {0, left ? -kBall : kBall, 0};  // the pinch, in the site's frame
+  follow.moved_point = {0, left ? -kTake : kTake, 0};  // the pinch, in the site's frame
   follow.reference = 1;
   follow.reference_point = kBallCentre;
   follow.mask = {true, true, false};
@@ -519,7 +528,7 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   plan.alignments.push_back(into);
   auto& M = plan.arms[2];
   look(M, 0.0, ahead(1.0, 0.0), 0.6);
-  look(M, closed, ahead(1.8, 0.0), 0.6);
+  look(M, closed, ahead(2.3, 0.0), 0.6);
   look(M, carry + 0.6, mouth, 0.6);
   plan.duration = H.t;
   return plan;

@@ -185,7 +185,7 @@ std::vector<State> states_for(const std::string& task) {
 }
 
 // The issue asks for 90 % of the states on every task; peg insertion, slot insertion, hook
-// package and thread needle are there. Pour test tube is not yet (2026-12-25: 17 of 24; what
+// package and thread needle are there. Pour test tube is not yet (2026-12-25: 18 of 24; what
 // fails is listed by the run: a tube knocked out of the left hand that ends up leaning, a ball
 // the pinch misses or knocks away as it rolls), so each half's floor (below) is what it reaches
 // now, less one, and the test guards that while the demonstrator improves toward 90 %.
@@ -254,7 +254,7 @@ INSTANTIATE_TEST_SUITE_P(
     ::testing::Values(Half{"peg_insertion", 1, 4, 11}, Half{"peg_insertion", 5, 8, 10},
                       Half{"slot_insertion", 1, 4, 10}, Half{"slot_insertion", 5, 8, 11},
                       Half{"hook_package", 1, 4, 11}, Half{"hook_package", 5, 8, 10},
-                      Half{"pour_test_tube", 1, 4, 8}, Half{"pour_test_tube", 5, 8, 7},
+                      Half{"pour_test_tube", 1, 4, 8}, Half{"pour_test_tube", 5, 8, 8},
                       Half{"thread_needle", 1, 4, 11}, Half{"thread_needle", 5, 8, 11}),
     [](const ::testing::TestParamInfo<Half>& i) {
       return std::string(i.param.task) + "_seeds_" + std::to_string(i.param.first) + "_to_" +

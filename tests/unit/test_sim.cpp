@@ -1,6 +1,8 @@
 // The MuJoCo model, the tasks' stage rules, the world API and the offscreen renderer.
 #include <gtest/gtest.h>
+#include <mujoco/mujoco.h>
 
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <set>
@@ -412,6 +414,38 @@ TEST(Render, RenderingDoesNotTouchThePhysics) {
 
 namespace avaloha::sim {
 namespace {
+
+// The ball's centre is 4 cm from its body's origin: spinning, the two move apart, and a planner
+// that follows the ball needs the centre's velocity. Checked against the free joint's own
+// velocities (linear at the origin in the world frame, angular in the body's).
+TEST(ObjectPointVelocity, IsTheVelocityOfThatPointOfASpinningBodyNotOfItsOrigin) {
+  World w("pour_test_tube");
+  w.reset(3);
+  Snapshot s = w.snapshot();
+  const int j = mj_name2id(w.model(), mjOBJ_JOINT, "ball_joint");
+  ASSERT_GE(j, 0);
+  const int dof = w.model()->jnt_dofadr[j];
+  const double v[3] = {0.02, -0.01, 0.005}, spin_local[3] = {3.0, -2.0, 5.0};
+  for (int k = 0; k < 3; ++k) {
+    s.qvel[static_cast<std::size_t>(dof + k)] = v[k];
+    s.qvel[static_cast<std::size_t>(dof + 3 + k)] = spin_local[k];
+  }
+  w.restore(s);
+  const std::array<double, 3> centre = {0, 0, 0.04};
+  const Pose p = w.object_pose(1);
+  double spin[3], arm[3], cross[3];
+  mju_rotVecQuat(spin, spin_local, p.quat.data());
+  mju_rotVecQuat(arm, centre.data(), p.quat.data());
+  mju_cross(cross, spin, arm);
+  const auto got = w.object_point_velocity(1, centre);
+  for (int k = 0; k < 3; ++k)
+    EXPECT_NEAR(got[k], v[k] + cross[k], 1e-9) << "axis " << k;
+  // The origin moves as the joint says; the centre, 4 cm out, 0.2 m/s faster here.
+  const auto origin = w.object_point_velocity(1, {0, 0, 0});
+  for (int k = 0; k < 3; ++k)
+    EXPECT_NEAR(origin[k], v[k], 1e-9) << "axis " << k;
+  EXPECT_GT(std::hypot(got[0] - origin[0], got[1] - origin[1], got[2] - origin[2]), 0.1);
+}
 
 TEST(MujocoErrors, AreReportedAndExitInsteadOfWaitingForEnter) {
   install_mujoco_handlers();
