@@ -147,6 +147,9 @@ void RecoveringDemo::begin(const host::TickInput& now) {
   // ticks of this controller that allocate; it exists on the sim backend only.
   sim::DemoPlan task = sim::plan_demo(world_);
   if (task.settle) {  // the hands as they are, a moment
+    // Pause after pause, each from where the hands are measured, a hand sagged a little each
+    // time and went down onto the objects: a pause that follows one keeps its targets.
+    if (plan_.settle) task.arms = plan_.arms;
     play(now, std::move(task), 0.0, Phase::kTask);
     return;
   }
