@@ -328,13 +328,6 @@ DemoPlan hook_package(const World& w) {
   return plan;
 }
 
-// Each hand takes its tube level from the side, the pads at its centre of mass (so it swings
-// less about them), and lifts it. The left holds tube2 upright; the right rolls tube1 over,
-// its mouth just over tube2's, and pours slowly, as a hand does: the ball rolls (slowly, its
-// joint's armature) below a slope of about 31 deg and slides fast above, so tube1 is held at
-// 110 deg (20 deg below level) until the ball has crept out over the lip and dropped, then tipped
-// to 150 deg for what is left. From 90 deg on the right hand keeps tube1's mouth over tube2's in
-// closed loop (all three axes), to the end.
 // One waypoint with a given orientation (ArmScript's are the task's fixed ones).
 void point(std::vector<PlanPoint>& out, double& t, double dt, const Vec3& p,
            const std::array<double, 4>& q, double gripper) {
@@ -534,6 +527,13 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   return plan;
 }
 
+// Each hand takes its tube level from the side, the pads at its centre of mass (so it swings
+// less about them), and lifts it. The left holds tube2 upright; the right rolls tube1 over,
+// its mouth just over tube2's, and pours slowly, as a hand does: the ball rolls (slowly, its
+// joint's armature) below a slope of about 31 deg and slides fast above, so tube1 is held at
+// 110 deg (20 deg below level) until the ball has crept out over the lip and dropped, then tipped
+// to 150 deg for what is left. From 90 deg on the right hand keeps tube1's mouth over tube2's in
+// closed loop (all three axes), to the end.
 DemoPlan pour_test_tube(const World& w) {
   // Spilled (out of tube1, or in it while it tips or lies), and tube2 upright where a ball
   // dropped from above goes in: the ball is picked up once it lies on the table.

@@ -42,8 +42,9 @@ class ScriptedDemo {
 // hold once they have lifted it, it goes on with the plan from there; otherwise each hand puts
 // down what it holds and backs off (sim::plan_release), and the task's plan from where the
 // objects then lie follows (sim::plan_demo), with its closed-loop alignments. A plan that ends
-// short of the task is tried again so from where things are then (twice at most); finished at
-// the end of the last plan and its tail.
+// short of the task is tried again so from where things are then (twice at most); a pause while
+// something comes to rest (DemoPlan::settle, 12 at most) is no try; finished at the end of the
+// last plan and its tail.
 class RecoveringDemo final : public host::Controller {
  public:
   RecoveringDemo(const sim::World& world, double period_s, double tail_s);  // throws sim::SimError
