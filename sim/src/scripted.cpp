@@ -340,12 +340,6 @@ void point(std::vector<PlanPoint>& out, double& t, double dt, const Vec3& p,
   out.push_back(w);
 }
 
-// A point given in an object's frame, in the world's.
-Vec3 world_point(const Pose& pose, const Vec3& local) {
-  Vec3 r;
-  mju_rotVecQuat(r.data(), local.data(), pose.quat.data());
-  return add(pose.pos, r);
-}
 // A world point in an object's frame.
 Vec3 local_point(const Pose& pose, const Vec3& p) {
   const Vec3 d = {p[0] - pose.pos[0], p[1] - pose.pos[1], p[2] - pose.pos[2]};
@@ -400,7 +394,8 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   tube2.pos[2] -= lowered;  // where it will be
   const bool left = !left_keeps_tube2 && ball[0] < 0;
   DemoPlan plan;
-  ArmScript H{&plan.arms[left ? 0 : 1], left};
+  auto& hand = plan.arms[left ? 0 : 1];
+  double now = 0;  // the hand's plan time
   // The fingers close across the line to the nearest tube where the ball lies near one (so that
   // neither finger comes down on it: tube2 standing, tube1 perhaps lying, its nearest point on
   // its axis), else along the ball's way (it rolls into the far finger rather than out between
@@ -445,7 +440,7 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
     mju_axisAngle2Quat(r.data(), p.data(), left ? roll : -roll);
     const auto base = tilted(left, alpha);
     mju_mulQuat(q.data(), r.data(), base.data());
-    point(*H.out, H.t, dt, site, q, gripper);
+    point(hand, now, dt, site, q, gripper);
   };
   // Open 0.8 on the way down (half open, 2 cm between the fingers, a ball 5 mm off their middle
   // is under a finger); it closes gently (a pinch, not a
@@ -465,7 +460,7 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   pose(0.3, ahead(1.9, low + 0.015), kTakeTilt, yaw, kHalfOpen, kTake);
   pose(0.3, ahead(2.2, low), kTakeTilt, yaw, kHalfOpen, kTake);
   pose(0.1, ahead(2.3, low), kTakeTilt, yaw, kHalfOpen, kTake);
-  const double closed = H.t;
+  const double closed = now;
   pose(0.6, ahead(2.3, low), kTakeTilt, yaw, kPinch, kTake);
   pose(0.3, ahead(2.3, low), kTakeTilt, yaw, kPinch, kTake);
   // Straight up first, as it was taken: turning it to carry at once sheared the ball out.
@@ -475,11 +470,11 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   // out), and across 4 cm higher still, the fingers clear of the rim.
   const Vec3 over = add(mouth, {0, 0, 0.04});
   pose(1.0, ahead(2.3, over[2] + 0.04), kCarry, 0, kPinch, kBall);
-  const double carry = H.t;
+  const double carry = now;
   pose(1.2, add(over, {0, 0, 0.04}), kCarry, 0, kPinch, kBall);
   pose(0.6, over, kCarry, 0, kPinch, kBall);
   pose(0.4, over, kCarry, 0, kPinch, kBall);
-  const double drop = H.t;
+  const double drop = now;
   pose(0.4, over, kCarry, 0, 1.0, kBall);
   pose(0.8, add(over, {0, 0, 0.06}), kCarry, 0, 1.0, kBall);
   // The other hand stays where it is; keeping tube2, it first lowers it onto the table (where
@@ -487,7 +482,7 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   const HandState& other = hands[left ? 1 : 0];
   auto& O = plan.arms[left ? 1 : 0];
   Vec3 at = other.pos;
-  for (const double t : {0.0, 1.2, H.t}) {
+  for (const double t : {0.0, 1.2, now}) {
     if (t > 0 && left_keeps_tube2) at[2] = other.pos[2] - lowered;
     PlanPoint p;
     p.t = t;
@@ -523,7 +518,7 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   look(M, 0.0, ahead(1.0, 0.0), 0.6);
   look(M, closed, ahead(2.3, 0.0), 0.6);
   look(M, carry + 0.6, mouth, 0.6);
-  plan.duration = H.t;
+  plan.duration = now;
   return plan;
 }
 

@@ -453,6 +453,12 @@ Pose World::object_pose(std::size_t i) const noexcept {
   return p;
 }
 
+std::array<double, 3> world_point(const Pose& pose, const std::array<double, 3>& local) noexcept {
+  std::array<double, 3> r;
+  mju_rotVecQuat(r.data(), local.data(), pose.quat.data());
+  return {pose.pos[0] + r[0], pose.pos[1] + r[1], pose.pos[2] + r[2]};
+}
+
 std::array<double, 3> World::object_point_velocity(
     std::size_t i, const std::array<double, 3>& local) const noexcept {
   // The body's 6D velocity at its centre of mass, world-oriented (rotation first), then the

@@ -59,6 +59,8 @@ struct Pose {
   std::array<double, 3> pos{};
   std::array<double, 4> quat{};  // w x y z
 };
+// A point given in the pose's frame, in the world's (with pos zero: a direction turned).
+std::array<double, 3> world_point(const Pose& pose, const std::array<double, 3>& local) noexcept;
 
 // Everything a step depends on, so restore + step reproduces bit for bit.
 struct Snapshot {

@@ -1,26 +1,12 @@
 // The task's demonstrator as a controller: the plan's waypoints with closed-loop alignments.
 #include "app/scripted_demo.hpp"
 
-#include <mujoco/mujoco.h>
-
 #include <algorithm>
 #include <cmath>
 
 namespace avaloha::app {
 
 namespace {
-
-// A direction given in an object's frame, in the world's.
-std::array<double, 3> rotated(const sim::Pose& pose, const std::array<double, 3>& local) noexcept {
-  std::array<double, 3> out;
-  mju_rotVecQuat(out.data(), local.data(), pose.quat.data());
-  return out;
-}
-// A point given in an object's frame, in the world's.
-std::array<double, 3> point_of(const sim::Pose& pose, const std::array<double, 3>& local) noexcept {
-  const auto r = rotated(pose, local);
-  return {pose.pos[0] + r[0], pose.pos[1] + r[1], pose.pos[2] + r[2]};
-}
 
 // The plan's closed-loop alignments at plan time t: each hand is shifted until the object it
 // holds lines up with the other (object poses from the in-process world).
@@ -44,14 +30,14 @@ void align(const sim::World& world, const std::vector<sim::Alignment>& alignment
     } else {
       moved_pose = world.object_pose(static_cast<std::size_t>(a.moved));
     }
-    const auto moved = point_of(moved_pose, a.moved_point);
+    const auto moved = sim::world_point(moved_pose, a.moved_point);
     const sim::Pose ref_pose = world.object_pose(static_cast<std::size_t>(a.reference));
-    const auto ref = point_of(ref_pose, a.reference_point);
+    const auto ref = sim::world_point(ref_pose, a.reference_point);
     std::array<double, 3> err{};
     for (int k = 0; k < 3; ++k)
       err[k] = ref[k] + a.offset[k] - moved[k];
     if (a.free_axis != std::array<double, 3>{}) {
-      const auto axis = rotated(ref_pose, a.free_axis);
+      const auto axis = sim::world_point({{}, ref_pose.quat}, a.free_axis);
       const double along = err[0] * axis[0] + err[1] * axis[1] + err[2] * axis[2];
       for (int k = 0; k < 3; ++k)
         err[k] -= along * axis[k];
