@@ -391,99 +391,92 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   const Vec3 v = w.object_point_velocity(1, kBallCentre);
   Pose tube2 = w.object_pose(2);
   const double lowered = left_keeps_tube2 ? std::max(0.0, tube2.pos[2] - 0.003) : 0.0;
+  // Lowered straight down onto tube1 lying beside it, tube2 landed on it and flipped it up: it
+  // goes down where its foot clears tube1's body (axis 5 cm off: two 2 cm half widths and 1 cm).
+  Vec3 aside = {0, 0, 0};
+  if (left_keeps_tube2 && upright(w.object_pose(0)) < 0.5) {
+    const Pose t1 = w.object_pose(0);
+    const Vec3 c = local_point(t1, tube2.pos);
+    const Vec3 on = world_point(t1, {0, 0, std::clamp(c[2], 0.0, 0.1)});
+    double dx = tube2.pos[0] - on[0], dy = tube2.pos[1] - on[1];
+    const double d = std::hypot(dx, dy);
+    constexpr double kClear = 0.05;
+    if (d < kClear) {
+      if (d < 1e-6) {
+        dx = -1;  // toward the left arm
+        dy = 0;
+      } else {
+        dx /= d;
+        dy /= d;
+      }
+      aside = {dx * (kClear - d), dy * (kClear - d), 0};
+    }
+  }
+  tube2.pos = add(tube2.pos, aside);
   tube2.pos[2] -= lowered;  // where it will be
   const bool left = !left_keeps_tube2 && ball[0] < 0;
   DemoPlan plan;
   auto& hand = plan.arms[left ? 0 : 1];
   double now = 0;  // the hand's plan time
-  // The fingers close across the line to the nearest tube where the ball lies near one (so that
-  // neither finger comes down on it: tube2 standing, tube1 perhaps lying, its nearest point on
-  // its axis), else along the ball's way (it rolls into the far finger rather than out between
-  // them); from above, a rolling ball is where it was plus its speed times the time to get there.
-  const Vec3 there = {ball[0] + v[0] * 1.8, ball[1] + v[1] * 1.8, ball[2]};
-  double nearest = 1e9, nx = 0, ny = 0;
-  for (const std::size_t t : {std::size_t{0}, std::size_t{2}}) {
-    const Pose tube = t == 2 ? tube2 : w.object_pose(t);
-    const Vec3 c = local_point(tube, there);
-    const Vec3 on = world_point(tube, {0, 0, std::clamp(c[2], 0.0, 0.1)});
-    const double d = std::hypot(there[0] - on[0], there[1] - on[1]);
-    if (d < nearest) {
-      nearest = d;
-      nx = there[0] - on[0];
-      ny = there[1] - on[1];
-    }
-  }
-  const double speed = std::hypot(v[0], v[1]);
-  double yaw = 0;  // the fingers close along world y
-  if (nearest < 0.07)
-    yaw = std::atan2(ny, nx);
-  else if (speed > 0.005)
-    yaw = std::atan2(v[1], v[0]) - M_PI / 2;
-  while (yaw > M_PI / 2)
-    yaw -= M_PI;
-  while (yaw <= -M_PI / 2)
-    yaw += M_PI;
+  // From above, a rolling ball is where it was plus its speed times the time to get there.
   auto ahead = [&](double t, double z) { return Vec3{ball[0] + v[0] * t, ball[1] + v[1] * t, z}; };
   // The hand is tilted, the fingers toward the other arm: straight down over the middle of the
   // table it is out of reach (a centimetre or two off, and turned). The ball is pinched kBall
   // along the fingers from the site, 3.5 mm short of the tips.
   constexpr double kBall = kReach + 0.004;
   // The fingers' way is kept toward the other arm (turned about the vertical, the wrist would
-  // run into its limits over the middle); the wrist's roll about it sets where they close.
-  auto pose = [&](double dt, const Vec3& b, double alpha, double roll, double gripper,
-                  double reach) {
+  // run into its limits over the middle) and they close along world y, level. Rolled about
+  // their way, to close across the line to a tube nearby, one finger went up to 3 cm under the
+  // other: it came down on the table while the pinch was still over the ball, and its friction
+  // held the hand there (pour recovery, AVALOHA_RECOVERY_SEEDS=16: 33 to 35 of 48 states rolled,
+  // whatever the opening; 40 level and open 0.5).
+  auto pose = [&](double dt, const Vec3& b, double alpha, double gripper, double reach) {
     const Vec3 p = {(left ? 1.0 : -1.0) * std::cos(alpha), 0, -std::sin(alpha)};
     const Vec3 site = {b[0] - reach * p[0], b[1] - reach * p[1], b[2] - reach * p[2]};
-    // The closing axis, world y for roll 0, turned by -roll about the pointing axis: seen from
-    // above, much as a turn of `roll` about the vertical would.
-    std::array<double, 4> r, q;
-    mju_axisAngle2Quat(r.data(), p.data(), left ? roll : -roll);
-    const auto base = tilted(left, alpha);
-    mju_mulQuat(q.data(), r.data(), base.data());
-    point(hand, now, dt, site, q, gripper);
+    point(hand, now, dt, site, tilted(left, alpha), gripper);
   };
-  // Open 0.8 on the way down (half open, 2 cm between the fingers, a ball 5 mm off their middle
-  // is under a finger); it closes gently (a pinch, not a
-  // squeeze: the 1 cm ball is taken at about 0.36) and the hand holds still while it does, as
-  // following a ball it pushes would chase it out of the fingers. Taken 50 deg down: steeper,
-  // the arm does not reach the middle of the table (asked for 70 deg it got 51). The pinch
-  // reference, kTake along the fingers (1 cm short of their tips), 1.05 cm over the ball's
-  // centre: the fingers' lower corners then clear the table and their inner faces still cover
-  // the ball's equator, where two vertical faces meet a ball.
-  constexpr double kTakeTilt = 50 * M_PI / 180, kCarry = M_PI / 4, kHalfOpen = 0.8;
+  // Open 0.5 on the way down: 2.3 cm between the fingers' inner faces, so a ball up to 6 mm off
+  // their middle goes between them, and the fingers keep clear of a tube beside the ball (open
+  // 0.8, 4.3 cm, they came down on tube2's rim). It closes gently (a pinch, not a squeeze: the
+  // 1 cm ball is taken at about 0.36) and the hand holds still while it does, as following a
+  // ball it pushes would chase it out of the fingers. Taken 50 deg down: steeper, the arm does
+  // not reach the middle of the table (asked for 70 deg it got 51). The pinch reference, kTake
+  // along the fingers (1 cm short of their tips), 1.05 cm over the ball's centre: the fingers'
+  // lower corners then clear the table and their inner faces still cover the ball's equator,
+  // where two vertical faces meet a ball.
+  constexpr double kTakeTilt = 50 * M_PI / 180, kCarry = M_PI / 4, kHalfOpen = 0.5;
   constexpr double kPinch = 0.15, kTake = kReach - 0.003;
   const double low = 0.004 + 0.0105;
-  // It hovers 1.5 cm up until the follow has it over the ball (finger tips on the table, their
-  // friction holds the hand where it is), then goes down the rest.
-  pose(1.0, ahead(1.0, low + 0.07), kTakeTilt, yaw, kHalfOpen, kTake);
-  pose(0.6, ahead(1.6, low + 0.015), kTakeTilt, yaw, kHalfOpen, kTake);
-  pose(0.3, ahead(1.9, low + 0.015), kTakeTilt, yaw, kHalfOpen, kTake);
-  pose(0.3, ahead(2.2, low), kTakeTilt, yaw, kHalfOpen, kTake);
-  pose(0.1, ahead(2.3, low), kTakeTilt, yaw, kHalfOpen, kTake);
+  // It hovers 1.5 cm up until the follow has it over the ball, then goes down the rest.
+  pose(1.0, ahead(1.0, low + 0.07), kTakeTilt, kHalfOpen, kTake);
+  pose(0.6, ahead(1.6, low + 0.015), kTakeTilt, kHalfOpen, kTake);
+  pose(0.3, ahead(1.9, low + 0.015), kTakeTilt, kHalfOpen, kTake);
+  pose(0.3, ahead(2.2, low), kTakeTilt, kHalfOpen, kTake);
+  pose(0.1, ahead(2.3, low), kTakeTilt, kHalfOpen, kTake);
   const double closed = now;
-  pose(0.6, ahead(2.3, low), kTakeTilt, yaw, kPinch, kTake);
-  pose(0.3, ahead(2.3, low), kTakeTilt, yaw, kPinch, kTake);
+  pose(0.6, ahead(2.3, low), kTakeTilt, kPinch, kTake);
+  pose(0.3, ahead(2.3, low), kTakeTilt, kPinch, kTake);
   // Straight up first, as it was taken: turning it to carry at once sheared the ball out.
-  pose(0.6, ahead(2.3, low + 0.05), kTakeTilt, yaw, kPinch, kTake);
+  pose(0.6, ahead(2.3, low + 0.05), kTakeTilt, kPinch, kTake);
   const Vec3 mouth = world_point(tube2, {0, 0, 0.1});
   // The ball 4 cm over the mouth when let go (the hand ends up to 2 cm under its aim, this far
   // out), and across 4 cm higher still, the fingers clear of the rim.
   const Vec3 over = add(mouth, {0, 0, 0.04});
-  pose(1.0, ahead(2.3, over[2] + 0.04), kCarry, 0, kPinch, kBall);
+  pose(1.0, ahead(2.3, over[2] + 0.04), kCarry, kPinch, kBall);
   const double carry = now;
-  pose(1.2, add(over, {0, 0, 0.04}), kCarry, 0, kPinch, kBall);
-  pose(0.6, over, kCarry, 0, kPinch, kBall);
-  pose(0.4, over, kCarry, 0, kPinch, kBall);
+  pose(1.2, add(over, {0, 0, 0.04}), kCarry, kPinch, kBall);
+  pose(0.6, over, kCarry, kPinch, kBall);
+  pose(0.4, over, kCarry, kPinch, kBall);
   const double drop = now;
-  pose(0.4, over, kCarry, 0, 1.0, kBall);
-  pose(0.8, add(over, {0, 0, 0.06}), kCarry, 0, 1.0, kBall);
+  pose(0.4, over, kCarry, 1.0, kBall);
+  pose(0.8, add(over, {0, 0, 0.06}), kCarry, 1.0, kBall);
   // The other hand stays where it is; keeping tube2, it first lowers it onto the table (where
   // its mouth is in reach of a hand with the ball) and holds it there.
   const HandState& other = hands[left ? 1 : 0];
   auto& O = plan.arms[left ? 1 : 0];
   Vec3 at = other.pos;
   for (const double t : {0.0, 1.2, now}) {
-    if (t > 0 && left_keeps_tube2) at[2] = other.pos[2] - lowered;
+    if (t > 0 && left_keeps_tube2) at = add(other.pos, {aside[0], aside[1], -lowered});
     PlanPoint p;
     p.t = t;
     p.pos = at;

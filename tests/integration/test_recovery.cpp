@@ -3,11 +3,13 @@
 // an arm pushed away), then the recovering demonstrator takes the robot from wherever it is and
 // must finish the task. 24 states a task, drawn from a seeded generator and listed as they run.
 #include <gtest/gtest.h>
+#include <mujoco/mujoco.h>
 
 #include <cmath>
 #include <cstdlib>
 #include <iostream>
 #include <random>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -123,7 +125,8 @@ class DisturbedThenRecovered final : public host::Controller {
   }
 
   // AVALOHA_RECOVERY_TRACE=N: every N ticks after the takeover, the stage, what each hand holds,
-  // the objects' poses, the hands' sites, grippers and pointing (site y), and their targets.
+  // the objects' poses, the hands' sites, grippers and pointing (site y), their targets, and what
+  // the fingers touch.
   void trace(std::int64_t tick, const host::Command& out) const {
     const auto hands = sim::hand_states(world_);
     std::cout << "    t" << tick << " stage " << world_.stage() << " holds " << hands[0].holds
@@ -143,6 +146,20 @@ class DisturbedThenRecovered final : public host::Controller {
                 << " target " << out.cartesian[a].position[0] << " " << out.cartesian[a].position[1]
                 << " " << out.cartesian[a].position[2];
     }
+    // What the fingers touch (a finger on the table holds the hand where it is).
+    const mjModel* m = world_.model();
+    const mjData* d = world_.data();
+    std::set<std::string> touches;
+    for (int i = 0; i < d->ncon; ++i) {
+      const char* a = mj_id2name(m, mjOBJ_GEOM, d->contact[i].geom1);
+      const char* b = mj_id2name(m, mjOBJ_GEOM, d->contact[i].geom2);
+      const std::string sa = a ? a : "?", sb = b ? b : "?";
+      if (sa.find("finger") != std::string::npos || sb.find("finger") != std::string::npos)
+        touches.insert(sa + "/" + sb);
+    }
+    std::cout << " | touching";
+    for (const auto& t : touches)
+      std::cout << " " << t;
     std::cout << "\n";
   }
 
@@ -164,7 +181,9 @@ std::vector<State> states_for(const std::string& task) {
   std::mt19937_64 rng(seq);
   std::uniform_real_distribution<double> u(0, 1);
   std::vector<State> out;
-  for (std::uint64_t seed = 1; seed <= 8; ++seed)
+  const char* more = std::getenv("AVALOHA_RECOVERY_SEEDS");  // more seeds than 8, to look into
+  const std::uint64_t seeds = more ? std::max(8, std::atoi(more)) : 8;
+  for (std::uint64_t seed = 1; seed <= seeds; ++seed)
     for (const Disturbance d :
          {Disturbance::kKnocked, Disturbance::kOpened, Disturbance::kPushed}) {
       State s;
@@ -185,9 +204,10 @@ std::vector<State> states_for(const std::string& task) {
 }
 
 // The issue asks for 90 % of the states on every task; peg insertion, slot insertion, hook
-// package and thread needle are there. Pour test tube is not yet (2026-12-25: 18 of 24; what
-// fails is listed by the run: a tube knocked out of the left hand that ends up leaning, a ball
-// the pinch misses or knocks away as it rolls), so each half's floor (below) is what it reaches
+// package and thread needle are there. Pour test tube is not yet (2026-12-25: 19 of 24, and 40
+// of the 48 states of seeds 1-16; what fails is listed by the run: a tube knocked out of the
+// left hand that ends up leaning, a ball that rolls off the table while both hands still hold
+// their tubes, a tube caught in an open hand), so each half's floor (below) is what it reaches
 // now, less one, and the test guards that while the demonstrator improves toward 90 %.
 // The states of seeds [first, last] (the generator draws all 24, so a half is the same states
 // whichever half runs).
@@ -195,6 +215,15 @@ void recovers_from_disturbed_states(const std::string& task, std::uint64_t first
                                     std::uint64_t last, int floor) {
   std::vector<State> states;
   const char* only = std::getenv("AVALOHA_RECOVERY_ONLY");  // "seed:kind" (0 1 2), one state
+  // "first:last": these seeds instead of the half's (with AVALOHA_RECOVERY_SEEDS beyond 8).
+  if (const char* range = std::getenv("AVALOHA_RECOVERY_RANGE")) {
+    const std::string r = range;
+    const auto colon = r.find(':');
+    if (colon != std::string::npos) {
+      first = std::stoull(r.substr(0, colon));
+      last = std::stoull(r.substr(colon + 1));
+    }
+  }
   for (const State& s : states_for(task))
     if (s.seed >= first && s.seed <= last &&
         (!only || std::to_string(s.seed) + ":" + std::to_string(static_cast<int>(s.kind)) == only))
@@ -224,7 +253,11 @@ void recovers_from_disturbed_states(const std::string& task, std::uint64_t first
                             sim::find_task(task)->objects[static_cast<std::size_t>(s.which)].body)
                       : std::string("both"))
               << ", " << std::lround(std::hypot(s.offset[0], s.offset[1]) * 1000) << " mm): stage "
-              << r.stage << " of " << r.max_stage << (done ? "" : "  <- not finished") << "\n";
+              << r.stage << " of " << r.max_stage
+              << (done ? ""
+                       : std::string("  <- not finished (") + host::stop_reason_name(r.stop) +
+                             (r.why.empty() ? "" : ": " + r.why) + ")")
+              << "\n";
   }
   const double rate = static_cast<double>(ok) / static_cast<double>(states.size());
   std::cout << task << ": " << ok << " of " << states.size() << " disturbed states finished ("
@@ -254,7 +287,7 @@ INSTANTIATE_TEST_SUITE_P(
     ::testing::Values(Half{"peg_insertion", 1, 4, 11}, Half{"peg_insertion", 5, 8, 10},
                       Half{"slot_insertion", 1, 4, 10}, Half{"slot_insertion", 5, 8, 11},
                       Half{"hook_package", 1, 4, 11}, Half{"hook_package", 5, 8, 10},
-                      Half{"pour_test_tube", 1, 4, 8}, Half{"pour_test_tube", 5, 8, 8},
+                      Half{"pour_test_tube", 1, 4, 9}, Half{"pour_test_tube", 5, 8, 8},
                       Half{"thread_needle", 1, 4, 11}, Half{"thread_needle", 5, 8, 11}),
     [](const ::testing::TestParamInfo<Half>& i) {
       return std::string(i.param.task) + "_seeds_" + std::to_string(i.param.first) + "_to_" +

@@ -75,7 +75,9 @@ class RecoveringDemo final : public host::Controller {
   }
   int takeovers_ = 0, continued_ = 0, retries_ = 0, waits_ = 0;
   static constexpr int kRetries = 2;  // plans tried again after the first falls short
-  static constexpr int kWaits = 12;   // settle pauses (DemoPlan::settle) per takeover
+  // Settle pauses (DemoPlan::settle, 0.4 s each) per takeover: 20 s, what a ball takes at its
+  // slowest (0.5 cm/s) to roll out of a tube lying on the table.
+  static constexpr int kWaits = 50;
 };
 
 }  // namespace avaloha::app
