@@ -447,22 +447,27 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   constexpr double kTakeTilt = 50 * M_PI / 180, kCarry = M_PI / 4, kHalfOpen = 0.5;
   constexpr double kPinch = 0.15, kTake = kReach - 0.003;
   const double low = 0.004 + 0.0105;
+  // A hand still holding (tube1, empty, mid-pour) lets go of it where it is first: opened to 0.5
+  // only, it would close on it tighter.
+  const HandState& me = hands[left ? 0 : 1];
+  if (me.holds >= 0) point(hand, now, 0.3, me.pos, me.quat, 1.0);
+  const double t0 = now;  // the pick's times are from here
   // It hovers 1.5 cm up until the follow has it over the ball, then goes down the rest.
-  pose(1.0, ahead(1.0, low + 0.07), kTakeTilt, kHalfOpen, kTake);
-  pose(0.6, ahead(1.6, low + 0.015), kTakeTilt, kHalfOpen, kTake);
-  pose(0.3, ahead(1.9, low + 0.015), kTakeTilt, kHalfOpen, kTake);
-  pose(0.3, ahead(2.2, low), kTakeTilt, kHalfOpen, kTake);
-  pose(0.1, ahead(2.3, low), kTakeTilt, kHalfOpen, kTake);
+  pose(1.0, ahead(t0 + 1.0, low + 0.07), kTakeTilt, kHalfOpen, kTake);
+  pose(0.6, ahead(t0 + 1.6, low + 0.015), kTakeTilt, kHalfOpen, kTake);
+  pose(0.3, ahead(t0 + 1.9, low + 0.015), kTakeTilt, kHalfOpen, kTake);
+  pose(0.3, ahead(t0 + 2.2, low), kTakeTilt, kHalfOpen, kTake);
+  pose(0.1, ahead(t0 + 2.3, low), kTakeTilt, kHalfOpen, kTake);
   const double closed = now;
-  pose(0.6, ahead(2.3, low), kTakeTilt, kPinch, kTake);
-  pose(0.3, ahead(2.3, low), kTakeTilt, kPinch, kTake);
+  pose(0.6, ahead(t0 + 2.3, low), kTakeTilt, kPinch, kTake);
+  pose(0.3, ahead(t0 + 2.3, low), kTakeTilt, kPinch, kTake);
   // Straight up first, as it was taken: turning it to carry at once sheared the ball out.
-  pose(0.6, ahead(2.3, low + 0.05), kTakeTilt, kPinch, kTake);
+  pose(0.6, ahead(t0 + 2.3, low + 0.05), kTakeTilt, kPinch, kTake);
   const Vec3 mouth = world_point(tube2, {0, 0, 0.1});
   // The ball 4 cm over the mouth when let go (the hand ends up to 2 cm under its aim, this far
   // out), and across 4 cm higher still, the fingers clear of the rim.
   const Vec3 over = add(mouth, {0, 0, 0.04});
-  pose(1.0, ahead(2.3, over[2] + 0.04), kCarry, kPinch, kBall);
+  pose(1.0, ahead(t0 + 2.3, over[2] + 0.04), kCarry, kPinch, kBall);
   const double carry = now;
   pose(1.2, add(over, {0, 0, 0.04}), kCarry, kPinch, kBall);
   pose(0.6, over, kCarry, kPinch, kBall);
@@ -508,11 +513,21 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   into.keep = true;  // through the opening
   plan.alignments.push_back(into);
   auto& M = plan.arms[2];
-  look(M, 0.0, ahead(1.0, 0.0), 0.6);
-  look(M, closed, ahead(2.3, 0.0), 0.6);
+  look(M, 0.0, ahead(t0 + 1.0, 0.0), 0.6);
+  look(M, closed, ahead(t0 + 2.3, 0.0), 0.6);
   look(M, carry + 0.6, mouth, 0.6);
   plan.duration = now;
   return plan;
+}
+
+// Mid-pour, both hands holding their tubes, the ball has spilled onto the table (an arm pushed
+// tips it out; it rolls off the table within seconds): the pour plan gives way at once to the
+// pick, the right hand letting go of the empty tube1 where it is.
+bool spilled_mid_pour(const World& w) {
+  if (inside_tube(w, 0) || inside_tube(w, 2) || upright(w.object_pose(2)) <= 0.95) return false;
+  if (world_point(w.object_pose(1), kBallCentre)[2] > 0.02) return false;
+  const auto hands = hand_states(w);
+  return hands[0].holds == 2 && hands[1].holds == 0;
 }
 
 // Each hand takes its tube level from the side, the pads at its centre of mass (so it swings
@@ -529,14 +544,14 @@ DemoPlan pour_test_tube(const World& w) {
   if (!in_tube1 && !inside_tube(w, 2) && upright(w.object_pose(2)) > 0.95) {
     const auto hands = hand_states(w);
     const bool kept = hands[0].holds == 2 && hands[1].holds < 0;
-    if (kept || w.object_pose(2).pos[2] < 0.01) {
+    if (kept || w.object_pose(2).pos[2] < 0.01 || spilled_mid_pour(w)) {
       const Vec3 v = w.object_point_velocity(1, kBallCentre);
       const double z = world_point(w.object_pose(1), kBallCentre)[2];
       // Still falling, or rolling out of a tube lying on the table: wait for it.
       if (z > 0.02 || std::abs(v[2]) > 0.02 ||
           (inside_tube(w, 0) && std::hypot(v[0], v[1]) > 0.003))
         return settle(hands);
-      if (!inside_tube(w, 0)) return pour_spilled_ball(w, hands, kept);
+      if (!inside_tube(w, 0)) return pour_spilled_ball(w, hands, hands[0].holds == 2);
     }
   }
   const Vec3 t1 = w.object_pose(0).pos, t2 = w.object_pose(2).pos;  // tube1, ball, tube2
@@ -614,6 +629,7 @@ DemoPlan pour_test_tube(const World& w) {
   look(M, 3.6, mouth, 0.36);
   look(M, align_from, add(mouth, {0, 0, -0.015}), 0.31);
   plan.duration = std::max(L.t, R.t);
+  plan.replan_if = spilled_mid_pour;
   return plan;
 }
 

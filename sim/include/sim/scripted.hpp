@@ -54,6 +54,10 @@ struct DemoPlan {
   // A pause, the hands kept as they are, while something comes to rest (a ball still falling or
   // rolling out of a tube): the plan from the state after it follows, and it is not a try.
   bool settle = false;
+  // Checked every tick while the plan runs (not allocating; a plain function so that a plan
+  // stays copyable): true means the world has changed under the plan (the ball spilled onto the
+  // table mid-pour) and the demonstrator plans again from there at once, no try.
+  bool (*replan_if)(const World&) = nullptr;
 };
 
 // A manipulator as it is now, for a plan from the current state.

@@ -194,6 +194,15 @@ bool RecoveringDemo::decide(const host::TickInput& in, host::Command& out) noexc
     out.cartesian[a] = script_->at(static_cast<int>(a), t);
   }
   if (phase_ == Phase::kTask) align(world_, plan_.alignments, shifts_, t, out);
+  if (phase_ == Phase::kTask && plan_.replan_if && waits_ < kWaits && plan_.replan_if(world_)) {
+    ++waits_;  // the world changed under the plan: plan again from it, and that is no retry
+    try {
+      begin(in);
+    } catch (const std::exception&) {
+      phase_ = Phase::kDone;
+    }
+    return true;
+  }
   if (phase_ == Phase::kRelease && t >= plan_.duration) {
     try {
       play(in, sim::plan_demo(world_), 0.0, Phase::kTask);  // from where the objects lie now
