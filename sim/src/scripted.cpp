@@ -391,26 +391,32 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   const Vec3 v = w.object_point_velocity(1, kBallCentre);
   Pose tube2 = w.object_pose(2);
   const double lowered = left_keeps_tube2 ? std::max(0.0, tube2.pos[2] - 0.003) : 0.0;
-  // Lowered straight down onto tube1 lying beside it, tube2 landed on it and flipped it up: it
-  // goes down where its foot clears tube1's body (axis 5 cm off: two 2 cm half widths and 1 cm).
+  // Kept, it goes down where its foot clears tube1 lying (axis 5 cm off its body: two 2 cm half
+  // widths and 1 cm; lowered straight down onto it, tube2 flipped it up) and where the ball will
+  // be taken (7 cm: a finger beside a ball 1 cm from tube2's wall came down on its rim): the
+  // nearest such spot within 8 cm, else straight down.
   Vec3 aside = {0, 0, 0};
-  if (left_keeps_tube2 && upright(w.object_pose(0)) < 0.5) {
+  if (left_keeps_tube2) {
     const Pose t1 = w.object_pose(0);
-    const Vec3 c = local_point(t1, tube2.pos);
-    const Vec3 on = world_point(t1, {0, 0, std::clamp(c[2], 0.0, 0.1)});
-    double dx = tube2.pos[0] - on[0], dy = tube2.pos[1] - on[1];
-    const double d = std::hypot(dx, dy);
-    constexpr double kClear = 0.05;
-    if (d < kClear) {
-      if (d < 1e-6) {
-        dx = -1;  // toward the left arm
-        dy = 0;
-      } else {
-        dx /= d;
-        dy /= d;
+    const bool lying = upright(t1) < 0.5;
+    const Vec3 taken = {ball[0] + v[0] * 2.3, ball[1] + v[1] * 2.3, 0};
+    auto clear = [&](const Vec3& at) {
+      if (std::hypot(at[0] - taken[0], at[1] - taken[1]) < 0.07) return false;
+      if (!lying) return true;
+      const Vec3 c = local_point(t1, at);
+      const Vec3 on = world_point(t1, {0, 0, std::clamp(c[2], 0.0, 0.1)});
+      return std::hypot(at[0] - on[0], at[1] - on[1]) >= 0.05;
+    };
+    bool found = clear(tube2.pos);
+    for (int r = 1; r <= 4 && !found; ++r)
+      for (int k = 0; k < 16 && !found; ++k) {
+        const double angle = k * M_PI / 8;
+        const Vec3 d = {0.02 * r * std::cos(angle), 0.02 * r * std::sin(angle), 0};
+        if (clear(add(tube2.pos, d))) {
+          aside = d;
+          found = true;
+        }
       }
-      aside = {dx * (kClear - d), dy * (kClear - d), 0};
-    }
   }
   tube2.pos = add(tube2.pos, aside);
   tube2.pos[2] -= lowered;  // where it will be
@@ -469,7 +475,8 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   const Vec3 over = add(mouth, {0, 0, 0.04});
   pose(1.0, ahead(t0 + 2.3, over[2] + 0.04), kCarry, kPinch, kBall);
   const double carry = now;
-  pose(1.2, add(over, {0, 0, 0.04}), kCarry, kPinch, kBall);
+  // Across slowly: carried at 25 cm/s, a ball taken far out slipped from the pinch.
+  pose(2.0, add(over, {0, 0, 0.04}), kCarry, kPinch, kBall);
   pose(0.6, over, kCarry, kPinch, kBall);
   pose(0.4, over, kCarry, kPinch, kBall);
   const double drop = now;
@@ -502,6 +509,20 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   follow.gain = 0.5;
   follow.keep = true;
   plan.alignments.push_back(follow);
+  // From halfway down to the pinch, the fingers' lowest point 2 mm over the table, in closed
+  // loop: the hand's height is a centimetre or two off far out over the table, and fingers on
+  // the table dragged and held the hand while the ball rolled on.
+  Alignment clear;
+  clear.from_t = t0 + 2.0;
+  clear.to_t = closed + 0.6;
+  clear.arm = follow.arm;
+  clear.moved = Alignment::kFingers;
+  clear.reference = Alignment::kWorld;
+  clear.reference_point = {0, 0, 0.002};
+  clear.mask = {false, false, true};
+  clear.gain = 0.3;
+  clear.keep = true;  // through the lift
+  plan.alignments.push_back(clear);
   Alignment into = follow;  // the ball over tube2's mouth before it is let go
   into.from_t = carry + 0.8;
   into.to_t = drop;
@@ -524,10 +545,48 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
 // tips it out; it rolls off the table within seconds): the pour plan gives way at once to the
 // pick, the right hand letting go of the empty tube1 where it is.
 bool spilled_mid_pour(const World& w) {
-  if (inside_tube(w, 0) || inside_tube(w, 2) || upright(w.object_pose(2)) <= 0.95) return false;
+  if (inside_tube(w, 0) || inside_tube(w, 2)) return false;
   if (world_point(w.object_pose(1), kBallCentre)[2] > 0.02) return false;
   const auto hands = hand_states(w);
   return hands[0].holds == 2 && hands[1].holds == 0;
+}
+
+// Tube2 tilted in the left hand (knocked, or an arm pushed) while the ball lies spilled: a ball
+// dropped from above would not go in. The hand turns about the pads (at tube2's centre of mass)
+// by the rotation that stands the tube's axis up, and holds it there.
+DemoPlan straighten_tube2(const World& w, const std::array<HandState, 2>& hands) {
+  constexpr double kCom = 0.043;  // the pads, from tube2's bottom
+  const Pose tube2 = w.object_pose(2);
+  const Vec3 axis = world_point({{0, 0, 0}, tube2.quat}, {0, 0, 1});
+  Vec3 turn = {axis[1], -axis[0], 0};  // axis x up: the way that stands it up
+  const double s = std::hypot(turn[0], turn[1]);
+  const double angle = std::atan2(s, axis[2]);
+  DemoPlan plan;
+  plan.step = true;
+  plan.duration = 1.4;
+  const Vec3 pivot = world_point(tube2, {0, 0, kCom});
+  std::array<double, 4> fix = {1, 0, 0, 0}, quat = hands[0].quat;
+  Vec3 site = hands[0].pos;
+  if (s > 1e-9) {
+    turn = {turn[0] / s, turn[1] / s, 0};
+    mju_axisAngle2Quat(fix.data(), turn.data(), angle);
+    mju_mulQuat(quat.data(), fix.data(), hands[0].quat.data());
+    const Vec3 arm = {site[0] - pivot[0], site[1] - pivot[1], site[2] - pivot[2]};
+    site = add(pivot, world_point({{0, 0, 0}, fix}, arm));
+  }
+  for (std::size_t a = 0; a < 2; ++a) {
+    for (const double t : {0.0, 1.0, plan.duration}) {
+      PlanPoint p;
+      p.t = t;
+      p.pos = a == 0 && t > 0 ? site : hands[a].pos;
+      p.quat = a == 0 && t > 0 ? quat : hands[a].quat;
+      p.gripper = hands[a].holds >= 0 ? 0.0 : 1.0;
+      plan.arms[a].push_back(p);
+    }
+    plan.holds[a] = hands[a].holds;
+  }
+  look(plan.arms[2], 0.0, pivot, 0.45);
+  return plan;
 }
 
 // Each hand takes its tube level from the side, the pads at its centre of mass (so it swings
@@ -541,14 +600,21 @@ DemoPlan pour_test_tube(const World& w) {
   // Spilled (out of tube1, or in it while it tips or lies), and tube2 upright where a ball
   // dropped from above goes in: the ball is picked up once it lies on the table.
   const bool in_tube1 = inside_tube(w, 0) && upright(w.object_pose(0)) > 0.9;
+  if (!inside_tube(w, 0) && !inside_tube(w, 2) && upright(w.object_pose(2)) <= 0.95 &&
+      w.object_pose(2).pos[2] > 0.01) {
+    const auto hands = hand_states(w);
+    if (hands[0].holds == 2) return straighten_tube2(w, hands);
+  }
   if (!in_tube1 && !inside_tube(w, 2) && upright(w.object_pose(2)) > 0.95) {
     const auto hands = hand_states(w);
     const bool kept = hands[0].holds == 2 && hands[1].holds < 0;
     if (kept || w.object_pose(2).pos[2] < 0.01 || spilled_mid_pour(w)) {
       const Vec3 v = w.object_point_velocity(1, kBallCentre);
       const double z = world_point(w.object_pose(1), kBallCentre)[2];
-      // Still falling, or rolling out of a tube lying on the table: wait for it.
-      if (z > 0.02 || std::abs(v[2]) > 0.02 ||
+      // Still falling, or rolling out of a tube lying on the table: wait for it. A ball that
+      // lies still up high is in a tube caught in an open hand: no wait, the plan takes it on.
+      const double speed = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+      if ((z > 0.02 && speed > 0.01) || std::abs(v[2]) > 0.02 ||
           (inside_tube(w, 0) && std::hypot(v[0], v[1]) > 0.003))
         return settle(hands);
       if (!inside_tube(w, 0)) return pour_spilled_ball(w, hands, hands[0].holds == 2);

@@ -425,6 +425,51 @@ std::optional<Pose> World::site_pose(std::string_view site) const noexcept {
   return p;
 }
 
+std::optional<std::array<double, 3>> World::lowest_finger_point(
+    std::string_view hand) const noexcept {
+  const char* links[2];
+  if (hand == "left") {
+    links[0] = "left_left_finger_link";
+    links[1] = "left_right_finger_link";
+  } else if (hand == "right") {
+    links[0] = "right_left_finger_link";
+    links[1] = "right_right_finger_link";
+  } else {
+    return std::nullopt;
+  }
+  int bodies[2];
+  for (int f = 0; f < 2; ++f)
+    if ((bodies[f] = mj_name2id(model_, mjOBJ_BODY, links[f])) < 0) return std::nullopt;
+  std::optional<std::array<double, 3>> low;
+  auto consider = [&](const double* p) {
+    if (!low || p[2] < (*low)[2]) low = std::array<double, 3>{p[0], p[1], p[2]};
+  };
+  for (int g = 0; g < model_->ngeom; ++g) {
+    const int b = model_->geom_bodyid[g];
+    if (b != bodies[0] && b != bodies[1]) continue;
+    const double* c = data_->geom_xpos + 3 * g;
+    const double* r = data_->geom_xmat + 9 * g;  // row-major: column k is the geom's axis k
+    const double* s = model_->geom_size + 3 * g;
+    if (model_->geom_type[g] == mjGEOM_BOX) {
+      for (int corner = 0; corner < 8; ++corner) {
+        double p[3] = {c[0], c[1], c[2]};
+        for (int k = 0; k < 3; ++k) {
+          const double e = ((corner >> k) & 1 ? 1 : -1) * s[k];
+          for (int i = 0; i < 3; ++i)
+            p[i] += e * r[3 * i + k];
+        }
+        consider(p);
+      }
+    } else {
+      // A sphere's bottom; anything else, its bounding sphere's (never higher than the geom).
+      const double radius = model_->geom_type[g] == mjGEOM_SPHERE ? s[0] : model_->geom_rbound[g];
+      const double p[3] = {c[0], c[1], c[2] - radius};
+      consider(p);
+    }
+  }
+  return low;
+}
+
 int World::refresh_stage() noexcept {
   Contacts c(*this);
   stage_ = task_->stage(c, latch_);

@@ -28,6 +28,10 @@ struct PlanPoint {
 struct Alignment {
   static constexpr int kHand = -1;  // `moved`: the arm's own gripper_control site (a hand that
                                     // follows an object, e.g. a rolling ball it is to pick up)
+  // `moved`: the lowest point of the arm's fingers (moved_point unused), to keep them just clear
+  // of the table while they close on something small on it.
+  static constexpr int kFingers = -2;
+  static constexpr int kWorld = -1;  // `reference`: the world frame (the table top is z = 0)
   double from_t = 0, to_t = 0;
   int arm = 0;
   int moved = 0, reference = 1;
@@ -54,6 +58,9 @@ struct DemoPlan {
   // A pause, the hands kept as they are, while something comes to rest (a ball still falling or
   // rolling out of a tube): the plan from the state after it follows, and it is not a try.
   bool settle = false;
+  // A step on the way (a tube straightened in the hand): likewise no try, the plan from the state
+  // after it follows.
+  bool step = false;
   // Checked every tick while the plan runs (not allocating; a plain function so that a plan
   // stays copyable): true means the world has changed under the plan (the ball spilled onto the
   // table mid-pour) and the demonstrator plans again from there at once, no try.

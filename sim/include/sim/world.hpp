@@ -113,6 +113,9 @@ class World {
   bool grasped(std::string_view hand, std::size_t object) const noexcept;
   // A site's pose in the world ("left_gripper_control"); nullopt for a site the model has not.
   std::optional<Pose> site_pose(std::string_view site) const noexcept;
+  // The lowest point of a hand's ("left", "right") two fingers now, over every geom of their
+  // links (a box's lowest corner, a sphere's bottom): how far they clear the table (z = 0).
+  std::optional<std::array<double, 3>> lowest_finger_point(std::string_view hand) const noexcept;
 
   int stage() const noexcept { return stage_; }
   int max_stage() const noexcept { return task_->max_stage; }

@@ -21,17 +21,22 @@ void align(const sim::World& world, const std::vector<sim::Alignment>& alignment
           out.cartesian[static_cast<std::size_t>(a.arm)].position[k] += shifts[i][k];
       continue;
     }
-    sim::Pose moved_pose;
-    if (a.moved == sim::Alignment::kHand) {
+    std::array<double, 3> moved;
+    if (a.moved == sim::Alignment::kFingers) {
+      const auto low = world.lowest_finger_point(a.arm == 0 ? "left" : "right");
+      if (!low) continue;
+      moved = *low;
+    } else if (a.moved == sim::Alignment::kHand) {
       const auto site =
           world.site_pose(a.arm == 0 ? "left_gripper_control" : "right_gripper_control");
       if (!site) continue;
-      moved_pose = *site;
+      moved = sim::world_point(*site, a.moved_point);
     } else {
-      moved_pose = world.object_pose(static_cast<std::size_t>(a.moved));
+      moved = sim::world_point(world.object_pose(static_cast<std::size_t>(a.moved)), a.moved_point);
     }
-    const auto moved = sim::world_point(moved_pose, a.moved_point);
-    const sim::Pose ref_pose = world.object_pose(static_cast<std::size_t>(a.reference));
+    const sim::Pose ref_pose = a.reference == sim::Alignment::kWorld
+                                   ? sim::Pose{{0, 0, 0}, {1, 0, 0, 0}}
+                                   : world.object_pose(static_cast<std::size_t>(a.reference));
     const auto ref = sim::world_point(ref_pose, a.reference_point);
     std::array<double, 3> err{};
     for (int k = 0; k < 3; ++k)
@@ -210,7 +215,7 @@ bool RecoveringDemo::decide(const host::TickInput& in, host::Command& out) noexc
       phase_ = Phase::kDone;
     }
   } else if (phase_ == Phase::kTask && t >= plan_.duration + tail_of(plan_, phase_)) {
-    if (plan_.settle && waits_ < kWaits) {  // rested: plan again, and that is no retry
+    if ((plan_.settle || plan_.step) && waits_ < kWaits) {  // plan again, and that is no retry
       ++waits_;
       try {
         begin(in);

@@ -71,7 +71,7 @@ class RecoveringDemo final : public host::Controller {
   double from_s_ = 0;  // the plan's time at from_tick_
   Phase phase_ = Phase::kDone;
   double tail_of(const sim::DemoPlan& plan, Phase phase) const noexcept {
-    return phase == Phase::kRelease || plan.settle ? 0.0 : tail_s_;
+    return phase == Phase::kRelease || plan.settle || plan.step ? 0.0 : tail_s_;
   }
   int takeovers_ = 0, continued_ = 0, retries_ = 0, waits_ = 0;
   static constexpr int kRetries = 2;  // plans tried again after the first falls short
