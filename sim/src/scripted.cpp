@@ -379,6 +379,17 @@ DemoPlan settle(const std::array<HandState, 2>& hands) {
   return plan;
 }
 
+// The pick missed: a hand has closed on nothing while the ball still lies on the table. Carried
+// on, the empty fingers knocked tube2 over; the demonstrator takes the ball again at once.
+bool pinch_missed(const World& w) {
+  if (inside_tube(w, 0) || inside_tube(w, 2)) return false;
+  if (world_point(w.object_pose(1), kBallCentre)[2] > 0.02) return false;
+  const auto hands = hand_states(w);
+  for (const HandState& h : hands)
+    if (h.holds < 0 && h.gripper < 0.25) return true;
+  return false;
+}
+
 // The ball out of both tubes (a tube dropped mid-pour spills it, and in this model it rolls on
 // over the table until it falls off: no rolling resistance, the authors' armature a flywheel):
 // a hand comes down over it from above, following it as it rolls, pinches it, and drops it into
@@ -538,6 +549,7 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
   look(M, closed, ahead(t0 + 2.3, 0.0), 0.6);
   look(M, carry + 0.6, mouth, 0.6);
   plan.duration = now;
+  plan.replan_if = pinch_missed;
   return plan;
 }
 

@@ -203,12 +203,11 @@ std::vector<State> states_for(const std::string& task) {
   return out;
 }
 
-// The issue asks for 90 % of the states on every task; peg insertion, slot insertion, hook
-// package and thread needle are there. Pour test tube is not yet (2026-12-25: 19 of 24, and 40
-// of the 48 states of seeds 1-16; what fails is listed by the run: a tube knocked out of the
-// left hand that ends up leaning, a ball that rolls off the table while both hands still hold
-// their tubes, a tube caught in an open hand), so each half's floor (below) is what it reaches
-// now, less one, and the test guards that while the demonstrator improves toward 90 %.
+// The issue asks for 90 % of the states on every task, and every task is there now; pour test
+// tube only just (2026-12-25: 23 of these 24, and 77 of the 96 states of seeds 1-32 with
+// AVALOHA_RECOVERY_SEEDS=32: what fails is listed by the run, mostly a tube knocked over that
+// would have to be stood up, and a ball that rolls off the table first). Each half's floor
+// (below) is what it reaches now, less one, so that a change that loses states fails here.
 // The states of seeds [first, last] (the generator draws all 24, so a half is the same states
 // whichever half runs).
 void recovers_from_disturbed_states(const std::string& task, std::uint64_t first,
@@ -287,7 +286,7 @@ INSTANTIATE_TEST_SUITE_P(
     ::testing::Values(Half{"peg_insertion", 1, 4, 11}, Half{"peg_insertion", 5, 8, 10},
                       Half{"slot_insertion", 1, 4, 10}, Half{"slot_insertion", 5, 8, 11},
                       Half{"hook_package", 1, 4, 11}, Half{"hook_package", 5, 8, 10},
-                      Half{"pour_test_tube", 1, 4, 9}, Half{"pour_test_tube", 5, 8, 8},
+                      Half{"pour_test_tube", 1, 4, 10}, Half{"pour_test_tube", 5, 8, 11},
                       Half{"thread_needle", 1, 4, 11}, Half{"thread_needle", 5, 8, 11}),
     [](const ::testing::TestParamInfo<Half>& i) {
       return std::string(i.param.task) + "_seeds_" + std::to_string(i.param.first) + "_to_" +
