@@ -447,6 +447,56 @@ TEST(ObjectPointVelocity, IsTheVelocityOfThatPointOfASpinningBodyNotOfItsOrigin)
   EXPECT_GT(std::hypot(got[0] - origin[0], got[1] - origin[1], got[2] - origin[2]), 0.1);
 }
 
+// The demonstrator keeps a hand's fingers just clear of the table by this point, so it must
+// agree with MuJoCo's own collision detection: lowered a little at a time, the right hand's
+// fingers touch the table just when their lowest point reaches it, not before.
+TEST(LowestFingerPoint, ReachesTheTableJustWhenTheFingersTouchIt) {
+  World w("pour_test_tube");
+  const int table = mj_name2id(w.model(), mjOBJ_GEOM, "table");
+  const int links[2] = {mj_name2id(w.model(), mjOBJ_BODY, "right_left_finger_link"),
+                        mj_name2id(w.model(), mjOBJ_BODY, "right_right_finger_link")};
+  ASSERT_GE(table, 0);
+  auto fingers_on_table = [&] {
+    const mjData* d = w.data();
+    for (int c = 0; c < d->ncon; ++c) {
+      const int g1 = d->contact[c].geom1, g2 = d->contact[c].geom2;
+      const int other = g1 == table ? g2 : g2 == table ? g1 : -1;
+      if (other < 0) continue;
+      const int b = w.model()->geom_bodyid[other];
+      if (b == links[0] || b == links[1]) return true;
+    }
+    return false;
+  };
+  auto q = home_pose();
+  w.set_joint_positions(q);
+  const auto start = w.lowest_finger_point("right");
+  ASSERT_TRUE(start.has_value());
+  ASSERT_GT((*start)[2], 0.02) << "home: the fingers well over the table";
+  EXPECT_FALSE(w.lowest_finger_point("middle").has_value());
+  // The right shoulder (loop joint 8) the way that lowers the hand.
+  q[8] += 0.01;
+  w.set_joint_positions(q);
+  const double way = w.lowest_finger_point("right").value()[2] < (*start)[2] ? 1.0 : -1.0;
+  q[8] -= 0.01;
+  bool touched = false;
+  int steps = 0;
+  for (; steps < 2000 && !touched; ++steps) {
+    q[8] += way * 0.0005;
+    w.set_joint_positions(q);
+    const double z = w.lowest_finger_point("right").value()[2];
+    touched = fingers_on_table();
+    if (z > 0.002) {
+      ASSERT_FALSE(touched) << "the fingers touch the table with their lowest point " << z
+                            << " m over it";
+    }
+    if (touched) {
+      EXPECT_LT(z, 0.002) << "touching, the lowest point is " << z << " m over the table";
+      EXPECT_GT(z, -0.003) << "only just touching, yet " << -z << " m into it";
+    }
+  }
+  EXPECT_TRUE(touched) << "lowered for " << steps << " steps, the fingers never met the table";
+}
+
 TEST(MujocoErrors, AreReportedAndExitInsteadOfWaitingForEnter) {
   install_mujoco_handlers();
   EXPECT_EXIT(mju_error("boom"), ::testing::ExitedWithCode(3), "MuJoCo error: boom");
