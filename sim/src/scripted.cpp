@@ -570,7 +570,7 @@ DemoPlan straighten_tube2(const World& w, const std::array<HandState, 2>& hands)
   constexpr double kCom = 0.043;  // the pads, from tube2's bottom
   const Pose tube2 = w.object_pose(2);
   const Vec3 axis = world_point({{0, 0, 0}, tube2.quat}, {0, 0, 1});
-  Vec3 turn = {axis[1], -axis[0], 0};  // axis x up: the way that stands it up
+  Vec3 turn = {axis[1], -axis[0], 0};  // axis x up: turning about it stands the tube up
   const double s = std::hypot(turn[0], turn[1]);
   const double angle = std::atan2(s, axis[2]);
   DemoPlan plan;
