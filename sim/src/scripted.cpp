@@ -379,11 +379,16 @@ DemoPlan settle(const std::array<HandState, 2>& hands) {
   return plan;
 }
 
+// The ball out of both tubes, down on the table.
+bool ball_on_table(const World& w) {
+  return !inside_tube(w, 0) && !inside_tube(w, 2) &&
+         world_point(w.object_pose(1), kBallCentre)[2] <= 0.02;
+}
+
 // The pick missed: a hand has closed on nothing while the ball still lies on the table. Carried
 // on, the empty fingers knocked tube2 over; the demonstrator takes the ball again at once.
 bool pinch_missed(const World& w) {
-  if (inside_tube(w, 0) || inside_tube(w, 2)) return false;
-  if (world_point(w.object_pose(1), kBallCentre)[2] > 0.02) return false;
+  if (!ball_on_table(w)) return false;
   const auto hands = hand_states(w);
   for (const HandState& h : hands)
     if (h.holds < 0 && h.gripper < 0.25) return true;
@@ -557,8 +562,7 @@ DemoPlan pour_spilled_ball(const World& w, const std::array<HandState, 2>& hands
 // tips it out; it rolls off the table within seconds): the pour plan gives way at once to the
 // pick, the right hand letting go of the empty tube1 where it is.
 bool spilled_mid_pour(const World& w) {
-  if (inside_tube(w, 0) || inside_tube(w, 2)) return false;
-  if (world_point(w.object_pose(1), kBallCentre)[2] > 0.02) return false;
+  if (!ball_on_table(w)) return false;
   const auto hands = hand_states(w);
   return hands[0].holds == 2 && hands[1].holds == 0;
 }
