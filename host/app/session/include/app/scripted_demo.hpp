@@ -75,8 +75,8 @@ class RecoveringDemo final : public host::Controller {
   }
   int takeovers_ = 0, continued_ = 0, retries_ = 0, waits_ = 0;
   static constexpr int kRetries = 2;  // plans tried again after the first falls short
-  // Settle pauses (DemoPlan::settle, 0.4 s each) per takeover: 20 s, what a ball takes at its
-  // slowest (0.5 cm/s) to roll out of a tube lying on the table.
+  // Re-plans that are no try, per takeover: settle pauses (0.4 s each: 20 s, what a ball takes at
+  // its slowest, 0.5 cm/s, to roll out of a tube lying on the table), steps and replan_if's.
   static constexpr int kWaits = 50;
 };
 
