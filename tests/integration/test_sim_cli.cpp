@@ -298,12 +298,14 @@ TEST(RunCli, ADiskThatFillsStopsRecordingOnceAndLeavesAReadableEpisode) {
                                     mnt.string() + "'")
           .code != 0)
     GTEST_SKIP() << "needs unshare -rm (user and mount namespaces) to mount a small tmpfs";
+  constexpr int kQueue = 4;
   for (const std::string on_error : {"stop", "continue"}) {
     const auto cfg = out / ("run_" + on_error + ".json");
     std::ofstream(cfg) << "{\"ticks\": 200, \"cameras\": {\"render\": true, \"width\": 320, "
                           "\"height\": 240}, \"record\": {\"episode\": \""
-                       << (mnt / "episode_{n}.hdf5").string() << "\", \"on_error\": \"" << on_error
-                       << "\"}, \"out\": \"" << mnt.string() << "\"}";
+                       << (mnt / "episode_{n}.hdf5").string() << "\", \"queue_ticks\": " << kQueue
+                       << ", \"on_error\": \"" << on_error << "\"}, \"out\": \"" << mnt.string()
+                       << "\"}";
     // The tmpfs lives as long as the namespace: run, then copy what it kept out of it.
     const auto kept = out / ("kept_" + on_error);
     const auto r = avaloha::testing::run_command(
@@ -321,8 +323,17 @@ TEST(RunCli, ADiskThatFillsStopsRecordingOnceAndLeavesAReadableEpisode) {
     const int stopped_at = std::stoi(r.out.substr(at + 22 + says.size()));
     EXPECT_GT(stopped_at, 0);
     EXPECT_LT(stopped_at, 200);
-    EXPECT_EQ(j["ticks"], on_error == "stop" ? stopped_at : 200)
-        << "stop ends the run at the tick recording stopped; continue runs on";
+    EXPECT_EQ(j["episode"]["recorded_ticks"], stopped_at);
+    // The writer is a thread behind a queue and the loop never waits on the disk: stop ends the
+    // run once the loop hears of it, at most the queue's ticks (and any dropped) past it.
+    const int ticks = j["ticks"].get<int>();
+    if (on_error == "stop") {
+      EXPECT_GE(ticks, stopped_at);
+      EXPECT_LE(ticks, stopped_at + kQueue + 1 + j["episode"]["dropped_ticks"].get<int>())
+          << "stop ends the run within the queue's ticks of where recording stopped";
+    } else {
+      EXPECT_EQ(ticks, 200) << "continue runs on";
+    }
     EXPECT_EQ(j["stop"], on_error == "stop" ? "recording failed" : "ticks done");
     EXPECT_FALSE(fs::exists(kept / "episode_0.hdf5")) << "a cut episode never gets its name";
     const avaloha::host::EpisodeReader ep((kept / "episode_0.hdf5.partial").string());
