@@ -20,13 +20,6 @@
 namespace avaloha::testing {
 namespace {
 
-// Bus commands get a margin fit for sanitized builds on two busy cores, unless the test sets one.
-Run avaloha(const std::string& args) {
-  const bool bus = args.rfind("dxl ", 0) == 0 && args.find("--port") != std::string::npos;
-  const bool margin = bus && args.find("--margin-ms") == std::string::npos;
-  return run_avaloha(args + (margin ? " --margin-ms 50" : ""));
-}
-
 nlohmann::json json_of(const Run& r) {
   const auto start = r.out.find('{');
   return nlohmann::json::parse(r.out.substr(start == std::string::npos ? 0 : start));
@@ -36,7 +29,7 @@ TEST(DxlCli, ScanListsTheViperXLayout) {
   auto sim = start_fwsim({"--bus", "arm=vx300s"});
   ASSERT_TRUE(sim);
   const auto r =
-      avaloha("dxl scan --port " + sim->pty("arm") + " --ids 0-12 --bauds 1000000 --json");
+      run_avaloha("dxl scan --port " + sim->pty("arm") + " --ids 0-12 --bauds 1000000 --json");
   ASSERT_EQ(r.code, 0) << r.out;
   const auto j = json_of(r);
   ASSERT_EQ(j["servos"].size(), 9u);
@@ -52,7 +45,8 @@ TEST(DxlCli, ScanListsTheViperXLayout) {
   for (const auto& l : j["layouts"])
     vx = vx || l["layout"] == "vx300s";
   EXPECT_TRUE(vx);
-  const auto human = avaloha("dxl scan --port " + sim->pty("arm") + " --ids 1-9 --bauds 1000000");
+  const auto human =
+      run_avaloha("dxl scan --port " + sim->pty("arm") + " --ids 1-9 --bauds 1000000");
   EXPECT_NE(human.out.find("XM540-W270"), std::string::npos);
   EXPECT_NE(human.out.find("matches vx300s"), std::string::npos);
 }
@@ -60,7 +54,7 @@ TEST(DxlCli, ScanListsTheViperXLayout) {
 TEST(DxlCli, ScanFindsAFactoryDefaultReplacement) {
   auto sim = start_fwsim({"--bus", "av=av7,factory=9"});
   ASSERT_TRUE(sim);
-  const auto r = avaloha("dxl scan --port " + sim->pty("av") + " --ids 0-10 --json");
+  const auto r = run_avaloha("dxl scan --port " + sim->pty("av") + " --ids 0-10 --json");
   ASSERT_EQ(r.code, 0) << r.out;
   const auto j = json_of(r);
   EXPECT_EQ(j["servos"].size(), 9u);  // 8 at 1 Mbps, 1 at 57600
@@ -76,19 +70,19 @@ TEST(DxlCli, ReadWriteByNameAndEepromGuard) {
   auto sim = start_fwsim({"--bus", "arm=vx300s"});
   ASSERT_TRUE(sim);
   const std::string port = " --port " + sim->pty("arm");
-  auto r = avaloha("dxl read" + port + " --id 2 drive_mode max_position_limit --json");
+  auto r = run_avaloha("dxl read" + port + " --id 2 drive_mode max_position_limit --json");
   ASSERT_EQ(r.code, 0) << r.out;
   auto j = json_of(r);
   EXPECT_EQ(j["drive_mode"]["raw"], 1);
   EXPECT_EQ(j["max_position_limit"]["raw"], 2867);
-  ASSERT_EQ(avaloha("dxl write" + port + " --id 1 torque_enable 1").code, 0);
-  r = avaloha("dxl write" + port + " --id 1 return_delay_time 5");
+  ASSERT_EQ(run_avaloha("dxl write" + port + " --id 1 torque_enable 1").code, 0);
+  r = run_avaloha("dxl write" + port + " --id 1 return_delay_time 5");
   EXPECT_NE(r.code, 0);
   EXPECT_NE(r.out.find("torque_enable 0"), std::string::npos) << r.out;
-  r = avaloha("dxl write" + port + " --id 1 goal_position 0.5 --si");
+  r = run_avaloha("dxl write" + port + " --id 1 goal_position 0.5 --si");
   EXPECT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("-> 2374"), std::string::npos) << r.out;
-  r = avaloha("dxl read" + port + " --id 1 no_such_thing");
+  r = run_avaloha("dxl read" + port + " --id 1 no_such_thing");
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find("no register 'no_such_thing'"), std::string::npos);
 }
@@ -98,48 +92,48 @@ TEST(DxlCli, AValueThatIsNotExactlyANumberIsRefusedAndNothingMoves) {
   ASSERT_TRUE(sim);
   const std::string port = " --port " + sim->pty("arm");
   for (const char* bad : {"1e3", "1.9", "2048abc"}) {
-    const auto r = avaloha("dxl write" + port + " --id 1 goal_position " + bad);
+    const auto r = run_avaloha("dxl write" + port + " --id 1 goal_position " + bad);
     EXPECT_EQ(r.code, 2) << bad << ": " << r.out;
     EXPECT_NE(r.out.find("not a whole number"), std::string::npos) << r.out;
   }
-  const auto r = avaloha("dxl read" + port + " --id 1 goal_position --json");
+  const auto r = run_avaloha("dxl read" + port + " --id 1 goal_position --json");
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_EQ(json_of(r)["goal_position"]["raw"], 2048);
   // A bare write of the ID would leave two servos on ID 8; it points to set-id instead.
-  const auto id = avaloha("dxl write" + port + " --id 9 id 8");
+  const auto id = run_avaloha("dxl write" + port + " --id 9 id 8");
   EXPECT_EQ(id.code, 2);
   EXPECT_NE(id.out.find("dxl set-id"), std::string::npos) << id.out;
-  EXPECT_EQ(avaloha("dxl ping" + port + " --id 9").code, 0);
+  EXPECT_EQ(run_avaloha("dxl ping" + port + " --id 9").code, 0);
   // Other spellings of the same registers are the same registers.
   for (const char* cmd : {" --id 1 ID 8", " --id 1 Id 8", " --id 1 7 8", " --id 9 Baud_Rate 1",
                           " --id 9 baud-rate 1", " --id 9 0x08 1"}) {
-    const auto refused = avaloha("dxl write" + port + cmd);
+    const auto refused = run_avaloha("dxl write" + port + cmd);
     EXPECT_EQ(refused.code, 2) << cmd << ": " << refused.out;
   }
-  EXPECT_EQ(avaloha("dxl ping" + port + " --id 1").code, 0);
-  EXPECT_EQ(avaloha("dxl ping" + port + " --id 9").code, 0);
+  EXPECT_EQ(run_avaloha("dxl ping" + port + " --id 1").code, 0);
+  EXPECT_EQ(run_avaloha("dxl ping" + port + " --id 9").code, 0);
 }
 
 TEST(DxlCli, SetIdRefusesATakenIdAndMovesToAFreeOne) {
   auto sim = start_fwsim({"--bus", "arm=vx300s"});
   ASSERT_TRUE(sim);
   const std::string port = " --port " + sim->pty("arm");
-  auto r = avaloha("dxl set-id" + port + " --id 9 --new-id 8");
+  auto r = run_avaloha("dxl set-id" + port + " --id 9 --new-id 8");
   EXPECT_EQ(r.code, 1);
   EXPECT_NE(r.out.find("already taken"), std::string::npos);
-  r = avaloha("dxl set-id" + port + " --id 9 --new-id 12");
+  r = run_avaloha("dxl set-id" + port + " --id 9 --new-id 12");
   EXPECT_EQ(r.code, 0) << r.out;
-  EXPECT_EQ(avaloha("dxl ping" + port + " --id 12").code, 0);
-  EXPECT_EQ(avaloha("dxl ping" + port + " --id 9 --margin-ms 5").code, 1);
+  EXPECT_EQ(run_avaloha("dxl ping" + port + " --id 12").code, 0);
+  EXPECT_EQ(run_avaloha("dxl ping" + port + " --id 9 --margin-ms 5").code, 1);
 }
 
 TEST(DxlCli, SetBaudAndMonitor) {
   auto sim = start_fwsim({"--bus", "arm=vx300s"});
   ASSERT_TRUE(sim);
   const std::string port = " --port " + sim->pty("arm");
-  EXPECT_EQ(avaloha("dxl set-baud" + port + " --id 8 --new-baud 4000000").code, 0);
-  EXPECT_EQ(avaloha("dxl ping" + port + " --id 8 --baud 4000000").code, 0);
-  const auto m = avaloha("dxl monitor" + port + " --ids 1-3 --rate 20 --duration 0.2 --json");
+  EXPECT_EQ(run_avaloha("dxl set-baud" + port + " --id 8 --new-baud 4000000").code, 0);
+  EXPECT_EQ(run_avaloha("dxl ping" + port + " --id 8 --baud 4000000").code, 0);
+  const auto m = run_avaloha("dxl monitor" + port + " --ids 1-3 --rate 20 --duration 0.2 --json");
   ASSERT_EQ(m.code, 0) << m.out;
   const auto first = nlohmann::json::parse(m.out.substr(0, m.out.find('\n')));
   ASSERT_EQ(first["servos"].size(), 3u);
@@ -148,13 +142,13 @@ TEST(DxlCli, SetBaudAndMonitor) {
 }
 
 TEST(DxlCli, BadInputGivesClearErrors) {
-  auto r = avaloha("dxl scan --port /dev/ttyDXL_nope");
+  auto r = run_avaloha("dxl scan --port /dev/ttyDXL_nope");
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find("/dev/ttyDXL_nope: no such device"), std::string::npos) << r.out;
-  r = avaloha("dxl scan --port /dev/null --ids 300");
+  r = run_avaloha("dxl scan --port /dev/null --ids 300");
   EXPECT_NE(r.code, 0);
   EXPECT_NE(r.out.find("0 to 252"), std::string::npos) << r.out;
-  r = avaloha("dxl scan --port /dev/null --bauds 12345");
+  r = run_avaloha("dxl scan --port /dev/null --bauds 12345");
   EXPECT_NE(r.code, 0);
   EXPECT_NE(r.out.find("not a Dynamixel baud rate"), std::string::npos) << r.out;
   for (const char* bad :
@@ -165,12 +159,12 @@ TEST(DxlCli, BadInputGivesClearErrors) {
         << r.out;
     EXPECT_NE(r.out.find("give milliseconds"), std::string::npos) << r.out;
   }
-  r = avaloha("dxl monitor --port /dev/null --rate nan");
+  r = run_avaloha("dxl monitor --port /dev/null --rate nan");
   EXPECT_EQ(r.code, 2) << r.out;
   EXPECT_NE(r.out.find("--rate"), std::string::npos) << r.out;
-  r = avaloha("dxl frobnicate");
+  r = run_avaloha("dxl frobnicate");
   EXPECT_NE(r.code, 0);
-  r = avaloha("dxl ping --id 1");
+  r = run_avaloha("dxl ping --id 1");
   EXPECT_NE(r.code, 0);
   EXPECT_NE(r.out.find("--port"), std::string::npos) << r.out;
 }
