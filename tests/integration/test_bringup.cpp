@@ -52,7 +52,7 @@ std::int64_t read_register(const std::string& pty, std::uint8_t id, std::uint16_
   hal::BusConfig cfg;
   cfg.path = pty;
   cfg.baud = baud;
-  cfg.timing.margin = std::chrono::milliseconds(50);
+  cfg.timing.margin = std::chrono::milliseconds(200);  // as run_avaloha's bus commands get
   cfg.timing.return_delay = std::chrono::microseconds(508);
   auto bus = hal::DxlBus::open(cfg);
   if (!bus) return -1;
@@ -226,6 +226,22 @@ TEST_F(Bringup, AMissingServoStopsDiscoveryNamingItAndWritesNothing) {
   EXPECT_EQ(read_json(out / "bringup.json")["written"].size(), 0u);
   EXPECT_EQ(read_register(pty_, 1, rg::kModelNumber, 2, 57600), 1020)
       << "the factory servo was not touched";
+}
+
+// The scan's fifth reply is ID 2's ping (each servo found: its ping, then three reads): lost, it
+// makes the shoulder look missing, and a second look finds it where it belongs.
+TEST_F(Bringup, ALostPingReplyIsLookedForAgainBeforeAServoIsCalledMissing) {
+  start({"--bus", "puppet_middle=av7", "--fault", "drop puppet_middle 1 after=4"});
+  const auto out = fresh_dir("lost_ping");
+  const auto r = bringup(pty_, out, "--steps discover --yes --bauds 1000000,57600");
+  EXPECT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("scanning once more"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("missing"), std::string::npos) << r.out;
+  const auto found = read_json(out / "bringup.json")["steps"]["discover"]["found"];
+  ASSERT_EQ(found.size(), 9u) << found.dump();
+  for (std::size_t i = 0; i < found.size(); ++i)
+    EXPECT_EQ(found[i]["id"], static_cast<int>(i) + 1) << "listed in scan order, once each";
+  EXPECT_EQ(read_json(out / "bringup.json")["written"].size(), 0u);
 }
 
 TEST_F(Bringup, AServoErrorStopsConfigureBeforeAnyWrite) {

@@ -14,13 +14,43 @@ void Bringup::discover() {
   };
   so.stop = [&] { return op_.stop_requested(); };
   so.attempts = 3;  // a lost or garbled reply to a read is asked again
-  const auto scanned = m::scan(bus(), ids, bauds, so);
-  if (!scanned) maintenance_failure(scanned.error(), "scanning");
-  for (const auto& w : scanned->warnings)
-    if (w.kind == m::ScanWarning::Kind::kBaudRefused) throw StepFailed(w.message);
   std::vector<Found> found;
-  for (const auto& f : scanned->servos)
-    found.push_back(Found{f.id, f.baud, f.model, f.return_delay, f.torque});
+  auto scan_once = [&] {
+    const auto scanned = m::scan(bus(), ids, bauds, so);
+    if (!scanned) maintenance_failure(scanned.error(), "scanning");
+    for (const auto& w : scanned->warnings)
+      if (w.kind == m::ScanWarning::Kind::kBaudRefused) throw StepFailed(w.message);
+    for (const auto& f : scanned->servos)
+      if (std::none_of(found.begin(), found.end(),
+                       [&](const Found& g) { return g.id == f.id && g.baud == f.baud; }))
+        found.push_back(Found{f.id, f.baud, f.model, f.return_delay, f.torque});
+  };
+  scan_once();
+  // A ping whose reply is lost or late looks just like a missing servo: before telling the
+  // operator to check a cable, look once more. Only when a slot is empty and no servo found
+  // elsewhere is of its model (a replacement at its factory ID fills one, and costs no rescan).
+  const auto in_place = [&](const p::ServoSlot& s) {
+    return std::any_of(found.begin(), found.end(),
+                       [&](const Found& f) { return f.id == s.id && f.baud == target_baud; });
+  };
+  std::map<std::uint16_t, int> unfilled;  // model -> empty slots less servos that could fill them
+  for (const auto& s : layout_.servos)
+    if (!in_place(s)) ++unfilled[s.model];
+  for (const auto& f : found)
+    if (f.baud != target_baud || p::find_slot(layout_, f.id) == nullptr) --unfilled[f.model];
+  const bool every_slot_fillable =
+      std::none_of(unfilled.begin(), unfilled.end(), [](const auto& u) { return u.second > 0; });
+  if (!every_slot_fillable) {
+    say("  a servo of the layout did not answer: scanning once more (a reply may have been "
+        "lost)");
+    scan_once();
+    // In scan order again (baud as listed, then ID): the listing and the moves read alike.
+    const auto order = [&](const Found& f) {
+      return std::pair(std::find(bauds.begin(), bauds.end(), f.baud) - bauds.begin(), f.id);
+    };
+    std::sort(found.begin(), found.end(),
+              [&](const Found& a, const Found& b) { return order(a) < order(b); });
+  }
   json listing = json::array();
   for (const auto& f : found) {
     const auto* m = p::find_model(f.model);
