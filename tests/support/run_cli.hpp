@@ -28,14 +28,16 @@ inline Run run_command(const std::string& line) {
 }
 
 #ifdef AVALOHA_CLI_EXE
-// Bus commands (dxl, bringup) get a reply margin fit for firmware-sim under sanitized builds on
-// two busy cores, unless the test sets one: the tool's 5 ms default is for servos that answer in
-// hardware, and a chain that is a process may wait that long for a core.
+// Bus commands (dxl, bringup) get a reply margin fit for firmware-sim on two busy cores, unless
+// the test sets one: the tool's 5 ms default is for servos that answer in hardware, and a chain
+// that is a process can wait longer than 50 ms for a core (seen: 5 of 200 `dxl write`s lost at
+// 50 ms beside four CPU-bound processes, none at 500). Only a probe of an absent ID pays it.
 inline Run run_avaloha(const std::string& args) {
   const bool bus = (args.rfind("dxl ", 0) == 0 || args.rfind("bringup ", 0) == 0) &&
                    args.find("--port") != std::string::npos;
   const bool margin = bus && args.find("--margin-ms") == std::string::npos;
-  return run_command(std::string(AVALOHA_CLI_EXE) + " " + args + (margin ? " --margin-ms 50" : ""));
+  return run_command(std::string(AVALOHA_CLI_EXE) + " " + args +
+                     (margin ? " --margin-ms 200" : ""));
 }
 #endif
 
