@@ -17,6 +17,19 @@ namespace avaloha::sim {
 namespace {
 namespace pr = protocol;
 
+// The bodies of a hand's two fingers ("left" -> left_left_finger_link, left_right_finger_link);
+// false where the model has no such hand.
+bool finger_bodies(const mjModel* m, std::string_view hand, int (&bodies)[2]) noexcept {
+  if (hand.size() > 16) return false;
+  for (int f = 0; f < 2; ++f) {
+    char name[64];
+    std::snprintf(name, sizeof name, "%.*s_%s_finger_link", static_cast<int>(hand.size()),
+                  hand.data(), f == 0 ? "left" : "right");
+    if ((bodies[f] = mj_name2id(m, mjOBJ_BODY, name)) < 0) return false;
+  }
+  return true;
+}
+
 // Which controls are grippers (normalised 0 closed .. 1 open), from the robot description.
 struct GripperControls {
   std::array<bool, 3 * pr::kDescribedJoints> is{};
@@ -386,15 +399,8 @@ bool World::touching(std::string_view a, std::string_view b) const noexcept {
 }
 
 bool World::grasped(std::string_view hand, std::size_t object) const noexcept {
-  if (object >= objects_.size() || hand.size() > 16) return false;
   int fingers[2] = {-1, -1};
-  for (int f = 0; f < 2; ++f) {
-    char name[64];
-    std::snprintf(name, sizeof name, "%.*s_%s_finger_link", static_cast<int>(hand.size()),
-                  hand.data(), f == 0 ? "left" : "right");
-    fingers[f] = mj_name2id(model_, mjOBJ_BODY, name);
-    if (fingers[f] < 0) return false;
-  }
+  if (object >= objects_.size() || !finger_bodies(model_, hand, fingers)) return false;
   const int target = objects_[object].body;
   const auto on_object = [&](int body) {
     for (; body > 0; body = model_->body_parentid[body])
@@ -427,19 +433,8 @@ std::optional<Pose> World::site_pose(std::string_view site) const noexcept {
 
 std::optional<std::array<double, 3>> World::lowest_finger_point(
     std::string_view hand) const noexcept {
-  const char* links[2];
-  if (hand == "left") {
-    links[0] = "left_left_finger_link";
-    links[1] = "left_right_finger_link";
-  } else if (hand == "right") {
-    links[0] = "right_left_finger_link";
-    links[1] = "right_right_finger_link";
-  } else {
-    return std::nullopt;
-  }
-  int bodies[2];
-  for (int f = 0; f < 2; ++f)
-    if ((bodies[f] = mj_name2id(model_, mjOBJ_BODY, links[f])) < 0) return std::nullopt;
+  int bodies[2] = {-1, -1};
+  if (!finger_bodies(model_, hand, bodies)) return std::nullopt;
   std::optional<std::array<double, 3>> low;
   auto consider = [&](const double* p) {
     if (!low || p[2] < (*low)[2]) low = std::array<double, 3>{p[0], p[1], p[2]};
