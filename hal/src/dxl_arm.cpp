@@ -28,6 +28,28 @@ constexpr std::uint16_t kReadLength = 10;
 std::string slot_label(const p::ServoSlot& s) {
   return "ID " + std::to_string(s.id) + " (" + std::string(s.joint) + ")";
 }
+
+// Setup is not real time: each try after the first waits ten times longer for its reply (a
+// busy host's or adapter's late reply is not a lost one; a silent servo still fails in well
+// under a second). The loop's own margin comes back when the tries end.
+class SlowerEachTry {
+ public:
+  explicit SlowerEachTry(BusTiming& t) : timing_(t), base_(t.margin) {}
+  ~SlowerEachTry() { timing_.margin = base_; }
+  SlowerEachTry(const SlowerEachTry&) = delete;
+  SlowerEachTry& operator=(const SlowerEachTry&) = delete;
+  void before_try(int i) {
+    constexpr std::chrono::microseconds kMost{500'000};
+    auto m = base_;
+    for (int k = 0; k < i && m < kMost; ++k)
+      m *= 10;
+    timing_.margin = std::max(base_, std::min(m, kMost));
+  }
+
+ private:
+  BusTiming& timing_;
+  const std::chrono::microseconds base_;
+};
 }  // namespace
 
 std::optional<ArmCalibration> default_calibration(std::string_view bus_name) {
@@ -288,7 +310,9 @@ bool DxlArm::fail(std::string why) {
 
 ServoReply DxlArm::setup_read(std::uint8_t id, std::uint16_t address, std::uint16_t length) {
   ServoReply r{};
+  SlowerEachTry slower(bus_->timing());
   for (int i = 0; i < std::max(1, config_.setup_attempts); ++i) {
+    slower.before_try(i);
     r = bus_->read(id, address, length);
     if (r.link_ok()) break;
   }
@@ -298,7 +322,9 @@ ServoReply DxlArm::setup_read(std::uint8_t id, std::uint16_t address, std::uint1
 ServoReply DxlArm::setup_write(std::uint8_t id, std::uint16_t address, std::uint8_t size,
                                std::int32_t value) {
   ServoReply r{};
+  SlowerEachTry slower(bus_->timing());
   for (int i = 0; i < std::max(1, config_.setup_attempts); ++i) {
+    slower.before_try(i);
     r = bus_->write_value(id, address, size, value);
     if (r.link_ok()) break;
   }
@@ -332,7 +358,9 @@ bool DxlArm::configure() {
   const auto& layout = map_.layout();
   for (const auto& s : layout.servos) {
     PingReply r{};
+    SlowerEachTry slower(bus_->timing());
     for (int round = 0; round < std::max(1, config_.ping_rounds); ++round) {
+      slower.before_try(round);
       r = bus_->ping(s.id);
       if (r.link == LinkStatus::kOk) break;
     }
@@ -437,9 +465,12 @@ bool DxlArm::configure() {
 bool DxlArm::activate() {
   if (state_ == ArmState::kUnconfigured || !bus_) return fail("activate before configure");
   tick_why_[0] = '\0';
+  SlowerEachTry slower(bus_->timing());
   auto s = bus_->read(*read_group_);
-  for (int i = 1; i < config_.setup_attempts && s.link_errors > 0 && !s.port_lost; ++i)
+  for (int i = 1; i < config_.setup_attempts && s.link_errors > 0 && !s.port_lost; ++i) {
+    slower.before_try(i);
     s = bus_->read(*read_group_);
+  }
   if (!s.all_ok()) {
     for (const auto& r : read_group_->replies()) {
       if (!r.ok()) {

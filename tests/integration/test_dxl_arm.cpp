@@ -388,6 +388,28 @@ TEST_F(ArmOverPty, OneReplyLostAtAnyExchangeOfASetUpIsAskedAgain) {
   EXPECT_NE(std::string(broken.why()).find("timeout"), std::string::npos) << broken.why();
 }
 
+// A reply later than the loop's margin (a busy host, a slow adapter) is not a lost one at set-up:
+// each try waits ten times longer (2, 20, 200 ms), and the loop gets its own margin back.
+TEST_F(ArmOverPty, ASlowReplyAtSetUpIsWaitedForLongerOnEachTryAndTheLoopKeepsItsMargin) {
+  start();
+  hal::DxlArmConfig c;
+  c.name = "left";
+  c.bus.path = sim->pty("arm");
+  c.bus.timing.margin = 2ms;  // the dxl backend's
+  c.calibration = puppet_left();
+  ASSERT_EQ(sim->command("delay arm 60 2").rfind("ok", 0), 0u);
+  hal::DxlArm slow(c);
+  ASSERT_TRUE(slow.configure()) << "two replies 60 ms late: " << slow.why();
+  ASSERT_TRUE(slow.activate()) << slow.why();
+  ASSERT_EQ(sim->command("clear arm"), "ok clear arm");
+  ASSERT_EQ(sim->command("delay arm 60 1").rfind("ok", 0), 0u);
+  hal::JointState s;
+  EXPECT_EQ(slow.read(s), hal::IoStatus::kStale)
+      << "a tick's read waits its 2 ms margin, not the set-up's longer one";
+  ASSERT_EQ(sim->command("clear arm"), "ok clear arm");
+  slow.deactivate();
+}
+
 TEST_F(ArmOverPty, AMissingServoIsNamedAtConfigure) {
   start({"--fault", "silence arm 4", "--fault", "silence arm 5"});
   EXPECT_FALSE(arm->configure());
