@@ -196,6 +196,40 @@ TEST(Hil, LockstepEpisodesAreByteIdenticalWithTheBusesInParallelOrOneAfterAnothe
   EXPECT_EQ(a, b);
 }
 
+// firmware-sim may hold a lockstep read until its world has stepped (up to lockstep_timeout_ms):
+// one reply in twenty held 300 ms, longer than a busy machine's hiccups and than the margin the
+// host once had (200 ms), is waited for, and the run repeats the undisturbed one bit for bit.
+// Given that old margin, the same run goes on with stale states.
+TEST(Hil, ALockstepReplyHeldLongerThanABusyMachinesHiccupIsWaitedForNotTakenAsStale) {
+  const auto dir = scratch("late");
+  auto r = run_avaloha("run --config " + config(dir, "start", "sim", ", \"ticks\": 1").string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto first = read_csv(dir / "start" / "trajectory.csv").at(0);
+  const std::vector<double> q0(first.begin() + 2, first.begin() + 23);
+  const auto acts = actions(dir, q0, 30);
+  const std::string replay =
+      ", \"controller\": {\"type\": \"replay\", \"actions\": \"" + acts.string() + "\"}";
+  const std::string late =
+      ", \"firmware_sim\": {\"faults\": [\"delay puppet_left 300 rate=0.05\"]}";
+  json rep[3];
+  const char* names[3] = {"on_time", "late", "late_short_margin"};
+  const std::string extras[3] = {replay, replay + late, replay + late + ", \"bus_margin_ms\": 200"};
+  for (int k = 0; k < 3; ++k) {
+    r = run_avaloha("run --json --config " + config(dir, names[k], "hil", extras[k]).string());
+    ASSERT_EQ(r.code, 0) << names[k] << ": " << r.out;
+    rep[k] = json::parse(r.out.substr(r.out.find('{')));
+    EXPECT_EQ(rep[k]["ticks"], 30) << names[k];
+  }
+  EXPECT_EQ(rep[0]["safety"]["stale_reads"], 0);
+  EXPECT_EQ(rep[1]["safety"]["stale_reads"], 0) << "a held reply is waited for";
+  EXPECT_GT(rep[2]["safety"]["stale_reads"], 0) << "the delay fired (a 200 ms margin gives up)";
+  std::ifstream a(dir / "on_time" / "trajectory.csv"), b(dir / "late" / "trajectory.csv");
+  const std::string ta((std::istreambuf_iterator<char>(a)), {}),
+      tb((std::istreambuf_iterator<char>(b)), {});
+  EXPECT_FALSE(ta.empty());
+  EXPECT_EQ(ta, tb) << "the late run repeats the undisturbed one";
+}
+
 TEST(Hil, EpisodesHaveTheAlohaLayoutInH5py) {
   const auto dir = scratch("layout");
   const auto file = dir / "episode_0.hdf5";

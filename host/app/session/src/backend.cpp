@@ -324,7 +324,13 @@ Backend make_backend(const RunConfig& cfg, const std::string& where) {
   }
   const bool hil = b.kind == BackendKind::kHil;
   const bool lockstep = hil && cfg.firmware_sim.physics;
-  const double margin_ms = cfg.bus_margin_ms.value_or(lockstep ? 200.0 : hil ? 20.0 : 2.0);
+  // In lockstep firmware-sim holds a read until its tick's world step, for up to its lockstep
+  // timeout: a host that gave up sooner would go on with a stale state, and a run that should
+  // repeat bit for bit would not (a busy machine's slow step is not a lost reply).
+  const double margin_ms =
+      cfg.bus_margin_ms.value_or(lockstep ? cfg.firmware_sim.lockstep_timeout_ms + 200.0
+                                 : hil    ? 20.0
+                                          : 2.0);
   if (hil)
     add_hil(cfg, margin_ms, where, b);
   else
