@@ -222,6 +222,8 @@ TEST_F(Bringup, AMissingServoStopsDiscoveryNamingItAndWritesNothing) {
   const auto r = bringup(pty_, out, "--steps discover,configure --yes --bauds 1000000,57600");
   EXPECT_EQ(r.code, 1) << r.out;
   EXPECT_NE(r.out.find("ID 7 (wrist_1)"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("scanning once more"), std::string::npos)
+      << "wrist_1, an XM540, is empty and no XM540 answers elsewhere: looked for twice";
   EXPECT_NE(r.out.find("Nothing was written"), std::string::npos) << r.out;
   EXPECT_EQ(read_json(out / "bringup.json")["written"].size(), 0u);
   EXPECT_EQ(read_register(pty_, 1, rg::kModelNumber, 2, 57600), 1020)
