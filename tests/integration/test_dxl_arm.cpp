@@ -175,7 +175,7 @@ class ArmOverPty : public ::testing::Test {
     c.bus.path = sim->pty("arm");
     for (std::size_t i = 0; i + 1 < extra.size(); ++i)
       if (extra[i] == "--link-dir") c.bus.path = extra[i + 1] + "/ttyDXL_arm";  // as udev names it
-    c.bus.timing.margin = 50ms;  // sanitized builds on two busy cores
+    c.bus.timing.margin = 200ms;  // sanitized builds on two busy cores (as open_bus)
     c.calibration = puppet_left();
     c.bus_watchdog_ms = watchdog_ms;
     arm = std::make_unique<hal::DxlArm>(c);

@@ -22,8 +22,10 @@ inline std::unique_ptr<app::FirmwareSimProcess> start_fwsim(const std::vector<st
   return std::make_unique<app::FirmwareSimProcess>(std::move(p.value()));
 }
 
-// Generous margins: CI runs sanitized builds on two busy cores.
-inline std::optional<hal::DxlBus> open_bus(const std::string& pty, double margin_ms = 50) {
+// Generous margins: CI runs sanitized builds on two busy cores, where firmware-sim can wait
+// longer than 50 ms for a core (26 of 9000 replies late at 50 ms beside four CPU-bound
+// processes); as run_avaloha's bus commands get. Only a reply that never comes pays it.
+inline std::optional<hal::DxlBus> open_bus(const std::string& pty, double margin_ms = 200) {
   hal::BusConfig cfg;
   cfg.path = pty;
   cfg.timing.margin = std::chrono::microseconds(static_cast<long>(margin_ms * 1000));
