@@ -94,13 +94,24 @@ fs::path actions(const fs::path& dir, const std::vector<double>& q0, int ticks) 
   return p;
 }
 
+// The start pose (one tick of the in-process sim, the configs' seed), then actions() from it.
+fs::path actions_from_start(const fs::path& dir, int ticks) {
+  const auto r =
+      run_avaloha("run --config " + config(dir, "start", "sim", ", \"ticks\": 1").string());
+  EXPECT_EQ(r.code, 0) << r.out;
+  const auto rows = read_csv(dir / "start" / "trajectory.csv");
+  if (rows.empty() || rows[0].size() < 23) {
+    ADD_FAILURE() << "no start pose in " << (dir / "start" / "trajectory.csv");
+    return dir / "no_actions.csv";
+  }
+  return actions(dir, std::vector<double>(rows[0].begin() + 2, rows[0].begin() + 23), ticks);
+}
+
 TEST(Hil, MatchesTheInProcessPathWithinOneEncoderTick) {
   const auto dir = scratch("match");
-  auto r = run_avaloha("run --config " + config(dir, "start", "sim", ", \"ticks\": 1").string());
-  ASSERT_EQ(r.code, 0) << r.out;
-  const auto first = read_csv(dir / "start" / "trajectory.csv").at(0);
-  const std::vector<double> q0(first.begin() + 2, first.begin() + 23);
-  const auto acts = actions(dir, q0, 60);
+  const auto acts = actions_from_start(dir, 60);
+  const auto start = read_csv(dir / "start" / "trajectory.csv").at(0);  // tick, time, q...
+  avaloha::testing::Run r;
   const std::string replay =
       ", \"controller\": {\"type\": \"replay\", \"actions\": \"" + acts.string() + "\"}";
   r = run_avaloha("run --config " + config(dir, "sim", "sim", replay).string());
@@ -123,7 +134,7 @@ TEST(Hil, MatchesTheInProcessPathWithinOneEncoderTick) {
       const double tick = k == 6 ? kTick / 1.0504 : k == 13 ? kTick / 1.1244 : kTick;
       const double d = std::abs(a[t][2 + k] - b[t][2 + k]) / tick;
       worst = std::max(worst, d);
-      moved = std::max(moved, std::abs(a[t][2 + k] - q0[k]));
+      moved = std::max(moved, std::abs(a[t][2 + k] - start[2 + k]));
       EXPECT_LE(d, 1.0) << "tick " << t << " joint " << k;
     }
   }
@@ -161,11 +172,8 @@ TEST(Hil, TheSameSeedGivesByteIdenticalEpisodes) {
 
 TEST(Hil, LockstepEpisodesAreByteIdenticalWithTheBusesInParallelOrOneAfterAnother) {
   const auto dir = scratch("parallel");
-  auto r = run_avaloha("run --config " + config(dir, "start", "sim", ", \"ticks\": 1").string());
-  ASSERT_EQ(r.code, 0) << r.out;
-  const auto first = read_csv(dir / "start" / "trajectory.csv").at(0);
-  const std::vector<double> q0(first.begin() + 2, first.begin() + 23);
-  const auto acts = actions(dir, q0, 50);
+  const auto acts = actions_from_start(dir, 50);
+  avaloha::testing::Run r;
   json reports[2];
   for (int parallel = 0; parallel < 2; ++parallel) {
     const std::string name = parallel ? "par" : "ser";
@@ -202,11 +210,8 @@ TEST(Hil, LockstepEpisodesAreByteIdenticalWithTheBusesInParallelOrOneAfterAnothe
 // Given that old margin, the same run goes on with stale states.
 TEST(Hil, ALockstepReplyHeldLongerThanABusyMachinesHiccupIsWaitedForNotTakenAsStale) {
   const auto dir = scratch("late");
-  auto r = run_avaloha("run --config " + config(dir, "start", "sim", ", \"ticks\": 1").string());
-  ASSERT_EQ(r.code, 0) << r.out;
-  const auto first = read_csv(dir / "start" / "trajectory.csv").at(0);
-  const std::vector<double> q0(first.begin() + 2, first.begin() + 23);
-  const auto acts = actions(dir, q0, 30);
+  const auto acts = actions_from_start(dir, 30);
+  avaloha::testing::Run r;
   const std::string replay =
       ", \"controller\": {\"type\": \"replay\", \"actions\": \"" + acts.string() + "\"}";
   const std::string late =
