@@ -25,22 +25,41 @@ void Bringup::discover() {
                        [&](const Found& g) { return g.id == f.id && g.baud == f.baud; }))
         found.push_back(Found{f.id, f.baud, f.model, f.return_delay, f.torque});
   };
-  scan_once();
-  // A ping whose reply is lost or late looks just like a missing servo: before telling the
-  // operator to check a cable, look once more. Only when a slot is empty and no servo found
-  // elsewhere is of its model (a replacement at its factory ID fills one, and costs no rescan).
-  const auto in_place = [&](const p::ServoSlot& s) {
-    return std::any_of(found.begin(), found.end(),
-                       [&](const Found& f) { return f.id == s.id && f.baud == target_baud; });
+  // Which slots answer where they belong and which servos are elsewhere.
+  std::vector<const p::ServoSlot*> missing;
+  std::vector<Found> strangers;
+  std::string wrong;  // a slot answering with another model: said after the listing
+  auto sort_out = [&] {
+    missing.clear();
+    strangers.clear();
+    wrong.clear();
+    for (const auto& s : layout_.servos) {
+      const auto it = std::find_if(found.begin(), found.end(), [&](const Found& f) {
+        return f.id == s.id && f.baud == target_baud;
+      });
+      if (it == found.end())
+        missing.push_back(&s);
+      else if (it->model != s.model && wrong.empty())
+        wrong = label(s.id) + " is a " + p::find_model(it->model)->name.data() +
+                " where the layout has a " + std::string(p::find_model(s.model)->name) +
+                ": the wrong servo is fitted (or two arms share the bus)";
+    }
+    for (const auto& f : found) {
+      const bool placed = f.baud == target_baud && p::find_slot(layout_, f.id) != nullptr;
+      if (!placed) strangers.push_back(f);
+    }
   };
+  scan_once();
+  sort_out();
+  // A ping whose reply is lost or late looks just like a missing servo: before telling the
+  // operator to check a cable, look once more. Only when an empty slot has no servo of its model
+  // elsewhere to fill it (a replacement at its factory place costs no rescan).
   std::map<std::uint16_t, int> unfilled;  // model -> empty slots less servos that could fill them
-  for (const auto& s : layout_.servos)
-    if (!in_place(s)) ++unfilled[s.model];
-  for (const auto& f : found)
-    if (f.baud != target_baud || p::find_slot(layout_, f.id) == nullptr) --unfilled[f.model];
-  const bool every_slot_fillable =
-      std::none_of(unfilled.begin(), unfilled.end(), [](const auto& u) { return u.second > 0; });
-  if (!every_slot_fillable) {
+  for (const auto* s : missing)
+    ++unfilled[s->model];
+  for (const auto& f : strangers)
+    --unfilled[f.model];
+  if (std::any_of(unfilled.begin(), unfilled.end(), [](const auto& u) { return u.second > 0; })) {
     say("  a servo of the layout did not answer: scanning once more (a reply may have been "
         "lost)");
     scan_once();
@@ -50,6 +69,7 @@ void Bringup::discover() {
     };
     std::sort(found.begin(), found.end(),
               [&](const Found& a, const Found& b) { return order(a) < order(b); });
+    sort_out();
   }
   json listing = json::array();
   for (const auto& f : found) {
@@ -62,26 +82,9 @@ void Bringup::discover() {
         " bps: " + (m ? std::string(m->name) : "model " + std::to_string(f.model)));
   }
   state_["steps"]["discover"]["found"] = listing;
+  if (!wrong.empty()) throw StepFailed(wrong);
 
-  // Which slots answer where they belong, which servos are elsewhere, and where each goes.
-  std::vector<const p::ServoSlot*> missing;
-  std::vector<Found> strangers;
-  for (const auto& s : layout_.servos) {
-    const auto it = std::find_if(found.begin(), found.end(), [&](const Found& f) {
-      return f.id == s.id && f.baud == target_baud;
-    });
-    if (it == found.end()) {
-      missing.push_back(&s);
-    } else if (it->model != s.model) {
-      throw StepFailed(label(s.id) + " is a " + p::find_model(it->model)->name.data() +
-                       " where the layout has a " + std::string(p::find_model(s.model)->name) +
-                       ": the wrong servo is fitted (or two arms share the bus)");
-    }
-  }
-  for (const auto& f : found) {
-    const bool placed = f.baud == target_baud && p::find_slot(layout_, f.id) != nullptr;
-    if (!placed) strangers.push_back(f);
-  }
+  // Where each servo found elsewhere goes.
   std::map<std::string, int> assigned;  // "ID@BAUD" -> new ID
   for (const auto& a : o_.assign) {
     const auto at = a.find('@'), eq = a.find('=');
