@@ -28,28 +28,6 @@ constexpr std::uint16_t kReadLength = 10;
 std::string slot_label(const p::ServoSlot& s) {
   return "ID " + std::to_string(s.id) + " (" + std::string(s.joint) + ")";
 }
-
-// Setup is not real time: each try after the first waits ten times longer for its reply (a
-// busy host's or adapter's late reply is not a lost one; a silent servo still fails in well
-// under a second). The loop's own margin comes back when the tries end.
-class SlowerEachTry {
- public:
-  explicit SlowerEachTry(BusTiming& t) : timing_(t), base_(t.margin) {}
-  ~SlowerEachTry() { timing_.margin = base_; }
-  SlowerEachTry(const SlowerEachTry&) = delete;
-  SlowerEachTry& operator=(const SlowerEachTry&) = delete;
-  void before_try(int i) {
-    constexpr std::chrono::microseconds kMost{500'000};
-    auto m = base_;
-    for (int k = 0; k < i && m < kMost; ++k)
-      m *= 10;
-    timing_.margin = std::max(base_, std::min(m, kMost));
-  }
-
- private:
-  BusTiming& timing_;
-  const std::chrono::microseconds base_;
-};
 }  // namespace
 
 std::optional<ArmCalibration> default_calibration(std::string_view bus_name) {

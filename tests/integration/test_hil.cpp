@@ -542,7 +542,8 @@ struct HilRig {
       // The stable link, as udev gives: a vanished pty's number is soon another test's, and a
       // reconnect by that number would take it.
       c.bus.path = links + "/ttyDXL_" + bus;
-      c.bus.timing.margin = std::chrono::milliseconds(200);
+      // As the hil backend does: firmware-sim may hold a read for the lockstep timeout.
+      c.bus.timing.margin = std::chrono::milliseconds(std::stoi(lockstep_ms) + 200);
       c.calibration = *hal::default_calibration(bus);
       arms.push_back(std::make_unique<hal::DxlArm>(c));
       ptrs.push_back(arms.back().get());

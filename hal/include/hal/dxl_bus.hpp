@@ -2,6 +2,7 @@
 // per-servo results, link errors kept apart from servo errors, no allocation per transaction.
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <cstdint>
@@ -72,6 +73,30 @@ struct BusTiming {
   std::chrono::microseconds turnaround{100};
   // Scheduling slack for the host and USB stack.
   std::chrono::microseconds margin{2000};
+};
+
+// For exchanges outside the loop's ticks (set-up, bring-up, maintenance), which are not real
+// time: each try after the first waits ten times longer for its reply (a busy host's or
+// adapter's late reply is not a lost one; a silent servo still fails in well under a second).
+// The margin comes back when the tries end.
+class SlowerEachTry {
+ public:
+  explicit SlowerEachTry(BusTiming& t) : timing_(t), base_(t.margin) {}
+  ~SlowerEachTry() { timing_.margin = base_; }
+  SlowerEachTry(const SlowerEachTry&) = delete;
+  SlowerEachTry& operator=(const SlowerEachTry&) = delete;
+  // Before try `i` (0: the first, at the margin as it was).
+  void before_try(int i) {
+    constexpr std::chrono::microseconds kMost{500'000};
+    auto m = base_;
+    for (int k = 0; k < i && m < kMost; ++k)
+      m *= 10;
+    timing_.margin = std::max(base_, std::min(m, kMost));
+  }
+
+ private:
+  BusTiming& timing_;
+  const std::chrono::microseconds base_;
 };
 
 // Result of one group transaction.

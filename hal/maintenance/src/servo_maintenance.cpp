@@ -130,7 +130,9 @@ Result<ScanReport> scan(DxlBus& bus, std::span<const std::uint8_t> ids,
       f.firmware = ping.firmware;
       const auto read = [&](std::uint16_t address, std::uint16_t size) {
         ServoReply r;
+        SlowerEachTry slower(bus.timing());
         for (int a = 0; a < std::max(1, options.attempts); ++a) {
+          slower.before_try(a);
           r = bus.read(id, address, size);
           if (r.link != LinkStatus::kTimeout && r.link != LinkStatus::kCorrupt) break;
         }

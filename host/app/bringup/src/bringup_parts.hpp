@@ -248,12 +248,14 @@ class Bringup {
     throw StepFailed(doing + ": " + e.message);
   }
 
-  // One servo transaction, tried again after a lost or garbled reply (both are idempotent here);
-  // a lost port or a servo's refusal is final.
+  // One servo transaction, tried again after a lost or garbled reply (both are idempotent here),
+  // each time waiting longer for it; a lost port or a servo's refusal is final.
   template <class Op>
   hal::ServoReply with_retries(Op&& op) {
     hal::ServoReply r;
+    hal::SlowerEachTry slower(bus().timing());
     for (int attempt = 0; attempt < 3; ++attempt) {
+      slower.before_try(attempt);
       r = op();
       if (r.link != hal::LinkStatus::kTimeout && r.link != hal::LinkStatus::kCorrupt) break;
       ++retries_;
