@@ -205,17 +205,16 @@ TEST(Hil, LockstepEpisodesAreByteIdenticalWithTheBusesInParallelOrOneAfterAnothe
 }
 
 // firmware-sim may hold a lockstep read until its world has stepped (up to lockstep_timeout_ms):
-// one reply in twenty held 300 ms, longer than a busy machine's hiccups and than the margin the
+// one reply in ten held 300 ms, longer than a busy machine's hiccups and than the margin the
 // host once had (200 ms), is waited for, and the run repeats the undisturbed one bit for bit.
 // Given that old margin, the same run goes on with stale states.
 TEST(Hil, ALockstepReplyHeldLongerThanABusyMachinesHiccupIsWaitedForNotTakenAsStale) {
   const auto dir = scratch("late");
-  const auto acts = actions_from_start(dir, 30);
+  const auto acts = actions_from_start(dir, 60);
   avaloha::testing::Run r;
   const std::string replay =
       ", \"controller\": {\"type\": \"replay\", \"actions\": \"" + acts.string() + "\"}";
-  const std::string late =
-      ", \"firmware_sim\": {\"faults\": [\"delay puppet_left 300 rate=0.05\"]}";
+  const std::string late = ", \"firmware_sim\": {\"faults\": [\"delay puppet_left 300 rate=0.1\"]}";
   json rep[3];
   const char* names[3] = {"on_time", "late", "late_short_margin"};
   const std::string extras[3] = {replay, replay + late, replay + late + ", \"bus_margin_ms\": 200"};
@@ -223,7 +222,7 @@ TEST(Hil, ALockstepReplyHeldLongerThanABusyMachinesHiccupIsWaitedForNotTakenAsSt
     r = run_avaloha("run --json --config " + config(dir, names[k], "hil", extras[k]).string());
     ASSERT_EQ(r.code, 0) << names[k] << ": " << r.out;
     rep[k] = json::parse(r.out.substr(r.out.find('{')));
-    EXPECT_EQ(rep[k]["ticks"], 30) << names[k];
+    EXPECT_EQ(rep[k]["ticks"], 60) << names[k];
   }
   EXPECT_EQ(rep[0]["safety"]["stale_reads"], 0);
   EXPECT_EQ(rep[1]["safety"]["stale_reads"], 0) << "a held reply is waited for";
